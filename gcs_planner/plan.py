@@ -1,0 +1,256 @@
+"""The pipeline: Scenario -> routes -> smoothing -> candidate table -> assignment -> Plan.
+
+Pure: frozen dataclasses and numpy arrays in and out, no I/O. ``Plan.to_dict`` gives
+the plan JSON of DESIGN.md.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .assignment import Assignment, CandidateTable, get_solver
+from .routes import ExposureModel, Route, RouteGraph, build_route_graph, k_best_routes
+from .scenario import Scenario, Target, Vehicle
+from .smoothing import Path, elongate, smooth
+from .timing import speeds
+
+#: Spacing of the sampled ``path`` in the plan JSON (DESIGN.md: at most 50 m).
+PATH_SAMPLE_M = 50.0
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One of the k routes of a vehicle to a target, smoothed for that vehicle."""
+
+    route: Route
+    path: Path
+
+    @property
+    def length_m(self) -> float:
+        return self.path.length_m
+
+
+@dataclass(frozen=True)
+class VehiclePlan:
+    """What one vehicle flies. ``target_id`` is ``None`` for a spare vehicle."""
+
+    vehicle: Vehicle
+    target_id: int | None = None
+    route_index: int | None = None
+    route: Route | None = None
+    path: Path | None = None
+    speed_mps: float | None = None
+    arrival_s: float | None = None
+    elongation_m: float = 0.0
+
+    @property
+    def id(self) -> int:
+        return self.vehicle.id
+
+
+@dataclass(frozen=True)
+class CoalitionPlan:
+    """A target, the vehicles that serve it, and their common time over target."""
+
+    target: Target
+    vehicle_ids: tuple[int, ...]
+    tot_s: float
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The planner's result for a scenario."""
+
+    scenario: Scenario
+    solver: str
+    objective: float
+    coalitions: tuple[CoalitionPlan, ...]
+    vehicles: tuple[VehiclePlan, ...]
+    candidates: dict[tuple[int, int], tuple[Candidate, ...]]
+    graph: RouteGraph
+    timing_ms: dict[str, float] = field(default_factory=dict)
+
+    def vehicle(self, vehicle_id: int) -> VehiclePlan:
+        for vp in self.vehicles:
+            if vp.id == vehicle_id:
+                return vp
+        raise KeyError(vehicle_id)
+
+    @property
+    def assigned(self) -> tuple[VehiclePlan, ...]:
+        return tuple(vp for vp in self.vehicles if vp.target_id is not None)
+
+    def to_dict(self) -> dict:
+        """The plan JSON contract of DESIGN.md."""
+
+        def pts(a: np.ndarray) -> list[list[float]]:
+            return np.round(np.asarray(a, dtype=float), 2).tolist()
+
+        vehicles = []
+        for vp in self.vehicles:
+            d: dict = {"id": vp.id, "target": vp.target_id}
+            if vp.target_id is not None:
+                assert vp.route is not None and vp.path is not None
+                d.update(
+                    route=vp.route_index,
+                    speed_mps=round(vp.speed_mps, 4),
+                    route_length_m=round(vp.route.length_m, 3),
+                    route_cost=round(vp.route.cost, 4),
+                    elongation_m=round(vp.elongation_m, 3),
+                    waypoints=pts(vp.route.waypoints),
+                    path=pts(vp.path.sample(PATH_SAMPLE_M)),
+                    path_length_m=round(vp.path.length_m, 3),
+                    arrival_s=round(vp.arrival_s, 4),
+                    turn_radius_m=round(vp.vehicle.turn_radius(), 2),
+                )
+            vehicles.append(d)
+        return {
+            "scenario": self.scenario.name,
+            "solver": self.solver,
+            "objective": round(self.objective, 6),
+            "targets": [
+                {"id": c.target.id, "vehicles": list(c.vehicle_ids), "tot_s": round(c.tot_s, 4)}
+                for c in self.coalitions
+            ],
+            "vehicles": vehicles,
+            "unassigned": [vp.id for vp in self.vehicles if vp.target_id is None],
+            "candidates": [
+                {
+                    "vehicle": vid,
+                    "target": tid,
+                    "routes": [
+                        {"length_m": round(c.length_m, 3), "cost": round(c.route.cost, 4)}
+                        for c in cands
+                    ],
+                }
+                for (vid, tid), cands in self.candidates.items()
+            ],
+            "timing_ms": {k: round(v, 3) for k, v in self.timing_ms.items()},
+        }
+
+
+def clearance_m(scenario: Scenario) -> float:
+    """How far routes keep from keep-out discs and the area's edge: the largest turn radius.
+
+    A smoothed turn never leaves its corner's legs by more than R (see ``smoothing``), so
+    routes kept R clear give paths that stay out of keep-out discs and inside the area.
+    """
+    return max(v.turn_radius() for v in scenario.vehicles)
+
+
+def candidate_table(
+    scenario: Scenario, candidates: dict[tuple[int, int], tuple[Candidate, ...]], k: int
+) -> CandidateTable:
+    """Arrange the candidates as the ``(V, T, K)`` arrays the solvers read."""
+    n_v, n_t = len(scenario.vehicles), len(scenario.targets)
+    cost = np.full((n_v, n_t, k), np.inf)
+    length = np.full((n_v, n_t, k), np.inf)
+    for i, v in enumerate(scenario.vehicles):
+        for j, t in enumerate(scenario.targets):
+            for r, c in enumerate(candidates[(v.id, t.id)]):
+                cost[i, j, r] = c.route.cost
+                length[i, j, r] = c.length_m
+    return CandidateTable(
+        vehicle_ids=tuple(v.id for v in scenario.vehicles),
+        target_ids=tuple(t.id for t in scenario.targets),
+        required=np.array([t.uavs_required for t in scenario.targets]),
+        cost=cost,
+        length_m=length,
+        v_min=np.array([v.v_min for v in scenario.vehicles]),
+        v_max=np.array([v.v_max for v in scenario.vehicles]),
+        # lambda_2 of Eq. 2 prices length per km (see routes): per metre it is lambda_2 / 1000
+        elongation_cost_per_m=scenario.weights.length / 1000.0,
+    )
+
+
+def plan_mission(
+    scenario: Scenario,
+    solver: str = "dpso",
+    k: int = 3,
+    seed: int = 0,
+    exposure: ExposureModel = "midpoint",
+) -> Plan:
+    """Plan a scenario end to end (the whole pipeline of DESIGN.md).
+
+    Raises ``routes.UnreachableError`` when a vehicle cannot reach a target and
+    ``assignment.InfeasibleError`` when no coalition assignment exists.
+    """
+    solve = get_solver(solver)
+    t0 = time.perf_counter()
+    graph = build_route_graph(scenario, clearance_m(scenario), exposure=exposure)
+    candidates: dict[tuple[int, int], tuple[Candidate, ...]] = {}
+    for v in scenario.vehicles:
+        radius = v.turn_radius()
+        for t in scenario.targets:
+            routes = k_best_routes(graph, v, t, k)
+            candidates[(v.id, t.id)] = tuple(Candidate(r, smooth(r.waypoints, radius)) for r in routes)
+    t1 = time.perf_counter()
+    table = candidate_table(scenario, candidates, k)
+    if solver == "dpso":
+        result: Assignment = solve(table, seed=seed)  # type: ignore[call-arg]
+    else:
+        result = solve(table)
+    t2 = time.perf_counter()
+    vehicles, coalitions = _build(scenario, candidates, result)
+    t3 = time.perf_counter()
+    return Plan(
+        scenario=scenario,
+        solver=result.solver,
+        objective=result.objective,
+        coalitions=coalitions,
+        vehicles=vehicles,
+        candidates=candidates,
+        graph=graph,
+        timing_ms={
+            "routes": (t1 - t0) * 1e3,
+            "assignment": (t2 - t1) * 1e3,
+            "paths": (t3 - t2) * 1e3,
+            "total": (t3 - t0) * 1e3,
+        },
+    )
+
+
+def _build(
+    scenario: Scenario,
+    candidates: dict[tuple[int, int], tuple[Candidate, ...]],
+    result: Assignment,
+) -> tuple[tuple[VehiclePlan, ...], tuple[CoalitionPlan, ...]]:
+    keepouts = [(t.x, t.y, t.radius_m) for t in scenario.threats if t.radius_m > 0]
+    vehicles = []
+    for i, v in enumerate(scenario.vehicles):
+        j = int(result.target[i])
+        if j < 0:
+            vehicles.append(VehiclePlan(v))
+            continue
+        t = scenario.targets[j]
+        r = int(result.route[i])
+        cand = candidates[(v.id, t.id)][r]
+        path = cand.path
+        extra = float(result.elongation_m[i])
+        if extra > 1e-6:
+            path = elongate(path, extra, v.turn_radius(), keepouts, scenario.area_m)
+        tot = float(result.tot_s[j])
+        vehicles.append(
+            VehiclePlan(
+                vehicle=v,
+                target_id=t.id,
+                route_index=r,
+                route=cand.route,
+                path=path,
+                speed_mps=float(speeds(path.length_m, tot)),
+                arrival_s=tot,
+                elongation_m=extra,
+            )
+        )
+    coalitions = tuple(
+        CoalitionPlan(
+            t,
+            tuple(int(scenario.vehicles[i].id) for i in np.flatnonzero(result.target == j)),
+            float(result.tot_s[j]),
+        )
+        for j, t in enumerate(scenario.targets)
+    )
+    return tuple(vehicles), coalitions

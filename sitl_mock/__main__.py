@@ -1,0 +1,3 @@
+from sitl_mock.cli import main
+
+main()
