@@ -17,9 +17,7 @@ from typing import Any
 
 import click
 
-from .assignment import InfeasibleError
-from .routes import UnreachableError
-from .scenario import ScenarioError, load_scenario
+from .errors import PlanningError
 
 EXIT_LINK = 1
 EXIT_INPUT = 2
@@ -40,7 +38,7 @@ def user_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         try:
             return fn(*args, **kwargs)
-        except (ScenarioError, UnreachableError, InfeasibleError) as err:
+        except PlanningError as err:
             fail(str(err), EXIT_INPUT)
 
     return wrapper
@@ -81,10 +79,12 @@ def main() -> None:
 def plan(scenario: Path | None, as_json: bool, plot: Path | None, solver: str, seed: int, k: int,
          exposure: str) -> None:
     """Plan SCENARIO (default: the bundled paper scenario) and print the plan."""
+    from .scenario import load_scenario
+
+    sc = load_scenario(scenario)  # validate before importing the numeric stack
     from .plan import plan_mission
     from .report import plan_table
 
-    sc = load_scenario(scenario)
     result = plan_mission(sc, solver=solver, k=k, seed=seed, exposure=exposure)  # type: ignore[arg-type]
     if plot is not None:
         from .plots import plot_plan

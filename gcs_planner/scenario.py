@@ -21,23 +21,13 @@ from typing import Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from .errors import ScenarioError
+
 #: Default weights of the edge cost, Eq. 2 (lambda_1 exposure, lambda_2 length).
 DEFAULT_WEIGHTS = (1.0, 1.0)
 
 BUNDLED_DIR = Path(__file__).resolve().parent / "missions"
 DEFAULT_SCENARIO = BUNDLED_DIR / "paper-4v2t.json"
-
-
-class ScenarioError(ValueError):
-    """A scenario that cannot be planned; ``field`` is the path of the bad field."""
-
-    def __init__(self, field: str, message: str, source: str | None = None) -> None:
-        self.field = field
-        self.message = message
-        self.source = source
-        where = f"{source}: " if source else ""
-        at = f"{field}: " if field else ""
-        super().__init__(f"{where}{at}{message}")
 
 
 # --------------------------------------------------------------------------- model

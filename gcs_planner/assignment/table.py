@@ -6,11 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import InfeasibleError
 from ..timing import elongated_tot
-
-
-class InfeasibleError(ValueError):
-    """No assignment satisfies the coalition sizes with the routes available."""
 
 
 @dataclass(frozen=True)

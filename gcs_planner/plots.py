@@ -1,0 +1,99 @@
+"""Figures: the plan over the threat field (the paper's Fig. 5).
+
+matplotlib with the Agg backend, so figures are written without a display. The file is
+written to a temporary name and renamed, so a failed plot leaves nothing half-written.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path as FilePath
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.patches import Circle  # noqa: E402
+
+from .plan import Plan  # noqa: E402
+
+
+def plan_figure(plan: Plan) -> Figure:
+    """Area, threats and keep-out discs, Voronoi edges, waypoint routes, smoothed paths,
+    starts and targets, labelled, with a legend."""
+    sc = plan.scenario
+    xmin, ymin, xmax, ymax = sc.area_m
+    fig, ax = plt.subplots(figsize=(12.5, 9), dpi=110)
+    km = 1e-3
+    ax.add_collection(LineCollection(plan.graph.ridges * km, colors="0.7", linewidths=0.8,
+                                     label="Voronoi edges"))
+    if sc.threats:
+        tx = [t.x * km for t in sc.threats]
+        ty = [t.y * km for t in sc.threats]
+        ax.scatter(tx, ty, marker="^", c="tab:red", s=[20 + 25 * t.power for t in sc.threats],
+                   label="threats (size ~ power)", zorder=3)
+    first = True
+    for t in sc.threats:
+        if t.radius_m > 0:
+            ax.add_patch(Circle((t.x * km, t.y * km), t.radius_m * km, color="tab:red", alpha=0.18,
+                                label="keep-out" if first else None))
+            first = False
+    colours = plt.get_cmap("tab10")
+    for i, vp in enumerate(plan.vehicles):
+        v = vp.vehicle
+        c = colours(i % 10)
+        ax.plot(v.x * km, v.y * km, "o", color=c, ms=7, zorder=4)
+        ax.annotate(f"UAV{v.id}", (v.x * km, v.y * km), textcoords="offset points", xytext=(-10, 8),
+                    fontsize=9, color=c)
+        if vp.path is None or vp.route is None:
+            continue
+        w = vp.route.waypoints * km
+        ax.plot(w[:, 0], w[:, 1], "--", color=c, lw=0.9, alpha=0.8)
+        p = vp.path.sample(50.0) * km
+        ax.plot(p[:, 0], p[:, 1], "-", color=c, lw=1.8,
+                label=f"UAV{v.id} -> target {vp.target_id}: {vp.path.length_m / 1e3:.1f} km "
+                      f"at {vp.speed_mps:.1f} m/s")
+    for t in sc.targets:
+        ax.plot(t.x * km, t.y * km, "*", color="black", ms=16, zorder=5)
+        tot = next((c.tot_s for c in plan.coalitions if c.target.id == t.id), None)
+        label = f"target {t.id}" + (f"\nTOT {tot:.0f} s" if tot is not None else "")
+        ax.annotate(label, (t.x * km, t.y * km), textcoords="offset points", xytext=(8, -18), fontsize=9)
+    ax.plot([], [], "k--", lw=0.9, label="waypoint routes")
+    ax.plot([], [], "k*", ms=10, label="targets")
+    ax.set_xlim(xmin * km, xmax * km)
+    ax.set_ylim(ymin * km, ymax * km)
+    ax.set_aspect("equal")
+    ax.set_xlabel("east (km)")
+    ax.set_ylabel("north (km)")
+    ax.set_title(f"{sc.name}: solver {plan.solver}, objective {plan.objective:.2f}")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, borderaxespad=0)
+    ax.grid(alpha=0.2)
+    fig.tight_layout()
+    return fig
+
+
+def save_figure(fig: Figure, out: str | os.PathLike) -> None:
+    """Write ``fig`` to ``out`` atomically (temporary file in the same folder, then rename)."""
+    out = FilePath(out)
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=out.suffix or ".png",
+                               dir=out.parent if str(out.parent) else ".")
+    os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
+    try:
+        fig.savefig(tmp, format=(out.suffix.lstrip(".") or "png"))
+        os.replace(tmp, out)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+    finally:
+        plt.close(fig)
+
+
+def plot_plan(plan: Plan, out: str | os.PathLike) -> None:
+    """Draw the plan (Fig. 5) into a PNG file."""
+    save_figure(plan_figure(plan), out)

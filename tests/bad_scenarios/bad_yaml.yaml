@@ -1,0 +1,3 @@
+name: bad
+origin: {lat: 34.2
+  vehicles: [
