@@ -44,6 +44,15 @@ def user_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
     return wrapper
 
 
+def check_output_file(path: Path) -> None:
+    """Refuse, before any work is done, an output file that could not be written."""
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise click.UsageError(f"{path}: folder {parent} does not exist")
+    if path.is_dir():
+        raise click.UsageError(f"{path}: is a directory")
+
+
 class _Group(click.Group):
     def main(self, *args: Any, **kwargs: Any) -> Any:  # one-line usage errors, exit 2
         try:
@@ -82,6 +91,8 @@ def plan(scenario: Path | None, as_json: bool, plot: Path | None, solver: str, s
     from .scenario import load_scenario
 
     sc = load_scenario(scenario)  # validate before importing the numeric stack
+    if plot is not None:
+        check_output_file(plot)
     from .plan import plan_mission
     from .report import plan_table
 

@@ -1,0 +1,57 @@
+"""``gcs-plan plan`` through the real command line."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def gcs_plan(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "gcs_planner", *args], capture_output=True,
+                          text=True, cwd=ROOT, timeout=timeout)
+
+
+def test_plan_json_follows_the_contract() -> None:
+    proc = gcs_plan("plan", "--json", "--solver", "exact")
+    assert proc.returncode == 0, proc.stderr
+    d = json.loads(proc.stdout)
+    assert d["scenario"] == "paper-4v2t" and d["solver"] == "exact"
+    assert isinstance(d["objective"], float)
+    assert {t["id"] for t in d["targets"]} == {1, 2}
+    assert all(len(t["vehicles"]) == 2 for t in d["targets"])
+    keys = {"id", "target", "route", "speed_mps", "route_length_m", "route_cost", "waypoints", "path",
+            "path_length_m", "arrival_s", "elongation_m"}
+    for v in d["vehicles"]:
+        assert keys <= set(v)
+        tot = next(t["tot_s"] for t in d["targets"] if t["id"] == v["target"])
+        assert v["arrival_s"] == pytest.approx(tot)
+        assert v["path_length_m"] / v["speed_mps"] == pytest.approx(tot, abs=1e-3)
+        assert v["path"][0] == v["waypoints"][0] and v["path"][-1] == v["waypoints"][-1]
+    assert len(d["candidates"]) == 4 * 2
+    assert all(1 <= len(c["routes"]) <= 3 for c in d["candidates"])
+    assert {"routes", "assignment", "total"} <= set(d["timing_ms"])
+
+
+def test_plan_table_and_plot(tmp_path: Path) -> None:
+    out = tmp_path / "plan.png"
+    proc = gcs_plan("plan", "--solver", "exact", "--plot", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert "paper-4v2t" in proc.stdout and "TOT" in proc.stdout and "speed" in proc.stdout
+    data = out.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 50_000
+    assert [p.name for p in tmp_path.iterdir()] == ["plan.png"]  # no temporary left behind
+
+
+def test_bad_arguments_exit_2_with_one_line(tmp_path: Path) -> None:
+    for args in (["plan", "--solver", "magic"], ["plan", "--routes", "0"], ["plan", "--bogus"],
+                 ["frobnicate"], ["plan", "--plot", str(tmp_path / "no" / "such" / "dir.png")]):
+        proc = gcs_plan(*args)
+        assert proc.returncode == 2, (args, proc.stderr)
+        assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr, args
+    assert list(tmp_path.iterdir()) == []

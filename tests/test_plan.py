@@ -1,0 +1,59 @@
+"""The whole planner pipeline over random scenarios (DESIGN.md's plan invariants)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from shapely.geometry import LineString, Point, box
+
+from gcs_planner.plan import plan_mission
+from gcs_planner.scenario import load_scenario
+
+from .strategies import scenarios
+
+
+def check_plan(plan) -> None:
+    sc = plan.scenario
+    sizes = {c.target.id: len(c.vehicle_ids) for c in plan.coalitions}
+    assert sizes == {t.id: t.uavs_required for t in sc.targets}
+    served = [v for c in plan.coalitions for v in c.vehicle_ids]
+    assert len(served) == len(set(served))
+    area = box(*sc.area_m)
+    for c in plan.coalitions:
+        arrivals = []
+        for vid in c.vehicle_ids:
+            vp = plan.vehicle(vid)
+            v = vp.vehicle
+            assert v.v_min * (1 - 1e-9) <= vp.speed_mps <= v.v_max * (1 + 1e-9)
+            arrivals.append(vp.path.length_m / vp.speed_mps)
+            pts = vp.path.sample(20.0)
+            assert np.allclose(pts[0], v.position) and np.allclose(pts[-1], c.target.position)
+            line = LineString(pts)
+            assert area.buffer(1e-6).covers(line)
+            for t in sc.threats:
+                if t.radius_m > 0:
+                    assert line.distance(Point(t.x, t.y)) >= t.radius_m * (1 - 1e-9)
+            if vp.elongation_m == 0:
+                assert vp.path.length_m == pytest.approx(vp.route.length_m, rel=1e-3)
+        assert max(arrivals) - min(arrivals) <= 1e-3  # equal within 1 ms
+        assert arrivals[0] == pytest.approx(c.tot_s, abs=1e-3)
+
+
+@pytest.mark.parametrize("name", ["paper-4v2t", "team-8v4t", "dense-220"])
+def test_bundled_scenarios_plan(name: str) -> None:
+    plan = plan_mission(load_scenario(name), solver="exact")
+    check_plan(plan)
+    d = plan.to_dict()
+    assert d["scenario"] == name and d["solver"] == "exact"
+    assert {"routes", "assignment", "total"} <= set(d["timing_ms"])
+    for v in d["vehicles"]:
+        if v["target"] is not None:
+            steps = np.linalg.norm(np.diff(np.array(v["path"]), axis=0), axis=1)
+            assert steps.max() <= 50.0 + 1e-6  # DESIGN.md: sampled at most 50 m apart
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(scenarios())
+def test_random_scenarios_plan(sc) -> None:
+    check_plan(plan_mission(sc, solver="exact"))

@@ -1,0 +1,160 @@
+"""Voronoi route graph and k-best routes (Eq. 1-5)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from scipy.spatial.distance import cdist
+
+from gcs_planner.errors import UnreachableError
+from gcs_planner.plan import clearance_m
+from gcs_planner.routes import build_route_graph, edge_costs, exposure_cost, k_best_routes
+from gcs_planner.scenario import load_scenario, parse_scenario
+
+from .strategies import scenarios
+
+
+def scenario_with(threats: list[dict], vehicles: int = 1, area: float = 20000.0):
+    return parse_scenario({
+        "name": "t", "origin": {"lat": 47.4, "lon": 8.5}, "area_m": [0, 0, area, area],
+        "altitude_m": 500.0,
+        "threats": [{"id": f"T{i}", "power": 1.0, **t} for i, t in enumerate(threats)],
+        "vehicles": [{"id": i + 1, "x": 1000.0, "y": 3000.0 + 4000 * i, "v_min": 20.0, "v_max": 30.0,
+                      "max_turn_rate_deg_s": 12.0} for i in range(vehicles)],
+        "targets": [{"id": 1, "x": area - 1000.0, "y": area - 3000.0, "uavs_required": 1}],
+    })
+
+
+def routes_of(sc, k=3):
+    g = build_route_graph(sc, clearance_m(sc))
+    return g, k_best_routes(g, sc.vehicles[0], sc.targets[0], k)
+
+
+@pytest.mark.parametrize("threats", [
+    [],
+    [{"x": 10000.0, "y": 10000.0}],
+    [{"x": 8000.0, "y": 10000.0}, {"x": 12000.0, "y": 9000.0}],
+    [{"x": 4000.0 + 3000 * i, "y": 4000.0 + 3000 * i} for i in range(5)],  # collinear, diagonal
+    [{"x": 5000.0 * i + 2500, "y": 10000.0} for i in range(4)],  # collinear, horizontal
+    [{"x": 10000.0, "y": 10000.0}, {"x": 10000.0, "y": 10000.0}, {"x": 6000.0, "y": 15000.0}],  # duplicate
+], ids=["none", "one", "two", "collinear-diagonal", "collinear-horizontal", "duplicate"])
+def test_degenerate_threat_sets_still_plan(threats: list[dict]) -> None:
+    sc = scenario_with(threats)
+    _, routes = routes_of(sc)
+    assert routes
+    for r in routes:
+        assert np.allclose(r.waypoints[0], sc.vehicles[0].position)
+        assert np.allclose(r.waypoints[-1], sc.targets[0].position)
+        assert r.length_m >= math.dist(sc.vehicles[0].position, sc.targets[0].position) - 1e-6
+
+
+def test_no_threats_flies_straight() -> None:
+    sc = scenario_with([])
+    _, routes = routes_of(sc, k=1)
+    assert len(routes[0].waypoints) == 2  # start and target share the one cell
+
+
+def test_ridges_are_equidistant_from_their_two_nearest_threats() -> None:
+    sc = load_scenario()
+    g = build_route_graph(sc, clearance_m(sc))
+    mids = g.ridges.mean(axis=1)
+    d = np.sort(cdist(mids, g.threat_xy), axis=1)
+    assert len(mids) > 30
+    assert np.allclose(d[:, 0], d[:, 1], rtol=1e-6, atol=1e-3)  # Eq. 1: the cell boundary
+
+
+def test_graph_stays_inside_the_inset_area() -> None:
+    sc = load_scenario()
+    c = clearance_m(sc)
+    g = build_route_graph(sc, c)
+    xmin, ymin, xmax, ymax = sc.area_m
+    assert (g.nodes[:, 0] >= xmin + c - 1e-6).all() and (g.nodes[:, 0] <= xmax - c + 1e-6).all()
+    assert (g.nodes[:, 1] >= ymin + c - 1e-6).all() and (g.nodes[:, 1] <= ymax - c + 1e-6).all()
+
+
+def test_midpoint_exposure_is_eq_3_4_in_km() -> None:
+    # a 2 km edge whose midpoint is 1 km from a power-2 threat and 2 km from a power-1 threat
+    a, b = np.array([[0.0, 0.0]]), np.array([[2000.0, 0.0]])
+    xy = np.array([[1000.0, 1000.0], [1000.0, -2000.0]])
+    power = np.array([2.0, 1.0])
+    assert exposure_cost(a, b, xy, power)[0] == pytest.approx(2.0 / 1**4 + 1.0 / 2**4)
+    j = edge_costs(a, b, (xy, power, (0.5, 3.0)))[0]
+    assert j == pytest.approx(0.5 * (2.0 + 1 / 16) + 3.0 * 2.0)  # Eq. 2
+
+
+def test_integrated_exposure_matches_the_integral() -> None:
+    # threat 1 km off the middle of a long edge: ∫ dx / (1 + x^2)^2 over [-L/2, L/2]
+    half = 10.0
+    a, b = np.array([[-half * 1000, 0.0]]), np.array([[half * 1000, 0.0]])
+    xy, power = np.array([[0.0, 1000.0]]), np.array([1.0])
+    exact = half / (1 + half**2) + math.atan(half)
+    assert exposure_cost(a, b, xy, power, "integrated")[0] == pytest.approx(exact, rel=2e-3)
+
+
+def test_keepout_wall_is_unreachable_with_a_clear_error() -> None:
+    wall = [{"x": 10000.0, "y": 1000.0 + 2000 * i, "radius_m": 1100.0} for i in range(10)]
+    sc = scenario_with(wall)
+    with pytest.raises(UnreachableError, match="vehicle 1 cannot reach target 1"):
+        routes_of(sc)
+
+
+def _simple_path_costs(g, sc, limit: int) -> list[float]:
+    """All loopless start->target paths by depth-first search (small graphs only)."""
+    from gcs_planner.routes import _query_matrix
+
+    m, _, s, t = _query_matrix(g, sc.vehicles[0].position, sc.targets[0].position)
+    m = m.tocsr()
+    adj = {i: list(zip(m.indices[m.indptr[i]:m.indptr[i + 1]], m.data[m.indptr[i]:m.indptr[i + 1]],
+                       strict=True)) for i in range(m.shape[0])}
+    costs: list[float] = []
+
+    def dfs(node: int, seen: set, cost: float) -> None:
+        if node == t:
+            costs.append(cost)
+            return
+        for nxt, w in adj[node]:
+            if nxt not in seen:
+                dfs(nxt, seen | {nxt}, cost + w)
+
+    dfs(s, {s}, 0.0)
+    return sorted(costs)[:limit]
+
+
+def test_yen_matches_brute_force_enumeration() -> None:
+    sc = scenario_with([{"x": 7000.0, "y": 9000.0}, {"x": 12000.0, "y": 13000.0},
+                        {"x": 13000.0, "y": 6000.0}, {"x": 9000.0, "y": 15500.0, "power": 2.0}])
+    g, routes = routes_of(sc, k=6)
+    brute = _simple_path_costs(g, sc, 6)
+    assert [r.cost for r in routes] == pytest.approx(brute, rel=1e-9)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(scenarios())
+def test_k_best_routes_are_loopless_distinct_sorted_and_clear(sc) -> None:
+    c = clearance_m(sc)
+    g = build_route_graph(sc, c)
+    for v in sc.vehicles:
+        for t in sc.targets:
+            routes = k_best_routes(g, v, t, 3)
+            assert 1 <= len(routes) <= 3
+            costs = [r.cost for r in routes]
+            assert costs == sorted(costs)
+            keys = {tuple(map(tuple, np.round(r.waypoints, 3))) for r in routes}
+            assert len(keys) == len(routes)
+            for r in routes:
+                w = r.waypoints
+                assert len(np.unique(np.round(w, 3), axis=0)) == len(w)  # loopless
+                assert r.length_m == pytest.approx(np.linalg.norm(np.diff(w, axis=0), axis=1).sum())
+                for threat in sc.threats:
+                    if threat.radius_m > 0:
+                        assert _segments_distance(w, threat.position).min() >= threat.radius_m - 1e-6
+
+
+def _segments_distance(w: np.ndarray, p: np.ndarray) -> np.ndarray:
+    a, b = w[:-1], w[1:]
+    ab = b - a
+    t = np.clip(((p - a) * ab).sum(1) / np.maximum((ab * ab).sum(1), 1e-12), 0, 1)
+    return np.linalg.norm(a + t[:, None] * ab - p, axis=1)
