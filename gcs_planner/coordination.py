@@ -1,0 +1,208 @@
+"""In-flight timing: progress along the planned path, coalition arrival, speed correction.
+
+Pure, no I/O: the flight loop feeds positions and times in and sends the speeds out.
+
+The correction follows McLain & Beard's coordination variables: each member's state is
+its distance to go along its planned path, d_k; with the remaining time to the coalition's
+arrival T_c, the ground speed that arrives on time is ``d_k / (T_c - t)``. The coalition's
+arrival (the coordination variable) stays at the planned TOT while every member can still
+make it inside its speed window, and otherwise moves to the time the members' remaining
+windows (``t + d_k / v_max``, ``t + d_k / v_min``) still share — or, when they share none,
+the middle of the gap, which halves the worst spread. The commanded value is an airspeed:
+the ground speed needed along the path's track is turned into an airspeed with the wind
+estimate (the wind triangle), then clipped to the vehicle's airspeed window.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class PathTrack:
+    """A planned path as a polyline with cumulative distance, for along-track progress."""
+
+    points: np.ndarray  # (N, 2) local metres east/north
+    s: np.ndarray  # (N,) cumulative length, s[0] = 0
+
+    @classmethod
+    def from_points(cls, points: np.ndarray) -> PathTrack:
+        points = np.asarray(points, dtype=float)
+        seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+        return cls(points, np.concatenate([[0.0], np.cumsum(seg)]))
+
+    @property
+    def length_m(self) -> float:
+        return float(self.s[-1])
+
+    def project(self, pos: np.ndarray, near_s: float | None = None,
+                window_m: float = 3000.0) -> tuple[float, float]:
+        """Along-track distance flown and cross-track error of ``pos`` (vectorised over segments).
+
+        With ``near_s``, only segments within ``window_m`` of it are searched, so that a path
+        that passes near itself (an orbit, a crossing) does not make the progress jump.
+        """
+        a, b = self.points[:-1], self.points[1:]
+        lo, hi = 0, len(a)
+        if near_s is not None:
+            lo = max(0, int(np.searchsorted(self.s, near_s - window_m)) - 1)
+            hi = min(len(a), int(np.searchsorted(self.s, near_s + window_m)) + 1)
+        a, b = a[lo:hi], b[lo:hi]
+        ab = b - a
+        denom = np.maximum((ab * ab).sum(axis=1), 1e-12)
+        t = np.clip(((pos - a) * ab).sum(axis=1) / denom, 0.0, 1.0)
+        foot = a + t[:, None] * ab
+        d = np.linalg.norm(pos - foot, axis=1)
+        i = int(np.argmin(d))
+        s = self.s[lo + i] + t[i] * np.sqrt(denom[i])
+        return float(s), float(d[i])
+
+    def tangent(self, s: float) -> np.ndarray:
+        """Unit direction of travel at along-track distance ``s``."""
+        i = int(np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.points) - 2))
+        d = self.points[i + 1] - self.points[i]
+        return d / max(float(np.linalg.norm(d)), 1e-12)
+
+
+def coalition_arrival(
+    t: float, planned_tot: float, to_go: np.ndarray, v_min: np.ndarray, v_max: np.ndarray
+) -> float:
+    """The coalition's arrival time (the coordination variable) at time ``t``.
+
+    The planned TOT while all members can still meet it, else the earliest time their
+    remaining windows share, else the middle of the gap between them.
+    """
+    to_go = np.maximum(np.asarray(to_go, dtype=float), 0.0)
+    earliest = float((t + to_go / v_max).max())
+    latest = float((t + to_go / v_min).min())
+    if earliest <= latest:
+        return min(max(planned_tot, earliest), latest)
+    return 0.5 * (earliest + latest)
+
+
+def airspeed_for(ground_speed: float, track: np.ndarray, wind: np.ndarray) -> float:
+    """Airspeed that gives ``ground_speed`` along the unit ``track`` in ``wind`` (m/s, ENU).
+
+    The wind triangle with the aircraft crabbing to hold its track: air velocity =
+    ground velocity - wind, so ``|g t - w|``.
+    """
+    return float(np.linalg.norm(ground_speed * np.asarray(track) - np.asarray(wind)))
+
+
+def speed_command(
+    t: float, arrival: float, to_go: float, track: np.ndarray, wind: np.ndarray,
+    v_min: float, v_max: float,
+) -> float:
+    """The airspeed to command now so that the vehicle reaches its target at ``arrival``."""
+    remaining = max(arrival - t, 1e-3)
+    ground = max(to_go, 0.0) / remaining
+    return float(np.clip(airspeed_for(ground, track, wind), v_min, v_max))
+
+
+@dataclass
+class RateLimiter:
+    """Re-command only on a real change, and not more often than ``min_interval_s``."""
+
+    min_interval_s: float = 2.0
+    min_change_mps: float = 0.2
+    last_t: float = -np.inf
+    last_value: float = np.nan
+
+    def should_send(self, t: float, value: float) -> bool:
+        if t - self.last_t < self.min_interval_s:
+            return False
+        if np.isfinite(self.last_value) and abs(value - self.last_value) < self.min_change_mps:
+            return False
+        self.last_t, self.last_value = t, value
+        return True
+
+
+@dataclass
+class ArrivalDetector:
+    """A vehicle's arrival time: its closest approach to the target.
+
+    Between two position fixes the vehicle is taken to move in a straight line at constant
+    velocity, so the closest approach is found to better than the telemetry interval.
+    Arrival is declared once the vehicle has come within ``capture_m`` and is moving away.
+    """
+
+    target: np.ndarray
+    capture_m: float = 300.0
+    best_d: float = np.inf
+    best_t: float = np.nan
+    arrived: bool = False
+    _prev: tuple[float, np.ndarray] | None = None
+
+    def update(self, t: float, pos: np.ndarray) -> bool:
+        """Feed a fix; True once the arrival time is known."""
+        pos = np.asarray(pos, dtype=float)
+        if self.arrived:
+            return True
+        if self._prev is not None:
+            t0, p0 = self._prev
+            dt = t - t0
+            if dt > 0:
+                v = (pos - p0) / dt
+                vv = float(v @ v)
+                tau = 0.0 if vv == 0 else float(np.clip(-((p0 - self.target) @ v) / vv, 0.0, dt))
+                d = float(np.linalg.norm(p0 + v * tau - self.target))
+                if d < self.best_d:
+                    self.best_d, self.best_t = d, t0 + tau
+        d_now = float(np.linalg.norm(pos - self.target))
+        if d_now < self.best_d:
+            self.best_d, self.best_t = d_now, t
+        self._prev = (t, pos)
+        if self.best_d <= self.capture_m and d_now > self.best_d + 1.0:
+            self.arrived = True
+        return self.arrived
+
+
+# ------------------------------------------------------------------ snapshots
+
+
+@dataclass(frozen=True)
+class VehicleStatus:
+    """One vehicle as the flight loop sees it at one instant (what the dashboard shows)."""
+
+    id: int
+    target_id: int | None
+    mode: str = "?"
+    armed: bool = False
+    commanded_mps: float | None = None
+    airspeed_mps: float | None = None
+    groundspeed_mps: float | None = None
+    flown_m: float = 0.0
+    to_go_m: float | None = None
+    eta_s: float | None = None
+    eta_error_s: float | None = None
+    cross_track_m: float | None = None
+    link_age_s: float | None = None
+    stale: bool = False
+    arrival_s: float | None = None
+    status_text: str = ""
+
+
+@dataclass(frozen=True)
+class CoalitionStatus:
+    """A coalition's planned TOT, its current arrival estimate and the predicted spread."""
+
+    target_id: int
+    vehicle_ids: tuple[int, ...]
+    tot_s: float
+    arrival_s: float | None = None
+    predicted_spread_s: float | None = None
+    measured_spread_s: float | None = None
+
+
+@dataclass(frozen=True)
+class FlightSnapshot:
+    """Everything the dashboard renders: a pure value the flight loop produces."""
+
+    t_s: float
+    phase: str
+    vehicles: tuple[VehicleStatus, ...]
+    coalitions: tuple[CoalitionStatus, ...]
+    correcting: bool = True
+    message: str = ""

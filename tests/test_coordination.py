@@ -1,0 +1,121 @@
+"""In-flight coordination: progress, coalition arrival, wind triangle, arrival detection."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from gcs_planner.coordination import (
+    ArrivalDetector,
+    PathTrack,
+    RateLimiter,
+    airspeed_for,
+    coalition_arrival,
+    speed_command,
+)
+
+
+def test_project_on_an_l_shaped_path() -> None:
+    track = PathTrack.from_points(np.array([[0.0, 0.0], [1000.0, 0.0], [1000.0, 1000.0]]))
+    assert track.length_m == 2000.0
+    s, xt = track.project(np.array([400.0, 30.0]))
+    assert s == pytest.approx(400.0) and xt == pytest.approx(30.0)
+    s, xt = track.project(np.array([1020.0, 700.0]))
+    assert s == pytest.approx(1700.0) and xt == pytest.approx(20.0)
+    assert track.tangent(1500.0) == pytest.approx([0.0, 1.0])
+
+
+def test_project_near_keeps_progress_on_a_path_that_crosses_itself() -> None:
+    # out east, up, back west across the first leg's line, then down across it
+    pts = np.array([[0.0, 0.0], [5000.0, 0.0], [5000.0, 100.0], [2000.0, 100.0], [2000.0, -5000.0]])
+    track = PathTrack.from_points(pts)
+    pos = np.array([2000.0, 10.0])  # near leg 1 at s=2000 and near the last leg at s~8190
+    assert track.project(pos, near_s=1990.0, window_m=1000.0)[0] == pytest.approx(2000.0)
+    assert track.project(pos, near_s=8180.0, window_m=1000.0)[0] == pytest.approx(8190.0)
+
+
+def test_coalition_arrival_keeps_tot_while_feasible() -> None:
+    v_min, v_max = np.array([30.0, 30.0]), np.array([50.0, 50.0])
+    assert coalition_arrival(100.0, 600.0, np.array([20000.0, 15000.0]), v_min, v_max) == 600.0
+    # member 0 can no longer make it: earliest 100 + 30000/50 = 700, latest 100 + 24000/30 = 900
+    assert coalition_arrival(100.0, 600.0, np.array([30000.0, 24000.0]), v_min, v_max) == 700.0
+    # disjoint: earliest 100+45000/50=1000, latest 100+6000/30=300 -> middle 650
+    assert coalition_arrival(100.0, 600.0, np.array([45000.0, 6000.0]), v_min, v_max) == 650.0
+
+
+@given(st.floats(10, 60), st.floats(0, 2 * math.pi), st.floats(0, 15), st.floats(0, 2 * math.pi))
+def test_wind_triangle(g: float, track_angle: float, w: float, w_angle: float) -> None:
+    t = np.array([math.cos(track_angle), math.sin(track_angle)])
+    wind = w * np.array([math.cos(w_angle), math.sin(w_angle)])
+    a = airspeed_for(g, t, wind)
+    # flying airspeed a with the crab that holds the track gives ground speed g along it
+    air = g * t - wind
+    assert np.linalg.norm(air) == pytest.approx(a)
+    assert (air + wind) @ t == pytest.approx(g)
+
+
+def test_headwind_needs_more_airspeed() -> None:
+    east = np.array([1.0, 0.0])
+    assert airspeed_for(40.0, east, np.array([-8.0, 0.0])) == pytest.approx(48.0)
+    assert airspeed_for(40.0, east, np.array([8.0, 0.0])) == pytest.approx(32.0)
+    assert speed_command(0.0, 100.0, 6000.0, east, np.zeros(2), 30.0, 50.0) == 50.0  # clipped
+
+
+def test_rate_limiter() -> None:
+    r = RateLimiter(min_interval_s=2.0, min_change_mps=0.5)
+    assert r.should_send(0.0, 40.0)
+    assert not r.should_send(1.0, 45.0)  # too soon
+    assert not r.should_send(3.0, 40.2)  # too small
+    assert r.should_send(3.0, 41.0)
+
+
+def test_arrival_detector_finds_closest_approach_between_fixes() -> None:
+    det = ArrivalDetector(target=np.array([1000.0, 5.0]), capture_m=100.0)
+    times = np.arange(0.0, 40.0, 1.0)  # 1 Hz fixes at 40 m/s: the pass is between two fixes
+    for t in times:
+        if det.update(float(t), np.array([40.0 * t + 13.0, 0.0])):
+            break
+    assert det.arrived
+    assert det.best_t == pytest.approx((1000.0 - 13.0) / 40.0, abs=1e-9)
+    assert det.best_d == pytest.approx(5.0)
+
+
+def _fly(correct: bool, wind: np.ndarray, seed: int) -> float:
+    """Two vehicles on straight 20 km paths, one released late and both in wind; returns spread."""
+    rng = np.random.default_rng(seed)
+    tot = 500.0
+    L = np.array([20000.0, 18000.0])
+    v_min, v_max = np.array([30.0, 30.0]), np.array([50.0, 50.0])
+    east = np.array([1.0, 0.0])
+    flown = np.zeros(2)
+    air = L / tot  # the planned (still-air) speeds, as uploaded
+    cmd = air.copy()
+    delay = np.array([0.0, 8.0 + 4 * rng.random()])  # vehicle 1 leaves its loiter late
+    arrive = np.full(2, np.nan)
+    dt = 0.1
+    for step in range(20000):
+        t = step * dt
+        if correct and step % 10 == 0:
+            to_go = L - flown
+            arr = coalition_arrival(t, tot, to_go, v_min, v_max)
+            cmd = np.array([speed_command(t, arr, to_go[k], east, wind, v_min[k], v_max[k])
+                            for k in range(2)])
+        air += (cmd - air) * min(1.0, dt / 2.0)  # first-order airspeed response, tau = 2 s
+        moving = t >= delay
+        flown += np.where(moving & np.isnan(arrive), (air + wind[0]) * dt, 0.0)
+        done = np.isnan(arrive) & (flown >= L)
+        arrive[done] = t
+        if not np.isnan(arrive).any():
+            break
+    return float(arrive.max() - arrive.min())
+
+
+@pytest.mark.parametrize("wind", [np.zeros(2), np.array([-8.0, 0.0]), np.array([6.0, 0.0])])
+def test_correction_brings_a_coalition_together(wind: np.ndarray) -> None:
+    for seed in range(3):
+        assert _fly(True, wind, seed) <= 0.3
+    assert _fly(False, wind, 0) > 2.0  # the same flight without correction arrives apart

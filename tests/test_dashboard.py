@@ -1,0 +1,57 @@
+"""The dashboard renders snapshots: rows for every vehicle, stale marking, plain lines."""
+
+from __future__ import annotations
+
+import io
+
+from rich.console import Console
+
+from gcs_planner.coordination import CoalitionStatus, FlightSnapshot, VehicleStatus
+from gcs_planner.dashboard import Dashboard, plain_lines, render
+
+
+def snapshot(stale: bool = False) -> FlightSnapshot:
+    vs = tuple(
+        VehicleStatus(id=i, target_id=1 + (i > 2), mode="AUTO", armed=True, commanded_mps=40.0 + i,
+                      airspeed_mps=39.5 + i, groundspeed_mps=41.0, flown_m=1000.0 * i,
+                      to_go_m=20000.0 - 1000 * i, eta_s=500.0 + i, eta_error_s=0.1 * i,
+                      cross_track_m=3.0, link_age_s=9.0 if (stale and i == 3) else 0.2,
+                      stale=stale and i == 3)
+        for i in range(1, 5)
+    )
+    cs = (CoalitionStatus(1, (1, 2), 600.0, 600.4, 0.1), CoalitionStatus(2, (3, 4), 620.0, 621.0, 0.3))
+    return FlightSnapshot(t_s=123.4, phase="enroute", vehicles=vs, coalitions=cs)
+
+
+def text_of(snap: FlightSnapshot) -> str:
+    console = Console(file=io.StringIO(), width=200, record=True, color_system=None)
+    console.print(render(snap))
+    return console.export_text()
+
+
+def test_every_vehicle_has_a_row() -> None:
+    out = text_of(snapshot())
+    lines = out.splitlines()
+    for i in range(1, 5):
+        row = next(line for line in lines if line.strip().startswith(f"│   {i} │") or f"│   {i} │" in line)
+        assert "AUTO" in row and f"{40.0 + i:.1f}" in row
+    assert "enroute" in out and "STALE" not in out
+
+
+def test_stale_vehicle_is_marked() -> None:
+    out = text_of(snapshot(stale=True))
+    row = next(line for line in out.splitlines() if "STALE" in line)
+    assert "│   3 │" in row and "9.0s" in row
+
+
+def test_plain_lines_when_not_a_terminal() -> None:
+    buf = io.StringIO()
+    with Dashboard(stream=buf, plain_every_s=10.0) as dash:
+        dash.show(snapshot())
+        dash.show(FlightSnapshot(125.0, "enroute", snapshot().vehicles, ()))  # within 10 s: skipped
+        dash.show(snapshot(stale=True).__class__(140.0, "enroute", snapshot(True).vehicles, ()))
+    out = buf.getvalue()
+    assert out.count("phase=enroute") == 2
+    assert "\x1b[" not in out  # no terminal escapes
+    assert "uav 3" in out and "STALE" in out
+    assert len(plain_lines(snapshot())) == 1 + 4 + 2
