@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .assignment import Assignment, CandidateTable, get_solver
+from .errors import InfeasibleError, UnreachableError
 from .routes import ExposureModel, Route, RouteGraph, build_route_graph, k_best_routes
 from .scenario import Scenario, Target, Vehicle
 from .smoothing import Path, elongate, smooth
@@ -182,17 +183,27 @@ def plan_mission(
     t0 = time.perf_counter()
     graph = build_route_graph(scenario, clearance_m(scenario), exposure=exposure)
     candidates: dict[tuple[int, int], tuple[Candidate, ...]] = {}
+    unreachable: list[UnreachableError] = []
     for v in scenario.vehicles:
         radius = v.turn_radius()
         for t in scenario.targets:
-            routes = k_best_routes(graph, v, t, k)
+            try:
+                routes = k_best_routes(graph, v, t, k)
+            except UnreachableError as err:  # other vehicles may still serve the target
+                unreachable.append(err)
+                routes = []
             candidates[(v.id, t.id)] = tuple(Candidate(r, smooth(r.waypoints, radius)) for r in routes)
     t1 = time.perf_counter()
     table = candidate_table(scenario, candidates, k)
-    if solver == "dpso":
-        result: Assignment = solve(table, seed=seed)  # type: ignore[call-arg]
-    else:
-        result = solve(table)
+    try:
+        if solver == "dpso":
+            result: Assignment = solve(table, seed=seed)  # type: ignore[call-arg]
+        else:
+            result = solve(table)
+    except InfeasibleError as err:
+        if unreachable:  # the reason is a blocked route: name it
+            raise unreachable[0] from err
+        raise
     t2 = time.perf_counter()
     vehicles, coalitions = _build(scenario, candidates, result)
     t3 = time.perf_counter()

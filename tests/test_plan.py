@@ -57,3 +57,26 @@ def test_bundled_scenarios_plan(name: str) -> None:
 @given(scenarios())
 def test_random_scenarios_plan(sc) -> None:
     check_plan(plan_mission(sc, solver="exact"))
+
+
+def _walled(second_vehicle_free: bool):
+    from gcs_planner.scenario import parse_scenario
+
+    # a wall of keep-out discs across the area; one gap in the north
+    wall = [{"id": f"W{i}", "x": 10000.0, "y": 1000.0 + 2000 * i, "power": 1.0, "radius_m": 1100.0}
+            for i in range(10 if not second_vehicle_free else 9)]
+    return parse_scenario({
+        "name": "walled", "origin": {"lat": 47.4, "lon": 8.5}, "area_m": [0, 0, 20000, 20000],
+        "altitude_m": 500.0, "threats": wall,
+        "vehicles": [{"id": 7, "x": 1000.0, "y": 3000.0, "v_min": 20.0, "v_max": 30.0,
+                      "max_turn_rate_deg_s": 12.0}],
+        "targets": [{"id": 3, "x": 19000.0, "y": 17000.0, "uavs_required": 1}],
+    })
+
+
+def test_unreachable_target_names_vehicle_and_target() -> None:
+    from gcs_planner.errors import UnreachableError
+
+    with pytest.raises(UnreachableError, match="vehicle 7 cannot reach target 3"):
+        plan_mission(_walled(False), solver="exact")
+    check_plan(plan_mission(_walled(True), solver="exact"))  # with a gap in the wall it plans
