@@ -1,50 +1,617 @@
-"""Length-matched flyable paths (Eq. 6; Anderson, Beard & McLain's trajectory smoother).
+"""Length-matched flyable paths (Eq. 6, Fig. 3-4; Anderson, Beard & McLain's trajectory smoother).
 
-PLACEHOLDER interface: ``smooth`` returns the waypoint polyline unchanged until the
-smoothing work lands. The public surface (``Path``, ``smooth``, ``elongate``) is the
-contract the rest of the planner uses.
+The unicycle of Eq. 6 (``x' = v cos θ, y' = v sin θ, θ' = u, |u| <= c``) flies any curve
+made of straight lines and circular arcs of radius ``>= R = v / c``. The planner calls
+:func:`smooth` with R at the vehicle's ``v_max``: a path flyable at the fastest speed of
+the window is flyable at every slower one (a slower aircraft turns tighter at the same
+rate), so the one path serves whatever speed the TOT gives.
+
+A :class:`Path` is a chain of constant-curvature segments (a line has curvature 0, an arc
+``±1/R``), so its length is exact and its curvature is known everywhere.
+
+Each corner of the waypoint route becomes the three-arc length-matching transition of
+the dynamic trajectory smoother (Fig. 4): a middle arc turning the corner's way, between
+two outer arcs turning the other way, all of radius R. Its middle circle's centre lies
+on the corner's bisector at distance ``d`` from the waypoint, ``R <= d <= R / sin α``
+(``α`` = half the interior angle): ``d = R / sin α`` is the inscribed arc (κ = 1, shorter
+than the corner) and ``d = R`` the circle through the waypoint (κ = 0, longer). The ``d``
+that makes the transition exactly as long as the two leg pieces it replaces is found with
+``scipy.optimize.brentq``, so the smoothed path is as long as the route.
+
+Every point of a transition lies within R of the corner's legs; so a route kept R clear
+of keep-out discs and of the area's edge gives a path that is out of the discs and inside
+the area (see :func:`max_deviation`). Corners too sharp or legs too short: see
+:func:`smooth`.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
+from scipy.optimize import brentq
+
+TWO_PI = 2.0 * math.pi
+#: Turn angles below this (rad) get the inscribed arc: its length differs from the
+#: corner's by ``R β³ / 12``, far below a nanometre.
+_TINY_TURN = 1e-6
+#: Points of the ``d`` grid on which each corner's feasible transitions are looked up.
+_GRID = 401
+#: The ``d`` grid stops at this many R (only a nearly reversed corner reaches it).
+_D_GRID_MAX = 60.0
+#: Largest outward swing of the dogleg that smoothing inserts to make up length (rad):
+#: a dogleg of heading swing γ leaves the leg by ``2R(1 - cos γ)``, R at γ = 60°.
+_SMOOTH_DOGLEG_SWING = math.pi / 3
+#: Straight pieces shorter than this many R host no dogleg (it could add almost nothing).
+_MIN_DOGLEG_HOST = 0.25
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Path:
-    """A flyable path in local metres (east, north), start to end."""
+    """A flyable path in local metres (east, north): a chain of constant-curvature segments.
 
-    vertices: np.ndarray  # (N, 2) polyline (placeholder representation)
+    Segment ``i`` starts at ``starts[i]`` with heading ``headings[i]`` (radians,
+    mathematical convention: 0 = east, counter-clockwise) and runs ``lengths[i]`` metres
+    at signed curvature ``curvatures[i]`` (1/m, positive = turning left, 0 = straight).
+    This is Eq. 6 flown at constant speed v with ``u = v * curvature``.
+    """
+
+    starts: np.ndarray  # (M, 2)
+    headings: np.ndarray  # (M,)
+    lengths: np.ndarray  # (M,)
+    curvatures: np.ndarray  # (M,)
 
     @property
     def length_m(self) -> float:
         """Exact length of the path (the length used for timing)."""
-        return float(np.linalg.norm(np.diff(self.vertices, axis=0), axis=1).sum())
+        return math.fsum(self.lengths.tolist())
 
     @property
     def start(self) -> np.ndarray:
-        return self.vertices[0]
+        return self.starts[0].copy()
 
     @property
     def end(self) -> np.ndarray:
-        return self.vertices[-1]
+        return self._ends[-1].copy()
+
+    @property
+    def min_turn_radius_m(self) -> float:
+        """Smallest turn radius of any segment of non-zero length (inf for a straight path)."""
+        k = np.abs(self.curvatures[self.lengths > 0])
+        return float(1.0 / k.max()) if k.size and k.max() > 0 else math.inf
+
+    @cached_property
+    def _cum(self) -> np.ndarray:
+        return np.concatenate([[0.0], np.cumsum(self.lengths)])
+
+    @cached_property
+    def _ends(self) -> np.ndarray:
+        return _seg_points(self.starts, self.headings, self.curvatures, self.lengths)
+
+    def _locate(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        s = np.clip(np.asarray(s, dtype=float), 0.0, self._cum[-1])
+        i = np.clip(np.searchsorted(self._cum, s, side="right") - 1, 0, len(self.lengths) - 1)
+        return i, np.minimum(s - self._cum[i], self.lengths[i])
+
+    def point_at(self, s: np.ndarray | float) -> np.ndarray:
+        """Points at arc lengths ``s`` from the start (``(..., 2)``; clipped to the path)."""
+        i, t = self._locate(s)
+        return _seg_points(self.starts[i], self.headings[i], self.curvatures[i], t)
+
+    def heading_at(self, s: np.ndarray | float) -> np.ndarray:
+        """Headings (rad, 0 = east, counter-clockwise, unwrapped) at arc lengths ``s``."""
+        i, t = self._locate(s)
+        return self.headings[i] + self.curvatures[i] * t
+
+    def curvature_at(self, s: np.ndarray | float) -> np.ndarray:
+        """Signed curvature (1/m) at arc lengths ``s``; its magnitude is at most 1/R."""
+        i, _ = self._locate(s)
+        return self.curvatures[i]
 
     def sample(self, spacing_m: float = 50.0) -> np.ndarray:
-        """Points along the path at most ``spacing_m`` apart, first = start, last = end."""
-        out = [self.vertices[:1]]
-        for a, b in zip(self.vertices[:-1], self.vertices[1:], strict=True):
-            n = max(1, int(np.ceil(np.linalg.norm(b - a) / spacing_m)))
-            t = np.linspace(0.0, 1.0, n + 1)[1:, None]
-            out.append(a + t * (b - a))
-        return np.vstack(out)
+        """Points along the path at most ``spacing_m`` apart, first = start, last = end.
+
+        Each segment is cut into equal pieces no longer than ``spacing_m`` (a chord is
+        never longer than its arc), vectorised over all points.
+        """
+        if not spacing_m > 0:
+            raise ValueError(f"spacing_m must be positive, got {spacing_m}")
+        n = np.ceil(self.lengths / spacing_m).astype(int)
+        seg = np.repeat(np.arange(len(n)), n)
+        k = np.arange(seg.size) - np.repeat(np.cumsum(n) - n, n) + 1
+        t = self.lengths[seg] * k / n[seg]
+        pts = _seg_points(self.starts[seg], self.headings[seg], self.curvatures[seg], t)
+        out = np.vstack([self.starts[:1], pts])
+        out[-1] = self.end
+        return out
+
+    def continuity_error(self) -> tuple[float, float]:
+        """Largest gap (m) and heading jump (rad) between consecutive segments (G1 check)."""
+        if len(self.lengths) < 2:
+            return 0.0, 0.0
+        gap = np.linalg.norm(self._ends[:-1] - self.starts[1:], axis=1)
+        end_heading = self.headings[:-1] + self.curvatures[:-1] * self.lengths[:-1]
+        jump = np.angle(np.exp(1j * (self.headings[1:] - end_heading)))
+        return float(gap.max()), float(np.abs(jump).max())
+
+
+def _seg_points(p0: np.ndarray, th0: np.ndarray, k: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Point at distance ``t`` along constant-curvature segments (Eq. 6 integrated exactly)."""
+    p0 = np.asarray(p0, dtype=float)
+    th0, k, t = np.broadcast_arrays(
+        np.asarray(th0, float), np.asarray(k, float), np.asarray(t, float)
+    )
+    straight = k == 0.0
+    ks = np.where(straight, 1.0, k)
+    th1 = th0 + k * t
+    dx = np.where(straight, t * np.cos(th0), (np.sin(th1) - np.sin(th0)) / ks)
+    dy = np.where(straight, t * np.sin(th0), (np.cos(th0) - np.cos(th1)) / ks)
+    return p0 + np.stack([dx, dy], axis=-1)
+
+
+def _make_path(segs: list[tuple[np.ndarray, float, float, float]]) -> Path:
+    segs = [s for s in segs if s[2] > 0.0] or segs[:1]
+    return Path(
+        starts=np.array([s[0] for s in segs], dtype=float).reshape(-1, 2),
+        headings=np.array([s[1] for s in segs], dtype=float),
+        lengths=np.array([s[2] for s in segs], dtype=float),
+        curvatures=np.array([s[3] for s in segs], dtype=float),
+    )
+
+
+# --------------------------------------------------------------------------- corners
+
+
+def _transition(beta: np.ndarray, radius: float, d: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The three-arc transition of a corner of turn angle ``beta`` with middle centre at ``d``.
+
+    Returns ``(footprint, excess, phi)``: how far along each leg from the waypoint the
+    transition starts and ends (``d cos α + s``), how much longer it is than the two leg
+    pieces it replaces (``R(β + 4φ) - 2 footprint``), and the outer arcs' angle φ.
+    Vectorised over ``beta`` and ``d`` (broadcast).
+    """
+    alpha = 0.5 * (math.pi - beta)
+    h = np.minimum(d * np.sin(alpha), radius)
+    s = np.sqrt(np.maximum(4.0 * radius**2 - (h + radius) ** 2, 0.0))
+    phi = np.arctan2(s, h + radius)
+    foot = d * np.cos(alpha) + s
+    return foot, radius * (beta + 4.0 * phi) - 2.0 * foot, phi
+
+
+def _d_max(beta: float, radius: float) -> float:
+    """Largest useful middle-centre distance: the inscribed circle's, ``R / sin α``."""
+    sa = math.sin(0.5 * (math.pi - beta))
+    return radius / sa if sa > radius / (_D_GRID_MAX * radius) else _D_GRID_MAX * radius
+
+
+def _root_d(beta: float, radius: float) -> float:
+    """The ``d`` whose transition is exactly as long as the corner (brentq on the excess)."""
+    hi = _d_max(beta, radius)
+    if beta < _TINY_TURN:
+        return hi
+
+    def excess(d: float) -> float:
+        return float(_transition(np.float64(beta), radius, np.float64(d))[1])
+
+    f_lo, f_hi = excess(radius), excess(hi)
+    if f_hi >= 0.0:
+        return hi
+    if f_lo <= 0.0:
+        return radius
+    return brentq(excess, radius, hi, xtol=1e-13 * radius, rtol=1e-15, maxiter=200)
+
+
+def transition_footprint(turn_angle_rad: float, turn_radius_m: float) -> float:
+    """How far along each leg from its waypoint the length-matched transition reaches (m).
+
+    A route whose every leg is at least as long as the footprints at its two ends is
+    smoothed with every corner at its root, so with the route's exact length: e.g. 0.54 R
+    at 30°, 1.66 R at 90°, 3.67 R for a reversal (180°).
+    """
+    beta = float(np.clip(abs(turn_angle_rad), 0.0, math.pi))
+    d = _root_d(beta, float(turn_radius_m))
+    return float(_transition(np.float64(beta), float(turn_radius_m), np.float64(d))[0])
+
+
+@dataclass(frozen=True)
+class _Corner:
+    beta: float  # turn angle, [0, π]
+    sign: float  # +1 left turn, -1 right turn
+    d_grid: np.ndarray
+    foot_grid: np.ndarray
+    d_root: float
+    foot_root: float
+
+
+def _corner(u1: np.ndarray, u2: np.ndarray, radius: float) -> _Corner:
+    cross = float(u1[0] * u2[1] - u1[1] * u2[0])
+    dot = float(np.clip(u1 @ u2, -1.0, 1.0))
+    beta = math.atan2(abs(cross), dot)
+    sign = 1.0 if cross >= 0.0 else -1.0
+    d_grid = np.linspace(radius, _d_max(beta, radius), _GRID)
+    foot_grid = _transition(np.float64(beta), radius, d_grid)[0]
+    d_root = _root_d(beta, radius)
+    foot_root = float(_transition(np.float64(beta), radius, np.float64(d_root))[0])
+    return _Corner(beta, sign, d_grid, foot_grid, d_root, foot_root)
+
+
+def _fit(c: _Corner, cap: float, radius: float) -> tuple[float, float, float]:
+    """Choose ``d`` with footprint ``<= cap`` closest in length to the corner.
+
+    Returns ``(d, d_lo, d_hi)``: the choice and the feasible interval around it (used to
+    move this corner off its root to make up another corner's mismatch).
+    """
+    beta = np.float64(c.beta)
+    ok = c.foot_grid <= cap * (1.0 + 1e-12) + 1e-12 * radius
+    if not ok.any():  # the cap is the smallest footprint, up to rounding
+        ok = c.foot_grid <= c.foot_grid.min()
+    if c.foot_root <= cap:
+        d = c.d_root
+    else:
+        exc = _transition(beta, radius, c.d_grid)[1]
+        g = int(np.argmin(np.where(ok, np.abs(exc), np.inf)))
+        d = float(c.d_grid[g])
+        # refine towards the root, up to where the footprint reaches the cap
+        nb = g + (1 if exc[g] > 0 else -1)
+
+        def over(x: float) -> float:
+            return float(_transition(beta, radius, np.float64(x))[0]) - cap
+
+        if 0 <= nb < _GRID and not ok[nb] and over(c.d_grid[g]) <= 0.0 < over(c.d_grid[nb]):
+            d = brentq(over, c.d_grid[g], c.d_grid[nb], xtol=1e-12 * radius)
+            if over(d) > 0:  # keep the feasible side of the bracket
+                d = float(c.d_grid[g])
+    g = int(np.clip(np.searchsorted(c.d_grid, d), 0, _GRID - 1))
+    lo_i = hi_i = g
+    while lo_i > 0 and ok[lo_i - 1]:
+        lo_i -= 1
+    while hi_i < _GRID - 1 and ok[hi_i + 1]:
+        hi_i += 1
+    d_lo = min(d, float(c.d_grid[lo_i])) if ok[lo_i] else d
+    d_hi = max(d, float(c.d_grid[hi_i])) if ok[hi_i] else d
+    return d, d_lo, d_hi
+
+
+def _clean(w: np.ndarray, scale: float) -> np.ndarray:
+    """Drop repeated waypoints (legs shorter than ``1e-9 * scale``)."""
+    keep = [0]
+    for i in range(1, len(w)):
+        if np.linalg.norm(w[i] - w[keep[-1]]) > 1e-9 * scale:
+            keep.append(i)
+    if len(keep) > 1 and keep[-1] != len(w) - 1:
+        keep[-1] = len(w) - 1  # the end point is exact
+    return w[keep]
+
+
+def _plan(w: np.ndarray, radius: float) -> tuple[list[_Corner], list[float], int | None]:
+    """Per-corner caps on the footprint from the leg lengths; or a leg too short for them.
+
+    Each leg is shared by the transitions at its two ends. A leg long enough for both
+    root transitions gives each what it needs; otherwise the leg is split between them
+    above their smallest possible footprints, in proportion to what each lacks. When
+    even the smallest footprints do not fit, returns the index of that leg.
+    """
+    legs = np.diff(w, axis=0)
+    lens = np.linalg.norm(legs, axis=1)
+    u = legs / lens[:, None]
+    corners = [_corner(u[i - 1], u[i], radius) for i in range(1, len(w) - 1)]
+    want = [0.0] + [c.foot_root for c in corners] + [0.0]
+    least = [0.0] + [float(c.foot_grid.min()) for c in corners] + [0.0]
+    cap_end = [0.0] * len(w)  # room for waypoint i's transition on the leg before it
+    cap_start = [0.0] * len(w)  # room for waypoint i's transition on the leg after it
+    for j, length in enumerate(lens):
+        a, b = j, j + 1
+        slack = length - least[a] - least[b]
+        if slack < 0.0:
+            return corners, [], j
+        lack_a, lack_b = want[a] - least[a], want[b] - least[b]
+        if want[a] + want[b] <= length:
+            share = 0.5 if a and b < len(w) - 1 else (1.0 if b == len(w) - 1 else 0.0)
+            cap_start[a] = want[a] + share * (length - want[a] - want[b])
+        else:
+            share = lack_a / (lack_a + lack_b) if lack_a + lack_b > 0 else 0.5
+            cap_start[a] = least[a] + slack * share
+        cap_end[b] = length - cap_start[a]
+    caps = [min(cap_end[i], cap_start[i]) for i in range(1, len(w) - 1)]
+    return corners, caps, None
+
+
+def _collapse(w: np.ndarray, j: int, scale: float) -> np.ndarray:
+    """Remove leg ``j``: an inner leg shrinks to its midpoint, a first or last leg to its end."""
+    w = w.copy()
+    if j == 0:
+        w = np.delete(w, 1, axis=0)
+    elif j == len(w) - 2:
+        w = np.delete(w, j, axis=0)
+    else:
+        w[j] = 0.5 * (w[j] + w[j + 1])
+        w = np.delete(w, j + 1, axis=0)
+    return _clean(w, scale)
 
 
 def smooth(waypoints: np.ndarray, turn_radius_m: float) -> Path:
-    """Smooth a waypoint route into a flyable path of the same length (placeholder)."""
-    return Path(np.asarray(waypoints, dtype=float))
+    """Smooth a waypoint route into a flyable path of the same length (Eq. 6, Fig. 4).
+
+    ``turn_radius_m`` is R = v / c at the vehicle's ``v_max`` (a path flyable at the
+    fastest speed of the window is flyable at every slower one). The path starts at the
+    first waypoint along the first leg and ends at the last waypoint along the last leg;
+    every arc has radius exactly R; heading is continuous (G1).
+
+    Each corner gets the three-arc transition whose length equals the corner's (the root
+    of the length mismatch in ``d``, by brentq). Where a leg is too short for the
+    transitions at its two ends, the leg is shared between them and each takes the
+    feasible ``d`` closest to its root; the length this loses or gains is made up by
+    moving all corners off their roots together (longer or shorter swings, one scalar
+    found by brentq), and any shortfall that remains by gentle doglegs (outward swing
+    <= R) on straight pieces. A corner that cannot fit at all (legs shorter than its
+    smallest transition) has its waypoint dropped and the neighbours re-joined: the path
+    is then still flyable but may leave the route by more than R. Only for such
+    pathological routes may the length differ from the route's; ``length_m`` is always
+    the exact length of the path returned.
+    """
+    w = np.asarray(waypoints, dtype=float).reshape(-1, 2)
+    radius = float(turn_radius_m)
+    if not (math.isfinite(radius) and radius > 0):
+        raise ValueError(f"turn_radius_m must be positive and finite, got {turn_radius_m}")
+    if len(w) == 0 or not np.isfinite(w).all():
+        raise ValueError("waypoints must be a non-empty (n, 2) array of finite numbers")
+    route_length = math.fsum(np.linalg.norm(np.diff(w, axis=0), axis=1).tolist())
+    scale = max(radius, float(np.abs(w).max()), route_length)
+    w = _clean(w, scale)
+    if len(w) == 1:
+        return _make_path([(w[0], 0.0, 0.0, 0.0)])
+    while True:
+        corners, caps, short_leg = _plan(w, radius)
+        if short_leg is None:
+            break
+        w = _collapse(w, short_leg, scale)
+    if len(w) == 1:  # a route back to its start with legs shorter than any turn
+        return _make_path([(w[0], 0.0, 0.0, 0.0)])
+    fits = [_fit(c, cap, radius) for c, cap in zip(corners, caps, strict=True)]
+    d = _balance(corners, fits, radius)
+    segs = _build(w, corners, d, radius)
+    short = route_length - math.fsum(s[2] for s in segs)
+    if short > 1e-9 * route_length:
+        segs = _make_up(segs, short, radius)
+    return _make_path(segs)
+
+
+def _balance(
+    corners: list[_Corner], fits: list[tuple[float, float, float]], radius: float
+) -> list[float]:
+    """Move all corners off their roots together so the excesses sum to zero, if they can."""
+    if not corners:
+        return []
+    beta = np.array([c.beta for c in corners])
+    d0 = np.array([f[0] for f in fits])
+    lo = np.array([f[1] for f in fits])
+    hi = np.array([f[2] for f in fits])
+
+    def at(lam: float) -> np.ndarray:
+        return d0 + lam * (lo - d0) if lam >= 0 else d0 + lam * (d0 - hi)
+
+    def total(lam: float) -> float:
+        return math.fsum(_transition(beta, radius, at(lam))[1].tolist())
+
+    if abs(total(0.0)) <= 1e-12 * radius * len(corners):
+        return d0.tolist()
+    if total(1.0) <= 0.0:
+        return at(1.0).tolist()  # longest feasible swings; the rest by doglegs
+    if total(-1.0) >= 0.0:
+        return at(-1.0).tolist()  # shortest feasible swings: the path stays a bit long
+    lam = brentq(total, -1.0, 1.0, xtol=1e-15, rtol=1e-15, maxiter=200)
+    return at(lam).tolist()
+
+
+def _build(w: np.ndarray, corners: list[_Corner], d: list[float], radius: float) -> list:
+    """Segments: straight leg pieces and each corner's three arcs (Fig. 4)."""
+    legs = np.diff(w, axis=0)
+    lens = np.linalg.norm(legs, axis=1)
+    u = legs / lens[:, None]
+    th = np.arctan2(u[:, 1], u[:, 0])
+    feet = [0.0]
+    trans = []
+    for i, (c, di) in enumerate(zip(corners, d, strict=True)):
+        foot, _, phi = _transition(np.float64(c.beta), radius, np.float64(di))
+        foot, phi = float(foot), float(phi)
+        feet.append(foot)
+        # chained from the tangent point by Eq. 6 integrated exactly: only the lengths
+        # and headings come from the geometry (well conditioned even for tiny turns)
+        sg, th1 = c.sign, float(th[i])
+        plan = [
+            (th1, radius * phi, -sg / radius),
+            (th1 - sg * phi, radius * (c.beta + 2.0 * phi), sg / radius),
+            (th1 + sg * (c.beta + phi), radius * phi, -sg / radius),
+        ]
+        q = w[i + 1] - foot * u[i]
+        arcs = []
+        for h0, length, k in plan:
+            arcs.append((q, h0, length, k))
+            q = _seg_points(q, h0, k, length)
+        trans.append(arcs)
+    feet.append(0.0)
+    segs: list = []
+    for j in range(len(lens)):
+        p = w[j] + feet[j] * u[j]
+        segs.append((p, float(th[j]), max(0.0, float(lens[j] - feet[j] - feet[j + 1])), 0.0))
+        if j < len(trans):
+            segs.extend(trans[j])
+    return segs
+
+
+def _dogleg(p: np.ndarray, th: float, side: float, gamma: float, t: float, radius: float) -> list:
+    """A symmetric dogleg off a straight: arcs ±γ with straights ``t`` between, back on the line.
+
+    Adds ``4R(γ - sin γ) + 2t(1 - cos γ)`` metres over the ``4R sin γ + 2t cos γ`` of line it
+    replaces and leaves the line by ``2R(1 - cos γ) + t sin γ``.
+    """
+    k = side / radius
+    plan = [
+        (radius * gamma, k),
+        (t, 0.0),
+        (radius * gamma, -k),
+        (radius * gamma, -k),
+        (t, 0.0),
+        (radius * gamma, k),
+    ]
+    segs = []
+    q, h = np.asarray(p, float), th
+    for length, kk in plan:
+        if length <= 0.0:
+            continue
+        segs.append((q, h, length, kk))
+        q = _seg_points(q, h, kk, length)
+        h = h + kk * length
+    return segs
+
+
+def _dogleg_shape(extra: float, radius: float, gamma_max: float) -> tuple[float, float, float]:
+    """``(γ, t, footprint)`` of a dogleg adding exactly ``extra`` metres (continuous from 0)."""
+    g_extra = 4.0 * radius * (gamma_max - math.sin(gamma_max))
+    if extra <= g_extra:
+        gamma = brentq(
+            lambda g: 4.0 * radius * (g - math.sin(g)) - extra,
+            0.0,
+            gamma_max,
+            xtol=1e-15,
+            rtol=1e-15,
+        )
+        t = 0.0
+    else:
+        gamma = gamma_max
+        t = (extra - g_extra) / (2.0 * (1.0 - math.cos(gamma)))
+    return gamma, t, 4.0 * radius * math.sin(gamma) + 2.0 * t * math.cos(gamma)
+
+
+def _dogleg_extra(gamma: float, t: float, radius: float) -> float:
+    return 4.0 * radius * (gamma - math.sin(gamma)) + 2.0 * t * (1.0 - math.cos(gamma))
+
+
+def _make_up(segs: list, short: float, radius: float) -> list:
+    """Insert doglegs (outward swing <= R) on straight pieces to add up to ``short`` metres.
+
+    A straight piece of length S holds ``k = max(1, S // 4R sin 60°)`` doglegs, each as
+    tall as fits (swing ``γ <= 60°``, so it leaves the leg by at most R); the shortfall is
+    shared in proportion to what each piece can take.
+    """
+    g_max = _SMOOTH_DOGLEG_SWING
+    fp_max = 4.0 * radius * math.sin(g_max)
+    hosts = []
+    for idx, s in enumerate(segs):
+        if s[3] != 0.0 or s[2] < _MIN_DOGLEG_HOST * radius:
+            continue
+        k = max(1, int(s[2] // fp_max))
+        gamma = min(g_max, math.asin(min(1.0, s[2] / k / (4.0 * radius))))
+        hosts.append((idx, k, k * _dogleg_extra(gamma, 0.0, radius)))
+    room = math.fsum(h[2] for h in hosts)
+    if room <= 0.0:
+        return segs
+    scale = min(1.0, short / room)
+    plan = {idx: (k, scale * cap / k) for idx, k, cap in hosts}
+    out: list = []
+    for idx, s in enumerate(segs):
+        if idx not in plan or plan[idx][1] <= 0.0:
+            out.append(s)
+            continue
+        k, each = plan[idx]
+        p, th, length, _ = s
+        u = np.array([math.cos(th), math.sin(th)])
+        gamma, t, fp = _dogleg_shape(each, radius, g_max)
+        gap = max(0.0, (length - k * fp) / (k + 1))
+        pos = 0.0
+        for _ in range(k):
+            out.append((p + pos * u, th, gap, 0.0))
+            pos += gap
+            out.extend(_dogleg(p + pos * u, th, 1.0, gamma, t, radius))
+            pos += fp
+        out.append((p + pos * u, th, max(0.0, length - pos), 0.0))
+    return out
+
+
+# --------------------------------------------------------------------------- checks
+
+
+def max_deviation(path: Path, waypoints: np.ndarray, spacing_m: float | None = None) -> float:
+    """Largest distance from the path (densely sampled) to the waypoint polyline (m).
+
+    For :func:`smooth` this is at most R whenever no waypoint had to be dropped: the
+    bound the planner's keep-out and area clearance rests on.
+    """
+    w = np.asarray(waypoints, dtype=float).reshape(-1, 2)
+    if spacing_m is None:
+        spacing_m = max(path.length_m / 20000.0, 0.25)
+    pts = path.sample(spacing_m)
+    if len(w) == 1:
+        return float(np.linalg.norm(pts - w[0], axis=1).max())
+    a, b = w[:-1], w[1:]
+    ab = b - a
+    ll = np.maximum((ab**2).sum(axis=1), 1e-300)
+    best = np.full(len(pts), np.inf)
+    for chunk in range(0, len(pts), 4096):
+        q = pts[chunk : chunk + 4096, None, :]
+        t = np.clip(((q - a) * ab).sum(axis=2) / ll, 0.0, 1.0)
+        dist = np.linalg.norm(q - (a + t[..., None] * ab), axis=2).min(axis=1)
+        best[chunk : chunk + 4096] = dist
+    return float(best.max())
+
+
+def _seg_distance(p0, th0, length, k, q: np.ndarray) -> np.ndarray:
+    """Exact distance from points ``q`` (K, 2) to one constant-curvature segment."""
+    p0 = np.asarray(p0, float)
+    if k == 0.0:
+        u = np.array([math.cos(th0), math.sin(th0)])
+        t = np.clip((q - p0) @ u, 0.0, length)
+        return np.linalg.norm(q - (p0 + t[:, None] * u), axis=1)
+    rho = 1.0 / abs(k)
+    c = p0 + (1.0 / k) * np.array([-math.sin(th0), math.cos(th0)])
+    sweep = abs(k) * length
+    phi0 = math.atan2(p0[1] - c[1], p0[0] - c[0])
+    rel = q - c
+    ang = (np.sign(k) * (np.arctan2(rel[:, 1], rel[:, 0]) - phi0)) % TWO_PI
+    on = (ang <= sweep) | (sweep >= TWO_PI)
+    p1 = _seg_points(p0, th0, k, length)
+    ends = np.minimum(np.linalg.norm(q - p0, axis=1), np.linalg.norm(q - p1, axis=1))
+    return np.where(on, np.abs(np.linalg.norm(rel, axis=1) - rho), ends)
+
+
+def _seg_extent(p0, th0, length, k) -> np.ndarray:
+    """Exact bounding box ``(xmin, ymin, xmax, ymax)`` of one segment."""
+    p0 = np.asarray(p0, float)
+    pts = [p0, _seg_points(p0, th0, k, length)]
+    if k != 0.0:
+        rho = 1.0 / abs(k)
+        c = p0 + (1.0 / k) * np.array([-math.sin(th0), math.cos(th0)])
+        phi0 = math.atan2(p0[1] - c[1], p0[0] - c[0])
+        sweep = abs(k) * length
+        for axis in (0.0, 0.5 * math.pi, math.pi, 1.5 * math.pi):
+            if (math.copysign(1.0, k) * (axis - phi0)) % TWO_PI <= sweep or sweep >= TWO_PI:
+                pts.append(c + rho * np.array([math.cos(axis), math.sin(axis)]))
+    a = np.array(pts)
+    return np.concatenate([a.min(axis=0), a.max(axis=0)])
+
+
+def _clear(segs: list, keepouts: np.ndarray, area, margin: float) -> bool:
+    for p0, th0, length, k in segs:
+        if length <= 0.0:
+            continue
+        if area is not None:
+            box = _seg_extent(p0, th0, length, k)
+            if (box[:2] < np.asarray(area[:2]) + margin).any() or (
+                box[2:] > np.asarray(area[2:]) - margin
+            ).any():
+                return False
+        if (
+            len(keepouts)
+            and (_seg_distance(p0, th0, length, k, keepouts[:, :2]) < keepouts[:, 2] + margin).any()
+        ):
+            return False
+    return True
+
+
+# --------------------------------------------------------------------------- elongation
 
 
 def elongate(
@@ -54,5 +621,120 @@ def elongate(
     keepouts: Sequence[tuple[float, float, float]] = (),
     area: tuple[float, float, float, float] | None = None,
 ) -> Path:
-    """Lengthen ``path`` by exactly ``extra_m`` metres, flyably (placeholder)."""
-    raise NotImplementedError
+    """Lengthen ``path`` by exactly ``extra_m`` metres, flyably (issue 3; DESIGN.md timing).
+
+    Used when a coalition's TOT windows (Eq. 9-13) are disjoint: the short member flies
+    a known extra distance. Three shapes are tried, in this order:
+
+    1. ``extra >= 2πR``: ``k = floor(extra / 2πR)`` loops of one circle of radius
+       ``ρ = extra / (2πk) >= R``, tangent to a straight piece of the path (a holding
+       orbit: zero footprint along the path, at most ``2ρ <= 4R`` to one side);
+    2. whole orbits of radius R plus a dogleg for the remainder;
+    3. one dogleg for the whole amount.
+
+    A dogleg swings off a straight piece by γ and back (arcs of R, straights ``t``):
+    ``4R(γ - sin γ) + 2t(1 - cos γ)`` extra metres, continuous from 0, over at most 4R
+    of the straight (γ = 90°). Each is placed where it stays out of every keep-out disc
+    ``(x, y, r)`` and inside ``area = (xmin, ymin, xmax, ymax)`` (exact arc and segment
+    distances): on every straight piece, the last first (an orbit before the final
+    approach), at several positions, on both sides, tall and low dogleg shapes. The rest
+    of the path is unchanged. Raises ``ValueError`` when nothing fits.
+    """
+    extra = float(extra_m)
+    radius = float(turn_radius_m)
+    if not (math.isfinite(extra) and extra >= 0):
+        raise ValueError(f"extra_m must be a finite non-negative length, got {extra_m}")
+    if not (math.isfinite(radius) and radius > 0):
+        raise ValueError(f"turn_radius_m must be positive and finite, got {turn_radius_m}")
+    if extra == 0.0:
+        return path
+    ko = np.asarray(list(keepouts), dtype=float).reshape(-1, 3)
+    margin = 1e-6 * radius
+    orbit = TWO_PI * radius
+    k = int(extra // orbit)
+    segs = [
+        (path.starts[i], float(path.headings[i]), float(path.lengths[i]), float(path.curvatures[i]))
+        for i in range(len(path.lengths))
+    ]
+    plans: list[tuple[tuple[float, float] | None, float]] = []
+    if k:
+        plans.append(((extra, extra / (TWO_PI * k)), 0.0))
+        plans.append(((k * orbit, radius), extra - k * orbit))
+    plans.append((None, extra))
+    for loops, rest in plans:
+        placed = _place(segs, loops, rest, radius, ko, area, margin)
+        if placed is not None:
+            return _make_path(placed)
+    raise ValueError(
+        f"cannot elongate the path by {extra:.1f} m: no orbit of radius >= {radius:.1f} m "
+        "or dogleg fits on any straight piece clear of the keep-out discs and inside the area"
+    )
+
+
+_POSITIONS = np.array([0.5, 0.25, 0.75, 0.1, 0.9, 0.0, 1.0, 0.375, 0.625, 0.05, 0.95])
+
+
+def _place(segs: list, loops, rest: float, radius: float, ko, area, margin: float) -> list | None:
+    """Insert ``loops = (length, radius)`` of orbit and a dogleg adding ``rest`` metres, or ``None``."""
+    lines = [i for i, s in enumerate(segs) if s[3] == 0.0 and s[2] > 0.0][::-1]
+    inserts: list[tuple[int, float, float, list]] = []  # (segment, position, footprint, segs)
+    if rest > 0.0:
+        dog = _find_dogleg(segs, lines, rest, radius, ko, area, margin)
+        if dog is None:
+            return None
+        inserts.append(dog)
+    if loops is not None:
+        orb = _find_orbit(segs, lines, loops, ko, area, margin, inserts)
+        if orb is None:
+            return None
+        inserts.append(orb)
+    out: list = []
+    for i, s in enumerate(segs):
+        here = sorted((x for x in inserts if x[0] == i), key=lambda x: (x[1], x[2]))
+        if not here:
+            out.append(s)
+            continue
+        p, th, length, _ = s
+        u = np.array([math.cos(th), math.sin(th)])
+        pos = 0.0
+        for _, a, fp, cand in here:
+            out.append((p + pos * u, th, a - pos, 0.0))
+            out.extend(cand)
+            pos = a + fp
+        out.append((p + pos * u, th, length - pos, 0.0))
+    return out
+
+
+def _find_dogleg(segs, lines, rest, radius, ko, area, margin):
+    """First clear dogleg adding ``rest`` metres: taller shapes first, then lower, longer ones."""
+    for gamma_max in (0.5 * math.pi, math.pi / 3, math.pi / 6):
+        gamma, t, fp = _dogleg_shape(rest, radius, gamma_max)
+        for i in lines:
+            p, th, length, _ = segs[i]
+            if fp > length:
+                continue
+            u = np.array([math.cos(th), math.sin(th)])
+            for f in _POSITIONS:
+                a = f * (length - fp)
+                for side in (1.0, -1.0):
+                    cand = _dogleg(p + a * u, th, side, gamma, t, radius)
+                    if _clear(cand, ko, area, margin):
+                        return i, a, fp, cand
+    return None
+
+
+def _find_orbit(segs, lines, loops, ko, area, margin, taken):
+    """First clear spot for the orbit (one circle tangent to a straight), off any dogleg."""
+    length_loops, rho = loops
+    for i in lines:
+        p, th, length, _ = segs[i]
+        u = np.array([math.cos(th), math.sin(th)])
+        for f in _POSITIONS:
+            a = f * length
+            if any(j == i and b < a < b + fp for j, b, fp, _ in taken):
+                continue
+            for side in (1.0, -1.0):
+                cand = [(p + a * u, th, length_loops, side / rho)]
+                if _clear(cand, ko, area, margin):
+                    return i, a, 0.0, cand
+    return None

@@ -1,0 +1,314 @@
+"""Smoothing (Eq. 6, Fig. 3-4) and elongation: length matching, turn radius, G1, clearance."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from gcs_planner.smoothing import (
+    Path,
+    elongate,
+    max_deviation,
+    smooth,
+    transition_footprint,
+)
+
+SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def route_length(w: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(np.asarray(w, float), axis=0), axis=1).sum())
+
+
+def uniform_points(path: Path, spacing: float) -> np.ndarray:
+    """Points every ``spacing`` metres of arc length, start to end."""
+    n = max(2, int(math.ceil(path.length_m / spacing)) + 1)
+    return path.point_at(np.linspace(0.0, path.length_m, n))
+
+
+def sampled_min_radius(path: Path, spacing: float) -> float:
+    """Smallest circumradius of consecutive point triples (curvature from points only)."""
+    p = uniform_points(path, spacing)
+    a, b, c = p[:-2], p[1:-1], p[2:]
+    ab, bc, ca = (np.linalg.norm(x, axis=1) for x in (b - a, c - b, a - c))
+    cross = np.abs((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
+    ok = (ab > 1e-6 * spacing) & (bc > 1e-6 * spacing)
+    with np.errstate(divide="ignore"):
+        r = np.where(cross > 1e-12 * spacing**2, ab * bc * ca / (2.0 * cross), np.inf)
+    return float(r[ok].min()) if ok.any() else math.inf
+
+
+def max_chord_turn(path: Path, spacing: float) -> float:
+    """Largest heading change between consecutive chords of uniformly spaced points (rad)."""
+    p = uniform_points(path, spacing)
+    d = np.diff(p, axis=0)
+    d = d[np.linalg.norm(d, axis=1) > 1e-9 * spacing]
+    if len(d) < 2:
+        return 0.0
+    h = np.arctan2(d[:, 1], d[:, 0])
+    return float(np.abs(np.angle(np.exp(1j * np.diff(h)))).max())
+
+
+def assert_flyable(path: Path, w: np.ndarray, radius: float) -> None:
+    """Radius >= R (segments and samples), G1, start and end on the route's ends."""
+    w = np.asarray(w, float)
+    scale = max(1.0, float(np.abs(w).max()))
+    assert path.min_turn_radius_m >= radius * (1 - 1e-9)
+    spacing = radius / 20.0
+    assert sampled_min_radius(path, spacing) >= 0.99 * radius
+    # a G1 path of curvature <= 1/R turns at most spacing/R between consecutive chords
+    assert max_chord_turn(path, spacing) <= 1.01 * spacing / radius + 1e-9
+    gap, jump = path.continuity_error()
+    assert gap <= 1e-7 * scale and jump <= 1e-9
+    assert np.allclose(path.start, w[0], atol=1e-7 * scale, rtol=0)
+    assert np.allclose(path.end, w[-1], atol=1e-7 * scale, rtol=0)
+    pts = path.sample(50.0)
+    assert np.allclose(pts[0], w[0], atol=1e-7 * scale, rtol=0)
+    assert np.allclose(pts[-1], w[-1], atol=1e-7 * scale, rtol=0)
+    assert (np.linalg.norm(np.diff(pts, axis=0), axis=1) <= 50.0 * (1 + 1e-9)).all()
+    # length_m is the path's own length: the dense polyline converges to it from below
+    dense = route_length(path.sample(radius / 200.0))
+    assert dense <= path.length_m * (1 + 1e-12) + 1e-9
+    assert dense >= path.length_m * (1 - 1e-4)
+
+
+@st.composite
+def routes(draw, long_legs: bool = True, max_corners: int = 6):
+    """Random routes; with ``long_legs`` every leg fits the transitions at its two ends."""
+    radius = draw(st.floats(50.0, 500.0))
+    n = draw(st.integers(0, max_corners))
+    special = st.sampled_from([0.0, 1e-9, -1e-7, math.pi, -math.pi, math.pi - 1e-6, 1e-3])
+    turns = draw(st.lists(st.one_of(st.floats(-math.pi, math.pi), special), min_size=n, max_size=n))
+    th = draw(st.floats(-math.pi, math.pi)) + np.concatenate([[0.0], np.cumsum(turns)])
+    feet = [0.0] + [transition_footprint(b, radius) for b in turns] + [0.0]
+    legs = []
+    for j in range(n + 1):
+        need = feet[j] + feet[j + 1]
+        if long_legs:
+            legs.append(need + draw(st.floats(0.05, 20.0)) * radius)
+        else:
+            legs.append(draw(st.floats(0.01, 4.0)) * radius)
+    steps = np.array(legs)[:, None] * np.column_stack([np.cos(th), np.sin(th)])
+    origin = np.array(draw(st.tuples(st.floats(-1e4, 1e4), st.floats(-1e4, 1e4))))
+    w = np.vstack([origin, origin + np.cumsum(steps, axis=0)])
+    return w, radius
+
+
+# --------------------------------------------------------------------------- smooth
+
+
+@SETTINGS
+@given(routes())
+def test_smoothed_length_equals_route_length(case):
+    w, radius = case
+    path = smooth(w, radius)
+    length = route_length(w)
+    assert abs(path.length_m - length) <= 1e-9 * length + 1e-9
+
+
+@SETTINGS
+@given(routes())
+def test_smoothed_path_is_flyable_and_within_r_of_route(case):
+    w, radius = case
+    path = smooth(w, radius)
+    assert_flyable(path, w, radius)
+    assert max_deviation(path, w, spacing_m=radius / 50.0) <= radius * (1 + 1e-6)
+
+
+@SETTINGS
+@given(routes(long_legs=False, max_corners=5))
+def test_short_legs_and_sharp_corners_still_flyable(case):
+    """Legs shorter than the transitions need: still flyable, exact length_m."""
+    w, radius = case
+    path = smooth(w, radius)
+    assert_flyable(path, w, radius)
+    assert math.isclose(path.length_m, math.fsum(path.lengths.tolist()), rel_tol=1e-15)
+
+
+def test_length_matching_is_at_numerical_precision():
+    rng = np.random.default_rng(1)
+    worst = 0.0
+    for _ in range(50):
+        w = np.cumsum(rng.uniform(-8000, 8000, (12, 2)), axis=0)
+        path = smooth(w, 300.0)
+        legs = np.linalg.norm(np.diff(w, axis=0), axis=1)
+        if legs.min() < 8 * 300.0:
+            continue
+        worst = max(worst, abs(path.length_m / route_length(w) - 1))
+    assert worst < 1e-12
+
+
+def test_two_point_route_is_the_straight_leg():
+    w = np.array([[100.0, 200.0], [5100.0, 200.0]])
+    path = smooth(w, 300.0)
+    assert path.length_m == pytest.approx(5000.0, rel=1e-15)
+    assert np.all(path.curvatures == 0)
+    assert_flyable(path, w, 300.0)
+
+
+def test_single_point_and_repeated_waypoints():
+    one = smooth(np.array([[3.0, 4.0]]), 100.0)
+    assert one.length_m == 0.0
+    assert np.allclose(one.sample(50.0), [[3.0, 4.0]])
+    w = np.array([[0.0, 0.0], [0.0, 0.0], [4000.0, 0.0], [4000.0, 0.0], [4000.0, 4000.0]])
+    path = smooth(w, 300.0)
+    assert path.length_m == pytest.approx(8000.0, rel=1e-12)
+    assert_flyable(path, w, 300.0)
+
+
+def test_collinear_waypoints_give_a_straight_path():
+    w = np.array([[0.0, 0.0], [1000.0, 1000.0], [2500.0, 2500.0], [4000.0, 4000.0]])
+    path = smooth(w, 250.0)
+    assert path.length_m == pytest.approx(route_length(w), rel=1e-12)
+    assert max_deviation(path, w) < 1e-6
+    assert_flyable(path, w, 250.0)
+
+
+@pytest.mark.parametrize("turn_deg", [1e-7, 0.01, 45.0, 90.0, 135.0, 179.0, 179.999999, 180.0])
+@pytest.mark.parametrize("side", [1.0, -1.0])
+def test_single_corner_any_angle(turn_deg, side):
+    radius = 300.0
+    th = side * math.radians(turn_deg)
+    w = np.array(
+        [[0.0, 0.0], [5000.0, 0.0], [5000.0 + 5000.0 * math.cos(th), 5000.0 * math.sin(th)]]
+    )
+    path = smooth(w, radius)
+    assert path.length_m == pytest.approx(10000.0, rel=1e-12)
+    assert_flyable(path, w, radius)
+    assert max_deviation(path, w, spacing_m=2.0) <= radius * (1 + 1e-6)
+    # the turn goes the corner's way: net heading change equals the turn angle
+    net = float(path.heading_at(path.length_m) - path.heading_at(0.0))
+    assert math.isclose(net, th, abs_tol=1e-9) or math.isclose(abs(net), math.pi, abs_tol=1e-9)
+
+
+def test_reversal_swing_is_exactly_r():
+    """A 180° corner is the tightest case of the deviation bound: the swing is exactly R."""
+    w = np.array([[0.0, 0.0], [6000.0, 0.0], [0.0, 0.0]])
+    path = smooth(w, 400.0)
+    dev = max_deviation(path, w, spacing_m=1.0)
+    assert 0.99 * 400.0 <= dev <= 400.0 * (1 + 1e-6)
+
+
+def test_transition_footprint_known_values():
+    # inscribed arc tangent length R tan(β/2) at κ = 1 is a lower bound for small β
+    assert transition_footprint(math.radians(90), 1.0) == pytest.approx(1.6577, abs=1e-3)
+    assert transition_footprint(math.pi, 1.0) == pytest.approx(3.6652, abs=1e-3)
+    assert transition_footprint(0.0, 1.0) == pytest.approx(0.0, abs=1e-12)
+    assert transition_footprint(math.radians(60), 2.0) == pytest.approx(
+        2.0 * transition_footprint(math.radians(60), 1.0), rel=1e-12
+    )
+
+
+def test_short_middle_leg_s_bend_collapses_within_bound():
+    """Legs shorter than the smallest transition: the leg shrinks to its midpoint."""
+    w = np.array([[0.0, 0.0], [3000.0, 0.0], [3000.0, 300.0], [6000.0, 300.0]])
+    path = smooth(w, 300.0)
+    assert_flyable(path, w, 300.0)
+    assert path.length_m == pytest.approx(route_length(w), rel=1e-9)
+    assert max_deviation(path, w) <= 300.0 + 150.0
+
+
+def test_point_heading_and_curvature_accessors():
+    w = np.array([[0.0, 0.0], [4000.0, 0.0], [4000.0, 4000.0]])
+    path = smooth(w, 500.0)
+    s = np.linspace(0.0, path.length_m, 1001)
+    p = path.point_at(s)
+    assert p.shape == (1001, 2)
+    assert np.allclose(p[0], w[0]) and np.allclose(p[-1], w[-1], atol=1e-6)
+    h = path.heading_at(s)
+    assert h[0] == pytest.approx(0.0) and h[-1] == pytest.approx(math.pi / 2)
+    assert np.abs(path.curvature_at(s)).max() == pytest.approx(1 / 500.0)
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError):
+        smooth(np.array([[0.0, 0.0], [1.0, 1.0]]), 0.0)
+    with pytest.raises(ValueError):
+        smooth(np.array([[0.0, 0.0], [np.nan, 1.0]]), 100.0)
+    with pytest.raises(ValueError):
+        smooth(np.array([[0.0, 0.0], [1.0, 1.0]]), 100.0).sample(0.0)
+
+
+# --------------------------------------------------------------------------- elongate
+
+
+def sampled_outside(path: Path, keepouts, area) -> bool:
+    pts = path.sample(5.0)
+    for x, y, r in keepouts:
+        if (np.hypot(pts[:, 0] - x, pts[:, 1] - y) < r).any():
+            return False
+    xmin, ymin, xmax, ymax = area
+    return bool(
+        (pts[:, 0] >= xmin).all()
+        and (pts[:, 0] <= xmax).all()
+        and (pts[:, 1] >= ymin).all()
+        and (pts[:, 1] <= ymax).all()
+    )
+
+
+@SETTINGS
+@given(
+    routes(max_corners=4),
+    st.one_of(st.floats(0.0, 1.0), st.floats(1.0, 100.0), st.floats(0.0, 60.0)),
+)
+def test_elongate_adds_exactly_extra(case, extra_r):
+    w, radius = case
+    path = smooth(w, radius)
+    extra = extra_r * radius
+    # a dogleg (extra < 2πR) needs a straight piece of 4R; orbits need none
+    longest = path.lengths[path.curvatures == 0].max(initial=0.0)
+    assume(extra >= 2 * math.pi * radius or longest >= 4.01 * radius)
+    lo, hi = w.min(axis=0) - 20 * radius, w.max(axis=0) + 20 * radius
+    area = (lo[0], lo[1], hi[0], hi[1])
+    longer = elongate(path, extra, radius, [], area)
+    assert abs(longer.length_m - path.length_m - extra) <= 1e-9 * (path.length_m + extra)
+    assert_flyable(longer, w, radius)
+    assert sampled_outside(longer, [], area)
+
+
+def test_elongate_avoids_keepouts_and_stays_in_area():
+    radius = 300.0
+    w = np.array([[1000.0, 5000.0], [9000.0, 5000.0], [9000.0, 9000.0]])
+    path = smooth(w, radius)
+    # discs hug the first leg on both sides except a gap; the second leg is blocked on one side
+    keepouts = [(x, 5000.0 + s * 700.0, 350.0) for x in range(1500, 8600, 500) for s in (1, -1)]
+    keepouts = [k for k in keepouts if not (4000 <= k[0] <= 5500 and k[1] < 5000)]
+    keepouts += [(9000.0 - 700.0, y, 350.0) for y in range(5500, 9000, 500)]
+    area = (0.0, 0.0, 12000.0, 10000.0)
+    assert sampled_outside(path, keepouts, area)
+    for extra in [0.5, 50.0, 700.0, 2 * math.pi * radius, 5000.0, 20000.0]:
+        longer = elongate(path, extra, radius, keepouts, area)
+        assert longer.length_m - path.length_m == pytest.approx(extra, rel=1e-9)
+        assert_flyable(longer, w, radius)
+        assert sampled_outside(longer, keepouts, area)
+
+
+def test_elongate_continuous_across_orbit_multiples():
+    radius = 250.0
+    w = np.array([[0.0, 0.0], [20000.0, 0.0]])
+    path = smooth(w, radius)
+    orbit = 2 * math.pi * radius
+    for extra in [orbit - 1e-7, orbit, orbit + 1e-7, 3 * orbit - 1e-3, 3 * orbit + 1e-3]:
+        longer = elongate(path, extra, radius)
+        assert longer.length_m - path.length_m == pytest.approx(extra, rel=1e-12, abs=1e-9)
+        assert_flyable(longer, w, radius)
+
+
+def test_elongate_zero_is_identity_and_bad_values_raise():
+    path = smooth(np.array([[0.0, 0.0], [5000.0, 0.0]]), 200.0)
+    assert elongate(path, 0.0, 200.0) is path
+    with pytest.raises(ValueError):
+        elongate(path, -1.0, 200.0)
+    with pytest.raises(ValueError):
+        elongate(path, float("nan"), 200.0)
+
+
+def test_elongate_raises_when_nothing_fits():
+    radius = 300.0
+    path = smooth(np.array([[0.0, 0.0], [10000.0, 0.0]]), radius)
+    with pytest.raises(ValueError, match="cannot elongate"):
+        elongate(path, 1000.0, radius, [], area=(-1.0, -100.0, 10001.0, 100.0))
