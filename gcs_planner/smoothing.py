@@ -152,6 +152,16 @@ def _seg_points(p0: np.ndarray, th0: np.ndarray, k: np.ndarray, t: np.ndarray) -
     return p0 + np.stack([dx, dy], axis=-1)
 
 
+def _seg_end(p0: np.ndarray, th0: float, k: float, t: float) -> np.ndarray:
+    """:func:`_seg_points` for one point (scalar maths: the chaining in builders is hot)."""
+    if k == 0.0:
+        return np.array([p0[0] + t * math.cos(th0), p0[1] + t * math.sin(th0)])
+    th1 = th0 + k * t
+    return np.array(
+        [p0[0] + (math.sin(th1) - math.sin(th0)) / k, p0[1] + (math.cos(th0) - math.cos(th1)) / k]
+    )
+
+
 def _make_path(segs: list[tuple[np.ndarray, float, float, float]]) -> Path:
     segs = [s for s in segs if s[2] > 0.0] or segs[:1]
     return Path(
@@ -430,7 +440,7 @@ def _build(w: np.ndarray, corners: list[_Corner], d: list[float], radius: float)
         arcs = []
         for h0, length, k in plan:
             arcs.append((q, h0, length, k))
-            q = _seg_points(q, h0, k, length)
+            q = _seg_end(q, h0, k, length)
         trans.append(arcs)
     feet.append(0.0)
     segs: list = []
@@ -463,7 +473,7 @@ def _dogleg(p: np.ndarray, th: float, side: float, gamma: float, t: float, radiu
         if length <= 0.0:
             continue
         segs.append((q, h, length, kk))
-        q = _seg_points(q, h, kk, length)
+        q = _seg_end(q, h, kk, length)
         h = h + kk * length
     return segs
 
@@ -572,7 +582,7 @@ def _seg_distance(p0, th0, length, k, q: np.ndarray) -> np.ndarray:
     rel = q - c
     ang = (np.sign(k) * (np.arctan2(rel[:, 1], rel[:, 0]) - phi0)) % TWO_PI
     on = (ang <= sweep) | (sweep >= TWO_PI)
-    p1 = _seg_points(p0, th0, k, length)
+    p1 = _seg_end(p0, th0, k, length)
     ends = np.minimum(np.linalg.norm(q - p0, axis=1), np.linalg.norm(q - p1, axis=1))
     return np.where(on, np.abs(np.linalg.norm(rel, axis=1) - rho), ends)
 
@@ -580,7 +590,7 @@ def _seg_distance(p0, th0, length, k, q: np.ndarray) -> np.ndarray:
 def _seg_extent(p0, th0, length, k) -> np.ndarray:
     """Exact bounding box ``(xmin, ymin, xmax, ymax)`` of one segment."""
     p0 = np.asarray(p0, float)
-    pts = [p0, _seg_points(p0, th0, k, length)]
+    pts = [p0, _seg_end(p0, th0, k, length)]
     if k != 0.0:
         rho = 1.0 / abs(k)
         c = p0 + (1.0 / k) * np.array([-math.sin(th0), math.cos(th0)])

@@ -20,6 +20,16 @@ from gcs_planner.smoothing import (
 SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
+def polyline_distance(w: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Distance from points ``q`` to the polyline ``w``."""
+    if len(w) == 1:
+        return np.linalg.norm(q - w[0], axis=1)
+    a, b = w[:-1], w[1:]
+    ab = b - a
+    t = np.clip(((q[:, None] - a) * ab).sum(-1) / np.maximum((ab**2).sum(-1), 1e-300), 0, 1)
+    return np.linalg.norm(q[:, None] - (a + t[..., None] * ab), axis=-1).min(axis=1)
+
+
 def route_length(w: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(np.asarray(w, float), axis=0), axis=1).sum())
 
@@ -127,6 +137,51 @@ def test_short_legs_and_sharp_corners_still_flyable(case):
     path = smooth(w, radius)
     assert_flyable(path, w, radius)
     assert math.isclose(path.length_m, math.fsum(path.lengths.tolist()), rel_tol=1e-15)
+
+
+@SETTINGS
+@given(
+    routes(max_corners=5),
+    st.lists(st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(0.1, 5)), max_size=30),
+)
+def test_route_kept_r_clear_gives_path_outside_keepouts_and_inside_area(case, discs):
+    """The planner's clearance rule: a route R clear of discs and edges gives a clear path."""
+    w, radius = case
+    lo, hi = w.min(axis=0), w.max(axis=0)
+    centre, span = 0.5 * (lo + hi), 0.6 * (hi - lo) + radius
+    keepouts = []
+    for fx, fy, fr in discs:
+        x, y, r = centre[0] + fx * span[0], centre[1] + fy * span[1], fr * radius
+        if polyline_distance(w, np.array([[x, y]]))[0] >= radius + r:
+            keepouts.append((x, y, r))
+    area = (lo[0] - radius, lo[1] - radius, hi[0] + radius, hi[1] + radius)
+    path = smooth(w, radius)
+    pts = uniform_points(path, radius / 50.0)
+    for x, y, r in keepouts:
+        assert np.hypot(pts[:, 0] - x, pts[:, 1] - y).min() >= r - 1e-6 * radius
+    tol = 1e-6 * radius
+    assert (pts >= np.array(area[:2]) - tol).all() and (pts <= np.array(area[2:]) + tol).all()
+
+
+def test_short_middle_leg_made_up_by_doglegs_on_long_legs():
+    """A leg shorter than two root transitions: capped corners, the rest made up elsewhere."""
+    radius = 300.0
+    w = np.array([[0.0, 0.0], [5000.0, 0.0], [5000.0, 700.0], [10000.0, 700.0]])
+    assert 2 * transition_footprint(math.pi / 2, radius) > 700.0
+    path = smooth(w, radius)
+    assert path.length_m == pytest.approx(route_length(w), rel=1e-9)
+    assert_flyable(path, w, radius)
+    assert max_deviation(path, w) <= radius * (1 + 1e-6)
+
+
+def test_short_legs_without_room_are_short_but_exact_about_it():
+    """Pathological: no room to make the length up; length_m is still the path's length."""
+    radius = 300.0
+    w = np.array([[0.0, 0.0], [1000.0, 0.0], [1000.0, 700.0], [2000.0, 700.0]])
+    path = smooth(w, radius)
+    assert_flyable(path, w, radius)
+    assert path.length_m < route_length(w)
+    assert max_deviation(path, w) <= radius * (1 + 1e-6)
 
 
 def test_length_matching_is_at_numerical_precision():
