@@ -241,7 +241,14 @@ def _corner(u1: np.ndarray, u2: np.ndarray, radius: float) -> _Corner:
     dot = float(np.clip(u1 @ u2, -1.0, 1.0))
     beta = math.atan2(abs(cross), dot)
     sign = 1.0 if cross >= 0.0 else -1.0
-    d_grid = np.linspace(radius, _d_max(beta, radius), _GRID)
+    # d < R (κ < 0: the middle circle encloses the waypoint) is longer still but reaches
+    # only √3 R along the legs at d = 0: the room-saving turn for sharp corners
+    d_grid = np.concatenate(
+        [
+            np.linspace(0.0, radius, _GRID // 4, endpoint=False),
+            np.linspace(radius, _d_max(beta, radius), _GRID - _GRID // 4),
+        ]
+    )
     foot_grid = _transition(np.float64(beta), radius, d_grid)[0]
     d_root = _root_d(beta, radius)
     foot_root = float(_transition(np.float64(beta), radius, np.float64(d_root))[0])
@@ -356,11 +363,13 @@ def smooth(waypoints: np.ndarray, turn_radius_m: float) -> Path:
     feasible ``d`` closest to its root; the length this loses or gains is made up by
     moving all corners off their roots together (longer or shorter swings, one scalar
     found by brentq), and any shortfall that remains by gentle doglegs (outward swing
-    <= R) on straight pieces. A corner that cannot fit at all (legs shorter than its
-    smallest transition) has its waypoint dropped and the neighbours re-joined: the path
-    is then still flyable but may leave the route by more than R. Only for such
-    pathological routes may the length differ from the route's; ``length_m`` is always
-    the exact length of the path returned.
+    <= R) on straight pieces of at least R / 4. Where a leg is shorter than even the
+    smallest transitions at its ends, it is collapsed (an inner leg to its midpoint, a
+    first or last leg into its end point) and the route re-planned: the path is still
+    flyable but may then leave the original route by more than R. Only when there is
+    no room to make up the length (short legs everywhere) or a corner set can only be
+    longer may the path's length differ from the route's; ``length_m`` is always the
+    exact length of the path returned, which is what the timing uses.
     """
     w = np.asarray(waypoints, dtype=float).reshape(-1, 2)
     radius = float(turn_radius_m)
@@ -503,36 +512,46 @@ def _dogleg_extra(gamma: float, t: float, radius: float) -> float:
 def _make_up(segs: list, short: float, radius: float) -> list:
     """Insert doglegs (outward swing <= R) on straight pieces to add up to ``short`` metres.
 
-    A straight piece of length S holds ``k = max(1, S // 4R sin 60°)`` doglegs, each as
-    tall as fits (swing ``γ <= 60°``, so it leaves the leg by at most R); the shortfall is
-    shared in proportion to what each piece can take.
+    As few as needed: full-size doglegs (swing 60°, so they leave the leg by at most R;
+    ``4R sin 60°`` of straight each) on the longest straight pieces first, the last one
+    only as tall as the remainder needs; a piece too short for a full one takes the
+    tallest that fits. Straight pieces shorter than R / 4 take none.
     """
     g_max = _SMOOTH_DOGLEG_SWING
     fp_max = 4.0 * radius * math.sin(g_max)
-    hosts = []
-    for idx, s in enumerate(segs):
-        if s[3] != 0.0 or s[2] < _MIN_DOGLEG_HOST * radius:
-            continue
-        k = max(1, int(s[2] // fp_max))
-        gamma = min(g_max, math.asin(min(1.0, s[2] / k / (4.0 * radius))))
-        hosts.append((idx, k, k * _dogleg_extra(gamma, 0.0, radius)))
-    room = math.fsum(h[2] for h in hosts)
-    if room <= 0.0:
-        return segs
-    scale = min(1.0, short / room)
-    plan = {idx: (k, scale * cap / k) for idx, k, cap in hosts}
+    hosts = sorted(
+        (i for i, s in enumerate(segs) if s[3] == 0.0 and s[2] >= _MIN_DOGLEG_HOST * radius),
+        key=lambda i: -segs[i][2],
+    )
+    plan: dict[int, list[float]] = {}
+    left = short
+    for i in hosts:
+        if left <= 0.0:
+            break
+        length = segs[i][2]
+        k = int(length // fp_max)
+        if k == 0:
+            caps = [_dogleg_extra(math.asin(length / (4.0 * radius)), 0.0, radius)]
+        else:
+            caps = [_dogleg_extra(g_max, 0.0, radius)] * k
+        amounts = []
+        for cap in caps:
+            if left <= 0.0:
+                break
+            amounts.append(min(cap, left))
+            left -= amounts[-1]
+        plan[i] = amounts
     out: list = []
     for idx, s in enumerate(segs):
-        if idx not in plan or plan[idx][1] <= 0.0:
+        if idx not in plan:
             out.append(s)
             continue
-        k, each = plan[idx]
         p, th, length, _ = s
         u = np.array([math.cos(th), math.sin(th)])
-        gamma, t, fp = _dogleg_shape(each, radius, g_max)
-        gap = max(0.0, (length - k * fp) / (k + 1))
+        shapes = [_dogleg_shape(x, radius, g_max) for x in plan[idx]]
+        gap = max(0.0, (length - sum(sh[2] for sh in shapes)) / (len(shapes) + 1))
         pos = 0.0
-        for _ in range(k):
+        for gamma, t, fp in shapes:
             out.append((p + pos * u, th, gap, 0.0))
             pos += gap
             out.extend(_dogleg(p + pos * u, th, 1.0, gamma, t, radius))
@@ -689,10 +708,22 @@ def _place(segs: list, loops, rest: float, radius: float, ko, area, margin: floa
     lines = [i for i, s in enumerate(segs) if s[3] == 0.0 and s[2] > 0.0][::-1]
     inserts: list[tuple[int, float, float, list]] = []  # (segment, position, footprint, segs)
     if rest > 0.0:
-        dog = _find_dogleg(segs, lines, rest, radius, ko, area, margin)
-        if dog is None:
+        # one dogleg, or the amount split over up to 8 doglegs on different straight
+        # pieces (a smaller dogleg needs less of the straight: 4R sin γ)
+        for m in range(1, min(8, len(lines)) + 1):
+            dogs: list = []
+            for piece in range(m):
+                amount = rest / m if piece < m - 1 else rest - (m - 1) * (rest / m)
+                used = {d[0] for d in dogs}
+                dog = _find_dogleg(segs, lines, amount, radius, ko, area, margin, used)
+                if dog is None:
+                    break
+                dogs.append(dog)
+            if len(dogs) == m:
+                inserts.extend(dogs)
+                break
+        else:
             return None
-        inserts.append(dog)
     if loops is not None:
         orb = _find_orbit(segs, lines, loops, ko, area, margin, inserts)
         if orb is None:
@@ -715,13 +746,13 @@ def _place(segs: list, loops, rest: float, radius: float, ko, area, margin: floa
     return out
 
 
-def _find_dogleg(segs, lines, rest, radius, ko, area, margin):
+def _find_dogleg(segs, lines, rest, radius, ko, area, margin, used=frozenset()):
     """First clear dogleg adding ``rest`` metres: taller shapes first, then lower, longer ones."""
     for gamma_max in (0.5 * math.pi, math.pi / 3, math.pi / 6):
         gamma, t, fp = _dogleg_shape(rest, radius, gamma_max)
         for i in lines:
             p, th, length, _ = segs[i]
-            if fp > length:
+            if fp > length or i in used:
                 continue
             u = np.array([math.cos(th), math.sin(th)])
             for f in _POSITIONS:
