@@ -128,6 +128,25 @@ class Path:
         out[-1] = self.end
         return out
 
+    def sample_adaptive(self, max_error_m: float = 1.0) -> np.ndarray:
+        """Few points whose polyline stays within ``max_error_m`` of the path (mission waypoints).
+
+        A straight segment gives only its ends; an arc of radius ρ is cut into chords of
+        at most ``sqrt(8 ρ e)`` (sagitta ``c² / 8ρ <= e``). First = start, last = end.
+        """
+        if not max_error_m > 0:
+            raise ValueError(f"max_error_m must be positive, got {max_error_m}")
+        k = np.abs(self.curvatures)
+        chord = np.where(k > 0, np.sqrt(8.0 * max_error_m / np.where(k > 0, k, 1.0)), np.inf)
+        n = np.where(self.lengths > 0, np.maximum(1, np.ceil(self.lengths / chord)), 0).astype(int)
+        seg = np.repeat(np.arange(len(n)), n)
+        j = np.arange(seg.size) - np.repeat(np.cumsum(n) - n, n) + 1
+        t = self.lengths[seg] * j / n[seg]
+        pts = _seg_points(self.starts[seg], self.headings[seg], self.curvatures[seg], t)
+        out = np.vstack([self.starts[:1], pts])
+        out[-1] = self.end
+        return out
+
     def continuity_error(self) -> tuple[float, float]:
         """Largest gap (m) and heading jump (rad) between consecutive segments (G1 check)."""
         if len(self.lengths) < 2:

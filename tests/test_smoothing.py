@@ -279,6 +279,18 @@ def test_point_heading_and_curvature_accessors():
     assert np.abs(path.curvature_at(s)).max() == pytest.approx(1 / 500.0)
 
 
+def test_sample_adaptive_is_sparse_and_close():
+    radius = 300.0
+    w = np.array([[0.0, 0.0], [6000.0, 0.0], [6000.0, 6000.0], [0.0, 6000.0]])
+    path = smooth(w, radius)
+    pts = path.sample_adaptive(1.0)
+    assert np.allclose(pts[0], w[0]) and np.allclose(pts[-1], w[-1], atol=1e-6)
+    assert len(pts) < len(path.sample(50.0)) / 4
+    dense = uniform_points(path, 1.0)
+    assert polyline_distance(pts, dense).max() <= 1.0 + 1e-6
+    assert polyline_distance(pts, uniform_points(path, 0.25)).max() > 0.2  # not trivially dense
+
+
 def test_bad_arguments():
     with pytest.raises(ValueError):
         smooth(np.array([[0.0, 0.0], [1.0, 1.0]]), 0.0)
@@ -340,6 +352,53 @@ def test_elongate_avoids_keepouts_and_stays_in_area():
         assert longer.length_m - path.length_m == pytest.approx(extra, rel=1e-9)
         assert_flyable(longer, w, radius)
         assert sampled_outside(longer, keepouts, area)
+
+
+def test_elongate_splits_over_short_straights():
+    """Straights too short for one dogleg of the amount: it is split over several."""
+    radius = 286.0
+    th = np.radians([0.0, 60.0, 0.0, 60.0, 0.0, 60.0, 0.0])
+    feet = transition_footprint(math.radians(60.0), radius)
+    legs = np.array([1, 2, 2, 2, 2, 2, 1])[:, None] * feet + 2.9 * radius
+    w = np.vstack([[0.0, 0.0], np.cumsum(legs * np.column_stack([np.cos(th), np.sin(th)]), axis=0)])
+    path = smooth(w, radius)
+    assert path.lengths[path.curvatures == 0].max() < 3.0 * radius
+    for extra in [100.0, 300.0]:
+        longer = elongate(path, extra, radius)
+        assert longer.length_m - path.length_m == pytest.approx(extra, rel=1e-9)
+        assert_flyable(longer, w, radius)
+
+
+@SETTINGS
+@given(
+    routes(max_corners=4),
+    st.floats(0.0, 40.0),
+    st.lists(st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(0.1, 4)), max_size=25),
+)
+def test_elongate_clear_of_random_keepouts(case, extra_r, discs):
+    """Whenever elongate succeeds, the new path is out of every disc and inside the area."""
+    w, radius = case
+    path = smooth(w, radius)
+    lo, hi = w.min(axis=0) - 6 * radius, w.max(axis=0) + 6 * radius
+    area = (lo[0], lo[1], hi[0], hi[1])
+    centre, span = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    pts = uniform_points(path, radius / 20.0)
+    keepouts = []
+    for fx, fy, fr in discs:
+        x, y, r = centre[0] + fx * span[0], centre[1] + fy * span[1], fr * radius
+        if np.hypot(pts[:, 0] - x, pts[:, 1] - y).min() > r:
+            keepouts.append((x, y, r))
+    extra = extra_r * radius
+    try:
+        longer = elongate(path, extra, radius, keepouts, area)
+    except ValueError as e:
+        assert "cannot elongate" in str(e)
+        return
+    assert longer.length_m - path.length_m == pytest.approx(extra, rel=1e-9, abs=1e-9)
+    assert sampled_outside(longer, keepouts, area)
+    assert longer.min_turn_radius_m >= radius * (1 - 1e-9)
+    gap, jump = longer.continuity_error()
+    assert gap < 1e-6 and jump < 1e-9
 
 
 def test_elongate_continuous_across_orbit_multiples():
