@@ -7,7 +7,7 @@ the window is flyable at every slower one (a slower aircraft turns tighter at th
 rate), so the one path serves whatever speed the TOT gives.
 
 A :class:`Path` is a chain of constant-curvature segments (a line has curvature 0, an arc
-``±1/R``), so its length is exact and its curvature is known everywhere.
+at most ``1/R`` either way), so its length is exact and its curvature known everywhere.
 
 Each corner of the waypoint route becomes the three-arc length-matching transition of
 the dynamic trajectory smoother (Fig. 4): a middle arc turning the corner's way, between
@@ -16,7 +16,9 @@ on the corner's bisector at distance ``d`` from the waypoint, ``R <= d <= R / si
 (``α`` = half the interior angle): ``d = R / sin α`` is the inscribed arc (κ = 1, shorter
 than the corner) and ``d = R`` the circle through the waypoint (κ = 0, longer). The ``d``
 that makes the transition exactly as long as the two leg pieces it replaces is found with
-``scipy.optimize.brentq``, so the smoothed path is as long as the route.
+``scipy.optimize.brentq``, so the smoothed path is as long as the route. Where a leg is
+short, ``0 <= d < R`` (the middle circle encloses the waypoint) is used too: a longer
+turn that reaches only ``√3 R`` along the legs.
 
 Every point of a transition lies within R of the corner's legs; so a route kept R clear
 of keep-out discs and of the area's edge gives a path that is out of the discs and inside
@@ -379,13 +381,14 @@ def smooth(waypoints: np.ndarray, turn_radius_m: float) -> Path:
     Each corner gets the three-arc transition whose length equals the corner's (the root
     of the length mismatch in ``d``, by brentq). Where a leg is too short for the
     transitions at its two ends, the leg is shared between them and each takes the
-    feasible ``d`` closest to its root; the length this loses or gains is made up by
+    feasible ``d`` (in ``[0, R / sin α]``) closest to its root; the length this loses or gains is made up by
     moving all corners off their roots together (longer or shorter swings, one scalar
     found by brentq), and any shortfall that remains by gentle doglegs (outward swing
     <= R) on straight pieces of at least R / 4. Where a leg is shorter than even the
     smallest transitions at its ends, it is collapsed (an inner leg to its midpoint, a
     first or last leg into its end point) and the route re-planned: the path is still
-    flyable but may then leave the original route by more than R. Only when there is
+    flyable but may then leave the original route by more than R (by up to half of each
+    collapsed inner leg, or the whole of a collapsed end leg). Only when there is
     no room to make up the length (short legs everywhere) or a corner set can only be
     longer may the path's length differ from the route's; ``length_m`` is always the
     exact length of the path returned, which is what the timing uses.

@@ -258,6 +258,18 @@ def test_transition_footprint_known_values():
     )
 
 
+def test_sharp_corner_on_short_legs_turns_inside_the_bound():
+    """150° with legs of 2 R: too short for the root (2.9 R) and for κ = 0 (2.5 R); the
+    d < R turn (√3 R) fits, longer than the corner, within R of the legs."""
+    radius = 300.0
+    th = math.radians(150.0)
+    w = np.array([[0.0, 0.0], [600.0, 0.0], [600.0 + 600.0 * math.cos(th), 600.0 * math.sin(th)]])
+    path = smooth(w, radius)
+    assert_flyable(path, w, radius)
+    assert max_deviation(path, w, spacing_m=1.0) <= radius * (1 + 1e-6)
+    assert path.length_m > route_length(w)
+
+
 def test_short_middle_leg_s_bend_collapses_within_bound():
     """Legs shorter than the smallest transition: the leg shrinks to its midpoint."""
     w = np.array([[0.0, 0.0], [3000.0, 0.0], [3000.0, 300.0], [6000.0, 300.0]])
