@@ -5,6 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import maximum_bipartite_matching
 
 from ..timing import elongated_tot
 
@@ -34,6 +37,16 @@ class CandidateTable:
     @property
     def shape(self) -> tuple[int, int, int]:
         return self.cost.shape  # type: ignore[return-value]
+
+    @property
+    def route_exists(self) -> np.ndarray:
+        """``(V, T, K)`` booleans: the route exists (finite cost and length)."""
+        return np.isfinite(self.cost) & np.isfinite(self.length_m)
+
+    @property
+    def reach(self) -> np.ndarray:
+        """``(V, T)`` booleans: the vehicle has at least one route to the target."""
+        return self.route_exists.any(axis=2)
 
 
 @dataclass(frozen=True)
@@ -94,3 +107,81 @@ def evaluate(table: CandidateTable, target: np.ndarray, route: np.ndarray, solve
         tot[j] = t
         elongation[members] = e
     return Assignment(target, route, objective, tot, elongation, solver)
+
+
+def _slots(table: CandidateTable) -> np.ndarray:
+    """One slot per required vehicle: the target index of each of the sum(required) slots."""
+    return np.repeat(np.arange(len(table.target_ids)), np.asarray(table.required, dtype=int))
+
+
+def check_feasible(table: CandidateTable) -> None:
+    """Raise :class:`InfeasibleError` unless every target can get its coalition at once.
+
+    With elongation every coalition has a common TOT (see ``timing.elongated_tot``), so an
+    assignment exists iff a b-matching of vehicles to targets over existing routes does
+    (Hall's condition). On failure the message names the targets of a Hall violator: a set
+    whose coalitions need more vehicles than can reach any of them.
+    """
+    n_v = len(table.vehicle_ids)
+    reach = table.reach
+    slots = _slots(table)
+    if len(slots) == 0:
+        return
+    adj = csr_matrix(reach[:, slots].T.astype(np.int8))  # (S, V)
+    match = maximum_bipartite_matching(adj, perm_type="column")  # per slot: its vehicle or -1
+    unmatched = np.flatnonzero(match < 0)
+    if len(unmatched) == 0:
+        return
+    # Alternating search from one unmatched slot (Konig): the targets visited form a set
+    # whose neighbours are all matched inside it, so they are fewer than it needs.
+    owner = np.full(n_v, -1)
+    owner[match[match >= 0]] = np.flatnonzero(match >= 0)
+    seen_t: set[int] = set()
+    seen_v: set[int] = set()
+    stack = [int(slots[unmatched[0]])]
+    while stack:
+        j = stack.pop()
+        if j in seen_t:
+            continue
+        seen_t.add(j)
+        for v in np.flatnonzero(reach[:, j]):
+            if v not in seen_v:
+                seen_v.add(int(v))
+                if owner[v] >= 0:
+                    stack.append(int(slots[owner[v]]))
+    targets = sorted(seen_t)
+    need = int(np.asarray(table.required)[targets].sum())
+    have = sorted(table.vehicle_ids[v] for v in seen_v)
+    names = ", ".join(str(table.target_ids[j]) for j in targets)
+    with_routes = f" ({', '.join(map(str, have))})" if have else ""
+    if len(targets) == 1:
+        raise InfeasibleError(
+            f"target {names}: needs {need} vehicles but only {len(have)} have routes to it{with_routes}"
+        )
+    raise InfeasibleError(
+        f"targets {names}: need {need} vehicles together but only {len(have)} vehicles "
+        f"have routes to any of them{with_routes}"
+    )
+
+
+def greedy_assignment(table: CandidateTable) -> tuple[np.ndarray, np.ndarray]:
+    """A feasible assignment that ignores elongation: each slot gets a vehicle on its cheapest route.
+
+    A linear assignment over (slot, vehicle) with cost ``min_r cost[v, t, r]``; a good
+    starting point for the heuristics (it is the optimum whenever no coalition needs
+    elongation). Call :func:`check_feasible` first.
+    """
+    n_v = len(table.vehicle_ids)
+    slots = _slots(table)
+    exists = table.route_exists
+    cost = np.where(exists, table.cost, np.inf)
+    best_route = np.argmin(cost, axis=2)  # (V, T)
+    best_cost = cost.min(axis=2)  # (V, T), inf where unreachable
+    big = 1e6 * (1.0 + np.nanmax(np.where(np.isfinite(best_cost), np.abs(best_cost), 0.0)))
+    c = np.where(np.isfinite(best_cost), best_cost, big)[:, slots].T  # (S, V)
+    rows, cols = linear_sum_assignment(c)
+    target = np.full(n_v, -1)
+    route = np.full(n_v, -1)
+    target[cols] = slots[rows]
+    route[cols] = best_route[cols, slots[rows]]
+    return target, route

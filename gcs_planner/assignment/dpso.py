@@ -1,0 +1,402 @@
+"""Discrete particle swarm optimisation of coalitions and routes (Section 3.2, Eq. 14-16).
+
+A particle is, per vehicle, a *label* (its target, or the spare label ``T``) and the index
+of the route it flies. Every particle holds the same multiset of labels (``required[t]``
+copies of each target, the rest spare), so the coalition sizes are right by construction:
+positions are permutations of that multiset, and the operators are transpositions, which
+keep it. That is the swap-sequence reading of Eq. 14-15 (Clerc's discrete PSO):
+
+- ``p - x`` is a sequence of transpositions turning ``x`` into ``p``;
+- ``r (x) v`` ("multiplication intercepting") keeps each transposition with probability r;
+- ``(+)`` applies one sequence after another, and ``x + v`` applies it to the position.
+
+The inertia term ``w (x) V`` is replaced by random transpositions with rate ``w`` (the
+usual discrete reading: the previous velocity of a permutation carries no useful
+direction, but fresh random swaps keep the swarm exploring). Route indices follow the
+labels: a vehicle that takes its label from an attractor takes that attractor's route too,
+and routes mutate at a small rate.
+
+A particle can still put a vehicle on a target it has no route to. The paper values it
+infinite; here it is repaired instead, by a vectorised pass of label swaps that give both
+vehicles a target they reach, and a missing route index is replaced by the cheapest
+existing one. Evaluation is ``evaluate_swarm`` over the whole swarm in one pass (Eq. 16).
+Whenever the global best improves it is polished by a local search (best route choice per
+coalition, member swaps between coalitions, spare in/out swaps), and written back into the
+swarm (a memetic, Lamarckian step).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, replace
+from functools import lru_cache
+
+import numpy as np
+
+from ..timing import elongated_tot
+from .table import (
+    Assignment,
+    CandidateTable,
+    check_feasible,
+    evaluate,
+    evaluate_swarm,
+    greedy_assignment,
+)
+
+
+@dataclass(frozen=True)
+class DPSOParams:
+    """Swarm settings. ``w``, ``c1`` and ``c2`` are the weights of Eq. 14 read as rates."""
+
+    n_particles: int = 30
+    max_iter: int = 200
+    stall_iter: int = 30  # stop after this many iterations without a better global best
+    w: float = 0.5  # expected random transpositions per particle per iteration
+    c1: float = 0.4  # keep-probability of each transposition towards the personal best
+    c2: float = 0.4  # ... towards the global best
+    route_mutation: float = 0.05  # per vehicle and iteration
+    route_polish: bool = True  # best route choice per coalition for every particle
+    local_search: bool = True  # swap local search on each new global best ...
+    ls_per_iter: int = 4  # ... and on this many of the personal bests improved per iteration
+    restarts: int = 2  # on stagnation, scatter the swarm again (keeping the global best)
+
+
+@lru_cache(maxsize=64)
+def _combos(k: int, m: int) -> np.ndarray:
+    """All ``k**m`` route choices of an m-member coalition, shape ``(k**m, m)``."""
+    return np.array(list(itertools.product(range(k), repeat=m)), dtype=int).reshape(-1, m)
+
+
+def coalition_best_routes(
+    table: CandidateTable, j: int, members: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Best route choice for many candidate coalitions of target ``j``.
+
+    ``members`` has shape ``(N, m)``. Every one of the ``K**m`` route choices is valued
+    with the elongated TOT (Eq. 9-13 plus elongation), vectorised over N. Returns the
+    values ``(N,)`` (``inf`` where no choice exists) and the routes ``(N, m)``.
+    """
+    members = np.asarray(members, dtype=int)
+    n, m = members.shape
+    k = table.shape[2]
+    combos = _combos(k, m)  # (C, m)
+    mem = members[:, None, :]
+    lengths = table.length_m[mem, j, combos[None]]  # (N, C, m)
+    costs = table.cost[mem, j, combos[None]].sum(axis=2)
+    with np.errstate(invalid="ignore"):
+        _, elong = elongated_tot(lengths, table.v_min[mem], table.v_max[mem])
+        value = costs + table.elongation_cost_per_m * elong.sum(axis=2)
+    value = np.where(np.isfinite(value), value, np.inf)
+    best = np.argmin(value, axis=1)
+    return value[np.arange(n), best], combos[best]
+
+
+def local_search(
+    table: CandidateTable, target: np.ndarray, route: np.ndarray, max_moves: int = 200
+) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """Steepest descent over member swaps, with the best routes of every coalition.
+
+    A move replaces member ``a`` of one coalition by vehicle ``b``: a spare (spare-in/out)
+    or a member of another coalition (a pairwise swap, both coalitions change). All moves
+    are valued at once, each changed coalition with its best route choice
+    (:func:`coalition_best_routes`), and the best improving one is applied until none is
+    left. Returns ``(target, route, moves applied, coalitions valued)``.
+    """
+    target = np.array(target, dtype=int)
+    route = np.array(route, dtype=int)
+    n_v, n_t, _ = table.shape
+    value_of = np.zeros(n_v)  # per vehicle: the value of its coalition (0 for spares)
+    replaced = np.full((n_v, n_v), np.inf)  # [a, b]: a's coalition with a replaced by b
+    valued = 0
+
+    def refresh(j: int) -> None:
+        """Best routes of coalition j and the values of all its one-member replacements."""
+        nonlocal valued
+        members = np.flatnonzero(target == j)
+        m = len(members)
+        if m == 0:
+            return
+        val, best = coalition_best_routes(table, j, members[None])
+        route[members] = best[0]
+        value_of[members] = val[0]
+        cand = np.repeat(members[None, None, :], n_v, axis=1).repeat(m, axis=0)  # (m, V, m)
+        cand[np.arange(m), :, np.arange(m)] = np.arange(n_v)
+        vals, _ = coalition_best_routes(table, j, cand.reshape(-1, m))
+        vals = vals.reshape(m, n_v)
+        vals[:, members] = np.inf
+        replaced[members] = vals
+        valued += 1 + m * n_v
+
+    for j in range(n_t):
+        refresh(j)
+    moves = 0
+    while moves < max_moves:
+        assigned = target >= 0
+        gain = replaced - value_of[:, None]  # change of a's coalition
+        other = np.where(assigned[None, :], replaced.T - value_of[None, :], 0.0)  # of b's
+        with np.errstate(invalid="ignore"):
+            delta = gain + other
+        delta = np.where(np.isfinite(delta), delta, np.inf)
+        a, b = np.unravel_index(int(np.argmin(delta)), delta.shape)
+        if not delta[a, b] < -1e-9 * max(1.0, float(value_of.sum())):
+            break
+        ja, jb = int(target[a]), int(target[b])
+        target[a], target[b] = jb, ja
+        moves += 1
+        value_of[[a, b]] = 0.0
+        replaced[[a, b]] = np.inf
+        refresh(ja)
+        if jb >= 0:
+            refresh(jb)
+    route[target < 0] = -1
+    return target, route, moves, valued
+
+
+class _Swarm:
+    """The vectorised operators over a swarm of label/route positions (Eq. 14-15)."""
+
+    def __init__(self, table: CandidateTable, rng: np.random.Generator) -> None:
+        n_v, n_t, n_k = table.shape
+        self.table, self.rng = table, rng
+        self.n_v, self.spare = n_v, n_t
+        exists = table.route_exists
+        self.route_ok = np.concatenate([exists, np.ones((n_v, 1, n_k), bool)], axis=1)  # (V, T+1, K)
+        self.reach = self.route_ok.any(axis=2)  # (V, T+1), spare always reachable
+        cost = np.where(exists, table.cost, np.inf)
+        self.cheapest = np.concatenate([np.argmin(cost, axis=2), np.zeros((n_v, 1), int)], axis=1)
+        self.vidx = np.arange(n_v)
+
+    def to_assignment(self, x: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        spare = x == self.spare
+        return np.where(spare, -1, x), np.where(spare, -1, r)
+
+    def from_assignment(self, target: np.ndarray, route: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        spare = target < 0
+        return np.where(spare, self.spare, target), np.where(spare, 0, route)
+
+    def random_transpositions(self, x: np.ndarray, r: np.ndarray, rate: float) -> None:
+        """``w (x) V``: each particle swaps the labels of two random vehicles, ``rate`` times on average."""
+        p, n_v = x.shape
+        rows = np.arange(p)
+        rounds = int(np.floor(rate)) + 1
+        for i in range(rounds):
+            prob = min(1.0, rate - i)
+            act = self.rng.random(p) < prob
+            a = self.rng.integers(n_v, size=p)
+            la = x[rows, a]
+            keys = np.where(x != la[:, None], self.rng.random((p, n_v)), -1.0)
+            b = np.argmax(keys, axis=1)
+            act &= keys[rows, b] >= 0
+            ra, rb = r[rows, a].copy(), r[rows, b].copy()
+            x[rows[act], a[act]], x[rows[act], b[act]] = x[rows[act], b[act]], la[act]
+            r[rows[act], a[act]], r[rows[act], b[act]] = rb[act], ra[act]
+
+    def approach(self, x: np.ndarray, r: np.ndarray, px: np.ndarray, pr: np.ndarray, rate: float) -> None:
+        """``x + rate (x) (p - x)`` in place: keep each transposition of ``p - x`` with prob. ``rate``.
+
+        The transpositions are generated vehicle by vehicle in a random order per particle:
+        vehicle ``i`` gets ``p``'s label from a vehicle ``j`` that holds it wrongly,
+        preferring one that wants ``i``'s label (one swap then fixes both). All particles
+        hold the same label multiset, so such a ``j`` always exists.
+        """
+        p, n_v = x.shape
+        rows = np.arange(p)
+        order = np.argsort(self.rng.random((p, n_v)), axis=1)
+        take = self.rng.random((p, n_v)) < rate
+        for s in range(n_v):
+            i = order[:, s]
+            xi, ti = x[rows, i], px[rows, i]
+            act = take[:, s] & (xi != ti)
+            if not act.any():
+                continue
+            rs = rows[act]
+            i, xi, ti = i[act], xi[act], ti[act]
+            xs, ps = x[rs], px[rs]
+            cand = (xs == ti[:, None]) & (xs != ps)
+            score = cand * (2.0 + (ps == xi[:, None])) + 0.5 * self.rng.random(cand.shape)
+            j = np.argmax(score, axis=1)
+            x[rs, i], x[rs, j] = ti, xi
+            r[rs, i] = pr[rs, i]
+            fixed = x[rs, j] == px[rs, j]
+            r[rs[fixed], j[fixed]] = pr[rs[fixed], j[fixed]]
+        same = (x == px) & (r != pr) & (self.rng.random((p, n_v)) < rate)
+        r[same] = pr[same]
+
+    def mutate_routes(self, x: np.ndarray, r: np.ndarray, rate: float) -> None:
+        """Give some vehicles a random one of the routes that exist to their target."""
+        hit = self.rng.random(x.shape) < rate
+        if hit.any():
+            ok = self.route_ok[self.vidx, x]  # (P, V, K)
+            keys = np.where(ok, self.rng.random(ok.shape), -1.0)
+            r[hit] = np.argmax(keys, axis=2)[hit]
+
+    def best_routes(self, x: np.ndarray, r: np.ndarray) -> None:
+        """Give every coalition of every particle its best route choice (a vectorised local step).
+
+        Each particle holds exactly ``required[t]`` copies of label t, so the members of
+        target t form a ``(P, required[t])`` array and are valued together.
+        """
+        for j, m in enumerate(np.asarray(self.table.required, dtype=int)):
+            if m == 0:
+                continue
+            members = np.argsort(x != j, axis=1, kind="stable")[:, :m]
+            _, best = coalition_best_routes(self.table, j, members)
+            np.put_along_axis(r, members, best, axis=1)
+
+    def repair(self, x: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """Swap labels away from vehicles with no route to their target; fix route indices.
+
+        Each round, every particle with such a vehicle ``v`` swaps its label with a
+        random vehicle ``u`` such that each reaches the other's target, which lowers the
+        number of bad vehicles by at least one. Returns the particles that are still
+        infeasible (no such ``u``).
+        """
+        p, n_v = x.shape
+        stuck = np.zeros(p, bool)
+        for _ in range(n_v):
+            bad = ~self.reach[self.vidx, x]
+            todo = bad.any(axis=1) & ~stuck
+            if not todo.any():
+                break
+            rs = np.flatnonzero(todo)
+            xs = x[rs]
+            keys = np.where(bad[rs], self.rng.random((len(rs), n_v)), -1.0)
+            v = np.argmax(keys, axis=1)
+            lv = xs[np.arange(len(rs)), v]
+            v_takes_u = np.take_along_axis(self.reach[v], xs, axis=1)  # v reaches u's target
+            u_takes_v = self.reach[:, lv].T  # u reaches v's target
+            cand = v_takes_u & u_takes_v & (xs != lv[:, None])
+            keys = np.where(cand, self.rng.random(cand.shape), -1.0)
+            u = np.argmax(keys, axis=1)
+            ok = keys[np.arange(len(rs)), u] >= 0
+            stuck[rs[~ok]] = True
+            rs, v, u, lv = rs[ok], v[ok], u[ok], lv[ok]
+            x[rs, v] = x[rs, u]
+            x[rs, u] = lv
+        wrong = ~self.route_ok[self.vidx, x, r]
+        r[wrong] = self.cheapest[self.vidx, x][wrong]
+        return ~self.reach[self.vidx, x].all(axis=1)
+
+
+def solve_dpso(
+    table: CandidateTable, seed: int | None = 0, params: DPSOParams | None = None, **overrides: object
+) -> Assignment:
+    """Assign coalitions and routes with the DPSO of Section 3.2 (Eq. 14-16); deterministic per ``seed``.
+
+    ``overrides`` set single :class:`DPSOParams` fields (``solve_dpso(t, max_iter=50)``).
+    Raises :class:`InfeasibleError` naming the target when too few vehicles have routes.
+    ``stats`` gives ``iterations``, ``evaluations`` (particles valued), ``ls_moves``,
+    ``ls_coalitions`` (coalitions valued by the local search) and ``stop``.
+    """
+    params = params or DPSOParams()
+    if overrides:
+        params = replace(params, **overrides)  # type: ignore[arg-type]
+    check_feasible(table)
+    rng = np.random.default_rng(seed)
+    n_v, n_t, n_k = table.shape
+    swarm = _Swarm(table, rng)
+    n_p = max(2, params.n_particles)
+
+    labels = np.full(n_v, n_t)
+    labels[: int(np.sum(table.required))] = np.repeat(np.arange(n_t), table.required)
+    greedy_x, greedy_r = swarm.from_assignment(*greedy_assignment(table))
+
+    def scatter() -> tuple[np.ndarray, np.ndarray]:
+        """Random permutations of the label multiset, repaired, routes at random."""
+        x = labels[np.argsort(rng.random((n_p, n_v)), axis=1)]
+        r = np.zeros((n_p, n_v), dtype=int)
+        swarm.mutate_routes(x, r, 1.0)
+        stuck = swarm.repair(x, r)
+        x[stuck], r[stuck] = greedy_x, greedy_r
+        if params.route_polish:
+            swarm.best_routes(x, r)
+        return x, r
+
+    x, r = scatter()
+    x[0], r[0] = greedy_x, greedy_r  # one particle starts from the elongation-blind optimum
+    if params.route_polish:
+        swarm.best_routes(x, r)
+    value = evaluate_swarm(table, *swarm.to_assignment(x, r))
+    evaluations = n_p
+    best_x, best_r, best_v = x.copy(), r.copy(), value.copy()
+    ls_moves = ls_coalitions = 0
+
+    def polish(px: np.ndarray, pr: np.ndarray, pv: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """Local search from one position; the better of the two is returned."""
+        nonlocal ls_moves, ls_coalitions, evaluations
+        t, rt, moves, valued = local_search(table, *swarm.to_assignment(px, pr))
+        ls_moves += moves
+        ls_coalitions += valued
+        v = float(evaluate_swarm(table, t[None], rt[None])[0])
+        evaluations += 1
+        if v < pv:
+            px, pr = swarm.from_assignment(t, rt)
+            return px, pr, v
+        return px, pr, pv
+
+    def memetic(chosen: np.ndarray) -> None:
+        """Polish the chosen particles and write the results back (position and personal best)."""
+        for p in chosen:
+            px, pr, pv = polish(best_x[p], best_r[p], float(best_v[p]))
+            x[p], r[p] = px, pr
+            best_x[p], best_r[p], best_v[p] = px, pr, pv
+
+    if params.local_search:
+        memetic(np.argsort(best_v, kind="stable")[: max(1, params.ls_per_iter)])
+    g = int(np.argmin(best_v))
+    gx, gr, gv = best_x[g].copy(), best_r[g].copy(), float(best_v[g])
+    stall = iterations = restarts = 0
+    stop = "max_iter"
+    while iterations < params.max_iter:
+        iterations += 1
+        swarm.approach(x, r, best_x, best_r, params.c1)
+        swarm.approach(x, r, np.broadcast_to(gx, x.shape), np.broadcast_to(gr, r.shape), params.c2)
+        swarm.random_transpositions(x, r, params.w)
+        swarm.mutate_routes(x, r, params.route_mutation)
+        swarm.repair(x, r)
+        if params.route_polish:
+            swarm.best_routes(x, r)
+        value = evaluate_swarm(table, *swarm.to_assignment(x, r))
+        evaluations += n_p
+        better = value < best_v
+        best_x[better], best_r[better], best_v[better] = x[better], r[better], value[better]
+        if params.local_search:
+            improved = np.flatnonzero(better)
+            top = improved[np.argsort(best_v[improved], kind="stable")[: params.ls_per_iter]]
+            g = int(np.argmin(best_v))
+            if best_v[g] < gv and g not in top:
+                top = np.append(top, g)  # the new global best is always polished
+            memetic(top)
+        g = int(np.argmin(best_v))
+        if best_v[g] < gv - 1e-12 * max(1.0, abs(gv)):
+            gx, gr, gv = best_x[g].copy(), best_r[g].copy(), float(best_v[g])
+            stall = 0
+        else:
+            stall += 1
+            if stall >= params.stall_iter:
+                if restarts == params.restarts:
+                    stop = "stagnation"
+                    break
+                # scatter the swarm again, keeping only the global best (diversity)
+                restarts += 1
+                stall = 0
+                x, r = scatter()
+                x[0], r[0] = gx, gr
+                value = evaluate_swarm(table, *swarm.to_assignment(x, r))
+                evaluations += n_p
+                best_x, best_r, best_v = x.copy(), r.copy(), value.copy()
+                if params.local_search:
+                    memetic(np.argsort(best_v, kind="stable")[1 : 1 + params.ls_per_iter])
+    target, route = swarm.to_assignment(gx, gr)
+    result = evaluate(table, target, route, "dpso")
+    stats = {
+        "iterations": iterations,
+        "evaluations": evaluations,
+        "ls_moves": ls_moves,
+        "ls_coalitions": ls_coalitions,
+        "stop": stop,
+        "restarts": restarts,
+        "seed": seed,
+        "particles": n_p,
+    }
+    return Assignment(result.target, result.route, result.objective, result.tot_s, result.elongation_m, "dpso", stats)

@@ -1,0 +1,114 @@
+"""The DPSO's operators and loop: invariants, determinism, stopping, local search."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gcs_planner.assignment import evaluate_swarm
+from gcs_planner.assignment.dpso import (
+    DPSOParams,
+    _Swarm,
+    coalition_best_routes,
+    local_search,
+    solve_dpso,
+)
+from gcs_planner.assignment.exact import best_coalitions
+from gcs_planner.assignment.synthetic import random_instance, random_table
+from gcs_planner.assignment.table import greedy_assignment
+
+
+def label_counts(x: np.ndarray, n_labels: int) -> np.ndarray:
+    return (x[:, :, None] == np.arange(n_labels)).sum(axis=1)
+
+
+def random_swarm(seed: int, n_p: int = 12):
+    rng = np.random.default_rng(seed)
+    table = random_table(rng, 9, 3, 3, required=np.array([3, 2, 1]), partial=0.3, missing=0.2)
+    swarm = _Swarm(table, rng)
+    labels = np.array([0, 0, 0, 1, 1, 2, 3, 3, 3])
+    x = labels[np.argsort(rng.random((n_p, 9)), axis=1)]
+    r = rng.integers(0, 3, (n_p, 9))
+    return table, swarm, x, r
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000), st.floats(0.0, 1.0))
+def test_operators_keep_the_label_multiset(seed, rate):
+    """Transpositions never change coalition sizes: every particle stays size-feasible."""
+    table, swarm, x, r = random_swarm(seed)
+    counts = label_counts(x, 4)
+    target_x = x[::-1].copy()
+    swarm.approach(x, r, target_x, r[::-1].copy(), rate)
+    swarm.random_transpositions(x, r, 2.0 * rate)
+    swarm.repair(x, r)
+    assert np.array_equal(label_counts(x, 4), counts)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000))
+def test_full_approach_reaches_the_attractor(seed):
+    """``x + 1 (x) (p - x)`` is ``p``: the swap sequence is complete."""
+    _, swarm, x, r = random_swarm(seed)
+    px, pr = x[::-1].copy(), r[::-1].copy()
+    swarm.approach(x, r, px, pr, 1.0)
+    assert np.array_equal(x, px) and np.array_equal(r, pr)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000))
+def test_repair_leaves_only_existing_routes(seed):
+    table, swarm, x, r = random_swarm(seed)
+    stuck = swarm.repair(x, r)
+    target, route = swarm.to_assignment(x, r)
+    value = evaluate_swarm(table, target, route)
+    assert np.isfinite(value[~stuck]).all()
+
+
+def test_best_routes_matches_enumeration_of_coalitions():
+    table = random_instance(5)
+    for j in range(len(table.target_ids)):
+        for cost, members, _ in best_coalitions(table, j)[:5]:
+            value, _ = coalition_best_routes(table, j, np.array([members]))
+            assert value[0] == pytest.approx(cost, rel=1e-12)
+
+
+def test_local_search_never_worsens_and_keeps_sizes():
+    for seed in range(10):
+        table = random_instance(seed + 50)
+        target, route = greedy_assignment(table)
+        before = evaluate_swarm(table, target[None], route[None])[0]
+        t, rt, moves, _ = local_search(table, target, route)
+        after = evaluate_swarm(table, t[None], rt[None])[0]
+        assert after <= before + 1e-12
+        assert np.array_equal(np.bincount(t[t >= 0], minlength=len(table.required)), table.required)
+        assert moves >= 0
+
+
+def test_seed_determines_the_result():
+    table = random_instance(3, max_vehicles=8)
+    a = solve_dpso(table, seed=11)
+    b = solve_dpso(table, seed=11)
+    assert np.array_equal(a.target, b.target) and np.array_equal(a.route, b.route)
+    assert a.objective == b.objective and a.stats == b.stats
+
+
+def test_stops_at_the_iteration_cap_or_on_stagnation():
+    table = random_table(np.random.default_rng(2), 16, 5, 3)
+    capped = solve_dpso(table, seed=0, max_iter=3)
+    assert capped.stats["iterations"] == 3 and capped.stats["stop"] == "max_iter"
+    free = solve_dpso(table, seed=0, params=DPSOParams(stall_iter=5, restarts=0, max_iter=500))
+    assert free.stats["stop"] == "stagnation" and free.stats["iterations"] < 500
+    assert free.stats["evaluations"] >= free.stats["iterations"] * free.stats["particles"]
+
+
+def test_swarm_alone_without_local_search_is_feasible_and_near():
+    """The plain DPSO of the paper (no memetic step) still returns a valid, close answer."""
+    table = random_instance(21)
+    plain = solve_dpso(table, seed=0, local_search=False, route_polish=False, max_iter=100)
+    best = solve_dpso(table, seed=0)
+    assert np.isfinite(plain.objective)
+    assert plain.objective >= best.objective - 1e-9
+    assert plain.objective <= 1.1 * best.objective
