@@ -91,6 +91,64 @@ def coalition_best_routes(
     return value[np.arange(n), best], combos[best]
 
 
+def _member_values(table: CandidateTable, j: int, vehicles: np.ndarray, tot: np.ndarray) -> np.ndarray:
+    """Each vehicle's best route value on target ``j`` for a given coalition TOT.
+
+    ``tot`` has shape ``(A,)``; returns ``(A, len(vehicles))``: the cheapest
+    ``cost + elongation_cost_per_m * max(0, T vmin - L)`` over the vehicle's routes that
+    can arrive by T (``L / vmax <= T``), ``inf`` if none can.
+    """
+    length = table.length_m[vehicles, j]  # (n, K)
+    fast = length / table.v_max[vehicles, None]
+    ok = np.isfinite(length)[None] & (fast[None] <= tot[:, None, None]) & np.isfinite(tot)[:, None, None]
+    with np.errstate(invalid="ignore"):
+        elong = np.maximum(0.0, tot[:, None, None] * table.v_min[vehicles, None][None] - length[None])
+        f = table.cost[vehicles, j][None] + table.elongation_cost_per_m * elong
+    return np.where(ok, f, np.inf).min(axis=2)
+
+
+def replacement_values(table: CandidateTable, j: int, members: np.ndarray) -> np.ndarray:
+    """``[i, b]``: the best value of coalition ``members`` of target j with member i replaced by b.
+
+    Exact like :func:`coalition_best_routes` but without enumerating ``K**m`` route
+    choices: for a fixed TOT T every member picks its best route on its own, and the
+    optimal T is one of the members' ``L / vmax``, so it suffices to scan those
+    candidate times (the other members' and b's). ``inf`` where b is already a member or
+    no route choice exists. Shape ``(m, V)``.
+    """
+    members = np.asarray(members, dtype=int)
+    m = len(members)
+    n_v = table.shape[0]
+    everyone = np.arange(n_v)
+    length = table.length_m[:, j]  # (V, K)
+    fast_all = length / table.v_max[:, None]
+    # b's own best value when b sets the TOT, T = one of b's L / vmax: (V, K)
+    with np.errstate(invalid="ignore"):
+        elong = np.maximum(0.0, fast_all[:, :, None] * table.v_min[:, None, None] - length[:, None, :])
+        f = table.cost[:, j][:, None, :] + table.elongation_cost_per_m * elong  # [b, T, route]
+    ok = np.isfinite(length)[:, None, :] & np.isfinite(fast_all)[:, :, None]
+    ok &= fast_all[:, None, :] <= fast_all[:, :, None]
+    own = np.where(ok, f, np.inf).min(axis=2)
+    t_b = fast_all.ravel()  # (V * K,)
+    out = np.empty((m, n_v))
+    for i in range(m):
+        others = np.delete(members, i)
+        if len(others) == 0:
+            out[i] = own.min(axis=1)
+            continue
+        # the TOT set by one of the others: G(T) + b's best at T
+        t_o = fast_all[others].ravel()
+        g_o = _member_values(table, j, others, t_o).sum(axis=1)
+        via_o = (g_o[:, None] + _member_values(table, j, everyone, t_o)).min(axis=0)
+        # the TOT set by b itself: b's best there + G(T)
+        g_b = _member_values(table, j, others, t_b).sum(axis=1).reshape(n_v, -1)
+        via_b = (g_b + own).min(axis=1)
+        out[i] = np.minimum(via_o, via_b)
+    out = np.where(np.isfinite(out), out, np.inf)
+    out[:, members] = np.inf
+    return out
+
+
 def local_search(
     table: CandidateTable, target: np.ndarray, route: np.ndarray, max_moves: int = 200
 ) -> tuple[np.ndarray, np.ndarray, int, int]:
@@ -119,12 +177,7 @@ def local_search(
         val, best = coalition_best_routes(table, j, members[None])
         route[members] = best[0]
         value_of[members] = val[0]
-        cand = np.repeat(members[None, None, :], n_v, axis=1).repeat(m, axis=0)  # (m, V, m)
-        cand[np.arange(m), :, np.arange(m)] = np.arange(n_v)
-        vals, _ = coalition_best_routes(table, j, cand.reshape(-1, m))
-        vals = vals.reshape(m, n_v)
-        vals[:, members] = np.inf
-        replaced[members] = vals
+        replaced[members] = replacement_values(table, j, members)
         valued += 1 + m * n_v
 
     for j in range(n_t):
@@ -321,17 +374,27 @@ def solve_dpso(
     best_x, best_r, best_v = x.copy(), r.copy(), value.copy()
     ls_moves = ls_coalitions = 0
 
+    polished: dict[bytes, tuple[np.ndarray, np.ndarray, float]] = {}  # labels -> local optimum
+
     def polish(px: np.ndarray, pr: np.ndarray, pv: float) -> tuple[np.ndarray, np.ndarray, float]:
-        """Local search from one position; the better of the two is returned."""
+        """Local search from one position; the better of the two is returned.
+
+        The search depends on the labels only (it re-chooses every route), so its results
+        are memoised by labels: a swarm that keeps revisiting a basin pays for it once.
+        """
         nonlocal ls_moves, ls_coalitions, evaluations
-        t, rt, moves, valued = local_search(table, *swarm.to_assignment(px, pr))
-        ls_moves += moves
-        ls_coalitions += valued
-        v = float(evaluate_swarm(table, t[None], rt[None])[0])
-        evaluations += 1
+        key = px.tobytes()
+        if key not in polished:
+            t, rt, moves, valued = local_search(table, *swarm.to_assignment(px, pr))
+            ls_moves += moves
+            ls_coalitions += valued
+            v = float(evaluate_swarm(table, t[None], rt[None])[0])
+            evaluations += 1
+            lx, lr = swarm.from_assignment(t, rt)
+            polished[key] = polished[lx.tobytes()] = (lx, lr, v)
+        lx, lr, v = polished[key]
         if v < pv:
-            px, pr = swarm.from_assignment(t, rt)
-            return px, pr, v
+            return lx.copy(), lr.copy(), v
         return px, pr, pv
 
     def memetic(chosen: np.ndarray) -> None:
@@ -396,6 +459,7 @@ def solve_dpso(
         "ls_coalitions": ls_coalitions,
         "stop": stop,
         "restarts": restarts,
+        "ls_runs": len({id(v) for v in polished.values()}),
         "seed": seed,
         "particles": n_p,
     }

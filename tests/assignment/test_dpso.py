@@ -13,6 +13,7 @@ from gcs_planner.assignment.dpso import (
     _Swarm,
     coalition_best_routes,
     local_search,
+    replacement_values,
     solve_dpso,
 )
 from gcs_planner.assignment.exact import best_coalitions
@@ -73,6 +74,25 @@ def test_best_routes_matches_enumeration_of_coalitions():
         for cost, members, _ in best_coalitions(table, j)[:5]:
             value, _ = coalition_best_routes(table, j, np.array([members]))
             assert value[0] == pytest.approx(cost, rel=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_replacement_values_match_enumerating_route_choices(seed):
+    """The candidate-TOT scan equals the K**m enumeration for every one-member replacement."""
+    table = random_instance(seed)
+    rng = np.random.default_rng(seed)
+    n_v = table.shape[0]
+    for j, m in enumerate(table.required):
+        members = rng.choice(n_v, int(m), replace=False)
+        fast = replacement_values(table, j, members)
+        cand = np.repeat(members[None, None, :], n_v, axis=1).repeat(m, axis=0)
+        cand[np.arange(m), :, np.arange(m)] = np.arange(n_v)
+        slow, _ = coalition_best_routes(table, j, cand.reshape(-1, m))
+        slow = slow.reshape(m, n_v)
+        slow[:, members] = np.inf
+        assert np.array_equal(np.isfinite(fast), np.isfinite(slow))
+        finite = np.isfinite(slow)
+        np.testing.assert_allclose(fast[finite], slow[finite], rtol=1e-12)
 
 
 def test_local_search_never_worsens_and_keeps_sizes():
