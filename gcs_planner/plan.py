@@ -142,6 +142,52 @@ def clearance_m(scenario: Scenario) -> float:
     return max(v.turn_radius() for v in scenario.vehicles)
 
 
+#: Extra routes searched per pair, so that k flyable ones remain after :func:`flyable_candidates`.
+SPARE_ROUTES = 3
+#: Relative tolerance within which a smoothed path counts as length-matched to its route.
+LENGTH_MATCH_REL = 1e-3
+
+
+def path_is_clear(scenario: Scenario, path: Path, spacing_m: float = 10.0) -> bool:
+    """The sampled path stays inside the area and out of every keep-out disc."""
+    pts = path.sample(spacing_m)
+    xmin, ymin, xmax, ymax = scenario.area_m
+    eps = 1e-6
+    if not ((pts[:, 0] >= xmin - eps).all() and (pts[:, 0] <= xmax + eps).all()
+            and (pts[:, 1] >= ymin - eps).all() and (pts[:, 1] <= ymax + eps).all()):
+        return False
+    discs = np.array([[t.x, t.y, t.radius_m] for t in scenario.threats if t.radius_m > 0])
+    if len(discs) == 0:
+        return True
+    d = np.linalg.norm(pts[:, None, :] - discs[None, :, :2], axis=-1)
+    return bool((d >= discs[None, :, 2]).all())
+
+
+def flyable_candidates(
+    scenario: Scenario, graph: RouteGraph, vehicle: Vehicle, target: Target, k: int
+) -> tuple[Candidate, ...]:
+    """The k cheapest routes whose smoothed paths are clear and length-matched.
+
+    A route whose smoothed path would enter a keep-out disc or leave the area (possible when
+    the smoother has to collapse a very short leg) is dropped. So is one whose path cannot be
+    made as long as the route (a sharp reversal on a short leg), unless no route of the pair
+    can: then the best of those stays, timed on its path's exact length as every path is.
+    Raises :class:`UnreachableError` when no route has a clear path.
+    """
+    radius = vehicle.turn_radius()
+    clear = [
+        c
+        for r in k_best_routes(graph, vehicle, target, k + SPARE_ROUTES)
+        if path_is_clear(scenario, (c := Candidate(r, smooth(r.waypoints, radius))).path)
+    ]
+    if not clear:
+        raise UnreachableError(vehicle.id, target.id,
+                               "no route leaves room to smooth it clear of the keep-out discs")
+    matched = [c for c in clear
+               if abs(c.path.length_m - c.route.length_m) <= LENGTH_MATCH_REL * c.route.length_m]
+    return tuple((matched or clear)[:k])
+
+
 def candidate_table(
     scenario: Scenario, candidates: dict[tuple[int, int], tuple[Candidate, ...]], k: int
 ) -> CandidateTable:
@@ -185,14 +231,12 @@ def plan_mission(
     candidates: dict[tuple[int, int], tuple[Candidate, ...]] = {}
     unreachable: list[UnreachableError] = []
     for v in scenario.vehicles:
-        radius = v.turn_radius()
         for t in scenario.targets:
             try:
-                routes = k_best_routes(graph, v, t, k)
+                candidates[(v.id, t.id)] = flyable_candidates(scenario, graph, v, t, k)
             except UnreachableError as err:  # other vehicles may still serve the target
                 unreachable.append(err)
-                routes = []
-            candidates[(v.id, t.id)] = tuple(Candidate(r, smooth(r.waypoints, radius)) for r in routes)
+                candidates[(v.id, t.id)] = ()
     t1 = time.perf_counter()
     table = candidate_table(scenario, candidates, k)
     try:
@@ -209,7 +253,7 @@ def plan_mission(
     t3 = time.perf_counter()
     return Plan(
         scenario=scenario,
-        solver=result.solver,
+        solver=solver,
         objective=result.objective,
         coalitions=coalitions,
         vehicles=vehicles,
