@@ -1,0 +1,51 @@
+"""The MAVLink side of the ground station: links to vehicles and the mission protocol.
+
+- :mod:`.transfer`: the mission and parameter protocols as I/O-free state machines
+  (``Upload``, ``Download``, ``Clear``, ``SetCurrent``, ``ParamRead``).
+- :mod:`.connection`: :class:`Link`, one vehicle over a pymavlink ``mavutil`` connection,
+  with the ground station's 1 Hz HEARTBEAT and a reader thread that drives the machines.
+"""
+
+from .connection import (
+    GCS_SYSTEM_ID,
+    ConnectionSpecError,
+    Identity,
+    Link,
+    LinkError,
+    check_url,
+    open_links,
+    sitl_url,
+)
+from .transfer import (
+    Clear,
+    Download,
+    Operation,
+    Outcome,
+    ParamRead,
+    Result,
+    SetCurrent,
+    Timing,
+    Upload,
+    ack_meaning,
+)
+
+__all__ = [
+    "GCS_SYSTEM_ID",
+    "Clear",
+    "ConnectionSpecError",
+    "Download",
+    "Identity",
+    "Link",
+    "LinkError",
+    "Operation",
+    "Outcome",
+    "ParamRead",
+    "Result",
+    "SetCurrent",
+    "Timing",
+    "Upload",
+    "ack_meaning",
+    "check_url",
+    "open_links",
+    "sitl_url",
+]

@@ -1,0 +1,373 @@
+"""The ground side of the MAVLink mission and parameter protocols, as state machines.
+
+No sockets and no clock: each operation is a plain object fed what arrived
+(``receive(msg, now)``) and asked for re-sends (``poll(now)``); both return the messages
+to send. ``start(now)`` returns the first ones. When ``done``, ``outcome`` holds a
+:class:`Result` and a message. The driver (``link.connection``) owns the socket and the
+clock; the tests drive these with a fake clock and lossy in-memory peers.
+
+Timeouts and retries follow the mission protocol's recommendation (mavlink.io, "Timeouts
+and Retries": 1500 ms for an answer, 250 ms for a mission item, at most 5 retries), which
+QGroundControl's PlanManager also uses:
+
+- a message that needs an answer is re-sent when none came within ``answer_timeout_s``
+  (1.5 s); a download re-requests a missing item after ``item_timeout_s`` (0.25 s);
+- an operation gives up when the vehicle has sent no valid answer for
+  ``(retries + 1) * answer_timeout_s`` = 9 s. Retries count silence, not attempts: at
+  20 % loss a 300-item transfer loses hundreds of messages, and each re-request that is
+  answered is progress, not a failure.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from enum import Enum
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from ..mission import MissionItem, f32
+
+Message = mavlink.MAVLink_message
+
+MISSION_TYPE = mavlink.MAV_MISSION_TYPE_MISSION
+
+#: What each MAV_MISSION_RESULT means, for a person reading the error.
+ACK_MEANING: dict[int, str] = {
+    mavlink.MAV_MISSION_ACCEPTED: "accepted",
+    mavlink.MAV_MISSION_ERROR: "generic error: the vehicle is not accepting mission commands right now",
+    mavlink.MAV_MISSION_UNSUPPORTED_FRAME: "a coordinate frame is not supported",
+    mavlink.MAV_MISSION_UNSUPPORTED: "a command is not supported",
+    mavlink.MAV_MISSION_NO_SPACE: "the mission exceeds the vehicle's storage space",
+    mavlink.MAV_MISSION_INVALID: "a parameter has an invalid value",
+    mavlink.MAV_MISSION_INVALID_PARAM1: "param1 has an invalid value",
+    mavlink.MAV_MISSION_INVALID_PARAM2: "param2 has an invalid value",
+    mavlink.MAV_MISSION_INVALID_PARAM3: "param3 has an invalid value",
+    mavlink.MAV_MISSION_INVALID_PARAM4: "param4 has an invalid value",
+    mavlink.MAV_MISSION_INVALID_PARAM5_X: "x / latitude (param5) has an invalid value",
+    mavlink.MAV_MISSION_INVALID_PARAM6_Y: "y / longitude (param6) has an invalid value",
+    mavlink.MAV_MISSION_INVALID_PARAM7: "z / altitude (param7) has an invalid value",
+    mavlink.MAV_MISSION_INVALID_SEQUENCE: "a mission item was received out of sequence",
+    mavlink.MAV_MISSION_DENIED: "the vehicle does not accept mission commands from this ground station",
+    mavlink.MAV_MISSION_OPERATION_CANCELLED: "the vehicle cancelled the operation",
+}
+
+#: Refusals that a vehicle still booting gives and that succeed once it is ready.
+RETRY_WHEN_READY = frozenset({
+    mavlink.MAV_MISSION_ERROR, mavlink.MAV_MISSION_NO_SPACE, mavlink.MAV_MISSION_DENIED,
+})
+
+
+def ack_meaning(result: int) -> str:
+    """A clear sentence for a MAV_MISSION_RESULT, unknown codes included."""
+    name = mavlink.enums["MAV_MISSION_RESULT"].get(result)
+    label = name.name if name is not None else f"MAV_MISSION_RESULT {result}"
+    return f"{label} ({ACK_MEANING.get(result, 'unknown result code')})"
+
+
+class Result(Enum):
+    SUCCESS = "success"
+    REJECTED = "rejected"  # the vehicle answered with an error (``Outcome.ack``)
+    TIMEOUT = "timeout"  # the vehicle stopped answering
+    PROTOCOL_ERROR = "protocol error"  # an answer that makes no sense
+
+
+@dataclass(frozen=True)
+class Outcome:
+    result: Result
+    message: str
+    ack: int | None = None  # the MAV_MISSION_RESULT of a rejection
+
+    @property
+    def ok(self) -> bool:
+        return self.result is Result.SUCCESS
+
+
+@dataclass(frozen=True)
+class Timing:
+    """Timeouts and retries of the mission protocol (mavlink.io recommendation)."""
+
+    answer_timeout_s: float = 1.5
+    item_timeout_s: float = 0.25
+    retries: int = 5
+
+    @property
+    def give_up_s(self) -> float:
+        """Silence after which an operation fails: (retries + 1) answer timeouts."""
+        return (self.retries + 1) * self.answer_timeout_s
+
+
+def item_message(item: MissionItem, target_system: int, target_component: int) -> Message:
+    """A MISSION_ITEM_INT carrying ``item``."""
+    return mavlink.MAVLink_mission_item_int_message(
+        target_system, target_component, item.seq, item.frame, item.command, item.current,
+        item.autocontinue, item.param1, item.param2, item.param3, item.param4,
+        item.x, item.y, item.z, item.mission_type,
+    )
+
+
+def item_from_message(msg: Message) -> MissionItem:
+    """A MISSION_ITEM_INT (or legacy float MISSION_ITEM) as a :class:`MissionItem`."""
+    x, y = msg.x, msg.y
+    if msg.get_type() == "MISSION_ITEM":  # float degrees
+        x, y = int(round(x * 1e7)), int(round(y * 1e7))
+    return MissionItem(
+        seq=msg.seq, command=msg.command, frame=msg.frame, current=msg.current,
+        autocontinue=msg.autocontinue, param1=f32(msg.param1), param2=f32(msg.param2),
+        param3=f32(msg.param3), param4=f32(msg.param4), x=int(x), y=int(y), z=f32(msg.z),
+        mission_type=getattr(msg, "mission_type", MISSION_TYPE),
+    )
+
+
+def _mission_type(msg: Message) -> int:
+    return getattr(msg, "mission_type", MISSION_TYPE)
+
+
+class Operation:
+    """What the mission operations share: addressing, the silence timer, the outcome."""
+
+    name = "operation"
+
+    def __init__(self, target_system: int, target_component: int, timing: Timing | None = None):
+        self.target_system = target_system
+        self.target_component = target_component
+        self.timing = timing or Timing()
+        self.outcome: Outcome | None = None
+        self._last_answer = 0.0  # when the vehicle last gave a valid answer
+        self._last_sent = 0.0
+        self._pending: list[Message] = []  # what to re-send on a timeout
+        self.resends = 0
+
+    @property
+    def done(self) -> bool:
+        return self.outcome is not None
+
+    @property
+    def progress(self) -> tuple[int, int]:
+        return (1, 1) if self.done else (0, 1)
+
+    def start(self, now: float) -> list[Message]:
+        self._last_answer = now
+        return self._send(self._first(), now)
+
+    def poll(self, now: float) -> list[Message]:
+        """Re-send what is unanswered, or give up after the silence limit."""
+        if self.done:
+            return []
+        if now - self._last_answer >= self.timing.give_up_s:
+            self._finish(Result.TIMEOUT, f"no answer to the {self.name} for "
+                         f"{self.timing.give_up_s:g} s ({self.timing.retries} retries)")
+            return []
+        if self._pending and now - self._last_sent >= self._resend_after():
+            self.resends += 1
+            return self._send(self._pending, now)
+        return []
+
+    def receive(self, msg: Message, now: float) -> list[Message]:
+        if self.done or (msg.get_type().startswith("MISSION") and _mission_type(msg) != MISSION_TYPE):
+            return []
+        return self._on(msg, now)
+
+    # -- for subclasses
+
+    def _first(self) -> list[Message]:
+        raise NotImplementedError
+
+    def _on(self, msg: Message, now: float) -> list[Message]:
+        raise NotImplementedError
+
+    def _resend_after(self) -> float:
+        return self.timing.answer_timeout_s
+
+    def _send(self, msgs: list[Message], now: float) -> list[Message]:
+        self._pending = msgs
+        self._last_sent = now
+        return list(msgs)
+
+    def _answered(self, now: float) -> None:
+        self._last_answer = now
+
+    def _finish(self, result: Result, message: str, ack: int | None = None) -> list[Message]:
+        self.outcome = Outcome(result, message, ack)
+        self._pending = []
+        return []
+
+    def _rejected(self, msg: Message) -> list[Message]:
+        return self._finish(Result.REJECTED, f"{self.name} refused: {ack_meaning(msg.type)}", msg.type)
+
+
+class Upload(Operation):
+    """Upload a mission: MISSION_COUNT, then answer each MISSION_REQUEST_INT (or legacy
+    MISSION_REQUEST, answered with MISSION_ITEM_INT all the same) until MISSION_ACK."""
+
+    name = "mission upload"
+
+    def __init__(self, items: Sequence[MissionItem], target_system: int, target_component: int,
+                 timing: Timing | None = None):
+        super().__init__(target_system, target_component, timing)
+        for i, it in enumerate(items):
+            if it.seq != i:
+                raise ValueError(f"mission item {i} has seq {it.seq}")
+        self.items = tuple(items)
+        self.highest_requested = -1
+
+    @property
+    def progress(self) -> tuple[int, int]:
+        n = len(self.items)
+        if self.outcome is not None and self.outcome.ok:
+            return n, n
+        return self.highest_requested + 1 if self.highest_requested >= 0 else 0, n
+
+    def _first(self) -> list[Message]:
+        return [mavlink.MAVLink_mission_count_message(
+            self.target_system, self.target_component, len(self.items), MISSION_TYPE)]
+
+    def _on(self, msg: Message, now: float) -> list[Message]:
+        kind = msg.get_type()
+        if kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            seq = msg.seq
+            if not 0 <= seq < len(self.items):
+                return []  # a stale or corrupt request: the vehicle will re-request
+            self._answered(now)
+            self.highest_requested = max(self.highest_requested, seq)
+            return self._send([item_message(self.items[seq], self.target_system, self.target_component)], now)
+        if kind == "MISSION_ACK":
+            if msg.type == mavlink.MAV_MISSION_ACCEPTED:
+                if self.highest_requested == len(self.items) - 1 or not self.items:
+                    return self._finish(Result.SUCCESS, f"{len(self.items)} items accepted")
+                return []  # an accept before the last item was asked for is stale
+            self._answered(now)
+            return self._rejected(msg)
+        return []
+
+
+class Download(Operation):
+    """Download the mission: MISSION_REQUEST_LIST, MISSION_COUNT, then MISSION_REQUEST_INT
+    item by item (re-requested every 250 ms while missing), then MISSION_ACK."""
+
+    name = "mission download"
+
+    def __init__(self, target_system: int, target_component: int, timing: Timing | None = None):
+        super().__init__(target_system, target_component, timing)
+        self.count: int | None = None
+        self.items: list[MissionItem] = []
+
+    @property
+    def progress(self) -> tuple[int, int]:
+        return len(self.items), self.count if self.count is not None else 1
+
+    def _first(self) -> list[Message]:
+        return [mavlink.MAVLink_mission_request_list_message(
+            self.target_system, self.target_component, MISSION_TYPE)]
+
+    def _resend_after(self) -> float:
+        return self.timing.answer_timeout_s if self.count is None else self.timing.item_timeout_s
+
+    def _request(self, now: float) -> list[Message]:
+        if self.count is not None and len(self.items) == self.count:
+            ack = mavlink.MAVLink_mission_ack_message(
+                self.target_system, self.target_component, mavlink.MAV_MISSION_ACCEPTED, MISSION_TYPE)
+            self._finish(Result.SUCCESS, f"{self.count} items downloaded")
+            return [ack]
+        return self._send([mavlink.MAVLink_mission_request_int_message(
+            self.target_system, self.target_component, len(self.items), MISSION_TYPE)], now)
+
+    def _on(self, msg: Message, now: float) -> list[Message]:
+        kind = msg.get_type()
+        if kind == "MISSION_COUNT":
+            if self.count is None:
+                self._answered(now)
+                self.count = msg.count
+                return self._request(now)
+            return []  # a duplicate answer to a re-sent request list
+        if kind in ("MISSION_ITEM_INT", "MISSION_ITEM") and self.count is not None:
+            if msg.seq != len(self.items):
+                return []  # out of sequence: dropped, the expected item is re-requested
+            self._answered(now)
+            self.items.append(item_from_message(msg))
+            return self._request(now)
+        if kind == "MISSION_ACK" and msg.type != mavlink.MAV_MISSION_ACCEPTED:
+            return self._rejected(msg)
+        return []
+
+
+class Clear(Operation):
+    """Clear the mission: MISSION_CLEAR_ALL until MISSION_ACK."""
+
+    name = "mission clear"
+
+    def _first(self) -> list[Message]:
+        return [mavlink.MAVLink_mission_clear_all_message(
+            self.target_system, self.target_component, MISSION_TYPE)]
+
+    def _on(self, msg: Message, now: float) -> list[Message]:
+        if msg.get_type() != "MISSION_ACK":
+            return []
+        if msg.type == mavlink.MAV_MISSION_ACCEPTED:
+            return self._finish(Result.SUCCESS, "mission cleared")
+        return self._rejected(msg)
+
+
+class SetCurrent(Operation):
+    """Set the current mission item: MISSION_SET_CURRENT until MISSION_CURRENT shows it."""
+
+    name = "set current item"
+
+    def __init__(self, seq: int, target_system: int, target_component: int, timing: Timing | None = None):
+        super().__init__(target_system, target_component, timing)
+        self.seq = seq
+
+    def _first(self) -> list[Message]:
+        return [mavlink.MAVLink_mission_set_current_message(
+            self.target_system, self.target_component, self.seq)]
+
+    def _on(self, msg: Message, now: float) -> list[Message]:
+        if msg.get_type() == "MISSION_CURRENT" and msg.seq == self.seq:
+            return self._finish(Result.SUCCESS, f"current item is {self.seq}")
+        return []
+
+
+class ParamRead(Operation):
+    """Read parameters by name (PARAM_REQUEST_READ until PARAM_VALUE).
+
+    A vehicle that lacks a parameter does not answer; after the silence limit the
+    operation succeeds with the names it found (``values``) and the others missing.
+    """
+
+    name = "parameter read"
+
+    def __init__(self, names: Sequence[str], target_system: int, target_component: int,
+                 timing: Timing | None = None):
+        super().__init__(target_system, target_component, timing or Timing(answer_timeout_s=1.0, retries=2))
+        self.names = tuple(names)
+        self.values: dict[str, float] = {}
+
+    def _requests(self) -> list[Message]:
+        return [mavlink.MAVLink_param_request_read_message(
+            self.target_system, self.target_component, n.encode(), -1)
+            for n in self.names if n not in self.values]
+
+    def _first(self) -> list[Message]:
+        return self._requests()
+
+    def poll(self, now: float) -> list[Message]:
+        if not self.done and now - self._last_answer >= self.timing.give_up_s:
+            missing = [n for n in self.names if n not in self.values]
+            self._finish(Result.SUCCESS, f"missing: {', '.join(missing)}" if missing else "all read")
+            return []
+        return super().poll(now)
+
+    def _on(self, msg: Message, now: float) -> list[Message]:
+        if msg.get_type() != "PARAM_VALUE":
+            return []
+        pid = msg.param_id
+        if isinstance(pid, bytes):
+            pid = pid.decode(errors="replace")
+        pid = pid.rstrip("\x00")
+        if pid in self.names and pid not in self.values:
+            self.values[pid] = float(msg.param_value)
+            self._answered(now)
+            self._pending = self._requests()
+            if not self._pending:
+                return self._finish(Result.SUCCESS, "all read")
+        return []

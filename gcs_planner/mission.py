@@ -1,0 +1,368 @@
+"""Plan -> MAVLink mission items (pure: no sockets, no clock, no files).
+
+The mission contract of DESIGN.md, per vehicle, mission_type 0, frame
+``MAV_FRAME_GLOBAL_RELATIVE_ALT_INT`` (altitude = the scenario's ``altitude_m`` above home):
+
+====================  =====================================================================
+[home]                ArduPilot only: item 0 is home (the autopilot keeps its own)
+takeoff               when the vehicle is on the ground
+start waypoint        the first point of the planned path
+loiter (unlimited)    the hold before the synchronised start
+DO_CHANGE_SPEED       the planned speed as airspeed (param1 = 0); the synchronised start
+                      sets the current item here
+path waypoints        the smoothed path, see :func:`path_waypoints`
+(DO_CHANGE_SPEED)     with a wind estimate: one per leg, right after the waypoint that starts it
+target waypoint       the coalition's target
+loiter (unlimited)    after the target
+====================  =====================================================================
+
+Exactly one item (the first) has ``current = 1``. Float fields are rounded to float32
+here, as they travel on the wire, so a download compares exactly with what was sent.
+
+Why the spacing and acceptance radius keep the flown length within 0.5 % of the plan:
+the vehicle flies the chords between waypoints and rounds each waypoint with a turn of
+radius R (its minimum turn radius). On an arc of radius R sampled every ``s``, the heading
+changes by ``theta = s / R`` per waypoint; the chord is shorter than the arc by
+``theta**2 / 24`` and the rounded corner by a further ``theta**2 / 12``, so the flown
+length falls short by about ``theta**2 / 8`` of the curved length, and not at all on the
+straight parts (where collinear samples are dropped). With ``s = R / 8`` that is at most
+0.2 % even for a path made only of arcs. The acceptance radius is ``s / 2`` (rounded to a
+whole metre, as ArduPilot stores it): acceptance circles of successive waypoints never
+overlap, so none is skipped, and switching ``s / 2`` early on a ``theta`` turn is inside
+the rounded corner already counted. :func:`flown_length_m` computes this estimate and the
+tests hold it to 0.5 %.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from enum import Enum
+
+import numpy as np
+import pymap3d
+from pymavlink.dialects.v20 import common as mavlink
+
+from .plan import Plan, VehiclePlan
+from .scenario import Origin
+
+FRAME = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+CMD_WAYPOINT = mavlink.MAV_CMD_NAV_WAYPOINT
+CMD_TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF
+CMD_LOITER_UNLIM = mavlink.MAV_CMD_NAV_LOITER_UNLIM
+CMD_CHANGE_SPEED = mavlink.MAV_CMD_DO_CHANGE_SPEED
+
+#: Commands whose x, y, z carry a position (the others' frame and position are ignored
+#: when comparing a download with what was sent: autopilots rewrite them).
+POSITIONAL = frozenset({CMD_WAYPOINT, CMD_TAKEOFF, CMD_LOITER_UNLIM})
+
+#: Minimum climb pitch of the fixed-wing takeoff item (degrees, param1).
+TAKEOFF_PITCH_DEG = 15.0
+#: Airspeeds of successive legs closer than this share one DO_CHANGE_SPEED (m/s).
+SPEED_STEP_MPS = 0.1
+
+
+def f32(value: float) -> float:
+    """``value`` as the float32 it becomes on the wire."""
+    return float(np.float32(value))
+
+
+class Autopilot(Enum):
+    """Mission conventions of a flight stack, chosen from HEARTBEAT's ``autopilot`` field."""
+
+    ARDUPILOT = "ardupilot"
+    PX4 = "px4"
+    GENERIC = "generic"
+
+    @classmethod
+    def from_heartbeat(cls, autopilot: int) -> Autopilot:
+        if autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA:
+            return cls.ARDUPILOT
+        if autopilot == mavlink.MAV_AUTOPILOT_PX4:
+            return cls.PX4
+        return cls.GENERIC
+
+    @property
+    def home_item(self) -> bool:
+        """Item 0 is home (ArduPilot): uploaded as a placeholder, never compared."""
+        return self is Autopilot.ARDUPILOT
+
+    @property
+    def in_place(self) -> bool:
+        """Upload overwrites the stored mission item by item (ArduPilot), not atomically."""
+        return self is Autopilot.ARDUPILOT
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    """One MISSION_ITEM_INT, without its addressing (the link adds target ids)."""
+
+    seq: int
+    command: int
+    frame: int = FRAME
+    current: int = 0
+    autocontinue: int = 1
+    param1: float = 0.0
+    param2: float = 0.0
+    param3: float = 0.0
+    param4: float = 0.0
+    x: int = 0
+    y: int = 0
+    z: float = 0.0
+    mission_type: int = mavlink.MAV_MISSION_TYPE_MISSION
+
+    @property
+    def lat_deg(self) -> float:
+        return self.x / 1e7
+
+    @property
+    def lon_deg(self) -> float:
+        return self.y / 1e7
+
+    def difference(self, other: MissionItem) -> str | None:
+        """Why ``other`` (as downloaded) is not this item, or ``None`` when it is.
+
+        ``current`` is vehicle state, not mission data, and is not compared; nor are the
+        frame and position of non-positional commands. Floats compare to float32
+        precision, altitude to 1 cm (ArduPilot stores centimetres).
+        """
+        if other.command != self.command:
+            return f"item {self.seq}: command {other.command}, expected {self.command}"
+        if other.autocontinue != self.autocontinue:
+            return f"item {self.seq}: autocontinue {other.autocontinue}, expected {self.autocontinue}"
+        for name in ("param1", "param2", "param3", "param4"):
+            a, b = getattr(self, name), getattr(other, name)
+            if not _close(a, b, 1e-6 * max(1.0, abs(a))):
+                return f"item {self.seq}: {name} {b:g}, expected {a:g}"
+        if self.command in POSITIONAL:
+            if other.frame != self.frame:
+                return f"item {self.seq}: frame {other.frame}, expected {self.frame}"
+            if (other.x, other.y) != (self.x, self.y):
+                return (f"item {self.seq}: position {other.lat_deg:.7f},{other.lon_deg:.7f}, "
+                        f"expected {self.lat_deg:.7f},{self.lon_deg:.7f}")
+            if not _close(self.z, other.z, 0.01):
+                return f"item {self.seq}: altitude {other.z:g}, expected {self.z:g}"
+        return None
+
+
+def _close(a: float, b: float, tol: float) -> bool:
+    if math.isnan(a) or math.isnan(b):
+        return math.isnan(a) and math.isnan(b)
+    return abs(a - b) <= tol
+
+
+@dataclass(frozen=True)
+class VehicleMission:
+    """The mission of one vehicle and where its landmarks sit in it."""
+
+    vehicle_id: int
+    target_id: int
+    autopilot: Autopilot
+    items: tuple[MissionItem, ...]
+    speed_mps: float  # planned (ground) speed
+    airspeeds_mps: tuple[float, ...]  # every DO_CHANGE_SPEED's airspeed, in order
+    tot_s: float
+    hold_seq: int  # the loiter at the start
+    speed_seq: int  # the first DO_CHANGE_SPEED: the synchronised start jumps here
+    target_seq: int
+    path_length_m: float
+    flown_length_m: float  # estimate of what the vehicle flies from start to target
+
+    @property
+    def count(self) -> int:
+        return len(self.items)
+
+
+# ------------------------------------------------------------------ geometry
+
+
+def waypoint_spacing(turn_radius_m: float) -> float:
+    """Sample spacing on curved parts of the path: R / 8 (module docstring)."""
+    return turn_radius_m / 8.0
+
+
+def acceptance_radius(turn_radius_m: float) -> float:
+    """Waypoint acceptance radius: half the spacing, whole metres in [1, 255]."""
+    return float(min(255, max(1, round(waypoint_spacing(turn_radius_m) / 2.0))))
+
+
+def loiter_radius(turn_radius_m: float) -> float:
+    """Loiter radius no tighter than R, rounded up so ArduPilot stores it exactly.
+
+    ArduPilot keeps a loiter radius above 255 m in units of 10 m.
+    """
+    r = math.ceil(turn_radius_m)
+    return float(r if r <= 255 else 10 * math.ceil(r / 10))
+
+
+def simplify_collinear(points: np.ndarray, tol_rad: float = 1e-4) -> np.ndarray:
+    """Drop interior points where the polyline goes straight on (heading change < tol)."""
+    pts = np.asarray(points, dtype=float)
+    if len(pts) <= 2:
+        return pts
+    keep = [0]
+    for i in range(1, len(pts) - 1):
+        a = pts[i] - pts[keep[-1]]
+        b = pts[i + 1] - pts[i]
+        na, nb = np.hypot(*a), np.hypot(*b)
+        if na < 1e-9 or nb < 1e-9:
+            continue
+        turn = math.atan2(a[0] * b[1] - a[1] * b[0], float(a @ b))
+        if abs(turn) >= tol_rad:
+            keep.append(i)
+    keep.append(len(pts) - 1)
+    return pts[keep]
+
+
+def path_waypoints(path, turn_radius_m: float) -> np.ndarray:
+    """The path as waypoints (local east/north metres), start and target included.
+
+    Sampled every :func:`waypoint_spacing` and thinned where it runs straight.
+    """
+    return simplify_collinear(path.sample(waypoint_spacing(turn_radius_m)))
+
+
+def flown_length_m(waypoints: np.ndarray, turn_radius_m: float) -> float:
+    """Estimate of the length flown through ``waypoints``: the chords, each corner rounded
+    by a turn of radius R (saving ``2 R tan(t/2) - R t`` for a heading change ``t``)."""
+    pts = np.asarray(waypoints, dtype=float)
+    seg = np.diff(pts, axis=0)
+    length = float(np.hypot(seg[:, 0], seg[:, 1]).sum())
+    for a, b in zip(seg[:-1], seg[1:], strict=True):
+        t = abs(math.atan2(a[0] * b[1] - a[1] * b[0], float(a @ b)))
+        if t < math.pi * 0.999:
+            length -= 2 * turn_radius_m * math.tan(t / 2) - turn_radius_m * t
+    return length
+
+
+def airspeed_for(ground_speed: float, direction: np.ndarray, wind_en: Sequence[float] | None) -> float:
+    """Airspeed that gives ``ground_speed`` along ``direction`` in wind ``wind_en``.
+
+    ``wind_en`` is the air mass's velocity (east, north, m/s: where it blows to). The
+    aircraft crabs so its track follows the leg: air velocity = ground velocity - wind.
+    """
+    if wind_en is None:
+        return ground_speed
+    d = np.asarray(direction, dtype=float)
+    d = d / np.hypot(*d)
+    air = ground_speed * d - np.asarray(wind_en, dtype=float)
+    return float(np.hypot(*air))
+
+
+def to_global(origin: Origin, east: float, north: float) -> tuple[int, int]:
+    """Local metres east/north of the origin -> (lat, lon) in degE7 (pymap3d ENU)."""
+    lat, lon, _ = pymap3d.enu2geodetic(east, north, 0.0, origin.lat, origin.lon, origin.alt_m)
+    return int(round(float(lat) * 1e7)), int(round(float(lon) * 1e7))
+
+
+# ------------------------------------------------------------------ items
+
+
+def vehicle_mission(
+    plan: Plan,
+    vehicle_id: int,
+    autopilot: Autopilot = Autopilot.ARDUPILOT,
+    *,
+    on_ground: bool = True,
+    wind_en: Sequence[float] | None = None,
+) -> VehicleMission:
+    """The mission items of one assigned vehicle of ``plan`` (DESIGN.md's mission contract)."""
+    vp: VehiclePlan = plan.vehicle(vehicle_id)
+    if vp.target_id is None or vp.path is None or vp.speed_mps is None:
+        raise ValueError(f"vehicle {vehicle_id} has no target in this plan")
+    sc = plan.scenario
+    radius = vp.vehicle.turn_radius()
+    alt = f32(sc.altitude_m)
+    wps = path_waypoints(vp.path, radius)
+    accept = acceptance_radius(radius)
+    loiter = loiter_radius(radius)
+
+    items: list[MissionItem] = []
+
+    def add(command: int, en: np.ndarray | None = None, z: float = alt, **params: float) -> int:
+        x = y = 0
+        if en is not None:
+            x, y = to_global(sc.origin, float(en[0]), float(en[1]))
+        items.append(MissionItem(seq=len(items), command=command, x=x, y=y, z=f32(z) if en is not None else 0.0,
+                                 **{k: f32(v) for k, v in params.items()}))
+        return len(items) - 1
+
+    start, target = wps[0], wps[-1]
+    if autopilot.home_item:
+        add(CMD_WAYPOINT, vp.vehicle.position, z=0.0)
+    if on_ground:
+        add(CMD_TAKEOFF, vp.vehicle.position, param1=TAKEOFF_PITCH_DEG)
+    add(CMD_WAYPOINT, start, param2=accept)
+    hold = add(CMD_LOITER_UNLIM, start, param3=loiter)
+
+    def speed_item(airspeed: float) -> int:
+        return add(CMD_CHANGE_SPEED, param1=0.0, param2=airspeed, param3=-1.0, param4=0.0)
+
+    airspeeds = [airspeed_for(vp.speed_mps, wps[1] - wps[0], wind_en)]
+    speed_seq = speed_item(airspeeds[0])
+    for i in range(1, len(wps) - 1):
+        add(CMD_WAYPOINT, wps[i], param2=accept)
+        if wind_en is not None:
+            a = airspeed_for(vp.speed_mps, wps[i + 1] - wps[i], wind_en)
+            if abs(a - airspeeds[-1]) >= SPEED_STEP_MPS:
+                airspeeds.append(a)
+                speed_item(a)
+    target_seq = add(CMD_WAYPOINT, target, param2=accept)
+    add(CMD_LOITER_UNLIM, target, param3=loiter)
+    items[0] = replace(items[0], current=1)
+    return VehicleMission(
+        vehicle_id=vehicle_id,
+        target_id=vp.target_id,
+        autopilot=autopilot,
+        items=tuple(items),
+        speed_mps=float(vp.speed_mps),
+        airspeeds_mps=tuple(f32(a) for a in airspeeds),
+        tot_s=float(vp.arrival_s),
+        hold_seq=hold,
+        speed_seq=speed_seq,
+        target_seq=target_seq,
+        path_length_m=vp.path.length_m,
+        flown_length_m=flown_length_m(wps, radius),
+    )
+
+
+def plan_missions(
+    plan: Plan,
+    autopilot: Autopilot | dict[int, Autopilot] = Autopilot.ARDUPILOT,
+    *,
+    on_ground: bool | dict[int, bool] = True,
+    wind_en: Sequence[float] | None = None,
+) -> dict[int, VehicleMission]:
+    """The missions of every assigned vehicle of ``plan``, by vehicle id."""
+    out = {}
+    for vp in plan.assigned:
+        ap = autopilot[vp.id] if isinstance(autopilot, dict) else autopilot
+        og = on_ground[vp.id] if isinstance(on_ground, dict) else on_ground
+        out[vp.id] = vehicle_mission(plan, vp.id, ap, on_ground=og, wind_en=wind_en)
+    return out
+
+
+def mission_differences(
+    sent: Sequence[MissionItem], received: Sequence[MissionItem], autopilot: Autopilot
+) -> list[str]:
+    """How a downloaded mission differs from the one sent (empty: verified).
+
+    ArduPilot's item 0 is its own home position and is not compared.
+    """
+    if len(received) != len(sent):
+        return [f"the vehicle holds {len(received)} items, {len(sent)} were sent"]
+    out = []
+    for a, b in zip(sent, received, strict=True):
+        if autopilot.home_item and a.seq == 0:
+            continue
+        why = a.difference(b)
+        if why:
+            out.append(why)
+    return out
+
+
+def speeds_outside(mission: VehicleMission, lo: float | None, hi: float | None) -> list[float]:
+    """The commanded airspeeds of ``mission`` outside ``[lo, hi]`` (a bound may be unknown)."""
+    return [a for a in mission.airspeeds_mps
+            if (lo is not None and a < lo - 1e-3) or (hi is not None and a > hi + 1e-3)]

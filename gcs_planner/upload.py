@@ -1,0 +1,278 @@
+"""Verified upload of a whole plan to a fleet, all vehicles at once.
+
+Per vehicle (each in its own thread, on its own :class:`~gcs_planner.link.Link`):
+
+1. wait (bounded) until the vehicle has finished booting;
+2. read its airspeed limits (``AIRSPEED_MIN`` / ``AIRSPEED_MAX``, or the older ArduPlane
+   ``ARSPD_FBW_*``, or PX4's ``FW_AIRSPD_*``) where it has them, and refuse a plan whose
+   commanded airspeeds fall outside, naming the vehicle and the limits;
+3. build its mission items for its autopilot's conventions (HEARTBEAT) and whether it is
+   on the ground (takeoff item);
+4. upload; a refusal while the vehicle is booting (MAV_MISSION_NO_SPACE, ERROR, DENIED)
+   is retried once it is ready, not reported;
+5. download and compare item by item: "uploaded" means verified.
+
+A vehicle that fails is reported with its id and reason while the others complete. On an
+autopilot that overwrites in place (ArduPilot) a failed upload leaves the stored mission
+invalid: the report says so, the ground station tries to clear it, and nothing here or
+later starts a mission that did not verify.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass, field
+
+from .link import Clear, Download, Link, LinkError, ParamRead, Result, Timing, Upload
+from .link.transfer import RETRY_WHEN_READY
+from .mission import (
+    Autopilot,
+    MissionItem,
+    VehicleMission,
+    mission_differences,
+    speeds_outside,
+    vehicle_mission,
+)
+from .plan import Plan
+
+#: progress(vehicle_id, phase, done, total); phases: ready, limits, upload, verify, verified, failed
+Progress = Callable[[int, str, int, int], None]
+
+AIRSPEED_PARAMS: dict[Autopilot, tuple[tuple[str, str], ...]] = {
+    Autopilot.ARDUPILOT: (("AIRSPEED_MIN", "AIRSPEED_MAX"), ("ARSPD_FBW_MIN", "ARSPD_FBW_MAX")),
+    Autopilot.PX4: (("FW_AIRSPD_MIN", "FW_AIRSPD_MAX"),),
+    Autopilot.GENERIC: (("AIRSPEED_MIN", "AIRSPEED_MAX"),),
+}
+
+
+@dataclass(frozen=True)
+class UploadOptions:
+    """Knobs of the verified upload; the defaults are the documented ones."""
+
+    timing: Timing = field(default_factory=Timing)
+    param_timing: Timing = field(default_factory=lambda: Timing(answer_timeout_s=1.0, retries=2))
+    check_airspeed: bool = True
+    ready_timeout_s: float = 60.0  # how long a booting vehicle may take to become ready
+    attempts: int = 3  # uploads refused while booting are retried up to this many times
+    wind_en: tuple[float, float] | None = None
+
+
+@dataclass
+class VehicleReport:
+    """What happened to one vehicle's mission."""
+
+    vehicle_id: int
+    url: str
+    target_id: int | None = None
+    autopilot: str | None = None
+    items: int = 0
+    speed_mps: float | None = None
+    airspeeds_mps: list[float] = field(default_factory=list)
+    tot_s: float | None = None
+    speed_seq: int | None = None
+    verified: bool = False
+    error: str | None = None
+    mission_invalid: bool = False
+    airspeed_limits: list[float | None] = field(default_factory=lambda: [None, None])
+    seconds: float = 0.0
+    resends: int = 0
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        for k in ("speed_mps", "tot_s", "seconds"):
+            if d[k] is not None:
+                d[k] = round(d[k], 4)
+        d["airspeeds_mps"] = [round(a, 4) for a in self.airspeeds_mps]
+        return d
+
+
+def read_airspeed_limits(link: Link, timing: Timing | None = None) -> tuple[float | None, float | None]:
+    """The vehicle's (min, max) airspeed parameters, ``None`` where it has none."""
+    ident = link.wait_vehicle()
+    for lo_name, hi_name in AIRSPEED_PARAMS[ident.autopilot]:
+        op = ParamRead((lo_name, hi_name), ident.system_id, ident.component_id, timing)
+        link.run(op)
+        if op.values:
+            return op.values.get(lo_name), op.values.get(hi_name)
+    return None, None
+
+
+def check_limits(mission: VehicleMission, lo: float | None, hi: float | None, names: str) -> None:
+    """Refuse a mission whose airspeeds ArduPlane would silently ignore."""
+    bad = speeds_outside(mission, lo, hi)
+    if bad:
+        lo_s = "-" if lo is None else f"{lo:g}"
+        hi_s = "-" if hi is None else f"{hi:g}"
+        raise LinkError(mission.vehicle_id,
+                        f"planned airspeed {bad[0]:.2f} m/s is outside the vehicle's limits "
+                        f"[{lo_s}, {hi_s}] m/s ({names}); mission not uploaded")
+
+
+def verified_upload(
+    link: Link,
+    items: Sequence[MissionItem],
+    *,
+    options: UploadOptions | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> int:
+    """Upload ``items`` to the vehicle on ``link``, download them back and compare.
+
+    Returns the number of re-sent messages. Raises :class:`LinkError` (vehicle id and
+    reason) when the upload fails or the vehicle holds something else afterwards.
+    """
+    opts = options or UploadOptions()
+    ident = link.wait_vehicle()
+    vid = ident.system_id
+    report = progress or (lambda phase, done, total: None)
+    resends = 0
+
+    def wait_ready() -> None:
+        if link.booting:
+            report("ready", 0, 1)
+            if not link.wait_ready(opts.ready_timeout_s):
+                raise LinkError(vid, f"still booting after {opts.ready_timeout_s:g} s; mission not uploaded")
+
+    wait_ready()
+    up, outcome = None, None
+    for attempt in range(opts.attempts):
+        was_booting = link.booting
+        up = Upload(items, vid, ident.component_id, opts.timing)
+        outcome = link.run(up, on_progress=lambda d, t: report("upload", d, t))
+        resends += up.resends
+        if (outcome.result is Result.REJECTED and outcome.ack in RETRY_WHEN_READY
+                and (was_booting or link.booting) and attempt + 1 < opts.attempts):
+            wait_ready()
+            continue
+        break
+    assert up is not None and outcome is not None
+    all_sent = up.highest_requested == len(items) - 1
+    if not outcome.ok and not all_sent:
+        _fail(link, vid, ident.autopilot, outcome.message, opts)
+    # verify (also when the final ACK was lost after every item went out)
+    down = Download(vid, ident.component_id, opts.timing)
+    got = link.run(down, on_progress=lambda d, t: report("verify", d, t))
+    resends += down.resends
+    if not got.ok:
+        why = f"uploaded but not verified: {got.message}"
+        if not outcome.ok:
+            why = f"{outcome.message}; then {got.message}"
+        _fail(link, vid, ident.autopilot, why, opts)
+    diff = mission_differences(items, down.items, ident.autopilot)
+    if diff:
+        more = f" (and {len(diff) - 1} more differences)" if len(diff) > 1 else ""
+        why = f"verification failed: {diff[0]}{more}"
+        if not outcome.ok:
+            why = f"{outcome.message}; {why}"
+        _fail(link, vid, ident.autopilot, why, opts)
+    report("verified", len(items), len(items))
+    return resends
+
+
+def _fail(link: Link, vid: int, autopilot: Autopilot, why: str, opts: UploadOptions) -> None:
+    """Raise the failure; on an in-place autopilot say the mission is invalid, try to clear it."""
+    if autopilot.in_place:
+        ident = link.identity
+        assert ident is not None
+        cleared = link.run(Clear(vid, ident.component_id, opts.timing)).ok
+        fate = "it was cleared" if cleared else "it could not be cleared"
+        why += (f"; the vehicle's mission is now invalid (ArduPilot overwrites in place, {fate}): "
+                "do not start it")
+        raise MissionInvalidError(vid, why)
+    raise LinkError(vid, why)
+
+
+class MissionInvalidError(LinkError):
+    """A failed upload that has left the vehicle's stored mission invalid (in-place upload)."""
+
+
+def upload_vehicle(
+    plan: Plan,
+    link: Link,
+    *,
+    options: UploadOptions | None = None,
+    progress: Progress | None = None,
+) -> tuple[VehicleReport, VehicleMission | None]:
+    """Plan -> items -> limits check -> verified upload, for the vehicle on ``link``.
+
+    Never raises for a vehicle failure: the report carries the reason.
+    """
+    opts = options or UploadOptions()
+    t0 = time.monotonic()
+    ident = link.wait_vehicle()
+    vid = ident.system_id
+    rep = VehicleReport(vehicle_id=vid, url=link.url, autopilot=ident.autopilot.value)
+    say = (lambda phase, done, total: progress(vid, phase, done, total)) if progress else None
+    mission = None
+    try:
+        if opts.check_airspeed:
+            if say:
+                say("limits", 0, 1)
+            lo, hi = read_airspeed_limits(link, opts.param_timing)
+            rep.airspeed_limits = [lo, hi]
+        mission = vehicle_mission(plan, vid, ident.autopilot, on_ground=link.on_ground, wind_en=opts.wind_en)
+        rep.target_id, rep.items, rep.speed_mps = mission.target_id, mission.count, mission.speed_mps
+        rep.tot_s, rep.speed_seq = mission.tot_s, mission.speed_seq
+        rep.airspeeds_mps = list(mission.airspeeds_mps)
+        if opts.check_airspeed:
+            names = " / ".join(n for pair in AIRSPEED_PARAMS[ident.autopilot][:1] for n in pair)
+            check_limits(mission, rep.airspeed_limits[0], rep.airspeed_limits[1], names)
+        rep.resends = verified_upload(link, mission.items, options=opts, progress=say)
+        rep.verified = True
+    except MissionInvalidError as err:
+        rep.error, rep.mission_invalid = err.reason, True
+    except LinkError as err:
+        rep.error = err.reason
+    except Exception as err:  # noqa: BLE001 - one vehicle's bug must not sink the others
+        rep.error = f"{type(err).__name__}: {err}"
+    if rep.error and say:
+        say("failed", 0, 1)
+    rep.seconds = time.monotonic() - t0
+    return rep, mission
+
+
+def match_links(plan: Plan, links: Sequence[Link]) -> dict[int, Link]:
+    """Pair every assigned vehicle of the plan with the link that reaches its system id.
+
+    Raises :class:`LinkError` for a plan vehicle that no link reaches, or two links that
+    reach the same system id.
+    """
+    by_id: dict[int, Link] = {}
+    for link in links:
+        vid = link.wait_vehicle().system_id
+        if vid in by_id:
+            raise LinkError(vid, f"both {by_id[vid].url} and {link.url} reach system id {vid}: "
+                            "one link per vehicle")
+        by_id[vid] = link
+    for vp in plan.assigned:
+        if vp.id not in by_id:
+            reached = ", ".join(str(i) for i in sorted(by_id)) or "none"
+            raise LinkError(vp.id, f"no link reaches system id {vp.id} (the links reach: {reached})")
+    return {vp.id: by_id[vp.id] for vp in plan.assigned}
+
+
+def upload_plan(
+    plan: Plan,
+    links: Sequence[Link],
+    *,
+    options: UploadOptions | None = None,
+    progress: Progress | None = None,
+) -> list[VehicleReport]:
+    """Upload and verify every assigned vehicle's mission, all concurrently.
+
+    Returns one report per assigned vehicle (in plan order); failures are in
+    ``report.error``. Use :func:`raise_for_failures` to turn them into a :class:`LinkError`.
+    """
+    pairs = match_links(plan, links)
+    with ThreadPoolExecutor(max_workers=max(1, len(pairs)), thread_name_prefix="upload") as pool:
+        futures = {vid: pool.submit(upload_vehicle, plan, link, options=options, progress=progress)
+                   for vid, link in pairs.items()}
+        return [futures[vid].result()[0] for vid in pairs]
+
+
+def raise_for_failures(reports: Sequence[VehicleReport]) -> None:
+    """Raise :class:`LinkError` for the first vehicle that did not verify."""
+    for r in reports:
+        if not r.verified:
+            raise LinkError(r.vehicle_id, r.error or "not verified")

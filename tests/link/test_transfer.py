@@ -1,0 +1,200 @@
+"""The mission protocol state machines against an in-memory vehicle, on a fake clock."""
+
+from __future__ import annotations
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from gcs_planner.link.transfer import (
+    ACK_MEANING,
+    Clear,
+    Download,
+    ParamRead,
+    Result,
+    SetCurrent,
+    Timing,
+    Upload,
+    ack_meaning,
+    item_from_message,
+    item_message,
+)
+from gcs_planner.mission import MissionItem
+
+from .memory import MemoryVehicle, Wire, items, run
+
+
+def upload(vehicle, its, wire=None, timing=None):
+    op = Upload(its, 1, 1, timing)
+    t = run(op, vehicle, wire)
+    return op, t
+
+
+def stored(vehicle) -> list[MissionItem]:
+    return [item_from_message(m) for m in vehicle.mission]
+
+
+def test_item_message_roundtrip_is_exact():
+    it = items(3)[2]
+    assert item_from_message(item_message(it, 1, 1)) == it
+
+
+def test_upload_lossless_delivers_exact_items():
+    v = MemoryVehicle()
+    op, _ = upload(v, items(50))
+    assert op.outcome.result is Result.SUCCESS
+    assert stored(v) == items(50)
+    assert op.progress == (50, 50)
+    assert op.resends == 0
+
+
+def test_upload_answers_legacy_mission_request_with_item_int():
+    v = MemoryVehicle(legacy_requests=True)
+    op, _ = upload(v, items(10))
+    assert op.outcome.ok
+    assert stored(v) == items(10)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_upload_and_download_survive_30_percent_loss_and_reordering(seed):
+    v = MemoryVehicle()
+    wire = Wire(loss=0.3, latency_s=0.01, jitter_s=0.05, seed=seed)
+    op, _ = upload(v, items(300), wire)
+    assert op.outcome.ok, op.outcome
+    assert stored(v) == items(300)
+    down = Download(1, 1)
+    run(down, v, Wire(loss=0.3, latency_s=0.01, jitter_s=0.05, seed=seed + 100))
+    assert down.outcome.ok, down.outcome
+    assert down.items == items(300)
+
+
+def test_upload_to_a_vehicle_that_stops_answering_times_out_at_the_documented_limit():
+    v = MemoryVehicle()
+    timing = Timing()
+    seen = []
+
+    def drop(msg, direction):
+        seen.append(msg)
+        if len(seen) > 40:  # after ~20 items, nothing more gets through
+            v.alive = False
+        return False
+
+    op = Upload(items(100), 1, 1, timing)
+    t = run(op, v, Wire(drop=drop))
+    assert op.outcome.result is Result.TIMEOUT
+    assert "no answer" in op.outcome.message and "9 s" in op.outcome.message
+    # gave up 9 s after the last answer (plus the fake clock's step), and not before
+    assert timing.give_up_s == pytest.approx(9.0)
+    assert 9.0 <= t <= 9.0 + 0.5
+    assert op.resends == 5  # the last item re-sent every 1.5 s before giving up
+
+
+def test_upload_of_nothing_answered_times_out():
+    v = MemoryVehicle()
+    v.alive = False
+    op, t = upload(v, items(5))
+    assert op.outcome.result is Result.TIMEOUT
+    assert op.resends == 5  # MISSION_COUNT sent 1 + 5 times
+    assert t == pytest.approx(9.0, abs=0.05)
+
+
+@pytest.mark.parametrize("code", [c for c in ACK_MEANING if c != mavlink.MAV_MISSION_ACCEPTED])
+def test_every_ack_error_is_a_rejection_with_a_clear_message(code):
+    v = MemoryVehicle(refuse_count=code, refuse_times=1)
+    op, _ = upload(v, items(5))
+    assert op.outcome.result is Result.REJECTED
+    assert op.outcome.ack == code
+    name = mavlink.enums["MAV_MISSION_RESULT"][code].name
+    assert name in op.outcome.message and ACK_MEANING[code] in op.outcome.message
+
+
+def test_unknown_ack_code_still_reads():
+    assert "unknown result code" in ack_meaning(99)
+
+
+def test_rejection_mid_upload_names_the_reason():
+    v = MemoryVehicle(reject_at=(3, mavlink.MAV_MISSION_INVALID_PARAM2))
+    op, _ = upload(v, items(10))
+    assert op.outcome.result is Result.REJECTED
+    assert "param2" in op.outcome.message
+    assert op.progress[0] < 10
+
+
+def test_stale_accept_before_the_last_item_is_ignored():
+    op = Upload(items(5), 1, 1)
+    op.start(0.0)
+    op.receive(mavlink.MAVLink_mission_ack_message(255, 0, 0, 0), 0.1)
+    assert not op.done
+
+
+def test_requests_out_of_range_are_ignored():
+    op = Upload(items(5), 1, 1)
+    op.start(0.0)
+    assert op.receive(mavlink.MAVLink_mission_request_int_message(255, 0, 7, 0), 0.1) == []
+    out = op.receive(mavlink.MAVLink_mission_request_int_message(255, 0, 2, 0), 0.1)
+    assert len(out) == 1 and out[0].seq == 2
+
+
+def test_messages_of_another_mission_type_are_ignored():
+    op = Upload(items(2), 1, 1)
+    op.start(0.0)
+    fence = mavlink.MAVLink_mission_request_int_message(255, 0, 0, mavlink.MAV_MISSION_TYPE_FENCE)
+    assert op.receive(fence, 0.1) == []
+
+
+def test_download_drops_out_of_sequence_items_and_re_requests():
+    op = Download(1, 1)
+    op.start(0.0)
+    out = op.receive(mavlink.MAVLink_mission_count_message(255, 0, 2, 0), 0.01)
+    assert out[0].get_type() == "MISSION_REQUEST_INT" and out[0].seq == 0
+    it = items(2)
+    assert op.receive(item_message(it[1], 255, 0), 0.02) == []  # seq 1 before seq 0: dropped
+    resend = op.poll(0.02 + 0.26)
+    assert resend and resend[0].seq == 0  # re-requested after the 250 ms item timeout
+    op.receive(item_message(it[0], 255, 0), 0.3)
+    out = op.receive(item_message(it[1], 255, 0), 0.31)
+    assert out[0].get_type() == "MISSION_ACK" and out[0].type == mavlink.MAV_MISSION_ACCEPTED
+    assert op.outcome.ok and op.items == it
+
+
+def test_download_of_empty_mission():
+    v = MemoryVehicle()
+    op = Download(1, 1)
+    run(op, v)
+    assert op.outcome.ok and op.items == []
+
+
+def test_clear_and_set_current():
+    v = MemoryVehicle()
+    upload(v, items(4))
+    sc = SetCurrent(2, 1, 1)
+    run(sc, v)
+    assert sc.outcome.ok and v.current == 2
+    cl = Clear(1, 1)
+    run(cl, v)
+    assert cl.outcome.ok and v.mission == []
+
+
+def test_param_read_finds_what_exists_and_reports_the_rest_missing():
+    v = MemoryVehicle(params={"AIRSPEED_MIN": 22.0})
+    op = ParamRead(("AIRSPEED_MIN", "AIRSPEED_MAX"), 1, 1)
+    t = run(op, v, Wire(loss=0.2, seed=3))
+    assert op.outcome.ok
+    assert op.values == {"AIRSPEED_MIN": 22.0}
+    assert "AIRSPEED_MAX" in op.outcome.message
+    assert t == pytest.approx(op.timing.give_up_s, abs=0.1)
+
+
+def test_lost_final_ack_without_re_ack_times_out_with_every_item_sent():
+    """The upload layer then verifies by download (see test_upload.py)."""
+    v = MemoryVehicle(reack=False)
+    acks = []
+
+    def drop(msg, direction):
+        if msg.get_type() == "MISSION_ACK":
+            acks.append(msg)
+            return True
+        return False
+
+    op, _ = upload(v, items(5), Wire(drop=drop))
+    assert acks and op.outcome.result is Result.TIMEOUT
+    assert op.highest_requested == 4 and stored(v) == items(5)

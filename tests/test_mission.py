@@ -1,0 +1,233 @@
+"""Plan -> mission items: the layout of DESIGN.md, geodesy, spacing, wind legs, comparison."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pymap3d
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from gcs_planner.mission import (
+    CMD_CHANGE_SPEED,
+    CMD_LOITER_UNLIM,
+    CMD_TAKEOFF,
+    CMD_WAYPOINT,
+    FRAME,
+    Autopilot,
+    acceptance_radius,
+    airspeed_for,
+    flown_length_m,
+    loiter_radius,
+    mission_differences,
+    path_waypoints,
+    plan_missions,
+    speeds_outside,
+    vehicle_mission,
+)
+from gcs_planner.plan import plan_mission
+from gcs_planner.scenario import load_scenario
+
+
+@pytest.fixture(scope="module")
+def plan():
+    return plan_mission(load_scenario(None), solver="exact")
+
+
+class ArcPath:
+    """A path of the smoothing contract (length_m, start, end, sample) made of arcs of radius
+    R joined by straights: the worst case for chord shortening."""
+
+    def __init__(self, start, radius, turns_deg, straight_m=2000.0):
+        self.radius = radius
+        pieces = []  # (kind, length, heading at start, turn sign)
+        heading = 0.0  # radians from east, counter-clockwise
+        for t in turns_deg:
+            pieces.append(("line", straight_m, heading, 0))
+            pieces.append(("arc", self.radius * math.radians(abs(t)), heading, math.copysign(1, t)))
+            heading += math.radians(t)
+        pieces.append(("line", straight_m, heading, 0))
+        self.pieces = pieces
+        self.start = np.asarray(start, dtype=float)
+        self.length_m = sum(p[1] for p in pieces)
+        self.end = self.point(self.length_m)
+
+    def point(self, s):
+        p = self.start.copy()
+        for kind, length, h, sign in self.pieces:
+            d = min(s, length)
+            if kind == "line":
+                p = p + d * np.array([math.cos(h), math.sin(h)])
+            else:
+                c = p + self.radius * np.array([math.cos(h + sign * math.pi / 2), math.sin(h + sign * math.pi / 2)])
+                a0 = h - sign * math.pi / 2
+                a = a0 + sign * d / self.radius
+                p = c + self.radius * np.array([math.cos(a), math.sin(a)])
+            s -= d
+            if s <= 0:
+                break
+        return p
+
+    def sample(self, spacing_m=50.0):
+        n = max(1, math.ceil(self.length_m / spacing_m))
+        return np.array([self.point(s) for s in np.linspace(0.0, self.length_m, n + 1)])
+
+
+def with_path(plan, vehicle_id, path):
+    vehicles = tuple(replace(vp, path=path) if vp.id == vehicle_id else vp for vp in plan.vehicles)
+    return replace(plan, vehicles=vehicles)
+
+
+def local(plan, item):
+    """Back to local metres; the height is the one enu2geodetic gave for up = 0."""
+    o = plan.scenario.origin
+    lat, lon = item.x / 1e7, item.y / 1e7
+    e0, n0, _ = pymap3d.geodetic2enu(lat, lon, o.alt_m, o.lat, o.lon, o.alt_m)
+    _, _, h = pymap3d.enu2geodetic(e0, n0, 0.0, o.lat, o.lon, o.alt_m)
+    e, n, _ = pymap3d.geodetic2enu(lat, lon, h, o.lat, o.lon, o.alt_m)
+    return np.array([e, n])
+
+
+@pytest.mark.parametrize("autopilot", list(Autopilot))
+def test_layout_follows_the_mission_contract(plan, autopilot):
+    m = vehicle_mission(plan, 1, autopilot, on_ground=True)
+    cmds = [it.command for it in m.items]
+    head = [CMD_WAYPOINT] if autopilot is Autopilot.ARDUPILOT else []
+    assert cmds[: len(head) + 4] == head + [CMD_TAKEOFF, CMD_WAYPOINT, CMD_LOITER_UNLIM, CMD_CHANGE_SPEED]
+    assert cmds[-2:] == [CMD_WAYPOINT, CMD_LOITER_UNLIM]
+    assert [it.seq for it in m.items] == list(range(m.count))
+    assert sum(it.current for it in m.items) == 1 and m.items[0].current == 1
+    assert all(it.frame == FRAME for it in m.items)
+    assert all(it.mission_type == 0 and it.autocontinue == 1 for it in m.items)
+    assert m.items[m.hold_seq].command == CMD_LOITER_UNLIM
+    assert m.items[m.speed_seq].command == CMD_CHANGE_SPEED and m.speed_seq == m.hold_seq + 1
+    assert m.items[m.target_seq].command == CMD_WAYPOINT and m.target_seq == m.count - 2
+
+
+def test_speed_item_is_the_planned_airspeed(plan):
+    vp = plan.vehicle(2)
+    m = vehicle_mission(plan, 2)
+    sp = m.items[m.speed_seq]
+    assert sp.param1 == 0.0  # airspeed, not ground speed (DESIGN.md)
+    assert sp.param2 == pytest.approx(vp.speed_mps, rel=1e-6)
+    assert sp.param3 == -1.0  # throttle unchanged
+    assert m.tot_s == vp.arrival_s
+
+
+def test_positions_go_through_the_scenario_origin(plan):
+    vp = plan.vehicle(3)
+    m = vehicle_mission(plan, 3, Autopilot.PX4)
+    assert np.allclose(local(plan, m.items[m.hold_seq]), vp.path.start, atol=0.02)
+    assert np.allclose(local(plan, m.items[m.target_seq]), vp.path.end, atol=0.02)
+    target = plan.scenario.target(vp.target_id)
+    assert np.allclose(local(plan, m.items[m.target_seq]), target.position, atol=0.02)
+    assert all(it.z == plan.scenario.altitude_m for it in m.items if it.command != CMD_CHANGE_SPEED)
+
+
+def test_airborne_vehicle_gets_no_takeoff(plan):
+    m = vehicle_mission(plan, 1, Autopilot.PX4, on_ground=False)
+    assert m.items[0].command == CMD_WAYPOINT and CMD_TAKEOFF not in [it.command for it in m.items]
+    assert m.items[0].current == 1
+
+
+def test_every_assigned_vehicle_gets_a_mission(plan):
+    ms = plan_missions(plan, {1: Autopilot.ARDUPILOT, 2: Autopilot.PX4, 3: Autopilot.PX4, 4: Autopilot.GENERIC})
+    assert sorted(ms) == sorted(vp.id for vp in plan.assigned)
+    assert ms[1].count == ms[2].count + 1  # the home item
+
+
+def test_unassigned_vehicle_is_refused(plan):
+    spare = replace(plan, vehicles=tuple(replace(vp, target_id=None) if vp.id == 1 else vp for vp in plan.vehicles))
+    with pytest.raises(ValueError, match="vehicle 1"):
+        vehicle_mission(spare, 1)
+
+
+@pytest.mark.parametrize("turns", [[90, -90], [180, 170, -120], [45] * 7, [360]])
+def test_flown_length_matches_planned_within_half_a_percent(plan, turns):
+    vp = plan.vehicle(1)
+    radius = vp.vehicle.turn_radius()
+    path = ArcPath(vp.path.start, radius, turns, straight_m=300.0)
+    p2 = with_path(plan, 1, path)
+    m = vehicle_mission(p2, 1)
+    wps = path_waypoints(path, radius)
+    assert abs(m.flown_length_m - path.length_m) / path.length_m < 0.005
+    # the estimate is honest: the chords alone are shorter than the path, corners shorter still
+    chords = float(np.linalg.norm(np.diff(wps, axis=0), axis=1).sum())
+    assert m.flown_length_m < chords < path.length_m
+    # straight parts are thinned to their ends, curved parts sampled every R/8 or closer
+    steps = np.linalg.norm(np.diff(wps, axis=0), axis=1)
+    assert steps.min() <= radius / 8 + 1e-6
+
+
+def test_flown_length_of_the_paper_plan(plan):
+    for vp in plan.assigned:
+        m = vehicle_mission(plan, vp.id)
+        assert abs(m.flown_length_m - vp.path.length_m) / vp.path.length_m < 0.005
+
+
+def test_acceptance_and_loiter_radius_are_stored_exactly_by_ardupilot():
+    assert acceptance_radius(286.5) == 18.0
+    assert loiter_radius(286.5) == 290.0  # above 255 m ArduPilot keeps 10 m units
+    assert loiter_radius(120.2) == 121.0
+    assert loiter_radius(30.0) >= 30.0
+
+
+def test_flown_length_of_a_right_angle():
+    r = 100.0
+    pts = np.array([[0, 0], [1000, 0], [1000, 1000]], dtype=float)
+    expected = 2000 - (2 * r * math.tan(math.pi / 4) - r * math.pi / 2)
+    assert flown_length_m(pts, r) == pytest.approx(expected)
+
+
+def test_airspeed_for_headwind_tailwind_and_crosswind():
+    east = np.array([1.0, 0.0])
+    assert airspeed_for(40.0, east, (8.0, 0.0)) == pytest.approx(32.0)  # tailwind
+    assert airspeed_for(40.0, east, (-8.0, 0.0)) == pytest.approx(48.0)  # headwind
+    assert airspeed_for(40.0, east, (0.0, 9.0)) == pytest.approx(math.hypot(40, 9))
+    assert airspeed_for(40.0, east, None) == 40.0
+
+
+def test_wind_gives_a_speed_item_per_leg_after_the_waypoint_that_starts_it(plan):
+    vp = plan.vehicle(1)
+    radius = vp.vehicle.turn_radius()
+    path = ArcPath(vp.path.start, radius, [90], straight_m=3000.0)  # east, then north
+    p2 = with_path(plan, 1, path)
+    m = vehicle_mission(p2, 1, Autopilot.PX4, wind_en=(0.0, 8.0))
+    speeds = [i for i, it in enumerate(m.items) if it.command == CMD_CHANGE_SPEED]
+    assert speeds[0] == m.speed_seq
+    assert len(speeds) >= 3  # the crosswind leg, some of the turn, the tailwind leg
+    assert m.airspeeds_mps[0] == pytest.approx(math.hypot(vp.speed_mps, 8.0), rel=1e-5)
+    assert m.airspeeds_mps[-1] == pytest.approx(vp.speed_mps - 8.0, abs=0.1)
+    for i in speeds[1:]:
+        assert m.items[i - 1].command == CMD_WAYPOINT  # right after the leg's first waypoint
+    # without wind one speed item only
+    still = vehicle_mission(p2, 1, Autopilot.PX4)
+    assert [it.command for it in still.items].count(CMD_CHANGE_SPEED) == 1
+
+
+def test_differences_found_and_home_ignored_on_ardupilot(plan):
+    m = vehicle_mission(plan, 1, Autopilot.ARDUPILOT)
+    got = list(m.items)
+    got[0] = replace(got[0], x=got[0].x + 1000, current=0)  # ArduPilot reports its own home
+    got[1] = replace(got[1], current=1)  # current is state, not data
+    got[m.speed_seq] = replace(got[m.speed_seq], frame=mavlink.MAV_FRAME_MISSION)  # rewritten frame
+    assert mission_differences(m.items, got, Autopilot.ARDUPILOT) == []
+    assert mission_differences(m.items, got, Autopilot.PX4) != []
+    bad = list(m.items)
+    bad[m.speed_seq] = replace(bad[m.speed_seq], param2=bad[m.speed_seq].param2 + 0.5)
+    assert "param2" in mission_differences(m.items, bad, Autopilot.ARDUPILOT)[0]
+    bad = list(m.items)
+    bad[-1] = replace(bad[-1], y=bad[-1].y + 1)
+    assert "position" in mission_differences(m.items, bad, Autopilot.ARDUPILOT)[0]
+    assert "holds 3 items" in mission_differences(m.items, m.items[:3], Autopilot.ARDUPILOT)[0]
+
+
+def test_speeds_outside_limits(plan):
+    m = vehicle_mission(plan, 2)
+    a = m.airspeeds_mps[0]
+    assert speeds_outside(m, None, None) == []
+    assert speeds_outside(m, a - 1, a + 1) == []
+    assert speeds_outside(m, a + 1, None) == [a]
+    assert speeds_outside(m, None, a - 1) == [a]
