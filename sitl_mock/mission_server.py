@@ -1,0 +1,401 @@
+"""The vehicle side of the MAVLink mission protocol, as a pure state machine.
+
+No sockets and no clock: the caller feeds in each received message with the
+time it arrived, ``receive(msg, now) -> messages to send``, and calls
+``poll(now)`` now and then for the vehicle's own re-requests and give-up.
+Messages in and out are pymavlink message objects (ardupilotmega dialect);
+the caller packs them. Times are seconds on the caller's clock (the link's).
+
+The protocol follows https://mavlink.io/en/services/mission.html and the two
+autopilot behaviours the ground station has to live with:
+
+* ``UploadMode.ATOMIC`` (PX4): the stored mission is replaced only when an
+  upload completes; an abandoned upload leaves the old mission in place.
+* ``UploadMode.IN_PLACE`` (ArduPilot, ``MissionItemProtocol``): MISSION_COUNT
+  truncates the stored mission to ``count`` items at once, and each received
+  item overwrites (or appends) in place, so an abandoned upload leaves a
+  mixture of new and old items.
+
+With ``home`` given (ArduPilot's convention), item 0 is home: whatever is
+uploaded as item 0 is stored, but reading item 0 always returns the home
+position (a NAV_WAYPOINT in ``MAV_FRAME_GLOBAL``, altitude above mean sea
+level), as ``AP_Mission::read_cmd_from_storage`` does.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+#: Frames whose x/y are latitude/longitude (degrees * 1e7 in the _INT forms).
+GLOBAL_FRAMES = frozenset(
+    {
+        mavlink.MAV_FRAME_GLOBAL,
+        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+        mavlink.MAV_FRAME_GLOBAL_INT,
+        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+        mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+    }
+)
+#: Frames whose x/y are local metres (metres * 1e4 in the _INT forms).
+LOCAL_FRAMES = frozenset(
+    {
+        mavlink.MAV_FRAME_LOCAL_NED,
+        mavlink.MAV_FRAME_LOCAL_ENU,
+        mavlink.MAV_FRAME_LOCAL_OFFSET_NED,
+        mavlink.MAV_FRAME_BODY_NED,
+        mavlink.MAV_FRAME_BODY_OFFSET_NED,
+        mavlink.MAV_FRAME_BODY_FRD,
+        mavlink.MAV_FRAME_LOCAL_FRD,
+        mavlink.MAV_FRAME_LOCAL_FLU,
+    }
+)
+
+INT32_MAX = 2**31 - 1
+
+
+class UploadMode(enum.Enum):
+    """How a completed or abandoned upload affects the stored mission."""
+
+    ATOMIC = "atomic"
+    IN_PLACE = "in-place"
+
+
+class Outcome(enum.Enum):
+    """What an operation ended with, as seen by the vehicle."""
+
+    UPLOAD_ACCEPTED = "upload accepted"
+    UPLOAD_RESTARTED = "upload restarted by a repeated MISSION_COUNT"
+    UPLOAD_TIMED_OUT = "upload abandoned: the ground station stopped sending items"
+    UPLOAD_CANCELLED = "upload cancelled by the ground station"
+    UPLOAD_REFUSED = "upload refused"
+    CLEARED = "mission cleared"
+    CLEAR_REFUSED = "clear refused"
+    DOWNLOAD_ACKED = "download acknowledged"
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    """One stored mission item, in MISSION_ITEM_INT form (x, y integers)."""
+
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: int
+    y: int
+    z: float
+    mission_type: int = 0
+
+    @property
+    def lat_deg(self) -> float:
+        return self.x / 1e7
+
+    @property
+    def lon_deg(self) -> float:
+        return self.y / 1e7
+
+    @classmethod
+    def from_message(cls, msg: mavlink.MAVLink_message) -> MissionItem:
+        """From MISSION_ITEM_INT, or from the legacy float MISSION_ITEM."""
+        if msg.get_type() == "MISSION_ITEM_INT":
+            x, y = int(msg.x), int(msg.y)
+        else:
+            x, y = _float_xy_to_int(msg.frame, msg.x, msg.y)
+        return cls(
+            seq=msg.seq,
+            frame=msg.frame,
+            command=msg.command,
+            current=msg.current,
+            autocontinue=msg.autocontinue,
+            param1=msg.param1,
+            param2=msg.param2,
+            param3=msg.param3,
+            param4=msg.param4,
+            x=x,
+            y=y,
+            z=msg.z,
+            mission_type=getattr(msg, "mission_type", 0),
+        )
+
+    def to_item_int(self, target_system: int, target_component: int) -> mavlink.MAVLink_message:
+        return mavlink.MAVLink_mission_item_int_message(
+            target_system, target_component, self.seq, self.frame, self.command, self.current,
+            self.autocontinue, self.param1, self.param2, self.param3, self.param4,
+            self.x, self.y, self.z, self.mission_type,
+        )  # fmt: skip
+
+    def to_item(self, target_system: int, target_component: int) -> mavlink.MAVLink_message:
+        x, y = _int_xy_to_float(self.frame, self.x, self.y)
+        return mavlink.MAVLink_mission_item_message(
+            target_system, target_component, self.seq, self.frame, self.command, self.current,
+            self.autocontinue, self.param1, self.param2, self.param3, self.param4,
+            x, y, self.z, self.mission_type,
+        )  # fmt: skip
+
+
+def _float_xy_to_int(frame: int, x: float, y: float) -> tuple[int, int]:
+    scale = 1e7 if frame in GLOBAL_FRAMES else 1e4 if frame in LOCAL_FRAMES else 1.0
+
+    def conv(v: float) -> int:
+        if not math.isfinite(v):
+            return 0
+        return max(-INT32_MAX, min(INT32_MAX, round(v * scale)))
+
+    return conv(x), conv(y)
+
+
+def _int_xy_to_float(frame: int, x: int, y: int) -> tuple[float, float]:
+    scale = 1e7 if frame in GLOBAL_FRAMES else 1e4 if frame in LOCAL_FRAMES else 1.0
+    return x / scale, y / scale
+
+
+@dataclass
+class _Upload:
+    """An upload in progress: who sends it, how many items, which one is next."""
+
+    peer: tuple[int, int]
+    count: int
+    next_seq: int
+    last_request: float
+    last_progress: float
+    received: list[MissionItem]
+
+
+class MissionServer:
+    """Vehicle side of the mission protocol for one vehicle (pure, no I/O).
+
+    ``items`` is the stored mission (mission_type 0). ``revision`` increases
+    every time the stored mission changes, so the autopilot can notice.
+    ``refuse_uploads_with`` (a MAV_MISSION_RESULT) makes MISSION_COUNT be
+    answered with that result, as ArduPlane does while it boots (NO_SPACE).
+    """
+
+    def __init__(
+        self,
+        system_id: int,
+        component_id: int = 1,
+        *,
+        upload_mode: UploadMode = UploadMode.IN_PLACE,
+        home: Callable[[], MissionItem] | None = None,
+        legacy_requests: bool = False,
+        max_items: int = 724,
+        request_timeout_s: float = 1.0,
+        upload_timeout_s: float = 8.0,
+        may_clear: Callable[[], bool] | None = None,
+        current: Callable[[], int] | None = None,
+    ) -> None:
+        self.system_id = system_id
+        self.component_id = component_id
+        self.upload_mode = upload_mode
+        self.home = home
+        self.legacy_requests = legacy_requests
+        self.max_items = max_items
+        self.request_timeout_s = request_timeout_s
+        self.upload_timeout_s = upload_timeout_s
+        self.may_clear = may_clear
+        self.current = current
+        self.items: list[MissionItem] = []
+        self.revision = 0
+        self.refuse_uploads_with: int | None = None
+        self.outcomes: list[Outcome] = []
+        self._upload: _Upload | None = None
+        self.statustexts: list[str] = []
+
+    # ------------------------------------------------------------------ queries
+
+    @property
+    def uploading(self) -> bool:
+        return self._upload is not None
+
+    @property
+    def last_outcome(self) -> Outcome | None:
+        return self.outcomes[-1] if self.outcomes else None
+
+    def item(self, seq: int) -> MissionItem | None:
+        """The item as a download returns it (home for item 0 under ArduPilot's rule)."""
+        if seq == 0 and self.home is not None:
+            item = replace(self.home(), seq=0)
+        elif 0 <= seq < len(self.items):
+            item = self.items[seq]
+        else:
+            return None
+        flag = int(self.current is not None and self.current() == seq)
+        return item if item.current == flag else replace(item, current=flag)
+
+    # ------------------------------------------------------------------- inputs
+
+    def receive(self, msg: mavlink.MAVLink_message, now: float) -> list[mavlink.MAVLink_message]:
+        """Handle one mission-protocol message; return the replies to send."""
+        handler = self._handlers.get(msg.get_type())
+        if handler is None:
+            return []
+        peer = (msg.get_srcSystem(), msg.get_srcComponent())
+        mission_type = getattr(msg, "mission_type", 0)
+        kind = msg.get_type()
+        if kind != "MISSION_ACK" and mission_type != mavlink.MAV_MISSION_TYPE_MISSION and not (
+            kind == "MISSION_CLEAR_ALL" and mission_type == mavlink.MAV_MISSION_TYPE_ALL
+        ):
+            # Fence and rally points (and unknown plan types) are not stored here.
+            if kind == "MISSION_CLEAR_ALL":
+                self.outcomes.append(Outcome.CLEAR_REFUSED)
+            elif kind == "MISSION_COUNT":
+                self.outcomes.append(Outcome.UPLOAD_REFUSED)
+            return [self._ack(peer, mavlink.MAV_MISSION_UNSUPPORTED, mission_type)]
+        return handler(self, msg, peer, now)
+
+    def poll(self, now: float) -> list[mavlink.MAVLink_message]:
+        """Re-request a missing item, or give the upload up after a long silence."""
+        up = self._upload
+        if up is None:
+            return []
+        if now - up.last_progress > self.upload_timeout_s:
+            self._abandon(Outcome.UPLOAD_TIMED_OUT)
+            self.statustexts.append("Mission upload timeout")
+            return [self._ack(up.peer, mavlink.MAV_MISSION_OPERATION_CANCELLED)]
+        if now - up.last_request >= self.request_timeout_s:
+            up.last_request = now
+            return [self._request(up)]
+        return []
+
+    # ----------------------------------------------------------------- handlers
+
+    def _on_count(self, msg, peer, now):
+        if self.refuse_uploads_with is not None:
+            self.outcomes.append(Outcome.UPLOAD_REFUSED)
+            return [self._ack(peer, self.refuse_uploads_with)]
+        if self._upload is not None:
+            if self._upload.peer != peer:
+                return [self._ack(peer, mavlink.MAV_MISSION_DENIED)]
+            self.outcomes.append(Outcome.UPLOAD_RESTARTED)
+            self._upload = None
+        count = int(msg.count)
+        if count > self.max_items:
+            self.outcomes.append(Outcome.UPLOAD_REFUSED)
+            self.statustexts.append(f"Only {self.max_items} items are supported")
+            return [self._ack(peer, mavlink.MAV_MISSION_NO_SPACE)]
+        if self.upload_mode is UploadMode.IN_PLACE and count < len(self.items):
+            del self.items[count:]
+            self.revision += 1
+        if count == 0:
+            self._store([])
+            self.outcomes.append(Outcome.UPLOAD_ACCEPTED)
+            return [self._ack(peer, mavlink.MAV_MISSION_ACCEPTED)]
+        self._upload = _Upload(peer, count, 0, now, now, [])
+        return [self._request(self._upload)]
+
+    def _on_item(self, msg, peer, now):
+        up = self._upload
+        if up is None:
+            return []  # a late duplicate after completion: nothing to do
+        if peer != up.peer:
+            return [self._ack(peer, mavlink.MAV_MISSION_DENIED)]
+        if msg.seq < up.next_seq:
+            return []  # duplicate of an item already stored; the request stands
+        if msg.seq != up.next_seq:
+            return [self._ack(peer, mavlink.MAV_MISSION_INVALID_SEQUENCE)]
+        item = MissionItem.from_message(msg)
+        if item.frame not in GLOBAL_FRAMES | LOCAL_FRAMES | {mavlink.MAV_FRAME_MISSION}:
+            self._abandon(Outcome.UPLOAD_REFUSED)
+            return [self._ack(peer, mavlink.MAV_MISSION_UNSUPPORTED_FRAME)]
+        if not all(map(math.isfinite, (item.param1, item.param2, item.param3, item.param4))) or (
+            not math.isfinite(item.z)
+        ):
+            self._abandon(Outcome.UPLOAD_REFUSED)
+            return [self._ack(peer, mavlink.MAV_MISSION_INVALID)]
+        item = replace(item, current=0)
+        up.received.append(item)
+        if self.upload_mode is UploadMode.IN_PLACE:
+            if item.seq < len(self.items):
+                self.items[item.seq] = item
+            else:
+                self.items.append(item)
+            self.revision += 1
+        up.next_seq += 1
+        up.last_progress = now
+        if up.next_seq >= up.count:
+            self._upload = None
+            if self.upload_mode is UploadMode.ATOMIC:
+                self._store(up.received)
+            self.outcomes.append(Outcome.UPLOAD_ACCEPTED)
+            self.statustexts.append("Flight plan received")
+            return [self._ack(peer, mavlink.MAV_MISSION_ACCEPTED)]
+        up.last_request = now
+        return [self._request(up)]
+
+    def _on_request_list(self, msg, peer, now):
+        if self._upload is not None:
+            return [self._ack(peer, mavlink.MAV_MISSION_DENIED)]
+        return [mavlink.MAVLink_mission_count_message(peer[0], peer[1], self._count(), 0)]
+
+    def _on_request(self, msg, peer, now):
+        if self._upload is not None:
+            return [self._ack(peer, mavlink.MAV_MISSION_DENIED)]
+        item = self.item(msg.seq) if msg.seq < self._count() or msg.seq == 0 else None
+        if item is None:
+            return [
+                mavlink.MAVLink_mission_count_message(peer[0], peer[1], self._count(), 0),
+                self._ack(peer, mavlink.MAV_MISSION_INVALID_SEQUENCE),
+            ]
+        if msg.get_type() == "MISSION_REQUEST":
+            return [item.to_item(*peer)]
+        return [item.to_item_int(*peer)]
+
+    def _on_ack(self, msg, peer, now):
+        up = self._upload
+        if up is not None and peer == up.peer:
+            # A ground station may cancel its own upload with a MISSION_ACK.
+            self._abandon(Outcome.UPLOAD_CANCELLED)
+        elif msg.type == mavlink.MAV_MISSION_ACCEPTED:
+            self.outcomes.append(Outcome.DOWNLOAD_ACKED)
+        return []
+
+    def _on_clear_all(self, msg, peer, now):
+        if self._upload is not None or (self.may_clear is not None and not self.may_clear()):
+            self.outcomes.append(Outcome.CLEAR_REFUSED)
+            return [self._ack(peer, mavlink.MAV_MISSION_ERROR, msg.mission_type)]
+        self._store([])
+        self.outcomes.append(Outcome.CLEARED)
+        return [self._ack(peer, mavlink.MAV_MISSION_ACCEPTED, msg.mission_type)]
+
+    _handlers = {
+        "MISSION_COUNT": _on_count,
+        "MISSION_ITEM_INT": _on_item,
+        "MISSION_ITEM": _on_item,
+        "MISSION_REQUEST_LIST": _on_request_list,
+        "MISSION_REQUEST_INT": _on_request,
+        "MISSION_REQUEST": _on_request,
+        "MISSION_ACK": _on_ack,
+        "MISSION_CLEAR_ALL": _on_clear_all,
+    }
+
+    # ------------------------------------------------------------------ helpers
+
+    def _count(self) -> int:
+        return len(self.items)
+
+    def _store(self, items: list[MissionItem]) -> None:
+        self.items = list(items)
+        self.revision += 1
+
+    def _abandon(self, outcome: Outcome) -> None:
+        self._upload = None
+        self.outcomes.append(outcome)
+
+    def _request(self, up: _Upload) -> mavlink.MAVLink_message:
+        if self.legacy_requests:
+            return mavlink.MAVLink_mission_request_message(*up.peer, up.next_seq, 0)
+        return mavlink.MAVLink_mission_request_int_message(*up.peer, up.next_seq, 0)
+
+    def _ack(self, peer: tuple[int, int], result: int, mission_type: int = 0):
+        return mavlink.MAVLink_mission_ack_message(peer[0], peer[1], result, mission_type)
