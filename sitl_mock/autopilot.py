@@ -179,6 +179,7 @@ class Snapshot:
     airborne: bool
     booting: bool
     current_seq: int
+    odometer_m: float
     mission: tuple[MissionItem, ...]
     reached: tuple[int, ...]
 
@@ -268,7 +269,7 @@ class Autopilot:
             lat=lat, lon=lon, heading_deg=s.heading_deg, airspeed=s.airspeed,
             groundspeed=s.groundspeed, airspeed_target=self.airspeed_target, mode=self.mode,
             armed=self.armed, airborne=s.airborne, booting=self.booting,
-            current_seq=self.current_seq, mission=tuple(self.server.items),
+            current_seq=self.current_seq, odometer_m=s.odometer, mission=tuple(self.server.items),
             reached=tuple(self.reached),
         )  # fmt: skip
 

@@ -78,6 +78,7 @@ class AircraftState:
     ground_e: float = 0.0
     ground_n: float = 0.0
     airborne: bool = False
+    odometer: float = 0.0  # ground distance flown, metres
 
     @property
     def groundspeed(self) -> float:
@@ -108,6 +109,7 @@ def integrate(
     s.ground_n = s.airspeed * math.sin(s.psi) + wind[1]
     s.east += s.ground_e * dt
     s.north += s.ground_n * dt
+    s.odometer += math.hypot(s.ground_e, s.ground_n) * dt
     dz = alt_cmd - s.alt
     step = max(-frame.climb_rate_mps * dt, min(frame.climb_rate_mps * dt, dz))
     s.alt += step
