@@ -131,6 +131,7 @@ class Nav:
     seq: int | None = None  # mission item being flown, when in AUTO
     loiter_seconds: float | None = None
     loiter_turns: float | None = None
+    arrived: bool = False
     on_circle_time: float = 0.0
     turned: float = 0.0
     last_gamma: float | None = None
@@ -321,23 +322,31 @@ class Autopilot:
             s.ground_e = s.ground_n = 0.0
             s.turn_rate = s.climb = 0.0
             return
-        course, alt_cmd = self._guidance()
+        course, alt_cmd, turn_ff = self._guidance()
         psi_cmd = heading_for_course(course, max(s.airspeed, self.airframe.v_min), self.wind)
-        integrate(s, self.airframe, psi_cmd, self.airspeed_target, alt_cmd, self.wind, dt)
+        integrate(s, self.airframe, psi_cmd, self.airspeed_target, alt_cmd, self.wind, dt, turn_ff)
         self._check_progress(dt)
 
-    def _guidance(self) -> tuple[float, float]:
+    def _guidance(self) -> tuple[float, float, float]:
+        """Desired ground course, altitude and feed-forward turn rate for the current Nav."""
         s, nav = self.state, self.nav
         lookahead = max(100.0, 3.0 * max(s.airspeed, self.airframe.v_min))
         if nav.kind in ("waypoint", "land") and nav.point is not None:
             prev = nav.prev if nav.prev is not None else (s.east, s.north)
-            return track_line(s.east, s.north, prev, nav.point, lookahead), nav.alt
+            return track_line(s.east, s.north, prev, nav.point, lookahead), nav.alt, 0.0
         if nav.kind == "loiter" and nav.point is not None:
-            return orbit_course(s.east, s.north, nav.point, nav.radius, nav.clockwise), nav.alt
+            radius = self._orbit_radius(nav)
+            course = orbit_course(s.east, s.north, nav.point, radius, nav.clockwise)
+            d = math.hypot(s.east - nav.point[0], s.north - nav.point[1])
+            ff = s.airspeed / radius if d < 2 * radius else 0.0
+            return course, nav.alt, -ff if nav.clockwise else ff
         ground_course = math.atan2(s.ground_n, s.ground_e) if s.groundspeed > 0.1 else s.psi
-        if nav.kind == "takeoff":
-            return ground_course, nav.alt
-        return ground_course, nav.alt  # straight and level
+        return ground_course, nav.alt, 0.0  # straight (and climbing, for a takeoff)
+
+    def _orbit_radius(self, nav: Nav) -> float:
+        """The loiter radius flown: as asked, but never tighter than the turn rate allows."""
+        v = max(self.state.airspeed, self.airspeed_target, self.airframe.v_min)
+        return max(nav.radius, 1.15 * self.airframe.turn_radius(v))
 
     def _check_progress(self, dt: float) -> None:
         s, nav = self.state, self.nav
@@ -368,7 +377,8 @@ class Autopilot:
         if nav.kind == "loiter" and nav.point is not None:
             d = math.hypot(s.east - nav.point[0], s.north - nav.point[1])
             gamma = math.atan2(s.north - nav.point[1], s.east - nav.point[0])
-            if d <= nav.radius * 1.1 + 5.0:
+            if nav.arrived or d <= self._orbit_radius(nav) * 1.1 + 5.0:
+                nav.arrived = True  # like ArduPlane, time and turns count from first arrival
                 nav.on_circle_time += dt
                 if nav.last_gamma is not None:
                     nav.turned += abs(wrap_pi(gamma - nav.last_gamma))

@@ -97,10 +97,15 @@ def integrate(
     alt_cmd: float,
     wind: tuple[float, float],
     dt: float,
+    turn_ff: float = 0.0,
 ) -> None:
-    """Advance the unicycle (Eq. 6) by one fixed step ``dt`` seconds."""
+    """Advance the unicycle (Eq. 6) by one fixed step ``dt`` seconds.
+
+    The turn rate is a proportional heading controller plus an optional
+    feed-forward rate (``turn_ff``, rad/s: an orbit's V/r), saturated at c.
+    """
     c = frame.max_turn_rate
-    u = max(-c, min(c, frame.heading_gain * wrap_pi(psi_cmd - s.psi)))
+    u = max(-c, min(c, turn_ff + frame.heading_gain * wrap_pi(psi_cmd - s.psi)))
     s.turn_rate = u
     s.psi = wrap_pi(s.psi + u * dt)
     target_v = max(frame.v_min, min(frame.v_max, airspeed_cmd))

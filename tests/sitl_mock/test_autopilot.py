@@ -1,0 +1,231 @@
+"""The simulated autopilot in memory: boot, commands, parameters, streams, mission execution."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sitl_mock.autopilot import Autopilot, Identity, Mode, VehicleConfig, px4_custom_mode
+from sitl_mock.geo import LocalFrame
+from sitl_mock.mission_server import UploadMode
+from sitl_mock.vehicle import Airframe
+
+from .missions import (
+    CHANGE_SPEED,
+    LOITER_TIME,
+    LOITER_TURNS,
+    LOITER_UNLIM,
+    WAYPOINT,
+    ack_of,
+    arm_and_auto,
+    command,
+    from_gcs,
+    item,
+    load,
+    run_until,
+    sync_mission,
+)  # fmt: skip
+
+FRAME = LocalFrame(34.25, 108.95, 400.0)
+C = mavlink
+
+
+def autopilot(**kw) -> Autopilot:
+    kw.setdefault("boot_s", 0.0)
+    kw.setdefault("airframe", Airframe(v_min=20, v_max=50, max_turn_rate_deg_s=12))
+    return Autopilot(VehicleConfig(system_id=kw.pop("system_id", 1), frame=FRAME, **kw))
+
+
+def texts(msgs) -> list[str]:
+    return [m.text for m in msgs if m.get_type() == "STATUSTEXT"]
+
+
+def test_boot_phase_refuses_arming_and_uploads_then_becomes_ready():
+    ap = autopilot(boot_s=2.0)
+    ap.step(0.05)
+    hb = ap._message("HEARTBEAT")
+    assert hb.custom_mode == Mode.INITIALISING and hb.system_status == C.MAV_STATE_BOOT
+    out = command(ap, C.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack_of(out) == C.MAV_RESULT_FAILED
+    assert any(t.startswith("PreArm: ") for t in texts(ap.drain()))
+    count = ap.handle(from_gcs(C.MAVLink_mission_count_message(1, 1, 3, 0)), 0.0)
+    assert count[0].get_type() == "MISSION_ACK" and count[0].type == C.MAV_MISSION_NO_SPACE
+    assert ack_of(command(ap, C.MAV_CMD_DO_SET_MODE, 1, Mode.AUTO)) == C.MAV_RESULT_FAILED
+    run_until(ap, lambda a: not a.booting, 3.0)
+    assert ap.mode is Mode.MANUAL and 1.95 <= ap.time <= 2.1
+    assert ack_of(command(ap, C.MAV_CMD_COMPONENT_ARM_DISARM, 1)) == C.MAV_RESULT_ACCEPTED
+    hb = ap._message("HEARTBEAT")
+    assert hb.base_mode & C.MAV_MODE_FLAG_SAFETY_ARMED and hb.base_mode & C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert (hb.type, hb.autopilot) == (C.MAV_TYPE_FIXED_WING, C.MAV_AUTOPILOT_ARDUPILOTMEGA)
+
+
+def test_command_results_unsupported_malformed_denied():
+    ap = autopilot()
+    assert ack_of(command(ap, C.MAV_CMD_DO_FLIGHTTERMINATION, 1)) == C.MAV_RESULT_UNSUPPORTED
+    assert ack_of(command(ap, C.MAV_CMD_COMPONENT_ARM_DISARM, math.nan)) == C.MAV_RESULT_DENIED
+    assert ack_of(command(ap, C.MAV_CMD_COMPONENT_ARM_DISARM, 3)) == C.MAV_RESULT_DENIED
+    assert ack_of(command(ap, C.MAV_CMD_DO_SET_MODE, 1, 99)) == C.MAV_RESULT_FAILED
+    assert ack_of(command(ap, C.MAV_CMD_DO_SET_MODE, 0, 10)) == C.MAV_RESULT_UNSUPPORTED  # no custom flag
+    assert ack_of(command(ap, C.MAV_CMD_MISSION_START)) == C.MAV_RESULT_FAILED  # no mission
+    assert ack_of(command(ap, C.MAV_CMD_DO_SET_MISSION_CURRENT, 5)) == C.MAV_RESULT_DENIED
+    assert ack_of(command(ap, C.MAV_CMD_REQUEST_MESSAGE, 9999)) == C.MAV_RESULT_DENIED
+    acks = ap.handle(from_gcs(C.MAVLink_set_mode_message(1, 1, 12)), 0.0)
+    assert acks[0].command == C.MAVLINK_MSG_ID_SET_MODE and acks[0].result == C.MAV_RESULT_ACCEPTED
+    assert ap.mode is Mode.LOITER
+
+
+def test_messages_for_another_system_are_ignored():
+    ap = autopilot(system_id=3)
+    assert ap.handle(from_gcs(C.MAVLink_command_long_message(4, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)), 0.0) == []
+    assert not ap.armed
+
+
+def test_change_speed_outside_limits_is_ignored_with_statustext():
+    ap = autopilot()
+    assert ack_of(command(ap, C.MAV_CMD_DO_CHANGE_SPEED, 0, 33.0)) == C.MAV_RESULT_ACCEPTED
+    assert ap.airspeed_target == 33.0
+    assert ack_of(command(ap, C.MAV_CMD_DO_CHANGE_SPEED, 0, 70.0)) == C.MAV_RESULT_FAILED
+    assert ap.airspeed_target == 33.0
+    assert any("outside [20, 50]" in t for t in texts(ap.drain()))
+
+
+def test_parameters_read_list_and_set():
+    ap = autopilot()
+    one = ap.handle(from_gcs(C.MAVLink_param_request_read_message(1, 1, b"AIRSPEED_MAX", -1)), 0.0)
+    assert one[0].param_id == "AIRSPEED_MAX" and one[0].param_value == 50.0
+    listing = ap.handle(from_gcs(C.MAVLink_param_request_list_message(1, 1)), 0.0)
+    names = {m.param_id for m in listing}
+    assert {"AIRSPEED_MIN", "AIRSPEED_MAX", "WP_RADIUS"} <= names
+    assert all(m.param_count == len(listing) for m in listing)
+    set_ = ap.handle(from_gcs(C.MAVLink_param_set_message(1, 1, b"AIRSPEED_MAX", 45.0, C.MAV_PARAM_TYPE_REAL32)), 0.0)
+    assert set_[0].param_value == 45.0
+    assert ack_of(command(ap, C.MAV_CMD_DO_CHANGE_SPEED, 0, 48.0)) == C.MAV_RESULT_FAILED
+    assert ap.handle(from_gcs(C.MAVLink_param_request_read_message(1, 1, b"NO_SUCH", -1)), 0.0) == []
+
+
+def test_message_interval_sets_stream_rate_in_simulated_time():
+    ap = autopilot()
+    gpi = C.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+    assert ack_of(command(ap, C.MAV_CMD_SET_MESSAGE_INTERVAL, gpi, 100_000)) == C.MAV_RESULT_ACCEPTED
+    assert ack_of(command(ap, C.MAV_CMD_SET_MESSAGE_INTERVAL, C.MAVLINK_MSG_ID_ATTITUDE, -1)) == C.MAV_RESULT_ACCEPTED
+    seen = []
+    for _ in range(200):  # 10 simulated seconds
+        ap.step(0.05)
+        seen += ap.telemetry()
+    names = [m.get_type() for m in seen]
+    assert 99 <= names.count("GLOBAL_POSITION_INT") <= 101
+    assert names.count("ATTITUDE") == 0 and 10 <= names.count("HEARTBEAT") <= 11
+    stamps = [m.time_boot_ms for m in seen if m.get_type() == "GLOBAL_POSITION_INT"]
+    assert stamps[-1] == pytest.approx(10_000, abs=60) and stamps == sorted(stamps)
+    got = command(ap, C.MAV_CMD_REQUEST_MESSAGE, C.MAVLINK_MSG_ID_HOME_POSITION)
+    assert [m.get_type() for m in got] == ["HOME_POSITION", "COMMAND_ACK"]
+
+
+def test_synchronised_start_jumps_to_the_speed_item_from_the_hold():
+    ap = autopilot()
+    path = [(2000.0, 1000.0), (4000.0, 1000.0)]
+    items = sync_mission(FRAME, (1000.0, 1000.0), path, speed=30.0)
+    load(ap, items)
+    arm_and_auto(ap)
+    said = run_until(ap, lambda a: a.current_seq == 3 and a.nav.on_circle_time > 20, 300)
+    reached = [m.seq for m in said if m.get_type() == "MISSION_ITEM_REACHED"]
+    assert reached == [1, 2]  # takeoff and the start point; now holding in the loiter
+    assert ap.mode is Mode.AUTO and ap.airspeed_target == ap.airframe.cruise_speed
+    out = ap.handle(from_gcs(C.MAVLink_mission_set_current_message(1, 1, 4)), 0.0)
+    assert out[-1].get_type() == "MISSION_CURRENT" and out[-1].seq == 5
+    said = ap.drain()
+    assert [m.seq for m in said if m.get_type() == "MISSION_ITEM_REACHED"] == [4]
+    assert ap.airspeed_target == 30.0 and ap.current_seq == 5
+    said = run_until(ap, lambda a: a.current_seq == 7, 300)
+    assert [m.seq for m in said if m.get_type() == "MISSION_ITEM_REACHED"] == [5, 6]
+    assert ap._message("MISSION_CURRENT").mission_state == C.MISSION_STATE_ACTIVE
+
+
+def test_do_set_mission_current_command_does_the_same_jump():
+    ap = autopilot(airborne=True, altitude_m=100)
+    items = sync_mission(FRAME, (500.0, 0.0), [(3000.0, 0.0)], speed=25.0, takeoff=False)
+    load(ap, items)
+    arm_and_auto(ap)
+    run_until(ap, lambda a: a.current_seq == 2, 100)
+    out = command(ap, C.MAV_CMD_DO_SET_MISSION_CURRENT, 3)
+    assert ack_of(out) == C.MAV_RESULT_ACCEPTED and ap.current_seq == 4 and ap.airspeed_target == 25.0
+
+
+def test_loiter_turns_and_time_complete_then_mission_end_means_rtl():
+    ap = autopilot(airborne=True, altitude_m=100)
+    items = [item(FRAME, 0, WAYPOINT), item(FRAME, 1, LOITER_TURNS, 0, 800, p1=2, p3=150),
+             item(FRAME, 2, LOITER_TIME, 0, 800, p1=60, p3=-150)]  # fmt: skip
+    load(ap, items)
+    arm_and_auto(ap)
+    said = run_until(ap, lambda a: a.current_seq == 2, 200)
+    circle_s = 2 * math.pi * 150 / ap.airframe.cruise_speed
+    assert ap.time == pytest.approx(2 * circle_s + 800 / 35, rel=0.25)
+    t0 = ap.time
+    said = run_until(ap, lambda a: a.mode is Mode.RTL, 200)
+    assert ap.time - t0 == pytest.approx(60, abs=15)
+    assert "Mission complete, changing mode to RTL" in texts(said)
+    run_until(ap, lambda a: math.hypot(a.state.east, a.state.north) < 150, 200)
+
+
+def test_loiter_keeps_its_radius_and_direction():
+    ap = autopilot(airborne=True, altitude_m=100)
+    load(ap, [item(FRAME, 0, WAYPOINT), item(FRAME, 1, LOITER_UNLIM, 0, 0, p3=-200)])
+    arm_and_auto(ap)
+    run_until(ap, lambda a: a.nav.on_circle_time > 60, 400)
+    dists, rates = [], []
+    for _ in range(600):
+        ap.step(0.05)
+        dists.append(math.hypot(ap.state.east, ap.state.north))
+        rates.append(ap.state.turn_rate)
+    assert max(dists) < 215 and min(dists) > 185
+    assert sum(rates) > 0  # negative radius: counter-clockwise (turning left)
+
+
+def test_mission_start_command_restarts_from_the_first_item():
+    ap = autopilot(airborne=True, altitude_m=100)
+    load(ap, [item(FRAME, 0, WAYPOINT), item(FRAME, 1, WAYPOINT, 0, 3000), item(FRAME, 2, WAYPOINT, 3000, 3000)])
+    assert ack_of(command(ap, C.MAV_CMD_MISSION_START)) == C.MAV_RESULT_ACCEPTED
+    assert ap.mode is Mode.AUTO and ap.current_seq == 1
+
+
+def test_change_speed_item_outside_limits_is_skipped_with_statustext():
+    ap = autopilot(airborne=True, altitude_m=100)
+    load(ap, [item(FRAME, 0, WAYPOINT), item(FRAME, 1, CHANGE_SPEED, p1=0, p2=90, at_origin_zero=True),
+              item(FRAME, 2, WAYPOINT, 0, 5000)])  # fmt: skip
+    arm_and_auto(ap)
+    assert ap.current_seq == 2 and ap.airspeed_target == ap.airframe.cruise_speed
+    assert any("ignored" in t for t in texts(ap.drain()))
+
+
+def test_px4_identity_modes_no_home_item_and_atomic_upload():
+    ap = autopilot(identity=Identity.PX4)
+    assert ap.server.upload_mode is UploadMode.ATOMIC and ap.server.home is None
+    load(ap, [item(FRAME, 0, WAYPOINT, 100, 100), item(FRAME, 1, WAYPOINT, 200, 200)])
+    got = ap.handle(from_gcs(C.MAVLink_mission_request_int_message(1, 1, 0, 0)), 0.0)[0]
+    assert (got.x, got.frame) == (item(FRAME, 0, WAYPOINT, 100, 100).x, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+    assert ack_of(command(ap, C.MAV_CMD_COMPONENT_ARM_DISARM, 1)) == C.MAV_RESULT_ACCEPTED
+    assert ack_of(command(ap, C.MAV_CMD_DO_SET_MODE, 1, 4, 4)) == C.MAV_RESULT_ACCEPTED
+    hb = ap._message("HEARTBEAT")
+    assert hb.autopilot == C.MAV_AUTOPILOT_PX4 and hb.custom_mode == px4_custom_mode(4, 4)
+    assert ap.mode is Mode.AUTO and ap.current_seq == 0
+
+
+def test_ardupilot_download_reports_home_and_current_flag():
+    ap = autopilot()
+    load(ap, sync_mission(FRAME, (100.0, 100.0), [(900.0, 900.0)], speed=30))
+    home = ap.handle(from_gcs(C.MAVLink_mission_request_int_message(1, 1, 0, 0)), 0.0)[0]
+    assert home.frame == C.MAV_FRAME_GLOBAL and home.z == pytest.approx(400.0)
+    lat, lon = FRAME.to_global(0.0, 0.0)
+    assert (home.x, home.y) == (round(lat * 1e7), round(lon * 1e7))
+    first = ap.handle(from_gcs(C.MAVLink_mission_request_int_message(1, 1, 1, 0)), 0.0)[0]
+    assert first.current == 1
+
+
+def test_disarm_in_flight_refused_unless_forced():
+    ap = autopilot(airborne=True, altitude_m=100)
+    assert ack_of(command(ap, C.MAV_CMD_COMPONENT_ARM_DISARM, 0)) == C.MAV_RESULT_FAILED
+    assert ap.armed
+    assert ack_of(command(ap, C.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196)) == C.MAV_RESULT_ACCEPTED
+    assert not ap.armed
