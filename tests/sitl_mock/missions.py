@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: F401 - re-exported for tests
 
 from sitl_mock.autopilot import Autopilot
 from sitl_mock.geo import LocalFrame
