@@ -102,3 +102,142 @@ def plan(scenario: Path | None, as_json: bool, plot: Path | None, solver: str, s
 
 # ---------------------------------------------------------------- upload & export
 # (the MAVLink commands are registered below this line)
+
+#: Base port of the embedded mock fleet, and how far to look for a free block of ports.
+EMBEDDED_BASE_PORT = 14540
+EMBEDDED_PORT_TRIES = 20
+
+
+def _start_embedded_fleet(sc: Any, speedup: float) -> tuple[Any, list[str]]:
+    """An in-process mock fleet of the scenario's vehicles, on the first free port block."""
+    from sitl_mock.fleet import Fleet
+
+    ids = [v.id for v in sc.vehicles]
+    for i in range(EMBEDDED_PORT_TRIES):
+        base = EMBEDDED_BASE_PORT + 100 * i
+        fleet = Fleet(scenario=sc, base_port=base, speedup=speedup)
+        try:
+            fleet.start()
+        except OSError:  # a port of this block is in use: try the next block
+            continue
+        return fleet, [f"udpout:127.0.0.1:{fleet.port(k)}" for k in ids]
+    fail(f"no free block of UDP ports for the embedded mock fleet from {EMBEDDED_BASE_PORT}", EXIT_INPUT)
+    raise AssertionError  # unreachable
+
+
+def _report_table(reports: list, sc: Any) -> Any:
+    from rich.table import Table
+
+    t = Table(title=f"{sc.name}: missions")
+    for col in ("vehicle", "target", "items", "speed m/s", "TOT s", "status"):
+        t.add_column(col, justify="right" if col not in ("status",) else "left")
+    for r in reports:
+        status = "verified" if r.verified else f"FAILED: {r.error}"
+        t.add_row(str(r.vehicle_id), str(r.target_id if r.target_id is not None else "-"), str(r.items),
+                  f"{r.speed_mps:.2f}" if r.speed_mps is not None else "-",
+                  f"{r.tot_s:.1f}" if r.tot_s is not None else "-", status)
+    return t
+
+
+@main.command()
+@SCENARIO_ARG
+@click.option("--vehicles", "n_vehicles", type=click.IntRange(1, 255),
+              help="Number of vehicles (checked against the scenario).")
+@click.option("--connect", "urls", multiple=True, metavar="URL",
+              help="A vehicle's link (udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT); repeat per vehicle.")
+@click.option("--sitl", is_flag=True, help="ArduPilot SITL instances: instance i on tcp:127.0.0.1:(5760+10i).")
+@click.option("--json", "as_json", is_flag=True, help="Print the per-vehicle report JSON on stdout.")
+@click.option("--solver", type=click.Choice(["dpso", "exact"]), default="dpso", show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the DPSO solver.")
+@click.option("--speedup", type=click.FloatRange(min=0.01, max=1000.0), default=1.0, show_default=True,
+              help="Simulated time per wall second of the embedded mock fleet.")
+@click.option("--gcs-sysid", type=click.IntRange(1, 255), default=255, show_default=True,
+              help="The ground station's own MAVLink system id.")
+@user_errors
+def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...], sitl: bool, as_json: bool,
+           solver: str, seed: int, speedup: float, gcs_sysid: int) -> None:
+    """Plan SCENARIO and upload verified missions to every vehicle, all at once.
+
+    With neither --connect nor --sitl, an embedded mock fleet (sitl_mock) plays the vehicles.
+    """
+    from contextlib import ExitStack
+
+    from .link import ConnectionSpecError, LinkError, check_url, open_links, sitl_url
+    from .plan import plan_mission
+    from .upload import upload_plan
+
+    sc = load_scenario(scenario)
+    n_sc = len(sc.vehicles)
+    if n_vehicles is not None and n_vehicles != n_sc:
+        fail(f"--vehicles {n_vehicles} but scenario {sc.name!r} has {n_sc} vehicles", EXIT_INPUT)
+    if sitl and urls:
+        fail("--sitl and --connect exclude each other", EXIT_INPUT)
+    if urls and len(urls) != (n_vehicles or len(urls)):
+        fail(f"--vehicles {n_vehicles} but {len(urls)} --connect URLs", EXIT_INPUT)
+    try:
+        for u in urls:
+            check_url(u)
+    except ConnectionSpecError as err:
+        fail(str(err), EXIT_INPUT)
+    result = plan_mission(sc, solver=solver, seed=seed)
+
+    embedded = not sitl and not urls
+    with ExitStack() as stack:
+        if sitl:
+            urls = tuple(sitl_url(i) for i in range(n_vehicles or n_sc))
+        elif not urls:
+            fleet, fleet_urls = _start_embedded_fleet(sc, speedup)
+            stack.callback(fleet.stop)
+            urls = tuple(fleet_urls)
+            click.echo(f"no --connect or --sitl: started an embedded mock fleet (sitl_mock) of {n_sc} "
+                       f"vehicles on udp 127.0.0.1:{fleet.port(sc.vehicles[0].id)}..."
+                       f"{fleet.port(sc.vehicles[-1].id)}", err=True)
+        try:
+            links = open_links(list(urls), system_id=gcs_sysid)
+        except ConnectionSpecError as err:
+            fail(str(err), EXIT_INPUT)
+        except LinkError as err:
+            fail(str(err), EXIT_LINK)
+        for link in links:
+            stack.callback(link.close)
+        try:
+            reports = _upload_with_progress(result, links, upload_plan, quiet=as_json)
+        except LinkError as err:
+            fail(str(err), EXIT_LINK)
+        # (``--fly`` continues here with the verified vehicles, links still open)
+
+    if as_json:
+        click.echo(json.dumps({
+            "scenario": sc.name, "solver": result.solver,
+            "embedded_mock": embedded,
+            "verified": all(r.verified for r in reports),
+            "vehicles": [r.to_dict() for r in reports],
+        }, indent=1))
+    else:
+        from rich.console import Console
+
+        Console().print(_report_table(reports, sc))
+    failed = [r for r in reports if not r.verified]
+    for r in failed:
+        click.echo(f"gcs-plan: error: vehicle {r.vehicle_id}: {r.error}", err=True)
+    if failed:
+        sys.exit(EXIT_LINK)
+
+
+def _upload_with_progress(plan_result: Any, links: list, upload_plan: Callable[..., list], quiet: bool) -> list:
+    """Run the concurrent upload with a rich progress bar per vehicle (on stderr)."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    console = Console(stderr=True)
+    progress = Progress(TextColumn("vehicle {task.fields[vid]:>3}"), TextColumn("{task.fields[phase]:<9}"),
+                        BarColumn(), MofNCompleteColumn(), console=console, disable=quiet and not console.is_terminal)
+    tasks: dict[int, Any] = {}
+
+    def on_progress(vid: int, phase: str, done: int, total: int) -> None:
+        if vid not in tasks:
+            tasks[vid] = progress.add_task("", total=total, vid=vid, phase=phase)
+        progress.update(tasks[vid], completed=done, total=total, phase=phase)
+
+    with progress:
+        return upload_plan(plan_result, links, progress=on_progress)

@@ -1,0 +1,169 @@
+"""Mission files: a QGroundControl ``.plan`` and a ``QGC WPL 110`` file per vehicle.
+
+Both carry the same items the uploader sends (:mod:`gcs_planner.mission`), with positions
+in degrees, so the ``*_INT`` frame of the wire becomes its float twin in the file
+(``GLOBAL_RELATIVE_ALT_INT`` 6 -> ``GLOBAL_RELATIVE_ALT`` 3), as QGroundControl, MAVProxy
+and Mission Planner write them.
+
+- ``.plan`` (QGroundControl's JSON, mission version 2): home goes in
+  ``plannedHomePosition``, not among the items (QGroundControl adds it itself for
+  ArduPilot); ``firmwareType`` says whose conventions the items follow (3 ArduPilot,
+  12 PX4), ``vehicleType`` 1 (fixed wing).
+- ``.waypoints`` (QGC WPL 110, tab separated): line 0 is home (frame 0, altitude above
+  mean sea level), as MAVProxy and Mission Planner expect; the mission follows.
+
+Files are written atomically (a temporary file in the same directory, then a rename), and
+only after every file's content has been built, so an error leaves nothing half-written.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from pathlib import Path
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from .mission import POSITIONAL, Autopilot, MissionItem, VehicleMission, plan_missions, to_global
+from .plan import Plan
+
+FORMATS = ("plan", "wpl")
+SUFFIX = {"plan": ".plan", "wpl": ".waypoints"}
+FIRMWARE_TYPE = {Autopilot.ARDUPILOT: mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                 Autopilot.PX4: mavlink.MAV_AUTOPILOT_PX4,
+                 Autopilot.GENERIC: mavlink.MAV_AUTOPILOT_GENERIC}
+#: The wire's integer frames and the float frames files use for the same thing.
+FILE_FRAME = {mavlink.MAV_FRAME_GLOBAL_INT: mavlink.MAV_FRAME_GLOBAL,
+              mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+              mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT}
+
+
+class ExportError(ValueError):
+    """An output location that cannot be written (bad input: exit status 2)."""
+
+
+def _home(plan: Plan, mission: VehicleMission) -> tuple[float, float, float]:
+    """Home: the vehicle's start on the ground, altitude of the scenario origin (AMSL)."""
+    v = plan.scenario.vehicle(mission.vehicle_id)
+    lat, lon = to_global(plan.scenario.origin, v.x, v.y)
+    return lat / 1e7, lon / 1e7, plan.scenario.origin.alt_m
+
+
+def _mission_items(mission: VehicleMission) -> list[MissionItem]:
+    """The items without ArduPilot's home placeholder (files carry home separately)."""
+    items = list(mission.items)
+    return items[1:] if mission.autopilot.home_item else items
+
+
+def _num(v: float) -> float | int:
+    return int(v) if float(v).is_integer() else float(v)
+
+
+def plan_document(plan: Plan, mission: VehicleMission) -> dict:
+    """The QGroundControl ``.plan`` JSON of one vehicle's mission."""
+    items = []
+    for jump, it in enumerate(_mission_items(mission), start=1):
+        positional = it.command in POSITIONAL
+        lat, lon, alt = (it.lat_deg, it.lon_deg, it.z) if positional else (0, 0, 0)
+        d: dict = {
+            "autoContinue": bool(it.autocontinue),
+            "command": it.command,
+            "doJumpId": jump,
+            "frame": FILE_FRAME.get(it.frame, it.frame),
+            "params": [_num(it.param1), _num(it.param2), _num(it.param3), _num(it.param4),
+                       _num(lat), _num(lon), _num(alt)],
+            "type": "SimpleItem",
+        }
+        if positional:
+            d.update({"AMSLAltAboveTerrain": None, "Altitude": _num(alt), "AltitudeMode": 1})
+        items.append(d)
+    home = _home(plan, mission)
+    return {
+        "fileType": "Plan",
+        "geoFence": {"circles": [], "polygons": [], "version": 2},
+        "groundStation": "QGroundControl",
+        "mission": {
+            "cruiseSpeed": round(mission.speed_mps, 3),
+            "firmwareType": FIRMWARE_TYPE[mission.autopilot],
+            "globalPlanAltitudeMode": 1,
+            "hoverSpeed": 5,
+            "items": items,
+            "plannedHomePosition": [home[0], home[1], home[2]],
+            "vehicleType": mavlink.MAV_TYPE_FIXED_WING,
+            "version": 2,
+        },
+        "rallyPoints": {"points": [], "version": 2},
+        "version": 1,
+    }
+
+
+def wpl_text(plan: Plan, mission: VehicleMission) -> str:
+    """The ``QGC WPL 110`` text of one vehicle's mission, home first."""
+    lat, lon, alt = _home(plan, mission)
+    rows = [(0, 1, mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, 0, lat, lon, alt, 1)]
+    for it in _mission_items(mission):
+        positional = it.command in POSITIONAL
+        rows.append((len(rows), 0, FILE_FRAME.get(it.frame, it.frame), it.command, it.param1,
+                     it.param2, it.param3, it.param4, it.lat_deg if positional else 0.0,
+                     it.lon_deg if positional else 0.0, it.z if positional else 0.0, it.autocontinue))
+    lines = ["QGC WPL 110"]
+    for r in rows:
+        head = "\t".join(str(int(v)) for v in r[:4])
+        params = "\t".join(f"{float(v):.8f}" for v in r[4:11])
+        lines.append(f"{head}\t{params}\t{int(r[11])}")
+    return "\n".join(lines) + "\n"
+
+
+def mission_files(plan: Plan, fmt: str, autopilot: Autopilot = Autopilot.ARDUPILOT) -> dict[str, str]:
+    """File name -> content for every assigned vehicle (nothing written)."""
+    if fmt not in FORMATS:
+        raise ExportError(f"unknown format {fmt!r}; choose from {', '.join(FORMATS)}")
+    out = {}
+    for vid, m in plan_missions(plan, autopilot).items():
+        name = f"{plan.scenario.name}-vehicle{vid}{SUFFIX[fmt]}"
+        if fmt == "plan":
+            out[name] = json.dumps(plan_document(plan, m), indent=2) + "\n"
+        else:
+            out[name] = wpl_text(plan, m)
+    return out
+
+
+def write_atomically(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` via a temporary file and a rename (never half a file)."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def export_missions(plan: Plan, out_dir: str | Path, fmt: str,
+                    autopilot: Autopilot = Autopilot.ARDUPILOT) -> list[Path]:
+    """Write one mission file per assigned vehicle into ``out_dir`` (created if missing)."""
+    files = mission_files(plan, fmt, autopilot)
+    d = Path(out_dir)
+    if d.exists() and not d.is_dir():
+        raise ExportError(f"{d}: exists and is not a directory")
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ExportError(f"{d}: cannot create the directory: {err.strerror}") from None
+    if not os.access(d, os.W_OK):
+        raise ExportError(f"{d}: directory is not writable")
+    written = []
+    for name, text in files.items():
+        path = d / name
+        try:
+            write_atomically(path, text)
+        except OSError as err:
+            raise ExportError(f"{path}: cannot write: {err.strerror}") from None
+        written.append(path)
+    return written
