@@ -183,6 +183,8 @@ class Snapshot:
     odometer_m: float
     mission: tuple[MissionItem, ...]
     reached: tuple[int, ...]
+    reached_at: dict[int, float]  # item -> simulated time it was last reached
+    reached_odometer: dict[int, float]  # item -> ground distance flown when it was last reached
 
 
 class Autopilot:
@@ -238,6 +240,8 @@ class Autopilot:
         self.mission_complete = False
         self.jump_counts: dict[int, int] = {}
         self.reached: list[int] = []
+        self.reached_at: dict[int, float] = {}
+        self.reached_odometer: dict[int, float] = {}
         self.mode = Mode.INITIALISING
         self.nav = Nav("straight" if cfg.airborne else "stand", alt=self.state.alt)
         if self.boot_done:
@@ -271,7 +275,8 @@ class Autopilot:
             groundspeed=s.groundspeed, airspeed_target=self.airspeed_target, mode=self.mode,
             armed=self.armed, airborne=s.airborne, booting=self.booting,
             current_seq=self.current_seq, odometer_m=s.odometer, mission=tuple(self.server.items),
-            reached=tuple(self.reached),
+            reached=tuple(self.reached), reached_at=dict(self.reached_at),
+            reached_odometer=dict(self.reached_odometer),
         )  # fmt: skip
 
     def _home_item(self) -> MissionItem:
@@ -435,6 +440,8 @@ class Autopilot:
 
     def _reached(self, seq: int) -> None:
         self.reached.append(seq)
+        self.reached_at[seq] = self.time
+        self.reached_odometer[seq] = self.state.odometer
         self._outbox.append(mavlink.MAVLink_mission_item_reached_message(seq))
         point = self.nav.point
         self._activate(seq + 1, prev=point if point is not None else (self.state.east, self.state.north))
@@ -466,6 +473,8 @@ class Autopilot:
                 continue
             jump = self._run_do_item(seq, item)
             self.reached.append(seq)
+            self.reached_at[seq] = self.time
+            self.reached_odometer[seq] = self.state.odometer
             self._outbox.append(mavlink.MAVLink_mission_item_reached_message(seq))
             seq = jump if jump is not None else seq + 1
         self._mission_done()
