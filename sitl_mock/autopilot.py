@@ -250,6 +250,7 @@ class Autopilot:
         self.next_due = dict.fromkeys(self.intervals, 0.0)
         self._outbox: list[mavlink.MAVLink_message] = []
         self.signing_rejections = 0
+        self._last_signing_text = -math.inf
         self.errors = 0
 
     # =============================================================== state
@@ -769,6 +770,14 @@ class Autopilot:
         if kind == "PARAM_SET":
             return self._param_set(msg)
         return []
+
+    def note_unsigned(self, msg_id: int, now: float) -> None:
+        """A message dropped for a missing or wrong signature: count it, say so (at most 1/s)."""
+        self.signing_rejections += 1
+        if now - self._last_signing_text >= 1.0:
+            self._last_signing_text = now
+            name = mavlink.mavlink_map[msg_id].msgname if msg_id in mavlink.mavlink_map else str(msg_id)
+            self._text(f"Rejected unsigned/badly signed {name}", mavlink.MAV_SEVERITY_WARNING)
 
     def note_error(self, err: Exception) -> None:
         """A message that made the handler fail: count it, say so once, keep serving."""

@@ -30,6 +30,7 @@ from sitl_mock.autopilot import Autopilot, Identity, Snapshot, VehicleConfig
 from sitl_mock.geo import LocalFrame
 from sitl_mock.link import FaultModel, UdpEndpoint
 from sitl_mock.mission_server import UploadMode
+from sitl_mock.signing import SigningGate
 from sitl_mock.vehicle import Airframe
 
 #: ArduPilot SITL's default home (CMAC, Canberra): lat, lon, metres above MSL.
@@ -57,11 +58,7 @@ class _Codec:
         self.encoder.WIRE_PROTOCOL_VERSION = "2.0"
         self.decoder = mavlink.MAVLink(None)
         self.decoder.robust_parsing = True
-        self.signing_key = signing_key
-        if signing_key is not None:
-            from sitl_mock.signing import configure_signing
-
-            configure_signing(self.encoder, self.decoder, signing_key, system_id)
+        self.gate = SigningGate(self.encoder, self.decoder, signing_key) if signing_key is not None else None
 
     def encode(self, msgs: Iterable[mavlink.MAVLink_message]) -> list[bytes]:
         out = []
@@ -335,13 +332,13 @@ class Fleet:
             out = self._pending[k]
             for d in datagrams:
                 for msg in codec.decode(d):
-                    if codec.signing_key is not None and not _signed_ok(msg, ap):
-                        out.extend(ap.drain())
-                        continue
                     try:
                         out.extend(ap.handle(msg, now))
                     except Exception as err:  # noqa: BLE001 - keep serving whatever arrives
                         ap.note_error(err)
+            if codec.gate is not None:
+                for msg_id in codec.gate.take_rejected():
+                    ap.note_unsigned(msg_id, now)
             out.extend(ap.poll(now))
 
     def _flush(self, now: float) -> None:
@@ -359,8 +356,3 @@ class Fleet:
             else:
                 ep.flush(now)
 
-
-def _signed_ok(msg: mavlink.MAVLink_message, ap: Autopilot) -> bool:
-    from sitl_mock.signing import accept_message
-
-    return accept_message(msg, ap)

@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+import os
 import random
 import socket
 import time
 from collections.abc import Callable, Iterator
 
-import pytest
-from pymavlink import mavutil
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
+os.environ.setdefault("MAVLINK20", "1")  # pymavlink's mavutil speaks MAVLink 2 like the mock
 
-from sitl_mock.fleet import Fleet
+import pytest  # noqa: E402
+from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+
+from sitl_mock.fleet import Fleet  # noqa: E402
 
 GCS_SYSID, GCS_COMPID = 255, 190
 
