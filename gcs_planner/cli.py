@@ -175,6 +175,7 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
 
     from .link import ConnectionSpecError, LinkError, check_url, open_links, sitl_url
     from .plan import plan_mission
+    from .scenario import load_scenario
     from .upload import upload_plan
 
     sc = load_scenario(scenario)

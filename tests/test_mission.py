@@ -135,7 +135,9 @@ def test_airborne_vehicle_gets_no_takeoff(plan):
 def test_every_assigned_vehicle_gets_a_mission(plan):
     ms = plan_missions(plan, {1: Autopilot.ARDUPILOT, 2: Autopilot.PX4, 3: Autopilot.PX4, 4: Autopilot.GENERIC})
     assert sorted(ms) == sorted(vp.id for vp in plan.assigned)
-    assert ms[1].count == ms[2].count + 1  # the home item
+    px4 = vehicle_mission(plan, 1, Autopilot.PX4)
+    assert ms[1].count == px4.count + 1  # the home item
+    assert [it.command for it in ms[1].items[1:]] == [it.command for it in px4.items]
 
 
 def test_unassigned_vehicle_is_refused(plan):
