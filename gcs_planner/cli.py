@@ -22,6 +22,9 @@ from .errors import PlanningError
 EXIT_LINK = 1
 EXIT_INPUT = 2
 
+RESERVE_OPTION = click.option(
+    "--reserve", type=click.FloatRange(0.0, 0.5, max_open=True), default=0.1, show_default=True,
+    help="Share of each speed window held back at both ends for in-flight correction (0: the paper's earliest TOT).")
 SCENARIO_ARG = click.argument("scenario", required=False, type=click.Path(dir_okay=False, path_type=Path))
 
 
@@ -84,9 +87,10 @@ def main() -> None:
               help="Candidate routes per (vehicle, target).")
 @click.option("--exposure", type=click.Choice(["midpoint", "integrated"]), default="midpoint",
               show_default=True, help="Threat exposure per edge: Eq. 4's midpoint, or integrated along it.")
+@RESERVE_OPTION
 @user_errors
 def plan(scenario: Path | None, as_json: bool, plot: Path | None, solver: str, seed: int, k: int,
-         exposure: str) -> None:
+         exposure: str, reserve: float) -> None:
     """Plan SCENARIO (default: the bundled paper scenario) and print the plan."""
     from .scenario import load_scenario
 
@@ -96,7 +100,8 @@ def plan(scenario: Path | None, as_json: bool, plot: Path | None, solver: str, s
     from .plan import plan_mission
     from .report import plan_table
 
-    result = plan_mission(sc, solver=solver, k=k, seed=seed, exposure=exposure)  # type: ignore[arg-type]
+    result = plan_mission(sc, solver=solver, k=k, seed=seed, exposure=exposure,  # type: ignore[arg-type]
+                          reserve=reserve)
     if plot is not None:
         from .plots import plot_plan
 
@@ -119,14 +124,28 @@ EMBEDDED_BASE_PORT = 14540
 EMBEDDED_PORT_TRIES = 20
 
 
-def _start_embedded_fleet(sc: Any, speedup: float) -> tuple[Any, list[str]]:
+def _parse_pair(text: str, option: str) -> tuple[float, float]:
+    """``E,N`` as two finite floats, or a usage error naming the option."""
+    import math
+
+    try:
+        a, b = (float(x) for x in text.split(","))
+    except ValueError:
+        raise click.UsageError(f"{option} takes two numbers E,N, not {text!r}") from None
+    if not (math.isfinite(a) and math.isfinite(b)):
+        raise click.UsageError(f"{option} takes two finite numbers, not {text!r}")
+    return a, b
+
+
+def _start_embedded_fleet(sc: Any, speedup: float, wind: tuple[float, float] = (0.0, 0.0)
+                          ) -> tuple[Any, list[str]]:
     """An in-process mock fleet of the scenario's vehicles, on the first free port block."""
     from sitl_mock.fleet import Fleet
 
     ids = [v.id for v in sc.vehicles]
     for i in range(EMBEDDED_PORT_TRIES):
         base = EMBEDDED_BASE_PORT + 100 * i
-        fleet = Fleet(scenario=sc, base_port=base, speedup=speedup)
+        fleet = Fleet(scenario=sc, base_port=base, speedup=speedup, wind=wind)
         try:
             fleet.start()
         except OSError:  # a port of this block is in use: try the next block
@@ -164,9 +183,17 @@ def _report_table(reports: list, sc: Any) -> Any:
               help="Simulated time per wall second of the embedded mock fleet.")
 @click.option("--gcs-sysid", type=click.IntRange(1, 255), default=255, show_default=True,
               help="The ground station's own MAVLink system id.")
+@click.option("--fly", is_flag=True, help="Then arm, start all vehicles at once and follow them to arrival.")
+@click.option("--no-correct", is_flag=True, help="With --fly: no in-flight speed correction (for comparison).")
+@click.option("--plot", type=click.Path(dir_okay=False, path_type=Path),
+              help="With --fly: write the distance-to-target figure (the paper's Fig. 6).")
+@click.option("--mock-wind", type=str, default=None, metavar="E,N",
+              help="Wind of the embedded mock fleet, m/s east,north.")
+@RESERVE_OPTION
 @user_errors
 def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...], sitl: bool, as_json: bool,
-           solver: str, seed: int, speedup: float, gcs_sysid: int) -> None:
+           solver: str, seed: int, speedup: float, gcs_sysid: int, fly: bool, no_correct: bool,
+           plot: Path | None, mock_wind: str | None, reserve: float) -> None:
     """Plan SCENARIO and upload verified missions to every vehicle, all at once.
 
     With neither --connect nor --sitl, an embedded mock fleet (sitl_mock) plays the vehicles.
@@ -191,14 +218,17 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
             check_url(u)
     except ConnectionSpecError as err:
         fail(str(err), EXIT_INPUT)
-    result = plan_mission(sc, solver=solver, seed=seed)
+    if plot is not None:
+        check_output_file(plot)
+    wind = _parse_pair(mock_wind, "--mock-wind") if mock_wind else (0.0, 0.0)
+    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve)
 
     embedded = not sitl and not urls
     with ExitStack() as stack:
         if sitl:
             urls = tuple(sitl_url(i) for i in range(n_vehicles or n_sc))
         elif not urls:
-            fleet, fleet_urls = _start_embedded_fleet(sc, speedup)
+            fleet, fleet_urls = _start_embedded_fleet(sc, speedup, wind)
             stack.callback(fleet.stop)
             urls = tuple(fleet_urls)
             click.echo(f"no --connect or --sitl: started an embedded mock fleet (sitl_mock) of {n_sc} "
@@ -216,7 +246,19 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
             reports = _upload_with_progress(result, links, upload_plan, quiet=as_json)
         except LinkError as err:
             fail(str(err), EXIT_LINK)
-        # (``--fly`` continues here with the verified vehicles, links still open)
+        failed = [r for r in reports if not r.verified]
+        if fly and not failed:
+            if not as_json:
+                from rich.console import Console
+
+                Console().print(_report_table(reports, sc))
+            flight = _fly(result, links, reports, correct=not no_correct, quiet=as_json)
+            if plot is not None:
+                from .plots import plot_arrivals
+
+                plot_arrivals(result, flight.distance_log, flight.arrival_s, plot)
+            _print_arrivals(result, flight, as_json)
+            return
 
     if as_json:
         click.echo(json.dumps({
@@ -253,3 +295,99 @@ def _upload_with_progress(plan_result: Any, links: list, upload_plan: Callable[.
 
     with progress:
         return upload_plan(plan_result, links, progress=on_progress)
+
+
+def _fly(plan_result: Any, links: list, reports: list, *, correct: bool, quiet: bool,
+         attach: bool = False) -> Any:
+    """Fly (or, with ``attach``, follow) the verified vehicles with the live dashboard."""
+    from .dashboard import Dashboard
+    from .flight import Flight, FlightError, FlightInterrupted
+    from .mission import Autopilot, vehicle_mission
+
+    by_id = {link.vehicle_id: link for link in links}
+    missions = {}
+    for r in reports:
+        link = by_id[r.vehicle_id]
+        m = vehicle_mission(plan_result, r.vehicle_id, Autopilot(r.autopilot), on_ground=link.on_ground)
+        if not attach and (m.count != r.items or m.speed_seq != r.speed_seq):
+            fail(f"vehicle {r.vehicle_id}: its state changed since the upload; upload again", EXIT_LINK)
+        missions[r.vehicle_id] = m
+    with Dashboard(force_terminal=None) as dash:
+        flight = Flight(plan_result, {vid: by_id[vid] for vid in missions}, missions, correct=correct,
+                        on_snapshot=dash.show, attach=attach)
+        try:
+            return flight.run()
+        except FlightInterrupted as err:
+            fail(str(err), 130)
+        except FlightError as err:
+            fail(str(err), EXIT_LINK)
+    raise AssertionError  # unreachable
+
+
+def _print_arrivals(plan_result: Any, report: Any, as_json: bool) -> None:
+    d = report.to_dict()
+    d["scenario"] = plan_result.scenario.name
+    if as_json:
+        click.echo(json.dumps(d, indent=1))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title=f"arrivals (speed correction {'on' if report.correcting else 'off'})")
+    for col in ("target", "vehicles", "planned TOT s", "arrivals s", "spread s"):
+        t.add_column(col, justify="right")
+    for tid, ids, tot, spread in report.coalitions:
+        arr = ", ".join("-" if report.arrival_s[v] is None else f"{report.arrival_s[v]:.2f}" for v in ids)
+        t.add_row(str(tid), ", ".join(map(str, ids)), f"{tot:.2f}", arr,
+                  "-" if spread is None else f"{spread:.2f}")
+    Console().print(t)
+
+
+@main.command()
+@SCENARIO_ARG
+@click.option("--connect", "urls", multiple=True, metavar="URL", help="A vehicle's link; repeat per vehicle.")
+@click.option("--sitl", is_flag=True, help="ArduPilot SITL instances: instance i on tcp:127.0.0.1:(5760+10i).")
+@click.option("--json", "as_json", is_flag=True, help="Print the arrival report JSON on stdout.")
+@click.option("--solver", type=click.Choice(["dpso", "exact"]), default="dpso", show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--correct", is_flag=True, help="Also correct speeds (default: watch only).")
+@RESERVE_OPTION
+@user_errors
+def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, as_json: bool, solver: str,
+            seed: int, correct: bool, reserve: float) -> None:
+    """Attach to vehicles already flying SCENARIO's plan and follow them to arrival."""
+    from contextlib import ExitStack
+
+    from .link import ConnectionSpecError, LinkError, check_url, open_links, sitl_url
+    from .plan import plan_mission
+    from .scenario import load_scenario
+    from .upload import VehicleReport
+
+    sc = load_scenario(scenario)
+    if sitl and urls:
+        fail("--sitl and --connect exclude each other", EXIT_INPUT)
+    if not sitl and not urls:
+        fail("monitor needs the vehicles' links: --connect URL ... or --sitl", EXIT_INPUT)
+    try:
+        for u in urls:
+            check_url(u)
+    except ConnectionSpecError as err:
+        fail(str(err), EXIT_INPUT)
+    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve)
+    if sitl:
+        urls = tuple(sitl_url(i) for i in range(len(sc.vehicles)))
+    with ExitStack() as stack:
+        try:
+            links = open_links(list(urls))
+        except ConnectionSpecError as err:
+            fail(str(err), EXIT_INPUT)
+        except LinkError as err:
+            fail(str(err), EXIT_LINK)
+        for link in links:
+            stack.callback(link.close)
+        assigned = {vp.id for vp in result.assigned}
+        reports = [VehicleReport(vehicle_id=link.vehicle_id, url=link.url,
+                                 autopilot=link.identity.autopilot.value)
+                   for link in links if link.vehicle_id in assigned]
+        flight = _fly(result, links, reports, correct=correct, quiet=as_json, attach=True)
+        _print_arrivals(result, flight, as_json)

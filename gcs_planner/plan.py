@@ -73,6 +73,7 @@ class Plan:
     candidates: dict[tuple[int, int], tuple[Candidate, ...]]
     graph: RouteGraph
     timing_ms: dict[str, float] = field(default_factory=dict)
+    reserve: float = 0.0
 
     def vehicle(self, vehicle_id: int) -> VehiclePlan:
         for vp in self.vehicles:
@@ -111,6 +112,7 @@ class Plan:
         return {
             "scenario": self.scenario.name,
             "solver": self.solver,
+            "speed_reserve": self.reserve,
             "objective": round(self.objective, 6),
             "targets": [
                 {"id": c.target.id, "vehicles": list(c.vehicle_ids), "tot_s": round(c.tot_s, 4)}
@@ -188,8 +190,19 @@ def flyable_candidates(
     return tuple((matched or clear)[:k])
 
 
+#: Default share of each speed window held back for in-flight correction (see plan_mission).
+DEFAULT_RESERVE = 0.1
+
+
+def planning_window(vehicle: Vehicle, reserve: float) -> tuple[float, float]:
+    """The speed window the plan uses: ``reserve`` of the width held back at each end."""
+    margin = reserve * (vehicle.v_max - vehicle.v_min)
+    return vehicle.v_min + margin, vehicle.v_max - margin
+
+
 def candidate_table(
-    scenario: Scenario, candidates: dict[tuple[int, int], tuple[Candidate, ...]], k: int
+    scenario: Scenario, candidates: dict[tuple[int, int], tuple[Candidate, ...]], k: int,
+    reserve: float = 0.0,
 ) -> CandidateTable:
     """Arrange the candidates as the ``(V, T, K)`` arrays the solvers read."""
     n_v, n_t = len(scenario.vehicles), len(scenario.targets)
@@ -206,8 +219,8 @@ def candidate_table(
         required=np.array([t.uavs_required for t in scenario.targets]),
         cost=cost,
         length_m=length,
-        v_min=np.array([v.v_min for v in scenario.vehicles]),
-        v_max=np.array([v.v_max for v in scenario.vehicles]),
+        v_min=np.array([planning_window(v, reserve)[0] for v in scenario.vehicles]),
+        v_max=np.array([planning_window(v, reserve)[1] for v in scenario.vehicles]),
         # lambda_2 of Eq. 2 prices length per km (see routes): per metre it is lambda_2 / 1000
         elongation_cost_per_m=scenario.weights.length / 1000.0,
     )
@@ -219,8 +232,14 @@ def plan_mission(
     k: int = 3,
     seed: int = 0,
     exposure: ExposureModel = "midpoint",
+    reserve: float = DEFAULT_RESERVE,
 ) -> Plan:
     """Plan a scenario end to end (the whole pipeline of DESIGN.md).
+
+    ``reserve`` is the share of every speed window held back at each end (default 10 %):
+    TOTs and speeds are planned inside ``[v_min + r w, v_max - r w]`` (w the window's width)
+    so that the in-flight correction has authority left to make up the loiter exit, wind
+    and tracking error; ``reserve=0`` plans exactly Eq. 9-12's earliest common TOT.
 
     Raises ``routes.UnreachableError`` when a vehicle cannot reach a target and
     ``assignment.InfeasibleError`` when no coalition assignment exists.
@@ -238,7 +257,9 @@ def plan_mission(
                 unreachable.append(err)
                 candidates[(v.id, t.id)] = ()
     t1 = time.perf_counter()
-    table = candidate_table(scenario, candidates, k)
+    if not 0.0 <= reserve < 0.5:
+        raise ValueError(f"reserve must be in [0, 0.5), not {reserve}")
+    table = candidate_table(scenario, candidates, k, reserve)
     try:
         if solver == "dpso":
             result: Assignment = solve(table, seed=seed)  # type: ignore[call-arg]
@@ -259,6 +280,7 @@ def plan_mission(
         vehicles=vehicles,
         candidates=candidates,
         graph=graph,
+        reserve=reserve,
         timing_ms={
             "routes": (t1 - t0) * 1e3,
             "assignment": (t2 - t1) * 1e3,

@@ -97,3 +97,40 @@ def save_figure(fig: Figure, out: str | os.PathLike) -> None:
 def plot_plan(plan: Plan, out: str | os.PathLike) -> None:
     """Draw the plan (Fig. 5) into a PNG file."""
     save_figure(plan_figure(plan), out)
+
+
+def arrival_figure(plan: Plan, distance_log: dict[int, list[tuple[float, float]]],
+                   arrival_s: dict[int, float | None]) -> Figure:
+    """The paper's Fig. 6: distance to the assigned target against time, a panel per coalition."""
+    n = max(1, len(plan.coalitions))
+    fig, axes = plt.subplots(1, n, figsize=(6.5 * n, 4.8), dpi=110, squeeze=False)
+    for ax, c in zip(axes[0], plan.coalitions, strict=False):
+        for vid in c.vehicle_ids:
+            log = distance_log.get(vid) or []
+            if not log:
+                continue
+            t, d = zip(*log, strict=True)
+            line, = ax.plot(t, [x / 1000 for x in d], lw=1.6, label=f"UAV{vid}")
+            a = arrival_s.get(vid)
+            if a is not None:
+                ax.axvline(a, color=line.get_color(), ls=":", lw=1)
+        ax.axvline(c.tot_s, color="black", ls="--", lw=1, label=f"planned TOT {c.tot_s:.1f} s")
+        times = [arrival_s.get(v) for v in c.vehicle_ids]
+        spread = (max(times) - min(times)) if times and all(x is not None for x in times) else None
+        title = f"target {c.target.id}: coalition {', '.join(map(str, c.vehicle_ids))}"
+        if spread is not None:
+            title += f" (spread {spread:.2f} s)"
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("time since synchronised start (s)")
+        ax.set_ylabel("distance to target (km)")
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def plot_arrivals(plan: Plan, distance_log: dict[int, list[tuple[float, float]]],
+                  arrival_s: dict[int, float | None], out: str | os.PathLike) -> None:
+    """Draw Fig. 6 of a flown plan into a PNG file."""
+    save_figure(arrival_figure(plan, distance_log, arrival_s), out)

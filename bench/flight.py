@@ -1,0 +1,84 @@
+"""Arrival spread of the paper mission flown on the mock fleet, over seeds and wind.
+
+    python bench/flight.py [--seeds 3] [--wind 0,8] [--speedup 50]
+
+For each wind speed, wind direction (N, E, S, W) and seed (which sets how long the fleet
+keeps holding before the synchronised start, so each run leaves the start loiters at other
+phases), the plan is flown twice on a fresh in-process mock fleet: without and with
+in-flight speed correction. Prints per run the per-coalition spread (max minus min arrival
+time, seconds of the vehicles' clock) and a median / max table of the spreads.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from gcs_planner.flight import Flight  # noqa: E402
+from gcs_planner.link import open_links  # noqa: E402
+from gcs_planner.mission import Autopilot, vehicle_mission  # noqa: E402
+from gcs_planner.plan import plan_mission  # noqa: E402
+from gcs_planner.scenario import load_scenario  # noqa: E402
+from gcs_planner.upload import upload_plan  # noqa: E402
+from sitl_mock.fleet import Fleet  # noqa: E402
+
+
+def fly_once(plan, wind: tuple[float, float], correct: bool, delay_s: float, speedup: float,
+             base_port: int) -> list[float]:
+    sc = plan.scenario
+    with Fleet(scenario=sc, base_port=base_port, speedup=speedup, boot_s=0, wind=wind) as fleet:
+        links = open_links([f"udpout:127.0.0.1:{fleet.port(v.id)}" for v in sc.vehicles])
+        try:
+            wind_en = wind if correct else None
+            reports = upload_plan(plan, links)
+            assert all(r.verified for r in reports), [r.error for r in reports]
+            by_id = {link.vehicle_id: link for link in links}
+            missions = {r.vehicle_id: vehicle_mission(plan, r.vehicle_id, Autopilot(r.autopilot),
+                                                      on_ground=by_id[r.vehicle_id].on_ground)
+                        for r in reports}
+            del wind_en
+            report = Flight(plan, by_id, missions, correct=correct, start_delay_s=delay_s).run()
+        finally:
+            for link in links:
+                link.close()
+    return [spread for _, _, _, spread in report.coalitions]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--wind", default="0,8", help="wind speeds, m/s, comma-separated")
+    ap.add_argument("--speedup", type=float, default=50.0)
+    ap.add_argument("--base-port", type=int, default=26540)
+    args = ap.parse_args()
+    plan = plan_mission(load_scenario(), solver="exact")
+    rows: dict[tuple[float, bool], list[float]] = {}
+    port = args.base_port
+    for speed in (float(w) for w in args.wind.split(",")):
+        directions = [(0.0, 0.0)] if speed == 0 else [(0.0, speed), (speed, 0.0), (0.0, -speed), (-speed, 0.0)]
+        for wind in directions:
+            for seed in range(args.seeds):
+                delay = float(np.random.default_rng(seed).uniform(0.0, 60.0))
+                for correct in (False, True):
+                    port += 100
+                    spreads = fly_once(plan, wind, correct, delay, args.speedup, port)
+                    rows.setdefault((speed, correct), []).extend(spreads)
+                    print(f"wind {wind} seed {seed} hold +{delay:4.1f} s correction "
+                          f"{'on ' if correct else 'off'}: spreads "
+                          + ", ".join(f"{s:.2f}" for s in spreads) + " s", flush=True)
+    print("\n| wind (m/s) | correction | runs x coalitions | median spread (s) | max spread (s) |")
+    print("|---|---|---|---|---|")
+    for (speed, correct), spreads in sorted(rows.items()):
+        print(f"| {speed:g} | {'on' if correct else 'off'} | {len(spreads)} | "
+              f"{statistics.median(spreads):.2f} | {max(spreads):.2f} |")
+
+
+if __name__ == "__main__":
+    main()
