@@ -147,8 +147,7 @@ def verified_upload(
             continue
         break
     assert up is not None and outcome is not None
-    all_sent = up.highest_requested == len(items) - 1
-    if not outcome.ok and not all_sent:
+    if not outcome.ok and not up.all_sent:
         _fail(link, vid, ident.autopilot, outcome.message, opts)
     # verify (also when the final ACK was lost after every item went out)
     down = Download(vid, ident.component_id, opts.timing)
@@ -175,7 +174,9 @@ def _fail(link: Link, vid: int, autopilot: Autopilot, why: str, opts: UploadOpti
     if autopilot.in_place:
         ident = link.identity
         assert ident is not None
-        cleared = link.run(Clear(vid, ident.component_id, opts.timing)).ok
+        # bounded: a vehicle that stopped answering is not waited for another 9 s
+        brief = Timing(answer_timeout_s=opts.timing.answer_timeout_s, retries=1)
+        cleared = link.run(Clear(vid, ident.component_id, brief)).ok
         fate = "it was cleared" if cleared else "it could not be cleared"
         why += (f"; the vehicle's mission is now invalid (ArduPilot overwrites in place, {fate}): "
                 "do not start it")

@@ -11,9 +11,13 @@ and Retries": 1500 ms for an answer, 250 ms for a mission item, at most 5 retrie
 QGroundControl's PlanManager also uses:
 
 - a message that needs an answer is re-sent when none came within ``answer_timeout_s``
-  (1.5 s); a download re-requests a missing item after ``item_timeout_s`` (0.25 s);
+  (1.5 s: MISSION_COUNT, MISSION_REQUEST_LIST, MISSION_CLEAR_ALL); mission items use
+  ``item_timeout_s`` (0.25 s): a download re-requests a missing item, an upload re-sends
+  its last item when the next request does not come;
 - an operation gives up when the vehicle has sent no valid answer for
-  ``(retries + 1) * answer_timeout_s`` = 9 s. Retries count silence, not attempts: at
+  ``(retries + 1) * answer_timeout_s`` = 9 s;
+- an upload whose items have all gone out waits at most two answer timeouts (3 s) for its
+  MISSION_ACK, then ends UNACKNOWLEDGED (the verifying download tells whether it landed). Retries count silence, not attempts: at
   20 % loss a 300-item transfer loses hundreds of messages, and each re-request that is
   answered is progress, not a failure.
 """
@@ -70,6 +74,7 @@ class Result(Enum):
     REJECTED = "rejected"  # the vehicle answered with an error (``Outcome.ack``)
     TIMEOUT = "timeout"  # the vehicle stopped answering
     PROTOCOL_ERROR = "protocol error"  # an answer that makes no sense
+    UNACKNOWLEDGED = "unacknowledged"  # every item went out but no MISSION_ACK came back
 
 
 @dataclass(frozen=True)
@@ -218,9 +223,34 @@ class Upload(Operation):
             return n, n
         return self.highest_requested + 1 if self.highest_requested >= 0 else 0, n
 
+    @property
+    def all_sent(self) -> bool:
+        """Every item has been requested and sent (the vehicle may hold them all)."""
+        return self.highest_requested == len(self.items) - 1
+
+    def poll(self, now: float) -> list[Message]:
+        """As :meth:`Operation.poll`; and once every item is out, waiting for the ACK is
+        bounded by two answer timeouts: a vehicle that stored everything and whose ACK was
+        lost does not answer a re-sent last item (ArduPilot, the mock), so the upload ends
+        UNACKNOWLEDGED and the caller's download decides."""
+        if (not self.done and self.items and self.all_sent
+                and now - self._last_answer >= 2 * self.timing.answer_timeout_s):
+            self._finish(Result.UNACKNOWLEDGED, f"all {len(self.items)} items sent but no MISSION_ACK "
+                         f"within {2 * self.timing.answer_timeout_s:g} s")
+            return []
+        return super().poll(now)
+
     def _first(self) -> list[Message]:
         return [mavlink.MAVLink_mission_count_message(
             self.target_system, self.target_component, len(self.items), MISSION_TYPE)]
+
+    def _resend_after(self) -> float:
+        """MISSION_COUNT waits an answer timeout; an item waits the item timeout for the next
+        request. Re-sending the last item recovers both losses: if the item was lost the
+        vehicle takes it now, if its request was lost the item is out of sequence and the
+        vehicle re-requests the one it expects (mission protocol), without waiting for its
+        own re-request timer (1 s on ArduPilot and the mock)."""
+        return self.timing.answer_timeout_s if self.highest_requested < 0 else self.timing.item_timeout_s
 
     def _on(self, msg: Message, now: float) -> list[Message]:
         kind = msg.get_type()
@@ -236,6 +266,8 @@ class Upload(Operation):
                 if self.highest_requested == len(self.items) - 1 or not self.items:
                     return self._finish(Result.SUCCESS, f"{len(self.items)} items accepted")
                 return []  # an accept before the last item was asked for is stale
+            if msg.type == mavlink.MAV_MISSION_INVALID_SEQUENCE and self.highest_requested >= 0:
+                return []  # ArduPilot NACKs an out-of-order item and carries on: so do we
             self._answered(now)
             return self._rejected(msg)
         return []

@@ -59,7 +59,8 @@ def test_upload_and_download_survive_30_percent_loss_and_reordering(seed):
     v = MemoryVehicle()
     wire = Wire(loss=0.3, latency_s=0.01, jitter_s=0.05, seed=seed)
     op, _ = upload(v, items(300), wire)
-    assert op.outcome.ok, op.outcome
+    # a lost final ACK ends UNACKNOWLEDGED; the upload layer's download then verifies
+    assert op.outcome.ok or op.outcome.result is Result.UNACKNOWLEDGED, op.outcome
     assert stored(v) == items(300)
     down = Download(1, 1)
     run(down, v, Wire(loss=0.3, latency_s=0.01, jitter_s=0.05, seed=seed + 100))
@@ -85,7 +86,7 @@ def test_upload_to_a_vehicle_that_stops_answering_times_out_at_the_documented_li
     # gave up 9 s after the last answer (plus the fake clock's step), and not before
     assert timing.give_up_s == pytest.approx(9.0)
     assert 9.0 <= t <= 9.0 + 0.5
-    assert op.resends == 5  # the last item re-sent every 1.5 s before giving up
+    assert op.resends == pytest.approx(9.0 / 0.25, abs=2)  # the last item re-sent every 250 ms
 
 
 def test_upload_of_nothing_answered_times_out():
@@ -195,6 +196,7 @@ def test_lost_final_ack_without_re_ack_times_out_with_every_item_sent():
             return True
         return False
 
-    op, _ = upload(v, items(5), Wire(drop=drop))
-    assert acks and op.outcome.result is Result.TIMEOUT
-    assert op.highest_requested == 4 and stored(v) == items(5)
+    op, t = upload(v, items(5), Wire(drop=drop))
+    assert acks and op.outcome.result is Result.UNACKNOWLEDGED
+    assert op.all_sent and stored(v) == items(5)
+    assert t == pytest.approx(3.0, abs=0.15)  # two answer timeouts after the last request

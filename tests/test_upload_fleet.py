@@ -1,0 +1,263 @@
+"""The verified upload against the mock fleet (sitl_mock): in-process, and as a separate process.
+
+Every socket is on 127.0.0.1; every wait is bounded; fleets, links and processes are closed.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+from gcs_planner.link import Link, LinkError, open_links
+from gcs_planner.mission import Autopilot, vehicle_mission
+from gcs_planner.plan import plan_mission
+from gcs_planner.scenario import load_scenario
+from gcs_planner.upload import UploadOptions, upload_plan, verified_upload
+
+from .fleet_items import synthetic_items
+
+Fleet = pytest.importorskip("sitl_mock.fleet").Fleet
+from sitl_mock.link import FaultModel  # noqa: E402
+
+pytestmark = pytest.mark.slow
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def free_base_port(count: int = 4) -> int:
+    """A base port whose next ``count`` UDP ports on 127.0.0.1 are free right now."""
+    for _ in range(50):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            base = s.getsockname()[1]
+        if base + count > 65535:
+            continue
+        socks = []
+        try:
+            for k in range(1, count + 1):
+                t = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(t)
+                t.bind(("127.0.0.1", base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for t in socks:
+                t.close()
+    raise RuntimeError("no free port block")
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario(None)
+
+
+@pytest.fixture(scope="module")
+def plan(scenario):
+    return plan_mission(scenario, solver="exact")
+
+
+def urls(fleet, ids=(1, 2, 3, 4)):
+    return [f"udpout:127.0.0.1:{fleet.port(k)}" for k in ids]
+
+
+def stored_items(fleet, vid):
+    return list(fleet.autopilots[vid].server.items)
+
+
+@pytest.mark.timeout(60)
+def test_plan_uploads_verified_to_the_in_process_fleet(plan, scenario):
+    base = free_base_port()
+    with Fleet(scenario=scenario, base_port=base, speedup=20) as fleet:
+        links = open_links(urls(fleet))
+        try:
+            phases: dict[int, set] = {}
+            reports = upload_plan(plan, links, progress=lambda v, p, d, t: phases.setdefault(v, set()).add(p))
+        finally:
+            for lk in links:
+                lk.close()
+        assert [r.vehicle_id for r in reports] == [vp.id for vp in plan.assigned]
+        for r in reports:
+            assert r.verified, r.error
+            assert r.autopilot == "ardupilot"
+            assert r.airspeed_limits == [30.0, 50.0]  # the mock's AIRSPEED_MIN/MAX from v_min/v_max
+            assert {"limits", "upload", "verify", "verified"} <= phases[r.vehicle_id]
+            # what the mock stored is what was planned (item 0: ArduPilot keeps its own home)
+            expected = vehicle_mission(plan, r.vehicle_id, Autopilot.ARDUPILOT, on_ground=True).items
+            got = stored_items(fleet, r.vehicle_id)
+            assert len(got) == len(expected) == r.items
+            for a, b in zip(expected[1:], got[1:], strict=True):
+                assert (b.command, b.frame, b.x, b.y) == (a.command, a.frame, a.x, a.y)
+                assert (b.param1, b.param2, b.param3, b.param4, b.z) == (a.param1, a.param2, a.param3, a.param4, a.z)
+
+
+@pytest.mark.timeout(60)
+def test_a_booting_vehicle_is_waited_for_not_failed(plan, scenario):
+    base = free_base_port()
+    with Fleet(scenario=scenario, base_port=base, speedup=1, boot_s=2.0) as fleet:
+        links = open_links(urls(fleet))
+        try:
+            assert any(lk.booting for lk in links)
+            t0 = time.monotonic()
+            reports = upload_plan(plan, links, options=UploadOptions(ready_timeout_s=20))
+        finally:
+            for lk in links:
+                lk.close()
+    assert all(r.verified for r in reports), [r.error for r in reports]
+    assert time.monotonic() - t0 >= 1.0  # it did wait for the boot to end
+
+
+def _concurrent(links, items, options=None, progress=None):
+    def one(link):
+        try:
+            return verified_upload(link, items, options=options,
+                                   progress=(lambda p, d, t: progress(link.vehicle_id, p, d, t)) if progress else None)
+        except LinkError as err:
+            return err
+
+    with ThreadPoolExecutor(len(links)) as pool:
+        return list(pool.map(one, links))
+
+
+@pytest.mark.timeout(240)
+def test_four_300_item_uploads_verify_at_20_percent_loss(scenario):
+    """The slowest test here (about a minute or two): at 20 % loss each lost request costs the
+    vehicle's own 1 s re-request timer (ArduPilot's, which the mock follows)."""
+    base = free_base_port()
+    items = synthetic_items(300, scenario.origin)
+    with Fleet(scenario=scenario, base_port=base, speedup=20, faults=FaultModel(loss=0.2, seed=7)) as fleet:
+        links = open_links(urls(fleet), timeout_s=20)
+        try:
+            for lk in links:
+                assert lk.wait_ready(20)
+            results = _concurrent(links, items)
+        finally:
+            for lk in links:
+                lk.close()
+        assert all(isinstance(r, int) for r in results), results  # int: resends; else a LinkError
+        assert all(r > 0 for r in results)  # the loss was real
+        for k in (1, 2, 3, 4):
+            got = stored_items(fleet, k)
+            assert [(g.x, g.y, g.z) for g in got[1:]] == [(i.x, i.y, i.z) for i in items[1:]]
+
+
+@pytest.mark.timeout(60)
+def test_a_vehicle_that_stops_answering_fails_within_the_timeout_while_the_others_verify(scenario):
+    base = free_base_port()
+    items = synthetic_items(300, scenario.origin)
+    silenced_at: list[float] = []
+    with Fleet(scenario=scenario, base_port=base, speedup=20) as fleet:
+
+        def progress(vid, phase, done, total):
+            if vid == 2 and phase == "upload" and done >= 100 and not silenced_at:
+                fleet.silence(2)
+                silenced_at.append(time.monotonic())
+
+        links = open_links(urls(fleet))
+        try:
+            for lk in links:
+                assert lk.wait_ready(20)
+            # slow the others a little so vehicle 2 is silenced mid-upload while they run
+            results = _concurrent(links, items, progress=progress)
+            failed_at = time.monotonic()
+        finally:
+            for lk in links:
+                lk.close()
+    assert silenced_at
+    err = results[1]
+    assert isinstance(err, LinkError) and err.vehicle_id == 2
+    assert "no answer to the mission upload for 9 s" in err.reason
+    assert "mission is now invalid" in err.reason and "do not start it" in err.reason
+    assert str(err).startswith("vehicle 2: ")
+    # documented bound: 9 s of silence, plus at most 3 s trying to clear the invalid mission
+    assert failed_at - silenced_at[0] <= 9.0 + 3.0 + 2.0
+    assert all(isinstance(r, int) for i, r in enumerate(results) if i != 1), results
+
+
+@pytest.mark.timeout(90)
+def test_cli_uploads_to_a_separately_started_sitl_mock(tmp_path):
+    base = free_base_port()
+    mock = subprocess.Popen([sys.executable, "-m", "sitl_mock", "--vehicles", "4", "--base-port", str(base),
+                             "--speedup", "20"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        # wait (bounded) until all four answer: a Link per vehicle sees its HEARTBEAT
+        links = open_links([f"udpout:127.0.0.1:{base + k}" for k in (1, 2, 3, 4)], timeout_s=20)
+        for lk in links:
+            lk.close()
+        args = [sys.executable, "-m", "gcs_planner", "upload", "--vehicles", "4", "--solver", "exact", "--json"]
+        for k in (1, 2, 3, 4):
+            args += ["--connect", f"udpout:127.0.0.1:{base + k}"]
+        out = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=60)
+        assert out.returncode == 0, out.stderr
+        report = json.loads(out.stdout)
+        assert report["verified"] is True and report["embedded_mock"] is False
+        assert [v["vehicle_id"] for v in report["vehicles"]] == [1, 2, 3, 4]
+        for v in report["vehicles"]:
+            assert v["verified"] and v["items"] >= 7 and v["speed_mps"] > 0 and v["tot_s"] > 0
+    finally:
+        mock.terminate()
+        try:
+            mock.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            mock.kill()
+            mock.wait(timeout=5)
+
+
+@pytest.mark.timeout(60)
+def test_cli_embedded_fleet_human_output(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "gcs_planner", "upload", "--vehicles", "4", "--solver", "exact",
+                          "--speedup", "20"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert "embedded mock fleet" in out.stderr
+    assert out.stdout.count("verified") == 4
+    for vid in (1, 2, 3, 4):
+        assert f"│       {vid} │" in out.stdout
+
+
+@pytest.mark.timeout(30)
+def test_two_links_to_the_same_vehicle_are_refused(scenario):
+    base = free_base_port()
+    with (Fleet(scenario=scenario, base_port=base, speedup=20) as fleet,
+          pytest.raises(LinkError, match="reach system id 1")):
+        open_links([f"udpout:127.0.0.1:{fleet.port(1)}", f"udpout:127.0.0.1:{fleet.port(1)}"])
+
+
+@pytest.mark.timeout(30)
+def test_a_scenario_vehicle_with_no_link_is_refused(plan, scenario):
+    base = free_base_port()
+    with Fleet(scenario=scenario, base_port=base, speedup=20) as fleet:
+        links = open_links(urls(fleet, ids=(1, 2, 3)))
+        try:
+            with pytest.raises(LinkError, match="no link reaches system id 4"):
+                upload_plan(plan, links)
+        finally:
+            for lk in links:
+                lk.close()
+
+
+def test_no_thread_left_behind():
+    """Links and fleets above joined their threads."""
+    deadline = time.monotonic() + 5
+    while time.monotonic() < deadline:
+        alive = [t.name for t in threading.enumerate() if t.name.startswith(("link ", "sitl-mock", "upload"))]
+        if not alive:
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"threads still running: {alive}")
+
+
+def test_link_refuses_a_port_in_use():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        from gcs_planner.link import ConnectionSpecError
+
+        with pytest.raises(ConnectionSpecError, match="already in use"):
+            Link(f"udpin:127.0.0.1:{port}")
