@@ -241,3 +241,30 @@ def _upload_with_progress(plan_result: Any, links: list, upload_plan: Callable[.
 
     with progress:
         return upload_plan(plan_result, links, progress=on_progress)
+
+
+@main.command()
+@SCENARIO_ARG
+@click.option("--format", "fmt", type=click.Choice(["plan", "wpl"]), required=True,
+              help="plan: QGroundControl .plan JSON; wpl: QGC WPL 110 (MAVProxy, Mission Planner).")
+@click.option("--out", "out_dir", type=click.Path(path_type=Path), required=True,
+              help="Directory for one file per vehicle (created if missing).")
+@click.option("--autopilot", type=click.Choice(["ardupilot", "px4"]), default="ardupilot", show_default=True,
+              help="Whose mission conventions the items follow.")
+@click.option("--solver", type=click.Choice(["dpso", "exact"]), default="dpso", show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the DPSO solver.")
+@user_errors
+def export(scenario: Path | None, fmt: str, out_dir: Path, autopilot: str, solver: str, seed: int) -> None:
+    """Plan SCENARIO and write each vehicle's mission as a file (written atomically)."""
+    from .export import ExportError, export_missions
+    from .mission import Autopilot
+    from .plan import plan_mission
+
+    sc = load_scenario(scenario)
+    result = plan_mission(sc, solver=solver, seed=seed)
+    try:
+        paths = export_missions(result, out_dir, fmt, Autopilot(autopilot))
+    except ExportError as err:
+        fail(str(err), EXIT_INPUT)
+    for p in paths:
+        click.echo(str(p))
