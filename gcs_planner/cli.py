@@ -391,3 +391,33 @@ def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, as_json: b
                    for link in links if link.vehicle_id in assigned]
         flight = _fly(result, links, reports, correct=correct, quiet=as_json, attach=True)
         _print_arrivals(result, flight, as_json)
+
+
+@main.command()
+@SCENARIO_ARG
+@click.option("--format", "fmt", type=click.Choice(["plan", "wpl"]), required=True,
+              help="plan: QGroundControl .plan JSON; wpl: QGC WPL 110 (MAVProxy, Mission Planner).")
+@click.option("--out", "out_dir", type=click.Path(path_type=Path), required=True,
+              help="Directory for one file per vehicle (created if missing).")
+@click.option("--autopilot", type=click.Choice(["ardupilot", "px4"]), default="ardupilot", show_default=True,
+              help="Whose mission conventions the items follow.")
+@click.option("--solver", type=click.Choice(["dpso", "exact"]), default="dpso", show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the DPSO solver.")
+@RESERVE_OPTION
+@user_errors
+def export(scenario: Path | None, fmt: str, out_dir: Path, autopilot: str, solver: str, seed: int,
+           reserve: float) -> None:
+    """Plan SCENARIO and write each vehicle's mission as a file (written atomically)."""
+    from .export import ExportError, export_missions
+    from .mission import Autopilot
+    from .plan import plan_mission
+    from .scenario import load_scenario
+
+    sc = load_scenario(scenario)
+    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve)
+    try:
+        paths = export_missions(result, out_dir, fmt, Autopilot(autopilot))
+    except ExportError as err:
+        fail(str(err), EXIT_INPUT)
+    for p in paths:
+        click.echo(str(p))
