@@ -85,6 +85,13 @@ _PX4_OF_MODE = {
 _MODE_OF_PX4 = {v: k for k, v in reversed(list(_PX4_OF_MODE.items()))}
 
 
+def as_int(x: float, default: int = -1) -> int:
+    """A float parameter as an integer; NaN, infinities and absurd magnitudes give ``default``."""
+    if not math.isfinite(x) or abs(x) > 2**31:
+        return default
+    return int(x)
+
+
 def px4_custom_mode(main: int, sub: int) -> int:
     return (main << 16) | (sub << 24)
 
@@ -116,6 +123,12 @@ _STREAMABLE = {"HEARTBEAT", "SYS_STATUS", "GLOBAL_POSITION_INT", "VFR_HUD", "ATT
 _PARAM_INT16 = mavlink.MAV_PARAM_TYPE_INT16
 _PARAM_REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 _PARAM_INT8 = mavlink.MAV_PARAM_TYPE_INT8
+#: Accepted ranges for PARAM_SET (a value outside is refused and the old one reported).
+_PARAM_RANGES = {
+    "AIRSPEED_MIN": (1.0, 200.0), "AIRSPEED_MAX": (1.0, 200.0), "AIRSPEED_CRUISE": (1.0, 200.0),
+    "WP_RADIUS": (1.0, 32767.0), "WP_LOITER_RAD": (1.0, 32767.0),
+    "RTL_ALTITUDE": (-1.0, 10000.0), "TKOFF_ALT": (0.0, 10000.0),
+}  # fmt: skip
 
 
 @dataclass
@@ -484,7 +497,7 @@ class Autopilot:
         if item.command == mavlink.MAV_CMD_DO_CHANGE_SPEED:
             self._change_speed(item.param1, item.param2)
         elif item.command == mavlink.MAV_CMD_DO_JUMP:
-            target, repeat = int(item.param1), int(item.param2)
+            target, repeat = as_int(item.param1), as_int(item.param2)
             done = self.jump_counts.get(seq, 0)
             if 0 <= target < len(self._items()) and (repeat < 0 or done < repeat):
                 self.jump_counts[seq] = done + 1
@@ -607,21 +620,21 @@ class Autopilot:
 
     def _decode_mode(self, base_mode: float, custom_main: float, custom_sub: float = 0.0) -> int | None:
         """ArduPlane custom mode number from SET_MODE / DO_SET_MODE fields, or None."""
-        if not (int(base_mode) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED):
+        if not (as_int(base_mode, 0) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED):
             return None
         if self.cfg.identity is Identity.PX4:
-            mode = _MODE_OF_PX4.get((int(custom_main), int(custom_sub)))
-            if mode is None and int(custom_main) in (_PX4_MAIN_POSCTL, _PX4_MAIN_STABILIZED):
+            mode = _MODE_OF_PX4.get((as_int(custom_main), as_int(custom_sub)))
+            if mode is None and as_int(custom_main) in (_PX4_MAIN_POSCTL, _PX4_MAIN_STABILIZED):
                 mode = Mode.CRUISE
             return None if mode is None else int(mode)
-        return int(custom_main)
+        return as_int(custom_main)
 
     # =============================================================== commands
 
     def _change_speed(self, speed_type: float, speed: float) -> bool:
         if not (math.isfinite(speed_type) and math.isfinite(speed)):
             return False
-        if int(speed_type) == 0:
+        if as_int(speed_type) == 0:
             if speed == -2.0:
                 self.airspeed_target = self.params["AIRSPEED_CRUISE"][0]
                 return True
@@ -635,7 +648,7 @@ class Autopilot:
             self._text(f"Airspeed {speed:g} m/s outside [{lo:g}, {hi:g}]: ignored",
                        mavlink.MAV_SEVERITY_WARNING)  # fmt: skip
             return False
-        if int(speed_type) == 1:
+        if as_int(speed_type) == 1:
             self._text(f"Set groundspeed {speed:g}")
             return True
         return False
@@ -664,7 +677,7 @@ class Autopilot:
                 self._text("Arming motors")
                 return ack(R.MAV_RESULT_ACCEPTED)
             if p[0] == 0.0:
-                if self.state.airborne and int(p[1]) != 21196:
+                if self.state.airborne and as_int(p[1]) != 21196:
                     self._text("Disarm refused: flying", R.MAV_SEVERITY_WARNING)
                     return ack(R.MAV_RESULT_FAILED)
                 self.armed = False
@@ -684,14 +697,14 @@ class Autopilot:
                 return ack(R.MAV_RESULT_FAILED)
             if self.booting:
                 return ack(R.MAV_RESULT_FAILED)
-            first = int(p[0]) if p[0] > 0 else self.first_seq
+            first = as_int(p[0]) if p[0] > 0 else self.first_seq
             if not self.first_seq <= first < len(self._items()):
                 return ack(R.MAV_RESULT_DENIED)
             self.mode = Mode.AUTO
             self._activate(first, prev=(self.state.east, self.state.north))
             return ack(R.MAV_RESULT_ACCEPTED)
         if cmd == R.MAV_CMD_DO_SET_MISSION_CURRENT:
-            ok = self._jump_to(int(p[0])) if p[0] >= 0 else False
+            ok = self._jump_to(as_int(p[0])) if p[0] >= 0 else False
             extra.append(self._mission_current())
             return ack(R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_DENIED)
         if cmd == R.MAV_CMD_DO_CHANGE_SPEED:
@@ -699,7 +712,7 @@ class Autopilot:
         if cmd == R.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             return ack(self._request_mode(Mode.RTL))
         if cmd == R.MAV_CMD_SET_MESSAGE_INTERVAL:
-            name = _MSG_NAME_OF_ID.get(int(p[0]))
+            name = _MSG_NAME_OF_ID.get(as_int(p[0]))
             if name is None or name not in _STREAMABLE or not math.isfinite(p[1]):
                 return ack(R.MAV_RESULT_DENIED)
             if p[1] < 0:
@@ -714,7 +727,7 @@ class Autopilot:
                 self.next_due[name] = self.time
             return ack(R.MAV_RESULT_ACCEPTED)
         if cmd == R.MAV_CMD_GET_MESSAGE_INTERVAL:
-            name = _MSG_NAME_OF_ID.get(int(p[0]))
+            name = _MSG_NAME_OF_ID.get(as_int(p[0]))
             if name is None:
                 return ack(R.MAV_RESULT_DENIED)
             iv = self.intervals.get(name)
@@ -723,7 +736,7 @@ class Autopilot:
         if cmd in (R.MAV_CMD_REQUEST_MESSAGE, R.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
                    R.MAV_CMD_GET_HOME_POSITION):  # fmt: skip
             msg_id = {R.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: R.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
-                      R.MAV_CMD_GET_HOME_POSITION: R.MAVLINK_MSG_ID_HOME_POSITION}.get(cmd, int(p[0]))  # fmt: skip
+                      R.MAV_CMD_GET_HOME_POSITION: R.MAVLINK_MSG_ID_HOME_POSITION}.get(cmd, as_int(p[0]))  # fmt: skip
             name = _MSG_NAME_OF_ID.get(msg_id)
             if name is None:
                 return ack(R.MAV_RESULT_DENIED)
@@ -814,11 +827,15 @@ class Autopilot:
         value = float(msg.param_value)
         _, ptype = self.params[name]
         if ptype != _PARAM_REAL32:
-            value = float(round(value))
-        if name in ("AIRSPEED_MIN", "AIRSPEED_MAX", "AIRSPEED_CRUISE") and value <= 0:
+            value = float(max(-32768, min(32767, round(value))))
+        lo, hi = _PARAM_RANGES.get(name, (-math.inf, math.inf))
+        if not lo <= value <= hi or name == "SYSID_THISMAV":  # SYSID: the port encodes the id
+            return [self._param_value(name)]  # refused: report the value kept
+        v_min, v_max = self.params["AIRSPEED_MIN"][0], self.params["AIRSPEED_MAX"][0]
+        if (name == "AIRSPEED_MIN" and value > v_max) or (name == "AIRSPEED_MAX" and value < v_min):
+            self._text(f"{name} {value:g} would leave AIRSPEED_MIN > AIRSPEED_MAX: refused",
+                       mavlink.MAV_SEVERITY_WARNING)  # fmt: skip
             return [self._param_value(name)]
-        if name == "SYSID_THISMAV":
-            return [self._param_value(name)]  # read-only here: the port encodes the id
         self.params[name] = (value, ptype)
         if name == "AIRSPEED_MIN":
             self.airframe = replace(self.airframe, v_min=value)
