@@ -298,10 +298,11 @@ class Fleet:
         wall_origin = time.monotonic()
         tick = max(self.step_s / self.speedup, 0.002)
         by_fd = {ep.fileno(): k for k, ep in self._endpoints.items()}
+        ready: list[int] = list(by_fd)
         while not self._stop.is_set():
             now = time.monotonic()
             with self.lock:
-                self._service_links(now)
+                self._service_links(now, {by_fd[fd] for fd in ready})
                 if self.realtime:
                     target = sim_origin + (now - wall_origin) * self.speedup
                     n = int((target - self.sim_time) / self.step_s + 1e-9)
@@ -323,12 +324,14 @@ class Fleet:
                     break
                 raise
 
-    def _service_links(self, now: float) -> None:
+    def _service_links(self, now: float, readable: set[int]) -> None:
+        """Read the sockets that have data (and delay lines that are due); answer at once."""
         for k, ep in self._endpoints.items():
-            datagrams = ep.read(now)
+            ap, codec = self.autopilots[k], self._codecs[k]
+            held = ep.inbound is not None and ep.inbound.next_due() is not None
+            datagrams = ep.read(now) if k in readable or held else []
             if k in self._silenced:
                 continue
-            ap, codec = self.autopilots[k], self._codecs[k]
             out = self._pending[k]
             for d in datagrams:
                 for msg in codec.decode(d):
