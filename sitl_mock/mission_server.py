@@ -160,6 +160,23 @@ def _int_xy_to_float(frame: int, x: int, y: int) -> tuple[float, float]:
     return x / scale, y / scale
 
 
+def _invalid_field(item: MissionItem) -> int | None:
+    """The MAV_MISSION_RESULT for an item no autopilot would store, or None.
+
+    As ArduPilot (``AP_Mission::mavlink_int_to_mission_cmd``): a latitude or
+    longitude out of range, or an altitude that is not a number. NaN in
+    param1-4 is allowed: MAVLink uses it for "default".
+    """
+    if item.frame in GLOBAL_FRAMES:
+        if abs(item.x) > 90 * 10**7:
+            return mavlink.MAV_MISSION_INVALID_PARAM5_X
+        if abs(item.y) > 180 * 10**7:
+            return mavlink.MAV_MISSION_INVALID_PARAM6_Y
+    if not math.isfinite(item.z):
+        return mavlink.MAV_MISSION_INVALID_PARAM7
+    return None
+
+
 @dataclass
 class _Upload:
     """An upload in progress: who sends it, how many items, which one is next."""
@@ -308,11 +325,10 @@ class MissionServer:
         if item.frame not in GLOBAL_FRAMES | LOCAL_FRAMES | {mavlink.MAV_FRAME_MISSION}:
             self._abandon(Outcome.UPLOAD_REFUSED)
             return [self._ack(peer, mavlink.MAV_MISSION_UNSUPPORTED_FRAME)]
-        if not all(map(math.isfinite, (item.param1, item.param2, item.param3, item.param4))) or (
-            not math.isfinite(item.z)
-        ):
+        refusal = _invalid_field(item)
+        if refusal is not None:
             self._abandon(Outcome.UPLOAD_REFUSED)
-            return [self._ack(peer, mavlink.MAV_MISSION_INVALID)]
+            return [self._ack(peer, refusal)]
         item = replace(item, current=0)
         up.received.append(item)
         if self.upload_mode is UploadMode.IN_PLACE:

@@ -251,3 +251,22 @@ def test_upload_completes_over_a_lossy_reordering_channel(seed, mode):
         send(gcs.poll(now), "vehicle", now)
     assert gcs.done == mavlink.MAV_MISSION_ACCEPTED
     assert [i.x for i in s.items] == [item_msg(k).x for k in range(12)]
+
+
+def test_items_with_impossible_fields_are_refused_with_the_matching_result():
+    for field, value, result in (("x", 91 * 10**7, mavlink.MAV_MISSION_INVALID_PARAM5_X),
+                                 ("y", -181 * 10**7, mavlink.MAV_MISSION_INVALID_PARAM6_Y),
+                                 ("z", float("nan"), mavlink.MAV_MISSION_INVALID_PARAM7)):  # fmt: skip
+        s = server()
+        upload(s, 2)
+        s.receive(count_msg(2), 1.0)
+        bad = item_msg(0)
+        setattr(bad, field, value)
+        out = s.receive(bad, 1.0)
+        assert kinds(out) == ["MISSION_ACK"] and out[0].type == result
+        assert not s.uploading and len(s.items) == 2
+    s = server()
+    s.receive(count_msg(1), 0.0)
+    nan_params = item_msg(0)
+    nan_params.param4 = float("nan")  # "default yaw": allowed
+    assert s.receive(nan_params, 0.0)[0].type == mavlink.MAV_MISSION_ACCEPTED
