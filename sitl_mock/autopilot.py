@@ -259,6 +259,8 @@ class Autopilot:
         self.nav = Nav("straight" if cfg.airborne else "stand", alt=self.state.alt)
         if self.boot_done:
             self._finish_boot()
+        else:
+            self.server.refuse_uploads_with = mavlink.MAV_MISSION_NO_SPACE
         self.intervals = dict(DEFAULT_INTERVALS)
         self.next_due = dict.fromkeys(self.intervals, 0.0)
         self._outbox: list[mavlink.MAVLink_message] = []
@@ -328,7 +330,6 @@ class Autopilot:
         """Advance the simulated aircraft by one fixed step of ``dt`` seconds."""
         self.time += dt
         if not self.boot_done:
-            self.server.refuse_uploads_with = mavlink.MAV_MISSION_NO_SPACE
             if self.time >= self.cfg.boot_s:
                 self._finish_boot()
                 self._text("ArduPlane V4.5.7 (sitl_mock)" if self.cfg.identity is Identity.ARDUPILOT else "PX4 v1.15 (sitl_mock)")

@@ -44,6 +44,8 @@ def texts(msgs) -> list[str]:
 
 def test_boot_phase_refuses_arming_and_uploads_then_becomes_ready():
     ap = autopilot(boot_s=2.0)
+    count = ap.handle(from_gcs(C.MAVLink_mission_count_message(1, 1, 3, 0)), 0.0)
+    assert count[0].type == C.MAV_MISSION_NO_SPACE  # from the very start
     ap.step(0.05)
     hb = ap._message("HEARTBEAT")
     assert hb.custom_mode == Mode.INITIALISING and hb.system_status == C.MAV_STATE_BOOT
