@@ -30,8 +30,18 @@ from gcs_planner.assignment.milp import solve_milp  # noqa: E402
 from gcs_planner.assignment.synthetic import random_instance, random_table  # noqa: E402
 from gcs_planner.assignment.table import check_feasible  # noqa: E402
 
-#: (vehicles, targets, seeds): fewer seeds for the large sizes, to keep the run short
-SIZES = [(8, 4, 10), (16, 4, 10), (16, 8, 10), (32, 8, 5), (32, 16, 5), (48, 16, 3), (64, 16, 3)]
+#: (vehicles, targets, seeds, loaded): fewer seeds for the large sizes, to keep the run short.
+#: ``loaded``: every target needs 4 and no vehicle is spare, all teams heterogeneous.
+SIZES = [
+    (8, 4, 10, False),
+    (16, 4, 10, False),
+    (16, 8, 10, False),
+    (32, 8, 5, False),
+    (32, 16, 5, False),
+    (48, 16, 3, False),
+    (64, 16, 3, False),
+    (64, 16, 3, True),
+]
 
 
 def timed(fn, *args, **kwargs):
@@ -42,16 +52,19 @@ def timed(fn, *args, **kwargs):
 
 def agreement(n: int) -> dict:
     """DPSO (seed = instance seed) and MILP against enumeration on ``n`` random instances."""
-    gaps, dpso_t, milp_ok = [], [], 0
+    gaps, plain_gaps, dpso_t, milp_ok = [], [], [], 0
     for seed in range(n):
         table = random_instance(seed)
         exact = solve_enumeration(table)
         dpso, t = timed(solve_dpso, table, seed=seed)
         milp = solve_milp(table)
+        plain = solve_dpso(table, seed=seed, local_search=False, route_polish=False)
+        plain_gaps.append((plain.objective - exact.objective) / exact.objective)
         dpso_t.append(t)
         gaps.append((dpso.objective - exact.objective) / exact.objective)
         milp_ok += abs(milp.objective - exact.objective) <= 1e-9 * exact.objective
     gaps_a = np.array(gaps)
+    plain_a = np.array(plain_gaps)
     return {
         "n": n,
         "dpso_exact": int((gaps_a <= 1e-9).sum()),
@@ -59,14 +72,23 @@ def agreement(n: int) -> dict:
         "worst_gap": float(gaps_a.max()),
         "milp_exact": milp_ok,
         "dpso_median_ms": 1e3 * statistics.median(dpso_t),
+        "plain_exact": int((plain_a <= 1e-9).sum()),
+        "plain_worst": float(plain_a.max()),
     }
 
 
-def sized_table(n_v: int, n_t: int, seed: int):
-    """A feasible random table of the given size: odd seeds heterogeneous, some routes missing."""
-    rng = np.random.default_rng(10_000 * n_v + 100 * n_t + seed)
+def sized_table(n_v: int, n_t: int, seed: int, loaded: bool = False):
+    """A feasible random table of the given size: odd seeds heterogeneous, some routes missing.
+
+    ``loaded``: every target needs ``n_v // n_t`` vehicles (no spares), all heterogeneous.
+    """
+    rng = np.random.default_rng(10_000 * n_v + 100 * n_t + seed + (1 if loaded else 0) * 7919)
     while True:
-        table = random_table(rng, n_v, n_t, 3, heterogeneous=seed % 2 == 1, partial=0.2, missing=0.05)
+        if loaded:
+            required = np.full(n_t, n_v // n_t)
+            table = random_table(rng, n_v, n_t, 3, required=required, heterogeneous=True, partial=0.2)
+        else:
+            table = random_table(rng, n_v, n_t, 3, heterogeneous=seed % 2 == 1, partial=0.2, missing=0.05)
         try:
             check_feasible(table)
             return table
@@ -74,12 +96,12 @@ def sized_table(n_v: int, n_t: int, seed: int):
             continue
 
 
-def scaling(sizes, time_limit: float) -> list[dict]:
+def scaling(sizes, time_limit: float, windows_up_to: int) -> list[dict]:
     rows = []
-    for n_v, n_t, n_seeds in sizes:
-        d_t, m_t, gaps, optimal, exact_hits = [], [], [], 0, 0
+    for n_v, n_t, n_seeds, loaded in sizes:
+        d_t, m_t, w_t, saving, gaps, optimal, exact_hits, no_window = [], [], [], [], [], 0, 0, 0
         for seed in range(n_seeds):
-            table = sized_table(n_v, n_t, seed)
+            table = sized_table(n_v, n_t, seed, loaded)
             dpso, td = timed(solve_dpso, table, seed=seed)
             milp, tm = timed(solve_milp, table, time_limit=time_limit)
             d_t.append(td)
@@ -89,9 +111,16 @@ def scaling(sizes, time_limit: float) -> list[dict]:
                 gap = (dpso.objective - milp.objective) / milp.objective
                 gaps.append(gap)
                 exact_hits += gap <= 1e-9
+            if n_v <= windows_up_to:
+                try:
+                    paper, tw = timed(solve_milp, table, time_limit=time_limit, elongation=False)
+                    w_t.append(tw)
+                    saving.append((paper.objective - milp.objective) / paper.objective)
+                except InfeasibleError:
+                    no_window += 1
         rows.append(
             {
-                "size": f"{n_v} x {n_t} x 3",
+                "size": f"{n_v} x {n_t} x 3" + (" loaded" if loaded else ""),
                 "seeds": n_seeds,
                 "dpso_s": statistics.median(d_t),
                 "milp_s": statistics.median(m_t),
@@ -99,6 +128,10 @@ def scaling(sizes, time_limit: float) -> list[dict]:
                 "gap_median": statistics.median(gaps) if gaps else float("nan"),
                 "gap_max": max(gaps) if gaps else float("nan"),
                 "exact_hits": exact_hits,
+                "windows_s": statistics.median(w_t) if w_t else float("nan"),
+                "saving": statistics.median(saving) if saving else float("nan"),
+                "no_window": no_window,
+                "windows_run": n_v <= windows_up_to,
             }
         )
     return rows
@@ -108,29 +141,43 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--instances", type=int, default=200, help="random instances for the agreement rate")
     ap.add_argument("--time-limit", type=float, default=60.0, help="MILP time limit per instance, s")
+    ap.add_argument("--windows-up-to", type=int, default=64, help="run the paper's window form up to this many vehicles")
     ap.add_argument("--quick", action="store_true", help="20 instances and one seed per size")
     args = ap.parse_args(argv)
-    sizes = [(v, t, 1) for v, t, _ in SIZES] if args.quick else SIZES
+    sizes = [(v, t, 1, loaded) for v, t, _, loaded in SIZES] if args.quick else SIZES
     n = 20 if args.quick else args.instances
 
     t0 = time.perf_counter()
     a = agreement(n)
     print(f"### Agreement on {a['n']} random instances (up to 8 vehicles x 4 targets x k = 3)\n")
-    print("| DPSO = optimum | DPSO within 2 % | worst DPSO gap | MILP = enumeration | DPSO median time |")
-    print("|---|---|---|---|---|")
+    print(
+        "| DPSO = optimum | DPSO within 2 % | worst DPSO gap | MILP = enumeration | DPSO median time "
+        "| swarm alone = optimum | swarm alone, worst gap |"
+    )
+    print("|---|---|---|---|---|---|---|")
     print(
         f"| {a['dpso_exact']}/{a['n']} ({100 * a['dpso_exact'] / a['n']:.1f} %) "
         f"| {a['dpso_within_2pct']}/{a['n']} | {100 * a['worst_gap']:.3f} % "
-        f"| {a['milp_exact']}/{a['n']} | {a['dpso_median_ms']:.0f} ms |"
+        f"| {a['milp_exact']}/{a['n']} | {a['dpso_median_ms']:.0f} ms "
+        f"| {a['plain_exact']}/{a['n']} | {100 * a['plain_worst']:.2f} % |"
     )
-    rows = scaling(sizes, args.time_limit)
+    rows = scaling(sizes, args.time_limit, args.windows_up_to)
     print(f"\n### Scaling (medians over seeds; MILP time limit {args.time_limit:g} s)\n")
-    print("| vehicles x targets x k | seeds | DPSO time, s | MILP time, s | MILP optimal | DPSO = MILP | DPSO gap, median | DPSO gap, max |")
-    print("|---|---|---|---|---|---|---|---|")
+    print(
+        "| vehicles x targets x k | seeds | DPSO, s | MILP, s | MILP optimal | DPSO = MILP "
+        "| DPSO gap, median | DPSO gap, max | MILP without elongation, s | elongation saves | no common window |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
+        windows = (
+            f"{r['windows_s']:.3f} | {100 * r['saving']:.2f} % | {r['no_window']}/{r['seeds']}"
+            if r["windows_run"]
+            else "- | - | -"
+        )
         print(
             f"| {r['size']} | {r['seeds']} | {r['dpso_s']:.3f} | {r['milp_s']:.3f} | {r['optimal']}/{r['seeds']} "
-            f"| {r['exact_hits']}/{r['optimal']} | {100 * r['gap_median']:.3f} % | {100 * r['gap_max']:.3f} % |"
+            f"| {r['exact_hits']}/{r['optimal']} | {100 * r['gap_median']:.3f} % | {100 * r['gap_max']:.3f} % "
+            f"| {windows} |"
         )
     print(f"\nTotal bench time {time.perf_counter() - t0:.0f} s.")
 
