@@ -20,9 +20,17 @@ A particle can still put a vehicle on a target it has no route to. The paper val
 infinite; here it is repaired instead, by a vectorised pass of label swaps that give both
 vehicles a target they reach, and a missing route index is replaced by the cheapest
 existing one. Evaluation is ``evaluate_swarm`` over the whole swarm in one pass (Eq. 16).
-Whenever the global best improves it is polished by a local search (best route choice per
-coalition, member swaps between coalitions, spare in/out swaps), and written back into the
-swarm (a memetic, Lamarckian step).
+
+Two memetic (Lamarckian) steps write their results back into the swarm:
+
+- route polish: every particle's coalitions get their best route choice (all ``K**m``
+  choices of each coalition, vectorised over the swarm), so the swarm searches the
+  coalitions and the routes follow exactly;
+- local search (:func:`local_search`: member swaps between coalitions, spare in/out) on
+  each new global best and on the best few personal bests improved in an iteration.
+
+On stagnation the swarm is scattered again (keeping the global best) a set number of
+times, then the search stops; it also stops at an iteration cap.
 """
 
 from __future__ import annotations
