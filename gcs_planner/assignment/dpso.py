@@ -76,17 +76,34 @@ def _combos(k: int, m: int) -> np.ndarray:
 
 
 def coalition_best_routes(
-    table: CandidateTable, j: int, members: np.ndarray
+    table: CandidateTable, j: int, members: np.ndarray, method: str = "auto"
 ) -> tuple[np.ndarray, np.ndarray]:
     """Best route choice for many candidate coalitions of target ``j``.
 
-    ``members`` has shape ``(N, m)``. Every one of the ``K**m`` route choices is valued
-    with the elongated TOT (Eq. 9-13 plus elongation), vectorised over N. Returns the
-    values ``(N,)`` (``inf`` where no choice exists) and the routes ``(N, m)``.
+    ``members`` has shape ``(N, m)``; vectorised over N. ``enumerate`` values every one
+    of the ``K**m`` route choices with the elongated TOT (Eq. 9-13 plus elongation);
+    ``scan`` uses that for a fixed TOT T each member picks its best route arriving by T
+    on its own, and the optimal T is one of the members' ``L / vmax``, so it scans those
+    ``m K`` candidates (``m**2 K**2`` terms instead of ``m K**m``); ``auto`` takes the
+    cheaper. Returns the values ``(N,)`` (``inf`` where no choice exists) and the routes
+    ``(N, m)``.
     """
     members = np.asarray(members, dtype=int)
     n, m = members.shape
     k = table.shape[2]
+    if method == "scan" or (method == "auto" and m * k * k < k**m):
+        length = table.length_m[members, j]  # (N, m, K)
+        fast = length / table.v_max[members][..., None]
+        tot = fast.reshape(n, 1, m * k).transpose(0, 2, 1)[..., None]  # (N, Q, 1, 1)
+        ok = np.isfinite(length)[:, None] & (fast[:, None] <= tot) & np.isfinite(tot)
+        with np.errstate(invalid="ignore"):
+            elong = np.maximum(0.0, tot * table.v_min[members][:, None, :, None] - length[:, None])
+            f = np.where(ok, table.cost[members, j][:, None] + table.elongation_cost_per_m * elong, np.inf)
+        route = np.argmin(f, axis=3)  # (N, Q, m)
+        value = np.take_along_axis(f, route[..., None], axis=3)[..., 0].sum(axis=2)  # (N, Q)
+        best = np.argmin(value, axis=1)
+        rows = np.arange(n)
+        return value[rows, best], route[rows, best]
     combos = _combos(k, m)  # (C, m)
     mem = members[:, None, :]
     lengths = table.length_m[mem, j, combos[None]]  # (N, C, m)

@@ -13,7 +13,7 @@ import itertools
 import numpy as np
 
 from ..timing import elongated_tot
-from .table import Assignment, CandidateTable, InfeasibleError, evaluate
+from .table import Assignment, CandidateTable, InfeasibleError, check_feasible, evaluate
 
 
 def best_coalitions(table: CandidateTable, j: int) -> list[tuple[float, tuple[int, ...], tuple[int, ...]]]:
@@ -43,6 +43,7 @@ def best_coalitions(table: CandidateTable, j: int) -> list[tuple[float, tuple[in
 def solve_enumeration(table: CandidateTable) -> Assignment:
     """The optimum of the default objective, by exhaustive search over coalitions."""
     n_v, n_t, _ = table.shape
+    check_feasible(table)  # names the targets that cannot get their coalitions
     per_target = [best_coalitions(table, j) for j in range(n_t)]
     for j, options in enumerate(per_target):
         if not options:

@@ -155,9 +155,8 @@ def check_feasible(table: CandidateTable) -> None:
     names = ", ".join(str(table.target_ids[j]) for j in targets)
     with_routes = f" ({', '.join(map(str, have))})" if have else ""
     if len(targets) == 1:
-        raise InfeasibleError(
-            f"target {names}: needs {need} vehicles but only {len(have)} have routes to it{with_routes}"
-        )
+        only = f"only {len(have)} {'has a route' if len(have) == 1 else 'have routes'}"
+        raise InfeasibleError(f"target {names}: needs {need} vehicles but {only} to it{with_routes}")
     raise InfeasibleError(
         f"targets {names}: need {need} vehicles together but only {len(have)} vehicles "
         f"have routes to any of them{with_routes}"

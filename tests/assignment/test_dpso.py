@@ -76,6 +76,31 @@ def test_best_routes_matches_enumeration_of_coalitions():
             assert value[0] == pytest.approx(cost, rel=1e-12)
 
 
+@pytest.mark.parametrize("seed", range(20))
+def test_route_scan_equals_route_enumeration(seed):
+    rng = np.random.default_rng(seed)
+    k = int(rng.integers(1, 5))
+    table = random_table(rng, 7, 2, k, required=np.array([4, 3]), heterogeneous=True, partial=0.4, missing=0.1)
+    members = np.array([rng.choice(7, 4, replace=False) for _ in range(30)])
+    scan_v, scan_r = coalition_best_routes(table, 0, members, method="scan")
+    enum_v, _ = coalition_best_routes(table, 0, members, method="enumerate")
+    assert np.array_equal(np.isfinite(scan_v), np.isfinite(enum_v))
+    finite = np.isfinite(enum_v)
+    np.testing.assert_allclose(scan_v[finite], enum_v[finite], rtol=1e-12)
+    # the routes returned realise the value
+    target = np.full((30, 7), -1)
+    route = np.full((30, 7), -1)
+    np.put_along_axis(target, members, 0, axis=1)
+    np.put_along_axis(route, members, scan_r, axis=1)
+    others = np.array([np.setdiff1d(np.arange(7), m)[:3] for m in members])
+    np.put_along_axis(target, others, 1, axis=1)
+    _, best1 = coalition_best_routes(table, 1, others, method="enumerate")
+    np.put_along_axis(route, others, best1, axis=1)
+    value1, _ = coalition_best_routes(table, 1, others, method="enumerate")
+    total = evaluate_swarm(table, target, route)
+    np.testing.assert_allclose(total[finite & np.isfinite(value1)], (scan_v + value1)[finite & np.isfinite(value1)], rtol=1e-12)
+
+
 @pytest.mark.parametrize("seed", range(40))
 def test_replacement_values_match_enumerating_route_choices(seed):
     """The candidate-TOT scan equals the K**m enumeration for every one-member replacement."""
@@ -87,7 +112,7 @@ def test_replacement_values_match_enumerating_route_choices(seed):
         fast = replacement_values(table, j, members)
         cand = np.repeat(members[None, None, :], n_v, axis=1).repeat(m, axis=0)
         cand[np.arange(m), :, np.arange(m)] = np.arange(n_v)
-        slow, _ = coalition_best_routes(table, j, cand.reshape(-1, m))
+        slow, _ = coalition_best_routes(table, j, cand.reshape(-1, m), method="enumerate")
         slow = slow.reshape(m, n_v)
         slow[:, members] = np.inf
         assert np.array_equal(np.isfinite(fast), np.isfinite(slow))

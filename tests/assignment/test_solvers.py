@@ -135,7 +135,7 @@ def test_infeasible_instances_name_the_target():
     cost = length / 1000.0
     table = make_table(cost, length, [1, 2])
     for solve in (solve_milp, solve_dpso, solve_enumeration):
-        with pytest.raises(InfeasibleError, match="target 2"):
+        with pytest.raises(InfeasibleError, match=r"target 2: needs 2 vehicles but only 1 has a route to it \(1\)"):
             solve(table)
 
 
