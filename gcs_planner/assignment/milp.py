@@ -33,6 +33,11 @@ from .table import Assignment, CandidateTable, InfeasibleError, check_feasible, 
 _STATUS = {0: "optimal", 1: "limit", 2: "infeasible", 3: "unbounded", 4: "error"}
 
 
+def _number(value: object) -> float:
+    """A solver statistic as a float, NaN when HiGHS did not report it."""
+    return float(value) if value is not None else float("nan")  # type: ignore[arg-type]
+
+
 def _rows(entries: list[tuple[np.ndarray, np.ndarray, np.ndarray]], n_cols: int) -> coo_matrix:
     """Stack (row, col, value) triplets, rows numbered consecutively, into one sparse matrix."""
     rows, cols, vals = (np.concatenate(a) for a in zip(*entries, strict=True))
@@ -154,10 +159,10 @@ def solve_milp(
         "status": status,
         "optimal": res.status == 0,
         "milp_objective": float(res.fun),
-        "dual_bound": float(getattr(res, "mip_dual_bound", np.nan) or np.nan),
-        "mip_gap": float(getattr(res, "mip_gap", np.nan) or 0.0),
+        "dual_bound": _number(getattr(res, "mip_dual_bound", None)),
+        "mip_gap": _number(getattr(res, "mip_gap", None)),
         "time_s": elapsed,
-        "nodes": int(getattr(res, "mip_node_count", 0) or 0),
+        "nodes": int(getattr(res, "mip_node_count", None) or 0),
         "variables": n_cols,
         "constraints": n_rows,
         "form": "elongation" if elongation else "windows",

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from gcs_planner.assignment import InfeasibleError, evaluate_swarm, get_solver
 from gcs_planner.assignment.dpso import solve_dpso
@@ -148,3 +150,48 @@ def test_infeasible_set_of_targets_is_named():
         solve_dpso(table)
     with pytest.raises(InfeasibleError, match="targets 1, 2"):
         solve_milp(table)
+
+
+@st.composite
+def tiny_tables(draw):
+    """Arbitrary small tables: coarse lengths (many ties), missing routes, any speed windows."""
+    n_v = draw(st.integers(1, 4))
+    n_t = draw(st.integers(1, min(2, n_v)))
+    k = draw(st.integers(1, 2))
+    required = [draw(st.integers(1, 2)) for _ in range(n_t)]
+    lengths = draw(st.lists(st.sampled_from([np.inf, 8000.0, 12000.0, 20000.0, 30000.0]), min_size=n_v * n_t * k, max_size=n_v * n_t * k))
+    exposure = draw(st.lists(st.sampled_from([0.0, 1.0, 5.0]), min_size=n_v * n_t * k, max_size=n_v * n_t * k))
+    v_min = [draw(st.sampled_from([15.0, 25.0, 30.0])) for _ in range(n_v)]
+    v_max = [v + draw(st.sampled_from([5.0, 20.0, 40.0])) for v in v_min]
+    length = np.array(lengths).reshape(n_v, n_t, k)
+    cost = length / 1000.0 + np.array(exposure).reshape(n_v, n_t, k)
+    return make_table(cost, length, required, v_min, v_max)
+
+
+@settings(max_examples=60, deadline=None)
+@given(tiny_tables())
+def test_arbitrary_tiny_tables_agree_with_brute_force(table):
+    best = brute_force(table)
+    solvers = (solve_milp, lambda t: solve_dpso(t, seed=0, max_iter=40), solve_enumeration)
+    if not np.isfinite(best):
+        for solve in solvers:
+            with pytest.raises(InfeasibleError):
+                solve(table)
+        return
+    for solve in solvers:
+        result = solve(table)
+        check_assignment(table, result)
+        assert same(result.objective, best)
+
+
+def test_milp_time_limit_reports_its_status():
+    table = random_table(np.random.default_rng(3), 40, 10, 3, required=np.full(10, 4), heterogeneous=True)
+    try:
+        result = solve_milp(table, time_limit=0.05)
+    except TimeoutError as err:
+        assert "0.05" in str(err)
+        return
+    assert result.stats["status"] in ("optimal", "limit")
+    assert result.stats["optimal"] == (result.stats["status"] == "optimal")
+    check_assignment(table, result)
+    assert result.objective >= result.stats["dual_bound"] - 1e-6 * result.objective
