@@ -20,9 +20,17 @@ A particle can still put a vehicle on a target it has no route to. The paper val
 infinite; here it is repaired instead, by a vectorised pass of label swaps that give both
 vehicles a target they reach, and a missing route index is replaced by the cheapest
 existing one. Evaluation is ``evaluate_swarm`` over the whole swarm in one pass (Eq. 16).
-Whenever the global best improves it is polished by a local search (best route choice per
-coalition, member swaps between coalitions, spare in/out swaps), and written back into the
-swarm (a memetic, Lamarckian step).
+
+Two memetic (Lamarckian) steps write their results back into the swarm:
+
+- route polish: every particle's coalitions get their best route choice (all ``K**m``
+  choices of each coalition, vectorised over the swarm), so the swarm searches the
+  coalitions and the routes follow exactly;
+- local search (:func:`local_search`: member swaps between coalitions, spare in/out) on
+  each new global best and on the best few personal bests improved in an iteration.
+
+On stagnation the swarm is scattered again (keeping the global best) a set number of
+times, then the search stops; it also stops at an iteration cap.
 """
 
 from __future__ import annotations
@@ -68,17 +76,34 @@ def _combos(k: int, m: int) -> np.ndarray:
 
 
 def coalition_best_routes(
-    table: CandidateTable, j: int, members: np.ndarray
+    table: CandidateTable, j: int, members: np.ndarray, method: str = "auto"
 ) -> tuple[np.ndarray, np.ndarray]:
     """Best route choice for many candidate coalitions of target ``j``.
 
-    ``members`` has shape ``(N, m)``. Every one of the ``K**m`` route choices is valued
-    with the elongated TOT (Eq. 9-13 plus elongation), vectorised over N. Returns the
-    values ``(N,)`` (``inf`` where no choice exists) and the routes ``(N, m)``.
+    ``members`` has shape ``(N, m)``; vectorised over N. ``enumerate`` values every one
+    of the ``K**m`` route choices with the elongated TOT (Eq. 9-13 plus elongation);
+    ``scan`` uses that for a fixed TOT T each member picks its best route arriving by T
+    on its own, and the optimal T is one of the members' ``L / vmax``, so it scans those
+    ``m K`` candidates (``m**2 K**2`` terms instead of ``m K**m``); ``auto`` takes the
+    cheaper. Returns the values ``(N,)`` (``inf`` where no choice exists) and the routes
+    ``(N, m)``.
     """
     members = np.asarray(members, dtype=int)
     n, m = members.shape
     k = table.shape[2]
+    if method == "scan" or (method == "auto" and m * k * k < k**m):
+        length = table.length_m[members, j]  # (N, m, K)
+        fast = length / table.v_max[members][..., None]
+        tot = fast.reshape(n, 1, m * k).transpose(0, 2, 1)[..., None]  # (N, Q, 1, 1)
+        ok = np.isfinite(length)[:, None] & (fast[:, None] <= tot) & np.isfinite(tot)
+        with np.errstate(invalid="ignore"):
+            elong = np.maximum(0.0, tot * table.v_min[members][:, None, :, None] - length[:, None])
+            f = np.where(ok, table.cost[members, j][:, None] + table.elongation_cost_per_m * elong, np.inf)
+        route = np.argmin(f, axis=3)  # (N, Q, m)
+        value = np.take_along_axis(f, route[..., None], axis=3)[..., 0].sum(axis=2)  # (N, Q)
+        best = np.argmin(value, axis=1)
+        rows = np.arange(n)
+        return value[rows, best], route[rows, best]
     combos = _combos(k, m)  # (C, m)
     mem = members[:, None, :]
     lengths = table.length_m[mem, j, combos[None]]  # (N, C, m)
