@@ -62,8 +62,8 @@ STALE_AFTER_S = 2.0
 #: How often the loop re-evaluates and redraws (wall seconds).
 LOOP_PERIOD_S = 0.05
 #: Vehicle-clock seconds between speed re-commands, and the least change worth sending.
-CORRECTION_INTERVAL_S = 2.0
-CORRECTION_MIN_CHANGE_MPS = 0.2
+CORRECTION_INTERVAL_S = 1.0
+CORRECTION_MIN_CHANGE_MPS = 0.05
 #: How close to the start point a holding vehicle must be (in turn radii) to count as holding.
 HOLD_RADII = 2.5
 

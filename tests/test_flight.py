@@ -1,0 +1,126 @@
+"""Fly the paper mission on the mock fleet: synchronised start, correction, arrival report.
+
+The bounds here are looser than the figures bench/flight.py measures (README), so that a
+loaded CI machine does not fail them; each flight takes seconds at --speedup.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from gcs_planner.flight import Flight
+from gcs_planner.link import open_links
+from gcs_planner.mission import Autopilot, vehicle_mission
+from gcs_planner.plan import plan_mission
+from gcs_planner.scenario import load_scenario
+from gcs_planner.upload import upload_plan
+from sitl_mock.fleet import Fleet
+
+from .ports import free_base_port
+
+pytestmark = pytest.mark.slow
+ROOT = Path(__file__).resolve().parents[1]
+SPREAD_BOUND_S = 0.6  # bench/flight.py measures well under 0.3 s with correction
+
+
+@pytest.fixture(scope="module")
+def plan():
+    return plan_mission(load_scenario(), solver="exact")
+
+
+def fly(plan, wind=(0.0, 0.0), correct=True, speedup=80.0, snapshots=None):
+    base = free_base_port(4)
+    with Fleet(scenario=plan.scenario, base_port=base, speedup=speedup, boot_s=2.0, wind=wind) as fleet:
+        links = open_links([f"udpout:127.0.0.1:{fleet.port(v.id)}" for v in plan.scenario.vehicles])
+        try:
+            reports = upload_plan(plan, links)
+            assert all(r.verified for r in reports)
+            by_id = {link.vehicle_id: link for link in links}
+            missions = {r.vehicle_id: vehicle_mission(plan, r.vehicle_id, Autopilot(r.autopilot),
+                                                      on_ground=by_id[r.vehicle_id].on_ground)
+                        for r in reports}
+            flight = Flight(plan, by_id, missions, correct=correct,
+                            on_snapshot=None if snapshots is None else snapshots.append)
+            report = flight.run()
+            truth = {vid: fleet.vehicle(vid) for vid in by_id}
+        finally:
+            for link in links:
+                link.close()
+    return report, truth, missions
+
+
+@pytest.mark.parametrize("wind", [(0.0, 0.0), (0.0, -8.0), (8.0, 0.0)], ids=["still", "north-8", "west-8"])
+def test_coalitions_arrive_together_with_correction(plan, wind) -> None:
+    snaps: list = []
+    report, truth, missions = fly(plan, wind=wind, snapshots=snaps)
+    for tid, ids, tot, spread in report.coalitions:
+        assert spread is not None and spread <= SPREAD_BOUND_S, (tid, spread)
+        for vid in ids:
+            # the measured arrival agrees with the mock's own record of reaching the target
+            s = truth[vid]
+            m = missions[vid]
+            start = s.reached_at[m.speed_seq]
+            assert report.arrival_s[vid] == pytest.approx(s.reached_at[m.target_seq] - start, abs=1.5)
+            if wind == (0.0, 0.0):  # in still air the speed reserve makes up the loiter exit
+                assert report.arrival_s[vid] == pytest.approx(tot, abs=8.0)
+    phases = {s.phase for s in snaps}
+    assert {"arming", "holding", "enroute", "done"} <= phases
+    d = report.to_dict()
+    assert {v["id"] for v in d["vehicles"]} == {1, 2, 3, 4}
+    assert all("spread_s" in t for t in d["targets"])
+
+
+def test_without_correction_the_spread_is_larger(plan) -> None:
+    off, _, _ = fly(plan, correct=False)
+    assert all(spread is not None for *_, spread in off.coalitions)
+    on, _, _ = fly(plan, correct=True)
+    assert max(s for *_, s in on.coalitions) < max(s for *_, s in off.coalitions)
+
+
+def test_upload_fly_json_from_the_cli(tmp_path: Path) -> None:
+    fig = tmp_path / "arrivals.png"
+    proc = subprocess.run(
+        [sys.executable, "-m", "gcs_planner", "upload", "--vehicles", "4", "--fly", "--speedup", "80",
+         "--json", "--solver", "exact", "--plot", str(fig)],
+        capture_output=True, text=True, cwd=ROOT, timeout=240)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    d = json.loads(proc.stdout)
+    assert d["correction"] is True
+    assert all(v["arrival_s"] > 0 for v in d["vehicles"])
+    assert all(t["spread_s"] <= SPREAD_BOUND_S for t in d["targets"])
+    assert fig.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_connect_to_a_separate_sitl_mock_in_wind(tmp_path: Path) -> None:
+    base = free_base_port(4)
+    mock = subprocess.Popen(
+        [sys.executable, "-m", "sitl_mock", "--scenario", str(ROOT / "missions" / "paper-4v2t.json"),
+         "--wind-mps", "6,-5", "--speedup", "80", "--base-port", str(base), "--boot-s", "1"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        urls = [a for k in range(1, 5) for a in ("--connect", f"udpout:127.0.0.1:{base + k}")]
+        proc = subprocess.run(
+            [sys.executable, "-m", "gcs_planner", "upload", *urls, "--fly", "--json", "--solver", "exact"],
+            capture_output=True, text=True, cwd=ROOT, timeout=240)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        d = json.loads(proc.stdout)
+        assert all(t["spread_s"] <= SPREAD_BOUND_S for t in d["targets"]), d
+    finally:
+        mock.terminate()
+        mock.wait(timeout=10)
+
+
+def test_plain_dashboard_lines_when_not_a_terminal() -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "gcs_planner", "upload", "--vehicles", "4", "--fly", "--speedup", "80",
+         "--solver", "exact"], capture_output=True, text=True, cwd=ROOT, timeout=240)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "phase=enroute" in proc.stderr and "\x1b[" not in proc.stderr
+    assert "arrivals (speed correction on)" in proc.stdout
+    for vid in range(1, 5):
+        assert f"uav {vid} tgt" in proc.stderr
