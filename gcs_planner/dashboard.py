@@ -9,6 +9,7 @@ from __future__ import annotations
 import sys
 from typing import TextIO
 
+from rich import box
 from rich.console import Console, Group
 from rich.live import Live
 from rich.table import Table
@@ -34,10 +35,12 @@ def render(snap: FlightSnapshot) -> Group:
         ("gcs-planner ", "bold"), f"t = {snap.t_s:7.1f} s   phase: ", (snap.phase, "bold cyan"),
         "   speed correction: ", ("on" if snap.correcting else "off", "green" if snap.correcting else "yellow"),
     )
-    vt = Table(expand=False, header_style="bold")
-    for col in ("UAV", "tgt", "mode", "armed", "cmd m/s", "air m/s", "gnd m/s", "flown km",
-                "to go km", "ETA s", "ETA err s", "xtrack m", "link"):
-        vt.add_column(col, justify="right")
+    # compact enough for an 80-column terminal: no vertical rules, two-line headers
+    vt = Table(expand=False, header_style="bold", box=box.SIMPLE_HEAD, padding=0,
+               show_edge=False)
+    for col in ("UAV", "tgt", "mode", "arm", "cmd\nm/s", "air\nm/s", "gnd\nm/s", "flown\nkm",
+                "to go\nkm", "ETA\ns", "err\ns", "xtrk\nm", "link"):
+        vt.add_column(col, justify="right", no_wrap=True)
     for v in snap.vehicles:
         style = "dim" if v.stale else None
         err = _f(v.eta_error_s, "+.1f")
@@ -48,8 +51,8 @@ def render(snap: FlightSnapshot) -> Group:
             _f(v.eta_s, ".1f") if v.arrival_s is None else Text(f"{v.arrival_s:.2f} ✓", style="green"),
             err, _f(v.cross_track_m, ".0f"), _age(v), style=style,
         )
-    ct = Table(header_style="bold")
-    for col in ("target", "coalition", "TOT s", "arrival s", "predicted spread s", "measured spread s"):
+    ct = Table(header_style="bold", box=box.SIMPLE_HEAD, padding=(0, 1))
+    for col in ("target", "coalition", "TOT s", "arrival s", "predicted\nspread s", "measured\nspread s"):
         ct.add_column(col, justify="right")
     for c in snap.coalitions:
         ct.add_row(str(c.target_id), ", ".join(map(str, c.vehicle_ids)), f"{c.tot_s:.1f}",

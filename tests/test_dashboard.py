@@ -24,7 +24,7 @@ def snapshot(stale: bool = False) -> FlightSnapshot:
 
 
 def text_of(snap: FlightSnapshot) -> str:
-    console = Console(file=io.StringIO(), width=200, record=True, color_system=None)
+    console = Console(file=io.StringIO(), width=80, record=True, color_system=None)
     console.print(render(snap))
     return console.export_text()
 
@@ -33,7 +33,7 @@ def test_every_vehicle_has_a_row() -> None:
     out = text_of(snapshot())
     lines = out.splitlines()
     for i in range(1, 5):
-        row = next(line for line in lines if line.strip().startswith(f"│   {i} │") or f"│   {i} │" in line)
+        row = next(line for line in lines if line.split()[:1] == [str(i)] and len(line.split()) == 13)
         assert "AUTO" in row and f"{40.0 + i:.1f}" in row
     assert "enroute" in out and "STALE" not in out
 
@@ -41,7 +41,7 @@ def test_every_vehicle_has_a_row() -> None:
 def test_stale_vehicle_is_marked() -> None:
     out = text_of(snapshot(stale=True))
     row = next(line for line in out.splitlines() if "STALE" in line)
-    assert "│   3 │" in row and "9.0s" in row
+    assert row.split()[0] == "3" and "9.0s" in row
 
 
 def test_plain_lines_when_not_a_terminal() -> None:
