@@ -6,6 +6,7 @@ Every socket is on 127.0.0.1; every wait is bounded; fleets, links and processes
 from __future__ import annotations
 
 import json
+import os
 import socket
 import subprocess
 import sys
@@ -99,6 +100,27 @@ def test_plan_uploads_verified_to_the_in_process_fleet(plan, scenario):
 
 
 @pytest.mark.timeout(60)
+@pytest.mark.parametrize(("identity", "legacy"), [("px4", False), ("ardupilot", True)])
+def test_px4_conventions_and_legacy_requests(plan, scenario, identity, legacy):
+    base = free_base_port()
+    with Fleet(scenario=scenario, base_port=base, speedup=20, identity=identity, legacy_requests=legacy) as fleet:
+        links = open_links(urls(fleet))
+        try:
+            reports = upload_plan(plan, links)
+        finally:
+            for lk in links:
+                lk.close()
+        for r in reports:
+            assert r.verified, r.error
+            assert r.autopilot == identity
+            ap = Autopilot(identity)
+            expected = vehicle_mission(plan, r.vehicle_id, ap, on_ground=True).items
+            got = stored_items(fleet, r.vehicle_id)
+            assert [(g.command, g.x, g.y) for g in got] == [(e.command, e.x, e.y) for e in expected]
+            assert (got[0].command == 22) is (identity == "px4")  # PX4: no home item, takeoff first
+
+
+@pytest.mark.timeout(60)
 def test_a_booting_vehicle_is_waited_for_not_failed(plan, scenario):
     base = free_base_port()
     with Fleet(scenario=scenario, base_port=base, speedup=1, boot_s=2.0) as fleet:
@@ -126,12 +148,19 @@ def _concurrent(links, items, options=None, progress=None):
         return list(pool.map(one, links))
 
 
+LONG = os.environ.get("GCS_PLANNER_LONG_TESTS") == "1"
+
+
 @pytest.mark.timeout(240)
-def test_four_300_item_uploads_verify_at_20_percent_loss(scenario):
-    """The slowest test here (about a minute or two): at 20 % loss each lost request costs the
-    vehicle's own 1 s re-request timer (ArduPilot's, which the mock follows)."""
+@pytest.mark.parametrize("n_items", [
+    50,
+    pytest.param(300, marks=pytest.mark.skipif(not LONG, reason="about 150 s: set GCS_PLANNER_LONG_TESTS=1")),
+])
+def test_four_concurrent_uploads_verify_at_20_percent_loss(scenario, n_items):
+    """At 20 % loss each lost request costs the vehicle's own 1 s re-request timer (ArduPilot's,
+    which the mock follows): 50 items take about 30 s, 300 items about 150 s (docs/upload.md)."""
     base = free_base_port()
-    items = synthetic_items(300, scenario.origin)
+    items = synthetic_items(n_items, scenario.origin)
     with Fleet(scenario=scenario, base_port=base, speedup=20, faults=FaultModel(loss=0.2, seed=7)) as fleet:
         links = open_links(urls(fleet), timeout_s=20)
         try:

@@ -138,3 +138,31 @@ def test_limits_inside_pass(plan):
         assert v.event.wait(5) and v.received[-1] == list(mission.items)
     finally:
         v.close()
+
+
+def free_tcp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_upload_over_tcp_as_to_an_ardupilot_sitl_port(plan):
+    """SITL serves one TCP client per instance: a MAVSDK vehicle listening on TCP stands in."""
+    port = free_tcp_port()
+    sdk = Mavsdk(Configuration.create_manual(2, 1, True))
+    try:
+        assert int(sdk.add_any_connection(f"tcpin://127.0.0.1:{port}")) == 0
+        server = MissionRawServer(sdk.server_component(0))
+        got: list = []
+        event = threading.Event()
+        server.subscribe_incoming_mission(lambda r, p, u: (got.append(p.mission_items), event.set()))
+        with Link(f"tcp:127.0.0.1:{port}") as link:
+            assert link.wait_vehicle(10).system_id == 2
+            from gcs_planner.upload import upload_vehicle
+
+            report, mission = upload_vehicle(plan, link, options=FAST)
+        assert report.verified, report.error
+        assert event.wait(5)
+        assert [(i.seq, i.command, i.x, i.y) for i in got[-1]] == [(i.seq, i.command, i.x, i.y) for i in mission.items]
+    finally:
+        sdk.destroy()
