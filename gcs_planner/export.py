@@ -24,22 +24,22 @@ import os
 import tempfile
 from pathlib import Path
 
-from pymavlink.dialects.v20 import common as mavlink
-
-from .mission import POSITIONAL, Autopilot, MissionItem, VehicleMission, plan_missions, to_global
+from .mission import (
+    CMD_WAYPOINT,
+    FILE_FRAME,
+    FRAME_GLOBAL,
+    MAV_TYPE_FIXED_WING,
+    POSITIONAL,
+    Autopilot,
+    MissionItem,
+    VehicleMission,
+    plan_missions,
+    to_global,
+)
 from .plan import Plan
 
 FORMATS = ("plan", "wpl")
 SUFFIX = {"plan": ".plan", "wpl": ".waypoints"}
-FIRMWARE_TYPE = {Autopilot.ARDUPILOT: mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                 Autopilot.PX4: mavlink.MAV_AUTOPILOT_PX4,
-                 Autopilot.GENERIC: mavlink.MAV_AUTOPILOT_GENERIC}
-#: The wire's integer frames and the float frames files use for the same thing.
-FILE_FRAME = {mavlink.MAV_FRAME_GLOBAL_INT: mavlink.MAV_FRAME_GLOBAL,
-              mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-              mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT}
-
-
 class ExportError(ValueError):
     """An output location that cannot be written (bad input: exit status 2)."""
 
@@ -86,12 +86,12 @@ def plan_document(plan: Plan, mission: VehicleMission) -> dict:
         "groundStation": "QGroundControl",
         "mission": {
             "cruiseSpeed": round(mission.speed_mps, 3),
-            "firmwareType": FIRMWARE_TYPE[mission.autopilot],
+            "firmwareType": mission.autopilot.mav_autopilot,
             "globalPlanAltitudeMode": 1,
             "hoverSpeed": 5,
             "items": items,
             "plannedHomePosition": [home[0], home[1], home[2]],
-            "vehicleType": mavlink.MAV_TYPE_FIXED_WING,
+            "vehicleType": MAV_TYPE_FIXED_WING,
             "version": 2,
         },
         "rallyPoints": {"points": [], "version": 2},
@@ -102,7 +102,7 @@ def plan_document(plan: Plan, mission: VehicleMission) -> dict:
 def wpl_text(plan: Plan, mission: VehicleMission) -> str:
     """The ``QGC WPL 110`` text of one vehicle's mission, home first."""
     lat, lon, alt = _home(plan, mission)
-    rows = [(0, 1, mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, 0, lat, lon, alt, 1)]
+    rows = [(0, 1, FRAME_GLOBAL, CMD_WAYPOINT, 0, 0, 0, 0, lat, lon, alt, 1)]
     for it in _mission_items(mission):
         positional = it.command in POSITIONAL
         rows.append((len(rows), 0, FILE_FRAME.get(it.frame, it.frame), it.command, it.param1,

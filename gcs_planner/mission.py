@@ -57,6 +57,13 @@ CMD_CHANGE_SPEED = mavlink.MAV_CMD_DO_CHANGE_SPEED
 #: when comparing a download with what was sent: autopilots rewrite them).
 POSITIONAL = frozenset({CMD_WAYPOINT, CMD_TAKEOFF, CMD_LOITER_UNLIM})
 
+#: Files (.plan, WPL) carry degrees: the wire's integer frames become their float twins.
+FILE_FRAME = {mavlink.MAV_FRAME_GLOBAL_INT: mavlink.MAV_FRAME_GLOBAL,
+              mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+              mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT}
+FRAME_GLOBAL = mavlink.MAV_FRAME_GLOBAL  # home in a WPL file: altitude above mean sea level
+MAV_TYPE_FIXED_WING = mavlink.MAV_TYPE_FIXED_WING
+
 #: Minimum climb pitch of the fixed-wing takeoff item (degrees, param1).
 TAKEOFF_PITCH_DEG = 15.0
 #: Airspeeds of successive legs closer than this share one DO_CHANGE_SPEED (m/s).
@@ -82,6 +89,12 @@ class Autopilot(Enum):
         if autopilot == mavlink.MAV_AUTOPILOT_PX4:
             return cls.PX4
         return cls.GENERIC
+
+    @property
+    def mav_autopilot(self) -> int:
+        """The MAV_AUTOPILOT value (QGroundControl's ``firmwareType``)."""
+        return {Autopilot.ARDUPILOT: mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                Autopilot.PX4: mavlink.MAV_AUTOPILOT_PX4}.get(self, mavlink.MAV_AUTOPILOT_GENERIC)
 
     @property
     def home_item(self) -> bool:
