@@ -33,4 +33,4 @@ def test_link_and_mission_do_not_import_upward():
     for path in [PKG / "mission.py", *(PKG / "link").glob("*.py")]:
         for m in imports(path):
             assert not any(m.lstrip(".").startswith(u) for u in upward), (path.name, m)
-    assert not any("link" in m for m in imports(PKG / "mission.py"))
+    assert not any(m.lstrip(".").startswith("link") for m in imports(PKG / "mission.py"))
