@@ -183,8 +183,14 @@ def main() -> None:
     print("| vehicles | items | loss | gcs-planner upload (items/s) | gcs-planner verified (items/s) "
           "| MAVSDK MissionRaw (items/s) | MAVSDK time / ours | completed: ours, verified, MAVSDK |")
     print("|---:|---:|---:|---:|---:|---:|---:|---|")
+    def rate(value: float, completed: str) -> str:
+        done, runs = completed.split("/")
+        return f"{value:.1f}" if done == runs else f"failed ({completed} completed)"
+
     for v, n, loss, a, b, c, r, fa, fb, fc in rows:
-        print(f"| {v} | {n} | {loss:.0%} | {a:.1f} | {b:.1f} | {c:.1f} | {r:.2f} | {fa}, {fb}, {fc} |")
+        ratio = f"{r:.2f}" if fc.split("/")[0] == fc.split("/")[1] else "-"
+        print(f"| {v} | {n} | {loss:.0%} | {rate(a, fa)} | {rate(b, fb)} | {rate(c, fc)} | {ratio} | "
+              f"{fa}, {fb}, {fc} |")
 
 if __name__ == "__main__":
     main()
