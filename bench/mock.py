@@ -115,7 +115,9 @@ def capacity(speedup: float, args) -> int:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--speedups", default="1,50")
     p.add_argument("--seconds", type=float, default=3.0, help="wall seconds counted per run")
     p.add_argument("--repeats", type=int, default=3)
@@ -127,7 +129,10 @@ def main() -> None:
     results = {}
     for sp in (float(s) for s in args.speedups.split(",")):
         results[sp] = capacity(sp, args)
-        print(f"speedup {sp:g}: {results[sp]} vehicles keep >= {args.threshold:.0%} of their telemetry", flush=True)
+        print(
+            f"speedup {sp:g}: {results[sp]} vehicles keep >= {args.threshold:.0%} of their telemetry",
+            flush=True,
+        )
     if args.json:
         print(json.dumps({f"{k:g}": v for k, v in results.items()}))
 

@@ -216,7 +216,9 @@ class Autopilot:
         self.home_local = cfg.start
         self.home_lat, self.home_lon = cfg.frame.to_global(*cfg.start)
         self.home_alt_amsl = home_alt
-        self.state = AircraftState(east=cfg.start[0], north=cfg.start[1], psi=math.radians(90.0 - cfg.heading_deg))
+        self.state = AircraftState(
+            east=cfg.start[0], north=cfg.start[1], psi=math.radians(90.0 - cfg.heading_deg)
+        )
         self.armed = False
         self.params: dict[str, tuple[float, int]] = {
             "AIRSPEED_MIN": (self.airframe.v_min, _PARAM_REAL32),
@@ -329,10 +331,13 @@ class Autopilot:
     def step(self, dt: float) -> None:
         """Advance the simulated aircraft by one fixed step of ``dt`` seconds."""
         self.time += dt
-        if not self.boot_done:
-            if self.time >= self.cfg.boot_s:
-                self._finish_boot()
-                self._text("ArduPlane V4.5.7 (sitl_mock)" if self.cfg.identity is Identity.ARDUPILOT else "PX4 v1.15 (sitl_mock)")
+        if not self.boot_done and self.time >= self.cfg.boot_s:
+            self._finish_boot()
+            self._text(
+                "ArduPlane V4.5.7 (sitl_mock)"
+                if self.cfg.identity is Identity.ARDUPILOT
+                else "PX4 v1.15 (sitl_mock)"
+            )
         if self.server.revision != self.mission_revision:
             self._mission_changed()
         s = self.state
@@ -459,7 +464,9 @@ class Autopilot:
         self.reached_odometer[seq] = self.state.odometer
         self._outbox.append(mavlink.MAVLink_mission_item_reached_message(seq))
         point = self.nav.point
-        self._activate(seq + 1, prev=point if point is not None else (self.state.east, self.state.north))
+        self._activate(
+            seq + 1, prev=point if point is not None else (self.state.east, self.state.north)
+        )
 
     def _activate(self, seq: int, prev: tuple[float, float] | None) -> None:
         """Make ``seq`` the current item: run DO items at once, stop at the next NAV item."""
@@ -516,7 +523,11 @@ class Autopilot:
         if cmd in (mavlink.MAV_CMD_NAV_LOITER_UNLIM, mavlink.MAV_CMD_NAV_LOITER_TIME,
                    mavlink.MAV_CMD_NAV_LOITER_TURNS, mavlink.MAV_CMD_NAV_LOITER_TO_ALT):  # fmt: skip
             radius_param = item.param2 if cmd == mavlink.MAV_CMD_NAV_LOITER_TO_ALT else item.param3
-            radius = abs(radius_param) if radius_param and math.isfinite(radius_param) else self.loiter_radius
+            radius = (
+                abs(radius_param)
+                if radius_param and math.isfinite(radius_param)
+                else self.loiter_radius
+            )
             clockwise = not (radius_param < 0)
             nav = Nav("loiter", point=point or here, alt=alt, radius=max(radius, 1.0),
                       clockwise=clockwise, seq=item.seq)  # fmt: skip
@@ -535,7 +546,11 @@ class Autopilot:
                        radius=self.wp_radius, seq=item.seq)  # fmt: skip
         if point is None:
             return None
-        radius = item.param2 if cmd == mavlink.MAV_CMD_NAV_WAYPOINT and item.param2 > 0 else self.wp_radius
+        radius = (
+            item.param2
+            if cmd == mavlink.MAV_CMD_NAV_WAYPOINT and item.param2 > 0
+            else self.wp_radius
+        )
         return Nav("waypoint", point=point, prev=prev or here, alt=alt, radius=radius, seq=item.seq)
 
     def _mission_done(self) -> None:
@@ -582,7 +597,9 @@ class Autopilot:
         else:
             state = mavlink.MISSION_STATE_NOT_STARTED
         mode = 1 if self.mode is Mode.AUTO else 2
-        return mavlink.MAVLink_mission_current_message(self.current_seq, total if n else 65535, state, mode)
+        return mavlink.MAVLink_mission_current_message(
+            self.current_seq, total if n else 65535, state, mode
+        )
 
     # =============================================================== modes
 
@@ -602,7 +619,11 @@ class Autopilot:
             self.nav = Nav("waypoint", point=self.home_local, prev=(s.east, s.north),
                            alt=self.params["RTL_ALTITUDE"][0], radius=self.wp_radius)  # fmt: skip
         elif mode in _ORBIT_MODES:
-            self.nav = self._orbit_here() if s.airborne else Nav("takeoff", alt=self.params["TKOFF_ALT"][0])
+            self.nav = (
+                self._orbit_here()
+                if s.airborne
+                else Nav("takeoff", alt=self.params["TKOFF_ALT"][0])
+            )
         elif mode is Mode.TAKEOFF:
             self.nav = Nav("takeoff", alt=max(s.alt, self.params["TKOFF_ALT"][0]))
         else:
@@ -619,7 +640,9 @@ class Autopilot:
             self._set_mode(mode)
         return mavlink.MAV_RESULT_ACCEPTED
 
-    def _decode_mode(self, base_mode: float, custom_main: float, custom_sub: float = 0.0) -> int | None:
+    def _decode_mode(
+        self, base_mode: float, custom_main: float, custom_sub: float = 0.0
+    ) -> int | None:
         """ArduPlane custom mode number from SET_MODE / DO_SET_MODE fields, or None."""
         if not (as_int(base_mode, 0) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED):
             return None
@@ -709,7 +732,9 @@ class Autopilot:
             extra.append(self._mission_current())
             return ack(R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_DENIED)
         if cmd == R.MAV_CMD_DO_CHANGE_SPEED:
-            return ack(R.MAV_RESULT_ACCEPTED if self._change_speed(p[0], p[1]) else R.MAV_RESULT_FAILED)
+            return ack(
+                R.MAV_RESULT_ACCEPTED if self._change_speed(p[0], p[1]) else R.MAV_RESULT_FAILED
+            )
         if cmd == R.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             return ack(self._request_mode(Mode.RTL))
         if cmd == R.MAV_CMD_SET_MESSAGE_INTERVAL:
@@ -732,7 +757,9 @@ class Autopilot:
             if name is None:
                 return ack(R.MAV_RESULT_DENIED)
             iv = self.intervals.get(name)
-            extra.append(R.MAVLink_message_interval_message(int(p[0]), -1 if iv is None else int(iv * 1e6)))
+            extra.append(
+                R.MAVLink_message_interval_message(int(p[0]), -1 if iv is None else int(iv * 1e6))
+            )
             return ack(R.MAV_RESULT_ACCEPTED)
         if cmd in (R.MAV_CMD_REQUEST_MESSAGE, R.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
                    R.MAV_CMD_GET_HOME_POSITION):  # fmt: skip
@@ -764,10 +791,26 @@ class Autopilot:
                 self._text(f"Mission item {msg.seq} does not exist", mavlink.MAV_SEVERITY_WARNING)
             return [self._mission_current()]
         if kind == "COMMAND_LONG":
-            params = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
+            params = [
+                msg.param1,
+                msg.param2,
+                msg.param3,
+                msg.param4,
+                msg.param5,
+                msg.param6,
+                msg.param7,
+            ]
             return self._command(msg.command, params, peer)
         if kind == "COMMAND_INT":
-            params = [msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z]
+            params = [
+                msg.param1,
+                msg.param2,
+                msg.param3,
+                msg.param4,
+                float(msg.x),
+                float(msg.y),
+                msg.z,
+            ]
             return self._command(msg.command, params, peer)
         if kind == "SET_MODE":
             cm = int(msg.custom_mode)
@@ -776,7 +819,11 @@ class Autopilot:
             else:
                 mode = self._decode_mode(msg.base_mode, cm)
             result = mavlink.MAV_RESULT_UNSUPPORTED if mode is None else self._request_mode(mode)
-            return [mavlink.MAVLink_command_ack_message(mavlink.MAVLINK_MSG_ID_SET_MODE, result, 0, 0, *peer)]
+            return [
+                mavlink.MAVLink_command_ack_message(
+                    mavlink.MAVLINK_MSG_ID_SET_MODE, result, 0, 0, *peer
+                )
+            ]
         if kind == "PARAM_REQUEST_READ":
             return self._param_read(msg)
         if kind == "PARAM_REQUEST_LIST":
@@ -790,14 +837,20 @@ class Autopilot:
         self.signing_rejections += 1
         if now - self._last_signing_text >= 1.0:
             self._last_signing_text = now
-            name = mavlink.mavlink_map[msg_id].msgname if msg_id in mavlink.mavlink_map else str(msg_id)
+            name = (
+                mavlink.mavlink_map[msg_id].msgname
+                if msg_id in mavlink.mavlink_map
+                else str(msg_id)
+            )
             self._text(f"Rejected unsigned/badly signed {name}", mavlink.MAV_SEVERITY_WARNING)
 
     def note_error(self, err: Exception) -> None:
         """A message that made the handler fail: count it, say so once, keep serving."""
         self.errors += 1
         if self.errors == 1:
-            self._text(f"Ignored a malformed message ({type(err).__name__})", mavlink.MAV_SEVERITY_WARNING)
+            self._text(
+                f"Ignored a malformed message ({type(err).__name__})", mavlink.MAV_SEVERITY_WARNING
+            )
 
     def poll(self, now: float) -> list[mavlink.MAVLink_message]:
         """Mission transfer re-requests and give-up, on the link clock."""
@@ -808,11 +861,17 @@ class Autopilot:
     def _param_value(self, name: str) -> mavlink.MAVLink_message:
         names = list(self.params)
         value, ptype = self.params[name]
-        return mavlink.MAVLink_param_value_message(name.encode(), float(value), ptype, len(names), names.index(name))
+        return mavlink.MAVLink_param_value_message(
+            name.encode(), float(value), ptype, len(names), names.index(name)
+        )
 
     def _param_read(self, msg) -> list:
         names = list(self.params)
-        name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace").rstrip("\x00")
+        name = (
+            msg.param_id.rstrip("\x00")
+            if isinstance(msg.param_id, str)
+            else msg.param_id.decode(errors="replace").rstrip("\x00")
+        )
         if name in self.params and msg.param_index == -1:
             return [self._param_value(name)]
         if msg.param_index >= 0 and msg.param_index < len(names) and not name:
@@ -822,7 +881,11 @@ class Autopilot:
         return []
 
     def _param_set(self, msg) -> list:
-        name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace").rstrip("\x00")
+        name = (
+            msg.param_id.rstrip("\x00")
+            if isinstance(msg.param_id, str)
+            else msg.param_id.decode(errors="replace").rstrip("\x00")
+        )
         if name not in self.params or not math.isfinite(msg.param_value):
             return []
         value = float(msg.param_value)
@@ -868,8 +931,19 @@ class Autopilot:
             flags |= F.MAV_MODE_FLAG_SAFETY_ARMED
         if self.mode is Mode.MANUAL:
             flags |= F.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-        elif self.mode in (Mode.AUTO, Mode.RTL, Mode.LOITER, Mode.GUIDED, Mode.CIRCLE, Mode.TAKEOFF):
-            flags |= F.MAV_MODE_FLAG_STABILIZE_ENABLED | F.MAV_MODE_FLAG_GUIDED_ENABLED | F.MAV_MODE_FLAG_AUTO_ENABLED
+        elif self.mode in (
+            Mode.AUTO,
+            Mode.RTL,
+            Mode.LOITER,
+            Mode.GUIDED,
+            Mode.CIRCLE,
+            Mode.TAKEOFF,
+        ):
+            flags |= (
+                F.MAV_MODE_FLAG_STABILIZE_ENABLED
+                | F.MAV_MODE_FLAG_GUIDED_ENABLED
+                | F.MAV_MODE_FLAG_AUTO_ENABLED
+            )
         elif self.mode is not Mode.INITIALISING:
             flags |= F.MAV_MODE_FLAG_STABILIZE_ENABLED | F.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
         return flags
@@ -881,14 +955,30 @@ class Autopilot:
 
     def _msg_heartbeat(self):
         F = mavlink
-        status = (F.MAV_STATE_BOOT if self.booting else F.MAV_STATE_ACTIVE if self.armed else F.MAV_STATE_STANDBY)
-        autopilot = F.MAV_AUTOPILOT_PX4 if self.cfg.identity is Identity.PX4 else F.MAV_AUTOPILOT_ARDUPILOTMEGA
-        return F.MAVLink_heartbeat_message(F.MAV_TYPE_FIXED_WING, autopilot, self._base_mode(), self.custom_mode(), status, 3)
+        status = (
+            F.MAV_STATE_BOOT
+            if self.booting
+            else F.MAV_STATE_ACTIVE
+            if self.armed
+            else F.MAV_STATE_STANDBY
+        )
+        autopilot = (
+            F.MAV_AUTOPILOT_PX4
+            if self.cfg.identity is Identity.PX4
+            else F.MAV_AUTOPILOT_ARDUPILOTMEGA
+        )
+        return F.MAVLink_heartbeat_message(
+            F.MAV_TYPE_FIXED_WING, autopilot, self._base_mode(), self.custom_mode(), status, 3
+        )
 
     def _msg_sys_status(self):
-        sensors = 0b1111111  # gyro, accel, mag, abs pressure, diff pressure, gps, optical... (present)
+        sensors = (
+            0b1111111  # gyro, accel, mag, abs pressure, diff pressure, gps, optical... (present)
+        )
         health = 0 if self.booting else sensors
-        return mavlink.MAVLink_sys_status_message(sensors, sensors, health, 200, 12600, 500, 90, 0, 0, 0, 0, 0, 0)
+        return mavlink.MAVLink_sys_status_message(
+            sensors, sensors, health, 200, 12600, 500, 90, 0, 0, 0, 0, 0, 0
+        )
 
     def _time_boot_ms(self) -> int:
         return int(self.time * 1000.0) & 0xFFFFFFFF
@@ -905,7 +995,9 @@ class Autopilot:
 
     def _msg_vfr_hud(self):
         s = self.state
-        throttle = 0 if not self.armed else int(min(100, 100 * s.airspeed / max(self.airframe.v_max, 1.0)))
+        throttle = (
+            0 if not self.armed else int(min(100, 100 * s.airspeed / max(self.airframe.v_max, 1.0)))
+        )
         return mavlink.MAVLink_vfr_hud_message(s.airspeed, s.groundspeed, int(s.heading_deg) % 360, throttle,
                                                self.home_alt_amsl + s.alt, s.climb)  # fmt: skip
 
@@ -914,7 +1006,9 @@ class Autopilot:
         roll = math.atan(s.airspeed * -s.turn_rate / GRAVITY)
         yaw = wrap_pi(math.radians(compass_deg(s.psi)))
         pitch = math.atan2(s.climb, max(s.airspeed, 1.0))
-        return mavlink.MAVLink_attitude_message(self._time_boot_ms(), roll, pitch, yaw, 0.0, 0.0, -s.turn_rate)
+        return mavlink.MAVLink_attitude_message(
+            self._time_boot_ms(), roll, pitch, yaw, 0.0, 0.0, -s.turn_rate
+        )
 
     def _msg_mission_current(self):
         return self._mission_current()
@@ -947,4 +1041,3 @@ class Autopilot:
         version = (4 << 24) | (5 << 16) | (7 << 8) | 255
         return F.MAVLink_autopilot_version_message(caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
                                                    0, 0, self.sysid)  # fmt: skip
-

@@ -34,9 +34,13 @@ def _floats(text: str, n: int, what: str) -> tuple[float, ...]:
     try:
         values = tuple(float(p) for p in parts)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{what} must be {n} comma-separated numbers, got {text!r}") from None
+        raise argparse.ArgumentTypeError(
+            f"{what} must be {n} comma-separated numbers, got {text!r}"
+        ) from None
     if len(values) != n or not all(math.isfinite(v) for v in values):
-        raise argparse.ArgumentTypeError(f"{what} must be {n} comma-separated finite numbers, got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"{what} must be {n} comma-separated finite numbers, got {text!r}"
+        )
     return values
 
 
@@ -58,7 +62,9 @@ def _number(kind: type, lo: float, hi: float, what: str):
         except ValueError:
             raise argparse.ArgumentTypeError(f"{what} must be a number, got {text!r}") from None
         if not (math.isfinite(v) and lo <= v <= hi):
-            raise argparse.ArgumentTypeError(f"{what} must be between {lo:g} and {hi:g}, got {text}")
+            raise argparse.ArgumentTypeError(
+                f"{what} must be between {lo:g} and {hi:g}, got {text}"
+            )
         return v
 
     return parse
@@ -68,47 +74,121 @@ def _key(text: str) -> bytes:
     try:
         key = bytes.fromhex(text)
     except ValueError:
-        raise argparse.ArgumentTypeError("--signing-key must be hexadecimal (64 digits for 32 bytes)") from None
+        raise argparse.ArgumentTypeError(
+            "--signing-key must be hexadecimal (64 digits for 32 bytes)"
+        ) from None
     if len(key) != 32:
-        raise argparse.ArgumentTypeError(f"--signing-key must be 32 bytes (64 hex digits), got {len(key)} bytes")
+        raise argparse.ArgumentTypeError(
+            f"--signing-key must be 32 bytes (64 hex digits), got {len(key)} bytes"
+        )
     return key
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="sitl-mock", description="A fleet of mock fixed-wing MAVLink autopilots on UDP 127.0.0.1.")
-    p.add_argument("--vehicles", type=_number(int, 1, 254, "--vehicles"), default=4,
-                   help="number of vehicles, system ids 1..N (default 4; ignored with --scenario)")
-    p.add_argument("--base-port", type=_number(int, 1, 65534, "--base-port"), default=14540,
-                   help="vehicle k listens on UDP 127.0.0.1:(base-port + k) (default 14540)")
-    p.add_argument("--speedup", type=_number(float, 1e-3, 1e4, "--speedup"), default=1.0,
-                   help="simulated seconds per wall-clock second (default 1)")
-    p.add_argument("--loss", type=_number(float, 0, 1, "--loss"), default=0.0,
-                   help="probability that a datagram is lost, each direction (default 0)")
-    p.add_argument("--latency-ms", type=_number(float, 0, 60000, "--latency-ms"), default=0.0,
-                   help="one-way link latency in wall-clock milliseconds (default 0)")
-    p.add_argument("--duplicate", type=_number(float, 0, 1, "--duplicate"), default=0.0,
-                   help="probability that a datagram is sent twice (default 0)")
-    p.add_argument("--reorder", type=_number(float, 0, 1, "--reorder"), default=0.0,
-                   help="probability that a datagram is held back so later ones overtake it (default 0)")
-    p.add_argument("--seed", type=int, default=None, help="seed for the link faults (default: random)")
-    p.add_argument("--wind-mps", type=_wind, default=(0.0, 0.0), metavar="E,N",
-                   help="wind velocity east,north in m/s (default 0,0)")
-    p.add_argument("--home", type=_home, default=DEFAULT_HOME, metavar="LAT,LON,ALT",
-                   help="where vehicles stand without --scenario (default ArduPilot SITL's CMAC)")
-    p.add_argument("--scenario", default=None, metavar="FILE",
-                   help="place the scenario's vehicles at their starts (ids = system ids)")
-    p.add_argument("--airborne", action="store_true",
-                   help="start flying at the start heading and the scenario altitude")
-    p.add_argument("--upload", choices=[m.value for m in UploadMode], default=None,
-                   help="mission upload behaviour (default: in-place for ardupilot, atomic for px4)")
-    p.add_argument("--autopilot", choices=[i.value for i in Identity], default="ardupilot",
-                   help="identity reported in HEARTBEAT and its conventions (default ardupilot)")
-    p.add_argument("--legacy-requests", action="store_true",
-                   help="request uploaded items with MISSION_REQUEST, as ArduPlane 4.x does")
-    p.add_argument("--boot-s", type=_number(float, 0, 600, "--boot-s"), default=3.0,
-                   help="simulated seconds of boot phase (INITIALISING; default 3)")
-    p.add_argument("--signing-key", type=_key, default=None, metavar="HEX",
-                   help="MAVLink 2 signing key (32 bytes as hex); unsigned commands are ignored")
+    p = _Parser(
+        prog="sitl-mock",
+        description="A fleet of mock fixed-wing MAVLink autopilots on UDP 127.0.0.1.",
+    )
+    p.add_argument(
+        "--vehicles",
+        type=_number(int, 1, 254, "--vehicles"),
+        default=4,
+        help="number of vehicles, system ids 1..N (default 4; ignored with --scenario)",
+    )
+    p.add_argument(
+        "--base-port",
+        type=_number(int, 1, 65534, "--base-port"),
+        default=14540,
+        help="vehicle k listens on UDP 127.0.0.1:(base-port + k) (default 14540)",
+    )
+    p.add_argument(
+        "--speedup",
+        type=_number(float, 1e-3, 1e4, "--speedup"),
+        default=1.0,
+        help="simulated seconds per wall-clock second (default 1)",
+    )
+    p.add_argument(
+        "--loss",
+        type=_number(float, 0, 1, "--loss"),
+        default=0.0,
+        help="probability that a datagram is lost, each direction (default 0)",
+    )
+    p.add_argument(
+        "--latency-ms",
+        type=_number(float, 0, 60000, "--latency-ms"),
+        default=0.0,
+        help="one-way link latency in wall-clock milliseconds (default 0)",
+    )
+    p.add_argument(
+        "--duplicate",
+        type=_number(float, 0, 1, "--duplicate"),
+        default=0.0,
+        help="probability that a datagram is sent twice (default 0)",
+    )
+    p.add_argument(
+        "--reorder",
+        type=_number(float, 0, 1, "--reorder"),
+        default=0.0,
+        help="probability that a datagram is held back so later ones overtake it (default 0)",
+    )
+    p.add_argument(
+        "--seed", type=int, default=None, help="seed for the link faults (default: random)"
+    )
+    p.add_argument(
+        "--wind-mps",
+        type=_wind,
+        default=(0.0, 0.0),
+        metavar="E,N",
+        help="wind velocity east,north in m/s (default 0,0)",
+    )
+    p.add_argument(
+        "--home",
+        type=_home,
+        default=DEFAULT_HOME,
+        metavar="LAT,LON,ALT",
+        help="where vehicles stand without --scenario (default ArduPilot SITL's CMAC)",
+    )
+    p.add_argument(
+        "--scenario",
+        default=None,
+        metavar="FILE",
+        help="place the scenario's vehicles at their starts (ids = system ids)",
+    )
+    p.add_argument(
+        "--airborne",
+        action="store_true",
+        help="start flying at the start heading and the scenario altitude",
+    )
+    p.add_argument(
+        "--upload",
+        choices=[m.value for m in UploadMode],
+        default=None,
+        help="mission upload behaviour (default: in-place for ardupilot, atomic for px4)",
+    )
+    p.add_argument(
+        "--autopilot",
+        choices=[i.value for i in Identity],
+        default="ardupilot",
+        help="identity reported in HEARTBEAT and its conventions (default ardupilot)",
+    )
+    p.add_argument(
+        "--legacy-requests",
+        action="store_true",
+        help="request uploaded items with MISSION_REQUEST, as ArduPlane 4.x does",
+    )
+    p.add_argument(
+        "--boot-s",
+        type=_number(float, 0, 600, "--boot-s"),
+        default=3.0,
+        help="simulated seconds of boot phase (INITIALISING; default 3)",
+    )
+    p.add_argument(
+        "--signing-key",
+        type=_key,
+        default=None,
+        metavar="HEX",
+        help="MAVLink 2 signing key (32 bytes as hex); unsigned commands are ignored",
+    )
     return p  # fmt: skip
 
 
@@ -117,7 +197,11 @@ def _describe(fleet: Fleet) -> list[str]:
     for k in fleet.ids:
         ap = fleet.autopilots[k]
         s = ap.snapshot()
-        where = f"flying at {s.alt:.0f} m, heading {s.heading_deg:.0f} deg" if s.airborne else "on the ground"
+        where = (
+            f"flying at {s.alt:.0f} m, heading {s.heading_deg:.0f} deg"
+            if s.airborne
+            else "on the ground"
+        )
         lines.append(
             f"vehicle {k}: udp 127.0.0.1:{fleet.port(k)}  {ap.cfg.identity.value} ({ap.server.upload_mode.value} upload)"
             f"  at {s.lat:.6f},{s.lon:.6f}  {where}  airspeed {ap.airframe.v_min:g}-{ap.airframe.v_max:g} m/s"
@@ -142,7 +226,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                       signing_key=args.signing_key)  # fmt: skip
         fleet.start()
     except PortInUseError as err:
-        print(f"sitl-mock: error: {err} (is another sitl-mock running? try --base-port)", file=sys.stderr)
+        print(
+            f"sitl-mock: error: {err} (is another sitl-mock running? try --base-port)",
+            file=sys.stderr,
+        )
         sys.exit(2)
     except (ValueError, OSError) as err:  # ScenarioError is a ValueError
         print(f"sitl-mock: error: {err}", file=sys.stderr)
@@ -165,7 +252,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                          f"duplicate={args.duplicate:g} reorder={args.reorder:g}")  # fmt: skip
         if args.signing_key is not None:
             extra.append("MAVLink 2 signing required")
-        print("sitl-mock: running" + (f" ({', '.join(extra)})" if extra else "") + "; Ctrl-C to stop", flush=True)
+        print(
+            "sitl-mock: running" + (f" ({', '.join(extra)})" if extra else "") + "; Ctrl-C to stop",
+            flush=True,
+        )
         while not done.wait(0.5):
             pass
     finally:

@@ -58,7 +58,11 @@ class _Codec:
         self.encoder.WIRE_PROTOCOL_VERSION = "2.0"
         self.decoder = mavlink.MAVLink(None)
         self.decoder.robust_parsing = True
-        self.gate = SigningGate(self.encoder, self.decoder, signing_key) if signing_key is not None else None
+        self.gate = (
+            SigningGate(self.encoder, self.decoder, signing_key)
+            if signing_key is not None
+            else None
+        )
 
     def encode(self, msgs: Iterable[mavlink.MAVLink_message]) -> list[bytes]:
         out = []
@@ -147,7 +151,9 @@ class Fleet:
             self.autopilots[cfg.system_id] = Autopilot(cfg)
         for sysid in self.autopilots:
             if not 1 <= sysid <= 255 or not 0 < base_port + sysid < 65536:
-                raise ValueError(f"vehicle {sysid}: port {base_port + sysid} is not a valid UDP port")
+                raise ValueError(
+                    f"vehicle {sysid}: port {base_port + sysid} is not a valid UDP port"
+                )
         self.sim_time = 0.0
         self.steps = 0
         self.lag_s = 0.0
@@ -161,7 +167,9 @@ class Fleet:
 
     # ------------------------------------------------------------- construction
 
-    def _configs(self, count, scenario, home, airborne, wind, upload, identity, legacy, boot_s, altitude_m):
+    def _configs(
+        self, count, scenario, home, airborne, wind, upload, identity, legacy, boot_s, altitude_m
+    ):
         common = dict(airborne=airborne, identity=identity, upload_mode=upload,
                       legacy_requests=legacy, boot_s=boot_s, wind=tuple(wind))  # fmt: skip
         if scenario is not None:
@@ -172,7 +180,9 @@ class Fleet:
             o = scenario.origin
             frame = LocalFrame(o.lat, o.lon, o.alt_m)
             for v in scenario.vehicles:
-                airframe = Airframe(v_min=v.v_min, v_max=v.v_max, max_turn_rate_deg_s=v.max_turn_rate_deg_s)
+                airframe = Airframe(
+                    v_min=v.v_min, v_max=v.v_max, max_turn_rate_deg_s=v.max_turn_rate_deg_s
+                )
                 yield VehicleConfig(system_id=v.id, frame=frame, start=(v.x, v.y), heading_deg=v.heading_deg,
                                     airframe=airframe, altitude_m=scenario.altitude_m, **common)  # fmt: skip
             return
@@ -216,7 +226,9 @@ class Fleet:
             wall = time.monotonic() - self._wall_start if self._wall_start else 0.0
             return LoopStats(self.steps, self.sim_time, wall, self.lag_s)
 
-    def wait_for(self, predicate: Callable[[Fleet], bool], timeout: float, interval: float = 0.01) -> bool:
+    def wait_for(
+        self, predicate: Callable[[Fleet], bool], timeout: float, interval: float = 0.01
+    ) -> bool:
         """Wait (at most ``timeout`` wall seconds) until ``predicate(fleet)`` holds."""
         deadline = time.monotonic() + timeout
         while True:
@@ -245,7 +257,9 @@ class Fleet:
         it produces is sent by the loop if the fleet is started.
         """
         if self.realtime and self._thread is not None:
-            raise RuntimeError("advance() drives the clock only for a fleet made with realtime=False")
+            raise RuntimeError(
+                "advance() drives the clock only for a fleet made with realtime=False"
+            )
         n = round(seconds / self.step_s)
         with self.lock:
             for _ in range(n):
@@ -313,7 +327,9 @@ class Fleet:
                     for _ in range(n):
                         self._step_all()
                 self._flush(now)
-                due = [t for t in (ep.next_due() for ep in self._endpoints.values()) if t is not None]
+                due = [
+                    t for t in (ep.next_due() for ep in self._endpoints.values()) if t is not None
+                ]
             timeout = tick
             if due:
                 timeout = min(timeout, max(0.0, min(due) - time.monotonic()))
@@ -358,4 +374,3 @@ class Fleet:
                 out.clear()
             else:
                 ep.flush(now)
-

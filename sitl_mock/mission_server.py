@@ -260,8 +260,10 @@ class MissionServer:
         peer = (msg.get_srcSystem(), msg.get_srcComponent())
         mission_type = getattr(msg, "mission_type", 0)
         kind = msg.get_type()
-        if kind != "MISSION_ACK" and mission_type != mavlink.MAV_MISSION_TYPE_MISSION and not (
-            kind == "MISSION_CLEAR_ALL" and mission_type == mavlink.MAV_MISSION_TYPE_ALL
+        if (
+            kind != "MISSION_ACK"
+            and mission_type != mavlink.MAV_MISSION_TYPE_MISSION
+            and not (kind == "MISSION_CLEAR_ALL" and mission_type == mavlink.MAV_MISSION_TYPE_ALL)
         ):
             # Fence and rally points (and unknown plan types) are not stored here.
             if kind == "MISSION_CLEAR_ALL":

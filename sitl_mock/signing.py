@@ -15,7 +15,9 @@ import time
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 #: Unsigned messages a keyed vehicle still accepts: discovery only.
-UNSIGNED_ALLOWED = frozenset({mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_RADIO_STATUS})
+UNSIGNED_ALLOWED = frozenset(
+    {mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_RADIO_STATUS}
+)
 _EPOCH_2015 = 1420070400
 
 
@@ -28,7 +30,9 @@ def signing_timestamp(now: float | None = None) -> int:
 class SigningGate:
     """Signs outgoing frames and filters incoming ones for one vehicle's codec."""
 
-    def __init__(self, encoder: mavlink.MAVLink, decoder: mavlink.MAVLink, key: bytes, link_id: int = 0) -> None:
+    def __init__(
+        self, encoder: mavlink.MAVLink, decoder: mavlink.MAVLink, key: bytes, link_id: int = 0
+    ) -> None:
         if len(key) != 32:
             raise ValueError("a MAVLink 2 signing key is 32 bytes")
         stamp = signing_timestamp()

@@ -177,7 +177,12 @@ def track_line(
 
 
 def orbit_course(
-    e: float, n: float, centre: tuple[float, float], radius: float, clockwise: bool, gain: float = 2.0
+    e: float,
+    n: float,
+    centre: tuple[float, float],
+    radius: float,
+    clockwise: bool,
+    gain: float = 2.0,
 ) -> float:
     """Vector-field course for a circular orbit (Nelson et al.): tangent plus radial correction."""
     re, rn = e - centre[0], n - centre[1]

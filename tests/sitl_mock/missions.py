@@ -48,12 +48,17 @@ def sync_mission(frame: LocalFrame, start: tuple[float, float], path: list[tuple
              (CHANGE_SPEED, 0.0, 0.0, 0.0, {"p1": 0.0, "p2": speed, "at_origin_zero": True})]  # fmt: skip
     rows += [(WAYPOINT, e, n, alt, {"p2": 30.0}) for e, n in path]
     rows.append((LOITER_UNLIM, *path[-1], alt, {}))
-    return [item(frame, seq, cmd, e, n, a, target=target, **kw) for seq, (cmd, e, n, a, kw) in enumerate(rows)]
+    return [
+        item(frame, seq, cmd, e, n, a, target=target, **kw)
+        for seq, (cmd, e, n, a, kw) in enumerate(rows)
+    ]
 
 
 def load(ap: Autopilot, items: list[mavlink.MAVLink_message], now: float = 0.0) -> None:
     """Upload ``items`` through the vehicle's own mission protocol, in memory."""
-    out = ap.handle(from_gcs(mavlink.MAVLink_mission_count_message(ap.sysid, 1, len(items), 0)), now)
+    out = ap.handle(
+        from_gcs(mavlink.MAVLink_mission_count_message(ap.sysid, 1, len(items), 0)), now
+    )
     for it in items:
         assert out and out[-1].get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST"), out
         assert out[-1].seq == it.seq
@@ -86,5 +91,7 @@ def run_until(ap: Autopilot, cond, max_s: float, dt: float = 0.05) -> list[mavli
 
 
 def arm_and_auto(ap: Autopilot) -> None:
-    assert ack_of(command(ap, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)) == mavlink.MAV_RESULT_ACCEPTED
+    assert (
+        ack_of(command(ap, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)) == mavlink.MAV_RESULT_ACCEPTED
+    )
     assert ack_of(command(ap, mavlink.MAV_CMD_DO_SET_MODE, 1, 10)) == mavlink.MAV_RESULT_ACCEPTED

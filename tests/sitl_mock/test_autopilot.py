@@ -59,7 +59,10 @@ def test_boot_phase_refuses_arming_and_uploads_then_becomes_ready():
     assert ap.mode is Mode.MANUAL and 1.95 <= ap.time <= 2.1
     assert ack_of(command(ap, C.MAV_CMD_COMPONENT_ARM_DISARM, 1)) == C.MAV_RESULT_ACCEPTED
     hb = ap._message("HEARTBEAT")
-    assert hb.base_mode & C.MAV_MODE_FLAG_SAFETY_ARMED and hb.base_mode & C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert (
+        hb.base_mode & C.MAV_MODE_FLAG_SAFETY_ARMED
+        and hb.base_mode & C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    )
     assert (hb.type, hb.autopilot) == (C.MAV_TYPE_FIXED_WING, C.MAV_AUTOPILOT_ARDUPILOTMEGA)
 
 
@@ -69,7 +72,9 @@ def test_command_results_unsupported_malformed_denied():
     assert ack_of(command(ap, C.MAV_CMD_COMPONENT_ARM_DISARM, math.nan)) == C.MAV_RESULT_DENIED
     assert ack_of(command(ap, C.MAV_CMD_COMPONENT_ARM_DISARM, 3)) == C.MAV_RESULT_DENIED
     assert ack_of(command(ap, C.MAV_CMD_DO_SET_MODE, 1, 99)) == C.MAV_RESULT_FAILED
-    assert ack_of(command(ap, C.MAV_CMD_DO_SET_MODE, 0, 10)) == C.MAV_RESULT_UNSUPPORTED  # no custom flag
+    assert (
+        ack_of(command(ap, C.MAV_CMD_DO_SET_MODE, 0, 10)) == C.MAV_RESULT_UNSUPPORTED
+    )  # no custom flag
     assert ack_of(command(ap, C.MAV_CMD_MISSION_START)) == C.MAV_RESULT_FAILED  # no mission
     assert ack_of(command(ap, C.MAV_CMD_DO_SET_MISSION_CURRENT, 5)) == C.MAV_RESULT_DENIED
     assert ack_of(command(ap, C.MAV_CMD_REQUEST_MESSAGE, 9999)) == C.MAV_RESULT_DENIED
@@ -80,7 +85,10 @@ def test_command_results_unsupported_malformed_denied():
 
 def test_messages_for_another_system_are_ignored():
     ap = autopilot(system_id=3)
-    assert ap.handle(from_gcs(C.MAVLink_command_long_message(4, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)), 0.0) == []
+    assert (
+        ap.handle(from_gcs(C.MAVLink_command_long_message(4, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)), 0.0)
+        == []
+    )
     assert not ap.armed
 
 
@@ -101,17 +109,27 @@ def test_parameters_read_list_and_set():
     names = {m.param_id for m in listing}
     assert {"AIRSPEED_MIN", "AIRSPEED_MAX", "WP_RADIUS"} <= names
     assert all(m.param_count == len(listing) for m in listing)
-    set_ = ap.handle(from_gcs(C.MAVLink_param_set_message(1, 1, b"AIRSPEED_MAX", 45.0, C.MAV_PARAM_TYPE_REAL32)), 0.0)
+    set_ = ap.handle(
+        from_gcs(C.MAVLink_param_set_message(1, 1, b"AIRSPEED_MAX", 45.0, C.MAV_PARAM_TYPE_REAL32)),
+        0.0,
+    )
     assert set_[0].param_value == 45.0
     assert ack_of(command(ap, C.MAV_CMD_DO_CHANGE_SPEED, 0, 48.0)) == C.MAV_RESULT_FAILED
-    assert ap.handle(from_gcs(C.MAVLink_param_request_read_message(1, 1, b"NO_SUCH", -1)), 0.0) == []
+    assert (
+        ap.handle(from_gcs(C.MAVLink_param_request_read_message(1, 1, b"NO_SUCH", -1)), 0.0) == []
+    )
 
 
 def test_message_interval_sets_stream_rate_in_simulated_time():
     ap = autopilot()
     gpi = C.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
-    assert ack_of(command(ap, C.MAV_CMD_SET_MESSAGE_INTERVAL, gpi, 100_000)) == C.MAV_RESULT_ACCEPTED
-    assert ack_of(command(ap, C.MAV_CMD_SET_MESSAGE_INTERVAL, C.MAVLINK_MSG_ID_ATTITUDE, -1)) == C.MAV_RESULT_ACCEPTED
+    assert (
+        ack_of(command(ap, C.MAV_CMD_SET_MESSAGE_INTERVAL, gpi, 100_000)) == C.MAV_RESULT_ACCEPTED
+    )
+    assert (
+        ack_of(command(ap, C.MAV_CMD_SET_MESSAGE_INTERVAL, C.MAVLINK_MSG_ID_ATTITUDE, -1))
+        == C.MAV_RESULT_ACCEPTED
+    )
     seen = []
     for _ in range(200):  # 10 simulated seconds
         ap.step(0.05)
@@ -152,7 +170,9 @@ def test_do_set_mission_current_command_does_the_same_jump():
     arm_and_auto(ap)
     run_until(ap, lambda a: a.current_seq == 2, 100)
     out = command(ap, C.MAV_CMD_DO_SET_MISSION_CURRENT, 3)
-    assert ack_of(out) == C.MAV_RESULT_ACCEPTED and ap.current_seq == 4 and ap.airspeed_target == 25.0
+    assert (
+        ack_of(out) == C.MAV_RESULT_ACCEPTED and ap.current_seq == 4 and ap.airspeed_target == 25.0
+    )
 
 
 def test_loiter_turns_and_time_complete_then_mission_end_means_rtl():
@@ -187,7 +207,14 @@ def test_loiter_keeps_its_radius_and_direction():
 
 def test_mission_start_command_restarts_from_the_first_item():
     ap = autopilot(airborne=True, altitude_m=100)
-    load(ap, [item(FRAME, 0, WAYPOINT), item(FRAME, 1, WAYPOINT, 0, 3000), item(FRAME, 2, WAYPOINT, 3000, 3000)])
+    load(
+        ap,
+        [
+            item(FRAME, 0, WAYPOINT),
+            item(FRAME, 1, WAYPOINT, 0, 3000),
+            item(FRAME, 2, WAYPOINT, 3000, 3000),
+        ],
+    )
     assert ack_of(command(ap, C.MAV_CMD_MISSION_START)) == C.MAV_RESULT_ACCEPTED
     assert ap.mode is Mode.AUTO and ap.current_seq == 1
 
@@ -206,7 +233,10 @@ def test_px4_identity_modes_no_home_item_and_atomic_upload():
     assert ap.server.upload_mode is UploadMode.ATOMIC and ap.server.home is None
     load(ap, [item(FRAME, 0, WAYPOINT, 100, 100), item(FRAME, 1, WAYPOINT, 200, 200)])
     got = ap.handle(from_gcs(C.MAVLink_mission_request_int_message(1, 1, 0, 0)), 0.0)[0]
-    assert (got.x, got.frame) == (item(FRAME, 0, WAYPOINT, 100, 100).x, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+    assert (got.x, got.frame) == (
+        item(FRAME, 0, WAYPOINT, 100, 100).x,
+        C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    )
     assert ack_of(command(ap, C.MAV_CMD_COMPONENT_ARM_DISARM, 1)) == C.MAV_RESULT_ACCEPTED
     assert ack_of(command(ap, C.MAV_CMD_DO_SET_MODE, 1, 4, 4)) == C.MAV_RESULT_ACCEPTED
     hb = ap._message("HEARTBEAT")

@@ -22,9 +22,18 @@ def sitl_mock(*args: str, timeout: float = 20.0) -> subprocess.CompletedProcess:
 
 @pytest.mark.parametrize(
     "args",
-    [["--loss", "1.5"], ["--vehicles", "0"], ["--speedup", "-2"], ["--wind-mps", "3"],
-     ["--home", "95,0,0"], ["--scenario", "no/such/file.json"], ["--upload", "sideways"],
-     ["--signing-key", "xyz"], ["--bogus"], ["--base-port", "65530", "--vehicles", "10"]],  # fmt: skip
+    [
+        ["--loss", "1.5"],
+        ["--vehicles", "0"],
+        ["--speedup", "-2"],
+        ["--wind-mps", "3"],
+        ["--home", "95,0,0"],
+        ["--scenario", "no/such/file.json"],
+        ["--upload", "sideways"],
+        ["--signing-key", "xyz"],
+        ["--bogus"],
+        ["--base-port", "65530", "--vehicles", "10"],
+    ],  # fmt: skip
 )
 def test_bad_arguments_give_one_line_and_status_2(args):
     r = sitl_mock(*args)
@@ -75,7 +84,9 @@ def test_status_lines_then_clean_exit_on_sigterm_and_port_in_use():
 
 def test_ctrl_c_stops_cleanly_with_a_scenario():
     base = free_base_port(8)
-    p, lines = start("--scenario", "missions/paper-4v2t.json", "--airborne", "--base-port", str(base))
+    p, lines = start(
+        "--scenario", "missions/paper-4v2t.json", "--airborne", "--base-port", str(base)
+    )
     try:
         assert len([ln for ln in lines if ln.startswith("vehicle ")]) == 4
         assert "flying at 1000 m, heading 90 deg" in lines[0] and "airspeed 30-50 m/s" in lines[0]
@@ -99,7 +110,9 @@ def _heartbeat_from(port: int) -> None:
         s.bind(("127.0.0.1", 0))
         s.settimeout(0.5)
         for _ in range(20):
-            s.sendto(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(mav), ("127.0.0.1", port))
+            s.sendto(
+                mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(mav), ("127.0.0.1", port)
+            )
             try:
                 data, _ = s.recvfrom(4096)
             except TimeoutError:

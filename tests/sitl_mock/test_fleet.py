@@ -84,7 +84,9 @@ def test_four_vehicles_fly_a_synchronised_20_km_mission_in_seconds(make_fleet, m
     first = speed_item + 40
     snaps = fleet.snapshots()
     legs = {k: snaps[k].reached_at[last[k] - 1] - snaps[k].reached_at[first] for k in ids}
-    flown = {k: snaps[k].reached_odometer[last[k] - 1] - snaps[k].reached_odometer[first] for k in ids}
+    flown = {
+        k: snaps[k].reached_odometer[last[k] - 1] - snaps[k].reached_odometer[first] for k in ids
+    }
     print(f"\nwall {wall:.1f} s for {max(legs.values()):.0f} simulated s of path flying")
     print("flown vs planned m:", {k: f"{flown[k]:.0f}/{path_len[k]:.0f}" for k in ids})
     assert wall < 20.0
@@ -120,7 +122,9 @@ def test_manual_clock_steps_deterministically_with_wind():
         command(ap, mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, 4)
         fleet.advance(120.0)
         s = fleet.vehicle(2)
-        assert fleet.vehicle(1).mode is Mode.MANUAL and fleet.vehicle(1).east == 0.0  # on the ground
+        assert (
+            fleet.vehicle(1).mode is Mode.MANUAL and fleet.vehicle(1).east == 0.0
+        )  # on the ground
         return s.east, s.north, s.groundspeed, s.time_s
 
     a, b = fly(), fly()

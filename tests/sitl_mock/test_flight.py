@@ -88,7 +88,9 @@ def test_wind_triangle_heading_and_groundspeed_agree():
         psi = heading_for_course(course, 35.0, wind)
         ge, gn = 35.0 * math.cos(psi) + wind[0], 35.0 * math.sin(psi) + wind[1]
         assert abs(math.remainder(math.atan2(gn, ge) - course, 2 * math.pi)) < 1e-9
-        assert math.hypot(ge, gn) == pytest.approx(groundspeed_on_course(course, 35.0, wind), rel=1e-9)
+        assert math.hypot(ge, gn) == pytest.approx(
+            groundspeed_on_course(course, 35.0, wind), rel=1e-9
+        )
 
 
 def test_turn_rate_never_exceeds_the_limit():
@@ -104,7 +106,9 @@ def test_line_following_converges_onto_the_segment():
     a, b = (0.0, 0.0), (20000.0, 0.0)
     for _ in range(2400):
         course = track_line(s.east, s.north, a, b, 120.0)
-        integrate(s, AIRFRAME, heading_for_course(course, 40.0, (0, 0)), 40.0, 0.0, (0.0, 0.0), 0.05)
+        integrate(
+            s, AIRFRAME, heading_for_course(course, 40.0, (0, 0)), 40.0, 0.0, (0.0, 0.0), 0.05
+        )
     assert abs(s.north) < 1.0
 
 

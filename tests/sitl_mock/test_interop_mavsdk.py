@@ -42,7 +42,9 @@ def sdk():
     instance.destroy()
 
 
-@pytest.mark.parametrize(("identity", "legacy"), [("ardupilot", False), ("ardupilot", True), ("px4", False)])
+@pytest.mark.parametrize(
+    ("identity", "legacy"), [("ardupilot", False), ("ardupilot", True), ("px4", False)]
+)
 def test_mavsdk_mission_raw_round_trip_arm_start_and_move(make_fleet, sdk, identity, legacy):
     fleet = make_fleet(1, speedup=20, identity=identity, legacy_requests=legacy)
     sdk.add_any_connection(f"udpout://127.0.0.1:{fleet.port(1)}")
@@ -58,7 +60,9 @@ def test_mavsdk_mission_raw_round_trip_arm_start_and_move(make_fleet, sdk, ident
     assert len(back) == len(items)
     first = 1 if ardupilot else 0
     for mine, theirs in zip(items[first:], back[first:], strict=True):
-        assert [getattr(theirs, f) for f in FIELDS] == pytest.approx([getattr(mine, f) for f in FIELDS])
+        assert [getattr(theirs, f) for f in FIELDS] == pytest.approx(
+            [getattr(mine, f) for f in FIELDS]
+        )
     if ardupilot:  # item 0 is home: where the vehicle stands, altitude above mean sea level
         assert (back[0].frame, back[0].command, back[0].z) == (0, 16, pytest.approx(584.0))
         assert (back[0].x, back[0].y) == (round(s.lat * 1e7), round(s.lon * 1e7))
@@ -68,7 +72,9 @@ def test_mavsdk_mission_raw_round_trip_arm_start_and_move(make_fleet, sdk, ident
     tel = Telemetry(system)
     deadline = time.monotonic() + 10.0
     start = tel.position()
-    while (math.isnan(start.latitude_deg) or not start.latitude_deg) and time.monotonic() < deadline:  # NaN or 0: nothing heard yet
+    while (
+        math.isnan(start.latitude_deg) or not start.latitude_deg
+    ) and time.monotonic() < deadline:  # NaN or 0: nothing heard yet
         time.sleep(0.05)
         start = tel.position()
     assert start.latitude_deg == pytest.approx(s.lat, abs=0.01)

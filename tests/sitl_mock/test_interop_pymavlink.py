@@ -24,7 +24,11 @@ def mission(fleet, legacy_items: bool) -> mavwp.MAVWPLoader:
             (16, s.lat + 0.01, s.lon + 0.01, 110.0), (17, s.lat, s.lon + 0.01, 120.0)]  # fmt: skip
     for seq, (cmd, lat, lon, alt) in enumerate(rows):
         if legacy_items:
-            wp.add(mavlink.MAVLink_mission_item_message(1, 1, seq, REL, cmd, 0, 1, 0, 0, 0, 0, lat, lon, alt))
+            wp.add(
+                mavlink.MAVLink_mission_item_message(
+                    1, 1, seq, REL, cmd, 0, 1, 0, 0, 0, 0, lat, lon, alt
+                )
+            )
         else:
             wp.add(mavlink.MAVLink_mission_item_int_message(
                 1, 1, seq, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, cmd, 0, 1, 0, 0, 0, 0,
@@ -61,7 +65,9 @@ def download(peer, timeout: float = 10.0) -> list:
         got = None
         for _ in range(5):
             peer.conn.waypoint_request_send(seq)
-            got = peer.expect(["MISSION_ITEM", "MISSION_ITEM_INT"], 1.0, where=lambda m, s=seq: m.seq == s)
+            got = peer.expect(
+                ["MISSION_ITEM", "MISSION_ITEM_INT"], 1.0, where=lambda m, s=seq: m.seq == s
+            )
             if got is not None:
                 break
         assert got is not None, f"item {seq} never came"
@@ -75,8 +81,13 @@ def test_pymavlink_uploads_downloads_arms_starts_and_sees_it_move(make_fleet, ma
     fleet = make_fleet(1, speedup=20, legacy_requests=legacy)
     peer = make_peer(fleet.port(1))
     hb = peer.hello()
-    assert (hb.type, hb.autopilot) == (mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA)
-    assert hb.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and hb.custom_mode == Mode.MANUAL
+    assert (hb.type, hb.autopilot) == (
+        mavlink.MAV_TYPE_FIXED_WING,
+        mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+    )
+    assert (
+        hb.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and hb.custom_mode == Mode.MANUAL
+    )
     wp = mission(fleet, legacy_items=legacy)
     if legacy:
         req = None
@@ -116,7 +127,9 @@ def test_telemetry_is_stamped_with_simulated_time(make_fleet, make_peer):
     peer.hello()
     a = peer.expect("GLOBAL_POSITION_INT")
     t0 = time.monotonic()
-    b = peer.expect("GLOBAL_POSITION_INT", timeout=3.0, where=lambda m: m.time_boot_ms > a.time_boot_ms + 5000)
+    b = peer.expect(
+        "GLOBAL_POSITION_INT", timeout=3.0, where=lambda m: m.time_boot_ms > a.time_boot_ms + 5000
+    )
     wall = time.monotonic() - t0
     assert b is not None and wall < 1.5  # 5 simulated seconds in about half a wall second
     n = 0
@@ -144,7 +157,9 @@ def test_stop_answering_and_resume(make_fleet, make_peer):
 
 
 def test_upload_over_a_lossy_link_completes_with_rerequests(make_fleet, make_peer):
-    fleet = make_fleet(1, speedup=5, faults=FaultModel(loss=0.15, duplicate=0.1, reorder=0.1, seed=3))
+    fleet = make_fleet(
+        1, speedup=5, faults=FaultModel(loss=0.15, duplicate=0.1, reorder=0.1, seed=3)
+    )
     peer = make_peer(fleet.port(1))
     peer.hello(timeout=10)
     wp = mission(fleet, legacy_items=False)

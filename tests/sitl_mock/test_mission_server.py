@@ -18,8 +18,14 @@ def from_gcs(msg: mavlink.MAVLink_message) -> mavlink.MAVLink_message:
     return msg
 
 
-def item_msg(seq: int, lat: float = 10.0, command: int = mavlink.MAV_CMD_NAV_WAYPOINT, legacy=False):
-    frame = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT if not legacy else mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
+def item_msg(
+    seq: int, lat: float = 10.0, command: int = mavlink.MAV_CMD_NAV_WAYPOINT, legacy=False
+):
+    frame = (
+        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+        if not legacy
+        else mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
+    )
     if legacy:
         return from_gcs(mavlink.MAVLink_mission_item_message(
             VEHICLE, 1, seq, frame, command, 0, 1, 0, 0, 0, 0, lat + seq * 1e-3, 20.0, 100.0 + seq))  # fmt: skip
@@ -57,7 +63,9 @@ def test_upload_then_download_round_trip(mode):
     assert kinds(out) == ["MISSION_COUNT"] and out[0].count == 5
     assert (out[0].target_system, out[0].target_component) == GCS
     for seq in range(5):
-        got = s.receive(from_gcs(mavlink.MAVLink_mission_request_int_message(VEHICLE, 1, seq, 0)), 1.0)
+        got = s.receive(
+            from_gcs(mavlink.MAVLink_mission_request_int_message(VEHICLE, 1, seq, 0)), 1.0
+        )
         assert kinds(got) == ["MISSION_ITEM_INT"]
         sent = item_msg(seq)
         assert (got[0].seq, got[0].x, got[0].y, got[0].z, got[0].command) == (
@@ -135,7 +143,9 @@ def test_ground_station_cancel_by_mission_ack_stops_the_upload():
     assert not s.uploading and s.last_outcome is Outcome.UPLOAD_CANCELLED
 
 
-@pytest.mark.parametrize("mission_type", [mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY, 7])
+@pytest.mark.parametrize(
+    "mission_type", [mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY, 7]
+)
 def test_other_mission_types_are_refused_unsupported(mission_type):
     s = server()
     upload(s, 2)
@@ -144,17 +154,26 @@ def test_other_mission_types_are_refused_unsupported(mission_type):
                 from_gcs(mavlink.MAVLink_mission_clear_all_message(VEHICLE, 1, mission_type))):  # fmt: skip
         out = s.receive(msg, 0.0)
         assert kinds(out) == ["MISSION_ACK"]
-        assert out[0].type == mavlink.MAV_MISSION_UNSUPPORTED and out[0].mission_type == mission_type
+        assert (
+            out[0].type == mavlink.MAV_MISSION_UNSUPPORTED and out[0].mission_type == mission_type
+        )
     assert len(s.items) == 2 and not s.uploading
 
 
 def test_home_convention_item_zero_reads_back_as_home():
-    home = MissionItem(0, mavlink.MAV_FRAME_GLOBAL, 16, 0, 1, 0, 0, 0, 0, -353632620, 1491652370, 584.0)
+    home = MissionItem(
+        0, mavlink.MAV_FRAME_GLOBAL, 16, 0, 1, 0, 0, 0, 0, -353632620, 1491652370, 584.0
+    )
     s = server(UploadMode.IN_PLACE, home=lambda: home)
     upload(s, 3)
     assert s.items[0].x == item_msg(0).x  # stored as uploaded ...
     got = s.receive(from_gcs(mavlink.MAVLink_mission_request_int_message(VEHICLE, 1, 0, 0)), 0.0)[0]
-    assert (got.frame, got.x, got.y, got.z) == (0, home.x, home.y, 584.0)  # ... but read back as home
+    assert (got.frame, got.x, got.y, got.z) == (
+        0,
+        home.x,
+        home.y,
+        584.0,
+    )  # ... but read back as home
 
 
 def test_legacy_requests_and_legacy_items():

@@ -44,9 +44,13 @@ def field_strategy(name: str, ftype: str):
     if name in ("seq", "count", "start_index", "end_index"):
         return st.sampled_from([0, 1, 2, 3, 65535]) | st.integers(0, 65535)
     if ftype == "float":
-        return st.floats(width=32) | st.sampled_from([math.nan, math.inf, -math.inf, 3.4e38, -1.0, 0.0])
+        return st.floats(width=32) | st.sampled_from(
+            [math.nan, math.inf, -math.inf, 3.4e38, -1.0, 0.0]
+        )
     if ftype == "char":
-        return st.binary(max_size=16) | st.sampled_from([b"AIRSPEED_MIN", b"AIRSPEED_MAX", b"WP_RADIUS"])
+        return st.binary(max_size=16) | st.sampled_from(
+            [b"AIRSPEED_MIN", b"AIRSPEED_MAX", b"WP_RADIUS"]
+        )
     lo, hi = INTS[ftype]
     return st.integers(lo, hi) | st.sampled_from([lo, hi, 0])
 
@@ -54,7 +58,9 @@ def field_strategy(name: str, ftype: str):
 @st.composite
 def absurd_message(draw):
     cls = draw(st.sampled_from(HANDLED))
-    values = [draw(field_strategy(n, t)) for n, t in zip(cls.fieldnames, cls.fieldtypes, strict=True)]
+    values = [
+        draw(field_strategy(n, t)) for n, t in zip(cls.fieldnames, cls.fieldtypes, strict=True)
+    ]
     return cls(*values)
 
 
@@ -79,7 +85,12 @@ def loaded_autopilot(**kw) -> Autopilot:
     from .missions import arm_and_auto, load
 
     ap = Autopilot(VehicleConfig(system_id=1, frame=FRAME, boot_s=0.0, airborne=True, **kw))
-    load(ap, sync_mission(FRAME, (500.0, 500.0), [(2000.0, 800.0), (3000.0, 3000.0)], speed=30.0, takeoff=False))
+    load(
+        ap,
+        sync_mission(
+            FRAME, (500.0, 500.0), [(2000.0, 800.0), (3000.0, 3000.0)], speed=30.0, takeoff=False
+        ),
+    )
     arm_and_auto(ap)
     return ap
 
@@ -128,7 +139,9 @@ def test_truncated_and_corrupted_frames(data):
     msg = data.draw(absurd_message())
     frame = bytearray(msg.pack(mavlink.MAVLink(None, 255, 190)))
     cut = data.draw(st.integers(0, len(frame)))
-    flips = data.draw(st.lists(st.tuples(st.integers(0, len(frame) - 1), st.integers(1, 255)), max_size=4))
+    flips = data.draw(
+        st.lists(st.tuples(st.integers(0, len(frame) - 1), st.integers(1, 255)), max_size=4)
+    )
     for i, x in flips:
         frame[i] ^= x
     codec = _Codec(1, 1, None)
@@ -155,7 +168,10 @@ def test_fleet_keeps_serving_after_a_storm_of_garbage(make_fleet, make_peer):
     for d in storm:
         peer.conn.write(d)
     peer.hello()
-    while peer.expect(["MISSION_ACK", "MISSION_REQUEST_INT", "MISSION_COUNT"], timeout=1.5) is not None:
+    while (
+        peer.expect(["MISSION_ACK", "MISSION_REQUEST_INT", "MISSION_COUNT"], timeout=1.5)
+        is not None
+    ):
         pass  # replies to the storm, and the vehicle's give-up on any upload it started
     wp = mission(fleet, legacy_items=False)
     assert upload(peer, wp) == mavlink.MAV_MISSION_ACCEPTED
