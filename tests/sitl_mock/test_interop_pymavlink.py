@@ -180,3 +180,38 @@ def test_boot_phase_over_udp(make_fleet, make_peer):
     assert ack.result == mavlink.MAV_RESULT_FAILED
     text = peer.expect("STATUSTEXT", where=lambda m: m.text.startswith("PreArm:"))
     assert text is not None
+
+
+@pytest.mark.parametrize("mode", ["atomic", "in-place"])
+def test_abandoned_upload_over_udp_keeps_or_truncates(make_fleet, make_peer, mode):
+    fleet = make_fleet(1, speedup=5, upload=mode)
+    peer = make_peer(fleet.port(1))
+    peer.hello()
+    wp = mission(fleet, legacy_items=False)
+    assert upload(peer, wp) == mavlink.MAV_MISSION_ACCEPTED
+    old = fleet.vehicle(1).mission
+    peer.conn.waypoint_count_send(3)
+    req = peer.expect("MISSION_REQUEST_INT", where=lambda m: m.seq == 0)
+    new0 = wp.wp(2)
+    new0.seq = 0
+    peer.mav.send(new0)
+    assert peer.expect("MISSION_REQUEST_INT", where=lambda m: m.seq == 1) is not None
+    assert req is not None
+    peer.mav.mission_ack_send(1, 1, mavlink.MAV_MISSION_OPERATION_CANCELLED, 0)  # walk away
+    assert fleet.wait_for(lambda f: not f.autopilots[1].server.uploading, 2.0)
+    now = fleet.vehicle(1).mission
+    if mode == "atomic":
+        assert now == old
+    else:
+        assert len(now) == 3 and now[0].x == new0.x and now[1:] == old[1:3]
+
+
+def test_latency_delays_every_answer(make_fleet, make_peer):
+    fleet = make_fleet(1, speedup=1, faults=FaultModel(latency_s=0.15))
+    peer = make_peer(fleet.port(1))
+    peer.hello()
+    t0 = time.monotonic()
+    ack = peer.command(mavlink.MAV_CMD_DO_CHANGE_SPEED, 0, 33.0)
+    rtt = time.monotonic() - t0
+    assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+    assert 0.3 <= rtt < 1.5
