@@ -31,8 +31,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
-from sitl_mock.autopilot import DEFAULT_INTERVALS  # noqa: E402
 from sitl_mock.fleet import Fleet  # noqa: E402
+from sitl_mock.telemetry import DEFAULT_INTERVALS  # noqa: E402
 
 MSGS_PER_SIM_S = sum(1.0 / iv for iv in DEFAULT_INTERVALS.values())
 MAX_VEHICLES = 254  # MAVLink system ids 1..254 (255 is the ground station's)

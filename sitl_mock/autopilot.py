@@ -20,12 +20,12 @@ from dataclasses import dataclass, field, replace
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from sitl_mock import telemetry
 from sitl_mock.geo import LocalFrame
 from sitl_mock.mission_server import GLOBAL_FRAMES, MissionItem, MissionServer, UploadMode
 from sitl_mock.vehicle import (
     AircraftState,
     Airframe,
-    compass_deg,
     heading_for_course,
     integrate,
     leg_progress,
@@ -34,7 +34,6 @@ from sitl_mock.vehicle import (
     wrap_pi,
 )
 
-GRAVITY = 9.80665
 MAV_CMD_NAV_LAST = 95  # commands below this are NAV commands (mavlink.io convention)
 
 
@@ -62,7 +61,6 @@ class Mode(enum.IntEnum):
     INITIALISING = 16
 
 
-_STRAIGHT_MODES = {Mode.MANUAL, Mode.STABILIZE, Mode.FBWA, Mode.FBWB, Mode.CRUISE}
 _ORBIT_MODES = {Mode.CIRCLE, Mode.LOITER, Mode.GUIDED}
 
 # PX4 custom_mode: main mode in bits 16-23, sub mode in bits 24-31.
@@ -95,30 +93,6 @@ def as_int(x: float, default: int = -1) -> int:
 def px4_custom_mode(main: int, sub: int) -> int:
     return (main << 16) | (sub << 24)
 
-
-#: Default telemetry intervals in simulated seconds (ArduPilot-like stream rates).
-DEFAULT_INTERVALS: dict[str, float] = {
-    "HEARTBEAT": 1.0,
-    "SYS_STATUS": 1.0,
-    "GLOBAL_POSITION_INT": 0.25,
-    "VFR_HUD": 0.25,
-    "ATTITUDE": 0.25,
-    "MISSION_CURRENT": 1.0,
-}
-
-_MSG_NAME_OF_ID = {
-    mavlink.MAVLINK_MSG_ID_HEARTBEAT: "HEARTBEAT",
-    mavlink.MAVLINK_MSG_ID_SYS_STATUS: "SYS_STATUS",
-    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: "GLOBAL_POSITION_INT",
-    mavlink.MAVLINK_MSG_ID_VFR_HUD: "VFR_HUD",
-    mavlink.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE",
-    mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: "MISSION_CURRENT",
-    mavlink.MAVLINK_MSG_ID_HOME_POSITION: "HOME_POSITION",
-    mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: "AUTOPILOT_VERSION",
-    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT: "GPS_RAW_INT",
-}
-_STREAMABLE = {"HEARTBEAT", "SYS_STATUS", "GLOBAL_POSITION_INT", "VFR_HUD", "ATTITUDE",
-               "MISSION_CURRENT", "HOME_POSITION", "GPS_RAW_INT"}  # fmt: skip
 
 _PARAM_INT16 = mavlink.MAV_PARAM_TYPE_INT16
 _PARAM_REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
@@ -171,6 +145,11 @@ class VehicleConfig:
     rtl_altitude_m: float = 100.0
     takeoff_alt_m: float = 50.0
     component_id: int = 1
+
+    def __post_init__(self) -> None:
+        self.identity = Identity(self.identity)  # also accepts "ardupilot" / "px4"
+        if self.upload_mode is not None:
+            self.upload_mode = UploadMode(self.upload_mode)
 
 
 @dataclass(frozen=True)
@@ -263,7 +242,7 @@ class Autopilot:
             self._finish_boot()
         else:
             self.server.refuse_uploads_with = mavlink.MAV_MISSION_NO_SPACE
-        self.intervals = dict(DEFAULT_INTERVALS)
+        self.intervals = dict(telemetry.DEFAULT_INTERVALS)
         self.next_due = dict.fromkeys(self.intervals, 0.0)
         self._outbox: list[mavlink.MAVLink_message] = []
         self.signing_rejections = 0
@@ -485,7 +464,7 @@ class Autopilot:
                 if nav is not None:
                     self.current_seq = seq
                     self.nav = nav
-                    self._outbox.append(self._mission_current())
+                    self._outbox.append(self.mission_current())
                     return
                 self._outbox.append(mavlink.MAVLink_mission_item_reached_message(seq))
                 seq += 1
@@ -561,7 +540,7 @@ class Autopilot:
                 self._set_mode(Mode.RTL)
             else:
                 self._set_mode(Mode.LOITER)
-        self._outbox.append(self._mission_current())
+        self._outbox.append(self.mission_current())
 
     def _jump_to(self, seq: int) -> bool:
         """MISSION_SET_CURRENT: in AUTO, fly ``seq`` now; otherwise start there later."""
@@ -583,7 +562,7 @@ class Autopilot:
             self.mission_complete = False
         return True
 
-    def _mission_current(self) -> mavlink.MAVLink_message:
+    def mission_current(self) -> mavlink.MAVLink_message:
         n = len(self._items())
         total = max(0, n - self.first_seq)
         if total == 0:
@@ -729,7 +708,7 @@ class Autopilot:
             return ack(R.MAV_RESULT_ACCEPTED)
         if cmd == R.MAV_CMD_DO_SET_MISSION_CURRENT:
             ok = self._jump_to(as_int(p[0])) if p[0] >= 0 else False
-            extra.append(self._mission_current())
+            extra.append(self.mission_current())
             return ack(R.MAV_RESULT_ACCEPTED if ok else R.MAV_RESULT_DENIED)
         if cmd == R.MAV_CMD_DO_CHANGE_SPEED:
             return ack(
@@ -738,14 +717,14 @@ class Autopilot:
         if cmd == R.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             return ack(self._request_mode(Mode.RTL))
         if cmd == R.MAV_CMD_SET_MESSAGE_INTERVAL:
-            name = _MSG_NAME_OF_ID.get(as_int(p[0]))
-            if name is None or name not in _STREAMABLE or not math.isfinite(p[1]):
+            name = telemetry.NAME_OF_ID.get(as_int(p[0]))
+            if name is None or name not in telemetry.STREAMABLE or not math.isfinite(p[1]):
                 return ack(R.MAV_RESULT_DENIED)
             if p[1] < 0:
                 self.intervals.pop(name, None)
             elif p[1] == 0:
-                if name in DEFAULT_INTERVALS:
-                    self.intervals[name] = DEFAULT_INTERVALS[name]
+                if name in telemetry.DEFAULT_INTERVALS:
+                    self.intervals[name] = telemetry.DEFAULT_INTERVALS[name]
                 else:
                     self.intervals.pop(name, None)
             else:
@@ -753,7 +732,7 @@ class Autopilot:
                 self.next_due[name] = self.time
             return ack(R.MAV_RESULT_ACCEPTED)
         if cmd == R.MAV_CMD_GET_MESSAGE_INTERVAL:
-            name = _MSG_NAME_OF_ID.get(as_int(p[0]))
+            name = telemetry.NAME_OF_ID.get(as_int(p[0]))
             if name is None:
                 return ack(R.MAV_RESULT_DENIED)
             iv = self.intervals.get(name)
@@ -765,10 +744,10 @@ class Autopilot:
                    R.MAV_CMD_GET_HOME_POSITION):  # fmt: skip
             msg_id = {R.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: R.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
                       R.MAV_CMD_GET_HOME_POSITION: R.MAVLINK_MSG_ID_HOME_POSITION}.get(cmd, as_int(p[0]))  # fmt: skip
-            name = _MSG_NAME_OF_ID.get(msg_id)
+            name = telemetry.NAME_OF_ID.get(msg_id)
             if name is None:
                 return ack(R.MAV_RESULT_DENIED)
-            extra.append(self._message(name))
+            extra.append(self.message(name))
             return ack(R.MAV_RESULT_ACCEPTED)
         return ack(R.MAV_RESULT_UNSUPPORTED)
 
@@ -789,7 +768,7 @@ class Autopilot:
         if kind == "MISSION_SET_CURRENT":
             if not self._jump_to(int(msg.seq)):
                 self._text(f"Mission item {msg.seq} does not exist", mavlink.MAV_SEVERITY_WARNING)
-            return [self._mission_current()]
+            return [self.mission_current()]
         if kind == "COMMAND_LONG":
             params = [
                 msg.param1,
@@ -916,128 +895,17 @@ class Autopilot:
         for name, interval in self.intervals.items():
             due = self.next_due.get(name, t)
             if t + 1e-9 >= due:
-                out.append(self._message(name))
+                out.append(self.message(name))
                 # keep the schedule on the grid, but never try to catch up a backlog
                 self.next_due[name] = max(due + interval, t)
         return out
 
-    def _message(self, name: str) -> mavlink.MAVLink_message:
-        return getattr(self, "_msg_" + name.lower())()
-
-    def _base_mode(self) -> int:
-        F = mavlink
-        flags = F.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        if self.armed:
-            flags |= F.MAV_MODE_FLAG_SAFETY_ARMED
-        if self.mode is Mode.MANUAL:
-            flags |= F.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-        elif self.mode in (
-            Mode.AUTO,
-            Mode.RTL,
-            Mode.LOITER,
-            Mode.GUIDED,
-            Mode.CIRCLE,
-            Mode.TAKEOFF,
-        ):
-            flags |= (
-                F.MAV_MODE_FLAG_STABILIZE_ENABLED
-                | F.MAV_MODE_FLAG_GUIDED_ENABLED
-                | F.MAV_MODE_FLAG_AUTO_ENABLED
-            )
-        elif self.mode is not Mode.INITIALISING:
-            flags |= F.MAV_MODE_FLAG_STABILIZE_ENABLED | F.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
-        return flags
-
     def custom_mode(self) -> int:
+        """HEARTBEAT custom_mode: ArduPlane's mode number, or PX4's main/sub mode encoding."""
         if self.cfg.identity is Identity.PX4:
             return px4_custom_mode(*_PX4_OF_MODE[self.mode])
         return int(self.mode)
 
-    def _msg_heartbeat(self):
-        F = mavlink
-        status = (
-            F.MAV_STATE_BOOT
-            if self.booting
-            else F.MAV_STATE_ACTIVE
-            if self.armed
-            else F.MAV_STATE_STANDBY
-        )
-        autopilot = (
-            F.MAV_AUTOPILOT_PX4
-            if self.cfg.identity is Identity.PX4
-            else F.MAV_AUTOPILOT_ARDUPILOTMEGA
-        )
-        return F.MAVLink_heartbeat_message(
-            F.MAV_TYPE_FIXED_WING, autopilot, self._base_mode(), self.custom_mode(), status, 3
-        )
-
-    def _msg_sys_status(self):
-        sensors = (
-            0b1111111  # gyro, accel, mag, abs pressure, diff pressure, gps, optical... (present)
-        )
-        health = 0 if self.booting else sensors
-        return mavlink.MAVLink_sys_status_message(
-            sensors, sensors, health, 200, 12600, 500, 90, 0, 0, 0, 0, 0, 0
-        )
-
-    def _time_boot_ms(self) -> int:
-        return int(self.time * 1000.0) & 0xFFFFFFFF
-
-    def _msg_global_position_int(self):
-        s = self.state
-        lat, lon = self.frame.to_global(s.east, s.north)
-        return mavlink.MAVLink_global_position_int_message(
-            self._time_boot_ms(), round(lat * 1e7), round(lon * 1e7),
-            round((self.home_alt_amsl + s.alt) * 1000), round(s.alt * 1000),
-            round(s.ground_n * 100), round(s.ground_e * 100), round(-s.climb * 100),
-            round(s.heading_deg * 100) % 36000,
-        )  # fmt: skip
-
-    def _msg_vfr_hud(self):
-        s = self.state
-        throttle = (
-            0 if not self.armed else int(min(100, 100 * s.airspeed / max(self.airframe.v_max, 1.0)))
-        )
-        return mavlink.MAVLink_vfr_hud_message(s.airspeed, s.groundspeed, int(s.heading_deg) % 360, throttle,
-                                               self.home_alt_amsl + s.alt, s.climb)  # fmt: skip
-
-    def _msg_attitude(self):
-        s = self.state
-        roll = math.atan(s.airspeed * -s.turn_rate / GRAVITY)
-        yaw = wrap_pi(math.radians(compass_deg(s.psi)))
-        pitch = math.atan2(s.climb, max(s.airspeed, 1.0))
-        return mavlink.MAVLink_attitude_message(
-            self._time_boot_ms(), roll, pitch, yaw, 0.0, 0.0, -s.turn_rate
-        )
-
-    def _msg_mission_current(self):
-        return self._mission_current()
-
-    def _msg_home_position(self):
-        return mavlink.MAVLink_home_position_message(
-            round(self.home_lat * 1e7), round(self.home_lon * 1e7), round(self.home_alt_amsl * 1000),
-            self.home_local[1], self.home_local[0], 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
-            int(self.time * 1e6),
-        )  # fmt: skip
-
-    def _msg_gps_raw_int(self):
-        s = self.state
-        lat, lon = self.frame.to_global(s.east, s.north)
-        fix = 0 if self.booting else 3
-        cog = round(compass_deg(math.atan2(s.ground_n, s.ground_e)) * 100) % 36000
-        return mavlink.MAVLink_gps_raw_int_message(
-            int(self.time * 1e6), fix, round(lat * 1e7), round(lon * 1e7),
-            round((self.home_alt_amsl + s.alt) * 1000), 121, 65535, round(s.groundspeed * 100), cog, 10,
-        )  # fmt: skip
-
-    def _msg_autopilot_version(self):
-        F = mavlink
-        caps = (F.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | F.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-                | F.MAV_PROTOCOL_CAPABILITY_MISSION_INT | F.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                | F.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
-                | F.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | F.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
-                | F.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)  # fmt: skip
-        caps &= ~(F.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE | F.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
-        version = (4 << 24) | (5 << 16) | (7 << 8) | 255
-        return F.MAVLink_autopilot_version_message(caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
-                                                   0, 0, self.sysid)  # fmt: skip
+    def message(self, name: str) -> mavlink.MAVLink_message:
+        """The named telemetry message for the current state (see :mod:`sitl_mock.telemetry`)."""
+        return telemetry.MESSAGES[name](self)

@@ -94,4 +94,5 @@ def arm_and_auto(ap: Autopilot) -> None:
     assert (
         ack_of(command(ap, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)) == mavlink.MAV_RESULT_ACCEPTED
     )
-    assert ack_of(command(ap, mavlink.MAV_CMD_DO_SET_MODE, 1, 10)) == mavlink.MAV_RESULT_ACCEPTED
+    auto = (4, 4) if ap.cfg.identity.value == "px4" else (10,)  # PX4 main/sub mode, ArduPlane's 10
+    assert ack_of(command(ap, mavlink.MAV_CMD_DO_SET_MODE, 1, *auto)) == mavlink.MAV_RESULT_ACCEPTED

@@ -47,7 +47,7 @@ def test_boot_phase_refuses_arming_and_uploads_then_becomes_ready():
     count = ap.handle(from_gcs(C.MAVLink_mission_count_message(1, 1, 3, 0)), 0.0)
     assert count[0].type == C.MAV_MISSION_NO_SPACE  # from the very start
     ap.step(0.05)
-    hb = ap._message("HEARTBEAT")
+    hb = ap.message("HEARTBEAT")
     assert hb.custom_mode == Mode.INITIALISING and hb.system_status == C.MAV_STATE_BOOT
     out = command(ap, C.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     assert ack_of(out) == C.MAV_RESULT_FAILED
@@ -58,7 +58,7 @@ def test_boot_phase_refuses_arming_and_uploads_then_becomes_ready():
     run_until(ap, lambda a: not a.booting, 3.0)
     assert ap.mode is Mode.MANUAL and 1.95 <= ap.time <= 2.1
     assert ack_of(command(ap, C.MAV_CMD_COMPONENT_ARM_DISARM, 1)) == C.MAV_RESULT_ACCEPTED
-    hb = ap._message("HEARTBEAT")
+    hb = ap.message("HEARTBEAT")
     assert (
         hb.base_mode & C.MAV_MODE_FLAG_SAFETY_ARMED
         and hb.base_mode & C.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
@@ -160,7 +160,7 @@ def test_synchronised_start_jumps_to_the_speed_item_from_the_hold():
     assert ap.airspeed_target == 30.0 and ap.current_seq == 5
     said = run_until(ap, lambda a: a.current_seq == 7, 300)
     assert [m.seq for m in said if m.get_type() == "MISSION_ITEM_REACHED"] == [5, 6]
-    assert ap._message("MISSION_CURRENT").mission_state == C.MISSION_STATE_ACTIVE
+    assert ap.message("MISSION_CURRENT").mission_state == C.MISSION_STATE_ACTIVE
 
 
 def test_do_set_mission_current_command_does_the_same_jump():
@@ -239,7 +239,7 @@ def test_px4_identity_modes_no_home_item_and_atomic_upload():
     )
     assert ack_of(command(ap, C.MAV_CMD_COMPONENT_ARM_DISARM, 1)) == C.MAV_RESULT_ACCEPTED
     assert ack_of(command(ap, C.MAV_CMD_DO_SET_MODE, 1, 4, 4)) == C.MAV_RESULT_ACCEPTED
-    hb = ap._message("HEARTBEAT")
+    hb = ap.message("HEARTBEAT")
     assert hb.autopilot == C.MAV_AUTOPILOT_PX4 and hb.custom_mode == px4_custom_mode(4, 4)
     assert ap.mode is Mode.AUTO and ap.current_seq == 0
 

@@ -101,7 +101,7 @@ def assert_sane(ap: Autopilot) -> None:
     assert 0.0 <= s.airspeed <= ap.airframe.v_max + 1e-6 or s.airspeed <= 200.0
     assert ap.errors == 0
     names = [m.get_type() for m in ap.telemetry()] + ["HEARTBEAT"]
-    ap._message("HEARTBEAT").pack(mavlink.MAVLink(None, 1, 1))
+    ap.message("HEARTBEAT").pack(mavlink.MAVLink(None, 1, 1))
     assert "HEARTBEAT" in names
 
 

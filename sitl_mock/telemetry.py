@@ -1,0 +1,168 @@
+"""Telemetry messages built from one autopilot's state: pure functions, state in, message out.
+
+Each builder reads an :class:`~sitl_mock.autopilot.Autopilot` and returns a
+pymavlink message; time stamps come from the simulated clock (``ap.time``).
+``MESSAGES`` maps the message names the streams and MAV_CMD_REQUEST_MESSAGE
+use to their builders; ``DEFAULT_INTERVALS`` are the stream rates, in simulated
+seconds, of a freshly booted vehicle (ArduPilot-like).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sitl_mock.vehicle import compass_deg, wrap_pi
+
+if TYPE_CHECKING:
+    from sitl_mock.autopilot import Autopilot
+
+GRAVITY = 9.80665
+
+DEFAULT_INTERVALS: dict[str, float] = {
+    "HEARTBEAT": 1.0,
+    "SYS_STATUS": 1.0,
+    "GLOBAL_POSITION_INT": 0.25,
+    "VFR_HUD": 0.25,
+    "ATTITUDE": 0.25,
+    "MISSION_CURRENT": 1.0,
+}
+
+_AUTO_LIKE = {"AUTO", "RTL", "LOITER", "GUIDED", "CIRCLE", "TAKEOFF"}
+
+
+def base_mode(ap: Autopilot) -> int:
+    """HEARTBEAT base_mode flags as ArduPilot sets them: custom mode, armed, and the mode's kind."""
+    F = mavlink
+    flags = F.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    if ap.armed:
+        flags |= F.MAV_MODE_FLAG_SAFETY_ARMED
+    name = ap.mode.name
+    if name == "MANUAL":
+        flags |= F.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+    elif name in _AUTO_LIKE:
+        flags |= F.MAV_MODE_FLAG_STABILIZE_ENABLED | F.MAV_MODE_FLAG_GUIDED_ENABLED
+        flags |= F.MAV_MODE_FLAG_AUTO_ENABLED
+    elif name != "INITIALISING":
+        flags |= F.MAV_MODE_FLAG_STABILIZE_ENABLED | F.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+    return flags
+
+
+def time_boot_ms(ap: Autopilot) -> int:
+    return int(ap.time * 1000.0) & 0xFFFFFFFF
+
+
+def heartbeat(ap: Autopilot) -> mavlink.MAVLink_message:
+    F = mavlink
+    if ap.booting:
+        status = F.MAV_STATE_BOOT
+    else:
+        status = F.MAV_STATE_ACTIVE if ap.armed else F.MAV_STATE_STANDBY
+    autopilot = (
+        F.MAV_AUTOPILOT_PX4 if ap.cfg.identity.value == "px4" else F.MAV_AUTOPILOT_ARDUPILOTMEGA
+    )
+    return F.MAVLink_heartbeat_message(
+        F.MAV_TYPE_FIXED_WING, autopilot, base_mode(ap), ap.custom_mode(), status, 3
+    )
+
+
+def sys_status(ap: Autopilot) -> mavlink.MAVLink_message:
+    sensors = 0b1111111  # gyro, accel, mag, static and differential pressure, GPS, optical flow
+    health = 0 if ap.booting else sensors
+    return mavlink.MAVLink_sys_status_message(
+        sensors, sensors, health, 200, 12600, 500, 90, 0, 0, 0, 0, 0, 0
+    )
+
+
+def global_position_int(ap: Autopilot) -> mavlink.MAVLink_message:
+    s = ap.state
+    lat, lon = ap.frame.to_global(s.east, s.north)
+    return mavlink.MAVLink_global_position_int_message(
+        time_boot_ms(ap),
+        round(lat * 1e7),
+        round(lon * 1e7),
+        round((ap.home_alt_amsl + s.alt) * 1000),
+        round(s.alt * 1000),
+        round(s.ground_n * 100),  # vx: north, cm/s
+        round(s.ground_e * 100),  # vy: east
+        round(-s.climb * 100),  # vz: down
+        round(s.heading_deg * 100) % 36000,
+    )
+
+
+def vfr_hud(ap: Autopilot) -> mavlink.MAVLink_message:
+    s = ap.state
+    throttle = int(min(100, 100 * s.airspeed / max(ap.airframe.v_max, 1.0))) if ap.armed else 0
+    return mavlink.MAVLink_vfr_hud_message(
+        s.airspeed,
+        s.groundspeed,
+        int(s.heading_deg) % 360,
+        throttle,
+        ap.home_alt_amsl + s.alt,
+        s.climb,
+    )
+
+
+def attitude(ap: Autopilot) -> mavlink.MAVLink_message:
+    """Bank from the coordinated-turn relation tan(roll) = V * turn rate / g."""
+    s = ap.state
+    roll = math.atan(s.airspeed * -s.turn_rate / GRAVITY)
+    yaw = wrap_pi(math.radians(compass_deg(s.psi)))
+    pitch = math.atan2(s.climb, max(s.airspeed, 1.0))
+    return mavlink.MAVLink_attitude_message(
+        time_boot_ms(ap), roll, pitch, yaw, 0.0, 0.0, -s.turn_rate
+    )
+
+
+def home_position(ap: Autopilot) -> mavlink.MAVLink_message:
+    east, north = ap.home_local
+    return mavlink.MAVLink_home_position_message(
+        round(ap.home_lat * 1e7), round(ap.home_lon * 1e7), round(ap.home_alt_amsl * 1000),
+        north, east, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(ap.time * 1e6),
+    )  # fmt: skip
+
+
+def gps_raw_int(ap: Autopilot) -> mavlink.MAVLink_message:
+    s = ap.state
+    lat, lon = ap.frame.to_global(s.east, s.north)
+    fix = 0 if ap.booting else 3
+    cog = round(compass_deg(math.atan2(s.ground_n, s.ground_e)) * 100) % 36000
+    return mavlink.MAVLink_gps_raw_int_message(
+        int(ap.time * 1e6), fix, round(lat * 1e7), round(lon * 1e7),
+        round((ap.home_alt_amsl + s.alt) * 1000), 121, 65535, round(s.groundspeed * 100), cog, 10,
+    )  # fmt: skip
+
+
+def autopilot_version(ap: Autopilot) -> mavlink.MAVLink_message:
+    F = mavlink
+    caps = (
+        F.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+        | F.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+        | F.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+        | F.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+        | F.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    )
+    version = (4 << 24) | (5 << 16) | (7 << 8) | 255  # 4.5.7, official release
+    return F.MAVLink_autopilot_version_message(
+        caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, ap.sysid
+    )
+
+
+MESSAGES: dict[str, Callable[[Autopilot], mavlink.MAVLink_message]] = {
+    "HEARTBEAT": heartbeat,
+    "SYS_STATUS": sys_status,
+    "GLOBAL_POSITION_INT": global_position_int,
+    "VFR_HUD": vfr_hud,
+    "ATTITUDE": attitude,
+    "MISSION_CURRENT": lambda ap: ap.mission_current(),
+    "HOME_POSITION": home_position,
+    "GPS_RAW_INT": gps_raw_int,
+    "AUTOPILOT_VERSION": autopilot_version,
+}
+#: Messages that can be streamed with MAV_CMD_SET_MESSAGE_INTERVAL (the others only on request).
+STREAMABLE = frozenset(MESSAGES) - {"AUTOPILOT_VERSION"}
+#: MAVLink message id -> name, for the interval and request commands.
+NAME_OF_ID = {getattr(mavlink, f"MAVLINK_MSG_ID_{name}"): name for name in MESSAGES}
