@@ -30,6 +30,7 @@ from sitl_mock.autopilot import Autopilot, Identity, Snapshot, VehicleConfig
 from sitl_mock.geo import LocalFrame
 from sitl_mock.link import FaultModel, UdpEndpoint
 from sitl_mock.mission_server import UploadMode
+from sitl_mock.signing import SigningGate
 from sitl_mock.vehicle import Airframe
 
 #: ArduPilot SITL's default home (CMAC, Canberra): lat, lon, metres above MSL.
@@ -57,11 +58,11 @@ class _Codec:
         self.encoder.WIRE_PROTOCOL_VERSION = "2.0"
         self.decoder = mavlink.MAVLink(None)
         self.decoder.robust_parsing = True
-        self.signing_key = signing_key
-        if signing_key is not None:
-            from sitl_mock.signing import configure_signing
-
-            configure_signing(self.encoder, self.decoder, signing_key, system_id)
+        self.gate = (
+            SigningGate(self.encoder, self.decoder, signing_key)
+            if signing_key is not None
+            else None
+        )
 
     def encode(self, msgs: Iterable[mavlink.MAVLink_message]) -> list[bytes]:
         out = []
@@ -150,7 +151,9 @@ class Fleet:
             self.autopilots[cfg.system_id] = Autopilot(cfg)
         for sysid in self.autopilots:
             if not 1 <= sysid <= 255 or not 0 < base_port + sysid < 65536:
-                raise ValueError(f"vehicle {sysid}: port {base_port + sysid} is not a valid UDP port")
+                raise ValueError(
+                    f"vehicle {sysid}: port {base_port + sysid} is not a valid UDP port"
+                )
         self.sim_time = 0.0
         self.steps = 0
         self.lag_s = 0.0
@@ -164,7 +167,9 @@ class Fleet:
 
     # ------------------------------------------------------------- construction
 
-    def _configs(self, count, scenario, home, airborne, wind, upload, identity, legacy, boot_s, altitude_m):
+    def _configs(
+        self, count, scenario, home, airborne, wind, upload, identity, legacy, boot_s, altitude_m
+    ):
         common = dict(airborne=airborne, identity=identity, upload_mode=upload,
                       legacy_requests=legacy, boot_s=boot_s, wind=tuple(wind))  # fmt: skip
         if scenario is not None:
@@ -175,7 +180,9 @@ class Fleet:
             o = scenario.origin
             frame = LocalFrame(o.lat, o.lon, o.alt_m)
             for v in scenario.vehicles:
-                airframe = Airframe(v_min=v.v_min, v_max=v.v_max, max_turn_rate_deg_s=v.max_turn_rate_deg_s)
+                airframe = Airframe(
+                    v_min=v.v_min, v_max=v.v_max, max_turn_rate_deg_s=v.max_turn_rate_deg_s
+                )
                 yield VehicleConfig(system_id=v.id, frame=frame, start=(v.x, v.y), heading_deg=v.heading_deg,
                                     airframe=airframe, altitude_m=scenario.altitude_m, **common)  # fmt: skip
             return
@@ -219,7 +226,9 @@ class Fleet:
             wall = time.monotonic() - self._wall_start if self._wall_start else 0.0
             return LoopStats(self.steps, self.sim_time, wall, self.lag_s)
 
-    def wait_for(self, predicate: Callable[[Fleet], bool], timeout: float, interval: float = 0.01) -> bool:
+    def wait_for(
+        self, predicate: Callable[[Fleet], bool], timeout: float, interval: float = 0.01
+    ) -> bool:
         """Wait (at most ``timeout`` wall seconds) until ``predicate(fleet)`` holds."""
         deadline = time.monotonic() + timeout
         while True:
@@ -248,7 +257,9 @@ class Fleet:
         it produces is sent by the loop if the fleet is started.
         """
         if self.realtime and self._thread is not None:
-            raise RuntimeError("advance() drives the clock only for a fleet made with realtime=False")
+            raise RuntimeError(
+                "advance() drives the clock only for a fleet made with realtime=False"
+            )
         n = round(seconds / self.step_s)
         with self.lock:
             for _ in range(n):
@@ -301,10 +312,11 @@ class Fleet:
         wall_origin = time.monotonic()
         tick = max(self.step_s / self.speedup, 0.002)
         by_fd = {ep.fileno(): k for k, ep in self._endpoints.items()}
+        ready: list[int] = list(by_fd)
         while not self._stop.is_set():
             now = time.monotonic()
             with self.lock:
-                self._service_links(now)
+                self._service_links(now, {by_fd[fd] for fd in ready})
                 if self.realtime:
                     target = sim_origin + (now - wall_origin) * self.speedup
                     n = int((target - self.sim_time) / self.step_s + 1e-9)
@@ -315,7 +327,9 @@ class Fleet:
                     for _ in range(n):
                         self._step_all()
                 self._flush(now)
-                due = [t for t in (ep.next_due() for ep in self._endpoints.values()) if t is not None]
+                due = [
+                    t for t in (ep.next_due() for ep in self._endpoints.values()) if t is not None
+                ]
             timeout = tick
             if due:
                 timeout = min(timeout, max(0.0, min(due) - time.monotonic()))
@@ -326,22 +340,24 @@ class Fleet:
                     break
                 raise
 
-    def _service_links(self, now: float) -> None:
+    def _service_links(self, now: float, readable: set[int]) -> None:
+        """Read the sockets that have data (and delay lines that are due); answer at once."""
         for k, ep in self._endpoints.items():
-            datagrams = ep.read(now)
+            ap, codec = self.autopilots[k], self._codecs[k]
+            held = ep.inbound is not None and ep.inbound.next_due() is not None
+            datagrams = ep.read(now) if k in readable or held else []
             if k in self._silenced:
                 continue
-            ap, codec = self.autopilots[k], self._codecs[k]
             out = self._pending[k]
             for d in datagrams:
                 for msg in codec.decode(d):
-                    if codec.signing_key is not None and not _signed_ok(msg, ap):
-                        out.extend(ap.drain())
-                        continue
                     try:
                         out.extend(ap.handle(msg, now))
                     except Exception as err:  # noqa: BLE001 - keep serving whatever arrives
                         ap.note_error(err)
+            if codec.gate is not None:
+                for msg_id in codec.gate.take_rejected():
+                    ap.note_unsigned(msg_id, now)
             out.extend(ap.poll(now))
 
     def _flush(self, now: float) -> None:
@@ -358,9 +374,3 @@ class Fleet:
                 out.clear()
             else:
                 ep.flush(now)
-
-
-def _signed_ok(msg: mavlink.MAVLink_message, ap: Autopilot) -> bool:
-    from sitl_mock.signing import accept_message
-
-    return accept_message(msg, ap)
