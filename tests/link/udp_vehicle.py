@@ -28,6 +28,7 @@ class UdpVehicle:
         self.mav = mavlink.MAVLink(None, srcSystem=vehicle.sysid, srcComponent=1)
         self.parser = mavlink.MAVLink(None)
         self.peer = None
+        self.heard: list[tuple[float, int, object]] = []  # (time, first byte, message) from the GCS
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._run, name="udp-vehicle", daemon=True)
         self.thread.start()
@@ -56,6 +57,7 @@ class UdpVehicle:
             if r:
                 data, self.peer = self.sock.recvfrom(4096)
                 for msg in self.parser.parse_buffer(data) or []:
+                    self.heard.append((now, data[0], msg))
                     out = self.vehicle.receive(msg, now)
                     if self.corrupt is not None:
                         out = [self.corrupt(m) if m.get_type() == "MISSION_ITEM_INT" else m for m in out]

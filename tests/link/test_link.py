@@ -1,0 +1,83 @@
+"""The Link driver: the ground station's heartbeat, its ids, MAVLink 2, telemetry, identity."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from gcs_planner.link import Link, LinkError, SetCurrent
+from gcs_planner.link.transfer import Upload
+from gcs_planner.mission import Autopilot
+
+from .memory import MemoryVehicle, items
+from .udp_vehicle import UdpVehicle
+
+pytestmark = pytest.mark.timeout(30)
+
+
+@pytest.fixture
+def vehicle():
+    uv = UdpVehicle(MemoryVehicle(sysid=7), autopilot=mavlink.MAV_AUTOPILOT_PX4)
+    yield uv
+    uv.close()
+
+
+def test_gcs_heartbeat_at_1_hz_as_system_255_in_mavlink_2(vehicle):
+    with Link(vehicle.url) as link:
+        ident = link.wait_vehicle(5)
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline:
+            if sum(1 for _, _, m in vehicle.heard if m.get_type() == "HEARTBEAT") >= 3:
+                break
+            time.sleep(0.02)
+    hbs = [(t, b, m) for t, b, m in vehicle.heard if m.get_type() == "HEARTBEAT"]
+    assert len(hbs) >= 3
+    assert all(m.get_srcSystem() == 255 and m.get_srcComponent() == 190 for _, _, m in hbs)
+    assert all(m.type == mavlink.MAV_TYPE_GCS and m.autopilot == mavlink.MAV_AUTOPILOT_INVALID for _, _, m in hbs)
+    assert all(b == 0xFD for _, b, _ in hbs)  # MAVLink 2 frames
+    gaps = [b[0] - a[0] for a, b in zip(hbs, hbs[1:], strict=False)]
+    assert all(0.8 <= g <= 1.3 for g in gaps), gaps
+    assert (ident.system_id, ident.component_id, ident.autopilot) == (7, 1, Autopilot.PX4)
+
+
+def test_operations_are_addressed_to_the_vehicle_and_telemetry_is_kept(vehicle):
+    with Link(vehicle.url) as link:
+        link.wait_vehicle(5)
+        assert link.run(Upload(items(4), 7, 1)).ok
+        assert link.run(SetCurrent(2, 7, 1)).ok
+        hb = link.latest("HEARTBEAT")
+        assert hb is not None and hb[0].autopilot == mavlink.MAV_AUTOPILOT_PX4
+        assert link.heartbeat_age_s is not None and link.heartbeat_age_s < 1.0
+        assert link.on_ground and not link.booting
+    sent = [m for _, _, m in vehicle.heard if m.get_type().startswith("MISSION")]
+    assert sent and all((m.target_system, m.target_component) == (7, 1) for m in sent)
+    assert vehicle.vehicle.current == 2
+
+
+def test_a_second_operation_at_once_is_refused(vehicle):
+    with Link(vehicle.url) as link:
+        link.wait_vehicle(5)
+        vehicle.vehicle.alive = False
+        import threading
+
+        t = threading.Thread(target=link.run, args=(Upload(items(3), 7, 1),), daemon=True)
+        t.start()
+        deadline = time.monotonic() + 5  # the first operation is under way once its COUNT arrives
+        while time.monotonic() < deadline and not any(m.get_type() == "MISSION_COUNT" for _, _, m in vehicle.heard):
+            time.sleep(0.01)
+        with pytest.raises(RuntimeError, match="already running"):
+            link.run(Upload(items(3), 7, 1))
+        link.close()
+        t.join(5)
+
+
+def test_no_heartbeat_is_a_link_error():
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        with Link(f"udpout:127.0.0.1:{port}") as link, pytest.raises(LinkError, match="no vehicle HEARTBEAT within 0.3 s"):
+            link.wait_vehicle(0.3)
