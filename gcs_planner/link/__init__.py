@@ -1,7 +1,7 @@
 """The MAVLink side of the ground station: links to vehicles and the mission protocol.
 
 - :mod:`.transfer`: the mission and parameter protocols as I/O-free state machines
-  (``Upload``, ``Download``, ``Clear``, ``SetCurrent``, ``ParamRead``).
+  (``Upload``, ``Download``, ``Clear``, ``SetCurrent``, ``ParamRead``, ``Command``).
 - :mod:`.connection`: :class:`Link`, one vehicle over a pymavlink ``mavutil`` connection,
   with the ground station's 1 Hz HEARTBEAT and a reader thread that drives the machines.
 """
@@ -18,6 +18,7 @@ from .connection import (
 )
 from .transfer import (
     Clear,
+    Command,
     Download,
     Operation,
     Outcome,
@@ -32,6 +33,7 @@ from .transfer import (
 __all__ = [
     "GCS_SYSTEM_ID",
     "Clear",
+    "Command",
     "ConnectionSpecError",
     "Download",
     "Identity",

@@ -403,3 +403,65 @@ class ParamRead(Operation):
             if not self._pending:
                 return self._finish(Result.SUCCESS, "all read")
         return []
+
+
+#: What each MAV_RESULT of a COMMAND_ACK means.
+COMMAND_RESULT: dict[int, str] = {
+    mavlink.MAV_RESULT_ACCEPTED: "accepted",
+    mavlink.MAV_RESULT_TEMPORARILY_REJECTED: "temporarily rejected (try again later)",
+    mavlink.MAV_RESULT_DENIED: "denied",
+    mavlink.MAV_RESULT_UNSUPPORTED: "unsupported",
+    mavlink.MAV_RESULT_FAILED: "failed",
+    mavlink.MAV_RESULT_IN_PROGRESS: "in progress",
+    mavlink.MAV_RESULT_COMMAND_LONG_ONLY: "accepted only as COMMAND_LONG",
+    mavlink.MAV_RESULT_COMMAND_INT_ONLY: "accepted only as COMMAND_INT",
+}
+
+
+class Command(Operation):
+    """A MAV_CMD by the command protocol: COMMAND_LONG until its COMMAND_ACK.
+
+    Re-sent after the answer timeout with ``confirmation`` counting up (mavlink.io command
+    protocol); IN_PROGRESS acknowledgements keep it waiting; any other result ends it.
+    ``outcome.ack`` is the MAV_RESULT.
+    """
+
+    name = "command"
+
+    def __init__(self, command: int, params: Sequence[float], target_system: int, target_component: int,
+                 timing: Timing | None = None):
+        super().__init__(target_system, target_component, timing)
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        if len(p) != 7:
+            raise ValueError("a command has at most 7 parameters")
+        self.command = command
+        self.params = p
+        self.confirmation = 0
+        entry = mavlink.enums["MAV_CMD"].get(command)
+        self.name = f"command {entry.name if entry else command}"
+
+    def _message(self) -> Message:
+        return mavlink.MAVLink_command_long_message(
+            self.target_system, self.target_component, self.command, self.confirmation, *self.params)
+
+    def _first(self) -> list[Message]:
+        return [self._message()]
+
+    def poll(self, now: float) -> list[Message]:
+        if (not self.done and self._pending and now - self._last_sent >= self._resend_after()
+                and now - self._last_answer < self.timing.give_up_s):
+            self.confirmation = min(255, self.confirmation + 1)
+            self._pending = [self._message()]
+        return super().poll(now)
+
+    def _on(self, msg: Message, now: float) -> list[Message]:
+        if msg.get_type() != "COMMAND_ACK" or msg.command != self.command:
+            return []
+        self._answered(now)
+        if msg.result == mavlink.MAV_RESULT_IN_PROGRESS:
+            self._pending = []  # the vehicle is working on it: wait, do not re-send
+            return []
+        meaning = COMMAND_RESULT.get(msg.result, f"MAV_RESULT {msg.result}")
+        if msg.result == mavlink.MAV_RESULT_ACCEPTED:
+            return self._finish(Result.SUCCESS, f"{self.name} accepted", msg.result)
+        return self._finish(Result.REJECTED, f"{self.name} {meaning}", msg.result)

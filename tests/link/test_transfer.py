@@ -200,3 +200,46 @@ def test_lost_final_ack_without_re_ack_times_out_with_every_item_sent():
     assert acks and op.outcome.result is Result.UNACKNOWLEDGED
     assert op.all_sent and stored(v) == items(5)
     assert t == pytest.approx(3.0, abs=0.15)  # two answer timeouts after the last request
+
+
+def _ack(cmd, result):
+    return mavlink.MAVLink_command_ack_message(cmd, result)
+
+
+def test_command_resends_with_confirmation_then_accepts():
+    from gcs_planner.link.transfer import Command
+
+    cmd = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+    op = Command(cmd, [33, 100000], 1, 1)
+    first = op.start(0.0)
+    assert first[0].get_type() == "COMMAND_LONG" and first[0].confirmation == 0 and first[0].param1 == 33
+    again = op.poll(1.6)
+    assert again and again[0].confirmation == 1
+    assert op.receive(_ack(mavlink.MAV_CMD_NAV_LOITER_UNLIM, 0), 1.7) == [] and not op.done  # another command
+    op.receive(_ack(cmd, mavlink.MAV_RESULT_ACCEPTED), 1.8)
+    assert op.outcome.ok and op.outcome.ack == mavlink.MAV_RESULT_ACCEPTED
+
+
+def test_command_in_progress_waits_and_denied_is_a_rejection():
+    from gcs_planner.link.transfer import Command
+
+    cmd = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+    op = Command(cmd, [1], 1, 1)
+    op.start(0.0)
+    op.receive(_ack(cmd, mavlink.MAV_RESULT_IN_PROGRESS), 0.1)
+    assert op.poll(2.0) == [] and not op.done  # no re-send while in progress
+    op.receive(_ack(cmd, mavlink.MAV_RESULT_TEMPORARILY_REJECTED), 2.1)
+    assert op.outcome.result is Result.REJECTED
+    assert "MAV_CMD_COMPONENT_ARM_DISARM temporarily rejected" in op.outcome.message
+
+
+def test_command_without_answer_times_out():
+    from gcs_planner.link.transfer import Command
+
+    op = Command(mavlink.MAV_CMD_DO_SET_MODE, [1, 10], 1, 1)
+    op.start(0.0)
+    t = 0.0
+    while not op.done:
+        t += 0.05
+        op.poll(t)
+    assert op.outcome.result is Result.TIMEOUT and t == pytest.approx(9.0, abs=0.06)
