@@ -290,3 +290,42 @@ def test_link_refuses_a_port_in_use():
 
         with pytest.raises(ConnectionSpecError, match="already in use"):
             Link(f"udpin:127.0.0.1:{port}")
+
+
+@pytest.mark.timeout(90)
+def test_cli_reports_the_one_failing_vehicle_and_exits_1_while_the_others_verify(plan):
+    """Vehicles 1-3: a separate sitl-mock; vehicle 4: MAVSDK with an AIRSPEED_MAX below its plan."""
+    from .test_upload_mavsdk import MavsdkVehicle
+
+    speed4 = plan.vehicle(4).speed_mps
+    limit = float(int(speed4) - 2)
+    base = free_base_port(3)
+    mock = subprocess.Popen([sys.executable, "-m", "sitl_mock", "--vehicles", "3", "--base-port", str(base),
+                             "--speedup", "20"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    v4 = MavsdkVehicle(4, params={"AIRSPEED_MIN": 20.0, "AIRSPEED_MAX": limit})
+    try:
+        links = open_links([f"udpout:127.0.0.1:{base + k}" for k in (1, 2, 3)], timeout_s=20)
+        for lk in links:
+            lk.close()
+        args = [sys.executable, "-m", "gcs_planner", "upload", "--solver", "exact", "--json"]
+        for url in [f"udpout:127.0.0.1:{base + k}" for k in (1, 2, 3)] + [v4.url]:
+            args += ["--connect", url]
+        out = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=60)
+    finally:
+        v4.close()
+        mock.terminate()
+        try:
+            mock.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            mock.kill()
+            mock.wait(timeout=5)
+    assert out.returncode == 1
+    report = json.loads(out.stdout)
+    by_id = {v["vehicle_id"]: v for v in report["vehicles"]}
+    assert report["verified"] is False
+    assert all(by_id[k]["verified"] for k in (1, 2, 3))
+    assert not by_id[4]["verified"] and by_id[4]["airspeed_limits"] == [20.0, limit]
+    err_lines = [ln for ln in out.stderr.splitlines() if ln.startswith("gcs-plan: error:")]
+    assert len(err_lines) == 1
+    assert err_lines[0].startswith("gcs-plan: error: vehicle 4: planned airspeed")
+    assert f"[20, {limit:g}] m/s" in err_lines[0] and "AIRSPEED_MAX" in err_lines[0]
