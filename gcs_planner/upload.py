@@ -88,15 +88,18 @@ class VehicleReport:
         return d
 
 
-def read_airspeed_limits(link: Link, timing: Timing | None = None) -> tuple[float | None, float | None]:
-    """The vehicle's (min, max) airspeed parameters, ``None`` where it has none."""
+def read_airspeed_limits(
+    link: Link, timing: Timing | None = None
+) -> tuple[float | None, float | None, str]:
+    """The vehicle's (min, max) airspeed parameters, ``None`` where it has none, and their names."""
     ident = link.wait_vehicle()
-    for lo_name, hi_name in AIRSPEED_PARAMS[ident.autopilot]:
+    pairs = AIRSPEED_PARAMS[ident.autopilot]
+    for lo_name, hi_name in pairs:
         op = ParamRead((lo_name, hi_name), ident.system_id, ident.component_id, timing)
         link.run(op)
         if op.values:
-            return op.values.get(lo_name), op.values.get(hi_name)
-    return None, None
+            return op.values.get(lo_name), op.values.get(hi_name), f"{lo_name} / {hi_name}"
+    return None, None, f"{pairs[0][0]} / {pairs[0][1]}"
 
 
 def check_limits(mission: VehicleMission, lo: float | None, hi: float | None, names: str) -> None:
@@ -210,14 +213,13 @@ def upload_vehicle(
         if opts.check_airspeed:
             if say:
                 say("limits", 0, 1)
-            lo, hi = read_airspeed_limits(link, opts.param_timing)
+            lo, hi, names = read_airspeed_limits(link, opts.param_timing)
             rep.airspeed_limits = [lo, hi]
         mission = vehicle_mission(plan, vid, ident.autopilot, on_ground=link.on_ground, wind_en=opts.wind_en)
         rep.target_id, rep.items, rep.speed_mps = mission.target_id, mission.count, mission.speed_mps
         rep.tot_s, rep.speed_seq = mission.tot_s, mission.speed_seq
         rep.airspeeds_mps = list(mission.airspeeds_mps)
         if opts.check_airspeed:
-            names = " / ".join(n for pair in AIRSPEED_PARAMS[ident.autopilot][:1] for n in pair)
             check_limits(mission, rep.airspeed_limits[0], rep.airspeed_limits[1], names)
         rep.resends = verified_upload(link, mission.items, options=opts, progress=say)
         rep.verified = True
