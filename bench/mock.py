@@ -31,8 +31,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
-from sitl_mock.autopilot import DEFAULT_INTERVALS  # noqa: E402
 from sitl_mock.fleet import Fleet  # noqa: E402
+from sitl_mock.telemetry import DEFAULT_INTERVALS  # noqa: E402
 
 MSGS_PER_SIM_S = sum(1.0 / iv for iv in DEFAULT_INTERVALS.values())
 MAX_VEHICLES = 254  # MAVLink system ids 1..254 (255 is the ground station's)
@@ -115,7 +115,9 @@ def capacity(speedup: float, args) -> int:
 
 
 def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--speedups", default="1,50")
     p.add_argument("--seconds", type=float, default=3.0, help="wall seconds counted per run")
     p.add_argument("--repeats", type=int, default=3)
@@ -127,7 +129,10 @@ def main() -> None:
     results = {}
     for sp in (float(s) for s in args.speedups.split(",")):
         results[sp] = capacity(sp, args)
-        print(f"speedup {sp:g}: {results[sp]} vehicles keep >= {args.threshold:.0%} of their telemetry", flush=True)
+        print(
+            f"speedup {sp:g}: {results[sp]} vehicles keep >= {args.threshold:.0%} of their telemetry",
+            flush=True,
+        )
     if args.json:
         print(json.dumps({f"{k:g}": v for k, v in results.items()}))
 
