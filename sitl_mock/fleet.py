@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import select
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterable
@@ -157,6 +158,7 @@ class Fleet:
         self.sim_time = 0.0
         self.steps = 0
         self.lag_s = 0.0
+        self.loop_errors = 0
         self._silenced: set[int] = set()
         self._endpoints: dict[int, UdpEndpoint] = {}
         self._codecs: dict[int, _Codec] = {}
@@ -245,8 +247,11 @@ class Fleet:
         """One fixed step of simulated time for every vehicle, telemetry included."""
         dt = self.step_s
         for k, ap in self.autopilots.items():
-            ap.step(dt)
-            self._pending[k].extend(ap.telemetry())
+            try:
+                ap.step(dt)
+                self._pending[k].extend(ap.telemetry())
+            except Exception as err:  # noqa: BLE001 - one vehicle's bug must not stop the fleet
+                ap.note_error(err)
         self.sim_time += dt
         self.steps += 1
 
@@ -326,7 +331,10 @@ class Fleet:
                         n = MAX_STEPS_PER_TICK
                     for _ in range(n):
                         self._step_all()
-                self._flush(now)
+                try:
+                    self._flush(now)
+                except Exception as err:  # noqa: BLE001 - keep the loop alive, say it once
+                    self._report(err)
                 due = [
                     t for t in (ep.next_due() for ep in self._endpoints.values()) if t is not None
                 ]
@@ -339,6 +347,11 @@ class Fleet:
                 if self._stop.is_set():
                     break
                 raise
+
+    def _report(self, err: Exception) -> None:
+        self.loop_errors += 1
+        if self.loop_errors == 1:
+            print(f"sitl-mock: internal error in the fleet loop (continuing): {err!r}", file=sys.stderr)
 
     def _service_links(self, now: float, readable: set[int]) -> None:
         """Read the sockets that have data (and delay lines that are due); answer at once."""
