@@ -634,6 +634,30 @@ class Autopilot:
 
     # =============================================================== commands
 
+    def _reposition(self, p: list[float], alt_amsl: bool) -> int:
+        """MAV_CMD_DO_REPOSITION (ArduPlane): in GUIDED, or with the change-mode flag, loiter there.
+
+        param2 bit 0 asks for GUIDED; param3 is the loiter radius (negative: counter-clockwise);
+        x/y latitude/longitude, z altitude (relative unless the frame is MAV_FRAME_GLOBAL[_INT]).
+        """
+        lat, lon, alt = p[4], p[5], p[6]
+        if not (math.isfinite(lat) and math.isfinite(lon)) or abs(lat) > 90 or abs(lon) > 180:
+            return mavlink.MAV_RESULT_DENIED
+        if self.booting or not self.state.airborne:
+            return mavlink.MAV_RESULT_FAILED
+        if self.mode is not Mode.GUIDED and not as_int(p[1], 0) & 1:
+            return mavlink.MAV_RESULT_FAILED
+        if self.mode is not Mode.GUIDED:
+            self._set_mode(Mode.GUIDED)
+        if not math.isfinite(alt):
+            alt = self.state.alt
+        elif alt_amsl:
+            alt -= self.home_alt_amsl
+        radius = p[2] if math.isfinite(p[2]) and p[2] != 0 else self.loiter_radius
+        self.nav = Nav("loiter", point=self.frame.to_local(lat, lon), alt=alt, radius=abs(radius),
+                       clockwise=radius > 0)  # fmt: skip
+        return mavlink.MAV_RESULT_ACCEPTED
+
     def _change_speed(self, speed_type: float, speed: float) -> bool:
         if not (math.isfinite(speed_type) and math.isfinite(speed)):
             return False
@@ -656,7 +680,9 @@ class Autopilot:
             return True
         return False
 
-    def _command(self, cmd: int, p: list[float], peer: tuple[int, int]) -> list:
+    def _command(
+        self, cmd: int, p: list[float], peer: tuple[int, int], alt_amsl: bool = False
+    ) -> list:
         """COMMAND_LONG / COMMAND_INT: do it and return the COMMAND_ACK (and any reply)."""
         R = mavlink
         extra: list = []
@@ -714,6 +740,8 @@ class Autopilot:
             return ack(
                 R.MAV_RESULT_ACCEPTED if self._change_speed(p[0], p[1]) else R.MAV_RESULT_FAILED
             )
+        if cmd == R.MAV_CMD_DO_REPOSITION:
+            return ack(self._reposition(p, alt_amsl))
         if cmd == R.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             return ack(self._request_mode(Mode.RTL))
         if cmd == R.MAV_CMD_SET_MESSAGE_INTERVAL:
@@ -786,11 +814,12 @@ class Autopilot:
                 msg.param2,
                 msg.param3,
                 msg.param4,
-                float(msg.x),
-                float(msg.y),
+                msg.x / 1e7 if msg.frame in GLOBAL_FRAMES else float(msg.x),
+                msg.y / 1e7 if msg.frame in GLOBAL_FRAMES else float(msg.y),
                 msg.z,
             ]
-            return self._command(msg.command, params, peer)
+            amsl = msg.frame in (mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT)
+            return self._command(msg.command, params, peer, alt_amsl=amsl)
         if kind == "SET_MODE":
             cm = int(msg.custom_mode)
             if self.cfg.identity is Identity.PX4:

@@ -351,7 +351,10 @@ class Fleet:
     def _report(self, err: Exception) -> None:
         self.loop_errors += 1
         if self.loop_errors == 1:
-            print(f"sitl-mock: internal error in the fleet loop (continuing): {err!r}", file=sys.stderr)
+            print(
+                f"sitl-mock: internal error in the fleet loop (continuing): {err!r}",
+                file=sys.stderr,
+            )
 
     def _service_links(self, now: float, readable: set[int]) -> None:
         """Read the sockets that have data (and delay lines that are due); answer at once."""

@@ -261,3 +261,20 @@ def test_disarm_in_flight_refused_unless_forced():
     assert ap.armed
     assert ack_of(command(ap, C.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196)) == C.MAV_RESULT_ACCEPTED
     assert not ap.armed
+
+
+def test_reposition_in_guided_flies_to_the_point_and_circles_it():
+    ap = autopilot(airborne=True, altitude_m=100)
+    lat, lon = FRAME.to_global(3000.0, 1000.0)
+    msg = C.MAVLink_command_int_message(1, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                        C.MAV_CMD_DO_REPOSITION, 0, 0, -1, 0, 250, 0,
+                                        round(lat * 1e7), round(lon * 1e7), 150.0)  # fmt: skip
+    assert ap.handle(from_gcs(msg), 0.0)[-1].result == C.MAV_RESULT_FAILED  # not in GUIDED, no flag
+    msg.param2 = 1  # MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
+    assert ap.handle(from_gcs(msg), 0.0)[-1].result == C.MAV_RESULT_ACCEPTED
+    assert ap.mode is Mode.GUIDED
+    run_until(ap, lambda a: a.nav.on_circle_time > 60, 400)
+    d = math.hypot(ap.state.east - 3000.0, ap.state.north - 1000.0)
+    assert abs(d - 250.0) < 15 and ap.state.alt == pytest.approx(150.0)
+    bad = C.MAVLink_command_long_message(1, 1, C.MAV_CMD_DO_REPOSITION, 0, 0, 1, 0, 0, 95.0, 0, 100)
+    assert ap.handle(from_gcs(bad), 0.0)[-1].result == C.MAV_RESULT_DENIED
