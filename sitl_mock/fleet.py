@@ -51,7 +51,7 @@ class LoopStats:
     lag_s: float
 
 
-class _Codec:
+class Codec:
     """MAVLink 2 framing for one vehicle: an encoder with its sequence and a parser."""
 
     def __init__(self, system_id: int, component_id: int, signing_key: bytes | None) -> None:
@@ -161,7 +161,7 @@ class Fleet:
         self.loop_errors = 0
         self._silenced: set[int] = set()
         self._endpoints: dict[int, UdpEndpoint] = {}
-        self._codecs: dict[int, _Codec] = {}
+        self._codecs: dict[int, Codec] = {}
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._wall_start = 0.0
@@ -283,7 +283,7 @@ class Fleet:
             for k in self.ids:
                 salt = k if self.faults.seed is not None else 0
                 self._endpoints[k] = UdpEndpoint(self.port(k), self.faults, salt)
-                self._codecs[k] = _Codec(k, self.autopilots[k].compid, self.signing_key)
+                self._codecs[k] = Codec(k, self.autopilots[k].compid, self.signing_key)
         except OSError:
             self._close_endpoints()
             raise

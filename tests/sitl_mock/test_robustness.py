@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl_mock.autopilot import Autopilot, VehicleConfig
-from sitl_mock.fleet import _Codec
+from sitl_mock.fleet import Codec
 from sitl_mock.geo import LocalFrame
 
 from .missions import sync_mission
@@ -109,7 +109,7 @@ def assert_sane(ap: Autopilot) -> None:
 @given(st.lists(absurd_message(), min_size=1, max_size=12), st.sampled_from(["ardupilot", "px4"]))
 def test_absurd_well_formed_messages_never_break_the_autopilot(msgs, identity):
     ap = loaded_autopilot(identity=identity)
-    codec = _Codec(1, 1, None)
+    codec = Codec(1, 1, None)
     sender = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
     now = 0.0
     for m in msgs:
@@ -126,7 +126,7 @@ def test_absurd_well_formed_messages_never_break_the_autopilot(msgs, identity):
 @settings(max_examples=300, deadline=None)
 @given(st.binary(max_size=300))
 def test_random_bytes_decode_to_nothing_harmful(data):
-    codec = _Codec(1, 1, None)
+    codec = Codec(1, 1, None)
     msgs = codec.decode(data)
     assert isinstance(msgs, list)
     good = mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(mavlink.MAVLink(None, 255, 190))
@@ -144,7 +144,7 @@ def test_truncated_and_corrupted_frames(data):
     )
     for i, x in flips:
         frame[i] ^= x
-    codec = _Codec(1, 1, None)
+    codec = Codec(1, 1, None)
     ap = loaded_autopilot()
     for d in (bytes(frame[:cut]), bytes(frame), bytes(frame) * 2):
         for m in codec.decode(d):
