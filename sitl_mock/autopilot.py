@@ -225,7 +225,7 @@ class Autopilot:
             home=self._home_item if cfg.identity is Identity.ARDUPILOT else None,
             legacy_requests=cfg.legacy_requests,
             may_clear=lambda: self.mode is not Mode.AUTO,
-            current=lambda: self.current_seq,
+            current=self._flagged_seq,
         )
         self.first_seq = 1 if cfg.identity is Identity.ARDUPILOT else 0
         self.current_seq = self.first_seq
@@ -275,6 +275,14 @@ class Autopilot:
             reached=tuple(self.reached), reached_at=dict(self.reached_at),
             reached_odometer=dict(self.reached_odometer),
         )  # fmt: skip
+
+    def _flagged_seq(self) -> int:
+        """The item a download marks ``current = 1``: ArduPilot marks the nav command it is
+        executing (none before the mission runs), PX4 its current index."""
+        if self.cfg.identity is Identity.PX4:
+            return self.current_seq
+        running = self.mode is Mode.AUTO and self.mission_started and not self.mission_complete
+        return self.current_seq if running else -1
 
     def _home_item(self) -> MissionItem:
         return MissionItem(

@@ -252,7 +252,10 @@ def test_ardupilot_download_reports_home_and_current_flag():
     lat, lon = FRAME.to_global(0.0, 0.0)
     assert (home.x, home.y) == (round(lat * 1e7), round(lon * 1e7))
     first = ap.handle(from_gcs(C.MAVLink_mission_request_int_message(1, 1, 1, 0)), 0.0)[0]
-    assert first.current == 1
+    assert first.current == 0  # nothing is executing yet
+    arm_and_auto(ap)
+    first = ap.handle(from_gcs(C.MAVLink_mission_request_int_message(1, 1, 1, 0)), 0.0)[0]
+    assert first.current == 1  # the nav command being flown
 
 
 def test_disarm_in_flight_refused_unless_forced():

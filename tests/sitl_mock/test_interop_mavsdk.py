@@ -18,7 +18,7 @@ from sitl_mock.autopilot import Mode  # noqa: E402
 pytestmark = pytest.mark.interop
 
 REL_INT = 6
-FIELDS = ("seq", "frame", "command", "autocontinue", "param1", "param2", "param3", "param4",
+FIELDS = ("seq", "frame", "command", "current", "autocontinue", "param1", "param2", "param3", "param4",
           "x", "y", "z", "mission_type")  # fmt: skip
 
 
