@@ -570,7 +570,8 @@ class Autopilot:
             self.mission_complete = False
         return True
 
-    def mission_current(self) -> mavlink.MAVLink_message:
+    def mission_current(self, seq: int | None = None) -> mavlink.MAVLink_message:
+        """MISSION_CURRENT for the current item (or, echoing a MISSION_SET_CURRENT, ``seq``)."""
         n = len(self._items())
         total = max(0, n - self.first_seq)
         if total == 0:
@@ -585,7 +586,7 @@ class Autopilot:
             state = mavlink.MISSION_STATE_NOT_STARTED
         mode = 1 if self.mode is Mode.AUTO else 2
         return mavlink.MAVLink_mission_current_message(
-            self.current_seq, total if n else 65535, state, mode
+            self.current_seq if seq is None else seq, total if n else 65535, state, mode
         )
 
     # =============================================================== modes
@@ -802,8 +803,11 @@ class Autopilot:
         if kind.startswith("MISSION_") and kind not in ("MISSION_SET_CURRENT", "MISSION_CURRENT"):
             return self.server.receive(msg, now)
         if kind == "MISSION_SET_CURRENT":
-            if not self._jump_to(int(msg.seq)):
-                self._text(f"Mission item {msg.seq} does not exist", mavlink.MAV_SEVERITY_WARNING)
+            # Like ArduPilot, echo the very seq asked for as the acknowledgement (even a DO
+            # item that is run at once); the streamed MISSION_CURRENT then shows the nav item.
+            if self._jump_to(int(msg.seq)):
+                return [self.mission_current(int(msg.seq))]
+            self._text(f"Mission item {msg.seq} does not exist", mavlink.MAV_SEVERITY_WARNING)
             return [self.mission_current()]
         if kind == "COMMAND_LONG":
             params = [

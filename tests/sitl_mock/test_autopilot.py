@@ -154,9 +154,10 @@ def test_synchronised_start_jumps_to_the_speed_item_from_the_hold():
     assert reached == [1, 2]  # takeoff and the start point; now holding in the loiter
     assert ap.mode is Mode.AUTO and ap.airspeed_target == ap.airframe.cruise_speed
     out = ap.handle(from_gcs(C.MAVLink_mission_set_current_message(1, 1, 4)), 0.0)
-    assert out[-1].get_type() == "MISSION_CURRENT" and out[-1].seq == 5
+    assert out[-1].get_type() == "MISSION_CURRENT" and out[-1].seq == 4  # the echo, as ArduPilot
     said = ap.drain()
     assert [m.seq for m in said if m.get_type() == "MISSION_ITEM_REACHED"] == [4]
+    assert [m.seq for m in said if m.get_type() == "MISSION_CURRENT"] == [5]  # now flying 5
     assert ap.airspeed_target == 30.0 and ap.current_seq == 5
     said = run_until(ap, lambda a: a.current_seq == 7, 300)
     assert [m.seq for m in said if m.get_type() == "MISSION_ITEM_REACHED"] == [5, 6]
