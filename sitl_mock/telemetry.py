@@ -29,6 +29,7 @@ DEFAULT_INTERVALS: dict[str, float] = {
     "VFR_HUD": 0.25,
     "ATTITUDE": 0.25,
     "MISSION_CURRENT": 1.0,
+    "EXTENDED_SYS_STATE": 1.0,
 }
 
 _AUTO_LIKE = {"AUTO", "RTL", "LOITER", "GUIDED", "CIRCLE", "TAKEOFF"}
@@ -117,6 +118,21 @@ def attitude(ap: Autopilot) -> mavlink.MAVLink_message:
     )
 
 
+def extended_sys_state(ap: Autopilot) -> mavlink.MAVLink_message:
+    """Landed state: on the ground, taking off (climbing out), landing, or in the air."""
+    F = mavlink
+    s = ap.state
+    if not s.airborne:
+        landed = F.MAV_LANDED_STATE_ON_GROUND
+    elif ap.nav.kind == "takeoff" and s.alt < 10.0:
+        landed = F.MAV_LANDED_STATE_TAKEOFF
+    elif ap.nav.kind == "land" and ap.nav.alt == 0.0:
+        landed = F.MAV_LANDED_STATE_LANDING
+    else:
+        landed = F.MAV_LANDED_STATE_IN_AIR
+    return F.MAVLink_extended_sys_state_message(F.MAV_VTOL_STATE_UNDEFINED, landed)
+
+
 def home_position(ap: Autopilot) -> mavlink.MAVLink_message:
     east, north = ap.home_local
     return mavlink.MAVLink_home_position_message(
@@ -158,6 +174,7 @@ MESSAGES: dict[str, Callable[[Autopilot], mavlink.MAVLink_message]] = {
     "VFR_HUD": vfr_hud,
     "ATTITUDE": attitude,
     "MISSION_CURRENT": lambda ap: ap.mission_current(),
+    "EXTENDED_SYS_STATE": extended_sys_state,
     "HOME_POSITION": home_position,
     "GPS_RAW_INT": gps_raw_int,
     "AUTOPILOT_VERSION": autopilot_version,

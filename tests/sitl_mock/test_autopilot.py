@@ -139,6 +139,8 @@ def test_message_interval_sets_stream_rate_in_simulated_time():
     assert names.count("ATTITUDE") == 0 and 10 <= names.count("HEARTBEAT") <= 11
     stamps = [m.time_boot_ms for m in seen if m.get_type() == "GLOBAL_POSITION_INT"]
     assert stamps[-1] == pytest.approx(10_000, abs=60) and stamps == sorted(stamps)
+    assert 10 <= names.count("EXTENDED_SYS_STATE") <= 11
+    assert ap.message("EXTENDED_SYS_STATE").landed_state == C.MAV_LANDED_STATE_ON_GROUND
     got = command(ap, C.MAV_CMD_REQUEST_MESSAGE, C.MAVLINK_MSG_ID_HOME_POSITION)
     assert [m.get_type() for m in got] == ["HOME_POSITION", "COMMAND_ACK"]
 
@@ -261,6 +263,7 @@ def test_ardupilot_download_reports_home_and_current_flag():
 
 def test_disarm_in_flight_refused_unless_forced():
     ap = autopilot(airborne=True, altitude_m=100)
+    assert ap.message("EXTENDED_SYS_STATE").landed_state == C.MAV_LANDED_STATE_IN_AIR
     assert ack_of(command(ap, C.MAV_CMD_COMPONENT_ARM_DISARM, 0)) == C.MAV_RESULT_FAILED
     assert ap.armed
     assert ack_of(command(ap, C.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196)) == C.MAV_RESULT_ACCEPTED
