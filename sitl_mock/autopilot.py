@@ -225,7 +225,7 @@ class Autopilot:
             home=self._home_item if cfg.identity is Identity.ARDUPILOT else None,
             legacy_requests=cfg.legacy_requests,
             may_clear=lambda: self.mode is not Mode.AUTO,
-            current=lambda: self.current_seq,
+            current=self._flagged_seq,
         )
         self.first_seq = 1 if cfg.identity is Identity.ARDUPILOT else 0
         self.current_seq = self.first_seq
@@ -275,6 +275,14 @@ class Autopilot:
             reached=tuple(self.reached), reached_at=dict(self.reached_at),
             reached_odometer=dict(self.reached_odometer),
         )  # fmt: skip
+
+    def _flagged_seq(self) -> int:
+        """The item a download marks ``current = 1``: ArduPilot marks the nav command it is
+        executing (none before the mission runs), PX4 its current index."""
+        if self.cfg.identity is Identity.PX4:
+            return self.current_seq
+        running = self.mode is Mode.AUTO and self.mission_started and not self.mission_complete
+        return self.current_seq if running else -1
 
     def _home_item(self) -> MissionItem:
         return MissionItem(
@@ -562,7 +570,8 @@ class Autopilot:
             self.mission_complete = False
         return True
 
-    def mission_current(self) -> mavlink.MAVLink_message:
+    def mission_current(self, seq: int | None = None) -> mavlink.MAVLink_message:
+        """MISSION_CURRENT for the current item (or, echoing a MISSION_SET_CURRENT, ``seq``)."""
         n = len(self._items())
         total = max(0, n - self.first_seq)
         if total == 0:
@@ -577,7 +586,7 @@ class Autopilot:
             state = mavlink.MISSION_STATE_NOT_STARTED
         mode = 1 if self.mode is Mode.AUTO else 2
         return mavlink.MAVLink_mission_current_message(
-            self.current_seq, total if n else 65535, state, mode
+            self.current_seq if seq is None else seq, total if n else 65535, state, mode
         )
 
     # =============================================================== modes
@@ -634,6 +643,30 @@ class Autopilot:
 
     # =============================================================== commands
 
+    def _reposition(self, p: list[float], alt_amsl: bool) -> int:
+        """MAV_CMD_DO_REPOSITION (ArduPlane): in GUIDED, or with the change-mode flag, loiter there.
+
+        param2 bit 0 asks for GUIDED; param3 is the loiter radius (negative: counter-clockwise);
+        x/y latitude/longitude, z altitude (relative unless the frame is MAV_FRAME_GLOBAL[_INT]).
+        """
+        lat, lon, alt = p[4], p[5], p[6]
+        if not (math.isfinite(lat) and math.isfinite(lon)) or abs(lat) > 90 or abs(lon) > 180:
+            return mavlink.MAV_RESULT_DENIED
+        if self.booting or not self.state.airborne:
+            return mavlink.MAV_RESULT_FAILED
+        if self.mode is not Mode.GUIDED and not as_int(p[1], 0) & 1:
+            return mavlink.MAV_RESULT_FAILED
+        if self.mode is not Mode.GUIDED:
+            self._set_mode(Mode.GUIDED)
+        if not math.isfinite(alt):
+            alt = self.state.alt
+        elif alt_amsl:
+            alt -= self.home_alt_amsl
+        radius = p[2] if math.isfinite(p[2]) and p[2] != 0 else self.loiter_radius
+        self.nav = Nav("loiter", point=self.frame.to_local(lat, lon), alt=alt, radius=abs(radius),
+                       clockwise=radius > 0)  # fmt: skip
+        return mavlink.MAV_RESULT_ACCEPTED
+
     def _change_speed(self, speed_type: float, speed: float) -> bool:
         if not (math.isfinite(speed_type) and math.isfinite(speed)):
             return False
@@ -656,7 +689,9 @@ class Autopilot:
             return True
         return False
 
-    def _command(self, cmd: int, p: list[float], peer: tuple[int, int]) -> list:
+    def _command(
+        self, cmd: int, p: list[float], peer: tuple[int, int], alt_amsl: bool = False
+    ) -> list:
         """COMMAND_LONG / COMMAND_INT: do it and return the COMMAND_ACK (and any reply)."""
         R = mavlink
         extra: list = []
@@ -714,6 +749,8 @@ class Autopilot:
             return ack(
                 R.MAV_RESULT_ACCEPTED if self._change_speed(p[0], p[1]) else R.MAV_RESULT_FAILED
             )
+        if cmd == R.MAV_CMD_DO_REPOSITION:
+            return ack(self._reposition(p, alt_amsl))
         if cmd == R.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             return ack(self._request_mode(Mode.RTL))
         if cmd == R.MAV_CMD_SET_MESSAGE_INTERVAL:
@@ -766,8 +803,11 @@ class Autopilot:
         if kind.startswith("MISSION_") and kind not in ("MISSION_SET_CURRENT", "MISSION_CURRENT"):
             return self.server.receive(msg, now)
         if kind == "MISSION_SET_CURRENT":
-            if not self._jump_to(int(msg.seq)):
-                self._text(f"Mission item {msg.seq} does not exist", mavlink.MAV_SEVERITY_WARNING)
+            # Like ArduPilot, echo the very seq asked for as the acknowledgement (even a DO
+            # item that is run at once); the streamed MISSION_CURRENT then shows the nav item.
+            if self._jump_to(int(msg.seq)):
+                return [self.mission_current(int(msg.seq))]
+            self._text(f"Mission item {msg.seq} does not exist", mavlink.MAV_SEVERITY_WARNING)
             return [self.mission_current()]
         if kind == "COMMAND_LONG":
             params = [
@@ -786,11 +826,12 @@ class Autopilot:
                 msg.param2,
                 msg.param3,
                 msg.param4,
-                float(msg.x),
-                float(msg.y),
+                msg.x / 1e7 if msg.frame in GLOBAL_FRAMES else float(msg.x),
+                msg.y / 1e7 if msg.frame in GLOBAL_FRAMES else float(msg.y),
                 msg.z,
             ]
-            return self._command(msg.command, params, peer)
+            amsl = msg.frame in (mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT)
+            return self._command(msg.command, params, peer, alt_amsl=amsl)
         if kind == "SET_MODE":
             cm = int(msg.custom_mode)
             if self.cfg.identity is Identity.PX4:

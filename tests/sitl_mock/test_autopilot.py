@@ -139,6 +139,8 @@ def test_message_interval_sets_stream_rate_in_simulated_time():
     assert names.count("ATTITUDE") == 0 and 10 <= names.count("HEARTBEAT") <= 11
     stamps = [m.time_boot_ms for m in seen if m.get_type() == "GLOBAL_POSITION_INT"]
     assert stamps[-1] == pytest.approx(10_000, abs=60) and stamps == sorted(stamps)
+    assert 10 <= names.count("EXTENDED_SYS_STATE") <= 11
+    assert ap.message("EXTENDED_SYS_STATE").landed_state == C.MAV_LANDED_STATE_ON_GROUND
     got = command(ap, C.MAV_CMD_REQUEST_MESSAGE, C.MAVLINK_MSG_ID_HOME_POSITION)
     assert [m.get_type() for m in got] == ["HOME_POSITION", "COMMAND_ACK"]
 
@@ -154,9 +156,10 @@ def test_synchronised_start_jumps_to_the_speed_item_from_the_hold():
     assert reached == [1, 2]  # takeoff and the start point; now holding in the loiter
     assert ap.mode is Mode.AUTO and ap.airspeed_target == ap.airframe.cruise_speed
     out = ap.handle(from_gcs(C.MAVLink_mission_set_current_message(1, 1, 4)), 0.0)
-    assert out[-1].get_type() == "MISSION_CURRENT" and out[-1].seq == 5
+    assert out[-1].get_type() == "MISSION_CURRENT" and out[-1].seq == 4  # the echo, as ArduPilot
     said = ap.drain()
     assert [m.seq for m in said if m.get_type() == "MISSION_ITEM_REACHED"] == [4]
+    assert [m.seq for m in said if m.get_type() == "MISSION_CURRENT"] == [5]  # now flying 5
     assert ap.airspeed_target == 30.0 and ap.current_seq == 5
     said = run_until(ap, lambda a: a.current_seq == 7, 300)
     assert [m.seq for m in said if m.get_type() == "MISSION_ITEM_REACHED"] == [5, 6]
@@ -252,12 +255,33 @@ def test_ardupilot_download_reports_home_and_current_flag():
     lat, lon = FRAME.to_global(0.0, 0.0)
     assert (home.x, home.y) == (round(lat * 1e7), round(lon * 1e7))
     first = ap.handle(from_gcs(C.MAVLink_mission_request_int_message(1, 1, 1, 0)), 0.0)[0]
-    assert first.current == 1
+    assert first.current == 0  # nothing is executing yet
+    arm_and_auto(ap)
+    first = ap.handle(from_gcs(C.MAVLink_mission_request_int_message(1, 1, 1, 0)), 0.0)[0]
+    assert first.current == 1  # the nav command being flown
 
 
 def test_disarm_in_flight_refused_unless_forced():
     ap = autopilot(airborne=True, altitude_m=100)
+    assert ap.message("EXTENDED_SYS_STATE").landed_state == C.MAV_LANDED_STATE_IN_AIR
     assert ack_of(command(ap, C.MAV_CMD_COMPONENT_ARM_DISARM, 0)) == C.MAV_RESULT_FAILED
     assert ap.armed
     assert ack_of(command(ap, C.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196)) == C.MAV_RESULT_ACCEPTED
     assert not ap.armed
+
+
+def test_reposition_in_guided_flies_to_the_point_and_circles_it():
+    ap = autopilot(airborne=True, altitude_m=100)
+    lat, lon = FRAME.to_global(3000.0, 1000.0)
+    msg = C.MAVLink_command_int_message(1, 1, C.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                        C.MAV_CMD_DO_REPOSITION, 0, 0, -1, 0, 250, 0,
+                                        round(lat * 1e7), round(lon * 1e7), 150.0)  # fmt: skip
+    assert ap.handle(from_gcs(msg), 0.0)[-1].result == C.MAV_RESULT_FAILED  # not in GUIDED, no flag
+    msg.param2 = 1  # MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
+    assert ap.handle(from_gcs(msg), 0.0)[-1].result == C.MAV_RESULT_ACCEPTED
+    assert ap.mode is Mode.GUIDED
+    run_until(ap, lambda a: a.nav.on_circle_time > 60, 400)
+    d = math.hypot(ap.state.east - 3000.0, ap.state.north - 1000.0)
+    assert abs(d - 250.0) < 15 and ap.state.alt == pytest.approx(150.0)
+    bad = C.MAVLink_command_long_message(1, 1, C.MAV_CMD_DO_REPOSITION, 0, 0, 1, 0, 0, 95.0, 0, 100)
+    assert ap.handle(from_gcs(bad), 0.0)[-1].result == C.MAV_RESULT_DENIED
