@@ -43,7 +43,6 @@ from .coordination import (
 from .link import Link, LinkError
 from .link.commands import (
     FLIGHT_STREAMS,
-    Command,
     arm,
     change_speed,
     command_long,
@@ -261,7 +260,7 @@ class Flight:
     def _command(self, vid: int, link: Link, spec, what: str) -> None:
         ident = link.identity
         assert ident is not None
-        out = link.run(Command(spec, ident.system_id, ident.component_id), timeout_s=10.0)
+        out = link.run(spec.operation(ident.system_id, ident.component_id), timeout_s=10.0)
         if not out.ok:
             raise FlightError(vid, f"{what}: {out.message}")
 

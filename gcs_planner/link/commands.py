@@ -1,9 +1,8 @@
-"""MAVLink commands (COMMAND_LONG / COMMAND_ACK) as an I/O-free state machine, and the few
-commands the flight needs: modes, arming, telemetry rates, speed.
+"""The few MAVLink commands the flight needs: modes, arming, telemetry rates, speed.
 
-A :class:`Command` re-sends its COMMAND_LONG (with ``confirmation`` counting up, as the
-command protocol asks) until a COMMAND_ACK for the same command arrives, and ends with
-the MAV_RESULT it carried. ``MAV_RESULT_IN_PROGRESS`` extends the wait.
+Each is a :class:`CommandSpec`; ``spec.operation(...)`` gives the command protocol's state
+machine (:class:`~gcs_planner.link.transfer.Command`: COMMAND_LONG until COMMAND_ACK), and
+:func:`command_long` a lone message for commands that are not waited on.
 """
 
 from __future__ import annotations
@@ -13,7 +12,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mavlink
 
 from ..mission import Autopilot
-from .transfer import Message, Operation, Result, Timing
+from .transfer import Command, Message, Timing
 
 #: ArduPlane's custom_mode numbers (ArduPlane/mode.h).
 ARDUPLANE_MODES = {"MANUAL": 0, "CIRCLE": 1, "STABILIZE": 2, "FBWA": 5, "FBWB": 6, "CRUISE": 7,
@@ -33,63 +32,22 @@ FLIGHT_STREAMS = {
 }
 
 
-def result_name(result: int) -> str:
-    entry = mavlink.enums["MAV_RESULT"].get(result)
-    return entry.name if entry is not None else f"MAV_RESULT {result}"
-
-
-def command_name(command: int) -> str:
-    entry = mavlink.enums["MAV_CMD"].get(command)
-    return entry.name if entry is not None else f"MAV_CMD {command}"
-
-
 @dataclass(frozen=True)
 class CommandSpec:
+    """A MAV_CMD and its seven parameters."""
+
     command: int
     params: tuple[float, float, float, float, float, float, float] = (0, 0, 0, 0, 0, 0, 0)
 
-
-def command_long(spec: CommandSpec, target_system: int, target_component: int,
-                 confirmation: int = 0) -> Message:
-    return mavlink.MAVLink_command_long_message(target_system, target_component, spec.command,
-                                                confirmation, *spec.params)
+    def operation(self, target_system: int, target_component: int) -> Command:
+        """The command protocol's state machine for this command (waits for COMMAND_ACK)."""
+        return Command(self.command, self.params, target_system, target_component, COMMAND_TIMING)
 
 
-class Command(Operation):
-    """Send one command until its COMMAND_ACK; the outcome carries the MAV_RESULT."""
-
-    def __init__(self, spec: CommandSpec, target_system: int, target_component: int,
-                 timing: Timing | None = None):
-        super().__init__(target_system, target_component, timing or COMMAND_TIMING)
-        self.spec = spec
-        self.name = command_name(spec.command)
-        self.result: int | None = None
-        self._confirmation = 0
-
-    def _first(self) -> list[Message]:
-        return [command_long(self.spec, self.target_system, self.target_component)]
-
-    def poll(self, now: float) -> list[Message]:
-        out = super().poll(now)
-        if out:  # a re-send: count the confirmation up
-            self._confirmation = min(self._confirmation + 1, 255)
-            out = [command_long(self.spec, self.target_system, self.target_component,
-                                self._confirmation)]
-            self._pending = out
-        return out
-
-    def _on(self, msg: Message, now: float) -> list[Message]:
-        if msg.get_type() != "COMMAND_ACK" or msg.command != self.spec.command:
-            return []
-        self._answered(now)
-        self.result = msg.result
-        if msg.result == mavlink.MAV_RESULT_IN_PROGRESS:
-            self._pending = []  # keep waiting for the final answer
-            return []
-        if msg.result == mavlink.MAV_RESULT_ACCEPTED:
-            return self._finish(Result.SUCCESS, f"{self.name} accepted")
-        return self._finish(Result.REJECTED, f"{self.name} refused: {result_name(msg.result)}",
-                            msg.result)
+def command_long(spec: CommandSpec, target_system: int, target_component: int) -> Message:
+    """A lone COMMAND_LONG, for commands sent without waiting (speed re-commands, Ctrl-C)."""
+    return mavlink.MAVLink_command_long_message(target_system, target_component, spec.command, 0,
+                                                *spec.params)
 
 
 # ---------------------------------------------------------------- the commands
