@@ -67,12 +67,14 @@ class PathTrack:
 
 
 def coalition_arrival(
-    t: float, planned_tot: float, to_go: np.ndarray, v_min: np.ndarray, v_max: np.ndarray
+    t: float | np.ndarray, planned_tot: float, to_go: np.ndarray, v_min: np.ndarray,
+    v_max: np.ndarray,
 ) -> float:
     """The coalition's arrival time (the coordination variable) at time ``t``.
 
     The planned TOT while all members can still meet it, else the earliest time their
-    remaining windows share, else the middle of the gap between them.
+    remaining windows share, else the middle of the gap between them. ``t`` may be one time
+    per member (each member's latest fix).
     """
     to_go = np.maximum(np.asarray(to_go, dtype=float), 0.0)
     earliest = float((t + to_go / v_max).max())
@@ -89,6 +91,16 @@ def airspeed_for(ground_speed: float, track: np.ndarray, wind: np.ndarray) -> fl
     ground velocity - wind, so ``|g t - w|``.
     """
     return float(np.linalg.norm(ground_speed * np.asarray(track) - np.asarray(wind)))
+
+
+def ground_speed_for(airspeed: float, track: np.ndarray, wind: np.ndarray) -> float:
+    """Ground speed along the unit ``track`` when flying ``airspeed`` in ``wind``, crabbing to
+    hold the track: ``w·t + sqrt(a² - (w×t)²)`` (the inverse of :func:`airspeed_for`)."""
+    track = np.asarray(track, dtype=float)
+    wind = np.asarray(wind, dtype=float)
+    along = float(wind @ track)
+    cross = float(wind[0] * track[1] - wind[1] * track[0])
+    return along + float(np.sqrt(max(airspeed**2 - cross**2, 0.0)))
 
 
 def speed_command(

@@ -38,6 +38,7 @@ from .coordination import (
     RateLimiter,
     VehicleStatus,
     coalition_arrival,
+    ground_speed_for,
     speed_command,
 )
 from .link import Link, LinkError
@@ -161,6 +162,13 @@ class _Tracker:
             return None
         t = self.vehicle_clock_at(time.monotonic())
         return None if t is None else t - self.t0
+
+    def fix(self) -> tuple[float, float, float] | None:
+        """The latest position fix: (seconds since the start, distance to go, progress)."""
+        with self.lock:
+            if self.t0 is None or self.vehicle_time_s is None:
+                return None
+            return self.vehicle_time_s - self.t0, self.to_go, self.progress_s
 
     @property
     def to_go(self) -> float:
@@ -349,23 +357,31 @@ class Flight:
             time.sleep(LOOP_PERIOD_S)
 
     def _correct(self) -> None:
-        """Re-command airspeeds from the coordination variables (coordination module)."""
+        """Re-command airspeeds from the coordination variables (coordination module).
+
+        Each member is judged at its latest position fix and that fix's own time stamp, so a
+        backlog of telemetry (a loaded ground station, a fast mock) cannot pair an old
+        position with a new time.
+        """
         for c in self.plan.coalitions:
             members = [self.trackers[v] for v in c.vehicle_ids if v in self.trackers]
             live = [m for m in members if not m.detector.arrived]
-            if not live:
+            fixes = [m.fix() for m in live]
+            if not live or any(f is None for f in fixes):
                 continue
-            t = live[0].now_s()
-            if t is None:
-                continue
-            to_go = np.array([m.to_go for m in live])
-            v_min = np.array([m.vehicle.v_min for m in live])
-            v_max = np.array([m.vehicle.v_max for m in live])
-            arrival = coalition_arrival(t, c.tot_s, to_go, v_min, v_max)
-            for m in live:
-                cmd = speed_command(t, arrival, m.to_go, m.track.tangent(m.progress_s),
-                                    m.wind_estimate(), m.vehicle.v_min, m.vehicle.v_max)
-                if m.limiter.should_send(t, cmd):
+            t = np.array([f[0] for f in fixes])
+            to_go = np.array([f[1] for f in fixes])
+            tracks = [m.track.tangent(f[2]) for m, f in zip(live, fixes, strict=True)]
+            winds = [m.wind_estimate() for m in live]
+            # the ground-speed windows the airspeed limits give in this wind, along the track
+            g_min = np.array([max(ground_speed_for(m.vehicle.v_min, tr, w), 1.0)
+                              for m, tr, w in zip(live, tracks, winds, strict=True)])
+            g_max = np.array([max(ground_speed_for(m.vehicle.v_max, tr, w), 1.0)
+                              for m, tr, w in zip(live, tracks, winds, strict=True)])
+            arrival = coalition_arrival(t, c.tot_s, to_go, g_min, g_max)
+            for m, (tm, d, _), tr, w in zip(live, fixes, tracks, winds, strict=True):
+                cmd = speed_command(tm, arrival, d, tr, w, m.vehicle.v_min, m.vehicle.v_max)
+                if m.limiter.should_send(tm, cmd):
                     ident = m.link.identity
                     assert ident is not None
                     m.link.send(command_long(change_speed(cmd), ident.system_id, ident.component_id))

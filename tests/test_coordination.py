@@ -15,6 +15,7 @@ from gcs_planner.coordination import (
     RateLimiter,
     airspeed_for,
     coalition_arrival,
+    ground_speed_for,
     speed_command,
 )
 
@@ -56,6 +57,8 @@ def test_wind_triangle(g: float, track_angle: float, w: float, w_angle: float) -
     air = g * t - wind
     assert np.linalg.norm(air) == pytest.approx(a)
     assert (air + wind) @ t == pytest.approx(g)
+    if g > w:  # the inverse: that airspeed gives back g along the track
+        assert ground_speed_for(a, t, wind) == pytest.approx(g, rel=1e-9, abs=1e-9)
 
 
 def test_headwind_needs_more_airspeed() -> None:
