@@ -80,3 +80,31 @@ def test_unreachable_target_names_vehicle_and_target() -> None:
     with pytest.raises(UnreachableError, match="vehicle 7 cannot reach target 3"):
         plan_mission(_walled(False), solver="exact")
     check_plan(plan_mission(_walled(True), solver="exact"))  # with a gap in the wall it plans
+
+
+@pytest.mark.parametrize("solver", ["exact", "dpso"])
+def test_disjoint_windows_are_planned_with_elongation(solver: str) -> None:
+    from gcs_planner.scenario import parse_scenario
+    from gcs_planner.timing import arrival_windows, coalition_tot
+
+    sc = parse_scenario({
+        "name": "disjoint", "origin": {"lat": 47.4, "lon": 8.5}, "area_m": [0, 0, 30000, 30000],
+        "altitude_m": 500.0,
+        "threats": [{"id": "K", "x": 15000.0, "y": 15000.0, "power": 1.0, "radius_m": 1500.0},
+                    {"id": "T2", "x": 8000.0, "y": 22000.0, "power": 1.0}],
+        "vehicles": [{"id": 1, "x": 22000.0, "y": 24000.0, "v_min": 30.0, "v_max": 50.0,
+                      "max_turn_rate_deg_s": 12.0},
+                     {"id": 2, "x": 2000.0, "y": 3000.0, "v_min": 30.0, "v_max": 50.0,
+                      "max_turn_rate_deg_s": 12.0}],
+        "targets": [{"id": 1, "x": 27000.0, "y": 27000.0, "uavs_required": 2}],
+    })
+    plan = plan_mission(sc, solver=solver)
+    near, far = plan.vehicle(1), plan.vehicle(2)
+    # without elongation the two windows do not meet
+    lengths = np.array([near.route.length_m, far.route.length_m])
+    assert coalition_tot(arrival_windows(lengths, np.array([30.0, 30.0]), np.array([50.0, 50.0]))) is None
+    assert near.elongation_m > 1000.0 and far.elongation_m == 0.0
+    assert near.path.length_m == pytest.approx(near.route.length_m + near.elongation_m, rel=1e-9)
+    check_plan(plan)  # sizes, speeds in windows, clear of keep-outs, arrivals equal within 1 ms
+    d = plan.to_dict()
+    assert next(v for v in d["vehicles"] if v["id"] == 1)["elongation_m"] > 1000.0
