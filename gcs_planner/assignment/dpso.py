@@ -174,16 +174,38 @@ def replacement_values(table: CandidateTable, j: int, members: np.ndarray) -> np
     return out
 
 
+def _best_cycle(d: np.ndarray) -> tuple[float, tuple[int, int, int]]:
+    """The cheapest 3-cycle ``D[a, b] + D[b, c] + D[c, a]``, in blocks to bound memory."""
+    n = len(d)
+    block = max(1, (1 << 21) // max(1, n * n))
+    best, where = np.inf, (0, 0, 0)
+    for a0 in range(0, n, block):
+        with np.errstate(invalid="ignore"):  # inf + -inf: no move (an infeasible coalition)
+            cyc = d[a0 : a0 + block, :, None] + d[None, :, :] + d.T[a0 : a0 + block, None, :]
+        cyc[np.isnan(cyc)] = np.inf
+        i = int(np.argmin(cyc))
+        if cyc.flat[i] < best:
+            a, b, c = np.unravel_index(i, cyc.shape)
+            best, where = float(cyc.flat[i]), (int(a) + a0, int(b), int(c))
+    return best, where
+
+
 def local_search(
-    table: CandidateTable, target: np.ndarray, route: np.ndarray, max_moves: int = 200
+    table: CandidateTable,
+    target: np.ndarray,
+    route: np.ndarray,
+    max_moves: int = 200,
+    cycles: bool = True,
 ) -> tuple[np.ndarray, np.ndarray, int, int]:
-    """Steepest descent over member swaps, with the best routes of every coalition.
+    """Steepest descent over member swaps and 3-cycles, with the best routes of every coalition.
 
     A move replaces member ``a`` of one coalition by vehicle ``b``: a spare (spare-in/out)
     or a member of another coalition (a pairwise swap, both coalitions change). All moves
-    are valued at once, each changed coalition with its best route choice
-    (:func:`coalition_best_routes`), and the best improving one is applied until none is
-    left. Returns ``(target, route, moves applied, coalitions valued)``.
+    are valued at once from the one-member replacement values
+    (:func:`replacement_values`), each changed coalition at its best route choice, and the
+    best improving one is applied until none is left. When no swap improves, cyclic
+    exchanges of three vehicles in three different coalitions (or spares) are tried
+    (``cycles``). Returns ``(target, route, moves applied, coalitions valued)``.
     """
     target = np.array(target, dtype=int)
     route = np.array(route, dtype=int)
@@ -209,23 +231,32 @@ def local_search(
         refresh(j)
     moves = 0
     while moves < max_moves:
-        assigned = target >= 0
-        gain = replaced - value_of[:, None]  # change of a's coalition
-        other = np.where(assigned[None, :], replaced.T - value_of[None, :], 0.0)  # of b's
+        tol = -1e-9 * max(1.0, float(value_of.sum()))
+        # D[x, y]: change of x's coalition when y takes x's place (0 for a spare x)
         with np.errstate(invalid="ignore"):
-            delta = gain + other
-        delta = np.where(np.isfinite(delta), delta, np.inf)
-        a, b = np.unravel_index(int(np.argmin(delta)), delta.shape)
-        if not delta[a, b] < -1e-9 * max(1.0, float(value_of.sum())):
+            d = np.where((target >= 0)[:, None], replaced - value_of[:, None], 0.0)
+        d = np.where(np.isnan(d), np.inf, d)
+        with np.errstate(invalid="ignore"):
+            pair = d + d.T  # a and b trade places (b spare: spare in/out)
+        pair[np.isnan(pair)] = np.inf
+        a, b = np.unravel_index(int(np.argmin(pair)), pair.shape)
+        if pair[a, b] < tol:
+            moved = [a, b]
+            target[a], target[b] = target[b], target[a]
+        elif cycles:
+            c3, (a, b, c) = _best_cycle(d)
+            if not c3 < tol:
+                break
+            moved = [a, b, c]  # b takes a's place, c takes b's, a takes c's
+            target[a], target[b], target[c] = target[c], target[a], target[b]
+        else:
             break
-        ja, jb = int(target[a]), int(target[b])
-        target[a], target[b] = jb, ja
         moves += 1
-        value_of[[a, b]] = 0.0
-        replaced[[a, b]] = np.inf
-        refresh(ja)
-        if jb >= 0:
-            refresh(jb)
+        changed = {int(target[v]) for v in moved} - {-1}
+        value_of[moved] = 0.0
+        replaced[moved] = np.inf
+        for j in changed:
+            refresh(j)
     route[target < 0] = -1
     return target, route, moves, valued
 

@@ -132,6 +132,42 @@ def test_local_search_never_worsens_and_keeps_sizes():
         assert moves >= 0
 
 
+def polished_value(table, target: np.ndarray) -> float:
+    """Objective of a label vector with every coalition at its best route choice (enumerated)."""
+    route = np.full(len(target), -1)
+    for j in range(len(table.target_ids)):
+        members = np.flatnonzero(target == j)
+        _, best = coalition_best_routes(table, j, members[None], method="enumerate")
+        route[members] = best[0]
+    return float(evaluate_swarm(table, target[None], route[None])[0])
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_local_search_ends_in_a_swap_and_cycle_local_optimum(seed):
+    """No transposition and no 3-cycle of labels improves the local search's answer."""
+    table = random_instance(seed + 300)
+    n_v = table.shape[0]
+    rng = np.random.default_rng(seed)
+    start = rng.permutation(np.where(np.arange(n_v) < table.required.sum(), 0, -1))
+    start[start == 0] = np.repeat(np.arange(len(table.required)), table.required)
+    route = np.zeros(n_v, dtype=int)
+    t, rt, _, _ = local_search(table, start, route)
+    value = float(evaluate_swarm(table, t[None], rt[None])[0])
+    if not np.isfinite(value):
+        return  # the random start had no feasible neighbourhood to descend in
+    assert value == pytest.approx(polished_value(table, t), rel=1e-12)
+    for a in range(n_v):
+        for b in range(n_v):
+            swapped = t.copy()
+            swapped[a], swapped[b] = t[b], t[a]
+            assert polished_value(table, swapped) >= value - 1e-9 * value
+            for c in range(n_v):
+                if len({a, b, c}) == 3:
+                    cyc = t.copy()
+                    cyc[a], cyc[b], cyc[c] = t[c], t[a], t[b]
+                    assert polished_value(table, cyc) >= value - 1e-9 * value
+
+
 def test_seed_determines_the_result():
     table = random_instance(3, max_vehicles=8)
     a = solve_dpso(table, seed=11)
