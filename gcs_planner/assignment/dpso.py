@@ -26,8 +26,9 @@ Two memetic (Lamarckian) steps write their results back into the swarm:
 - route polish: every particle's coalitions get their best route choice (all ``K**m``
   choices of each coalition, vectorised over the swarm), so the swarm searches the
   coalitions and the routes follow exactly;
-- local search (:func:`local_search`: member swaps between coalitions, spare in/out) on
-  each new global best and on the best few personal bests improved in an iteration.
+- local search (:func:`local_search`: member swaps between coalitions, spare in/out,
+  then 3-cycles) on each new global best and on the best few personal bests improved in
+  an iteration.
 
 On stagnation the swarm is scattered again (keeping the global best) a set number of
 times, then the search stops; it also stops at an iteration cap.
