@@ -13,7 +13,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from .table import Assignment, CandidateTable, InfeasibleError, evaluate, evaluate_swarm
+from .table import (
+    Assignment,
+    CandidateTable,
+    InfeasibleError,
+    check_feasible,
+    evaluate,
+    evaluate_swarm,
+)
 
 Solver = Callable[[CandidateTable], Assignment]
 
@@ -51,6 +58,7 @@ __all__ = [
     "CandidateTable",
     "InfeasibleError",
     "Solver",
+    "check_feasible",
     "evaluate",
     "evaluate_swarm",
     "get_solver",

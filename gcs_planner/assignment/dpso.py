@@ -395,8 +395,10 @@ def solve_dpso(
 
     ``overrides`` set single :class:`DPSOParams` fields (``solve_dpso(t, max_iter=50)``).
     Raises :class:`InfeasibleError` naming the target when too few vehicles have routes.
-    ``stats`` gives ``iterations``, ``evaluations`` (particles valued), ``ls_moves``,
-    ``ls_coalitions`` (coalitions valued by the local search) and ``stop``.
+    ``stats`` gives ``iterations``, ``evaluations`` (assignments valued by
+    ``evaluate_swarm``), ``ls_runs`` and ``ls_moves`` (local searches and the moves they
+    applied), ``ls_coalitions`` (coalitions valued by them), ``restarts``, ``stop``
+    (``stagnation`` or ``max_iter``), ``seed`` and ``particles``.
     """
     params = params or DPSOParams()
     if overrides:
