@@ -102,6 +102,8 @@ def evaluate(table: CandidateTable, target: np.ndarray, route: np.ndarray, solve
     elongation = np.zeros(len(target))
     for j in range(n_t):
         members = np.flatnonzero(target == j)
+        if len(members) == 0:
+            continue  # a target that needs no vehicle has no TOT (0)
         lengths = table.length_m[members, j, route[members]]
         t, e = elongated_tot(lengths, table.v_min[members], table.v_max[members])
         tot[j] = t

@@ -195,3 +195,13 @@ def test_milp_time_limit_reports_its_status():
     assert result.stats["optimal"] == (result.stats["status"] == "optimal")
     check_assignment(table, result)
     assert result.objective >= result.stats["dual_bound"] - 1e-6 * result.objective
+
+
+def test_a_target_needing_no_vehicle_gets_none():
+    length = np.random.default_rng(0).uniform(1e4, 3e4, (4, 3, 2))
+    table = make_table(length / 1000.0, length, [2, 0, 1])
+    best = brute_force(table)
+    for result in (solve_milp(table), solve_dpso(table, seed=0)):
+        check_assignment(table, result)
+        assert (result.target != 1).all()
+        assert same(result.objective, best)
