@@ -124,3 +124,31 @@ def test_plain_dashboard_lines_when_not_a_terminal() -> None:
     assert "arrivals (speed correction on)" in proc.stdout
     for vid in range(1, 5):
         assert f"uav {vid} tgt" in proc.stderr
+
+
+def test_ctrl_c_leaves_every_vehicle_loitering() -> None:
+    import signal
+
+    from sitl_mock import Mode
+
+    sc = load_scenario()
+    base = free_base_port(4)
+    with Fleet(scenario=sc, base_port=base, speedup=30, boot_s=0.5) as fleet:
+        urls = [a for v in sc.vehicles for a in ("--connect", f"udpout:127.0.0.1:{base + v.id}")]
+        proc = subprocess.Popen([sys.executable, "-m", "gcs_planner", "upload", *urls, "--fly",
+                                 "--solver", "exact"], cwd=ROOT, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        try:
+            assert fleet.wait_for(lambda f: all(f.vehicle(v.id).reached for v in sc.vehicles)
+                                  and any(len(f.vehicle(v.id).reached) > 4 for v in sc.vehicles),
+                                  timeout=120), "the fleet never got under way"
+            proc.send_signal(signal.SIGINT)
+            _, err = proc.communicate(timeout=30)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(timeout=10)
+        assert proc.returncode == 130, err[-1500:]
+        assert "LOITER" in err.strip().splitlines()[-1] and "Traceback" not in err
+        assert fleet.wait_for(lambda f: all(f.vehicle(v.id).mode is Mode.LOITER for v in sc.vehicles),
+                              timeout=10)
