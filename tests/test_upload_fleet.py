@@ -6,7 +6,6 @@ Every socket is on 127.0.0.1; every wait is bounded; fleets, links and processes
 from __future__ import annotations
 
 import json
-import os
 import socket
 import subprocess
 import sys
@@ -148,14 +147,8 @@ def _concurrent(links, items, options=None, progress=None):
         return list(pool.map(one, links))
 
 
-LONG = os.environ.get("GCS_PLANNER_LONG_TESTS") == "1"
-
-
-@pytest.mark.timeout(240)
-@pytest.mark.parametrize("n_items", [
-    50,
-    pytest.param(300, marks=pytest.mark.skipif(not LONG, reason="about 150 s: set GCS_PLANNER_LONG_TESTS=1")),
-])
+@pytest.mark.timeout(420)
+@pytest.mark.parametrize("n_items", [50, 300])
 def test_four_concurrent_uploads_verify_at_20_percent_loss(scenario, n_items):
     """At 20 % loss each lost request costs the vehicle's own 1 s re-request timer (ArduPilot's,
     which the mock follows): 50 items take about 30 s, 300 items about 150 s (docs/upload.md)."""
