@@ -2,7 +2,9 @@
 
     python bench/flight.py [--seeds 3] [--wind 0,8] [--speedup 50]
 
-For each wind speed, wind direction (N, E, S, W) and seed (which sets how long the fleet
+The missions carry the still-air airspeeds (the planner does not know the wind); the
+correction estimates the wind from telemetry. For each wind speed, wind direction
+(N, E, S, W) and seed (which sets how long the fleet
 keeps holding before the synchronised start, so each run leaves the start loiters at other
 phases), the plan is flown twice on a fresh in-process mock fleet: without and with
 in-flight speed correction. Prints per run the per-coalition spread (max minus min arrival
@@ -23,7 +25,6 @@ sys.path.insert(0, str(ROOT))
 
 from gcs_planner.flight import Flight  # noqa: E402
 from gcs_planner.link import open_links  # noqa: E402
-from gcs_planner.mission import Autopilot, vehicle_mission  # noqa: E402
 from gcs_planner.plan import plan_mission  # noqa: E402
 from gcs_planner.scenario import load_scenario  # noqa: E402
 from gcs_planner.upload import upload_plan  # noqa: E402
@@ -36,14 +37,12 @@ def fly_once(plan, wind: tuple[float, float], correct: bool, delay_s: float, spe
     with Fleet(scenario=sc, base_port=base_port, speedup=speedup, boot_s=0, wind=wind) as fleet:
         links = open_links([f"udpout:127.0.0.1:{fleet.port(v.id)}" for v in sc.vehicles])
         try:
-            wind_en = wind if correct else None
+            # still-air airspeeds: the planner does not know the wind (per-leg airspeeds for it
+            # would exceed AIRSPEED_MAX into a headwind and the upload would refuse them)
             reports = upload_plan(plan, links)
             assert all(r.verified for r in reports), [r.error for r in reports]
             by_id = {link.vehicle_id: link for link in links}
-            missions = {r.vehicle_id: vehicle_mission(plan, r.vehicle_id, Autopilot(r.autopilot),
-                                                      on_ground=by_id[r.vehicle_id].on_ground)
-                        for r in reports}
-            del wind_en
+            missions = {r.vehicle_id: r.mission for r in reports}
             report = Flight(plan, by_id, missions, correct=correct, start_delay_s=delay_s).run()
         finally:
             for link in links:

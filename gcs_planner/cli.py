@@ -188,12 +188,14 @@ def _report_table(reports: list, sc: Any) -> Any:
 @click.option("--plot", type=click.Path(dir_okay=False, path_type=Path),
               help="With --fly: write the distance-to-target figure (the paper's Fig. 6).")
 @click.option("--mock-wind", type=str, default=None, metavar="E,N",
-              help="Wind of the embedded mock fleet, m/s east,north.")
+              help="Wind of the embedded mock fleet, m/s east,north (also the default --wind).")
+@click.option("--wind", "wind_estimate", type=str, default=None, metavar="E,N",
+              help="Wind estimate, m/s east,north: the mission then carries an airspeed per leg.")
 @RESERVE_OPTION
 @user_errors
 def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...], sitl: bool, as_json: bool,
            solver: str, seed: int, speedup: float, gcs_sysid: int, fly: bool, no_correct: bool,
-           plot: Path | None, mock_wind: str | None, reserve: float) -> None:
+           plot: Path | None, mock_wind: str | None, wind_estimate: str | None, reserve: float) -> None:
     """Plan SCENARIO and upload verified missions to every vehicle, all at once.
 
     With neither --connect nor --sitl, an embedded mock fleet (sitl_mock) plays the vehicles.
@@ -203,7 +205,7 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
     from .link import ConnectionSpecError, LinkError, check_url, open_links, sitl_url
     from .plan import plan_mission
     from .scenario import load_scenario
-    from .upload import upload_plan
+    from .upload import UploadOptions, upload_plan
 
     sc = load_scenario(scenario)
     n_sc = len(sc.vehicles)
@@ -221,6 +223,8 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
     if plot is not None:
         check_output_file(plot)
     wind = _parse_pair(mock_wind, "--mock-wind") if mock_wind else (0.0, 0.0)
+    estimate = _parse_pair(wind_estimate, "--wind") if wind_estimate else (
+        wind if mock_wind and not (sitl or urls) else None)
     result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve)
 
     embedded = not sitl and not urls
@@ -243,7 +247,8 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
         for link in links:
             stack.callback(link.close)
         try:
-            reports = _upload_with_progress(result, links, upload_plan, quiet=as_json)
+            reports = _upload_with_progress(result, links, upload_plan, quiet=as_json,
+                                            options=UploadOptions(wind_en=estimate))
         except LinkError as err:
             fail(str(err), EXIT_LINK)
         failed = [r for r in reports if not r.verified]
@@ -278,7 +283,8 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
         sys.exit(EXIT_LINK)
 
 
-def _upload_with_progress(plan_result: Any, links: list, upload_plan: Callable[..., list], quiet: bool) -> list:
+def _upload_with_progress(plan_result: Any, links: list, upload_plan: Callable[..., list], quiet: bool,
+                          options: Any = None) -> list:
     """Run the concurrent upload with a rich progress bar per vehicle (on stderr)."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
@@ -294,7 +300,7 @@ def _upload_with_progress(plan_result: Any, links: list, upload_plan: Callable[.
         progress.update(tasks[vid], completed=done, total=total, phase=phase)
 
     with progress:
-        return upload_plan(plan_result, links, progress=on_progress)
+        return upload_plan(plan_result, links, options=options, progress=on_progress)
 
 
 def _fly(plan_result: Any, links: list, reports: list, *, correct: bool, quiet: bool,
@@ -307,10 +313,10 @@ def _fly(plan_result: Any, links: list, reports: list, *, correct: bool, quiet: 
     by_id = {link.vehicle_id: link for link in links}
     missions = {}
     for r in reports:
-        link = by_id[r.vehicle_id]
-        m = vehicle_mission(plan_result, r.vehicle_id, Autopilot(r.autopilot), on_ground=link.on_ground)
-        if not attach and (m.count != r.items or m.speed_seq != r.speed_seq):
-            fail(f"vehicle {r.vehicle_id}: its state changed since the upload; upload again", EXIT_LINK)
+        m = r.mission
+        if m is None:  # monitor: the vehicle already flies its mission; rebuild its layout
+            m = vehicle_mission(plan_result, r.vehicle_id, Autopilot(r.autopilot),
+                                on_ground=by_id[r.vehicle_id].on_ground)
         missions[r.vehicle_id] = m
     with Dashboard(force_terminal=None) as dash:
         flight = Flight(plan_result, {vid: by_id[vid] for vid in missions}, missions, correct=correct,

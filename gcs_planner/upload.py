@@ -23,7 +23,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 
 from .link import Clear, Download, Link, LinkError, ParamRead, Result, Timing, Upload
 from .link.transfer import RETRY_WHEN_READY
@@ -79,8 +79,12 @@ class VehicleReport:
     seconds: float = 0.0
     resends: int = 0
 
+    #: the mission as uploaded (for the flight: where its hold and speed items are)
+    mission: VehicleMission | None = field(default=None, repr=False, compare=False)
+
     def to_dict(self) -> dict:
-        d = asdict(self)
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "mission"}
+        d["airspeed_limits"] = list(self.airspeed_limits)
         for k in ("speed_mps", "tot_s", "seconds"):
             if d[k] is not None:
                 d[k] = round(d[k], 4)
@@ -232,6 +236,7 @@ def upload_vehicle(
     if rep.error and say:
         say("failed", 0, 1)
     rep.seconds = time.monotonic() - t0
+    rep.mission = mission
     return rep, mission
 
 

@@ -15,7 +15,6 @@ import pytest
 
 from gcs_planner.flight import Flight
 from gcs_planner.link import open_links
-from gcs_planner.mission import Autopilot, vehicle_mission
 from gcs_planner.plan import plan_mission
 from gcs_planner.scenario import load_scenario
 from gcs_planner.upload import upload_plan
@@ -38,12 +37,10 @@ def fly(plan, wind=(0.0, 0.0), correct=True, speedup=80.0, snapshots=None):
     with Fleet(scenario=plan.scenario, base_port=base, speedup=speedup, boot_s=2.0, wind=wind) as fleet:
         links = open_links([f"udpout:127.0.0.1:{fleet.port(v.id)}" for v in plan.scenario.vehicles])
         try:
-            reports = upload_plan(plan, links)
+            reports = upload_plan(plan, links)  # still-air airspeeds: the wind is for the correction
             assert all(r.verified for r in reports)
             by_id = {link.vehicle_id: link for link in links}
-            missions = {r.vehicle_id: vehicle_mission(plan, r.vehicle_id, Autopilot(r.autopilot),
-                                                      on_ground=by_id[r.vehicle_id].on_ground)
-                        for r in reports}
+            missions = {r.vehicle_id: r.mission for r in reports}
             flight = Flight(plan, by_id, missions, correct=correct,
                             on_snapshot=None if snapshots is None else snapshots.append)
             report = flight.run()
