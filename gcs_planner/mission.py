@@ -44,6 +44,7 @@ import numpy as np
 import pymap3d
 from pymavlink.dialects.v20 import common as mavlink
 
+from .coordination import airspeed_for as wind_triangle_airspeed
 from .plan import Plan, VehiclePlan
 from .scenario import Origin
 
@@ -258,9 +259,7 @@ def airspeed_for(ground_speed: float, direction: np.ndarray, wind_en: Sequence[f
     if wind_en is None:
         return ground_speed
     d = np.asarray(direction, dtype=float)
-    d = d / np.hypot(*d)
-    air = ground_speed * d - np.asarray(wind_en, dtype=float)
-    return float(np.hypot(*air))
+    return wind_triangle_airspeed(ground_speed, d / np.hypot(*d), np.asarray(wind_en, dtype=float))
 
 
 def to_global(origin: Origin, east: float, north: float) -> tuple[int, int]:

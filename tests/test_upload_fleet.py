@@ -23,6 +23,7 @@ from gcs_planner.scenario import load_scenario
 from gcs_planner.upload import UploadOptions, upload_plan, verified_upload
 
 from .fleet_items import synthetic_items
+from .ports import free_base_port
 
 Fleet = pytest.importorskip("sitl_mock.fleet").Fleet
 from sitl_mock.link import FaultModel  # noqa: E402
@@ -31,27 +32,6 @@ pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def free_base_port(count: int = 4) -> int:
-    """A base port whose next ``count`` UDP ports on 127.0.0.1 are free right now."""
-    for _ in range(50):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.bind(("127.0.0.1", 0))
-            base = s.getsockname()[1]
-        if base + count > 65535:
-            continue
-        socks = []
-        try:
-            for k in range(1, count + 1):
-                t = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(t)
-                t.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for t in socks:
-                t.close()
-    raise RuntimeError("no free port block")
 
 
 @pytest.fixture(scope="module")

@@ -34,3 +34,17 @@ def test_link_and_mission_do_not_import_upward():
         for m in imports(path):
             assert not any(m.lstrip(".").startswith(u) for u in upward), (path.name, m)
     assert not any(m.lstrip(".").startswith("link") for m in imports(PKG / "mission.py"))
+
+
+def test_the_planner_core_is_pure():
+    """DESIGN.md: the planner core takes and returns dataclasses and arrays; no sockets,
+    processes, terminal or MAVLink (scenario.py alone reads files: it is the parser)."""
+    core = ["scenario.py", "routes.py", "smoothing.py", "timing.py", "plan.py", "coordination.py",
+            "errors.py", *(f"assignment/{p.name}" for p in (PKG / "assignment").glob("*.py"))]
+    shell = ("socket", "threading", "subprocess", "asyncio", "pymavlink", "rich", "click",
+             "matplotlib", "sitl_mock", "time.sleep")
+    for rel in core:
+        for m in imports(PKG / rel):
+            name = m.lstrip(".")
+            assert not any(name == s or name.startswith(s + ".") for s in shell), (rel, m)
+            assert not any(name.startswith(u) for u in ("link", "upload", "flight", "cli", "dashboard")), (rel, m)

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import os
-import random
-import socket
 import time
 from collections.abc import Callable, Iterator
 
@@ -16,27 +14,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
 from sitl_mock.fleet import Fleet  # noqa: E402
 
+from ..ports import free_base_port  # noqa: E402,F401 (re-exported for the mock's tests)
+
 GCS_SYSID, GCS_COMPID = 255, 190
 
 
-def free_base_port(count: int) -> int:
-    """A base port such that 127.0.0.1:(base+1 .. base+count) are free UDP ports right now."""
-    rng = random.Random()
-    for _ in range(200):
-        base = rng.randrange(20000, 60000 - count)
-        socks = []
-        try:
-            for k in range(1, count + 1):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-        return base
-    raise RuntimeError("no free block of UDP ports on 127.0.0.1")
 
 
 @pytest.fixture
