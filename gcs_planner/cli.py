@@ -25,6 +25,10 @@ EXIT_INPUT = 2
 RESERVE_OPTION = click.option(
     "--reserve", type=click.FloatRange(0.0, 0.5, max_open=True), default=0.1, show_default=True,
     help="Share of each speed window held back at both ends for in-flight correction (0: the paper's earliest TOT).")
+SIGNING_KEY_OPTION = click.option(
+    "--signing-key", "signing_key", metavar="HEX|@FILE|env:NAME", default=None,
+    help="MAVLink 2 signing key (32 bytes): 64 hex digits, @FILE holding them, or env:NAME. "
+         "Everything sent is signed; only frames signed with it are accepted. Never printed.")
 SCENARIO_ARG = click.argument("scenario", required=False, type=click.Path(dir_okay=False, path_type=Path))
 
 
@@ -137,15 +141,28 @@ def _parse_pair(text: str, option: str) -> tuple[float, float]:
     return a, b
 
 
-def _start_embedded_fleet(sc: Any, speedup: float, wind: tuple[float, float] = (0.0, 0.0)
-                          ) -> tuple[Any, list[str]]:
+def _signing_key(spec: str | None) -> Any:
+    """The parsed ``--signing-key`` (or None); bad input is one line and exit 2, key-free."""
+    if spec is None:
+        return None
+    from .link import SigningKeyError, parse_signing_key
+
+    try:
+        return parse_signing_key(spec)
+    except SigningKeyError as err:
+        fail(str(err), EXIT_INPUT)
+
+
+def _start_embedded_fleet(sc: Any, speedup: float, wind: tuple[float, float] = (0.0, 0.0),
+                          signing_key: Any = None) -> tuple[Any, list[str]]:
     """An in-process mock fleet of the scenario's vehicles, on the first free port block."""
     from sitl_mock.fleet import Fleet
 
     ids = [v.id for v in sc.vehicles]
     for i in range(EMBEDDED_PORT_TRIES):
         base = EMBEDDED_BASE_PORT + 100 * i
-        fleet = Fleet(scenario=sc, base_port=base, speedup=speedup, wind=wind)
+        fleet = Fleet(scenario=sc, base_port=base, speedup=speedup, wind=wind,
+                      signing_key=signing_key.secret if signing_key is not None else None)
         try:
             fleet.start()
         except OSError:  # a port of this block is in use: try the next block
@@ -189,11 +206,12 @@ def _report_table(reports: list, sc: Any) -> Any:
               help="With --fly: write the distance-to-target figure (the paper's Fig. 6).")
 @click.option("--mock-wind", type=str, default=None, metavar="E,N",
               help="Wind of the embedded mock fleet, m/s east,north.")
+@SIGNING_KEY_OPTION
 @RESERVE_OPTION
 @user_errors
 def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...], sitl: bool, as_json: bool,
            solver: str, seed: int, speedup: float, gcs_sysid: int, fly: bool, no_correct: bool,
-           plot: Path | None, mock_wind: str | None, reserve: float) -> None:
+           plot: Path | None, mock_wind: str | None, signing_key: str | None, reserve: float) -> None:
     """Plan SCENARIO and upload verified missions to every vehicle, all at once.
 
     With neither --connect nor --sitl, an embedded mock fleet (sitl_mock) plays the vehicles.
@@ -221,6 +239,7 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
     if plot is not None:
         check_output_file(plot)
     wind = _parse_pair(mock_wind, "--mock-wind") if mock_wind else (0.0, 0.0)
+    key = _signing_key(signing_key)
     result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve)
 
     embedded = not sitl and not urls
@@ -228,14 +247,14 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
         if sitl:
             urls = tuple(sitl_url(i) for i in range(n_vehicles or n_sc))
         elif not urls:
-            fleet, fleet_urls = _start_embedded_fleet(sc, speedup, wind)
+            fleet, fleet_urls = _start_embedded_fleet(sc, speedup, wind, key)
             stack.callback(fleet.stop)
             urls = tuple(fleet_urls)
             click.echo(f"no --connect or --sitl: started an embedded mock fleet (sitl_mock) of {n_sc} "
                        f"vehicles on udp 127.0.0.1:{fleet.port(sc.vehicles[0].id)}..."
                        f"{fleet.port(sc.vehicles[-1].id)}", err=True)
         try:
-            links = open_links(list(urls), system_id=gcs_sysid)
+            links = open_links(list(urls), system_id=gcs_sysid, signing_key=key)
         except ConnectionSpecError as err:
             fail(str(err), EXIT_INPUT)
         except LinkError as err:
@@ -351,10 +370,11 @@ def _print_arrivals(plan_result: Any, report: Any, as_json: bool) -> None:
 @click.option("--solver", type=click.Choice(["dpso", "exact"]), default="dpso", show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--correct", is_flag=True, help="Also correct speeds (default: watch only).")
+@SIGNING_KEY_OPTION
 @RESERVE_OPTION
 @user_errors
 def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, as_json: bool, solver: str,
-            seed: int, correct: bool, reserve: float) -> None:
+            seed: int, correct: bool, signing_key: str | None, reserve: float) -> None:
     """Attach to vehicles already flying SCENARIO's plan and follow them to arrival."""
     from contextlib import ExitStack
 
@@ -373,12 +393,13 @@ def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, as_json: b
             check_url(u)
     except ConnectionSpecError as err:
         fail(str(err), EXIT_INPUT)
+    key = _signing_key(signing_key)
     result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve)
     if sitl:
         urls = tuple(sitl_url(i) for i in range(len(sc.vehicles)))
     with ExitStack() as stack:
         try:
-            links = open_links(list(urls))
+            links = open_links(list(urls), signing_key=key)
         except ConnectionSpecError as err:
             fail(str(err), EXIT_INPUT)
         except LinkError as err:

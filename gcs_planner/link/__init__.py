@@ -4,6 +4,7 @@
   (``Upload``, ``Download``, ``Clear``, ``SetCurrent``, ``ParamRead``, ``Command``).
 - :mod:`.connection`: :class:`Link`, one vehicle over a pymavlink ``mavutil`` connection,
   with the ground station's 1 Hz HEARTBEAT and a reader thread that drives the machines.
+- :mod:`.signing`: the MAVLink 2 signing key (parsed, never shown) and its wiring.
 """
 
 from .connection import (
@@ -16,6 +17,7 @@ from .connection import (
     open_links,
     sitl_url,
 )
+from .signing import SigningKey, SigningKeyError, parse_signing_key
 from .transfer import (
     Clear,
     Command,
@@ -44,10 +46,13 @@ __all__ = [
     "ParamRead",
     "Result",
     "SetCurrent",
+    "SigningKey",
+    "SigningKeyError",
     "Timing",
     "Upload",
     "ack_meaning",
     "check_url",
     "open_links",
+    "parse_signing_key",
     "sitl_url",
 ]

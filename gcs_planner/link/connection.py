@@ -12,6 +12,14 @@ The vehicle is whoever sends the first autopilot HEARTBEAT (not a GCS, autopilot
 INVALID): its system and component ids address everything after, and messages from other
 systems on the same link are ignored. One vehicle per link, as an ArduPilot SITL TCP port
 serves one client.
+
+With a :class:`~.signing.SigningKey` the link signs everything it sends (MAVLink 2 signing,
+its own link id, a monotonic timestamp) and drops every frame not signed with the key, so
+a vehicle with another key (or none) is never identified and the reason says why.
+
+The reader thread survives whatever arrives: garbage, truncated frames, absurd fields. A
+message that makes handling it raise is dropped and counted (``dropped``, ``last_drop``),
+and the link keeps serving the vehicle.
 """
 
 from __future__ import annotations
@@ -33,6 +41,7 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from ..mission import Autopilot  # noqa: E402
+from .signing import SigningKey, SigningStats, enable_signing  # noqa: E402
 from .transfer import Message, Operation, Outcome, Result  # noqa: E402
 
 GCS_SYSTEM_ID = 255
@@ -112,7 +121,8 @@ class Link:
     """A MAVLink link to one vehicle (see the module docstring). Use as a context manager."""
 
     def __init__(self, url: str, *, system_id: int = GCS_SYSTEM_ID,
-                 component_id: int = GCS_COMPONENT_ID, heartbeat_period_s: float = HEARTBEAT_PERIOD_S):
+                 component_id: int = GCS_COMPONENT_ID, heartbeat_period_s: float = HEARTBEAT_PERIOD_S,
+                 signing_key: SigningKey | None = None, accept_unsigned: bool = False):
         kind, host, port = check_url(url)
         if kind in ("udpin", "udp", "tcpin"):
             _check_port_free(kind, host, port, url)
@@ -127,6 +137,14 @@ class Link:
         except OSError as err:
             raise LinkError(None, f"cannot open {url}: {err.strerror or err}", url) from None
         self._conn.robust_parsing = True
+        self._conn.mav.robust_parsing = True
+        self.signing_link_id: int | None = None
+        self.signing: SigningStats | None = None
+        if signing_key is not None:
+            self.signing_link_id, self.signing = enable_signing(
+                self._conn.mav, signing_key, accept_unsigned=accept_unsigned)
+        self.dropped = 0  # messages whose handling raised (a hostile or broken peer)
+        self.last_drop: str | None = None
         self._send_lock = threading.Lock()
         self._lock = threading.Lock()
         self._op: Operation | None = None
@@ -167,9 +185,26 @@ class Link:
         """Block until the vehicle's HEARTBEAT names it; :class:`LinkError` on timeout."""
         if not self._identified.wait(timeout_s):
             why = self.error or f"no vehicle HEARTBEAT within {timeout_s:g} s"
-            raise LinkError(None, why, self.url)
+            hint = self.signing_hint()
+            raise LinkError(None, f"{why}; {hint}" if hint else why, self.url)
         assert self.identity is not None
         return self.identity
+
+    def signing_hint(self) -> str | None:
+        """Why the vehicle may be ignoring us or we it, from the signature checks (key-free)."""
+        st = self.signing
+        if st is not None:
+            if st.good == 0 and st.bad:
+                return (f"{st.bad} frames arrived signed with a different key (or replayed): "
+                        "check the signing key")
+            if st.good == 0 and st.unsigned_refused:
+                return (f"{st.unsigned_refused} unsigned frames refused: the vehicle does not sign, "
+                        "but a signing key is set")
+            return None
+        if self._conn.mav.signing.sig_count:
+            return ("the vehicle signs its messages (MAVLink 2 signing) and ignores unsigned ones: "
+                    "give its signing key (--signing-key)")
+        return None
 
     # ---------------------------------------------------------------- telemetry
 
@@ -261,6 +296,9 @@ class Link:
             assert op.outcome is not None
             if on_progress is not None:
                 on_progress(*op.progress)
+            hint = self.signing_hint() if op.outcome.result is Result.TIMEOUT else None
+            if hint:
+                return Outcome(op.outcome.result, f"{op.outcome.message}; {hint}", op.outcome.ack)
             return op.outcome
         finally:
             with self._lock:
@@ -277,16 +315,27 @@ class Link:
                     self.send(mavlink.MAVLink_heartbeat_message(
                         mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE, 3))
                 self._conn.select(0.01)
-                while True:
-                    msg = self._conn.recv_msg()
+                for _ in range(1000):  # bounded, so a flood cannot starve the heartbeat
+                    try:
+                        msg = self._conn.recv_msg()
+                    except mavlink.MAVError as err:  # a frame pymavlink could not parse
+                        self._drop(f"unparsable frame: {err}")
+                        continue
                     if msg is None:
                         break
-                    self._handle(msg, time.monotonic())
+                    try:
+                        self._handle(msg, time.monotonic())
+                    except Exception as err:  # noqa: BLE001 - a hostile message must not stop the link
+                        self._drop(f"{msg.get_type()}: {type(err).__name__}: {err}")
                 self._poll(time.monotonic())
         except Exception as err:  # noqa: BLE001 - the reason goes to whoever waits on the link
             self.error = f"{type(err).__name__}: {err}"
             self._stop.set()
             self._op_done.set()
+
+    def _drop(self, why: str) -> None:
+        self.dropped += 1
+        self.last_drop = why[:200]
 
     def _handle(self, msg: Message, now: float) -> None:
         kind = msg.get_type()
@@ -336,7 +385,8 @@ class Link:
             self.send(m)
 
 
-def open_links(urls: list[str], *, timeout_s: float = 10.0, system_id: int = GCS_SYSTEM_ID) -> list[Link]:
+def open_links(urls: list[str], *, timeout_s: float = 10.0, system_id: int = GCS_SYSTEM_ID,
+               signing_key: SigningKey | None = None) -> list[Link]:
     """Open every URL and wait for each vehicle's HEARTBEAT (concurrently, bounded).
 
     Two links that reach the same system id are an error; so is a link with no vehicle.
@@ -345,7 +395,7 @@ def open_links(urls: list[str], *, timeout_s: float = 10.0, system_id: int = GCS
     links: list[Link] = []
     try:
         for url in urls:
-            links.append(Link(url, system_id=system_id))
+            links.append(Link(url, system_id=system_id, signing_key=signing_key))
         deadline = time.monotonic() + timeout_s
         for link in links:
             link.wait_vehicle(max(0.0, deadline - time.monotonic()))
