@@ -24,6 +24,7 @@ QGroundControl's PlanManager also uses:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
@@ -115,6 +116,8 @@ def item_from_message(msg: Message) -> MissionItem:
     """A MISSION_ITEM_INT (or legacy float MISSION_ITEM) as a :class:`MissionItem`."""
     x, y = msg.x, msg.y
     if msg.get_type() == "MISSION_ITEM":  # float degrees
+        if not all(math.isfinite(v) and abs(v * 1e7) < 2**31 for v in (x, y)):
+            raise ValueError(f"mission item {msg.seq}: coordinates {x!r}, {y!r} are not degrees")
         x, y = int(round(x * 1e7)), int(round(y * 1e7))
     return MissionItem(
         seq=msg.seq, command=msg.command, frame=msg.frame, current=msg.current,
@@ -315,8 +318,12 @@ class Download(Operation):
         if kind in ("MISSION_ITEM_INT", "MISSION_ITEM") and self.count is not None:
             if msg.seq != len(self.items):
                 return []  # out of sequence: dropped, the expected item is re-requested
+            try:
+                item = item_from_message(msg)
+            except ValueError:
+                return []  # a corrupt item (NaN degrees): dropped, re-requested like a lost one
             self._answered(now)
-            self.items.append(item_from_message(msg))
+            self.items.append(item)
             return self._request(now)
         if kind == "MISSION_ACK" and msg.type != mavlink.MAV_MISSION_ACCEPTED:
             return self._rejected(msg)
