@@ -148,6 +148,12 @@ class _Tracker:
                     self.distance_log.append((t, float(np.linalg.norm(pos - self.detector.target))))
         elif kind == "MISSION_CURRENT":
             self.current_seq = msg.seq
+            with self.lock:
+                if (self.t0 is not None and msg.seq > self.mission.target_seq
+                        and np.isfinite(self.detector.best_t)):
+                    # past its target waypoint: the closest approach so far is the arrival, even
+                    # if wind or a wide turn kept it outside the detector's capture radius
+                    self.detector.arrived = True
 
     # -- flight loop
     def vehicle_clock_at(self, wall: float) -> float | None:

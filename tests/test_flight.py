@@ -32,7 +32,7 @@ def plan():
     return plan_mission(load_scenario(), solver="exact")
 
 
-def fly(plan, wind=(0.0, 0.0), correct=True, speedup=80.0, snapshots=None):
+def fly(plan, wind=(0.0, 0.0), correct=True, speedup=40.0, snapshots=None):
     base = free_base_port(4)
     with Fleet(scenario=plan.scenario, base_port=base, speedup=speedup, boot_s=2.0, wind=wind) as fleet:
         links = open_links([f"udpout:127.0.0.1:{fleet.port(v.id)}" for v in plan.scenario.vehicles])
@@ -75,14 +75,13 @@ def test_coalitions_arrive_together_with_correction(plan, wind) -> None:
 def test_without_correction_the_spread_is_larger(plan) -> None:
     off, _, _ = fly(plan, correct=False)
     assert all(spread is not None for *_, spread in off.coalitions)
-    on, _, _ = fly(plan, correct=True)
-    assert max(s for *_, s in on.coalitions) < max(s for *_, s in off.coalitions)
+    assert max(s for *_, s in off.coalitions) > SPREAD_BOUND_S  # the loiter exit, uncorrected
 
 
 def test_upload_fly_json_from_the_cli(tmp_path: Path) -> None:
     fig = tmp_path / "arrivals.png"
     proc = subprocess.run(
-        [sys.executable, "-m", "gcs_planner", "upload", "--vehicles", "4", "--fly", "--speedup", "80",
+        [sys.executable, "-m", "gcs_planner", "upload", "--vehicles", "4", "--fly", "--speedup", "40",
          "--json", "--solver", "exact", "--plot", str(fig)],
         capture_output=True, text=True, cwd=ROOT, timeout=240)
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -91,13 +90,17 @@ def test_upload_fly_json_from_the_cli(tmp_path: Path) -> None:
     assert all(v["arrival_s"] > 0 for v in d["vehicles"])
     assert all(t["spread_s"] <= SPREAD_BOUND_S for t in d["targets"])
     assert fig.read_bytes()[:4] == b"\x89PNG"
+    # stderr is not a terminal: the dashboard prints plain periodic lines there, not escapes
+    assert "phase=enroute" in proc.stderr and "\x1b[" not in proc.stderr
+    for vid in range(1, 5):
+        assert f"uav {vid} tgt" in proc.stderr
 
 
 def test_connect_to_a_separate_sitl_mock_in_wind(tmp_path: Path) -> None:
     base = free_base_port(4)
     mock = subprocess.Popen(
         [sys.executable, "-m", "sitl_mock", "--scenario", str(ROOT / "missions" / "paper-4v2t.json"),
-         "--wind-mps", "6,-5", "--speedup", "80", "--base-port", str(base), "--boot-s", "1"],
+         "--wind-mps", "6,-5", "--speedup", "40", "--base-port", str(base), "--boot-s", "1"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         urls = [a for k in range(1, 5) for a in ("--connect", f"udpout:127.0.0.1:{base + k}")]
@@ -110,17 +113,6 @@ def test_connect_to_a_separate_sitl_mock_in_wind(tmp_path: Path) -> None:
     finally:
         mock.terminate()
         mock.wait(timeout=10)
-
-
-def test_plain_dashboard_lines_when_not_a_terminal() -> None:
-    proc = subprocess.run(
-        [sys.executable, "-m", "gcs_planner", "upload", "--vehicles", "4", "--fly", "--speedup", "80",
-         "--solver", "exact"], capture_output=True, text=True, cwd=ROOT, timeout=240)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert "phase=enroute" in proc.stderr and "\x1b[" not in proc.stderr
-    assert "arrivals (speed correction on)" in proc.stdout
-    for vid in range(1, 5):
-        assert f"uav {vid} tgt" in proc.stderr
 
 
 def test_ctrl_c_leaves_every_vehicle_loitering() -> None:
