@@ -9,7 +9,8 @@ Per vehicle (each in its own thread, on its own :class:`~gcs_planner.link.Link`)
 3. build its mission items for its autopilot's conventions (HEARTBEAT) and whether it is
    on the ground (takeoff item);
 4. upload; a refusal while the vehicle is booting (MAV_MISSION_NO_SPACE, ERROR, DENIED)
-   is retried once it is ready, not reported;
+   is retried once it is ready, not reported; so is an OPERATION_CANCELLED that comes before
+   the vehicle asked for any item (the cancel of an upload abandoned in a dropout);
 5. download and compare item by item: "uploaded" means verified.
 
 A vehicle that fails is reported with its id and reason while the others complete. On an
@@ -26,7 +27,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 
 from .link import Clear, Download, Link, LinkError, ParamRead, Result, Timing, Upload
-from .link.transfer import RETRY_WHEN_READY
+from .link.transfer import RETRY_WHEN_READY, mavlink
 from .mission import (
     Autopilot,
     MissionItem,
@@ -36,6 +37,8 @@ from .mission import (
     vehicle_mission,
 )
 from .plan import Plan
+
+MAV_MISSION_OPERATION_CANCELLED = mavlink.MAV_MISSION_OPERATION_CANCELLED
 
 #: progress(vehicle_id, phase, done, total); phases: ready, limits, upload, verify, verified, failed
 Progress = Callable[[int, str, int, int], None]
@@ -147,6 +150,11 @@ def verified_upload(
         if (outcome.result is Result.REJECTED and outcome.ack in RETRY_WHEN_READY
                 and (was_booting or link.booting) and attempt + 1 < opts.attempts):
             wait_ready()
+            continue
+        if (outcome.result is Result.REJECTED and outcome.ack == MAV_MISSION_OPERATION_CANCELLED
+                and up.highest_requested < 0 and attempt + 1 < opts.attempts):
+            # a vehicle back from a dropout cancels the upload it abandoned, and that ACK can
+            # land on our new MISSION_COUNT before its first request: not a refusal of this one
             continue
         break
     assert up is not None and outcome is not None
