@@ -1,0 +1,69 @@
+"""Bad input at the edges of `gcs-plan upload` and `monitor` not covered in test_upload_cli.py:
+one clear line on stderr and exit 2 (bad input) or 1 (the link), before anything is sent.
+
+Nothing here sends a datagram: the errors come before any network, and the only connection
+tried is a TCP connect to a closed 127.0.0.1 port.
+"""
+
+from __future__ import annotations
+
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+pytestmark = pytest.mark.timeout(60)
+
+
+def gcs_plan(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "gcs_planner", *args, "--solver", "exact"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=60)
+
+
+def one_line(out: subprocess.CompletedProcess, status: int, message: str) -> None:
+    assert out.returncode == status, out.stderr
+    assert out.stderr.count("\n") == 1 and out.stderr.startswith("gcs-plan: error: "), out.stderr
+    assert message in out.stderr and "Traceback" not in out.stderr and out.stdout == ""
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["upload", "--mock-wind", "1,2,3"], "--mock-wind takes two numbers E,N, not '1,2,3'"),
+    (["upload", "--mock-wind", "east,north"], "--mock-wind takes two numbers"),
+    (["upload", "--mock-wind", "nan,0"], "--mock-wind takes two finite numbers"),
+    (["upload", "--mock-wind", "inf,1"], "--mock-wind takes two finite numbers"),
+    (["upload", "--vehicles", "0"], "Invalid value for '--vehicles'"),
+    (["upload", "--vehicles", "5"], "--vehicles 5 but scenario 'paper-4v2t' has 4 vehicles"),
+    (["upload", "--speedup", "0"], "Invalid value for '--speedup'"),
+    (["upload", "--gcs-sysid", "256"], "Invalid value for '--gcs-sysid'"),
+    (["upload", "--connect", "udpout:127.0.0.1:1", "--connect", "udpout:127.0.0.1:2", "--vehicles", "4"],
+     "--vehicles 4 but 2 --connect URLs"),
+    (["upload", "--connect", "serial:/dev/ttyS0"], "bad connection string 'serial:/dev/ttyS0'"),
+    (["upload", "--connect", "udpin:203.0.113.7:14550"], "cannot listen on udpin:203.0.113.7:14550"),
+    (["monitor"], "monitor needs the vehicles' links"),
+    (["monitor", "--connect", "udpout:127.0.0.1"], "bad connection string"),
+    (["monitor", "--sitl", "--connect", "udpout:127.0.0.1:14541"], "--sitl and --connect exclude each other"),
+    (["monitor", "--connect", "udpin:203.0.113.7:14550"], "cannot listen on udpin:203.0.113.7:14550"),
+])
+def test_bad_arguments_are_one_line_and_exit_2(args, message):
+    one_line(gcs_plan(*args), 2, message)
+
+
+@pytest.mark.parametrize("command", ["upload", "monitor"])
+def test_a_port_already_in_use_is_one_line_and_exit_2(command):
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        out = gcs_plan(command, "--connect", f"udpin:127.0.0.1:{port}")
+    one_line(out, 2, f"cannot listen on udpin:127.0.0.1:{port}: port {port} is already in use")
+
+
+@pytest.mark.parametrize("command", ["upload", "monitor"])
+def test_a_refused_tcp_connection_is_a_link_failure_exit_1(command):
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        out = gcs_plan(command, "--connect", f"tcp:127.0.0.1:{port}")
+    one_line(out, 1, "Connection refused")
