@@ -1,0 +1,225 @@
+"""Soak the verified upload: many uploads to a lossy mock fleet whose vehicles drop out.
+
+Each vehicle's worker uploads one mission after another (3-8 items by default, each different
+from the one before it), through the same code path as ``gcs-plan upload`` (``verified_upload``
+on a :class:`~gcs_planner.link.Link`). The fleet (in-process ``sitl_mock``, on 127.0.0.1)
+loses ``--loss`` of the datagrams each way; before a share ``--dropout`` of the uploads
+the vehicle is silenced (``fleet.silence``) after a random delay for a random time, half
+of the time shorter than the 9 s give-up and half longer, then resumed. With ``--fuzz``
+a hostile peer also sprays random bytes, broken frames and absurd messages at every link
+(from other system ids, and with ``--spoof`` from the vehicle's own id).
+
+Every upload ends as one of:
+
+- verified: ``verified_upload`` returned, and the mock's own storage holds exactly the plan;
+- failed with a clear error: a ``LinkError`` naming the vehicle and the reason;
+- corrupted: reported verified while the vehicle holds something else (must be 0);
+- silently mixed: failed, the vehicle holds neither the old nor the new mission nor
+  nothing, and the error does not say its mission is invalid (must be 0);
+- crashed: any other exception (must be 0).
+
+Run from the repository root (the default run takes about 4 minutes on 2 cores):
+
+    python bench/soak.py [--uploads 200] [--vehicles 4] [--loss 0.2] [--dropout 0.1]
+                         [--fuzz] [--spoof] [--identity ardupilot|px4] [--seed 1] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import random
+import sys
+import threading
+import time
+from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from gcs_planner.link import Link, LinkError, open_links  # noqa: E402
+from gcs_planner.mission import Autopilot, MissionItem  # noqa: E402
+from gcs_planner.scenario import load_scenario  # noqa: E402
+from gcs_planner.upload import MissionInvalidError, verified_upload  # noqa: E402
+from sitl_mock.fleet import Fleet  # noqa: E402
+from sitl_mock.link import FaultModel  # noqa: E402
+from tests.fleet_items import synthetic_items  # noqa: E402
+from tests.link.hostile import HostilePeer  # noqa: E402
+from tests.ports import free_base_port  # noqa: E402
+
+OUTCOMES = ("verified", "failed", "corrupted", "silently mixed", "crashed")
+
+
+def _key(items, autopilot: Autopilot) -> list[tuple]:
+    skip = 1 if autopilot.home_item else 0
+    return [(i.command, i.frame, i.x, i.y, i.z, i.param1, i.param2, i.param3, i.param4) for i in items[skip:]]
+
+
+def _holds(stored, items, autopilot: Autopilot) -> bool:
+    return len(stored) == len(items) and _key(stored, autopilot) == _key(items, autopilot)
+
+
+class Soak:
+    """The run: a fleet, one link and one worker per vehicle, and the tally."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.args = args
+        self.autopilot = Autopilot(args.identity)
+        self.origin = load_scenario(None).origin
+        self.tally: Counter[str] = Counter()
+        self.reasons: Counter[str] = Counter()
+        self.dropouts = 0
+        self.lock = threading.Lock()
+        self.next_upload = 0
+        self.seconds: list[float] = []
+
+    def _claim(self) -> int | None:
+        with self.lock:
+            if self.next_upload >= self.args.uploads:
+                return None
+            self.next_upload += 1
+            return self.next_upload
+
+    def _record(self, outcome: str, reason: str | None, seconds: float) -> None:
+        with self.lock:
+            self.tally[outcome] += 1
+            self.seconds.append(seconds)
+            if reason:
+                # the reason's first clause, numbers kept: a short catalogue of what failed
+                self.reasons[reason.split(";")[0][:90]] += 1
+
+    def worker(self, fleet: Fleet, link: Link, vid: int) -> None:
+        rng = random.Random(self.args.seed * 1000 + vid)
+        old: list[MissionItem] = []
+        salt = 0
+        while self._claim() is not None:
+            salt = (salt + 1 + rng.randrange(5)) % 50
+            items = synthetic_items(rng.randint(*self.args.items), self.origin, self.autopilot,
+                                    salt=10 * salt + vid)
+            timer = None
+            if rng.random() < self.args.dropout:
+                delay = rng.uniform(0.0, 2.0)
+                gone = rng.uniform(0.5, 6.0) if rng.random() < 0.5 else rng.uniform(9.5, 12.0)
+                with self.lock:
+                    self.dropouts += 1
+
+                def drop(vid=vid, gone=gone):
+                    fleet.silence(vid)
+                    threading.Timer(gone, fleet.resume, (vid,)).start()
+
+                timer = threading.Timer(delay, drop)
+                timer.start()
+            t0 = time.monotonic()
+            try:
+                verified_upload(link, items)
+                result: Exception | None = None
+            except Exception as err:  # noqa: BLE001 - classified below
+                result = err
+            took = time.monotonic() - t0
+            if timer is not None:
+                timer.cancel()
+                # wait (bounded) for the vehicle to be back before judging and going on
+                deadline = time.monotonic() + 15.0
+                while vid in fleet._silenced and time.monotonic() < deadline:
+                    time.sleep(0.05)
+            stored = fleet.vehicle(vid).mission
+            if result is None:
+                outcome = "verified" if _holds(stored, items, self.autopilot) else "corrupted"
+                self._record(outcome, None if outcome == "verified" else "verified but differs", took)
+                old = items
+                continue
+            if not isinstance(result, LinkError):
+                self._record("crashed", f"{type(result).__name__}: {result}", took)
+                continue
+            intact = _holds(stored, old, self.autopilot) or _holds(stored, items, self.autopilot) or not stored
+            if not intact and not isinstance(result, MissionInvalidError):
+                self._record("silently mixed", result.reason, took)
+            else:
+                self._record("failed", result.reason, took)
+            if _holds(stored, items, self.autopilot):
+                old = items
+            elif not intact or not stored:
+                old = list(stored)
+
+    def run(self) -> dict:
+        a = self.args
+        faults = FaultModel(loss=a.loss, seed=a.seed)
+        ids = list(range(1, a.vehicles + 1))
+        t0 = time.monotonic()
+        with Fleet(vehicles=a.vehicles, base_port=free_base_port(a.vehicles), speedup=20, boot_s=0,
+                   faults=faults, identity=a.identity) as fleet:
+            links = open_links([f"udpout:127.0.0.1:{fleet.port(k)}" for k in ids], timeout_s=30)
+            peers: list[HostilePeer] = []
+            try:
+                if a.fuzz:
+                    for lk in links:
+                        sysids = (lk.vehicle_id, 250, 3) if a.spoof else (250, 3, 255)
+                        addr = ("127.0.0.1", lk._conn.port.getsockname()[1])
+                        peers.append(HostilePeer(addr, seed=a.seed + lk.vehicle_id, count=10**9,
+                                                 sysids=sysids, rate_hz=a.fuzz_rate).start())
+                with ThreadPoolExecutor(len(links)) as pool:
+                    futures = [pool.submit(self.worker, fleet, lk, lk.vehicle_id) for lk in links]
+                    for f in futures:
+                        f.result()
+                alive = all(lk._thread.is_alive() for lk in links)
+                dropped = sum(lk.dropped for lk in links)
+                hostile = sum(p.sent for p in peers)
+            finally:
+                for p in peers:
+                    p.close()
+                for lk in links:
+                    lk.close()
+        wall = time.monotonic() - t0
+        attempted = sum(self.tally.values())
+        return {
+            "uploads_attempted": attempted,
+            **{k.replace(" ", "_"): self.tally.get(k, 0) for k in OUTCOMES},
+            "vehicles": a.vehicles, "loss": a.loss, "dropouts": self.dropouts, "identity": a.identity,
+            "fuzz": a.fuzz, "spoof": a.spoof, "hostile_datagrams": hostile, "link_drops": dropped,
+            "readers_alive": alive, "seconds": round(wall, 1),
+            "median_upload_s": round(sorted(self.seconds)[len(self.seconds) // 2], 2) if self.seconds else None,
+            "failure_reasons": dict(self.reasons.most_common(8)),
+        }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--uploads", type=int, default=200)
+    p.add_argument("--vehicles", type=int, default=4)
+    p.add_argument("--loss", type=float, default=0.2)
+    p.add_argument("--items", type=lambda t: tuple(int(x) for x in t.split(",")), default=(3, 8),
+                   metavar="MIN,MAX", help="mission length range (items, home included)")
+    p.add_argument("--dropout", type=float, default=0.1, help="share of uploads with a dropout")
+    p.add_argument("--identity", choices=["ardupilot", "px4"], default="ardupilot",
+                   help="ardupilot: in-place upload; px4: atomic")
+    p.add_argument("--fuzz", action="store_true", help="a hostile peer sprays every link meanwhile")
+    p.add_argument("--spoof", action="store_true", help="with --fuzz: also from the vehicle's own id")
+    p.add_argument("--fuzz-rate", type=float, default=100.0, help="hostile datagrams per second per link")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args(argv)
+    if not (1 <= args.vehicles <= 16 and args.uploads >= 1 and 0 <= args.loss < 1 and 0 <= args.dropout <= 1
+            and len(args.items) == 2 and 2 <= args.items[0] <= args.items[1]):
+        p.error("need 1-16 vehicles, at least one upload, 0 <= loss < 1, 0 <= dropout <= 1, 2 <= MIN <= MAX")
+    r = Soak(args).run()
+    if args.json:
+        print(json.dumps(r, indent=1))
+    else:
+        extra = f", fuzz{' + spoof' if args.spoof else ''} ({r['hostile_datagrams']} hostile datagrams)" \
+            if args.fuzz else ""
+        print(f"soak: {r['uploads_attempted']} uploads across {args.vehicles} vehicles ({args.identity}), "
+              f"{args.loss:.0%} loss, {r['dropouts']} dropouts{extra}, {r['seconds']} s")
+        print(f"  attempted {r['uploads_attempted']}  verified {r['verified']}  "
+              f"failed with a clear error {r['failed']}  corrupted {r['corrupted']}  "
+              f"silently mixed {r['silently_mixed']}  crashed {r['crashed']}  "
+              f"(median upload {r['median_upload_s']} s, reader threads alive: {r['readers_alive']})")
+        for reason, n in r["failure_reasons"].items():
+            print(f"  {n:4d} x {reason}")
+    bad = r["corrupted"] + r["silently_mixed"] + r["crashed"] + (0 if r["readers_alive"] else 1)
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
