@@ -7,7 +7,8 @@ loses ``--loss`` of the datagrams each way; before a share ``--dropout`` of the 
 the vehicle is silenced (``fleet.silence``) after a random delay for a random time, half
 of the time shorter than the 9 s give-up and half longer, then resumed. With ``--fuzz``
 a hostile peer also sprays random bytes, broken frames and absurd messages at every link
-(from other system ids, and with ``--spoof`` from the vehicle's own id).
+(from other system ids, and with ``--spoof`` from the vehicle's own id); with ``--signing``
+the fleet and the ground station share a random key (the hostile peer does not have it).
 
 Every upload ends as one of:
 
@@ -21,13 +22,15 @@ Every upload ends as one of:
 Run from the repository root (the default run takes about 4 minutes on 2 cores):
 
     python bench/soak.py [--uploads 200] [--vehicles 4] [--loss 0.2] [--dropout 0.1]
-                         [--fuzz] [--spoof] [--identity ardupilot|px4] [--seed 1] [--json]
+                         [--fuzz] [--spoof] [--signing] [--identity ardupilot|px4]
+                         [--items 3,8] [--seed 1] [--json]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import random
 import sys
 import threading
@@ -39,7 +42,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from gcs_planner.link import Link, LinkError, open_links  # noqa: E402
+from gcs_planner.link import Link, LinkError, SigningKey, open_links  # noqa: E402
 from gcs_planner.mission import Autopilot, MissionItem  # noqa: E402
 from gcs_planner.scenario import load_scenario  # noqa: E402
 from gcs_planner.upload import MissionInvalidError, verified_upload  # noqa: E402
@@ -71,6 +74,7 @@ class Soak:
         self.tally: Counter[str] = Counter()
         self.reasons: Counter[str] = Counter()
         self.dropouts = 0
+        self.long_dropouts = 0  # past the 9 s give-up: these uploads must fail, clearly
         self.lock = threading.Lock()
         self.next_upload = 0
         self.seconds: list[float] = []
@@ -104,6 +108,7 @@ class Soak:
                 gone = rng.uniform(0.5, 6.0) if rng.random() < 0.5 else rng.uniform(9.5, 12.0)
                 with self.lock:
                     self.dropouts += 1
+                    self.long_dropouts += gone > 9.0
 
                 def drop(vid=vid, gone=gone):
                     fleet.silence(vid)
@@ -148,9 +153,12 @@ class Soak:
         faults = FaultModel(loss=a.loss, seed=a.seed)
         ids = list(range(1, a.vehicles + 1))
         t0 = time.monotonic()
+        key = SigningKey(os.urandom(32)) if a.signing else None
         with Fleet(vehicles=a.vehicles, base_port=free_base_port(a.vehicles), speedup=20, boot_s=0,
-                   faults=faults, identity=a.identity) as fleet:
-            links = open_links([f"udpout:127.0.0.1:{fleet.port(k)}" for k in ids], timeout_s=30)
+                   faults=faults, identity=a.identity,
+                   signing_key=key.secret if key is not None else None) as fleet:
+            links = open_links([f"udpout:127.0.0.1:{fleet.port(k)}" for k in ids], timeout_s=30,
+                               signing_key=key)
             peers: list[HostilePeer] = []
             try:
                 if a.fuzz:
@@ -176,8 +184,9 @@ class Soak:
         return {
             "uploads_attempted": attempted,
             **{k.replace(" ", "_"): self.tally.get(k, 0) for k in OUTCOMES},
-            "vehicles": a.vehicles, "loss": a.loss, "dropouts": self.dropouts, "identity": a.identity,
-            "fuzz": a.fuzz, "spoof": a.spoof, "hostile_datagrams": hostile, "link_drops": dropped,
+            "vehicles": a.vehicles, "loss": a.loss, "dropouts": self.dropouts,
+            "long_dropouts": self.long_dropouts, "identity": a.identity,
+            "fuzz": a.fuzz, "spoof": a.spoof, "signing": a.signing, "hostile_datagrams": hostile, "link_drops": dropped,
             "readers_alive": alive, "seconds": round(wall, 1),
             "median_upload_s": round(sorted(self.seconds)[len(self.seconds) // 2], 2) if self.seconds else None,
             "failure_reasons": dict(self.reasons.most_common(8)),
@@ -196,6 +205,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="ardupilot: in-place upload; px4: atomic")
     p.add_argument("--fuzz", action="store_true", help="a hostile peer sprays every link meanwhile")
     p.add_argument("--spoof", action="store_true", help="with --fuzz: also from the vehicle's own id")
+    p.add_argument("--signing", action="store_true",
+                   help="fleet and ground station share a random MAVLink 2 signing key")
     p.add_argument("--fuzz-rate", type=float, default=100.0, help="hostile datagrams per second per link")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--json", action="store_true")
@@ -209,8 +220,10 @@ def main(argv: list[str] | None = None) -> int:
     else:
         extra = f", fuzz{' + spoof' if args.spoof else ''} ({r['hostile_datagrams']} hostile datagrams)" \
             if args.fuzz else ""
+        extra += ", signed" if args.signing else ""
         print(f"soak: {r['uploads_attempted']} uploads across {args.vehicles} vehicles ({args.identity}), "
-              f"{args.loss:.0%} loss, {r['dropouts']} dropouts{extra}, {r['seconds']} s")
+              f"{args.loss:.0%} loss, {r['dropouts']} dropouts ({r['long_dropouts']} past the 9 s give-up)"
+              f"{extra}, {r['seconds']} s")
         print(f"  attempted {r['uploads_attempted']}  verified {r['verified']}  "
               f"failed with a clear error {r['failed']}  corrupted {r['corrupted']}  "
               f"silently mixed {r['silently_mixed']}  crashed {r['crashed']}  "

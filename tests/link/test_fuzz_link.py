@@ -10,6 +10,7 @@ upload is one whose vehicle really holds the plan.
 from __future__ import annotations
 
 import contextlib
+import os
 import random
 import time
 
@@ -38,6 +39,8 @@ from .memory import MemoryVehicle, items
 from .udp_vehicle import UdpVehicle
 
 VEHICLE = (7, 1)
+#: CI runs a bounded fuzz; a longer run: GCS_PLANNER_FUZZ_EXAMPLES=20000 pytest tests/link/test_fuzz_link.py
+EXAMPLES = int(os.environ.get("GCS_PLANNER_FUZZ_EXAMPLES", "150"))
 _ENC = mavlink.MAVLink(None, srcSystem=VEHICLE[0], srcComponent=VEHICLE[1])
 
 
@@ -62,7 +65,7 @@ def _check_out(op, out) -> None:
             assert (m.target_system, m.target_component) == (op.target_system, op.target_component)
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(rng=st.randoms(use_true_random=False), n_items=st.integers(0, 12), which=st.integers(0, 5),
        steps=st.integers(1, 120))
 def test_state_machines_survive_absurd_messages(rng, n_items, which, steps):
@@ -90,7 +93,7 @@ def test_state_machines_survive_absurd_messages(rng, n_items, which, steps):
         assert len(op.items) == op.count and [i.seq for i in op.items] == list(range(op.count))
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=max(1, EXAMPLES * 2 // 5), deadline=None)
 @given(rng=st.randoms(use_true_random=False), n=st.integers(1, 10))
 def test_an_upload_with_hostile_messages_in_between_still_completes_with_the_real_vehicle(rng, n):
     """Absurd messages from the vehicle's own id mixed into a real exchange: the machine may
