@@ -221,7 +221,7 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
     """
     from contextlib import ExitStack
 
-    from .link import ConnectionSpecError, LinkError, check_url, open_links, sitl_url
+    from .link import ConnectionSpecError, LinkError, check_url, sitl_url
     from .plan import plan_mission
     from .scenario import load_scenario
     from .upload import UploadOptions, upload_plan
@@ -258,14 +258,7 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
             click.echo(f"no --connect or --sitl: started an embedded mock fleet (sitl_mock) of {n_sc} "
                        f"vehicles on udp 127.0.0.1:{fleet.port(sc.vehicles[0].id)}..."
                        f"{fleet.port(sc.vehicles[-1].id)}", err=True)
-        try:
-            links = open_links(list(urls), system_id=gcs_sysid, signing_key=key)
-        except ConnectionSpecError as err:
-            fail(str(err), EXIT_INPUT)
-        except LinkError as err:
-            fail(str(err), EXIT_LINK)
-        for link in links:
-            stack.callback(link.close)
+        links = _open_links(stack, urls, system_id=gcs_sysid, signing_key=key)
         try:
             reports = _upload_with_progress(result, links, upload_plan, quiet=as_json,
                                             options=UploadOptions(wind_en=estimate))
@@ -301,6 +294,22 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
         click.echo(f"gcs-plan: error: vehicle {r.vehicle_id}: {r.error}", err=True)
     if failed:
         sys.exit(EXIT_LINK)
+
+
+def _open_links(stack: Any, urls: tuple[str, ...], **kw: Any) -> list:
+    """Open one link per URL (closed when ``stack`` unwinds): a bad URL or a port in use is
+    bad input (exit 2), a vehicle that does not answer a link failure (exit 1)."""
+    from .link import ConnectionSpecError, LinkError, open_links
+
+    try:
+        links = open_links(list(urls), **kw)
+    except ConnectionSpecError as err:
+        fail(str(err), EXIT_INPUT)
+    except LinkError as err:
+        fail(str(err), EXIT_LINK)
+    for link in links:
+        stack.callback(link.close)
+    return links
 
 
 def _upload_with_progress(plan_result: Any, links: list, upload_plan: Callable[..., list], quiet: bool,
@@ -385,7 +394,7 @@ def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, as_json: b
     """Attach to vehicles already flying SCENARIO's plan and follow them to arrival."""
     from contextlib import ExitStack
 
-    from .link import ConnectionSpecError, LinkError, check_url, open_links, sitl_url
+    from .link import ConnectionSpecError, check_url, sitl_url
     from .plan import plan_mission
     from .scenario import load_scenario
     from .upload import VehicleReport
@@ -405,14 +414,7 @@ def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, as_json: b
     if sitl:
         urls = tuple(sitl_url(i) for i in range(len(sc.vehicles)))
     with ExitStack() as stack:
-        try:
-            links = open_links(list(urls), signing_key=key)
-        except ConnectionSpecError as err:
-            fail(str(err), EXIT_INPUT)
-        except LinkError as err:
-            fail(str(err), EXIT_LINK)
-        for link in links:
-            stack.callback(link.close)
+        links = _open_links(stack, urls, signing_key=key)
         assigned = {vp.id for vp in result.assigned}
         reports = [VehicleReport(vehicle_id=link.vehicle_id, url=link.url,
                                  autopilot=link.identity.autopilot.value)
