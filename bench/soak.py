@@ -163,7 +163,7 @@ class Soak:
             try:
                 if a.fuzz:
                     for lk in links:
-                        sysids = (lk.vehicle_id, 250, 3) if a.spoof else (250, 3, 255)
+                        sysids = (lk.vehicle_id, 250, 200) if a.spoof else (250, 200, 255)  # 200+: no vehicle
                         addr = ("127.0.0.1", lk._conn.port.getsockname()[1])
                         peers.append(HostilePeer(addr, seed=a.seed + lk.vehicle_id, count=10**9,
                                                  sysids=sysids, rate_hz=a.fuzz_rate).start())

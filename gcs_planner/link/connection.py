@@ -202,7 +202,7 @@ class Link:
                         "but a signing key is set")
             return None
         if self._conn.mav.signing.sig_count:
-            return ("the vehicle signs its messages (MAVLink 2 signing) and ignores unsigned ones: "
+            return ("the vehicle signs its messages (MAVLink 2 signing) and may ignore unsigned ones: "
                     "give its signing key (--signing-key)")
         return None
 

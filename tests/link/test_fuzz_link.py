@@ -117,6 +117,45 @@ def test_an_upload_with_hostile_messages_in_between_still_completes_with_the_rea
     assert up.outcome.result in set(Result)
 
 
+def _drive(op, msgs, until_s: float = 30.0):
+    """Feed ``msgs`` at t = 0.1 s, then poll on a fake clock until done (bounded)."""
+    op.start(0.0)
+    for m in msgs:
+        op.receive(_wire(m), 0.1)
+    now = 0.1
+    while not op.done and now < until_s:
+        now += 0.25
+        op.poll(now)
+    return op.outcome, now
+
+
+def test_named_absurd_messages():
+    m = mavlink
+    # a download told the mission holds 65535 items, then silence: a bounded timeout
+    out, t = _drive(Download(*VEHICLE), [m.MAVLink_mission_count_message(255, 190, 65535, 0)])
+    assert out.result is Result.TIMEOUT and t <= 9.0 + 0.5
+    # an unknown MISSION_ACK code: a refusal with a sentence, not a crash or a success
+    out, _ = _drive(Upload(items(3), *VEHICLE), [m.MAVLink_mission_ack_message(255, 190, 200, 0)])
+    assert out.result is Result.REJECTED and "MAV_MISSION_RESULT 200 (unknown result code)" in out.message
+    # requests out of range, and an ACCEPTED before every item was asked for: no success
+    up = Upload(items(3), *VEHICLE)
+    out, _ = _drive(up, [m.MAVLink_mission_request_int_message(255, 190, 65535, 0),
+                         m.MAVLink_mission_request_int_message(255, 190, 3, 0),
+                         m.MAVLink_mission_request_int_message(255, 190, 0, 0),
+                         m.MAVLink_mission_ack_message(255, 190, 0, 0)])
+    assert up.highest_requested == 0 and out.result is Result.TIMEOUT
+    # a PARAM_VALUE of NaN for a name we did not ask for, then one we did
+    pr = ParamRead(("AIRSPEED_MAX",), *VEHICLE)
+    out, _ = _drive(pr, [m.MAVLink_param_value_message(b"SOMETHING_ELSE", float("nan"), 9, 65535, 65535),
+                         m.MAVLink_param_value_message(b"AIRSPEED_MAX", 45.0, 9, 1, 0)])
+    assert out.ok and pr.values == {"AIRSPEED_MAX": 45.0}
+    # a COMMAND_ACK for another command, then an unknown result code for ours
+    cmd = Command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, [1], *VEHICLE)
+    out, _ = _drive(cmd, [m.MAVLink_command_ack_message(mavlink.MAV_CMD_DO_CHANGE_SPEED, 0, 0, 0, 0, 0),
+                          m.MAVLink_command_ack_message(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 250, 0, 0, 0, 0)])
+    assert out.result is Result.REJECTED and "MAV_RESULT 250" in out.message
+
+
 def test_a_legacy_mission_item_with_nan_coordinates_is_not_taken():
     """MISSION_ITEM (float degrees) with x = NaN: dropped and re-requested, not a crash."""
     down = Download(*VEHICLE)
