@@ -138,8 +138,10 @@ class Plan:
 def clearance_m(scenario: Scenario) -> float:
     """How far routes keep from keep-out discs and the area's edge: the largest turn radius.
 
-    A smoothed turn never leaves its corner's legs by more than R (see ``smoothing``), so
-    routes kept R clear give paths that stay out of keep-out discs and inside the area.
+    A smoothed turn stays within R of its corner's legs (see ``smoothing``), so routes kept
+    R clear give paths that stay out of keep-out discs and inside the area; where the
+    smoother had to collapse a very short leg that bound can fail, and
+    :func:`flyable_candidates` checks every sampled path anyway.
     """
     return max(v.turn_radius() for v in scenario.vehicles)
 
