@@ -71,6 +71,24 @@ def _upload(link, items, progress=None):
         return err
 
 
+def _upload_with_dropout(fleet, link, items, at_item: int, silent_s: float):
+    """Upload ``items`` to vehicle 1, silencing it from item ``at_item`` for ``silent_s``.
+
+    Returns (result, wall seconds the upload took, the resume timer or None if never silenced).
+    """
+    timers: list[threading.Timer] = []
+
+    def progress(phase, done, total):
+        if phase == "upload" and done >= at_item and not timers:
+            fleet.silence(1)
+            timers.append(threading.Timer(silent_s, fleet.resume, (1,)))
+            timers[0].start()
+
+    t0 = time.monotonic()
+    result = _upload(link, items, progress)
+    return result, time.monotonic() - t0, (timers[0] if timers else None)
+
+
 def _links(fleet, ids):
     links = open_links([f"udpout:127.0.0.1:{fleet.port(k)}" for k in ids], timeout_s=20)
     for lk in links:
@@ -87,26 +105,17 @@ def test_a_vehicle_that_vanishes_and_returns_mid_upload_is_verified(scenario):
     old, new = synthetic_items(60, scenario.origin), synthetic_items(60, scenario.origin, salt=40)
     with Fleet(vehicles=1, base_port=free_base_port(1), speedup=20, boot_s=0, faults=SLOW) as fleet:
         links = _links(fleet, (1,))
-        timers: list[threading.Timer] = []
+        timer = None
         try:
             assert not isinstance(_upload(links[0], old), Exception)
-
-            def progress(phase, done, total):
-                if phase == "upload" and done >= 20 and not timers:
-                    fleet.silence(1)
-                    timers.append(threading.Timer(3.0, fleet.resume, (1,)))
-                    timers[0].start()
-
-            t0 = time.monotonic()
-            result = _upload(links[0], new, progress)
-            took = time.monotonic() - t0
+            result, took, timer = _upload_with_dropout(fleet, links[0], new, at_item=20, silent_s=3.0)
         finally:
-            for t in timers:
-                t.cancel()
+            if timer is not None:
+                timer.cancel()
             fleet.resume(1)
             for lk in links:
                 lk.close()
-        assert timers, "the vehicle was never silenced"
+        assert timer is not None, "the vehicle was never silenced"
         assert check_upload_outcome(fleet, 1, new, old, result) == "verified"
         assert 3.0 <= took < 3.0 + 10.0
 
@@ -124,20 +133,11 @@ def test_a_vehicle_gone_past_the_give_up_is_reported_and_its_mission_never_silen
     with Fleet(vehicles=1, base_port=free_base_port(1), speedup=20, boot_s=0, identity=identity,
                faults=SLOW) as fleet:
         links = _links(fleet, (1,))
-        timers: list[threading.Timer] = []
+        timer = None
         try:
             assert not isinstance(_upload(links[0], old), Exception)
-
-            def progress(phase, done, total):
-                if phase == "upload" and done >= 25 and not timers:
-                    fleet.silence(1)
-                    timers.append(threading.Timer(11.0, fleet.resume, (1,)))
-                    timers[0].start()
-
-            t0 = time.monotonic()
-            result = _upload(links[0], new, progress)
-            took = time.monotonic() - t0
-            assert timers[0].finished.wait(15)  # the vehicle is back
+            result, took, timer = _upload_with_dropout(fleet, links[0], new, at_item=25, silent_s=11.0)
+            assert timer is not None and timer.finished.wait(15)  # the vehicle is back
             outcome = check_upload_outcome(fleet, 1, new, old, result, ap)
             if identity == "ardupilot":
                 assert outcome == "invalid" and "do not start it" in result.reason
@@ -148,8 +148,8 @@ def test_a_vehicle_gone_past_the_give_up_is_reported_and_its_mission_never_silen
             assert took < 9.0 + 3.0 + 2.0  # the documented bound: 9 s silence, 3 s clearing
             again = _upload(links[0], new)
         finally:
-            for t in timers:
-                t.cancel()
+            if timer is not None:
+                timer.cancel()
             fleet.resume(1)
             for lk in links:
                 lk.close()
