@@ -77,6 +77,10 @@ class RouteGraph:
     exposure: ExposureModel
     clearance_m: float
 
+    def cost(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Eq. 2 costs of segments ``a[i] -> b[i]`` with this graph's threats and weights."""
+        return edge_costs(a, b, self.threat_xy, self.threat_power, self.weights, self.exposure)
+
 
 # --------------------------------------------------------------------- exposure
 
@@ -112,20 +116,16 @@ def exposure_cost(
 
 
 def edge_costs(
-    a: np.ndarray, b: np.ndarray, graph_like: RouteGraph | tuple, model: ExposureModel | None = None
+    a: np.ndarray,
+    b: np.ndarray,
+    threat_xy: np.ndarray,
+    threat_power: np.ndarray,
+    weights: tuple[float, float],
+    model: ExposureModel = "midpoint",
 ) -> np.ndarray:
     """Eq. 2 for segments ``a[i] -> b[i]``: ``lambda_1 * exposure + lambda_2 * length`` (km)."""
-    if isinstance(graph_like, RouteGraph):
-        xy, power, weights, model = (
-            graph_like.threat_xy,
-            graph_like.threat_power,
-            graph_like.weights,
-            graph_like.exposure,
-        )
-    else:
-        xy, power, weights = graph_like
     length = np.linalg.norm(np.atleast_2d(b) - np.atleast_2d(a), axis=1) / KM
-    return weights[0] * exposure_cost(a, b, xy, power, model or "midpoint") + weights[1] * length
+    return weights[0] * exposure_cost(a, b, threat_xy, threat_power, model) + weights[1] * length
 
 
 # ---------------------------------------------------------------------- voronoi
@@ -215,7 +215,7 @@ def build_route_graph(
     threat_xy = np.array([[t.x, t.y] for t in scenario.threats]).reshape(-1, 2)
     threat_power = np.array([t.power for t in scenario.threats])
     weights = (scenario.weights.exposure, scenario.weights.length)
-    cost = edge_costs(nodes[edges[:, 0]], nodes[edges[:, 1]], (threat_xy, threat_power, weights), exposure)
+    cost = edge_costs(nodes[edges[:, 0]], nodes[edges[:, 1]], threat_xy, threat_power, weights, exposure)
     ridge_segs = np.concatenate([_segments(r) for r in ridges]) if ridges else np.zeros((0, 2, 2))
     return RouteGraph(
         nodes=nodes,
@@ -304,7 +304,7 @@ def _query_matrix(
             discs[near, 2] = np.maximum(discs[near, 2] - graph.clearance_m, 0.0)
     a, b = nodes[joins_arr[:, 0]], nodes[joins_arr[:, 1]]
     joins_arr = joins_arr[_clear_of(a, b, discs)]
-    join_cost = edge_costs(nodes[joins_arr[:, 0]], nodes[joins_arr[:, 1]], graph)
+    join_cost = graph.cost(nodes[joins_arr[:, 0]], nodes[joins_arr[:, 1]])
     u = np.concatenate([graph.edges[:, 0], joins_arr[:, 0]])
     v = np.concatenate([graph.edges[:, 1], joins_arr[:, 1]])
     w = np.concatenate([graph.edge_cost, join_cost])
@@ -381,7 +381,7 @@ def k_best_routes(graph: RouteGraph, vehicle: Vehicle, target: Target, k: int = 
     routes = []
     for _, path in found:
         w = nodes[path]
-        cost = float(edge_costs(w[:-1], w[1:], graph).sum())
+        cost = float(graph.cost(w[:-1], w[1:]).sum())
         length = float(np.linalg.norm(np.diff(w, axis=0), axis=1).sum())
         routes.append(Route(w, cost, length))
     return routes

@@ -81,7 +81,7 @@ def test_midpoint_exposure_is_eq_3_4_in_km() -> None:
     xy = np.array([[1000.0, 1000.0], [1000.0, -2000.0]])
     power = np.array([2.0, 1.0])
     assert exposure_cost(a, b, xy, power)[0] == pytest.approx(2.0 / 1**4 + 1.0 / 2**4)
-    j = edge_costs(a, b, (xy, power, (0.5, 3.0)))[0]
+    j = edge_costs(a, b, xy, power, (0.5, 3.0))[0]
     assert j == pytest.approx(0.5 * (2.0 + 1 / 16) + 3.0 * 2.0)  # Eq. 2
 
 
