@@ -1,14 +1,16 @@
 """Arrival spread of the paper mission flown on the mock fleet, over seeds and wind.
 
-    python bench/flight.py [--seeds 3] [--wind 0,8] [--speedup 50]
+    python bench/flight.py [--seeds 3] [--wind 0,8] [--speedup 50] [--still-air-plan] [--no-align]
 
-The missions carry the still-air airspeeds (the planner does not know the wind); the
-correction estimates the wind from telemetry. For each wind speed, wind direction
-(N, E, S, W) and seed (which sets how long the fleet
-keeps holding before the synchronised start, so each run leaves the start loiters at other
-phases), the plan is flown twice on a fresh in-process mock fleet: without and with
-in-flight speed correction. Prints per run the per-coalition spread (max minus min arrival
-time, seconds of the vehicles' clock) and a median / max table of the spreads.
+The plan is made for the wind the fleet flies in (``plan --wind``: ground-speed windows
+every heading allows, an airspeed per leg); with ``--still-air-plan`` it is not, and only
+the correction (which estimates the wind from telemetry) can make up for it. The start is
+the aligned push of ``gcs_planner.hold`` unless ``--no-align`` (then every vehicle leaves
+its hold wherever it is). For each wind speed, wind direction (N, E, S, W) and seed (which
+sets how long the fleet keeps holding first, so the holds are entered at other phases),
+the plan is flown twice on a fresh in-process mock fleet: without and with in-flight speed
+correction. Prints per run the per-coalition spread (max minus min arrival time, seconds of
+the vehicles' clock) and a median / max table of the spreads.
 """
 
 from __future__ import annotations
@@ -32,18 +34,17 @@ from sitl_mock.fleet import Fleet  # noqa: E402
 
 
 def fly_once(plan, wind: tuple[float, float], correct: bool, delay_s: float, speedup: float,
-             base_port: int) -> list[float]:
+             base_port: int, align: bool) -> list[float]:
     sc = plan.scenario
     with Fleet(scenario=sc, base_port=base_port, speedup=speedup, boot_s=0, wind=wind) as fleet:
         links = open_links([f"udpout:127.0.0.1:{fleet.port(v.id)}" for v in sc.vehicles])
         try:
-            # still-air airspeeds: the planner does not know the wind (per-leg airspeeds for it
-            # would exceed AIRSPEED_MAX into a headwind and the upload would refuse them)
             reports = upload_plan(plan, links)
             assert all(r.verified for r in reports), [r.error for r in reports]
             by_id = {link.vehicle_id: link for link in links}
             missions = {r.vehicle_id: r.mission for r in reports}
-            report = Flight(plan, by_id, missions, correct=correct, start_delay_s=delay_s).run()
+            report = Flight(plan, by_id, missions, correct=correct, start_delay_s=delay_s,
+                            align=align).run()
         finally:
             for link in links:
                 link.close()
@@ -56,22 +57,27 @@ def main() -> None:
     ap.add_argument("--wind", default="0,8", help="wind speeds, m/s, comma-separated")
     ap.add_argument("--speedup", type=float, default=50.0)
     ap.add_argument("--base-port", type=int, default=26540)
+    ap.add_argument("--still-air-plan", action="store_true", help="plan without the wind")
+    ap.add_argument("--no-align", action="store_true", help="start without the aligned push")
     args = ap.parse_args()
-    plan = plan_mission(load_scenario(), solver="exact")
+    scenario = load_scenario()
     rows: dict[tuple[float, bool], list[float]] = {}
     port = args.base_port
     for speed in (float(w) for w in args.wind.split(",")):
         directions = [(0.0, 0.0)] if speed == 0 else [(0.0, speed), (speed, 0.0), (0.0, -speed), (-speed, 0.0)]
         for wind in directions:
+            plan = plan_mission(scenario, solver="exact",
+                                wind_en=(0.0, 0.0) if args.still_air_plan else wind)
             for seed in range(args.seeds):
                 delay = float(np.random.default_rng(seed).uniform(0.0, 60.0))
                 for correct in (False, True):
                     port += 100
-                    spreads = fly_once(plan, wind, correct, delay, args.speedup, port)
+                    spreads = fly_once(plan, wind, correct, delay, args.speedup, port, not args.no_align)
                     rows.setdefault((speed, correct), []).extend(spreads)
                     print(f"wind {wind} seed {seed} hold +{delay:4.1f} s correction "
                           f"{'on ' if correct else 'off'}: spreads "
                           + ", ".join(f"{s:.2f}" for s in spreads) + " s", flush=True)
+    print(f"\nplan for the wind: {not args.still_air_plan}; aligned push: {not args.no_align}")
     print("\n| wind (m/s) | correction | runs x coalitions | median spread (s) | max spread (s) |")
     print("|---|---|---|---|---|")
     for (speed, correct), spreads in sorted(rows.items()):

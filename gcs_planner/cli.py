@@ -25,6 +25,10 @@ EXIT_INPUT = 2
 RESERVE_OPTION = click.option(
     "--reserve", type=click.FloatRange(0.0, 0.5, max_open=True), default=0.1, show_default=True,
     help="Share of each speed window held back at both ends for in-flight correction (0: the paper's earliest TOT).")
+WIND_OPTION = click.option(
+    "--wind", "wind", type=str, default=None, metavar="E,N",
+    help="Wind to plan for, m/s east,north (where the air moves to): TOTs use the ground speeds "
+         "every heading can hold, and each mission leg gets the airspeed that holds it.")
 SIGNING_KEY_OPTION = click.option(
     "--signing-key", "signing_key", metavar="HEX|@FILE|env:NAME", default=None,
     help="MAVLink 2 signing key (32 bytes): 64 hex digits, @FILE holding them, or env:NAME. "
@@ -92,20 +96,22 @@ def main() -> None:
 @click.option("--exposure", type=click.Choice(["midpoint", "integrated"]), default="midpoint",
               show_default=True, help="Threat exposure per edge: Eq. 4's midpoint, or integrated along it.")
 @RESERVE_OPTION
+@WIND_OPTION
 @user_errors
 def plan(scenario: Path | None, as_json: bool, plot: Path | None, solver: str, seed: int, k: int,
-         exposure: str, reserve: float) -> None:
+         exposure: str, reserve: float, wind: str | None) -> None:
     """Plan SCENARIO (default: the bundled paper scenario) and print the plan."""
     from .scenario import load_scenario
 
     sc = load_scenario(scenario)  # validate before importing the numeric stack
     if plot is not None:
         check_output_file(plot)
+    wind_en = _parse_pair(wind, "--wind") if wind else (0.0, 0.0)
     from .plan import plan_mission
     from .report import plan_table
 
     result = plan_mission(sc, solver=solver, k=k, seed=seed, exposure=exposure,  # type: ignore[arg-type]
-                          reserve=reserve)
+                          reserve=reserve, wind_en=wind_en)
     if plot is not None:
         from .plots import plot_plan
 
@@ -206,14 +212,13 @@ def _report_table(reports: list, sc: Any) -> Any:
               help="With --fly: write the distance-to-target figure (the paper's Fig. 6).")
 @click.option("--mock-wind", type=str, default=None, metavar="E,N",
               help="Wind of the embedded mock fleet, m/s east,north (also the default --wind).")
-@click.option("--wind", "wind_estimate", type=str, default=None, metavar="E,N",
-              help="Wind estimate, m/s east,north: the mission then carries an airspeed per leg.")
+@WIND_OPTION
 @SIGNING_KEY_OPTION
 @RESERVE_OPTION
 @user_errors
 def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...], sitl: bool, as_json: bool,
            solver: str, seed: int, speedup: float, gcs_sysid: int, fly: bool, no_correct: bool,
-           plot: Path | None, mock_wind: str | None, wind_estimate: str | None,
+           plot: Path | None, mock_wind: str | None, wind: str | None,
            signing_key: str | None, reserve: float) -> None:
     """Plan SCENARIO and upload verified missions to every vehicle, all at once.
 
@@ -241,18 +246,19 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
         fail(str(err), EXIT_INPUT)
     if plot is not None:
         check_output_file(plot)
-    wind = _parse_pair(mock_wind, "--mock-wind") if mock_wind else (0.0, 0.0)
-    estimate = _parse_pair(wind_estimate, "--wind") if wind_estimate else (
-        wind if mock_wind and not (sitl or urls) else None)
+    mock_wind_en = _parse_pair(mock_wind, "--mock-wind") if mock_wind else (0.0, 0.0)
+    # the embedded fleet's wind is known: plan for it unless told otherwise
+    wind_en = _parse_pair(wind, "--wind") if wind else (
+        mock_wind_en if mock_wind and not (sitl or urls) else (0.0, 0.0))
     key = _signing_key(signing_key)
-    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve)
+    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind_en)
 
     embedded = not sitl and not urls
     with ExitStack() as stack:
         if sitl:
             urls = tuple(sitl_url(i) for i in range(n_vehicles or n_sc))
         elif not urls:
-            fleet, fleet_urls = _start_embedded_fleet(sc, speedup, wind, key)
+            fleet, fleet_urls = _start_embedded_fleet(sc, speedup, mock_wind_en, key)
             stack.callback(fleet.stop)
             urls = tuple(fleet_urls)
             click.echo(f"no --connect or --sitl: started an embedded mock fleet (sitl_mock) of {n_sc} "
@@ -261,7 +267,7 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
         links = _open_links(stack, urls, system_id=gcs_sysid, signing_key=key)
         try:
             reports = _upload_with_progress(result, links, upload_plan, quiet=as_json,
-                                            options=UploadOptions(wind_en=estimate))
+                                            options=UploadOptions())
         except LinkError as err:
             fail(str(err), EXIT_LINK)
         failed = [r for r in reports if not r.verified]
@@ -388,9 +394,10 @@ def _print_arrivals(plan_result: Any, report: Any, as_json: bool) -> None:
 @click.option("--correct", is_flag=True, help="Also correct speeds (default: watch only).")
 @SIGNING_KEY_OPTION
 @RESERVE_OPTION
+@WIND_OPTION
 @user_errors
 def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, as_json: bool, solver: str,
-            seed: int, correct: bool, signing_key: str | None, reserve: float) -> None:
+            seed: int, correct: bool, signing_key: str | None, reserve: float, wind: str | None) -> None:
     """Attach to vehicles already flying SCENARIO's plan and follow them to arrival."""
     from contextlib import ExitStack
 
@@ -410,7 +417,8 @@ def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, as_json: b
     except ConnectionSpecError as err:
         fail(str(err), EXIT_INPUT)
     key = _signing_key(signing_key)
-    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve)
+    wind_en = _parse_pair(wind, "--wind") if wind else (0.0, 0.0)
+    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind_en)
     if sitl:
         urls = tuple(sitl_url(i) for i in range(len(sc.vehicles)))
     with ExitStack() as stack:
@@ -434,9 +442,10 @@ def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, as_json: b
 @click.option("--solver", type=click.Choice(["dpso", "exact"]), default="dpso", show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the DPSO solver.")
 @RESERVE_OPTION
+@WIND_OPTION
 @user_errors
 def export(scenario: Path | None, fmt: str, out_dir: Path, autopilot: str, solver: str, seed: int,
-           reserve: float) -> None:
+           reserve: float, wind: str | None) -> None:
     """Plan SCENARIO and write each vehicle's mission as a file (written atomically)."""
     from .export import ExportError, export_missions
     from .mission import Autopilot
@@ -444,7 +453,8 @@ def export(scenario: Path | None, fmt: str, out_dir: Path, autopilot: str, solve
     from .scenario import load_scenario
 
     sc = load_scenario(scenario)
-    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve)
+    wind_en = _parse_pair(wind, "--wind") if wind else (0.0, 0.0)
+    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind_en)
     try:
         paths = export_missions(result, out_dir, fmt, Autopilot(autopilot))
     except ExportError as err:

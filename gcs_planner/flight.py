@@ -8,12 +8,14 @@ per vehicle (already holding a verified mission) through these phases:
 2. ``arming``: AUTO and arm a vehicle on the ground (its mission takes off), retrying while
    it reports prearm failures, whose STATUSTEXT is shown; AUTO for one already flying;
 3. ``holding``: wait until every vehicle loiters at its start (the mission's hold item);
-4. ``start``: MISSION_SET_CURRENT to each vehicle's DO_CHANGE_SPEED item, all sent in one
-   burst; arrival times count from that instant, in each vehicle's own clock
+4. ``aligning``: pick one push instant every vehicle can make and trim each one's hold
+   airspeed so that it passes its start point then, at its planned airspeed (:mod:`.hold`);
+5. ``start``: at the push, MISSION_SET_CURRENT to each vehicle's DO_CHANGE_SPEED item, all
+   sent in one burst; arrival times count from that instant, in each vehicle's own clock
    (``time_boot_ms``, so a mock at ``--speedup`` reports simulated seconds);
-5. ``enroute``: progress along the planned path, ETAs, and (unless ``correct=False``)
+6. ``enroute``: progress along the planned path, ETAs, and (unless ``correct=False``)
    re-commanded airspeeds so that each coalition arrives together (coordination module);
-6. ``done``: every vehicle has passed its closest approach to its target.
+7. ``done``: every vehicle has passed its closest approach to its target.
 
 Ctrl-C (KeyboardInterrupt) puts every vehicle in LOITER and re-raises as
 :class:`FlightInterrupted`. Every wait is bounded.
@@ -41,6 +43,7 @@ from .coordination import (
     ground_speed_for,
     speed_command,
 )
+from .hold import FINAL_S, HoldProgress, HoldState, hold_airspeed, push_delay
 from .link import Link, LinkError
 from .link.commands import (
     FLIGHT_STREAMS,
@@ -64,8 +67,14 @@ LOOP_PERIOD_S = 0.05
 #: Vehicle-clock seconds between speed re-commands, and the least change worth sending.
 CORRECTION_INTERVAL_S = 1.0
 CORRECTION_MIN_CHANGE_MPS = 0.05
-#: How close to the start point a holding vehicle must be (in turn radii) to count as holding.
+#: How close to its hold circle a vehicle on the hold item must be (in turn radii) to count as holding.
 HOLD_RADII = 2.5
+#: Bounds of the push instant after the hold is reached (vehicle seconds): room for the
+#: final part at the planned airspeed, and a limit on how long the fleet may circle.
+PUSH_LEAD_S = FINAL_S + 10.0
+PUSH_HORIZON_S = 900.0
+#: Weight of a new wind estimate in its running mean (per position fix).
+WIND_SMOOTHING = 0.1
 
 
 class FlightError(LinkError):
@@ -122,6 +131,9 @@ class _Tracker:
         self.current_seq: int | None = None
         self.commanded: float | None = mission.speed_mps
         self.limiter = RateLimiter(CORRECTION_INTERVAL_S, CORRECTION_MIN_CHANGE_MPS)
+        self.hold_limiter = RateLimiter(CORRECTION_INTERVAL_S, CORRECTION_MIN_CHANGE_MPS)
+        self.hold_progress: HoldProgress | None = None
+        self.wind: np.ndarray | None = None  # running mean of :meth:`wind_estimate`
         self.distance_log: list[tuple[float, float]] = []
         link.add_listener(self.on_message)
 
@@ -141,6 +153,10 @@ class _Tracker:
                 self.pos = pos
                 self.ground_vel = np.array([msg.vy, msg.vx]) / 100.0  # east, north
                 self.vehicle_time_s, self.wall_at_time = tb, now
+                w = self.wind_estimate()
+                self.wind = w if self.wind is None else self.wind + WIND_SMOOTHING * (w - self.wind)
+                if self.hold_progress is not None:
+                    self.hold_progress.update(pos)
                 if self.t0 is not None:
                     t = tb - self.t0
                     self.progress_s, self.cross_track = self.track.project(pos, self.progress_s)
@@ -183,8 +199,20 @@ class _Tracker:
     def holding(self) -> bool:
         if self.pos is None or self.current_seq != self.mission.hold_seq:
             return False
-        start = self.track.points[0]
-        return float(np.linalg.norm(self.pos - start)) <= HOLD_RADII * self.vehicle.turn_radius() + 50
+        off = abs(float(np.linalg.norm(self.pos - np.array(self.mission.hold_centre_en))) - self.mission.hold_radius_m)
+        return off <= HOLD_RADII * self.vehicle.turn_radius() + 50
+
+    def hold_state(self, lo: float, hi: float) -> HoldState | None:
+        """This vehicle on its hold loiter at its latest fix (for :mod:`.hold`)."""
+        with self.lock:
+            if self.pos is None:
+                return None
+            hud = self.link.latest("VFR_HUD")
+            return HoldState(centre=np.array(self.mission.hold_centre_en), radius=self.mission.hold_radius_m,
+                             exit=self.track.points[0],
+                             pos=self.pos.copy(), wind=np.zeros(2) if self.wind is None else self.wind.copy(),
+                             final_airspeed=self.mission.airspeeds_mps[0], lo=lo, hi=hi,
+                             airspeed=float(hud[0].airspeed) if hud else None)
 
     def wind_estimate(self) -> np.ndarray:
         """Wind = ground velocity - air velocity (VFR_HUD airspeed along the heading)."""
@@ -216,6 +244,7 @@ class Flight:
         flight_timeout_s: float | None = None,
         attach: bool = False,
         start_delay_s: float = 0.0,
+        align: bool = True,
     ) -> None:
         self.plan = plan
         self.links = dict(links)
@@ -226,6 +255,7 @@ class Flight:
         self.flight_timeout_s = flight_timeout_s
         self.attach = attach
         self.start_delay_s = start_delay_s
+        self.align = align
         self.phase = "streams"
         self.message = ""
         self.trackers = {vid: _Tracker(plan, missions[vid], links[vid]) for vid in missions}
@@ -246,7 +276,7 @@ class Flight:
                     until = (first.vehicle_clock_at(time.monotonic()) or 0.0) + self.start_delay_s
                     self._wait(lambda: (first.vehicle_clock_at(time.monotonic()) or 0.0) >= until,
                                self.hold_timeout_s, "stopped sending telemetry while holding")
-                self._start()
+                self._start(self._align() if self.align else None)
             else:
                 self._attach()
             self.phase = "enroute"
@@ -297,9 +327,61 @@ class Flight:
                     raise FlightError(vid, f"{err.reason}; {texts[0] if texts else ''}".rstrip("; ")) from None
                 time.sleep(0.5)
 
-    def _start(self) -> None:
-        """The synchronised start: MISSION_SET_CURRENT(speed item) to all, in one burst."""
+    def _align(self) -> float | None:
+        """Choose the push (a wall-clock instant) and trim hold airspeeds until it comes.
+
+        Returns the push instant, or ``None`` (start now, unaligned) when no push within
+        :data:`PUSH_HORIZON_S` suits every vehicle.
+        """
+        self.phase = "aligning"
+        trackers = list(self.trackers.values())
+        # the whole airspeed window: the push is planned on part of it (hold.PLANNING_AUTHORITY)
+        windows = {tr.vehicle.id: (tr.vehicle.v_min, tr.vehicle.v_max) for tr in trackers}
+        self._wait(lambda: all((st := tr.hold_state(*windows[tr.vehicle.id])) is not None and st.on_circle
+                               for tr in trackers), self.hold_timeout_s, "did not settle on its hold circle")
+        states = [tr.hold_state(*windows[tr.vehicle.id]) for tr in trackers]
+        rates = [max(tr.rate, 1e-3) for tr in trackers]
+        choice = push_delay(states, rates, PUSH_LEAD_S / min(rates), PUSH_HORIZON_S / max(rates))
+        if choice is None:
+            self.message = "no common push within the hold horizon: starting unaligned"
+            return None
+        delay, laps = choice
+        push = time.monotonic() + delay
+        for tr, st, n in zip(trackers, states, laps, strict=True):
+            with tr.lock:  # counted from the fix the push was chosen on, and every fix since
+                tr.hold_progress = HoldProgress.from_state(st, n)
+                tr.hold_progress.update(tr.pos)
+        while (left := push - time.monotonic()) > 0:
+            self.message = f"aligning the start loiters: push in {left * rates[0]:.0f} s"
+            for tr in trackers:
+                self._trim_hold(tr, push, *windows[tr.vehicle.id])
+            self._emit()
+            time.sleep(min(LOOP_PERIOD_S, max(left - 0.002, 0.0)))
+        self.message = ""
+        return push
+
+    def _trim_hold(self, tr: _Tracker, push: float, lo: float, hi: float) -> None:
+        """Re-command one vehicle's hold airspeed from its latest fix (rate-limited)."""
+        with tr.lock:
+            progress, t_fix = tr.hold_progress, tr.vehicle_time_s
+            state = tr.hold_state(lo, hi)
+        t_push = tr.vehicle_clock_at(push)
+        if progress is None or state is None or t_fix is None or t_push is None:
+            return
+        cmd = hold_airspeed(state, progress.to_go, t_push - t_fix)
+        if tr.hold_limiter.should_send(t_fix, cmd):
+            ident = tr.link.identity
+            assert ident is not None
+            tr.link.send(command_long(change_speed(cmd), ident.system_id, ident.component_id))
+            tr.commanded = cmd
+
+    def _start(self, push: float | None = None) -> None:
+        """The synchronised start: MISSION_SET_CURRENT(speed item) to all, in one burst,
+        at the wall-clock instant ``push`` (or now)."""
         self.phase = "start"
+        if push is not None:
+            while (left := push - time.monotonic()) > 0:
+                time.sleep(left)
         wall0 = time.monotonic()
         for vid, tr in self.trackers.items():
             ident = self.links[vid].identity
@@ -312,6 +394,8 @@ class Flight:
                 raise FlightError(tr.vehicle.id, "no position telemetry at the start")
             with tr.lock:
                 tr.t0 = t0
+                tr.hold_progress = None
+                tr.commanded = tr.mission.airspeeds_mps[0]
         # confirm: a vehicle still on its hold item did not get the message; send it again
         deadline = time.monotonic() + 10.0
         while time.monotonic() < deadline:

@@ -7,10 +7,11 @@ The mission contract of DESIGN.md, per vehicle, mission_type 0, frame
 [home]                ArduPilot only: item 0 is home (the autopilot keeps its own)
 takeoff               when the vehicle is on the ground
 start waypoint        the first point of the planned path
-loiter (unlimited)    the hold before the synchronised start
+loiter (unlimited)    the hold before the synchronised start: clockwise, its circle passing
+                      through the start point along the start heading (see :func:`hold_centre`)
 DO_CHANGE_SPEED       the planned speed as airspeed (param1 = 0); the synchronised start
                       sets the current item here
-path waypoints        the smoothed path, see :func:`path_waypoints`
+path waypoints        the smoothed path from its start point, see :func:`path_waypoints`
 (DO_CHANGE_SPEED)     with a wind estimate: one per leg, right after the waypoint that starts it
 target waypoint       the coalition's target
 loiter (unlimited)    after the target
@@ -26,11 +27,17 @@ changes by ``theta = s / R`` per waypoint; the chord is shorter than the arc by
 ``theta**2 / 24`` and the rounded corner by a further ``theta**2 / 12``, so the flown
 length falls short by about ``theta**2 / 8`` of the curved length, and not at all on the
 straight parts (where collinear samples are dropped). With ``s = R / 8`` that is at most
-0.2 % even for a path made only of arcs. The acceptance radius is ``s / 2`` (rounded to a
-whole metre, as ArduPilot stores it): acceptance circles of successive waypoints never
-overlap, so none is skipped, and switching ``s / 2`` early on a ``theta`` turn is inside
-the rounded corner already counted. :func:`flown_length_m` computes this estimate and the
-tests hold it to 0.5 %.
+0.2 % even for a path made only of arcs. :func:`flown_length_m` computes this estimate
+and the tests hold it to 0.5 %.
+
+The acceptance radius is ``3 s / 4`` (rounded to a whole metre, as ArduPilot stores it):
+turn anticipation. A line-following autopilot on a polyline arc turns only once it is on
+the next leg, so it settles outside the arc and falls behind; switching legs three
+quarters of a spacing early starts each turn sooner. Measured on the mock
+(``bench/flight.py``), this roughly halved the uncorrected arrival spread against ``s / 2``;
+another autopilot may want another value, and the in-flight correction covers the rest.
+A vehicle switching at ``3 s / 4`` before one waypoint is still more than ``s`` from the
+next, outside its acceptance circle, so no waypoint is skipped.
 """
 
 from __future__ import annotations
@@ -67,6 +74,9 @@ MAV_TYPE_FIXED_WING = mavlink.MAV_TYPE_FIXED_WING
 
 #: Minimum climb pitch of the fixed-wing takeoff item (degrees, param1).
 TAKEOFF_PITCH_DEG = 15.0
+#: Hold loiter radius in minimum turn radii: a circle flown at the full turn rate has no
+#: rate left to hold it in wind or in a gust, and drifts outward (so would the push timing).
+HOLD_RADIUS_FACTOR = 1.35
 #: Airspeeds of successive legs closer than this share one DO_CHANGE_SPEED (m/s).
 SPEED_STEP_MPS = 0.1
 
@@ -178,6 +188,8 @@ class VehicleMission:
     airspeeds_mps: tuple[float, ...]  # every DO_CHANGE_SPEED's airspeed, in order
     tot_s: float
     hold_seq: int  # the loiter at the start
+    hold_centre_en: tuple[float, float]  # its centre, local metres (clockwise, through the start)
+    hold_radius_m: float
     speed_seq: int  # the first DO_CHANGE_SPEED: the synchronised start jumps here
     target_seq: int
     path_length_m: float
@@ -197,8 +209,9 @@ def waypoint_spacing(turn_radius_m: float) -> float:
 
 
 def acceptance_radius(turn_radius_m: float) -> float:
-    """Waypoint acceptance radius: half the spacing, whole metres in [1, 255]."""
-    return float(min(255, max(1, round(waypoint_spacing(turn_radius_m) / 2.0))))
+    """Waypoint acceptance radius: three quarters of the spacing (turn anticipation, module
+    docstring), whole metres in [1, 255]."""
+    return float(min(255, max(1, round(0.75 * waypoint_spacing(turn_radius_m)))))
 
 
 def loiter_radius(turn_radius_m: float) -> float:
@@ -208,6 +221,18 @@ def loiter_radius(turn_radius_m: float) -> float:
     """
     r = math.ceil(turn_radius_m)
     return float(r if r <= 255 else 10 * math.ceil(r / 10))
+
+
+def hold_centre(start: np.ndarray, heading_rad: float, radius_m: float) -> np.ndarray:
+    """Centre of the clockwise hold loiter that passes through ``start`` along ``heading_rad``.
+
+    The centre lies one loiter radius to the right of the start heading, so a vehicle on the
+    circle crosses its start point once a lap flying exactly the planned path's first
+    heading: leaving the loiter there costs no turn at all (the synchronised start of
+    :mod:`.hold` pushes every vehicle at that point).
+    """
+    right = np.array([math.sin(heading_rad), -math.cos(heading_rad)])
+    return np.asarray(start, dtype=float) + radius_m * right
 
 
 def simplify_collinear(points: np.ndarray, tol_rad: float = 1e-4) -> np.ndarray:
@@ -279,7 +304,13 @@ def vehicle_mission(
     on_ground: bool = True,
     wind_en: Sequence[float] | None = None,
 ) -> VehicleMission:
-    """The mission items of one assigned vehicle of ``plan`` (DESIGN.md's mission contract)."""
+    """The mission items of one assigned vehicle of ``plan`` (DESIGN.md's mission contract).
+
+    ``wind_en`` overrides the wind the plan was made for (``plan.wind_en``); in any wind
+    but still air every leg gets the airspeed that holds the planned ground speed along it.
+    """
+    if wind_en is None and any(plan.wind_en):
+        wind_en = plan.wind_en
     vp: VehiclePlan = plan.vehicle(vehicle_id)
     if vp.target_id is None or vp.path is None or vp.speed_mps is None:
         raise ValueError(f"vehicle {vehicle_id} has no target in this plan")
@@ -306,13 +337,19 @@ def vehicle_mission(
     if on_ground:
         add(CMD_TAKEOFF, vp.vehicle.position, param1=TAKEOFF_PITCH_DEG)
     add(CMD_WAYPOINT, start, param2=accept)
-    hold = add(CMD_LOITER_UNLIM, start, param3=loiter)
+    hold_radius = loiter_radius(HOLD_RADIUS_FACTOR * radius)
+    centre = hold_centre(start, float(vp.path.heading_at(0.0)), hold_radius)
+    hold = add(CMD_LOITER_UNLIM, centre, param3=hold_radius)
 
     def speed_item(airspeed: float) -> int:
         return add(CMD_CHANGE_SPEED, param1=0.0, param2=airspeed, param3=-1.0, param4=0.0)
 
     airspeeds = [airspeed_for(vp.speed_mps, wps[1] - wps[0], wind_en)]
     speed_seq = speed_item(airspeeds[0])
+    # the start point again: leaving the hold, ArduPlane tracks from the loiter's centre to
+    # the next waypoint; that leg ends here, where the vehicle is at the push, and the first
+    # leg of the path then runs from the start point itself
+    add(CMD_WAYPOINT, start, param2=accept)
     for i in range(1, len(wps) - 1):
         add(CMD_WAYPOINT, wps[i], param2=accept)
         if wind_en is not None:
@@ -332,6 +369,8 @@ def vehicle_mission(
         airspeeds_mps=tuple(f32(a) for a in airspeeds),
         tot_s=float(vp.arrival_s),
         hold_seq=hold,
+        hold_centre_en=(float(centre[0]), float(centre[1])),
+        hold_radius_m=hold_radius,
         speed_seq=speed_seq,
         target_seq=target_seq,
         path_length_m=vp.path.length_m,

@@ -74,6 +74,7 @@ class Plan:
     graph: RouteGraph
     timing_ms: dict[str, float] = field(default_factory=dict)
     reserve: float = 0.0
+    wind_en: tuple[float, float] = (0.0, 0.0)  # the wind planned for, m/s east/north
 
     def vehicle(self, vehicle_id: int) -> VehiclePlan:
         for vp in self.vehicles:
@@ -113,6 +114,7 @@ class Plan:
             "scenario": self.scenario.name,
             "solver": self.solver,
             "speed_reserve": self.reserve,
+            "wind_mps": list(self.wind_en),
             "objective": round(self.objective, 6),
             "targets": [
                 {"id": c.target.id, "vehicles": list(c.vehicle_ids), "tot_s": round(c.tot_s, 4)}
@@ -196,17 +198,32 @@ def flyable_candidates(
 DEFAULT_RESERVE = 0.1
 
 
-def planning_window(vehicle: Vehicle, reserve: float) -> tuple[float, float]:
-    """The speed window the plan uses: ``reserve`` of the width held back at each end."""
-    margin = reserve * (vehicle.v_max - vehicle.v_min)
-    return vehicle.v_min + margin, vehicle.v_max - margin
+def planning_window(vehicle: Vehicle, reserve: float, wind_mps: float = 0.0) -> tuple[float, float]:
+    """The ground-speed window the plan uses (Eq. 9-10's ``[v_min, v_max]`` in still air).
+
+    In a wind of ``wind_mps`` a ground speed ``g`` can be held along every heading only if
+    ``g + |w| <= v_max`` (into the wind) and ``g - |w| >= v_min`` (with it), so the window
+    is ``[v_min + |w|, v_max - |w|]``: each leg of a path is then flown at the airspeed that
+    gives the planned ground speed along it (the mission's per-leg speed commands), and the
+    vehicle keeps the constant ground speed ``v = L / TOT`` the timing assumes. ``reserve``
+    of the window's width is held back at each end. Raises :class:`InfeasibleError` when the
+    wind leaves no window.
+    """
+    lo, hi = vehicle.v_min + wind_mps, vehicle.v_max - wind_mps
+    if hi <= lo:
+        raise InfeasibleError(
+            f"vehicle {vehicle.id}: a {wind_mps:g} m/s wind leaves no ground speed that every heading "
+            f"allows with airspeeds {vehicle.v_min:g}-{vehicle.v_max:g} m/s")
+    margin = reserve * (hi - lo)
+    return lo + margin, hi - margin
 
 
 def candidate_table(
     scenario: Scenario, candidates: dict[tuple[int, int], tuple[Candidate, ...]], k: int,
-    reserve: float = 0.0,
+    reserve: float = 0.0, wind_mps: float = 0.0,
 ) -> CandidateTable:
     """Arrange the candidates as the ``(V, T, K)`` arrays the solvers read."""
+    windows = np.array([planning_window(v, reserve, wind_mps) for v in scenario.vehicles])
     n_v, n_t = len(scenario.vehicles), len(scenario.targets)
     cost = np.full((n_v, n_t, k), np.inf)
     length = np.full((n_v, n_t, k), np.inf)
@@ -221,8 +238,8 @@ def candidate_table(
         required=np.array([t.uavs_required for t in scenario.targets]),
         cost=cost,
         length_m=length,
-        v_min=np.array([planning_window(v, reserve)[0] for v in scenario.vehicles]),
-        v_max=np.array([planning_window(v, reserve)[1] for v in scenario.vehicles]),
+        v_min=windows[:, 0],
+        v_max=windows[:, 1],
         # lambda_2 of Eq. 2 prices length per km (see routes): per metre it is lambda_2 / 1000
         elongation_cost_per_m=scenario.weights.length / 1000.0,
     )
@@ -235,6 +252,7 @@ def plan_mission(
     seed: int = 0,
     exposure: ExposureModel = "midpoint",
     reserve: float = DEFAULT_RESERVE,
+    wind_en: tuple[float, float] = (0.0, 0.0),
 ) -> Plan:
     """Plan a scenario end to end (the whole pipeline of DESIGN.md).
 
@@ -242,6 +260,9 @@ def plan_mission(
     TOTs and speeds are planned inside ``[v_min + r w, v_max - r w]`` (w the window's width)
     so that the in-flight correction has authority left to make up the loiter exit, wind
     and tracking error; ``reserve=0`` plans exactly Eq. 9-12's earliest common TOT.
+    ``wind_en`` (m/s east, north: where the air moves to) is the wind to plan for: speeds and
+    TOTs are then ground speeds every heading can hold (:func:`planning_window`) and the
+    missions carry an airspeed per leg.
 
     Raises ``routes.UnreachableError`` when a vehicle cannot reach a target and
     ``assignment.InfeasibleError`` when no coalition assignment exists.
@@ -261,7 +282,8 @@ def plan_mission(
     t1 = time.perf_counter()
     if not 0.0 <= reserve < 0.5:
         raise ValueError(f"reserve must be in [0, 0.5), not {reserve}")
-    table = candidate_table(scenario, candidates, k, reserve)
+    wind = (float(wind_en[0]), float(wind_en[1]))
+    table = candidate_table(scenario, candidates, k, reserve, float(np.hypot(*wind)))
     try:
         if solver == "dpso":
             result: Assignment = solve(table, seed=seed)  # type: ignore[call-arg]
@@ -283,6 +305,7 @@ def plan_mission(
         candidates=candidates,
         graph=graph,
         reserve=reserve,
+        wind_en=wind,
         timing_ms={
             "routes": (t1 - t0) * 1e3,
             "assignment": (t2 - t1) * 1e3,

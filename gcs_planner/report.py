@@ -11,15 +11,17 @@ from .plan import Plan
 def plan_table(plan: Plan) -> Group:
     """Per coalition: target, vehicles, TOT; per vehicle: route, length, cost, speed, arrival."""
     sc = plan.scenario
+    wind = f"; wind {plan.wind_en[0]:g},{plan.wind_en[1]:g} m/s E,N" if any(plan.wind_en) else ""
     head = Table(title=f"{sc.name}: {len(sc.vehicles)} vehicles, {len(sc.targets)} targets, "
-               f"{len(sc.threats)} threats; solver {plan.solver}, objective {plan.objective:.3f}",
+               f"{len(sc.threats)} threats; solver {plan.solver}, objective {plan.objective:.3f}{wind}",
                title_justify="left")
     for col in ("target", "vehicles", "TOT (s)"):
         head.add_column(col, justify="right")
     for c in plan.coalitions:
         head.add_row(str(c.target.id), ", ".join(map(str, c.vehicle_ids)), f"{c.tot_s:.1f}")
     rows = Table()
-    for col in ("vehicle", "target", "route", "length (m)", "elongation (m)", "cost", "speed (m/s)",
+    speed = "ground speed (m/s)" if any(plan.wind_en) else "speed (m/s)"
+    for col in ("vehicle", "target", "route", "length (m)", "elongation (m)", "cost", speed,
                 "window (m/s)", "arrival (s)"):
         rows.add_column(col, justify="right")
     for vp in plan.vehicles:

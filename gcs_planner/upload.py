@@ -59,7 +59,7 @@ class UploadOptions:
     check_airspeed: bool = True
     ready_timeout_s: float = 60.0  # how long a booting vehicle may take to become ready
     attempts: int = 3  # uploads refused while booting are retried up to this many times
-    wind_en: tuple[float, float] | None = None
+    wind_en: tuple[float, float] | None = None  # overrides the plan's wind for the per-leg airspeeds
 
 
 @dataclass

@@ -32,16 +32,16 @@ def plan():
     return plan_mission(load_scenario(), solver="exact")
 
 
-def fly(plan, wind=(0.0, 0.0), correct=True, speedup=40.0, snapshots=None):
+def fly(plan, wind=(0.0, 0.0), correct=True, speedup=40.0, snapshots=None, start_delay_s=0.0):
     base = free_base_port(4)
     with Fleet(scenario=plan.scenario, base_port=base, speedup=speedup, boot_s=2.0, wind=wind) as fleet:
         links = open_links([f"udpout:127.0.0.1:{fleet.port(v.id)}" for v in plan.scenario.vehicles])
         try:
-            reports = upload_plan(plan, links)  # still-air airspeeds: the wind is for the correction
+            reports = upload_plan(plan, links)  # the airspeeds of the wind the plan was made for
             assert all(r.verified for r in reports)
             by_id = {link.vehicle_id: link for link in links}
             missions = {r.vehicle_id: r.mission for r in reports}
-            flight = Flight(plan, by_id, missions, correct=correct,
+            flight = Flight(plan, by_id, missions, correct=correct, start_delay_s=start_delay_s,
                             on_snapshot=None if snapshots is None else snapshots.append)
             report = flight.run()
             truth = {vid: fleet.vehicle(vid) for vid in by_id}
@@ -53,6 +53,7 @@ def fly(plan, wind=(0.0, 0.0), correct=True, speedup=40.0, snapshots=None):
 
 @pytest.mark.parametrize("wind", [(0.0, 0.0), (0.0, -8.0), (8.0, 0.0)], ids=["still", "north-8", "west-8"])
 def test_coalitions_arrive_together_with_correction(plan, wind) -> None:
+    """The still-air plan: in wind only the correction (wind from telemetry) keeps them together."""
     snaps: list = []
     report, truth, missions = fly(plan, wind=wind, snapshots=snaps)
     for tid, ids, tot, spread in report.coalitions:
@@ -66,16 +67,30 @@ def test_coalitions_arrive_together_with_correction(plan, wind) -> None:
             if wind == (0.0, 0.0):  # in still air the speed reserve makes up the loiter exit
                 assert report.arrival_s[vid] == pytest.approx(tot, abs=8.0)
     phases = {s.phase for s in snaps}
-    assert {"arming", "holding", "enroute", "done"} <= phases
+    assert {"arming", "holding", "aligning", "enroute", "done"} <= phases
     d = report.to_dict()
     assert {v["id"] for v in d["vehicles"]} == {1, 2, 3, 4}
     assert all("spread_s" in t for t in d["targets"])
 
 
-def test_without_correction_the_spread_is_larger(plan) -> None:
-    off, _, _ = fly(plan, correct=False)
-    assert all(spread is not None for *_, spread in off.coalitions)
-    assert max(s for *_, s in off.coalitions) > SPREAD_BOUND_S  # the loiter exit, uncorrected
+#: Open-loop bound of the tests; bench/flight.py measures the spreads the README quotes.
+OPEN_LOOP_BOUND_S = 2.0
+
+
+@pytest.mark.parametrize(("wind", "hold_s"), [((0.0, 0.0), 0.0), ((0.0, 8.0), 23.0)], ids=["still", "south-8"])
+def test_without_correction_the_aligned_push_and_a_wind_plan_keep_them_together(wind, hold_s) -> None:
+    """No correction: every vehicle leaves its hold at its start point at the push, and the
+    plan (made for the wind) carries the airspeeds that hold the planned ground speeds."""
+    planned = plan_mission(load_scenario(), solver="exact", wind_en=wind)
+    report, truth, missions = fly(planned, wind=wind, correct=False, start_delay_s=hold_s)
+    assert not report.correcting
+    for tid, ids, tot, spread in report.coalitions:
+        assert spread is not None and spread <= OPEN_LOOP_BOUND_S, (tid, spread)
+        for vid in ids:
+            s, m = truth[vid], missions[vid]
+            # the start point (again, right after the speed command) is reached at the push
+            assert s.reached_at[m.speed_seq + 1] - s.reached_at[m.speed_seq] <= 0.5
+            assert report.arrival_s[vid] == pytest.approx(tot, abs=5.0)
 
 
 def test_upload_fly_json_from_the_cli(tmp_path: Path) -> None:
@@ -105,7 +120,8 @@ def test_connect_to_a_separate_sitl_mock_in_wind(tmp_path: Path) -> None:
     try:
         urls = [a for k in range(1, 5) for a in ("--connect", f"udpout:127.0.0.1:{base + k}")]
         proc = subprocess.run(
-            [sys.executable, "-m", "gcs_planner", "upload", *urls, "--fly", "--json", "--solver", "exact"],
+            [sys.executable, "-m", "gcs_planner", "upload", *urls, "--wind", "6,-5", "--fly", "--json",
+             "--solver", "exact"],
             capture_output=True, text=True, cwd=ROOT, timeout=240)
         assert proc.returncode == 0, proc.stderr[-2000:]
         d = json.loads(proc.stdout)

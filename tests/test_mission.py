@@ -37,7 +37,7 @@ def plan():
 
 
 class ArcPath:
-    """A path of the smoothing contract (length_m, start, end, sample) made of arcs of radius
+    """A path of the smoothing contract (length_m, start, end, sample, heading_at) made of arcs of radius
     R joined by straights: the worst case for chord shortening."""
 
     def __init__(self, start, radius, turns_deg, straight_m=2000.0):
@@ -53,6 +53,10 @@ class ArcPath:
         self.start = np.asarray(start, dtype=float)
         self.length_m = sum(p[1] for p in pieces)
         self.end = self.point(self.length_m)
+
+    def heading_at(self, s):
+        assert s == 0.0  # the mission needs only the start heading
+        return self.pieces[0][2]
 
     def point(self, s):
         p = self.start.copy()
@@ -119,11 +123,25 @@ def test_speed_item_is_the_planned_airspeed(plan):
 def test_positions_go_through_the_scenario_origin(plan):
     vp = plan.vehicle(3)
     m = vehicle_mission(plan, 3, Autopilot.PX4)
-    assert np.allclose(local(plan, m.items[m.hold_seq]), vp.path.start, atol=0.02)
+    assert np.allclose(local(plan, m.items[m.hold_seq - 1]), vp.path.start, atol=0.02)
+    assert np.allclose(local(plan, m.items[m.hold_seq]), m.hold_centre_en, atol=0.02)
     assert np.allclose(local(plan, m.items[m.target_seq]), vp.path.end, atol=0.02)
     target = plan.scenario.target(vp.target_id)
     assert np.allclose(local(plan, m.items[m.target_seq]), target.position, atol=0.02)
     assert all(it.z == plan.scenario.altitude_m for it in m.items if it.command != CMD_CHANGE_SPEED)
+
+
+def test_hold_loiter_passes_through_the_start_along_the_start_heading(plan):
+    for vp in plan.assigned:
+        m = vehicle_mission(plan, vp.id)
+        hold = m.items[m.hold_seq]
+        assert hold.param3 == m.hold_radius_m > 0  # positive radius: clockwise
+        radial = vp.path.start - np.array(m.hold_centre_en)
+        assert np.hypot(*radial) == pytest.approx(m.hold_radius_m, abs=1e-6)
+        # clockwise motion at the start point: the radial turned 90 degrees to the right
+        along = np.array([radial[1], -radial[0]]) / m.hold_radius_m
+        h = float(vp.path.heading_at(0.0))
+        assert along == pytest.approx([np.cos(h), np.sin(h)], abs=1e-9)
 
 
 def test_airborne_vehicle_gets_no_takeoff(plan):
@@ -170,7 +188,7 @@ def test_flown_length_of_the_paper_plan(plan):
 
 
 def test_acceptance_and_loiter_radius_are_stored_exactly_by_ardupilot():
-    assert acceptance_radius(286.5) == 18.0
+    assert acceptance_radius(286.5) == 27.0  # 3/4 of R/8, whole metres
     assert loiter_radius(286.5) == 290.0  # above 255 m ArduPilot keeps 10 m units
     assert loiter_radius(120.2) == 121.0
     assert loiter_radius(30.0) >= 30.0
@@ -233,3 +251,14 @@ def test_speeds_outside_limits(plan):
     assert speeds_outside(m, a - 1, a + 1) == []
     assert speeds_outside(m, a + 1, None) == [a]
     assert speeds_outside(m, None, a - 1) == [a]
+
+
+def test_the_start_point_follows_the_speed_command(plan):
+    """Leaving the hold, an autopilot tracks from the loiter's centre to the next waypoint: that
+    next waypoint is the start point itself, so the path's first leg starts there."""
+    for vp in plan.assigned:
+        m = vehicle_mission(plan, vp.id)
+        after = m.items[m.speed_seq + 1]
+        assert after.command == CMD_WAYPOINT
+        assert np.allclose(local(plan, after), vp.path.start, atol=0.02)
+        assert (after.x, after.y) == (m.items[m.hold_seq - 1].x, m.items[m.hold_seq - 1].y)

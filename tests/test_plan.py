@@ -108,3 +108,32 @@ def test_disjoint_windows_are_planned_with_elongation(solver: str) -> None:
     check_plan(plan)  # sizes, speeds in windows, clear of keep-outs, arrivals equal within 1 ms
     d = plan.to_dict()
     assert next(v for v in d["vehicles"] if v["id"] == 1)["elongation_m"] > 1000.0
+
+
+@pytest.mark.parametrize("wind", [(0.0, 8.0), (-5.0, -6.0)], ids=["north-8", "south-west-7.8"])
+def test_plan_for_a_wind_keeps_every_leg_inside_the_airspeed_window(wind) -> None:
+    """Ground speeds every heading can hold: each leg's airspeed stays in [v_min, v_max]."""
+    from gcs_planner.mission import vehicle_mission
+    from gcs_planner.plan import planning_window
+
+    sc = load_scenario()
+    plan = plan_mission(sc, solver="exact", wind_en=wind)
+    check_plan(plan)
+    w = float(np.hypot(*wind))
+    assert plan.to_dict()["wind_mps"] == list(wind)
+    for vp in plan.assigned:
+        lo, hi = planning_window(vp.vehicle, plan.reserve, w)
+        assert vp.vehicle.v_min + w <= lo <= vp.speed_mps <= hi <= vp.vehicle.v_max - w
+        m = vehicle_mission(plan, vp.id)
+        assert len(m.airspeeds_mps) > 1  # an airspeed per leg (where it changes)
+        assert all(vp.vehicle.v_min - 1e-3 <= a <= vp.vehicle.v_max + 1e-3 for a in m.airspeeds_mps)
+    # into the wind the ground window is narrower: the TOTs are no earlier than in still air
+    still = plan_mission(sc, solver="exact")
+    assert min(c.tot_s for c in plan.coalitions) >= min(c.tot_s for c in still.coalitions)
+
+
+def test_a_wind_too_strong_for_the_speed_window_is_one_clear_error() -> None:
+    from gcs_planner.errors import InfeasibleError
+
+    with pytest.raises(InfeasibleError, match="12 m/s wind leaves no ground speed"):
+        plan_mission(load_scenario(), wind_en=(12.0, 0.0))
