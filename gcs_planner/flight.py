@@ -212,7 +212,8 @@ class _Tracker:
                              exit=self.track.points[0],
                              pos=self.pos.copy(), wind=np.zeros(2) if self.wind is None else self.wind.copy(),
                              final_airspeed=self.mission.airspeeds_mps[0], lo=lo, hi=hi,
-                             airspeed=float(hud[0].airspeed) if hud else None)
+                             airspeed=float(hud[0].airspeed) if hud else None,
+                             velocity=self.ground_vel.copy())
 
     def wind_estimate(self) -> np.ndarray:
         """Wind = ground velocity - air velocity (VFR_HUD airspeed along the heading)."""

@@ -58,11 +58,21 @@ class HoldState:
     lo: float  # airspeed window for holding, m/s
     hi: float
     airspeed: float | None = None  # the airspeed flown now (VFR_HUD), for the lag
+    velocity: np.ndarray | None = None  # (2,) ground velocity now, m/s east/north
 
     @property
     def on_circle(self) -> bool:
-        """Within a tenth of the radius (and 30 m) of the loiter circle."""
-        return abs(float(np.hypot(*(self.pos - self.centre))) - self.radius) <= 0.1 * self.radius + 30.0
+        """Flying the loiter: within a tenth of the radius (and 30 m) of the circle and, when
+        the velocity is known, on course within 25 degrees of its clockwise tangent (a
+        vehicle that has just reached the circle may still be crossing it)."""
+        rel = self.pos - self.centre
+        if abs(float(np.hypot(*rel)) - self.radius) > 0.1 * self.radius + 30.0:
+            return False
+        if self.velocity is None:
+            return True
+        tangent = np.array([rel[1], -rel[0]])
+        cos = float(tangent @ self.velocity) / max(float(np.hypot(*tangent) * np.hypot(*self.velocity)), 1e-9)
+        return cos >= math.cos(math.radians(25.0))
 
     @property
     def angle_to_exit(self) -> float:

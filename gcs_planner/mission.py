@@ -214,6 +214,12 @@ def acceptance_radius(turn_radius_m: float) -> float:
     return float(min(255, max(1, round(0.75 * waypoint_spacing(turn_radius_m)))))
 
 
+def exit_acceptance_radius(hold_radius_m: float) -> float:
+    """Acceptance radius of the start point after the hold: a quarter of the hold radius
+    (whole metres, at most 255), a quarter-radian of the circle either side of the start."""
+    return float(min(255, max(1, round(hold_radius_m / 4.0))))
+
+
 def loiter_radius(turn_radius_m: float) -> float:
     """Loiter radius no tighter than R, rounded up so ArduPilot stores it exactly.
 
@@ -348,8 +354,9 @@ def vehicle_mission(
     speed_seq = speed_item(airspeeds[0])
     # the start point again: leaving the hold, ArduPlane tracks from the loiter's centre to
     # the next waypoint; that leg ends here, where the vehicle is at the push, and the first
-    # leg of the path then runs from the start point itself
-    add(CMD_WAYPOINT, start, param2=accept)
+    # leg of the path then runs from the start point itself. Its acceptance radius is wide,
+    # so that a vehicle a little past its start point at the push does not turn back for it.
+    add(CMD_WAYPOINT, start, param2=exit_acceptance_radius(hold_radius))
     for i in range(1, len(wps) - 1):
         add(CMD_WAYPOINT, wps[i], param2=accept)
         if wind_en is not None:

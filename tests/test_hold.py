@@ -45,6 +45,15 @@ def test_angle_to_exit_is_clockwise():
     assert state(0.0).on_circle and not HoldState(CENTRE, R, EXIT, CENTRE, np.zeros(2), 40, 30, 50).on_circle
 
 
+def test_on_circle_needs_the_loiter_course():
+    east = on_circle(0.0)  # clockwise there the course is due south
+    def at(velocity):
+        return HoldState(CENTRE, R, EXIT, east, np.zeros(2), 40, 30, 50, velocity=np.asarray(velocity, float))
+    assert at([0.0, -40.0]).on_circle and at([10.0, -38.0]).on_circle
+    assert not at([0.0, 40.0]).on_circle  # anticlockwise
+    assert not at([40.0, 0.0]).on_circle  # crossing the circle outward
+
+
 def test_arc_time_in_still_air_is_length_over_airspeed():
     assert arc_time(state(0.0), math.pi, 40.0)[0] == pytest.approx(R * math.pi / 40.0)
     assert arc_time(state(0.0), 2 * math.pi, np.array([30.0, 50.0])) == pytest.approx(

@@ -18,6 +18,7 @@ from gcs_planner.mission import (
     FRAME,
     Autopilot,
     acceptance_radius,
+    exit_acceptance_radius,
     airspeed_for,
     flown_length_m,
     loiter_radius,
@@ -262,3 +263,5 @@ def test_the_start_point_follows_the_speed_command(plan):
         assert after.command == CMD_WAYPOINT
         assert np.allclose(local(plan, after), vp.path.start, atol=0.02)
         assert (after.x, after.y) == (m.items[m.hold_seq - 1].x, m.items[m.hold_seq - 1].y)
+        # wide: a vehicle a little past its start at the push takes it as reached
+        assert after.param2 == exit_acceptance_radius(m.hold_radius_m) >= 0.2 * m.hold_radius_m
