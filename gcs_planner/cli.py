@@ -27,6 +27,7 @@ RESERVE_OPTION = click.option(
     help="Share of each speed window held back at both ends for in-flight correction (0: the paper's earliest TOT).")
 WIND_OPTION = click.option(
     "--wind", "wind", type=str, default=None, metavar="E,N",
+    callback=lambda _ctx, _param, value: None if value is None else _parse_pair(value, "--wind"),
     help="Wind to plan for, m/s east,north (where the air moves to): TOTs use the ground speeds "
          "every heading can hold, and each mission leg gets the airspeed that holds it.")
 SIGNING_KEY_OPTION = click.option(
@@ -99,19 +100,18 @@ def main() -> None:
 @WIND_OPTION
 @user_errors
 def plan(scenario: Path | None, as_json: bool, plot: Path | None, solver: str, seed: int, k: int,
-         exposure: str, reserve: float, wind: str | None) -> None:
+         exposure: str, reserve: float, wind: tuple[float, float] | None) -> None:
     """Plan SCENARIO (default: the bundled paper scenario) and print the plan."""
     from .scenario import load_scenario
 
     sc = load_scenario(scenario)  # validate before importing the numeric stack
     if plot is not None:
         check_output_file(plot)
-    wind_en = _parse_pair(wind, "--wind") if wind else (0.0, 0.0)
     from .plan import plan_mission
     from .report import plan_table
 
     result = plan_mission(sc, solver=solver, k=k, seed=seed, exposure=exposure,  # type: ignore[arg-type]
-                          reserve=reserve, wind_en=wind_en)
+                          reserve=reserve, wind_en=wind or (0.0, 0.0))
     if plot is not None:
         from .plots import plot_plan
 
@@ -218,7 +218,7 @@ def _report_table(reports: list, sc: Any) -> Any:
 @user_errors
 def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...], sitl: bool, as_json: bool,
            solver: str, seed: int, speedup: float, gcs_sysid: int, fly: bool, no_correct: bool,
-           plot: Path | None, mock_wind: str | None, wind: str | None,
+           plot: Path | None, mock_wind: str | None, wind: tuple[float, float] | None,
            signing_key: str | None, reserve: float) -> None:
     """Plan SCENARIO and upload verified missions to every vehicle, all at once.
 
@@ -248,8 +248,7 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
         check_output_file(plot)
     mock_wind_en = _parse_pair(mock_wind, "--mock-wind") if mock_wind else (0.0, 0.0)
     # the embedded fleet's wind is known: plan for it unless told otherwise
-    wind_en = _parse_pair(wind, "--wind") if wind else (
-        mock_wind_en if mock_wind and not (sitl or urls) else (0.0, 0.0))
+    wind_en = wind or (mock_wind_en if mock_wind and not (sitl or urls) else (0.0, 0.0))
     key = _signing_key(signing_key)
     result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind_en)
 
@@ -397,7 +396,8 @@ def _print_arrivals(plan_result: Any, report: Any, as_json: bool) -> None:
 @WIND_OPTION
 @user_errors
 def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, as_json: bool, solver: str,
-            seed: int, correct: bool, signing_key: str | None, reserve: float, wind: str | None) -> None:
+            seed: int, correct: bool, signing_key: str | None, reserve: float,
+            wind: tuple[float, float] | None) -> None:
     """Attach to vehicles already flying SCENARIO's plan and follow them to arrival."""
     from contextlib import ExitStack
 
@@ -417,8 +417,7 @@ def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, as_json: b
     except ConnectionSpecError as err:
         fail(str(err), EXIT_INPUT)
     key = _signing_key(signing_key)
-    wind_en = _parse_pair(wind, "--wind") if wind else (0.0, 0.0)
-    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind_en)
+    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind or (0.0, 0.0))
     if sitl:
         urls = tuple(sitl_url(i) for i in range(len(sc.vehicles)))
     with ExitStack() as stack:
@@ -445,7 +444,7 @@ def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, as_json: b
 @WIND_OPTION
 @user_errors
 def export(scenario: Path | None, fmt: str, out_dir: Path, autopilot: str, solver: str, seed: int,
-           reserve: float, wind: str | None) -> None:
+           reserve: float, wind: tuple[float, float] | None) -> None:
     """Plan SCENARIO and write each vehicle's mission as a file (written atomically)."""
     from .export import ExportError, export_missions
     from .mission import Autopilot
@@ -453,8 +452,7 @@ def export(scenario: Path | None, fmt: str, out_dir: Path, autopilot: str, solve
     from .scenario import load_scenario
 
     sc = load_scenario(scenario)
-    wind_en = _parse_pair(wind, "--wind") if wind else (0.0, 0.0)
-    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind_en)
+    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind or (0.0, 0.0))
     try:
         paths = export_missions(result, out_dir, fmt, Autopilot(autopilot))
     except ExportError as err:

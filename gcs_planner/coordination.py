@@ -130,6 +130,11 @@ class RateLimiter:
         self.last_t, self.last_value = t, value
         return True
 
+    def reset(self) -> None:
+        """Send the next value whatever it is: the vehicle's own target has changed (a
+        mission speed item overrides the last commanded airspeed)."""
+        self.last_t, self.last_value = -np.inf, np.nan
+
 
 @dataclass
 class ArrivalDetector:
@@ -137,7 +142,9 @@ class ArrivalDetector:
 
     Between two position fixes the vehicle is taken to move in a straight line at constant
     velocity, so the closest approach is found to better than the telemetry interval.
-    Arrival is declared once the vehicle has come within ``capture_m`` and is moving away.
+    Arrival is declared once the vehicle has come within ``capture_m`` (or has been told it
+    passed its target waypoint: ``passed``, as wind or a wide turn can keep it outside) and
+    is moving away.
     """
 
     target: np.ndarray
@@ -145,6 +152,7 @@ class ArrivalDetector:
     best_d: float = np.inf
     best_t: float = np.nan
     arrived: bool = False
+    passed: bool = False
     _prev: tuple[float, np.ndarray] | None = None
 
     def update(self, t: float, pos: np.ndarray) -> bool:
@@ -166,7 +174,7 @@ class ArrivalDetector:
         if d_now < self.best_d:
             self.best_d, self.best_t = d_now, t
         self._prev = (t, pos)
-        if self.best_d <= self.capture_m and d_now > self.best_d + 1.0:
+        if (self.best_d <= self.capture_m or self.passed) and d_now > self.best_d + 1.0:
             self.arrived = True
         return self.arrived
 

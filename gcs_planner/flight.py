@@ -163,13 +163,17 @@ class _Tracker:
                     self.detector.update(t, pos)
                     self.distance_log.append((t, float(np.linalg.norm(pos - self.detector.target))))
         elif kind == "MISSION_CURRENT":
-            self.current_seq = msg.seq
+            previous, self.current_seq = self.current_seq, msg.seq
             with self.lock:
-                if (self.t0 is not None and msg.seq > self.mission.target_seq
-                        and np.isfinite(self.detector.best_t)):
-                    # past its target waypoint: the closest approach so far is the arrival, even
-                    # if wind or a wide turn kept it outside the detector's capture radius
-                    self.detector.arrived = True
+                if (self.t0 is not None and previous is not None
+                        and any(previous < q < msg.seq for q in self.mission.speed_seqs)):
+                    # the mission's per-leg speed item just replaced the corrected airspeed
+                    self.limiter.reset()
+                if self.t0 is not None and msg.seq > self.mission.target_seq:
+                    # past its target waypoint (switched a little early, by the acceptance
+                    # radius): the closest approach is the arrival once it moves away, even if
+                    # wind or a wide turn kept it outside the detector's capture radius
+                    self.detector.passed = True
 
     # -- flight loop
     def vehicle_clock_at(self, wall: float) -> float | None:

@@ -199,6 +199,11 @@ class VehicleMission:
     def count(self) -> int:
         return len(self.items)
 
+    @property
+    def speed_seqs(self) -> tuple[int, ...]:
+        """Every DO_CHANGE_SPEED item (one per leg where the airspeed changes, in wind)."""
+        return tuple(it.seq for it in self.items if it.command == CMD_CHANGE_SPEED)
+
 
 # ------------------------------------------------------------------ geometry
 

@@ -74,6 +74,8 @@ def test_rate_limiter() -> None:
     assert not r.should_send(1.0, 45.0)  # too soon
     assert not r.should_send(3.0, 40.2)  # too small
     assert r.should_send(3.0, 41.0)
+    r.reset()  # a mission speed item replaced it: the same value goes again, at once
+    assert r.should_send(3.1, 41.0)
 
 
 def test_arrival_detector_finds_closest_approach_between_fixes() -> None:
@@ -122,3 +124,18 @@ def test_correction_brings_a_coalition_together(wind: np.ndarray) -> None:
     for seed in range(3):
         assert _fly(True, wind, seed) <= 0.3
     assert _fly(False, wind, 0) > 2.0  # the same flight without correction arrives apart
+
+
+def test_arrival_after_passing_the_target_waypoint_waits_for_the_closest_approach() -> None:
+    """Switched to the next item a little before the target (its acceptance radius), then
+    kept outside the capture radius by a wide turn: the arrival is still the closest pass."""
+    det = ArrivalDetector(target=np.array([0.0, 0.0]), capture_m=100.0)
+    t = np.arange(0.0, 30.0, 0.2)
+    track = np.stack([40.0 * (t - 15.0), np.full_like(t, 150.0)], axis=1)  # passes 150 m off at t = 15
+    for ti, p in zip(t, track, strict=True):
+        if ti >= 14.0:
+            det.passed = True  # MISSION_CURRENT moved past the target item a second early
+        if det.update(float(ti), p):
+            break
+    assert det.arrived and det.best_t == pytest.approx(15.0, abs=1e-6)
+    assert det.best_d == pytest.approx(150.0)

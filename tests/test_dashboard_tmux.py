@@ -60,7 +60,7 @@ def test_dashboard_rows_update_and_mark_a_silent_vehicle_stale() -> None:
             subprocess.run(["tmux", "resize-window", "-t", session, "-x", "160", "-y", "45"],
                            capture_output=True, timeout=10)
             first = wait_screen(session, lambda t: "enroute" in t and all(row(t, v) for v in range(1, 5)),
-                                90, "the enroute dashboard with four rows")
+                                150, "the enroute dashboard with four rows")  # climb, hold, align
             for v in range(1, 5):
                 assert "AUTO" in row(first, v)
             later = wait_screen(session, lambda t: row(t, 1) != row(first, 1), 20, "a changing row")
