@@ -26,16 +26,17 @@ radius R (its minimum turn radius). On an arc of radius R sampled every ``s``, t
 changes by ``theta = s / R`` per waypoint; the chord is shorter than the arc by
 ``theta**2 / 24`` and the rounded corner by a further ``theta**2 / 12``, so the flown
 length falls short by about ``theta**2 / 8`` of the curved length, and not at all on the
-straight parts (where collinear samples are dropped). With ``s = R / 8`` that is at most
-0.2 % even for a path made only of arcs. :func:`flown_length_m` computes this estimate
+straight parts (where collinear samples are dropped). With ``s = R / 6`` that is at most
+0.35 % even for a path made only of arcs. :func:`flown_length_m` computes this estimate
 and the tests hold it to 0.5 %.
 
 The acceptance radius is ``3 s / 4`` (rounded to a whole metre, as ArduPilot stores it):
 turn anticipation. A line-following autopilot on a polyline arc turns only once it is on
 the next leg, so it settles outside the arc and falls behind; switching legs three
 quarters of a spacing early starts each turn sooner. Measured on the mock
-(``bench/flight.py``), this roughly halved the uncorrected arrival spread against ``s / 2``;
-another autopilot may want another value, and the in-flight correction covers the rest.
+(``bench/flight.py``), spacing ``R / 6`` with this anticipation roughly halved the
+uncorrected arrival spread against ``R / 8`` with ``s / 2``; another autopilot may want
+other values, and the in-flight correction covers the rest.
 A vehicle switching at ``3 s / 4`` before one waypoint is still more than ``s`` from the
 next, outside its acceptance circle, so no waypoint is skipped.
 """
@@ -209,8 +210,8 @@ class VehicleMission:
 
 
 def waypoint_spacing(turn_radius_m: float) -> float:
-    """Sample spacing on curved parts of the path: R / 8 (module docstring)."""
-    return turn_radius_m / 8.0
+    """Sample spacing on curved parts of the path: R / 6 (module docstring)."""
+    return turn_radius_m / 6.0
 
 
 def acceptance_radius(turn_radius_m: float) -> float:

@@ -18,8 +18,8 @@ from gcs_planner.mission import (
     FRAME,
     Autopilot,
     acceptance_radius,
-    exit_acceptance_radius,
     airspeed_for,
+    exit_acceptance_radius,
     flown_length_m,
     loiter_radius,
     mission_differences,
@@ -177,9 +177,9 @@ def test_flown_length_matches_planned_within_half_a_percent(plan, turns):
     # the estimate is honest: the chords alone are shorter than the path, corners shorter still
     chords = float(np.linalg.norm(np.diff(wps, axis=0), axis=1).sum())
     assert m.flown_length_m < chords < path.length_m
-    # straight parts are thinned to their ends, curved parts sampled every R/8 or closer
+    # straight parts are thinned to their ends, curved parts sampled every R/6 or closer
     steps = np.linalg.norm(np.diff(wps, axis=0), axis=1)
-    assert steps.min() <= radius / 8 + 1e-6
+    assert steps.min() <= radius / 6 + 1e-6
 
 
 def test_flown_length_of_the_paper_plan(plan):
@@ -189,7 +189,7 @@ def test_flown_length_of_the_paper_plan(plan):
 
 
 def test_acceptance_and_loiter_radius_are_stored_exactly_by_ardupilot():
-    assert acceptance_radius(286.5) == 27.0  # 3/4 of R/8, whole metres
+    assert acceptance_radius(286.5) == 36.0  # 3/4 of R/6, whole metres
     assert loiter_radius(286.5) == 290.0  # above 255 m ArduPilot keeps 10 m units
     assert loiter_radius(120.2) == 121.0
     assert loiter_radius(30.0) >= 30.0
