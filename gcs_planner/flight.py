@@ -206,8 +206,9 @@ class _Tracker:
         off = abs(float(np.linalg.norm(self.pos - np.array(self.mission.hold_centre_en))) - self.mission.hold_radius_m)
         return off <= HOLD_RADII * self.vehicle.turn_radius() + 50
 
-    def hold_state(self, lo: float, hi: float) -> HoldState | None:
-        """This vehicle on its hold loiter at its latest fix (for :mod:`.hold`)."""
+    def hold_state(self) -> HoldState | None:
+        """This vehicle on its hold loiter at its latest fix (for :mod:`.hold`), with its whole
+        airspeed window: the push is planned on part of it (``hold.PLANNING_AUTHORITY``)."""
         with self.lock:
             if self.pos is None:
                 return None
@@ -215,7 +216,8 @@ class _Tracker:
             return HoldState(centre=np.array(self.mission.hold_centre_en), radius=self.mission.hold_radius_m,
                              exit=self.track.points[0],
                              pos=self.pos.copy(), wind=np.zeros(2) if self.wind is None else self.wind.copy(),
-                             final_airspeed=self.mission.airspeeds_mps[0], lo=lo, hi=hi,
+                             final_airspeed=self.mission.airspeeds_mps[0],
+                             lo=self.vehicle.v_min, hi=self.vehicle.v_max,
                              airspeed=float(hud[0].airspeed) if hud else None,
                              velocity=self.ground_vel.copy())
 
@@ -340,11 +342,9 @@ class Flight:
         """
         self.phase = "aligning"
         trackers = list(self.trackers.values())
-        # the whole airspeed window: the push is planned on part of it (hold.PLANNING_AUTHORITY)
-        windows = {tr.vehicle.id: (tr.vehicle.v_min, tr.vehicle.v_max) for tr in trackers}
-        self._wait(lambda: all((st := tr.hold_state(*windows[tr.vehicle.id])) is not None and st.on_circle
+        self._wait(lambda: all((st := tr.hold_state()) is not None and st.on_circle
                                for tr in trackers), self.hold_timeout_s, "did not settle on its hold circle")
-        states = [tr.hold_state(*windows[tr.vehicle.id]) for tr in trackers]
+        states = [tr.hold_state() for tr in trackers]
         rates = [max(tr.rate, 1e-3) for tr in trackers]
         choice = push_delay(states, rates, PUSH_LEAD_S / min(rates), PUSH_HORIZON_S / max(rates))
         if choice is None:
@@ -359,17 +359,17 @@ class Flight:
         while (left := push - time.monotonic()) > 0:
             self.message = f"aligning the start loiters: push in {left * rates[0]:.0f} s"
             for tr in trackers:
-                self._trim_hold(tr, push, *windows[tr.vehicle.id])
+                self._trim_hold(tr, push)
             self._emit()
             time.sleep(min(LOOP_PERIOD_S, max(left - 0.002, 0.0)))
         self.message = ""
         return push
 
-    def _trim_hold(self, tr: _Tracker, push: float, lo: float, hi: float) -> None:
+    def _trim_hold(self, tr: _Tracker, push: float) -> None:
         """Re-command one vehicle's hold airspeed from its latest fix (rate-limited)."""
         with tr.lock:
             progress, t_fix = tr.hold_progress, tr.vehicle_time_s
-            state = tr.hold_state(lo, hi)
+            state = tr.hold_state()
         t_push = tr.vehicle_clock_at(push)
         if progress is None or state is None or t_fix is None or t_push is None:
             return

@@ -43,6 +43,7 @@ next, outside its acceptance circle, so no waypoint is skipped.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
@@ -200,9 +201,10 @@ class VehicleMission:
     def count(self) -> int:
         return len(self.items)
 
-    @property
+    @functools.cached_property
     def speed_seqs(self) -> tuple[int, ...]:
-        """Every DO_CHANGE_SPEED item (one per leg where the airspeed changes, in wind)."""
+        """Every DO_CHANGE_SPEED item (one per leg where the airspeed changes, in wind); read
+        on every MISSION_CURRENT in flight, so computed once."""
         return tuple(it.seq for it in self.items if it.command == CMD_CHANGE_SPEED)
 
 

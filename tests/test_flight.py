@@ -21,6 +21,7 @@ from gcs_planner.upload import upload_plan
 from sitl_mock.fleet import Fleet
 
 from .ports import free_base_port
+from .processes import sitl_mock_process
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[1]
@@ -113,11 +114,8 @@ def test_upload_fly_json_from_the_cli(tmp_path: Path) -> None:
 
 def test_connect_to_a_separate_sitl_mock_in_wind(tmp_path: Path) -> None:
     base = free_base_port(4)
-    mock = subprocess.Popen(
-        [sys.executable, "-m", "sitl_mock", "--scenario", str(ROOT / "missions" / "paper-4v2t.json"),
-         "--wind-mps", "6,-5", "--speedup", "40", "--base-port", str(base), "--boot-s", "1"],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
+    with sitl_mock_process(base, "--scenario", str(ROOT / "missions" / "paper-4v2t.json"),
+                           "--wind-mps", "6,-5", "--speedup", "40", "--boot-s", "1"):
         urls = [a for k in range(1, 5) for a in ("--connect", f"udpout:127.0.0.1:{base + k}")]
         proc = subprocess.run(
             [sys.executable, "-m", "gcs_planner", "upload", *urls, "--wind", "6,-5", "--fly", "--json",
@@ -126,9 +124,6 @@ def test_connect_to_a_separate_sitl_mock_in_wind(tmp_path: Path) -> None:
         assert proc.returncode == 0, proc.stderr[-2000:]
         d = json.loads(proc.stdout)
         assert all(t["spread_s"] <= SPREAD_BOUND_S for t in d["targets"]), d
-    finally:
-        mock.terminate()
-        mock.wait(timeout=10)
 
 
 def test_ctrl_c_leaves_every_vehicle_loitering() -> None:

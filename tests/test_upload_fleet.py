@@ -24,6 +24,7 @@ from gcs_planner.upload import UploadOptions, upload_plan, verified_upload
 
 from .fleet_items import synthetic_items
 from .ports import free_base_port
+from .processes import sitl_mock_process
 
 Fleet = pytest.importorskip("sitl_mock.fleet").Fleet
 from sitl_mock.link import FaultModel  # noqa: E402
@@ -186,9 +187,7 @@ def test_a_vehicle_that_stops_answering_fails_within_the_timeout_while_the_other
 @pytest.mark.timeout(90)
 def test_cli_uploads_to_a_separately_started_sitl_mock(tmp_path):
     base = free_base_port()
-    mock = subprocess.Popen([sys.executable, "-m", "sitl_mock", "--vehicles", "4", "--base-port", str(base),
-                             "--speedup", "20"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
+    with sitl_mock_process(base, "--vehicles", "4", "--speedup", "20"):
         # wait (bounded) until all four answer: a Link per vehicle sees its HEARTBEAT
         links = open_links([f"udpout:127.0.0.1:{base + k}" for k in (1, 2, 3, 4)], timeout_s=20)
         for lk in links:
@@ -203,13 +202,6 @@ def test_cli_uploads_to_a_separately_started_sitl_mock(tmp_path):
         assert [v["vehicle_id"] for v in report["vehicles"]] == [1, 2, 3, 4]
         for v in report["vehicles"]:
             assert v["verified"] and v["items"] >= 7 and v["speed_mps"] > 0 and v["tot_s"] > 0
-    finally:
-        mock.terminate()
-        try:
-            mock.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            mock.kill()
-            mock.wait(timeout=5)
 
 
 @pytest.mark.timeout(60)
@@ -273,25 +265,18 @@ def test_cli_reports_the_one_failing_vehicle_and_exits_1_while_the_others_verify
     speed4 = plan.vehicle(4).speed_mps
     limit = float(int(speed4) - 2)
     base = free_base_port(3)
-    mock = subprocess.Popen([sys.executable, "-m", "sitl_mock", "--vehicles", "3", "--base-port", str(base),
-                             "--speedup", "20"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    v4 = MavsdkVehicle(4, params={"AIRSPEED_MIN": 20.0, "AIRSPEED_MAX": limit})
-    try:
-        links = open_links([f"udpout:127.0.0.1:{base + k}" for k in (1, 2, 3)], timeout_s=20)
-        for lk in links:
-            lk.close()
-        args = [sys.executable, "-m", "gcs_planner", "upload", "--solver", "exact", "--json"]
-        for url in [f"udpout:127.0.0.1:{base + k}" for k in (1, 2, 3)] + [v4.url]:
-            args += ["--connect", url]
-        out = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=60)
-    finally:
-        v4.close()
-        mock.terminate()
+    with sitl_mock_process(base, "--vehicles", "3", "--speedup", "20"):
+        v4 = MavsdkVehicle(4, params={"AIRSPEED_MIN": 20.0, "AIRSPEED_MAX": limit})
         try:
-            mock.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            mock.kill()
-            mock.wait(timeout=5)
+            links = open_links([f"udpout:127.0.0.1:{base + k}" for k in (1, 2, 3)], timeout_s=20)
+            for lk in links:
+                lk.close()
+            args = [sys.executable, "-m", "gcs_planner", "upload", "--solver", "exact", "--json"]
+            for url in [f"udpout:127.0.0.1:{base + k}" for k in (1, 2, 3)] + [v4.url]:
+                args += ["--connect", url]
+            out = subprocess.run(args, cwd=ROOT, capture_output=True, text=True, timeout=60)
+        finally:
+            v4.close()
     assert out.returncode == 1
     report = json.loads(out.stdout)
     by_id = {v["vehicle_id"]: v for v in report["vehicles"]}
