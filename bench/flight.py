@@ -25,9 +25,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from gcs_planner.flight import Flight  # noqa: E402
 from gcs_planner.link import open_links  # noqa: E402
 from gcs_planner.plan import plan_mission  # noqa: E402
+from gcs_planner.runner import fly  # noqa: E402
 from gcs_planner.scenario import load_scenario  # noqa: E402
 from gcs_planner.upload import upload_plan  # noqa: E402
 from sitl_mock.fleet import Fleet  # noqa: E402
@@ -43,8 +43,7 @@ def fly_once(plan, wind: tuple[float, float], correct: bool, delay_s: float, spe
             assert all(r.verified for r in reports), [r.error for r in reports]
             by_id = {link.vehicle_id: link for link in links}
             missions = {r.vehicle_id: r.mission for r in reports}
-            report = Flight(plan, by_id, missions, correct=correct, start_delay_s=delay_s,
-                            align=align).run()
+            report = fly(plan, by_id, missions, correct=correct, start_delay_s=delay_s, align=align)
         finally:
             for link in links:
                 link.close()

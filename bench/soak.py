@@ -171,7 +171,7 @@ class Soak:
                     futures = [pool.submit(self.worker, fleet, lk, lk.vehicle_id) for lk in links]
                     for f in futures:
                         f.result()
-                alive = all(lk._thread.is_alive() for lk in links)
+                alive = all(not lk.closed for lk in links)
                 dropped = sum(lk.dropped for lk in links)
                 hostile = sum(p.sent for p in peers)
             finally:

@@ -341,8 +341,9 @@ def _fly(plan_result: Any, links: list, reports: list, *, correct: bool, quiet: 
          attach: bool = False) -> Any:
     """Fly (or, with ``attach``, follow) the verified vehicles with the live dashboard."""
     from .dashboard import Dashboard
-    from .flight import Flight, FlightError, FlightInterrupted
+    from .flight import FlightError, FlightInterrupted
     from .mission import Autopilot, vehicle_mission
+    from .runner import fly
 
     by_id = {link.vehicle_id: link for link in links}
     missions = {}
@@ -353,10 +354,9 @@ def _fly(plan_result: Any, links: list, reports: list, *, correct: bool, quiet: 
                                 on_ground=by_id[r.vehicle_id].on_ground)
         missions[r.vehicle_id] = m
     with Dashboard(force_terminal=None) as dash:
-        flight = Flight(plan_result, {vid: by_id[vid] for vid in missions}, missions, correct=correct,
-                        on_snapshot=dash.show, attach=attach)
         try:
-            return flight.run()
+            return fly(plan_result, {vid: by_id[vid] for vid in missions}, missions, correct=correct,
+                       on_snapshot=dash.show, attach=attach)
         except FlightInterrupted as err:
             fail(str(err), 130)
         except FlightError as err:

@@ -122,8 +122,12 @@ class RateLimiter:
     last_t: float = -np.inf
     last_value: float = np.nan
 
+    def due(self, t: float) -> bool:
+        """Whether a value at time ``t`` may be sent at all (checked before computing it)."""
+        return t - self.last_t >= self.min_interval_s
+
     def should_send(self, t: float, value: float) -> bool:
-        if t - self.last_t < self.min_interval_s:
+        if not self.due(t):
             return False
         if np.isfinite(self.last_value) and abs(value - self.last_value) < self.min_change_mps:
             return False
@@ -226,3 +230,4 @@ class FlightSnapshot:
     coalitions: tuple[CoalitionStatus, ...]
     correcting: bool = True
     message: str = ""
+    elapsed_s: float = 0.0  # ground seconds since the flight began (t_s counts only from the push)

@@ -68,7 +68,9 @@ def render(snap: FlightSnapshot) -> Group:
 
 def plain_lines(snap: FlightSnapshot) -> list[str]:
     """The same content as periodic plain lines, for output that is not a terminal."""
-    out = [f"t={snap.t_s:.1f}s phase={snap.phase}"]
+    out = [f"t={snap.t_s:.1f}s phase={snap.phase} (flight {snap.elapsed_s:.0f}s)"]
+    if snap.message:
+        out.append(f"  {snap.message}")
     for v in snap.vehicles:
         stale = " STALE" if v.stale else ""
         out.append(
@@ -84,7 +86,9 @@ def plain_lines(snap: FlightSnapshot) -> list[str]:
 
 
 class Dashboard:
-    """Shows snapshots live on a terminal, or as plain lines every ``plain_every_s`` otherwise."""
+    """Shows snapshots live on a terminal, or otherwise as plain lines every ``plain_every_s``
+    of the flight's clock (``elapsed_s``: it runs in every phase, where ``t_s`` starts only
+    at the push) and at every change of phase."""
 
     def __init__(self, stream: TextIO | None = None, plain_every_s: float = 10.0,
                  force_terminal: bool | None = None) -> None:
@@ -93,6 +97,7 @@ class Dashboard:
         self.live: Live | None = None
         self.plain_every_s = plain_every_s
         self._last_plain = -float("inf")
+        self._last_phase: str | None = None
 
     def __enter__(self) -> Dashboard:
         if self.console.is_terminal:
@@ -103,8 +108,8 @@ class Dashboard:
     def show(self, snap: FlightSnapshot) -> None:
         if self.live is not None:
             self.live.update(render(snap))
-        elif snap.t_s - self._last_plain >= self.plain_every_s or snap.phase == "done":
-            self._last_plain = snap.t_s
+        elif (snap.elapsed_s - self._last_plain >= self.plain_every_s or snap.phase != self._last_phase):
+            self._last_plain, self._last_phase = snap.elapsed_s, snap.phase
             print("\n".join(plain_lines(snap)), file=self.stream, flush=True)
 
     def __exit__(self, *exc: object) -> None:

@@ -1,52 +1,56 @@
-"""Fly a plan: streams, arming, the synchronised start, monitoring, speed correction, arrivals.
+"""Fly a plan, as a state machine: streams, arming, the synchronised start, correction, arrivals.
 
-The I/O shell around :mod:`.coordination`. It drives one :class:`~gcs_planner.link.Link`
-per vehicle (already holding a verified mission) through these phases:
+:class:`Flight` holds no socket, no thread and reads no clock: the I/O loop
+(:mod:`.link.loop`, run by :func:`.runner.fly`) feeds it every message from every vehicle
+(``on_message(vehicle, msg, now)``) and polls it (``poll(now)``); both return the
+``(vehicle, message)`` pairs to send. ``now`` is the loop's clock; each vehicle's own
+clock (``time_boot_ms``, simulated seconds on a mock at ``--speedup``) is mapped to it by
+its :class:`~.clock.VehicleClock`. The phases (:class:`Phase`) are states:
 
 1. ``streams``: ask for position, VFR_HUD, attitude and mission progress at
    :data:`STREAM_HZ` (real ArduPlane sends about 1 Hz unasked);
 2. ``arming``: AUTO and arm a vehicle on the ground (its mission takes off), retrying while
    it reports prearm failures, whose STATUSTEXT is shown; AUTO for one already flying;
-3. ``holding``: wait until every vehicle loiters at its start (the mission's hold item);
+3. ``holding``: until every vehicle loiters at its start (the mission's hold item). There
+   is no fixed limit: each vehicle has the time its distance and climb take at its
+   slowest airspeed (:func:`reach_budget_s`, vehicle seconds, so right at any speedup),
+   and one still closing on its start is not failed;
 4. ``aligning``: pick one push instant every vehicle can make and trim each one's hold
    airspeed so that it passes its start point then, at its planned airspeed (:mod:`.hold`);
 5. ``start``: at the push, MISSION_SET_CURRENT to each vehicle's DO_CHANGE_SPEED item, all
-   sent in one burst; arrival times count from that instant, in each vehicle's own clock
-   (``time_boot_ms``, so a mock at ``--speedup`` reports simulated seconds);
+   in one burst (re-sent to any still holding); arrival times count from that instant, in
+   each vehicle's own clock;
 6. ``enroute``: progress along the planned path, ETAs, and (unless ``correct=False``)
-   re-commanded airspeeds so that each coalition arrives together (coordination module);
+   re-commanded airspeeds so that each coalition arrives together (:mod:`.coordination`);
 7. ``done``: every vehicle has passed its closest approach to its target.
 
-Ctrl-C (KeyboardInterrupt) puts every vehicle in LOITER and re-raises as
-:class:`FlightInterrupted`. Every wait is bounded.
+A failure ends the machine in ``failed`` with :attr:`Flight.error` (a :class:`FlightError`);
+:meth:`Flight.interrupt` (the operator's Ctrl-C) returns LOITER for every vehicle.
+The dashboard and the report read immutable values: :meth:`Flight.snapshot`,
+:meth:`Flight.report`.
 """
 
 from __future__ import annotations
 
-import threading
-import time
-from collections.abc import Callable, Mapping
-from concurrent.futures import ThreadPoolExecutor
+import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
+from enum import Enum
 
 import numpy as np
-import pymap3d
 
 from .coordination import (
-    ArrivalDetector,
     CoalitionStatus,
     FlightSnapshot,
-    PathTrack,
-    RateLimiter,
     VehicleStatus,
     coalition_arrival,
     ground_speed_for,
     speed_command,
 )
-from .hold import FINAL_S, HoldProgress, HoldState, hold_airspeed, push_delay
-from .link import Link, LinkError
+from .hold import FINAL_S, HoldProgress, hold_airspeed, push_delay
 from .link.commands import (
     FLIGHT_STREAMS,
+    CommandSpec,
     arm,
     change_speed,
     command_long,
@@ -55,26 +59,43 @@ from .link.commands import (
     set_current_message,
     set_mode,
 )
-from .mission import Autopilot, VehicleMission
+from .link.connection import GCS_SYSTEM_ID, Identity, LinkError
+from .link.transfer import Command, Message
+from .mission import VehicleMission
 from .plan import Plan
+from .tracker import VehicleTracker
+
+Out = list[tuple[int, Message]]
 
 #: Telemetry rate asked for (per second of the vehicle's clock).
 STREAM_HZ = 5.0
-#: Wall seconds without any message after which a vehicle's row is marked stale.
+#: Ground seconds without any message after which a vehicle's row is marked stale ...
 STALE_AFTER_S = 2.0
-#: How often the loop re-evaluates and redraws (wall seconds).
-LOOP_PERIOD_S = 0.05
-#: Vehicle-clock seconds between speed re-commands, and the least change worth sending.
-CORRECTION_INTERVAL_S = 1.0
-CORRECTION_MIN_CHANGE_MPS = 0.05
-#: How close to its hold circle a vehicle on the hold item must be (in turn radii) to count as holding.
-HOLD_RADII = 2.5
+#: ... and after which the flight gives it up (a vehicle clock that stops cannot time out).
+SILENT_LIMIT_S = 60.0
+#: Arming: retried for this many vehicle seconds (prearm checks clear), every RETRY_S ground s.
+ARM_RETRY_LIMIT_S = 60.0
+ARM_RETRY_S = 0.5
+#: Reaching the start loiter: slack (vehicle s) on top of the distance at the slowest
+#: airspeed, the climb rate assumed, and what counts as still closing on the start.
+REACH_SLACK_S = 120.0
+REACH_CLIMB_MPS = 2.0
+REACH_FACTOR = 1.5
+PROGRESS_WINDOW_S = 60.0
+PROGRESS_MIN_M = 20.0
 #: Bounds of the push instant after the hold is reached (vehicle seconds): room for the
 #: final part at the planned airspeed, and a limit on how long the fleet may circle.
 PUSH_LEAD_S = FINAL_S + 10.0
 PUSH_HORIZON_S = 900.0
-#: Weight of a new wind estimate in its running mean (per position fix).
-WIND_SMOOTHING = 0.1
+#: The synchronised start: re-sent to a vehicle still on its hold item every RESEND_S,
+#: given up after CONFIRM_S (ground seconds).
+START_RESEND_S = 0.3
+START_CONFIRM_S = 10.0
+#: Ground seconds between evaluations of the phase (holds, alignment, correction): the
+#: loop polls as often as input arrives, and a fast mock sends hundreds of messages a second.
+WORK_PERIOD_S = 0.05
+#: Attaching (monitor): ground seconds to wait for every vehicle's first position.
+ATTACH_WAIT_S = 10.0
 
 
 class FlightError(LinkError):
@@ -83,6 +104,18 @@ class FlightError(LinkError):
 
 class FlightInterrupted(RuntimeError):
     """The operator stopped the flight; the vehicles were told to loiter."""
+
+
+class Phase(Enum):
+    STREAMS = "streams"
+    ARMING = "arming"
+    HOLDING = "holding"
+    ALIGNING = "aligning"
+    START = "start"
+    ENROUTE = "enroute"
+    DONE = "done"
+    FAILED = "failed"
+    INTERRUPTED = "interrupted"
 
 
 @dataclass(frozen=True)
@@ -105,365 +138,418 @@ class ArrivalReport:
         }
 
 
-class _Tracker:
-    """Telemetry of one vehicle as it arrives (updated in the link's reader thread)."""
+def reach_budget_s(to_go_m: float, climb_m: float, v_min: float) -> float:
+    """Vehicle seconds a vehicle may take to reach its start loiter from where it is: its
+    distance at its slowest airspeed and its climb at :data:`REACH_CLIMB_MPS`, with a
+    margin (:data:`REACH_FACTOR`) and :data:`REACH_SLACK_S` for the takeoff and turns."""
+    return REACH_SLACK_S + REACH_FACTOR * (to_go_m / max(v_min, 1.0) + climb_m / REACH_CLIMB_MPS)
 
-    def __init__(self, plan: Plan, mission: VehicleMission, link: Link) -> None:
-        vp = plan.vehicle(mission.vehicle_id)
-        assert vp.path is not None
-        self.vehicle = vp.vehicle
-        self.mission = mission
-        self.link = link
-        self.origin = plan.scenario.origin
-        self.track = PathTrack.from_points(vp.path.sample(10.0))
-        target = plan.scenario.target(mission.target_id)
-        self.detector = ArrivalDetector(target.position, capture_m=max(300.0, vp.vehicle.turn_radius()))
-        self.lock = threading.RLock()
-        self.pos: np.ndarray | None = None
-        self.ground_vel = np.zeros(2)
-        self.vehicle_time_s: float | None = None
-        self.wall_at_time: float = 0.0
-        self.rate: float = 1.0  # vehicle seconds per wall second
-        self._rate_ref: tuple[float, float] | None = None
-        self.t0: float | None = None  # vehicle clock at the synchronised start
-        self.progress_s = 0.0
-        self.cross_track = 0.0
-        self.current_seq: int | None = None
-        self.commanded: float | None = mission.speed_mps
-        self.limiter = RateLimiter(CORRECTION_INTERVAL_S, CORRECTION_MIN_CHANGE_MPS)
-        self.hold_limiter = RateLimiter(CORRECTION_INTERVAL_S, CORRECTION_MIN_CHANGE_MPS)
-        self.hold_progress: HoldProgress | None = None
-        self.wind: np.ndarray | None = None  # running mean of :meth:`wind_estimate`
-        self.distance_log: list[tuple[float, float]] = []
-        link.add_listener(self.on_message)
 
-    # -- reader thread
-    def on_message(self, msg, now: float) -> None:
-        kind = msg.get_type()
-        if kind == "GLOBAL_POSITION_INT":
-            e, n, _ = pymap3d.geodetic2enu(msg.lat * 1e-7, msg.lon * 1e-7, 0.0,
-                                           self.origin.lat, self.origin.lon, 0.0)
-            pos = np.array([float(e), float(n)])
-            tb = msg.time_boot_ms / 1000.0
-            with self.lock:
-                if self._rate_ref is None or now - self._rate_ref[0] > 20.0:
-                    self._rate_ref = (now, tb)
-                elif now - self._rate_ref[0] > 0.5 and tb > self._rate_ref[1]:
-                    self.rate = (tb - self._rate_ref[1]) / (now - self._rate_ref[0])
-                self.pos = pos
-                self.ground_vel = np.array([msg.vy, msg.vx]) / 100.0  # east, north
-                self.vehicle_time_s, self.wall_at_time = tb, now
-                w = self.wind_estimate()
-                self.wind = w if self.wind is None else self.wind + WIND_SMOOTHING * (w - self.wind)
-                if self.hold_progress is not None:
-                    self.hold_progress.update(pos)
-                if self.t0 is not None:
-                    t = tb - self.t0
-                    self.progress_s, self.cross_track = self.track.project(pos, self.progress_s)
-                    self.detector.update(t, pos)
-                    self.distance_log.append((t, float(np.linalg.norm(pos - self.detector.target))))
-        elif kind == "MISSION_CURRENT":
-            previous, self.current_seq = self.current_seq, msg.seq
-            with self.lock:
-                if (self.t0 is not None and previous is not None
-                        and any(previous < q < msg.seq for q in self.mission.speed_seqs)):
-                    # the mission's per-leg speed item just replaced the corrected airspeed
-                    self.limiter.reset()
-                if self.t0 is not None and msg.seq > self.mission.target_seq:
-                    # past its target waypoint (switched a little early, by the acceptance
-                    # radius): the closest approach is the arrival once it moves away, even if
-                    # wind or a wide turn kept it outside the detector's capture radius
-                    self.detector.passed = True
+class _Commands:
+    """One vehicle's acknowledged commands, run one at a time (COMMAND_LONG until COMMAND_ACK)."""
 
-    # -- flight loop
-    def vehicle_clock_at(self, wall: float) -> float | None:
-        with self.lock:
-            if self.vehicle_time_s is None:
-                return None
-            return self.vehicle_time_s + (wall - self.wall_at_time) * self.rate
+    def __init__(self, vid: int, ident: Identity) -> None:
+        self.vid = vid
+        self.ident = ident
+        self.op: Command | None = None
+        self.what = ""
 
-    def now_s(self) -> float | None:
-        """Vehicle-clock seconds since the synchronised start."""
-        if self.t0 is None:
-            return None
-        t = self.vehicle_clock_at(time.monotonic())
-        return None if t is None else t - self.t0
+    def start(self, spec: CommandSpec, what: str, now: float) -> Out:
+        self.op = spec.operation(self.ident.system_id, self.ident.component_id)
+        self.what = what
+        return [(self.vid, m) for m in self.op.start(now)]
 
-    def fix(self) -> tuple[float, float, float] | None:
-        """The latest position fix: (seconds since the start, distance to go, progress)."""
-        with self.lock:
-            if self.t0 is None or self.vehicle_time_s is None:
-                return None
-            return self.vehicle_time_s - self.t0, self.to_go, self.progress_s
+    def on_message(self, msg: Message, now: float) -> Out:
+        if self.op is None or self.op.done:
+            return []
+        return [(self.vid, m) for m in self.op.receive(msg, now)]
+
+    def poll(self, now: float) -> Out:
+        if self.op is None or self.op.done:
+            return []
+        return [(self.vid, m) for m in self.op.poll(now)]
 
     @property
-    def to_go(self) -> float:
-        return max(self.track.length_m - self.progress_s, 0.0)
+    def idle(self) -> bool:
+        return self.op is None or self.op.done
 
-    def holding(self) -> bool:
-        if self.pos is None or self.current_seq != self.mission.hold_seq:
+
+class _Arming:
+    """AUTO, then (on the ground) arm; the whole sequence retried while it is refused."""
+
+    def __init__(self, tracker: VehicleTracker, cmds: _Commands, now: float) -> None:
+        self.tr = tracker
+        self.cmds = cmds
+        self.step = "idle"
+        self.retry_at = now
+        self.started_ground = now
+        self.started_vehicle = tracker.clock.vehicle_at(now)
+        self.done = False
+
+    def poll(self, now: float) -> Out:
+        ap = self.tr.identity.autopilot
+        if self.done:
+            return []
+        if self.step == "idle":
+            if now < self.retry_at:
+                return []
+            self.step = "mode"
+            return self.cmds.start(set_mode(ap, "AUTO"), "mode AUTO", now)
+        out = self.cmds.poll(now)
+        op = self.cmds.op
+        if op is None or not op.done:
+            return out
+        assert op.outcome is not None
+        if not op.outcome.ok:
+            if self._given_up(now):
+                texts = [t for _, _, t in self.tr.statustext][-1:]
+                why = f"{self.cmds.what}: {op.outcome.message}"
+                raise FlightError(self.tr.id, f"{why}; {texts[0] if texts else ''}".rstrip("; "))
+            self.step, self.retry_at = "idle", now + ARM_RETRY_S
+            return out
+        if self.step == "mode" and self.tr.on_ground:
+            self.step = "arm"
+            return out + self.cmds.start(arm(), "arming", now)
+        self.done = True
+        return out
+
+    def _given_up(self, now: float) -> bool:
+        """Past the retry limit in the vehicle's time (prearm checks run on its clock), and
+        some ground seconds too (each try is a round trip)."""
+        ground = now - self.started_ground
+        t = self.tr.clock.vehicle_at(now)
+        if self.started_vehicle is None or t is None:
+            return ground > ARM_RETRY_LIMIT_S
+        return t - self.started_vehicle > ARM_RETRY_LIMIT_S and ground > 5.0
+
+
+class _Reach:
+    """Watches one vehicle close on its start loiter (issue 11: no fixed wall-clock limit)."""
+
+    def __init__(self) -> None:
+        self.deadline: float | None = None  # vehicle seconds
+        self.budget_s = 0.0
+        self.best = math.inf
+        self.best_at: float | None = None
+
+    def update(self, tr: VehicleTracker) -> None:
+        left = tr.to_hold_m()
+        t = tr.clock.vehicle_s
+        if left is None or t is None:
+            return
+        total = left[0] + left[1]
+        if self.deadline is None:
+            self.budget_s = reach_budget_s(left[0], left[1], tr.vehicle.v_min)
+            self.deadline = t + self.budget_s
+        if total < self.best - PROGRESS_MIN_M:
+            self.best, self.best_at = total, t
+
+    def late(self, tr: VehicleTracker) -> bool:
+        """Past its budget and no longer closing on its start."""
+        t = tr.clock.vehicle_s
+        if self.deadline is None or t is None or t < self.deadline:
             return False
-        off = abs(float(np.linalg.norm(self.pos - np.array(self.mission.hold_centre_en))) - self.mission.hold_radius_m)
-        return off <= HOLD_RADII * self.vehicle.turn_radius() + 50
-
-    def hold_state(self) -> HoldState | None:
-        """This vehicle on its hold loiter at its latest fix (for :mod:`.hold`), with its whole
-        airspeed window: the push is planned on part of it (``hold.PLANNING_AUTHORITY``)."""
-        with self.lock:
-            if self.pos is None:
-                return None
-            hud = self.link.latest("VFR_HUD")
-            return HoldState(centre=np.array(self.mission.hold_centre_en), radius=self.mission.hold_radius_m,
-                             exit=self.track.points[0],
-                             pos=self.pos.copy(), wind=np.zeros(2) if self.wind is None else self.wind.copy(),
-                             final_airspeed=self.mission.airspeeds_mps[0],
-                             lo=self.vehicle.v_min, hi=self.vehicle.v_max,
-                             airspeed=float(hud[0].airspeed) if hud else None,
-                             velocity=self.ground_vel.copy())
-
-    def wind_estimate(self) -> np.ndarray:
-        """Wind = ground velocity - air velocity (VFR_HUD airspeed along the heading)."""
-        hud = self.link.latest("VFR_HUD")
-        if hud is None:
-            return np.zeros(2)
-        h = np.radians(hud[0].heading)
-        air = hud[0].airspeed * np.array([np.sin(h), np.cos(h)])
-        w = self.ground_vel - air
-        return w if np.linalg.norm(w) < 40 else np.zeros(2)
-
-
-def _autopilot(link: Link) -> Autopilot:
-    return link.identity.autopilot if link.identity else Autopilot.ARDUPILOT
+        return self.best_at is None or t - self.best_at > PROGRESS_WINDOW_S
 
 
 class Flight:
-    """One flight of a plan over its links; :meth:`run` blocks until arrival (bounded)."""
+    """One flight of a plan over its vehicles (see the module docstring)."""
 
     def __init__(
         self,
         plan: Plan,
-        links: Mapping[int, Link],
+        vehicles: Mapping[int, Identity],
         missions: Mapping[int, VehicleMission],
         *,
         correct: bool = True,
-        on_snapshot: Callable[[FlightSnapshot], None] | None = None,
-        hold_timeout_s: float = 120.0,
-        flight_timeout_s: float | None = None,
         attach: bool = False,
         start_delay_s: float = 0.0,
         align: bool = True,
+        flight_timeout_s: float | None = None,
+        gcs_system_id: int = GCS_SYSTEM_ID,
     ) -> None:
         self.plan = plan
-        self.links = dict(links)
         self.missions = dict(missions)
         self.correct = correct
-        self.on_snapshot = on_snapshot or (lambda snap: None)
-        self.hold_timeout_s = hold_timeout_s
-        self.flight_timeout_s = flight_timeout_s
         self.attach = attach
         self.start_delay_s = start_delay_s
         self.align = align
-        self.phase = "streams"
+        self.flight_timeout_s = flight_timeout_s
+        self.gcs_system_id = gcs_system_id
+        self.trackers = {vid: VehicleTracker(plan, missions[vid], vehicles[vid]) for vid in missions}
+        self.commands = {vid: _Commands(vid, vehicles[vid]) for vid in missions}
+        self.phase = Phase.STREAMS
         self.message = ""
-        self.trackers = {vid: _Tracker(plan, missions[vid], links[vid]) for vid in missions}
+        self.error: FlightError | None = None
+        self.began: float | None = None  # ground time of the first poll
+        self._phase_at = 0.0
+        self._streams: dict[int, list[int]] = {}
+        self._arming: dict[int, _Arming] = {}
+        self._reach = {vid: _Reach() for vid in missions}
+        self._hold_until: float | None = None  # vehicle time of the first tracker (start delay)
+        self._settle_deadline: float | None = None
+        self._push: float | None = None  # ground time of the push
+        self._last_start_send = 0.0
+        self._attach_pending = False
+        self._worked_at = -math.inf
+
+    # ------------------------------------------------------------------ the machine
+
+    @property
+    def done(self) -> bool:
+        return self.phase in (Phase.DONE, Phase.FAILED, Phase.INTERRUPTED)
+
+    def on_message(self, vehicle_id: int, msg: Message, now: float) -> Out:
+        """Fold in one message from vehicle ``vehicle_id``; returns what to send."""
+        tr = self.trackers.get(vehicle_id)
+        if tr is None or self.done:
+            return []
+        tr.on_message(msg, now)
+        if (msg.get_srcComponent() == tr.identity.component_id
+                and getattr(msg, "target_system", 0) in (0, self.gcs_system_id)):
+            return self.commands[vehicle_id].on_message(msg, now)
+        return []
+
+    def poll(self, now: float) -> Out:
+        """Advance the phase; returns what to send (commands, re-sends, airspeeds)."""
+        if self.done:
+            return []
+        if self.began is None:
+            self.began = self._phase_at = now
+        try:
+            if self.phase in (Phase.STREAMS, Phase.ARMING):  # command round trips: every poll
+                return self._poll_phase(now)
+            if now - self._worked_at < WORK_PERIOD_S:
+                return []
+            self._worked_at = now
+            self._check_silence(now)
+            return self._poll_phase(now)
+        except FlightError as err:
+            self.error = err
+            self._enter(Phase.FAILED, now)
+            self.message = str(err)
+            return []
+
+    def interrupt(self, now: float) -> Out:
+        """The operator wants out: LOITER to every vehicle (three times, not waited on)."""
+        self._enter(Phase.INTERRUPTED, now)
+        self.message = "interrupted: vehicles told to LOITER"
+        out: Out = []
+        for _ in range(3):
+            for vid, tr in self.trackers.items():
+                ident = tr.identity
+                out.append((vid, command_long(set_mode(ident.autopilot, "LOITER"), ident.system_id,
+                                              ident.component_id)))
+        return out
+
+    def _enter(self, phase: Phase, now: float) -> None:
+        self.phase, self._phase_at = phase, now
+
+    def _check_silence(self, now: float) -> None:
+        for vid, tr in self.trackers.items():
+            heard = tr.last_heard if tr.last_heard is not None else self.began
+            if heard is not None and now - heard > SILENT_LIMIT_S:
+                raise FlightError(vid, f"sent nothing for {SILENT_LIMIT_S:g} s ({self.phase.value})")
+
+    def _poll_phase(self, now: float) -> Out:
+        handler = {
+            Phase.STREAMS: self._poll_streams,
+            Phase.ARMING: self._poll_arming,
+            Phase.HOLDING: self._poll_holding,
+            Phase.ALIGNING: self._poll_aligning,
+            Phase.START: self._poll_start,
+            Phase.ENROUTE: self._poll_enroute,
+        }[self.phase]
+        return handler(now)
 
     # ------------------------------------------------------------------ phases
 
-    def run(self) -> ArrivalReport:
-        try:
-            self._each(self._streams)
-            if not self.attach:
-                self.phase = "arming"
-                self._each(self._arm_and_auto)
-                self.phase = "holding"
-                self._wait(lambda: all(t.holding() for t in self.trackers.values()),
-                           self.hold_timeout_s, "did not reach its start loiter")
-                if self.start_delay_s > 0:  # hold on for a while (vehicle clock), e.g. to vary the phase
-                    first = next(iter(self.trackers.values()))
-                    until = (first.vehicle_clock_at(time.monotonic()) or 0.0) + self.start_delay_s
-                    self._wait(lambda: (first.vehicle_clock_at(time.monotonic()) or 0.0) >= until,
-                               self.hold_timeout_s, "stopped sending telemetry while holding")
-                self._start(self._align() if self.align else None)
+    def _poll_streams(self, now: float) -> Out:
+        out: Out = []
+        if not self._streams:
+            self._streams = {vid: list(FLIGHT_STREAMS.values()) for vid in self.trackers}
+        for vid, pending in self._streams.items():
+            cmds = self.commands[vid]
+            out += cmds.poll(now)
+            if cmds.op is not None and cmds.op.done:
+                assert cmds.op.outcome is not None
+                if not cmds.op.outcome.ok:
+                    raise FlightError(vid, f"telemetry rate: {cmds.op.outcome.message}")
+                cmds.op = None
+                pending.pop(0)
+            if cmds.op is None and pending:
+                out += cmds.start(message_interval(pending[0], STREAM_HZ), "telemetry rate", now)
+        if all(not p for p in self._streams.values()):
+            if self.attach:
+                self._enter(Phase.ENROUTE, now)
+                self._attach_pending = True
             else:
-                self._attach()
-            self.phase = "enroute"
-            self._follow()
-            self.phase = "done"
-            self._emit()
-            return self.report()
-        except KeyboardInterrupt:
-            self._loiter_all()
-            raise FlightInterrupted("interrupted: every vehicle was told to LOITER") from None
+                self._enter(Phase.ARMING, now)
+                self._arming = {vid: _Arming(tr, self.commands[vid], now) for vid, tr in self.trackers.items()}
+        return out
 
-    def _each(self, fn: Callable[[int, Link], None]) -> None:
-        """Run ``fn`` for every vehicle concurrently; the first failure is raised."""
-        with ThreadPoolExecutor(max_workers=len(self.trackers)) as pool:
-            futures = [pool.submit(fn, vid, self.links[vid]) for vid in self.trackers]
-            deadline = time.monotonic() + 300.0
-            while not all(f.done() for f in futures):
-                self._emit()
-                if time.monotonic() > deadline:
-                    raise FlightError(None, f"{self.phase} did not finish within 300 s")
-                time.sleep(LOOP_PERIOD_S)
-            for f in futures:
-                f.result()
+    def _poll_arming(self, now: float) -> Out:
+        out: Out = []
+        for arming in self._arming.values():
+            out += arming.poll(now)
+        if all(a.done for a in self._arming.values()):
+            self._enter(Phase.HOLDING, now)
+        return out
 
-    def _command(self, vid: int, link: Link, spec, what: str) -> None:
-        ident = link.identity
-        assert ident is not None
-        out = link.run(spec.operation(ident.system_id, ident.component_id), timeout_s=10.0)
-        if not out.ok:
-            raise FlightError(vid, f"{what}: {out.message}")
-
-    def _streams(self, vid: int, link: Link) -> None:
-        for msg_id in FLIGHT_STREAMS.values():
-            self._command(vid, link, message_interval(msg_id, STREAM_HZ), "telemetry rate")
-
-    def _arm_and_auto(self, vid: int, link: Link, timeout_s: float = 60.0) -> None:
-        ap = _autopilot(link)
-        deadline = time.monotonic() + timeout_s
-        while True:  # prearm failures and booting refusals clear after a while: retry, bounded
-            try:
-                self._command(vid, link, set_mode(ap, "AUTO"), "mode AUTO")
-                if link.on_ground:
-                    self._command(vid, link, arm(), "arming")
-                return
-            except FlightError as err:
-                if time.monotonic() > deadline:
-                    texts = [t for _, _, t in link.statustext][-1:]
-                    raise FlightError(vid, f"{err.reason}; {texts[0] if texts else ''}".rstrip("; ")) from None
-                time.sleep(0.5)
-
-    def _align(self) -> float | None:
-        """Choose the push (a wall-clock instant) and trim hold airspeeds until it comes.
-
-        Returns the push instant, or ``None`` (start now, unaligned) when no push within
-        :data:`PUSH_HORIZON_S` suits every vehicle.
-        """
-        self.phase = "aligning"
-        trackers = list(self.trackers.values())
-        self._wait(lambda: all((st := tr.hold_state()) is not None and st.on_circle
-                               for tr in trackers), self.hold_timeout_s, "did not settle on its hold circle")
-        states = [tr.hold_state() for tr in trackers]
-        rates = [max(tr.rate, 1e-3) for tr in trackers]
-        choice = push_delay(states, rates, PUSH_LEAD_S / min(rates), PUSH_HORIZON_S / max(rates))
-        if choice is None:
-            self.message = "no common push within the hold horizon: starting unaligned"
-            return None
-        delay, laps = choice
-        push = time.monotonic() + delay
-        for tr, st, n in zip(trackers, states, laps, strict=True):
-            with tr.lock:  # counted from the fix the push was chosen on, and every fix since
-                tr.hold_progress = HoldProgress.from_state(st, n)
-                tr.hold_progress.update(tr.pos)
-        while (left := push - time.monotonic()) > 0:
-            self.message = f"aligning the start loiters: push in {left * rates[0]:.0f} s"
-            for tr in trackers:
-                self._trim_hold(tr, push)
-            self._emit()
-            time.sleep(min(LOOP_PERIOD_S, max(left - 0.002, 0.0)))
-        self.message = ""
-        return push
-
-    def _trim_hold(self, tr: _Tracker, push: float) -> None:
-        """Re-command one vehicle's hold airspeed from its latest fix (rate-limited)."""
-        with tr.lock:
-            progress, t_fix = tr.hold_progress, tr.vehicle_time_s
-            state = tr.hold_state()
-        t_push = tr.vehicle_clock_at(push)
-        if progress is None or state is None or t_fix is None or t_push is None:
-            return
-        cmd = hold_airspeed(state, progress.to_go, t_push - t_fix)
-        if tr.hold_limiter.should_send(t_fix, cmd):
-            ident = tr.link.identity
-            assert ident is not None
-            tr.link.send(command_long(change_speed(cmd), ident.system_id, ident.component_id))
-            tr.commanded = cmd
-
-    def _start(self, push: float | None = None) -> None:
-        """The synchronised start: MISSION_SET_CURRENT(speed item) to all, in one burst,
-        at the wall-clock instant ``push`` (or now)."""
-        self.phase = "start"
-        if push is not None:
-            while (left := push - time.monotonic()) > 0:
-                time.sleep(left)
-        wall0 = time.monotonic()
+    def _poll_holding(self, now: float) -> Out:
         for vid, tr in self.trackers.items():
-            ident = self.links[vid].identity
-            assert ident is not None
-            self.links[vid].send(set_current_message(tr.mission.speed_seq, ident.system_id,
-                                                     ident.component_id))
-        for tr in self.trackers.values():
-            t0 = tr.vehicle_clock_at(wall0)
+            reach = self._reach[vid]
+            reach.update(tr)
+            if not tr.holding() and reach.late(tr):
+                left = tr.to_hold_m()
+                where = "" if left is None else f"; {left[0]:.0f} m from it"
+                raise FlightError(vid, f"did not reach its start loiter: past the {reach.budget_s:.0f} s "
+                                       f"its distance and climb take at {tr.vehicle.v_min:g} m/s, and no "
+                                       f"closer for {PROGRESS_WINDOW_S:g} s{where}")
+        if not all(tr.holding() for tr in self.trackers.values()):
+            left = [tr.to_hold_m() for tr in self.trackers.values() if not tr.holding()]
+            far = max((a + b for a, b in (x for x in left if x is not None)), default=None)
+            self.message = "" if far is None else f"flying to the start loiters: {far / 1000:.1f} km to go"
+            return []
+        if self.start_delay_s > 0:  # hold on for a while (vehicle clock), e.g. to vary the phase
+            first = next(iter(self.trackers.values()))
+            t = first.clock.vehicle_at(now) or 0.0
+            if self._hold_until is None:
+                self._hold_until = t + self.start_delay_s
+            if t < self._hold_until:
+                return []
+        self.message = ""
+        if not self.align:
+            return self._start_now(now)
+        self._enter(Phase.ALIGNING, now)
+        laps = max(2 * math.pi * tr.mission.hold_radius_m / tr.vehicle.v_min for tr in self.trackers.values())
+        self._settle_deadline = now + min(tr.clock.ground_span(2 * laps + 60.0) for tr in self.trackers.values())
+        return []
+
+    def _poll_aligning(self, now: float) -> Out:
+        trackers = list(self.trackers.values())
+        if self._push is None:
+            states = [tr.hold_state() for tr in trackers]
+            if not all(st is not None and st.on_circle for st in states):
+                assert self._settle_deadline is not None
+                if now > self._settle_deadline:
+                    late = next(tr for tr, st in zip(trackers, states, strict=True)
+                                if st is None or not st.on_circle)
+                    raise FlightError(late.id, "did not settle on its hold circle")
+                return []
+            rates = [max(tr.clock.rate, 1e-3) for tr in trackers]
+            choice = push_delay(states, rates, PUSH_LEAD_S / min(rates), PUSH_HORIZON_S / max(rates))
+            if choice is None:
+                self.message = "no common push within the hold horizon: starting unaligned"
+                return self._start_now(now)
+            delay, laps = choice
+            self._push = now + delay
+            for tr, st, n in zip(trackers, states, laps, strict=True):
+                # counted from the fix the push was chosen on, and every fix since
+                tr.hold_progress = HoldProgress.from_state(st, n)
+        if now >= self._push:
+            self.message = ""
+            return self._start_now(now)
+        left = self._push - now
+        self.message = f"aligning the start loiters: push in {left * trackers[0].clock.rate:.0f} s"
+        out: Out = []
+        for tr in trackers:
+            out += self._trim_hold(tr, self._push)
+        return out
+
+    def _trim_hold(self, tr: VehicleTracker, push: float) -> Out:
+        """Re-command one vehicle's hold airspeed from its latest fix (rate-limited)."""
+        progress, t_fix, state = tr.hold_progress, tr.clock.vehicle_s, tr.hold_state()
+        t_push = tr.clock.vehicle_at(push)
+        if progress is None or state is None or t_fix is None or t_push is None:
+            return []
+        if not tr.hold_limiter.due(t_fix):
+            return []
+        cmd = hold_airspeed(state, progress.to_go, t_push - t_fix)
+        if not tr.hold_limiter.should_send(t_fix, cmd):
+            return []
+        tr.commanded = cmd
+        ident = tr.identity
+        return [(tr.id, command_long(change_speed(cmd), ident.system_id, ident.component_id))]
+
+    def _start_now(self, now: float) -> Out:
+        """The synchronised start: MISSION_SET_CURRENT(speed item) to all, in one burst."""
+        out: Out = []
+        for vid, tr in self.trackers.items():
+            t0 = tr.clock.vehicle_at(now)
             if t0 is None:
-                raise FlightError(tr.vehicle.id, "no position telemetry at the start")
-            with tr.lock:
-                tr.t0 = t0
-                tr.hold_progress = None
-                tr.commanded = tr.mission.airspeeds_mps[0]
-        # confirm: a vehicle still on its hold item did not get the message; send it again
-        deadline = time.monotonic() + 10.0
-        while time.monotonic() < deadline:
-            waiting = [tr for tr in self.trackers.values() if tr.current_seq == tr.mission.hold_seq]
-            if not waiting:
-                return
-            time.sleep(0.3)
-            for tr in waiting:
-                if tr.current_seq == tr.mission.hold_seq:
-                    ident = self.links[tr.vehicle.id].identity
-                    assert ident is not None
-                    self.links[tr.vehicle.id].send(set_current_message(
-                        tr.mission.speed_seq, ident.system_id, ident.component_id))
-        raise FlightError(waiting[0].vehicle.id, "did not leave its start loiter")
+                raise FlightError(vid, "no position telemetry at the start")
+            tr.t0 = t0
+            tr.hold_progress = None
+            tr.commanded = tr.mission.airspeeds_mps[0]
+            out.append((vid, set_current_message(tr.mission.speed_seq, tr.identity.system_id,
+                                                 tr.identity.component_id)))
+        self._enter(Phase.START, now)
+        self._last_start_send = now
+        return out
 
-    def _attach(self) -> None:
+    def _poll_start(self, now: float) -> Out:
+        """Confirm: a vehicle still on its hold item did not get the message; send it again."""
+        waiting = [tr for tr in self.trackers.values() if tr.current_seq == tr.mission.hold_seq]
+        if not waiting:
+            self._enter(Phase.ENROUTE, now)
+            return []
+        if now - self._phase_at > START_CONFIRM_S:
+            raise FlightError(waiting[0].id, "did not leave its start loiter")
+        if now - self._last_start_send < START_RESEND_S:
+            return []
+        self._last_start_send = now
+        return [(tr.id, set_current_message(tr.mission.speed_seq, tr.identity.system_id,
+                                            tr.identity.component_id)) for tr in waiting]
+
+    def _attach_now(self, now: float) -> bool:
         """For ``monitor``: vehicles already flying; time counts from now."""
-        self._wait(lambda: all(t.vehicle_time_s is not None for t in self.trackers.values()),
-                   10.0, "sends no position")
-        wall0 = time.monotonic()
+        if not all(tr.clock.known and tr.pos is not None for tr in self.trackers.values()):
+            if now - self._phase_at > ATTACH_WAIT_S:
+                late = next(vid for vid, tr in self.trackers.items() if not tr.clock.known)
+                raise FlightError(late, f"sends no position within {ATTACH_WAIT_S:g} s")
+            return False
         for tr in self.trackers.values():
-            with tr.lock:
-                assert tr.pos is not None
-                tr.progress_s, tr.cross_track = tr.track.project(tr.pos)
-                # the clock origin that puts the vehicle on schedule at its planned speed
-                tr.t0 = tr.vehicle_clock_at(wall0) - tr.progress_s / tr.mission.speed_mps
+            assert tr.pos is not None
+            tr.progress_s, tr.cross_track = tr.track.project(tr.pos)
+            t = tr.clock.vehicle_at(now)
+            assert t is not None
+            # the clock origin that puts the vehicle on schedule at its planned speed
+            tr.t0 = t - tr.progress_s / tr.mission.speed_mps
+        return True
 
-    def _wait(self, cond: Callable[[], bool], timeout_s: float, what: str) -> None:
-        deadline = time.monotonic() + timeout_s
-        while not cond():
-            self._emit()
-            if time.monotonic() > deadline:
-                late = [vid for vid, t in self.trackers.items() if not t.holding()]
-                raise FlightError(late[0] if late else None, f"{what} within {timeout_s:g} s")
-            time.sleep(LOOP_PERIOD_S)
+    def _poll_enroute(self, now: float) -> Out:
+        if self._attach_pending:
+            if not self._attach_now(now):
+                return []
+            self._attach_pending = False
+        if all(tr.detector.arrived for tr in self.trackers.values()):
+            self._enter(Phase.DONE, now)
+            return []
+        for vid, tr in self.trackers.items():
+            if tr.detector.arrived:
+                continue
+            t = tr.now_s(now)
+            limit = self.flight_timeout_s or 2.0 * tr.mission.tot_s + 60.0
+            if t is not None and t > limit:
+                raise FlightError(vid, f"did not reach its target within {limit:.0f} s")
+        return self._correct() if self.correct else []
 
-    def _follow(self) -> None:
-        longest = max(m.tot_s for m in self.missions.values())
-        rate = max(min(t.rate for t in self.trackers.values()), 1e-3)
-        limit = self.flight_timeout_s or 2.0 * longest / rate + 60.0
-        deadline = time.monotonic() + limit
-        while not all(t.detector.arrived for t in self.trackers.values()):
-            if time.monotonic() > deadline:
-                late = [vid for vid, t in self.trackers.items() if not t.detector.arrived]
-                raise FlightError(late[0], f"did not reach its target within {limit:.0f} s")
-            if self.correct:
-                self._correct()
-            self._emit()
-            time.sleep(LOOP_PERIOD_S)
-
-    def _correct(self) -> None:
+    def _correct(self) -> Out:
         """Re-command airspeeds from the coordination variables (coordination module).
 
         Each member is judged at its latest position fix and that fix's own time stamp, so a
-        backlog of telemetry (a loaded ground station, a fast mock) cannot pair an old
-        position with a new time.
+        backlog of telemetry cannot pair an old position with a new time.
         """
+        out: Out = []
         for c in self.plan.coalitions:
-            members = [self.trackers[v] for v in c.vehicle_ids if v in self.trackers]
-            live = [m for m in members if not m.detector.arrived]
+            live = [self.trackers[v] for v in c.vehicle_ids
+                    if v in self.trackers and not self.trackers[v].detector.arrived]
             fixes = [m.fix() for m in live]
             if not live or any(f is None for f in fixes):
                 continue
+            if not any(m.limiter.due(f[0]) for m, f in zip(live, fixes, strict=True)):
+                continue  # nobody could be re-commanded yet
             t = np.array([f[0] for f in fixes])
             to_go = np.array([f[1] for f in fixes])
             tracks = [m.track.tangent(f[2]) for m, f in zip(live, fixes, strict=True)]
@@ -477,55 +563,41 @@ class Flight:
             for m, (tm, d, _), tr, w in zip(live, fixes, tracks, winds, strict=True):
                 cmd = speed_command(tm, arrival, d, tr, w, m.vehicle.v_min, m.vehicle.v_max)
                 if m.limiter.should_send(tm, cmd):
-                    ident = m.link.identity
-                    assert ident is not None
-                    m.link.send(command_long(change_speed(cmd), ident.system_id, ident.component_id))
+                    ident = m.identity
+                    out.append((m.id, command_long(change_speed(cmd), ident.system_id, ident.component_id)))
                     m.commanded = cmd
-
-    def _loiter_all(self) -> None:
-        for link in self.links.values():
-            ident = link.identity
-            if ident is None:
-                continue
-            for _ in range(3):  # best effort, no wait: the operator wants out
-                link.send(command_long(set_mode(ident.autopilot, "LOITER"), ident.system_id,
-                                       ident.component_id))
-        self.message = "interrupted: vehicles told to LOITER"
+        return out
 
     # ------------------------------------------------------------------ views
 
-    def snapshot(self) -> FlightSnapshot:
+    def snapshot(self, now: float) -> FlightSnapshot:
+        """What the dashboard renders, at ground time ``now`` (an immutable value)."""
         rows = []
         eta: dict[int, float | None] = {}
         for vid, tr in self.trackers.items():
-            link = tr.link
-            hb = link.latest("HEARTBEAT")
-            hud = link.latest("VFR_HUD")
-            age = link.heartbeat_age_s
-            last_any = max((m[1] for m in (link.latest(k) for k in ("GLOBAL_POSITION_INT", "HEARTBEAT"))
-                            if m is not None), default=None)
-            link_age = None if last_any is None else time.monotonic() - last_any
-            t = tr.now_s()
+            hb = tr.heartbeat
+            link_age = None if tr.last_heard is None else now - tr.last_heard
+            t = tr.now_s(now)
             gs = float(np.linalg.norm(tr.ground_vel)) if tr.pos is not None else None
             e = None
             if t is not None and gs and gs > 1.0 and not tr.detector.arrived:
                 e = t + tr.to_go / gs
             eta[vid] = tr.detector.best_t if tr.detector.arrived else e
-            texts = list(link.statustext)
+            texts = tr.statustext
             rows.append(VehicleStatus(
                 id=vid, target_id=tr.mission.target_id,
-                mode=mode_name(_autopilot(link), hb[0].custom_mode) if hb else "?",
-                armed=bool(hb and hb[0].base_mode & 128),
+                mode=mode_name(tr.identity.autopilot, hb.custom_mode) if hb is not None else "?",
+                armed=bool(hb is not None and hb.base_mode & 128),
                 commanded_mps=tr.commanded,
-                airspeed_mps=float(hud[0].airspeed) if hud else None,
+                airspeed_mps=float(tr.hud.airspeed) if tr.hud is not None else None,
                 groundspeed_mps=gs,
                 flown_m=tr.progress_s, to_go_m=tr.to_go if tr.t0 is not None else None,
                 eta_s=eta[vid], eta_error_s=None if eta[vid] is None else eta[vid] - tr.mission.tot_s,
                 cross_track_m=tr.cross_track if tr.t0 is not None else None,
-                link_age_s=link_age if link_age is not None else age,
+                link_age_s=link_age,
                 stale=link_age is None or link_age > STALE_AFTER_S,
                 arrival_s=tr.detector.best_t if tr.detector.arrived else None,
-                status_text=texts[-1][2] if texts and time.monotonic() - texts[-1][0] < 10 else "",
+                status_text=texts[-1][2] if texts and now - texts[-1][0] < 10 else "",
             ))
         coalitions = []
         for c in self.plan.coalitions:
@@ -538,13 +610,11 @@ class Flight:
                 predicted_spread_s=float(max(etas) - min(etas)) if len(etas) == len(ids) and etas else None,
                 measured_spread_s=float(max(done) - min(done)) if len(done) == len(ids) else None,
             ))
-        t_any = next((t.now_s() for t in self.trackers.values() if t.now_s() is not None), None)
-        return FlightSnapshot(t_s=t_any or 0.0, phase=self.phase, vehicles=tuple(rows),
+        t_any = next((t for t in (tr.now_s(now) for tr in self.trackers.values()) if t is not None), None)
+        return FlightSnapshot(t_s=t_any or 0.0, phase=self.phase.value, vehicles=tuple(rows),
                               coalitions=tuple(coalitions), correcting=self.correct,
-                              message=self.message)
-
-    def _emit(self) -> None:
-        self.on_snapshot(self.snapshot())
+                              message=self.message,
+                              elapsed_s=0.0 if self.began is None else now - self.began)
 
     def report(self) -> ArrivalReport:
         arrival = {vid: (t.detector.best_t if t.detector.arrived else None)

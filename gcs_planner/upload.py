@@ -1,6 +1,8 @@
 """Verified upload of a whole plan to a fleet, all vehicles at once.
 
-Per vehicle (each in its own thread, on its own :class:`~gcs_planner.link.Link`):
+Per vehicle, as one task of the fleet's I/O loop (:mod:`.link.loop`: a generator that
+yields each operation and is resumed with its outcome; all vehicles' tasks run together in
+the loop, on its one clock):
 
 1. wait (bounded) until the vehicle has finished booting;
 2. read its airspeed limits (``AIRSPEED_MIN`` / ``AIRSPEED_MAX``, or the older ArduPlane
@@ -21,12 +23,23 @@ later starts a mission that did not verify.
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Callable, Generator, Sequence
 from dataclasses import dataclass, field, fields
+from typing import Any
 
-from .link import Clear, Download, Link, LinkError, ParamRead, Result, Timing, Upload
+from .link import (
+    Clear,
+    Download,
+    Link,
+    LinkError,
+    ParamRead,
+    Result,
+    Run,
+    Timing,
+    Upload,
+    WaitFor,
+    shared_loop,
+)
 from .link.transfer import RETRY_WHEN_READY, mavlink
 from .mission import (
     Autopilot,
@@ -95,15 +108,26 @@ class VehicleReport:
         return d
 
 
+#: A task of the I/O loop (see :mod:`.link.loop`) that returns ``T``.
+Task = Generator[Any, Any, Any]
+
+
 def read_airspeed_limits(
     link: Link, timing: Timing | None = None
 ) -> tuple[float | None, float | None, str]:
     """The vehicle's (min, max) airspeed parameters, ``None`` where it has none, and their names."""
-    ident = link.wait_vehicle()
+    link.wait_vehicle()
+    return link.loop.run_task(airspeed_limits_task(link, timing))
+
+
+def airspeed_limits_task(link: Link, timing: Timing | None = None) -> Task:
+    """:func:`read_airspeed_limits` as a task of the loop."""
+    ident = link.identity
+    assert ident is not None
     pairs = AIRSPEED_PARAMS[ident.autopilot]
     for lo_name, hi_name in pairs:
         op = ParamRead((lo_name, hi_name), ident.system_id, ident.component_id, timing)
-        link.run(op)
+        yield Run(link, op)
         if op.values:
             return op.values.get(lo_name), op.values.get(hi_name), f"{lo_name} / {hi_name}"
     return None, None, f"{pairs[0][0]} / {pairs[0][1]}"
@@ -132,28 +156,41 @@ def verified_upload(
     Returns the number of re-sent messages. Raises :class:`LinkError` (vehicle id and
     reason) when the upload fails or the vehicle holds something else afterwards.
     """
+    link.wait_vehicle()
+    return link.loop.run_task(verified_upload_task(link, items, options=options, progress=progress))
+
+
+def verified_upload_task(
+    link: Link,
+    items: Sequence[MissionItem],
+    *,
+    options: UploadOptions | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> Task:
+    """:func:`verified_upload` as a task of the loop (the vehicle already identified)."""
     opts = options or UploadOptions()
-    ident = link.wait_vehicle()
+    ident = link.identity
+    assert ident is not None
     vid = ident.system_id
     report = progress or (lambda phase, done, total: None)
     resends = 0
 
-    def wait_ready() -> None:
+    def wait_ready() -> Task:
         if link.booting:
             report("ready", 0, 1)
-            if not link.wait_ready(opts.ready_timeout_s):
+            if not (yield WaitFor(lambda: not link.booting or link.closed, opts.ready_timeout_s)) or link.booting:
                 raise LinkError(vid, f"still booting after {opts.ready_timeout_s:g} s; mission not uploaded")
 
-    wait_ready()
+    yield from wait_ready()
     up, outcome = None, None
     for attempt in range(opts.attempts):
         was_booting = link.booting
         up = Upload(items, vid, ident.component_id, opts.timing)
-        outcome = link.run(up, on_progress=lambda d, t: report("upload", d, t))
+        outcome = yield Run(link, up, on_progress=lambda d, t: report("upload", d, t))
         resends += up.resends
         if (outcome.result is Result.REJECTED and outcome.ack in RETRY_WHEN_READY
                 and (was_booting or link.booting) and attempt + 1 < opts.attempts):
-            wait_ready()
+            yield from wait_ready()
             continue
         if (outcome.result is Result.REJECTED and outcome.ack == MAV_MISSION_OPERATION_CANCELLED
                 and up.highest_requested < 0 and attempt + 1 < opts.attempts):
@@ -163,35 +200,35 @@ def verified_upload(
         break
     assert up is not None and outcome is not None
     if not outcome.ok and not up.all_sent:
-        _fail(link, vid, ident.autopilot, outcome.message, opts)
+        yield from _fail(link, vid, ident.autopilot, outcome.message, opts)
     # verify (also when the final ACK was lost after every item went out)
     down = Download(vid, ident.component_id, opts.timing)
-    got = link.run(down, on_progress=lambda d, t: report("verify", d, t))
+    got = yield Run(link, down, on_progress=lambda d, t: report("verify", d, t))
     resends += down.resends
     if not got.ok:
         why = f"uploaded but not verified: {got.message}"
         if not outcome.ok:
             why = f"{outcome.message}; then {got.message}"
-        _fail(link, vid, ident.autopilot, why, opts)
+        yield from _fail(link, vid, ident.autopilot, why, opts)
     diff = mission_differences(items, down.items, ident.autopilot)
     if diff:
         more = f" (and {len(diff) - 1} more differences)" if len(diff) > 1 else ""
         why = f"verification failed: {diff[0]}{more}"
         if not outcome.ok:
             why = f"{outcome.message}; {why}"
-        _fail(link, vid, ident.autopilot, why, opts)
+        yield from _fail(link, vid, ident.autopilot, why, opts)
     report("verified", len(items), len(items))
     return resends
 
 
-def _fail(link: Link, vid: int, autopilot: Autopilot, why: str, opts: UploadOptions) -> None:
+def _fail(link: Link, vid: int, autopilot: Autopilot, why: str, opts: UploadOptions) -> Task:
     """Raise the failure; on an in-place autopilot say the mission is invalid, try to clear it."""
     if autopilot.in_place:
         ident = link.identity
         assert ident is not None
         # bounded: a vehicle that stopped answering is not waited for another 9 s
         brief = Timing(answer_timeout_s=opts.timing.answer_timeout_s, retries=1)
-        cleared = link.run(Clear(vid, ident.component_id, brief)).ok
+        cleared = (yield Run(link, Clear(vid, ident.component_id, brief))).ok
         fate = "it was cleared" if cleared else "it could not be cleared"
         why += (f"; the vehicle's mission is now invalid (ArduPilot overwrites in place, {fate}): "
                 "do not start it")
@@ -214,9 +251,22 @@ def upload_vehicle(
 
     Never raises for a vehicle failure: the report carries the reason.
     """
+    link.wait_vehicle()
+    return link.loop.run_task(upload_vehicle_task(plan, link, options=options, progress=progress))
+
+
+def upload_vehicle_task(
+    plan: Plan,
+    link: Link,
+    *,
+    options: UploadOptions | None = None,
+    progress: Progress | None = None,
+) -> Task:
+    """:func:`upload_vehicle` as a task of the loop (the vehicle already identified)."""
     opts = options or UploadOptions()
-    t0 = time.monotonic()
-    ident = link.wait_vehicle()
+    t0 = link.loop.now()
+    ident = link.identity
+    assert ident is not None
     vid = ident.system_id
     rep = VehicleReport(vehicle_id=vid, url=link.url, autopilot=ident.autopilot.value)
     say = (lambda phase, done, total: progress(vid, phase, done, total)) if progress else None
@@ -225,7 +275,7 @@ def upload_vehicle(
         if opts.check_airspeed:
             if say:
                 say("limits", 0, 1)
-            lo, hi, names = read_airspeed_limits(link, opts.param_timing)
+            lo, hi, names = yield from airspeed_limits_task(link, opts.param_timing)
             rep.airspeed_limits = [lo, hi]
         mission = vehicle_mission(plan, vid, ident.autopilot, on_ground=link.on_ground, wind_en=opts.wind_en)
         rep.target_id, rep.items, rep.speed_mps = mission.target_id, mission.count, mission.speed_mps
@@ -233,7 +283,7 @@ def upload_vehicle(
         rep.airspeeds_mps = list(mission.airspeeds_mps)
         if opts.check_airspeed:
             check_limits(mission, rep.airspeed_limits[0], rep.airspeed_limits[1], names)
-        rep.resends = verified_upload(link, mission.items, options=opts, progress=say)
+        rep.resends = yield from verified_upload_task(link, mission.items, options=opts, progress=say)
         rep.verified = True
     except MissionInvalidError as err:
         rep.error, rep.mission_invalid = err.reason, True
@@ -243,7 +293,7 @@ def upload_vehicle(
         rep.error = f"{type(err).__name__}: {err}"
     if rep.error and say:
         say("failed", 0, 1)
-    rep.seconds = time.monotonic() - t0
+    rep.seconds = link.loop.now() - t0
     rep.mission = mission
     return rep, mission
 
@@ -275,16 +325,17 @@ def upload_plan(
     options: UploadOptions | None = None,
     progress: Progress | None = None,
 ) -> list[VehicleReport]:
-    """Upload and verify every assigned vehicle's mission, all concurrently.
+    """Upload and verify every assigned vehicle's mission, all at once (one task per vehicle
+    in the links' one loop).
 
     Returns one report per assigned vehicle (in plan order); failures are in
     ``report.error``. Use :func:`raise_for_failures` to turn them into a :class:`LinkError`.
     """
     pairs = match_links(plan, links)
-    with ThreadPoolExecutor(max_workers=max(1, len(pairs)), thread_name_prefix="upload") as pool:
-        futures = {vid: pool.submit(upload_vehicle, plan, link, options=options, progress=progress)
-                   for vid, link in pairs.items()}
-        return [futures[vid].result()[0] for vid in pairs]
+    loop = shared_loop(list(pairs.values()))
+    done = loop.run_tasks([upload_vehicle_task(plan, link, options=options, progress=progress)
+                           for link in pairs.values()])
+    return [rep for rep, _ in done]
 
 
 def raise_for_failures(reports: Sequence[VehicleReport]) -> None:

@@ -166,6 +166,7 @@ class Fleet:
         self._stop = threading.Event()
         self._wall_start = 0.0
         self._pending: dict[int, list[mavlink.MAVLink_message]] = {k: [] for k in self.autopilots}
+        self._in_process = False
 
     # ------------------------------------------------------------- construction
 
@@ -269,9 +270,47 @@ class Fleet:
         with self.lock:
             for _ in range(n):
                 self._step_all()
-            if self._thread is None:
+            if self._thread is None and not self._in_process:
                 for k in self._pending:
                     self._pending[k].clear()
+
+    # ------------------------------------------------------------------ in process
+
+    def open_in_process(self) -> Fleet:
+        """Serve ground stations in this process, without sockets: the caller moves the
+        clock (:meth:`advance`) and carries the datagrams (:meth:`exchange`), so a test
+        drives vehicles and ground station on one simulated clock."""
+        if self.realtime or self._thread is not None:
+            raise RuntimeError("in-process driving needs a fleet made with realtime=False, not started")
+        self._in_process = True
+        for k in self.ids:
+            self._codecs.setdefault(k, Codec(k, self.autopilots[k].compid, self.signing_key))
+        return self
+
+    def exchange(self, system_id: int, datagrams: Iterable[bytes], now: float) -> list[bytes]:
+        """Hand vehicle ``system_id`` the datagrams a ground station sent, at link time ``now``;
+        return every datagram it sends (its answers and the telemetry due since the last call)."""
+        ap, codec = self.autopilots[system_id], self._codecs[system_id]
+        with self.lock:
+            out = self._pending[system_id]
+            if system_id in self._silenced:
+                out.clear()
+                ap.drain()
+                return []
+            for d in datagrams:
+                for msg in codec.decode(d):
+                    try:
+                        out.extend(ap.handle(msg, now))
+                    except Exception as err:  # noqa: BLE001 - keep serving whatever arrives
+                        ap.note_error(err)
+            if codec.gate is not None:
+                for msg_id in codec.gate.take_rejected():
+                    ap.note_unsigned(msg_id, now)
+            out.extend(ap.poll(now))
+            out.extend(ap.drain())
+            sent = codec.encode(out)
+            out.clear()
+            return sent
 
     # ------------------------------------------------------------------ I/O loop
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+from dataclasses import replace
 
 from rich.console import Console
 
@@ -47,11 +48,26 @@ def test_stale_vehicle_is_marked() -> None:
 def test_plain_lines_when_not_a_terminal() -> None:
     buf = io.StringIO()
     with Dashboard(stream=buf, plain_every_s=10.0) as dash:
-        dash.show(snapshot())
-        dash.show(FlightSnapshot(125.0, "enroute", snapshot().vehicles, ()))  # within 10 s: skipped
-        dash.show(snapshot(stale=True).__class__(140.0, "enroute", snapshot(True).vehicles, ()))
+        dash.show(replace(snapshot(), elapsed_s=300.0))
+        dash.show(FlightSnapshot(125.0, "enroute", snapshot().vehicles, (), elapsed_s=302.0))  # within 10 s: skipped
+        dash.show(FlightSnapshot(140.0, "enroute", snapshot(True).vehicles, (), elapsed_s=316.0))
     out = buf.getvalue()
     assert out.count("phase=enroute") == 2
     assert "\x1b[" not in out  # no terminal escapes
     assert "uav 3" in out and "STALE" in out
     assert len(plain_lines(snapshot())) == 1 + 4 + 2
+
+
+def test_plain_lines_come_periodically_in_every_phase_before_the_push() -> None:
+    """Issue 11: t_s counts from the push, so before it the period must run on the flight's
+    own clock (elapsed_s): arming, climbing, holding and aligning print every 10 s too."""
+    buf = io.StringIO()
+    phases = ["streams"] + ["arming"] * 30 + ["holding"] * 300 + ["aligning"] * 60
+    with Dashboard(stream=buf, plain_every_s=10.0) as dash:
+        for k, phase in enumerate(phases):  # one snapshot a second of the flight, t_s stays 0
+            dash.show(replace(snapshot(), t_s=0.0, phase=phase, elapsed_s=float(k)))
+    out = buf.getvalue()
+    assert out.count("phase=arming") == 3  # at 1, 11, 21 s
+    assert out.count("phase=holding") == 30
+    assert out.count("phase=aligning") == 6
+    assert out.count("phase=streams") == 1

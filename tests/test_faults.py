@@ -203,7 +203,7 @@ def test_500_ms_latency_each_way(scenario):
 
 @pytest.mark.timeout(90)
 def test_a_vehicle_that_vanishes_mid_flight_is_shown_stale_and_followed_again(scenario):
-    from gcs_planner.flight import Flight
+    from gcs_planner.runner import fly
 
     plan = plan_mission(scenario, solver="exact")
     snaps = []
@@ -227,7 +227,7 @@ def test_a_vehicle_that_vanishes_mid_flight_is_shown_stale_and_followed_again(sc
                     timer = threading.Timer(3.0, fleet.resume, (2,))
                     timer.start()
 
-            report = Flight(plan, by_id, missions, on_snapshot=on_snapshot).run()
+            report = fly(plan, by_id, missions, on_snapshot=on_snapshot)
         finally:
             if timer is not None:
                 timer.cancel()

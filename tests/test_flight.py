@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from gcs_planner.flight import Flight
 from gcs_planner.link import open_links
 from gcs_planner.plan import plan_mission
+from gcs_planner.runner import fly as fly_plan
 from gcs_planner.scenario import load_scenario
 from gcs_planner.upload import upload_plan
 from sitl_mock.fleet import Fleet
@@ -42,9 +42,8 @@ def fly(plan, wind=(0.0, 0.0), correct=True, speedup=40.0, snapshots=None, start
             assert all(r.verified for r in reports)
             by_id = {link.vehicle_id: link for link in links}
             missions = {r.vehicle_id: r.mission for r in reports}
-            flight = Flight(plan, by_id, missions, correct=correct, start_delay_s=start_delay_s,
-                            on_snapshot=None if snapshots is None else snapshots.append)
-            report = flight.run()
+            report = fly_plan(plan, by_id, missions, correct=correct, start_delay_s=start_delay_s,
+                              on_snapshot=None if snapshots is None else snapshots.append)
             truth = {vid: fleet.vehicle(vid) for vid in by_id}
         finally:
             for link in links:

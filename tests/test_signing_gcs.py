@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from gcs_planner.link import Link, LinkError, SigningKey, SigningKeyError, parse_signing_key
+from gcs_planner.link import Link, LinkError, Loop, SigningKey, SigningKeyError, parse_signing_key
 from gcs_planner.link.signing import EPOCH_2015, enable_signing, next_link_id, signing_timestamp
 
 from .ports import free_base_port
@@ -136,7 +136,10 @@ def test_the_link_signs_every_frame_with_its_own_link_id_and_a_current_timestamp
         s.bind(("127.0.0.1", 0))
         s.settimeout(5.0)
         url = f"udpout:127.0.0.1:{s.getsockname()[1]}"
-        with Link(url, signing_key=SigningKey(KEY)) as a, Link(url, signing_key=SigningKey(KEY)) as b:
+        loop = Loop()
+        with (Link(url, signing_key=SigningKey(KEY), loop=loop) as a,
+              Link(url, signing_key=SigningKey(KEY), loop=loop) as b):
+            loop.run_until(lambda: False, 1.5)  # each link sends its heartbeat at 0 and 1 s
             frames = [s.recvfrom(512)[0] for _ in range(4)]
             ids = {a.signing_link_id, b.signing_link_id}
             assert repr(KEY_HEX) not in repr(a.__dict__) and KEY_HEX not in str(a.__dict__)

@@ -3,7 +3,9 @@
 - :mod:`.transfer`: the mission and parameter protocols as I/O-free state machines
   (``Upload``, ``Download``, ``Clear``, ``SetCurrent``, ``ParamRead``, ``Command``).
 - :mod:`.connection`: :class:`Link`, one vehicle over a pymavlink ``mavutil`` connection,
-  with the ground station's 1 Hz HEARTBEAT and a reader thread that drives the machines.
+  with the ground station's 1 Hz HEARTBEAT.
+- :mod:`.loop`: :class:`Loop`, the one I/O loop that owns the links and the clock and
+  drives every machine (operations, upload tasks, the flight).
 - :mod:`.signing`: the MAVLink 2 signing key (parsed, never shown) and its wiring.
 """
 
@@ -17,6 +19,7 @@ from .connection import (
     open_links,
     sitl_url,
 )
+from .loop import Loop, RealTime, Run, WaitFor, shared_loop
 from .signing import SigningKey, SigningKeyError, parse_signing_key
 from .transfer import (
     Clear,
@@ -41,18 +44,23 @@ __all__ = [
     "Identity",
     "Link",
     "LinkError",
+    "Loop",
     "Operation",
     "Outcome",
     "ParamRead",
+    "RealTime",
     "Result",
+    "Run",
     "SetCurrent",
     "SigningKey",
     "SigningKeyError",
     "Timing",
     "Upload",
+    "WaitFor",
     "ack_meaning",
     "check_url",
     "open_links",
     "parse_signing_key",
+    "shared_loop",
     "sitl_url",
 ]

@@ -1,25 +1,27 @@
-"""One MAVLink link to one vehicle: the thin driver around the protocol state machines.
+"""One MAVLink link to one vehicle: its socket, its identity, its telemetry, its operation.
 
 A :class:`Link` owns a pymavlink ``mavutil`` connection (``udpin:``, ``udpout:``, ``tcp:``
-strings), one reader thread and the clock. The reader thread parses what arrives, keeps the
-latest message of each type (telemetry for the flight loop and the dashboard), sends the
-ground station's HEARTBEAT at 1 Hz, and feeds the one operation in progress
-(``transfer.Operation``) with the vehicle's messages, sending what it answers. Callers block
-in :meth:`Link.run` until the operation is done; each link runs its own operation, so a
-fleet transfers concurrently.
+strings; or any object with ``mav``, ``recv_msg()``, ``close()``, such as the test
+harness's in-memory pipe) and is driven by a :class:`~.loop.Loop`, the one I/O loop that
+serves every link of a fleet in the thread that drives it. Each step the loop has the link
+read what arrived (:meth:`Link.read`: the latest message of each type is kept for the
+dashboard; the one operation in progress, a ``transfer.Operation``, is fed and its answers
+sent) and poll (:meth:`Link.poll`: the ground station's HEARTBEAT at 1 Hz, re-sends). The
+blocking calls (:meth:`Link.run`, :meth:`Link.wait_vehicle`, :meth:`Link.wait_ready`) drive
+the loop until they are done; nothing happens between them.
 
 The vehicle is whoever sends the first autopilot HEARTBEAT (not a GCS, autopilot field not
 INVALID): its system and component ids address everything after, and messages from other
 systems on the same link are ignored. One vehicle per link, as an ArduPilot SITL TCP port
-serves one client.
+serves one client (and PX4 answers only the first address that talks to it).
 
 With a :class:`~.signing.SigningKey` the link signs everything it sends (MAVLink 2 signing,
 its own link id, a monotonic timestamp) and drops every frame not signed with the key, so
 a vehicle with another key (or none) is never identified and the reason says why.
 
-The reader thread survives whatever arrives: garbage, truncated frames, absurd fields. A
-message that makes handling it raise is dropped and counted (``dropped``, ``last_drop``),
-and the link keeps serving the vehicle.
+Garbage and truncated frames are dropped and counted (``dropped``, ``last_drop``); the
+machines are hardened against absurd fields (tests/link/test_fuzz_link.py), and an
+exception in one is a bug that ends the caller's call with it, never a silent drop.
 """
 
 from __future__ import annotations
@@ -30,10 +32,10 @@ import os
 import re
 import socket
 import threading
-import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")  # mission_type and MISSION_ITEM_INT need MAVLink 2
 
@@ -41,6 +43,7 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from ..mission import Autopilot  # noqa: E402
+from .loop import Loop, outcome_task  # noqa: E402
 from .signing import SigningKey, SigningStats, enable_signing  # noqa: E402
 from .transfer import Message, Operation, Outcome, Result  # noqa: E402
 
@@ -50,6 +53,8 @@ HEARTBEAT_PERIOD_S = 1.0
 #: ArduPlane's flight mode number while its EKF initialises (it refuses missions then).
 ARDUPLANE_INITIALISING = 16
 SITL_BASE_PORT = 5760  # ArduPilot SITL instance i serves tcp:127.0.0.1:(5760 + 10 i)
+#: Messages read from one link in one step of the loop (a flood cannot starve the others).
+MAX_READ_PER_STEP = 1000
 
 
 class LinkError(RuntimeError):
@@ -122,44 +127,43 @@ class Link:
 
     def __init__(self, url: str, *, system_id: int = GCS_SYSTEM_ID,
                  component_id: int = GCS_COMPONENT_ID, heartbeat_period_s: float = HEARTBEAT_PERIOD_S,
-                 signing_key: SigningKey | None = None, accept_unsigned: bool = False):
-        kind, host, port = check_url(url)
-        if kind in ("udpin", "udp", "tcpin"):
-            _check_port_free(kind, host, port, url)
+                 signing_key: SigningKey | None = None, accept_unsigned: bool = False,
+                 loop: Loop | None = None, connection: Any = None):
+        if connection is None:
+            kind, host, port = check_url(url)
+            if kind in ("udpin", "udp", "tcpin"):
+                _check_port_free(kind, host, port, url)
+            try:
+                connection = mavutil.mavlink_connection(
+                    url, source_system=system_id, source_component=component_id,
+                    dialect="ardupilotmega", retries=1, autoreconnect=False)
+            except OSError as err:
+                raise LinkError(None, f"cannot open {url}: {err.strerror or err}", url) from None
+            connection.robust_parsing = True
+            connection.mav.robust_parsing = True
+        self._conn = connection
         self.url = url
         self.system_id = system_id
         self.component_id = component_id
         self.heartbeat_period_s = heartbeat_period_s
-        try:
-            self._conn = mavutil.mavlink_connection(
-                url, source_system=system_id, source_component=component_id,
-                dialect="ardupilotmega", retries=1, autoreconnect=False)
-        except OSError as err:
-            raise LinkError(None, f"cannot open {url}: {err.strerror or err}", url) from None
-        self._conn.robust_parsing = True
-        self._conn.mav.robust_parsing = True
         self.signing_link_id: int | None = None
         self.signing: SigningStats | None = None
         if signing_key is not None:
             self.signing_link_id, self.signing = enable_signing(
                 self._conn.mav, signing_key, accept_unsigned=accept_unsigned)
-        self.dropped = 0  # messages whose handling raised (a hostile or broken peer)
+        self.dropped = 0  # frames pymavlink could not parse (garbage, a hostile peer)
         self.last_drop: str | None = None
-        self._send_lock = threading.Lock()
-        self._lock = threading.Lock()
+        self._slot = threading.Lock()  # guards only the check-and-set of the operation slot
         self._op: Operation | None = None
-        self._op_done = threading.Event()
-        self._stop = threading.Event()
-        self._identified = threading.Event()
+        self.closed = False
         self.identity: Identity | None = None
         self.error: str | None = None
         self._latest: dict[str, tuple[Message, float]] = {}
         self.statustext: deque[tuple[float, int, str]] = deque(maxlen=50)
-        self._listeners: list[Callable[[Message, float], None]] = []
-        self._next_heartbeat = 0.0
+        self._next_heartbeat = -float("inf")
         self.received = 0
-        self._thread = threading.Thread(target=self._read_loop, name=f"link {url}", daemon=True)
-        self._thread.start()
+        self.loop = loop if loop is not None else Loop()
+        self.loop.add(self)
 
     # ---------------------------------------------------------------- lifecycle
 
@@ -170,25 +174,37 @@ class Link:
         self.close()
 
     def close(self) -> None:
-        """Stop the reader thread and close the socket (idempotent)."""
-        self._stop.set()
-        if self._thread.is_alive() and threading.current_thread() is not self._thread:
-            self._thread.join(timeout=2.0)
-        with contextlib.suppress(OSError):
-            self._conn.close()
+        """Close the socket and leave the loop (idempotent)."""
+        with self.loop._driving:  # not in the middle of a step that reads this link
+            self.closed = True
+            with contextlib.suppress(OSError):
+                self._conn.close()
+
+    def move_to(self, loop: Loop) -> None:
+        """Be driven by ``loop`` from now on (links used together share one loop)."""
+        self.loop.remove(self)
+        self.loop = loop
+        loop.add(self)
+
+    def fileno(self) -> int | None:
+        return None if self.closed else getattr(self._conn, "fd", None)
 
     @property
     def vehicle_id(self) -> int | None:
         return self.identity.system_id if self.identity else None
 
     def wait_vehicle(self, timeout_s: float = 10.0) -> Identity:
-        """Block until the vehicle's HEARTBEAT names it; :class:`LinkError` on timeout."""
-        if not self._identified.wait(timeout_s):
-            why = self.error or f"no vehicle HEARTBEAT within {timeout_s:g} s"
-            hint = self.signing_hint()
-            raise LinkError(None, f"{why}; {hint}" if hint else why, self.url)
-        assert self.identity is not None
+        """Drive the loop until the vehicle's HEARTBEAT names it; :class:`LinkError` on timeout."""
+        if self.identity is None:
+            self.loop.run_until(lambda: self.identity is not None or self.closed, timeout_s)
+        if self.identity is None:
+            raise self.no_vehicle_error(timeout_s)
         return self.identity
+
+    def no_vehicle_error(self, timeout_s: float) -> LinkError:
+        why = self.error or f"no vehicle HEARTBEAT within {timeout_s:g} s"
+        hint = self.signing_hint()
+        return LinkError(None, f"{why}; {hint}" if hint else why, self.url)
 
     def signing_hint(self) -> str | None:
         """Why the vehicle may be ignoring us or we it, from the signature checks (key-free)."""
@@ -209,17 +225,13 @@ class Link:
     # ---------------------------------------------------------------- telemetry
 
     def latest(self, msg_type: str) -> tuple[Message, float] | None:
-        """The last message of ``msg_type`` from the vehicle and when it came (monotonic s)."""
+        """The last message of ``msg_type`` from the vehicle and when it came (loop time)."""
         return self._latest.get(msg_type)
-
-    def add_listener(self, fn: Callable[[Message, float], None]) -> None:
-        """Call ``fn(msg, now)`` for every message from the vehicle (in the reader thread)."""
-        self._listeners.append(fn)
 
     @property
     def heartbeat_age_s(self) -> float | None:
         hb = self.latest("HEARTBEAT")
-        return None if hb is None else time.monotonic() - hb[1]
+        return None if hb is None else self.loop.now() - hb[1]
 
     @property
     def booting(self) -> bool:
@@ -229,176 +241,177 @@ class Link:
         hb = self.latest("HEARTBEAT")
         if hb is None:
             return True
-        msg = hb[0]
-        if msg.system_status == mavlink.MAV_STATE_BOOT:
-            return True
-        ident = self.identity
-        return bool(ident and ident.autopilot is Autopilot.ARDUPILOT
-                    and ident.vehicle_type == mavlink.MAV_TYPE_FIXED_WING
-                    and msg.custom_mode == ARDUPLANE_INITIALISING)
+        return vehicle_booting(self.identity, hb[0])
 
     @property
     def on_ground(self) -> bool:
         """Landed (EXTENDED_SYS_STATE when the vehicle sends it; else: disarmed)."""
         ext = self.latest("EXTENDED_SYS_STATE")
-        if ext is not None and ext[0].landed_state != mavlink.MAV_LANDED_STATE_UNDEFINED:
-            return ext[0].landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
         hb = self.latest("HEARTBEAT")
-        return not (hb and hb[0].base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        return vehicle_on_ground(None if ext is None else ext[0], None if hb is None else hb[0])
 
     def wait_ready(self, timeout_s: float) -> bool:
-        """Wait (bounded) until the vehicle no longer reports booting."""
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline and not self._stop.is_set():
-            if not self.booting:
-                return True
-            time.sleep(0.05)
+        """Drive the loop (bounded) until the vehicle no longer reports booting."""
+        self.loop.run_until(lambda: not self.booting or self.closed, timeout_s)
         return not self.booting
 
     # ---------------------------------------------------------------- operations
 
     def send(self, msg: Message) -> None:
-        """Send one message to the vehicle (any thread)."""
-        with self._send_lock:
-            try:
-                self._conn.mav.send(msg)
-            except OSError as err:  # a closed TCP peer, an unreachable UDP port
-                self.error = f"send failed: {err.strerror or err}"
+        """Send one message to the vehicle."""
+        if self.closed:
+            return
+        try:
+            self._conn.mav.send(msg)
+        except OSError as err:  # a closed TCP peer, an unreachable UDP port
+            self.error = f"send failed: {err.strerror or err}"
 
-    def run(self, op: Operation, timeout_s: float | None = None,
-            on_progress: Callable[[int, int], None] | None = None) -> Outcome:
-        """Run ``op`` to completion against the vehicle and return its outcome.
-
-        Bounded: the operation gives up after its own silence limit; ``timeout_s`` bounds
-        the whole operation too (default: unbounded while the vehicle keeps answering).
-        ``on_progress(done, total)`` is called from this thread about every 50 ms.
-        """
-        ident = self.identity
-        if ident is None:
-            ident = self.wait_vehicle()
-        deadline = None if timeout_s is None else time.monotonic() + timeout_s
-        with self._lock:
+    def begin(self, op: Operation, now: float) -> None:
+        """Make ``op`` this link's running operation and send its first messages."""
+        with self._slot:
             if self._op is not None:
                 raise RuntimeError("an operation is already running on this link")
             self._op = op
-            self._op_done.clear()
-            out = op.start(time.monotonic())
-        for m in out:
+        for m in op.start(now):
             self.send(m)
-        try:
-            while not self._op_done.wait(0.05):
-                if on_progress is not None:
-                    on_progress(*op.progress)
-                if self._stop.is_set() or not self._thread.is_alive():
-                    return Outcome(Result.TIMEOUT, f"link closed: {self.error or 'stopped'}")
-                if deadline is not None and time.monotonic() > deadline:
-                    return Outcome(Result.TIMEOUT, f"{op.name} did not finish within {timeout_s:g} s")
-            assert op.outcome is not None
-            if on_progress is not None:
-                on_progress(*op.progress)
-            hint = self.signing_hint() if op.outcome.result is Result.TIMEOUT else None
-            if hint:
-                return Outcome(op.outcome.result, f"{op.outcome.message}; {hint}", op.outcome.ack)
-            return op.outcome
-        finally:
-            with self._lock:
+
+    def end(self, op: Operation, timed_out_s: float | None = None) -> Outcome:
+        """Free the slot and return ``op``'s outcome (a timeout if it did not finish)."""
+        with self._slot:
+            if self._op is op:
                 self._op = None
+        if not op.done:
+            if self.closed or self.error:
+                return Outcome(Result.TIMEOUT, f"link closed: {self.error or 'stopped'}")
+            return Outcome(Result.TIMEOUT, f"{op.name} did not finish within {timed_out_s:g} s")
+        assert op.outcome is not None
+        hint = self.signing_hint() if op.outcome.result is Result.TIMEOUT else None
+        if hint:
+            return Outcome(op.outcome.result, f"{op.outcome.message}; {hint}", op.outcome.ack)
+        return op.outcome
 
-    # ---------------------------------------------------------------- reader
+    def run(self, op: Operation, timeout_s: float | None = None,
+            on_progress: Callable[[int, int], None] | None = None) -> Outcome:
+        """Run ``op`` to completion against the vehicle (driving the loop) and return its outcome.
 
-    def _read_loop(self) -> None:
-        try:
-            while not self._stop.is_set():
-                now = time.monotonic()
-                if now >= self._next_heartbeat:
-                    self._next_heartbeat = now + self.heartbeat_period_s
-                    self.send(mavlink.MAVLink_heartbeat_message(
-                        mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE, 3))
-                self._conn.select(0.01)
-                for _ in range(1000):  # bounded, so a flood cannot starve the heartbeat
-                    try:
-                        msg = self._conn.recv_msg()
-                    except mavlink.MAVError as err:  # a frame pymavlink could not parse
-                        self._drop(f"unparsable frame: {err}")
-                        continue
-                    if msg is None:
-                        break
-                    try:
-                        self._handle(msg, time.monotonic())
-                    except Exception as err:  # noqa: BLE001 - a hostile message must not stop the link
-                        self._drop(f"{msg.get_type()}: {type(err).__name__}: {err}")
-                self._poll(time.monotonic())
-        except Exception as err:  # noqa: BLE001 - the reason goes to whoever waits on the link
-            self.error = f"{type(err).__name__}: {err}"
-            self._stop.set()
-            self._op_done.set()
+        Bounded: the operation gives up after its own silence limit; ``timeout_s`` bounds
+        the whole operation too (default: unbounded while the vehicle keeps answering).
+        ``on_progress(done, total)`` is called about every 50 ms.
+        """
+        if self.identity is None:
+            self.wait_vehicle()
+        return self.loop.run_task(outcome_task(self, op, timeout_s, on_progress))
+
+    # ---------------------------------------------------------------- the loop's side
+
+    def read(self, now: float) -> list[Message]:
+        """Everything that has arrived (bounded, so a flood cannot starve the rest of the
+        step), handled; returns the messages from the vehicle, for the loop's machines."""
+        mine: list[Message] = []
+        if self.closed:
+            return mine
+        for _ in range(MAX_READ_PER_STEP):
+            try:
+                msg = self._conn.recv_msg()
+            except mavlink.MAVError as err:  # a frame pymavlink could not parse
+                self._drop(f"unparsable frame: {err}")
+                continue
+            except OSError as err:  # the peer closed a TCP link
+                self.error = f"receive failed: {err.strerror or err}"
+                self.closed = True
+                break
+            if msg is None:
+                break
+            if self._handle(msg, now):
+                mine.append(msg)
+        return mine
+
+    def poll(self, now: float) -> None:
+        """The ground station's heartbeat when due, and the running operation's re-sends."""
+        if self.closed:
+            return
+        if now >= self._next_heartbeat:
+            self._next_heartbeat = now + self.heartbeat_period_s
+            self.send(mavlink.MAVLink_heartbeat_message(
+                mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE, 3))
+        op = self._op
+        if op is not None:
+            for m in op.poll(now):
+                self.send(m)
 
     def _drop(self, why: str) -> None:
         self.dropped += 1
         self.last_drop = why[:200]
 
-    def _handle(self, msg: Message, now: float) -> None:
+    def _handle(self, msg: Message, now: float) -> bool:
+        """Identity, telemetry, STATUSTEXT and the running operation; True for a message
+        from the vehicle's system."""
         kind = msg.get_type()
         if kind == "BAD_DATA":
-            return
+            return False
         src, comp = msg.get_srcSystem(), msg.get_srcComponent()
         if self.identity is None:
             if (kind == "HEARTBEAT" and msg.type != mavlink.MAV_TYPE_GCS
                     and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID):
                 self.identity = Identity(src, comp, Autopilot.from_heartbeat(msg.autopilot), msg.type)
-                self._identified.set()
             else:
-                return
+                return False
         ident = self.identity
         if src != ident.system_id:
-            return
+            return False
         self.received += 1
         if comp == ident.component_id:
             self._latest[kind] = (msg, now)
         if kind == "STATUSTEXT":
-            text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else msg.text
-            self.statustext.append((now, msg.severity, text.rstrip("\x00")))
-        for fn in self._listeners:
-            fn(msg, now)
+            self.statustext.append((now, msg.severity, statustext_of(msg)))
         if comp != ident.component_id:
-            return
+            return True
         target = getattr(msg, "target_system", 0)
-        if target not in (0, self.system_id):
-            return
-        with self._lock:
-            op = self._op
-            out = [] if op is None else op.receive(msg, now)
-            if op is not None and op.done:
-                self._op_done.set()
-        for m in out:
-            self.send(m)
+        op = self._op
+        if op is not None and target in (0, self.system_id):
+            for m in op.receive(msg, now):
+                self.send(m)
+        return True
 
-    def _poll(self, now: float) -> None:
-        with self._lock:
-            op = self._op
-            if op is None:
-                return
-            out = op.poll(now)
-            if op.done:
-                self._op_done.set()
-        for m in out:
-            self.send(m)
+
+def statustext_of(msg: Message) -> str:
+    """A STATUSTEXT's text as a str (pymavlink gives bytes or str)."""
+    text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else msg.text
+    return text.rstrip("\x00")
+
+
+def vehicle_booting(identity: Identity | None, heartbeat: Message) -> bool:
+    """MAV_STATE_BOOT, or ArduPlane in its INITIALISING mode."""
+    if heartbeat.system_status == mavlink.MAV_STATE_BOOT:
+        return True
+    return bool(identity and identity.autopilot is Autopilot.ARDUPILOT
+                and identity.vehicle_type == mavlink.MAV_TYPE_FIXED_WING
+                and heartbeat.custom_mode == ARDUPLANE_INITIALISING)
+
+
+def vehicle_on_ground(ext_sys_state: Message | None, heartbeat: Message | None) -> bool:
+    """Landed: EXTENDED_SYS_STATE when the vehicle sends it, else disarmed."""
+    if ext_sys_state is not None and ext_sys_state.landed_state != mavlink.MAV_LANDED_STATE_UNDEFINED:
+        return ext_sys_state.landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
+    return not (heartbeat and heartbeat.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
 
 
 def open_links(urls: list[str], *, timeout_s: float = 10.0, system_id: int = GCS_SYSTEM_ID,
-               signing_key: SigningKey | None = None) -> list[Link]:
-    """Open every URL and wait for each vehicle's HEARTBEAT (concurrently, bounded).
+               signing_key: SigningKey | None = None, loop: Loop | None = None) -> list[Link]:
+    """Open every URL on one loop and wait for each vehicle's HEARTBEAT (all at once, bounded).
 
     Two links that reach the same system id are an error; so is a link with no vehicle.
     On any error the links already opened are closed.
     """
+    loop = loop if loop is not None else Loop()
     links: list[Link] = []
     try:
         for url in urls:
-            links.append(Link(url, system_id=system_id, signing_key=signing_key))
-        deadline = time.monotonic() + timeout_s
+            links.append(Link(url, system_id=system_id, signing_key=signing_key, loop=loop))
+        loop.run_until(lambda: all(lk.identity is not None or lk.closed for lk in links), timeout_s)
         for link in links:
-            link.wait_vehicle(max(0.0, deadline - time.monotonic()))
+            if link.identity is None:
+                raise link.no_vehicle_error(timeout_s)
         seen: dict[int, str] = {}
         for link in links:
             sid = link.vehicle_id

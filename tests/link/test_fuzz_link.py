@@ -195,7 +195,7 @@ def _uploads_during(peer: HostilePeer, link: Link, vehicle: UdpVehicle, limit_s:
         else:
             assert [item_from_message(m) for m in vehicle.vehicle.mission] == plan
             outcomes.append("verified")
-        assert link._thread.is_alive() and link.error is None
+        assert not link.closed and link.error is None
     assert peer.wait(5) and peer.sent == peer.count
     return outcomes
 

@@ -27,11 +27,8 @@ def vehicle():
 def test_gcs_heartbeat_at_1_hz_as_system_255_in_mavlink_2(vehicle):
     with Link(vehicle.url) as link:
         ident = link.wait_vehicle(5)
-        deadline = time.monotonic() + 5
-        while time.monotonic() < deadline:
-            if sum(1 for _, _, m in vehicle.heard if m.get_type() == "HEARTBEAT") >= 3:
-                break
-            time.sleep(0.02)
+        # the link's loop sends while someone drives it (here: this wait, bounded)
+        link.loop.run_until(lambda: sum(1 for _, _, m in vehicle.heard if m.get_type() == "HEARTBEAT") >= 3, 5)
     hbs = [(t, b, m) for t, b, m in vehicle.heard if m.get_type() == "HEARTBEAT"]
     assert len(hbs) >= 3
     assert all(m.get_srcSystem() == 255 and m.get_srcComponent() == 190 for _, _, m in hbs)

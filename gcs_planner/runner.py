@@ -1,0 +1,68 @@
+"""Fly a plan over links: the flight machine (:mod:`.flight`) driven by the links' I/O loop.
+
+:func:`fly` is the whole of the I/O around a flight: it puts the :class:`~.flight.Flight`
+on the loop of the links (:mod:`.link.loop`), hands an immutable snapshot to
+``on_snapshot`` (the dashboard) every ``snapshot_every_s`` of loop time and at each change
+of phase, and turns the operator's Ctrl-C into LOITER for every vehicle and
+:class:`~.flight.FlightInterrupted`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+
+from .coordination import FlightSnapshot
+from .flight import ArrivalReport, Flight, FlightError, FlightInterrupted
+from .link import Link, shared_loop
+from .mission import VehicleMission
+from .plan import Plan
+
+#: Loop seconds between snapshots for the dashboard.
+SNAPSHOT_EVERY_S = 0.1
+
+
+def fly(
+    plan: Plan,
+    links: Mapping[int, Link],
+    missions: Mapping[int, VehicleMission],
+    *,
+    on_snapshot: Callable[[FlightSnapshot], None] | None = None,
+    snapshot_every_s: float = SNAPSHOT_EVERY_S,
+    **flight_options: object,
+) -> ArrivalReport:
+    """Fly ``missions`` (verified) on ``links`` to arrival; raises :class:`FlightError`.
+
+    ``flight_options`` are :class:`~.flight.Flight`'s (``correct``, ``attach``,
+    ``start_delay_s``, ``align``, ``flight_timeout_s``).
+    """
+    by_id = {vid: links[vid] for vid in missions}
+    idents = {vid: link.wait_vehicle() for vid, link in by_id.items()}
+    loop = shared_loop(list(by_id.values()))
+    gcs_ids = {link.system_id for link in by_id.values()}
+    flight = Flight(plan, idents, missions, gcs_system_id=min(gcs_ids), **flight_options)  # type: ignore[arg-type]
+    emit = on_snapshot or (lambda snap: None)
+    due = [-float("inf")]
+    shown = [flight.phase]
+
+    def on_step(now: float) -> None:
+        for vid, link in by_id.items():
+            if link.closed and not flight.done:
+                raise FlightError(vid, f"link lost: {link.error or 'closed'}")
+        if now >= due[0] or flight.phase is not shown[0]:
+            due[0], shown[0] = now + snapshot_every_s, flight.phase
+            emit(flight.snapshot(now))
+
+    try:
+        loop.drive(flight, lambda: flight.done, on_step=on_step)
+    except KeyboardInterrupt:
+        now = loop.now()
+        loop.send(flight.interrupt(now))
+        emit(flight.snapshot(now))
+        raise FlightInterrupted("interrupted: every vehicle was told to LOITER") from None
+    if flight.error is not None:
+        raise flight.error
+    emit(flight.snapshot(loop.now()))
+    return flight.report()
+
+
+__all__ = ["FlightError", "FlightInterrupted", "fly"]

@@ -1,0 +1,192 @@
+"""One vehicle's telemetry folded into state, for the flight machine (pure: fed, no I/O).
+
+:class:`VehicleTracker` takes every message from its vehicle with the ground time it came
+(``on_message(msg, now)``) and keeps what the flight needs: position (local metres of the
+scenario's origin), ground velocity, the latest HEARTBEAT / VFR_HUD / EXTENDED_SYS_STATE,
+the current mission item, STATUSTEXTs, the wind estimate, the vehicle's clock
+(:class:`~.clock.VehicleClock`), and once the synchronised start has given it a time
+origin ``t0`` (vehicle clock), its progress along the planned path and its arrival.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+import pymap3d
+
+from .clock import VehicleClock
+from .coordination import ArrivalDetector, PathTrack, RateLimiter
+from .hold import HoldProgress, HoldState
+from .link.connection import Identity, statustext_of, vehicle_on_ground
+from .link.transfer import Message
+from .mission import VehicleMission
+from .plan import Plan
+
+#: Vehicle-clock seconds between speed re-commands, and the least change worth sending.
+CORRECTION_INTERVAL_S = 1.0
+CORRECTION_MIN_CHANGE_MPS = 0.05
+#: How close to its hold circle a vehicle on the hold item must be (in turn radii) to count as holding.
+HOLD_RADII = 2.5
+#: Weight of a new wind estimate in its running mean (per position fix).
+WIND_SMOOTHING = 0.1
+
+
+class VehicleTracker:
+    """Telemetry of one vehicle as it arrives (see the module docstring)."""
+
+    def __init__(self, plan: Plan, mission: VehicleMission, identity: Identity) -> None:
+        vp = plan.vehicle(mission.vehicle_id)
+        assert vp.path is not None
+        self.vehicle = vp.vehicle
+        self.mission = mission
+        self.identity = identity
+        self.origin = plan.scenario.origin
+        self.altitude_m = plan.scenario.altitude_m
+        self.track = PathTrack.from_points(vp.path.sample(10.0))
+        target = plan.scenario.target(mission.target_id)
+        self.detector = ArrivalDetector(target.position, capture_m=max(300.0, vp.vehicle.turn_radius()))
+        self.clock = VehicleClock()
+        self.pos: np.ndarray | None = None
+        self.relative_alt_m: float | None = None
+        self.ground_vel = np.zeros(2)
+        self.heartbeat: Message | None = None
+        self.hud: Message | None = None
+        self.ext_state: Message | None = None
+        self.last_heard: float | None = None  # ground time of the latest message
+        self.statustext: deque[tuple[float, int, str]] = deque(maxlen=20)
+        self.t0: float | None = None  # vehicle clock at the synchronised start
+        self.progress_s = 0.0
+        self.cross_track = 0.0
+        self.current_seq: int | None = None
+        self.commanded: float | None = mission.speed_mps
+        self.limiter = RateLimiter(CORRECTION_INTERVAL_S, CORRECTION_MIN_CHANGE_MPS)
+        self.hold_limiter = RateLimiter(CORRECTION_INTERVAL_S, CORRECTION_MIN_CHANGE_MPS)
+        self.hold_progress: HoldProgress | None = None
+        self.wind: np.ndarray | None = None  # running mean of :meth:`wind_estimate`
+        self.distance_log: list[tuple[float, float]] = []
+        self.fixes = 0  # position fixes seen
+
+    @property
+    def id(self) -> int:
+        return self.vehicle.id
+
+    # ------------------------------------------------------------------ feeding
+
+    def on_message(self, msg: Message, now: float) -> None:
+        """Fold in one message from the vehicle's system."""
+        self.last_heard = now
+        kind = msg.get_type()
+        if kind == "STATUSTEXT":
+            self.statustext.append((now, msg.severity, statustext_of(msg)))
+            return
+        if msg.get_srcComponent() != self.identity.component_id:
+            return
+        if kind == "GLOBAL_POSITION_INT":
+            self._position(msg, now)
+        elif kind == "HEARTBEAT":
+            self.heartbeat = msg
+        elif kind == "VFR_HUD":
+            self.hud = msg
+        elif kind == "EXTENDED_SYS_STATE":
+            self.ext_state = msg
+        elif kind == "MISSION_CURRENT":
+            self._mission_current(msg.seq)
+
+    def _position(self, msg: Message, now: float) -> None:
+        e, n, _ = pymap3d.geodetic2enu(msg.lat * 1e-7, msg.lon * 1e-7, 0.0,
+                                       self.origin.lat, self.origin.lon, 0.0)
+        pos = np.array([float(e), float(n)])
+        self.clock.update(msg.time_boot_ms, now)
+        self.fixes += 1
+        self.pos = pos
+        self.relative_alt_m = msg.relative_alt / 1000.0
+        self.ground_vel = np.array([msg.vy, msg.vx]) / 100.0  # east, north
+        w = self.wind_estimate()
+        self.wind = w if self.wind is None else self.wind + WIND_SMOOTHING * (w - self.wind)
+        if self.hold_progress is not None:
+            self.hold_progress.update(pos)
+        if self.t0 is not None:
+            t = msg.time_boot_ms / 1000.0 - self.t0
+            self.progress_s, self.cross_track = self.track.project(pos, self.progress_s)
+            self.detector.update(t, pos)
+            self.distance_log.append((t, float(np.linalg.norm(pos - self.detector.target))))
+
+    def _mission_current(self, seq: int) -> None:
+        previous, self.current_seq = self.current_seq, seq
+        if self.t0 is None or previous is None:
+            return
+        if any(previous < q < seq for q in self.mission.speed_seqs):
+            # the mission's per-leg speed item just replaced the corrected airspeed
+            self.limiter.reset()
+        if seq > self.mission.target_seq:
+            # past its target waypoint (switched a little early, by the acceptance radius):
+            # the closest approach is the arrival once it moves away, even if wind or a
+            # wide turn kept it outside the detector's capture radius
+            self.detector.passed = True
+
+    # ------------------------------------------------------------------ reading
+
+    @property
+    def on_ground(self) -> bool:
+        return vehicle_on_ground(self.ext_state, self.heartbeat)
+
+    def now_s(self, now: float) -> float | None:
+        """Vehicle-clock seconds since the synchronised start, at ground time ``now``."""
+        if self.t0 is None:
+            return None
+        t = self.clock.vehicle_at(now)
+        return None if t is None else t - self.t0
+
+    def fix(self) -> tuple[float, float, float] | None:
+        """The latest position fix: (seconds since the start, distance to go, progress)."""
+        if self.t0 is None or self.clock.vehicle_s is None:
+            return None
+        return self.clock.vehicle_s - self.t0, self.to_go, self.progress_s
+
+    @property
+    def to_go(self) -> float:
+        return max(self.track.length_m - self.progress_s, 0.0)
+
+    def hold_offset_m(self) -> float | None:
+        """Horizontal distance from the hold circle (m)."""
+        if self.pos is None:
+            return None
+        centre = np.array(self.mission.hold_centre_en)
+        return abs(float(np.linalg.norm(self.pos - centre)) - self.mission.hold_radius_m)
+
+    def to_hold_m(self) -> tuple[float, float] | None:
+        """What is left to reach the hold: (horizontal m to the circle, climb m)."""
+        off = self.hold_offset_m()
+        if off is None:
+            return None
+        climb = abs(self.altitude_m - (self.relative_alt_m or 0.0))
+        return off, climb
+
+    def holding(self) -> bool:
+        off = self.hold_offset_m()
+        if off is None or self.current_seq != self.mission.hold_seq:
+            return False
+        return off <= HOLD_RADII * self.vehicle.turn_radius() + 50
+
+    def hold_state(self) -> HoldState | None:
+        """This vehicle on its hold loiter at its latest fix (for :mod:`.hold`), with its whole
+        airspeed window: the push is planned on part of it (``hold.PLANNING_AUTHORITY``)."""
+        if self.pos is None:
+            return None
+        return HoldState(centre=np.array(self.mission.hold_centre_en), radius=self.mission.hold_radius_m,
+                         exit=self.track.points[0],
+                         pos=self.pos.copy(), wind=np.zeros(2) if self.wind is None else self.wind.copy(),
+                         final_airspeed=self.mission.airspeeds_mps[0],
+                         lo=self.vehicle.v_min, hi=self.vehicle.v_max,
+                         airspeed=float(self.hud.airspeed) if self.hud is not None else None,
+                         velocity=self.ground_vel.copy())
+
+    def wind_estimate(self) -> np.ndarray:
+        """Wind = ground velocity - air velocity (VFR_HUD airspeed along the heading)."""
+        if self.hud is None:
+            return np.zeros(2)
+        h = np.radians(self.hud.heading)
+        air = self.hud.airspeed * np.array([np.sin(h), np.cos(h)])
+        w = self.ground_vel - air
+        return w if np.linalg.norm(w) < 40 else np.zeros(2)
