@@ -22,6 +22,8 @@ BIN_S = 0.05
 #: The rate is fitted over this many ground seconds of bins, once they span RATE_MIN_S.
 RATE_WINDOW_S = 10.0
 RATE_MIN_S = 0.5
+#: The rate is refitted every this many bins.
+FIT_EVERY = 10
 #: Times are extrapolated from the least delayed stamp of this recent span.
 ANCHOR_S = 1.0
 
@@ -37,6 +39,7 @@ class VehicleClock:
     _bin: tuple[float, float] | None = None  # (ground, vehicle): the least delayed of the open bin
     _bin_start: float = 0.0
     _anchor: tuple[float, float] | None = None
+    _closed: int = 0
 
     def _delay(self, stamp: tuple[float, float]) -> float:
         """Ground time of a stamp less its vehicle time on the ground time scale (the
@@ -54,12 +57,18 @@ class VehicleClock:
         if self._bin is None or now - self._bin_start >= BIN_S:
             if self._bin is not None:
                 self._bins.append(self._bin)
-                self._fit()
+                self._closed += 1
+                if self._closed % FIT_EVERY == 0:
+                    self._fit()
             self._bin, self._bin_start = stamp, now
         elif self._delay(stamp) < self._delay(self._bin):
             self._bin = stamp
-        recent = [b for b in self._bins if now - b[0] <= ANCHOR_S] + [self._bin]
-        self._anchor = min(recent, key=self._delay)
+        anchor = self._anchor
+        if anchor is None or now - anchor[0] > ANCHOR_S:
+            recent = [b for b in self._bins if now - b[0] <= ANCHOR_S] + [self._bin]
+            self._anchor = min(recent, key=self._delay)
+        elif self._delay(stamp) <= self._delay(anchor):
+            self._anchor = stamp
 
     def _fit(self) -> None:
         bins = self._bins

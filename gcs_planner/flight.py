@@ -60,7 +60,7 @@ from .link.commands import (
     set_mode,
 )
 from .link.connection import GCS_SYSTEM_ID, Identity, LinkError
-from .link.transfer import Command, Message
+from .link.transfer import Command, Message, Timing
 from .mission import VehicleMission
 from .plan import Plan
 from .tracker import VehicleTracker
@@ -91,6 +91,9 @@ PUSH_HORIZON_S = 900.0
 #: given up after CONFIRM_S (ground seconds).
 START_RESEND_S = 0.3
 START_CONFIRM_S = 10.0
+#: Telemetry rates are asked for patiently: on a lossy link, four lost answers in a row are
+#: not rare among a fleet's sixteen requests, and the flight cannot start without them.
+STREAM_TIMING = Timing(answer_timeout_s=1.0, retries=14)
 #: Ground seconds between evaluations of the phase (holds, alignment, correction): the
 #: loop polls as often as input arrives, and a fast mock sends hundreds of messages a second.
 WORK_PERIOD_S = 0.05
@@ -154,8 +157,10 @@ class _Commands:
         self.op: Command | None = None
         self.what = ""
 
-    def start(self, spec: CommandSpec, what: str, now: float) -> Out:
+    def start(self, spec: CommandSpec, what: str, now: float, timing: Timing | None = None) -> Out:
         self.op = spec.operation(self.ident.system_id, self.ident.component_id)
+        if timing is not None:
+            self.op.timing = timing
         self.what = what
         return [(self.vid, m) for m in self.op.start(now)]
 
@@ -267,6 +272,7 @@ class Flight:
         align: bool = True,
         flight_timeout_s: float | None = None,
         gcs_system_id: int = GCS_SYSTEM_ID,
+        stream_hz: float = STREAM_HZ,
     ) -> None:
         self.plan = plan
         self.missions = dict(missions)
@@ -276,6 +282,7 @@ class Flight:
         self.align = align
         self.flight_timeout_s = flight_timeout_s
         self.gcs_system_id = gcs_system_id
+        self.stream_hz = stream_hz
         self.trackers = {vid: VehicleTracker(plan, missions[vid], vehicles[vid]) for vid in missions}
         self.commands = {vid: _Commands(vid, vehicles[vid]) for vid in missions}
         self.phase = Phase.STREAMS
@@ -378,7 +385,8 @@ class Flight:
                 cmds.op = None
                 pending.pop(0)
             if cmds.op is None and pending:
-                out += cmds.start(message_interval(pending[0], STREAM_HZ), "telemetry rate", now)
+                out += cmds.start(message_interval(pending[0], self.stream_hz), "telemetry rate", now,
+                                  STREAM_TIMING)
         if all(not p for p in self._streams.values()):
             if self.attach:
                 self._enter(Phase.ENROUTE, now)
