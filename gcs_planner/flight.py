@@ -63,7 +63,7 @@ from .link.connection import GCS_SYSTEM_ID, Identity, LinkError
 from .link.transfer import Command, Message, Timing
 from .mission import VehicleMission
 from .plan import Plan
-from .tracker import VehicleTracker
+from .tracker import CORRECTION_INTERVAL_S, VehicleTracker
 
 Out = list[tuple[int, Message]]
 
@@ -299,6 +299,7 @@ class Flight:
         self._last_start_send = 0.0
         self._attach_pending = False
         self._worked_at = -math.inf
+        self._corrected_at: dict[int, float] = {}  # per coalition: the newest fix last judged
 
     # ------------------------------------------------------------------ the machine
 
@@ -556,8 +557,10 @@ class Flight:
             fixes = [m.fix() for m in live]
             if not live or any(f is None for f in fixes):
                 continue
-            if not any(m.limiter.due(f[0]) for m, f in zip(live, fixes, strict=True)):
-                continue  # nobody could be re-commanded yet
+            newest = max(f[0] for f in fixes)
+            if newest < self._corrected_at.get(c.target.id, -math.inf) + CORRECTION_INTERVAL_S:
+                continue  # judged less than a correction interval ago (vehicle time)
+            self._corrected_at[c.target.id] = newest
             t = np.array([f[0] for f in fixes])
             to_go = np.array([f[1] for f in fixes])
             tracks = [m.track.tangent(f[2]) for m, f in zip(live, fixes, strict=True)]

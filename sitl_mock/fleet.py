@@ -31,6 +31,7 @@ from sitl_mock.autopilot import Autopilot, Identity, Snapshot, VehicleConfig
 from sitl_mock.geo import LocalFrame
 from sitl_mock.link import FaultModel, UdpEndpoint
 from sitl_mock.mission_server import UploadMode
+from sitl_mock.scenario import load_starts
 from sitl_mock.signing import SigningGate
 from sitl_mock.vehicle import Airframe
 
@@ -103,8 +104,9 @@ class Fleet:
     """Simulated vehicles, their UDP endpoints and the one clock that drives them.
 
     Arguments: ``vehicles`` (count, ignored with ``scenario``), ``base_port``,
-    ``speedup`` (simulated seconds per wall second), ``scenario`` (a
-    ``gcs_planner.scenario.Scenario`` or a path: vehicles at their starts, ids
+    ``speedup`` (simulated seconds per wall second), ``scenario`` (a path, read
+    by :func:`sitl_mock.scenario.load_starts`, or any object with the same
+    ``origin``, ``altitude_m`` and ``vehicles``: vehicles at their starts, ids
     from the file, airspeed limits v_min/v_max, turn rate), ``home`` (lat, lon,
     alt; vehicles stand 20 m apart east of it), ``airborne`` (start flying at
     the start heading and the scenario altitude), ``wind`` (east, north m/s),
@@ -177,9 +179,7 @@ class Fleet:
                       legacy_requests=legacy, boot_s=boot_s, wind=tuple(wind))  # fmt: skip
         if scenario is not None:
             if isinstance(scenario, (str, Path)):
-                from gcs_planner.scenario import load_scenario
-
-                scenario = load_scenario(scenario)
+                scenario = load_starts(scenario)
             o = scenario.origin
             frame = LocalFrame(o.lat, o.lon, o.alt_m)
             for v in scenario.vehicles:

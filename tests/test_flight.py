@@ -1,7 +1,10 @@
-"""Fly the paper mission on the mock fleet: synchronised start, correction, arrival report.
+"""Smoke tests of the fly path over real UDP and real processes (the CLI, Ctrl-C).
 
-The bounds here are looser than the figures bench/flight.py measures (README), so that a
-loaded CI machine does not fail them; each flight takes seconds at --speedup.
+The flights themselves (wind, loss, no correction, a vanishing vehicle, far starts) are
+flown on the simulated clock in tests/test_flight_sim.py; these two check that the same
+machine flies over sockets, in real time at --speedup, from the command line. The bounds
+are loose so that a loaded CI machine does not fail them (at speedup 40 a tenth of a
+wall second is four seconds of the vehicles' clock).
 """
 
 from __future__ import annotations
@@ -13,84 +16,14 @@ from pathlib import Path
 
 import pytest
 
-from gcs_planner.link import open_links
-from gcs_planner.plan import plan_mission
-from gcs_planner.runner import fly as fly_plan
 from gcs_planner.scenario import load_scenario
-from gcs_planner.upload import upload_plan
 from sitl_mock.fleet import Fleet
 
 from .ports import free_base_port
-from .processes import sitl_mock_process
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[1]
-SPREAD_BOUND_S = 0.6  # bench/flight.py measures well under 0.3 s with correction
-
-
-@pytest.fixture(scope="module")
-def plan():
-    return plan_mission(load_scenario(), solver="exact")
-
-
-def fly(plan, wind=(0.0, 0.0), correct=True, speedup=40.0, snapshots=None, start_delay_s=0.0):
-    base = free_base_port(4)
-    with Fleet(scenario=plan.scenario, base_port=base, speedup=speedup, boot_s=2.0, wind=wind) as fleet:
-        links = open_links([f"udpout:127.0.0.1:{fleet.port(v.id)}" for v in plan.scenario.vehicles])
-        try:
-            reports = upload_plan(plan, links)  # the airspeeds of the wind the plan was made for
-            assert all(r.verified for r in reports)
-            by_id = {link.vehicle_id: link for link in links}
-            missions = {r.vehicle_id: r.mission for r in reports}
-            report = fly_plan(plan, by_id, missions, correct=correct, start_delay_s=start_delay_s,
-                              on_snapshot=None if snapshots is None else snapshots.append)
-            truth = {vid: fleet.vehicle(vid) for vid in by_id}
-        finally:
-            for link in links:
-                link.close()
-    return report, truth, missions
-
-
-@pytest.mark.parametrize("wind", [(0.0, 0.0), (0.0, -8.0), (8.0, 0.0)], ids=["still", "north-8", "west-8"])
-def test_coalitions_arrive_together_with_correction(plan, wind) -> None:
-    """The still-air plan: in wind only the correction (wind from telemetry) keeps them together."""
-    snaps: list = []
-    report, truth, missions = fly(plan, wind=wind, snapshots=snaps)
-    for tid, ids, tot, spread in report.coalitions:
-        assert spread is not None and spread <= SPREAD_BOUND_S, (tid, spread)
-        for vid in ids:
-            # the measured arrival agrees with the mock's own record of reaching the target
-            s = truth[vid]
-            m = missions[vid]
-            start = s.reached_at[m.speed_seq]
-            assert report.arrival_s[vid] == pytest.approx(s.reached_at[m.target_seq] - start, abs=1.5)
-            if wind == (0.0, 0.0):  # in still air the speed reserve makes up the loiter exit
-                assert report.arrival_s[vid] == pytest.approx(tot, abs=8.0)
-    phases = {s.phase for s in snaps}
-    assert {"arming", "holding", "aligning", "enroute", "done"} <= phases
-    d = report.to_dict()
-    assert {v["id"] for v in d["vehicles"]} == {1, 2, 3, 4}
-    assert all("spread_s" in t for t in d["targets"])
-
-
-#: Open-loop bound of the tests; bench/flight.py measures the spreads the README quotes.
-OPEN_LOOP_BOUND_S = 2.0
-
-
-@pytest.mark.parametrize(("wind", "hold_s"), [((0.0, 0.0), 0.0), ((0.0, 8.0), 23.0)], ids=["still", "south-8"])
-def test_without_correction_the_aligned_push_and_a_wind_plan_keep_them_together(wind, hold_s) -> None:
-    """No correction: every vehicle leaves its hold at its start point at the push, and the
-    plan (made for the wind) carries the airspeeds that hold the planned ground speeds."""
-    planned = plan_mission(load_scenario(), solver="exact", wind_en=wind)
-    report, truth, missions = fly(planned, wind=wind, correct=False, start_delay_s=hold_s)
-    assert not report.correcting
-    for tid, ids, tot, spread in report.coalitions:
-        assert spread is not None and spread <= OPEN_LOOP_BOUND_S, (tid, spread)
-        for vid in ids:
-            s, m = truth[vid], missions[vid]
-            # the start point (again, right after the speed command) is reached at the push
-            assert s.reached_at[m.speed_seq + 1] - s.reached_at[m.speed_seq] <= 0.5
-            assert report.arrival_s[vid] == pytest.approx(tot, abs=5.0)
+SPREAD_BOUND_S = 1.5  # tests/test_flight_sim.py and bench/flight.py measure < 0.01 s
 
 
 def test_upload_fly_json_from_the_cli(tmp_path: Path) -> None:
@@ -107,22 +40,10 @@ def test_upload_fly_json_from_the_cli(tmp_path: Path) -> None:
     assert fig.read_bytes()[:4] == b"\x89PNG"
     # stderr is not a terminal: the dashboard prints plain periodic lines there, not escapes
     assert "phase=enroute" in proc.stderr and "\x1b[" not in proc.stderr
+    for phase in ("arming", "holding", "aligning", "enroute", "done"):  # every phase is shown
+        assert f"phase={phase}" in proc.stderr, phase
     for vid in range(1, 5):
         assert f"uav {vid} tgt" in proc.stderr
-
-
-def test_connect_to_a_separate_sitl_mock_in_wind(tmp_path: Path) -> None:
-    base = free_base_port(4)
-    with sitl_mock_process(base, "--scenario", str(ROOT / "missions" / "paper-4v2t.json"),
-                           "--wind-mps", "6,-5", "--speedup", "40", "--boot-s", "1"):
-        urls = [a for k in range(1, 5) for a in ("--connect", f"udpout:127.0.0.1:{base + k}")]
-        proc = subprocess.run(
-            [sys.executable, "-m", "gcs_planner", "upload", *urls, "--wind", "6,-5", "--fly", "--json",
-             "--solver", "exact"],
-            capture_output=True, text=True, cwd=ROOT, timeout=240)
-        assert proc.returncode == 0, proc.stderr[-2000:]
-        d = json.loads(proc.stdout)
-        assert all(t["spread_s"] <= SPREAD_BOUND_S for t in d["targets"]), d
 
 
 def test_ctrl_c_leaves_every_vehicle_loitering() -> None:

@@ -1,5 +1,6 @@
 """DESIGN.md: mission and link are the only parts of gcs_planner that import pymavlink;
-the arrows point one way (cli -> upload -> link -> mission -> plan)."""
+the arrows point one way (cli -> upload -> link -> mission -> plan); the planner core and
+the flight's machines read no clock and start no thread; the mock is an independent peer."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import ast
 from pathlib import Path
 
 PKG = Path(__file__).resolve().parent.parent / "gcs_planner"
+MOCK = Path(__file__).resolve().parent.parent / "sitl_mock"
 
 
 def imports(path: Path) -> set[str]:
@@ -42,9 +44,73 @@ def test_the_planner_core_is_pure():
     core = ["scenario.py", "routes.py", "smoothing.py", "timing.py", "plan.py", "coordination.py",
             "errors.py", *(f"assignment/{p.name}" for p in (PKG / "assignment").glob("*.py"))]
     shell = ("socket", "threading", "subprocess", "asyncio", "pymavlink", "rich", "click",
-             "matplotlib", "sitl_mock", "time.sleep")
+             "matplotlib", "sitl_mock", "select", "concurrent")
     for rel in core:
         for m in imports(PKG / rel):
             name = m.lstrip(".")
             assert not any(name == s or name.startswith(s + ".") for s in shell), (rel, m)
             assert not any(name.startswith(u) for u in ("link", "upload", "flight", "cli", "dashboard")), (rel, m)
+        # the planner may time itself (perf_counter, reported as figures), never wait or read the time
+        assert not [c for c in clock_reads(PKG / rel) if c != "time.perf_counter"], rel
+
+
+#: What reading a clock, sleeping or starting a thread looks like in code.
+CLOCK_CALLS = {"monotonic", "perf_counter", "time", "sleep", "Thread", "Timer", "ThreadPoolExecutor",
+               "process_time", "now", "utcnow"}
+
+
+def clock_reads(path: Path) -> list[str]:
+    """Calls such as ``time.monotonic()``, ``sleep(1)``, ``datetime.now()``, ``Thread(...)``
+    (``loop.now()`` of an injected clock excepted: the name before the dot is not a module)."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if not isinstance(node, ast.Call):
+            continue
+        f = node.func
+        if isinstance(f, ast.Name) and f.id in CLOCK_CALLS:
+            found.append(f.id)
+        elif (isinstance(f, ast.Attribute) and f.attr in CLOCK_CALLS and isinstance(f.value, ast.Name)
+              and f.value.id in ("time", "threading", "datetime", "concurrent", "asyncio")):
+            found.append(f"{f.value.id}.{f.attr}")
+    return found
+
+
+def test_clock_reads_are_found(tmp_path):
+    """The check above can fail: it sees the calls it forbids."""
+    probe = tmp_path / "probe.py"
+    probe.write_text("import time\nfrom time import sleep\nt = time.monotonic()\nsleep(0.1)\n"
+                     "threading.Thread(target=f)\nx = loop.now()\n")
+    assert clock_reads(probe) == ["time.monotonic", "sleep", "threading.Thread"]
+
+
+def test_the_flight_machines_read_no_clock_and_start_no_thread():
+    """Issue 13: the flight, its trackers, the clock mapping, the hold and the correction are
+    machines fed ``now``; only link/loop.py (and the link's sockets) touch time and I/O."""
+    machines = ["flight.py", "tracker.py", "clock.py", "hold.py", "coordination.py", "runner.py",
+                "link/transfer.py", "link/commands.py"]
+    io = ("socket", "threading", "subprocess", "asyncio", "time", "select", "concurrent", "sitl_mock")
+    for rel in machines:
+        for m in imports(PKG / rel):
+            name = m.lstrip(".")
+            assert not any(name == s or name.startswith(s + ".") for s in io), (rel, m)
+        assert not clock_reads(PKG / rel), (rel, clock_reads(PKG / rel))
+
+
+def test_the_mock_imports_nothing_of_the_ground_station():
+    for path in MOCK.rglob("*.py"):
+        for m in imports(path):
+            assert not m.startswith("gcs_planner"), (path.name, m)
+
+
+def test_the_ground_station_imports_the_mock_only_where_it_starts_one():
+    """No module-level import of sitl_mock: the CLI's embedded fleet is an optional import."""
+    for path in PKG.rglob("*.py"):
+        tree = ast.parse(path.read_text())
+        for node in tree.body:
+            for sub in ast.walk(node):
+                if isinstance(sub, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    break
+                if isinstance(sub, ast.Import):
+                    assert not any(a.name.startswith("sitl_mock") for a in sub.names), path
+                elif isinstance(sub, ast.ImportFrom):
+                    assert not (sub.module or "").startswith("sitl_mock"), path
