@@ -236,15 +236,27 @@ def test_a_scenario_vehicle_with_no_link_is_refused(plan, scenario):
                 lk.close()
 
 
-def test_no_thread_left_behind():
-    """Links and fleets above joined their threads."""
+def test_no_thread_left_behind(plan, scenario):
+    """The ground station starts no thread (one loop, driven by the caller), and a fleet and
+    links used and closed here leave none behind (checked in the test itself, so it can fail
+    whichever tests ran before)."""
+    before = set(threading.enumerate())
+    during: list[set] = []
+    with Fleet(scenario=scenario, base_port=free_base_port(), speedup=20) as fleet:
+        links = open_links(urls(fleet))
+        try:
+            reports = upload_plan(plan, links, progress=lambda *a: during.append(set(threading.enumerate())))
+        finally:
+            for lk in links:
+                lk.close()
+        assert all(r.verified for r in reports)
+        fleet_threads = {t for t in threading.enumerate() if t.name.startswith("sitl-mock")}
+        assert len(fleet_threads) == 1  # the mock's own loop
+    assert during and all(d - before <= fleet_threads for d in during)  # no link or upload thread
     deadline = time.monotonic() + 5
-    while time.monotonic() < deadline:
-        alive = [t.name for t in threading.enumerate() if t.name.startswith(("link ", "sitl-mock", "upload"))]
-        if not alive:
-            return
+    while time.monotonic() < deadline and set(threading.enumerate()) - before:
         time.sleep(0.05)
-    raise AssertionError(f"threads still running: {alive}")
+    assert not set(threading.enumerate()) - before, set(threading.enumerate()) - before
 
 
 def test_link_refuses_a_port_in_use():

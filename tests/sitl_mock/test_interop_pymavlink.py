@@ -126,12 +126,14 @@ def test_telemetry_is_stamped_with_simulated_time(make_fleet, make_peer):
     peer = make_peer(fleet.port(1))
     peer.hello()
     a = peer.expect("GLOBAL_POSITION_INT")
-    t0 = time.monotonic()
     b = peer.expect(
         "GLOBAL_POSITION_INT", timeout=3.0, where=lambda m: m.time_boot_ms > a.time_boot_ms + 5000
     )
-    wall = time.monotonic() - t0
-    assert b is not None and wall < 1.5  # 5 simulated seconds in about half a wall second
+    assert b is not None  # 5 simulated seconds within 3 wall seconds at speedup 10 (bounded wait)
+    # the stamp is the fleet's simulated clock (not the wall clock): it is at most the fleet's
+    # time now, and recent (how fast it runs is bench/mock.py's figure, not an assertion)
+    sim_now = fleet.stats().sim_time_s
+    assert sim_now - 2.0 <= b.time_boot_ms / 1000.0 <= sim_now + 1e-6
     n = 0
     start = b.time_boot_ms
     while True:

@@ -98,11 +98,13 @@ def loaded_autopilot(**kw) -> Autopilot:
 def assert_sane(ap: Autopilot) -> None:
     s = ap.state
     assert all(map(math.isfinite, (s.east, s.north, s.alt, s.psi, s.airspeed, s.groundspeed)))
-    assert 0.0 <= s.airspeed <= ap.airframe.v_max + 1e-6 or s.airspeed <= 200.0
+    assert 0.0 <= s.airspeed <= ap.airframe.v_max + 1e-6, (s.airspeed, ap.airframe.v_max)
     assert ap.errors == 0
-    names = [m.get_type() for m in ap.telemetry()] + ["HEARTBEAT"]
-    ap.message("HEARTBEAT").pack(mavlink.MAVLink(None, 1, 1))
-    assert "HEARTBEAT" in names
+    enc = mavlink.MAVLink(None, 1, 1)
+    for m in ap.telemetry():  # whatever it streams can still be sent
+        m.pack(enc)
+    frame = ap.message("HEARTBEAT").pack(enc)
+    assert [m.get_type() for m in mavlink.MAVLink(None).parse_buffer(frame)] == ["HEARTBEAT"]
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
