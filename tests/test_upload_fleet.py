@@ -11,7 +11,6 @@ import subprocess
 import sys
 import threading
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -20,14 +19,12 @@ from gcs_planner.link import Link, LinkError, open_links
 from gcs_planner.mission import Autopilot, vehicle_mission
 from gcs_planner.plan import plan_mission
 from gcs_planner.scenario import load_scenario
-from gcs_planner.upload import UploadOptions, upload_plan, verified_upload
+from gcs_planner.upload import UploadOptions, upload_plan
 
-from .fleet_items import synthetic_items
 from .ports import free_base_port
 from .processes import sitl_mock_process
 
 Fleet = pytest.importorskip("sitl_mock.fleet").Fleet
-from sitl_mock.link import FaultModel  # noqa: E402
 
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parent.parent
@@ -114,74 +111,6 @@ def test_a_booting_vehicle_is_waited_for_not_failed(plan, scenario):
                 lk.close()
     assert all(r.verified for r in reports), [r.error for r in reports]
     assert time.monotonic() - t0 >= 1.0  # it did wait for the boot to end
-
-
-def _concurrent(links, items, options=None, progress=None):
-    def one(link):
-        try:
-            return verified_upload(link, items, options=options,
-                                   progress=(lambda p, d, t: progress(link.vehicle_id, p, d, t)) if progress else None)
-        except LinkError as err:
-            return err
-
-    with ThreadPoolExecutor(len(links)) as pool:
-        return list(pool.map(one, links))
-
-
-@pytest.mark.timeout(420)
-@pytest.mark.parametrize("n_items", [50, 300])
-def test_four_concurrent_uploads_verify_at_20_percent_loss(scenario, n_items):
-    """At 20 % loss each lost request costs the vehicle's own 1 s re-request timer (ArduPilot's,
-    which the mock follows): 50 items take about 30 s, 300 items about 150 s (docs/upload.md)."""
-    base = free_base_port()
-    items = synthetic_items(n_items, scenario.origin)
-    with Fleet(scenario=scenario, base_port=base, speedup=20, faults=FaultModel(loss=0.2, seed=7)) as fleet:
-        links = open_links(urls(fleet), timeout_s=20)
-        try:
-            for lk in links:
-                assert lk.wait_ready(20)
-            results = _concurrent(links, items)
-        finally:
-            for lk in links:
-                lk.close()
-        assert all(isinstance(r, int) for r in results), results  # int: resends; else a LinkError
-        assert all(r > 0 for r in results)  # the loss was real
-        for k in (1, 2, 3, 4):
-            got = stored_items(fleet, k)
-            assert [(g.x, g.y, g.z) for g in got[1:]] == [(i.x, i.y, i.z) for i in items[1:]]
-
-
-@pytest.mark.timeout(60)
-def test_a_vehicle_that_stops_answering_fails_within_the_timeout_while_the_others_verify(scenario):
-    base = free_base_port()
-    items = synthetic_items(300, scenario.origin)
-    silenced_at: list[float] = []
-    with Fleet(scenario=scenario, base_port=base, speedup=20) as fleet:
-
-        def progress(vid, phase, done, total):
-            if vid == 2 and phase == "upload" and done >= 100 and not silenced_at:
-                fleet.silence(2)
-                silenced_at.append(time.monotonic())
-
-        links = open_links(urls(fleet))
-        try:
-            for lk in links:
-                assert lk.wait_ready(20)
-            # slow the others a little so vehicle 2 is silenced mid-upload while they run
-            results = _concurrent(links, items, progress=progress)
-            failed_at = time.monotonic()
-        finally:
-            for lk in links:
-                lk.close()
-    assert silenced_at
-    err = results[1]
-    assert isinstance(err, LinkError) and err.vehicle_id == 2
-    assert "no answer to the mission upload for 9 s" in err.reason
-    assert "mission is now invalid" in err.reason and "do not start it" in err.reason
-    assert str(err).startswith("vehicle 2: ")
-    # documented bound: 9 s of silence, plus at most 3 s trying to clear the invalid mission
-    assert failed_at - silenced_at[0] <= 9.0 + 3.0 + 2.0
-    assert all(isinstance(r, int) for i, r in enumerate(results) if i != 1), results
 
 
 @pytest.mark.timeout(90)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -77,9 +77,20 @@ class SimWorld:
         self._up: dict[int, DelayLine] = {}
         self._down: dict[int, DelayLine] = {}
         self.steps = 0
+        self._owed = 0.0
+        self._timers: list[tuple[float, Callable[[], object]]] = []
+
+    def at(self, t: float, fn: Callable[[], object]) -> None:
+        """Call ``fn()`` once the world's clock reaches ``t`` (e.g. a vehicle coming back)."""
+        self._timers.append((t, fn))
 
     def now(self) -> float:
         return self.t
+
+    def line_stats(self) -> dict[str, int]:
+        """What the fault lines did, summed over both directions and every vehicle."""
+        lines = [*self._up.values(), *self._down.values()]
+        return {k: sum(getattr(d, k) for d in lines) for k in ("dropped", "duplicated", "reordered")}
 
     def connection(self, system_id: int, gcs_system_id: int = GCS_SYSTEM_ID) -> MemoryConnection:
         """The in-memory pipe to vehicle ``system_id`` (one ground station per vehicle)."""
@@ -97,9 +108,17 @@ class SimWorld:
             for d in conn.outbox:
                 self._up[k].push(d, t)
             conn.outbox.clear()
-        self.fleet.advance(self.step_s)
+        self._owed += self.step_s  # the fleet moves in its own fixed steps
+        n = int(self._owed / self.fleet.step_s + 1e-9)
+        if n:
+            self.fleet.advance(n * self.fleet.step_s)
+            self._owed -= n * self.fleet.step_s
         self.t = t = round(t + self.step_s, 9)
         self.steps += 1
+        due = [fn for when, fn in self._timers if when <= t]
+        self._timers = [(when, fn) for when, fn in self._timers if when > t]
+        for fn in due:
+            fn()
         for k, conn in self.pipes.items():
             arrived = self._up[k].due(t)
             for d in self.fleet.exchange(k, arrived, t):  # type: ignore[arg-type]

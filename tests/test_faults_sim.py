@@ -1,0 +1,192 @@
+"""Faults on the link (issue 7) on the simulated clock: a vehicle that vanishes and returns
+mid-upload, one gone past the give-up, loss with reordering and duplicates, latency, four
+long uploads at 20 % loss, a vehicle that stops answering while the others go on.
+
+The ground station's loop and the mock fleet run in one process (tests/harness): every
+duration below is the protocol's own time, exact and the same on every run, so the
+documented bounds (9 s of silence, 3 s clearing) are asserted as they are documented.
+The rule checked after every upload is test_faults.py's: "verified" means the vehicle holds
+exactly the plan (read from the mock's own storage), and a mixed mission is reported so.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from gcs_planner.link import LinkError
+from gcs_planner.mission import Autopilot
+from gcs_planner.scenario import load_scenario
+from gcs_planner.upload import verified_upload, verified_upload_task
+from sitl_mock.fleet import Fleet
+from sitl_mock.link import FaultModel
+
+from .fleet_items import synthetic_items
+from .harness import SimWorld
+from .test_faults import check_upload_outcome, holds
+
+#: 20 ms each way: a 60-item upload takes about 2.5 s, so "silent from item N" lands near N
+SLOW = FaultModel(latency_s=0.02)
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario(None)
+
+
+def world_of(n: int, faults: FaultModel | None = None, **fleet_kw) -> tuple[SimWorld, list]:
+    fleet = Fleet(vehicles=n, realtime=False, boot_s=0, step_s=0.05, **fleet_kw)
+    world = SimWorld(fleet, faults=faults, step_s=0.025)
+    links = world.open_links()
+    for lk in links:
+        assert lk.wait_ready(20)
+    return world, links
+
+
+def upload(link, items, progress=None):
+    try:
+        return verified_upload(link, items, progress=progress)
+    except LinkError as err:
+        return err
+
+
+def upload_all(links, items, progress=None) -> list:
+    """Every link's verified upload, all at once on the one loop (results or LinkErrors)."""
+
+    def task(lk):
+        try:
+            return (yield from verified_upload_task(
+                lk, items, progress=None if progress is None else (lambda p, d, t: progress(lk.vehicle_id, p, d, t))))
+        except LinkError as err:
+            return err
+
+    return links[0].loop.run_tasks([task(lk) for lk in links])
+
+
+def dropout(world: SimWorld, at_item: int, silent_s: float, log: list):
+    """A progress callback that silences vehicle 1 from item ``at_item`` for ``silent_s``."""
+
+    def progress(phase, done, total):
+        if phase == "upload" and done >= at_item and not log:
+            log.append(world.t)
+            world.fleet.silence(1)
+            world.at(world.t + silent_s, lambda: world.fleet.resume(1))
+
+    return progress
+
+
+# ------------------------------------------------------------------ vanishing mid-upload
+
+
+def test_a_vehicle_that_vanishes_and_returns_mid_upload_is_verified(scenario):
+    """Silent for 3 s (under the 9 s give-up) from item 20 of 60: the upload carries on."""
+    old, new = synthetic_items(60, scenario.origin), synthetic_items(60, scenario.origin, salt=40)
+    world, (link,) = world_of(1, SLOW)
+    assert not isinstance(upload(link, old), Exception)
+    silenced: list[float] = []
+    t0 = world.t
+    result = upload(link, new, dropout(world, 20, 3.0, silenced))
+    took = world.t - t0
+    assert silenced, "the vehicle was never silenced"
+    assert check_upload_outcome(world.fleet, 1, new, old, result) == "verified"
+    assert 3.0 <= took < 3.0 + 10.0
+
+
+@pytest.mark.parametrize("identity", ["ardupilot", "px4"])
+def test_a_vehicle_gone_past_the_give_up_is_reported_and_its_mission_never_silently_mixed(scenario, identity):
+    """Silent from item 25 of 60 for 11 s: the upload fails after its 9 s silence. In place
+    (ArduPilot) the vehicle now holds new items then old ones: the error says the mission is
+    invalid. Atomic (PX4) keeps the old mission and says nothing of the kind. Once back, a
+    new upload verifies."""
+    ap = Autopilot(identity)
+    old = synthetic_items(60, scenario.origin, ap)
+    new = synthetic_items(60, scenario.origin, ap, salt=40)
+    world, (link,) = world_of(1, SLOW, identity=identity)
+    assert not isinstance(upload(link, old), Exception)
+    silenced: list[float] = []
+    result = upload(link, new, dropout(world, 25, 11.0, silenced))
+    failed_at = world.t
+    assert silenced
+    outcome = check_upload_outcome(world.fleet, 1, new, old, result, ap)
+    if identity == "ardupilot":
+        assert outcome == "invalid" and "do not start it" in result.reason
+        assert not holds(world.fleet, 1, old, ap) and not holds(world.fleet, 1, new, ap)  # really mixed
+    else:
+        assert outcome == "failed" and "invalid" not in result.reason
+        assert holds(world.fleet, 1, old, ap)  # PX4: the old mission stays until a new one completes
+    # the documented bound, exactly: 9 s of silence, then at most 3 s trying to clear
+    assert 9.0 <= failed_at - silenced[0] <= 9.0 + 3.0 + 0.1
+    link.loop.run_until(lambda: world.t >= silenced[0] + 11.0)  # the vehicle is back
+    assert check_upload_outcome(world.fleet, 1, new, old, upload(link, new), ap) == "verified"
+
+
+# ------------------------------------------------------------------ loss, reordering, latency
+
+
+def test_30_percent_loss_with_reordering_and_duplicates(scenario):
+    items = synthetic_items(12, scenario.origin)
+    world, links = world_of(2, FaultModel(loss=0.3, reorder=0.3, duplicate=0.05, seed=11))
+    results = upload_all(links, items)
+    stats = world.line_stats()
+    assert stats["dropped"] > 0 and stats["reordered"] > 0 and stats["duplicated"] > 0  # the faults were real
+    outcomes = [check_upload_outcome(world.fleet, k, items, [], r) for k, r in zip((1, 2), results, strict=True)]
+    assert outcomes == ["verified", "verified"], [str(r) for r in results]
+    assert all(r > 0 for r in results)  # resends happened
+
+
+def test_500_ms_latency_each_way(scenario):
+    """A one-second round trip: every exchange waits for it, re-sends stay harmless."""
+    items = synthetic_items(6, scenario.origin)
+    world, links = world_of(2, FaultModel(latency_s=0.5))
+    t0 = world.t
+    results = upload_all(links, items)
+    took = world.t - t0
+    outcomes = [check_upload_outcome(world.fleet, k, items, [], r) for k, r in zip((1, 2), results, strict=True)]
+    assert outcomes == ["verified", "verified"], [str(r) for r in results]
+    assert took > 2 * 6 * 1.0  # at least one round trip per item each way
+
+
+@pytest.mark.parametrize("n_items", [50, 300])
+def test_four_concurrent_uploads_verify_at_20_percent_loss(scenario, n_items):
+    """At 20 % loss each lost request costs the vehicle's own 1 s re-request timer (ArduPilot's,
+    which the mock follows): 50 items take about 30 s, 300 items about 150 s (docs/upload.md)."""
+    items = synthetic_items(n_items, scenario.origin)
+    world, links = world_of(4, FaultModel(loss=0.2, seed=7))
+    t0 = world.t
+    results = upload_all(links, items)
+    assert all(isinstance(r, int) for r in results), results  # int: resends; else a LinkError
+    assert all(r > 0 for r in results)  # the loss was real
+    for k in (1, 2, 3, 4):
+        got = list(world.fleet.autopilots[k].server.items)
+        assert [(g.x, g.y, g.z) for g in got[1:]] == [(i.x, i.y, i.z) for i in items[1:]]
+    print(f"\n{n_items} items x 4 at 20 % loss: {world.t - t0:.1f} s of protocol time")
+
+
+def test_a_vehicle_that_stops_answering_fails_within_the_timeout_while_the_others_verify(scenario):
+    items = synthetic_items(300, scenario.origin)
+    world, links = world_of(4)
+    silenced: list[float] = []
+
+    def progress(vid, phase, done, total):
+        if vid == 2 and phase == "upload" and done >= 100 and not silenced:
+            world.fleet.silence(2)
+            silenced.append(world.t)
+
+    failed: dict[int, float] = {}
+
+    def task(lk):
+        try:
+            return (yield from verified_upload_task(lk, items, progress=lambda p, d, t: progress(lk.vehicle_id, p, d, t)))
+        except LinkError as err:
+            failed[lk.vehicle_id] = world.t
+            return err
+
+    results = links[0].loop.run_tasks([task(lk) for lk in links])
+    assert silenced
+    err = results[1]
+    assert isinstance(err, LinkError) and err.vehicle_id == 2
+    assert "no answer to the mission upload for 9 s" in err.reason
+    assert "mission is now invalid" in err.reason and "do not start it" in err.reason
+    assert str(err).startswith("vehicle 2: ")
+    # documented bound: 9 s of silence, plus at most 3 s trying to clear the invalid mission
+    assert 9.0 <= failed[2] - silenced[0] <= 9.0 + 3.0 + 0.1
+    assert all(isinstance(r, int) for i, r in enumerate(results) if i != 1), results
