@@ -1,6 +1,7 @@
 """Arrival spread of the paper mission flown on the mock fleet, over seeds and wind.
 
     python bench/flight.py [--seeds 3] [--wind 0,8] [--speedup 50] [--still-air-plan] [--no-align]
+                           [--clock real|sim] [--loss 0.0]
 
 The plan is made for the wind the fleet flies in (``plan --wind``: ground-speed windows
 every heading allows, an airspeed per leg); with ``--still-air-plan`` it is not, and only
@@ -9,7 +10,9 @@ the aligned push of ``gcs_planner.hold`` unless ``--no-align`` (then every vehic
 its hold wherever it is). For each wind speed, wind direction (N, E, S, W) and seed (which
 sets how long the fleet keeps holding first, so the holds are entered at other phases),
 the plan is flown twice on a fresh in-process mock fleet: without and with in-flight speed
-correction. Prints per run the per-coalition spread (max minus min arrival time, seconds of
+correction. With ``--clock sim`` the fleet and the ground station run in one process on one
+simulated clock (tests/harness, optionally ``--loss`` on the in-memory pipes): deterministic
+and several times faster than real time at ``--speedup``. Prints per run the per-coalition spread (max minus min arrival time, seconds of
 the vehicles' clock) and a median / max table of the spreads.
 """
 
@@ -31,6 +34,24 @@ from gcs_planner.runner import fly  # noqa: E402
 from gcs_planner.scenario import load_scenario  # noqa: E402
 from gcs_planner.upload import upload_plan  # noqa: E402
 from sitl_mock.fleet import Fleet  # noqa: E402
+
+
+def fly_sim(plan, wind: tuple[float, float], correct: bool, delay_s: float, align: bool,
+            loss: float) -> list[float]:
+    """The same flight on the simulated clock (tests/harness), in this process."""
+    from sitl_mock.link import FaultModel
+    from tests.harness import SimWorld
+
+    fleet = Fleet(scenario=plan.scenario, realtime=False, boot_s=0, wind=wind, step_s=0.1)
+    world = SimWorld(fleet, faults=FaultModel(loss=loss, seed=1), step_s=0.1)
+    links = world.open_links()
+    reports = upload_plan(plan, links)
+    assert all(r.verified for r in reports), [r.error for r in reports]
+    by_id = {link.vehicle_id: link for link in links}
+    missions = {r.vehicle_id: r.mission for r in reports}
+    report = fly(plan, by_id, missions, correct=correct, start_delay_s=delay_s, align=align,
+                 snapshot_every_s=1.0)
+    return [spread for _, _, _, spread in report.coalitions]
 
 
 def fly_once(plan, wind: tuple[float, float], correct: bool, delay_s: float, speedup: float,
@@ -58,6 +79,9 @@ def main() -> None:
     ap.add_argument("--base-port", type=int, default=26540)
     ap.add_argument("--still-air-plan", action="store_true", help="plan without the wind")
     ap.add_argument("--no-align", action="store_true", help="start without the aligned push")
+    ap.add_argument("--clock", choices=["real", "sim"], default="real",
+                    help="real: UDP in real time at --speedup; sim: one process, simulated clock")
+    ap.add_argument("--loss", type=float, default=0.0, help="with --clock sim: datagram loss each way")
     args = ap.parse_args()
     scenario = load_scenario()
     rows: dict[tuple[float, bool], list[float]] = {}
@@ -71,7 +95,10 @@ def main() -> None:
                 delay = float(np.random.default_rng(seed).uniform(0.0, 60.0))
                 for correct in (False, True):
                     port += 100
-                    spreads = fly_once(plan, wind, correct, delay, args.speedup, port, not args.no_align)
+                    if args.clock == "sim":
+                        spreads = fly_sim(plan, wind, correct, delay, not args.no_align, args.loss)
+                    else:
+                        spreads = fly_once(plan, wind, correct, delay, args.speedup, port, not args.no_align)
                     rows.setdefault((speed, correct), []).extend(spreads)
                     print(f"wind {wind} seed {seed} hold +{delay:4.1f} s correction "
                           f"{'on ' if correct else 'off'}: spreads "

@@ -190,3 +190,36 @@ def test_a_vehicle_that_stops_answering_fails_within_the_timeout_while_the_other
     # documented bound: 9 s of silence, plus at most 3 s trying to clear the invalid mission
     assert 9.0 <= failed[2] - silenced[0] <= 9.0 + 3.0 + 0.1
     assert all(isinstance(r, int) for i, r in enumerate(results) if i != 1), results
+
+
+@pytest.mark.parametrize("rate_hz", [500, 2000])
+def test_a_spoofing_flood_cannot_starve_a_signed_upload(scenario, rate_hz):
+    """Issue 13: one of five signed uploads once failed over UDP while a peer spoofed the
+    vehicle at 500 Hz. On the simulated clock the flood (unsigned frames claiming the
+    vehicle's id, and garbage) is delivered in full between the vehicle's answers, at four
+    times that rate too: every upload verifies, so the protocol side cannot be starved (over
+    UDP only a ground station out of CPU could drop answers, and it reads every link each
+    step, a bounded batch at a time)."""
+    import random
+
+    from gcs_planner.link import SigningKey
+    from tests.link.hostile import random_datagram
+
+    key = SigningKey(bytes(range(32)))
+    fleet = Fleet(vehicles=1, realtime=False, boot_s=0, signing_key=key.secret)
+    world = SimWorld(fleet, faults=FaultModel(loss=0.1, seed=3), step_s=0.025)
+    (link,) = world.open_links(signing_key=key)
+    rng = random.Random(5)
+    per_step = rate_hz * world.step_s
+
+    def flood():
+        for _ in range(int(per_step)):
+            world.pipes[1].deliver(random_datagram(rng, (1, 1, 250)))
+        world.at(world.t + world.step_s, flood)
+
+    world.at(world.step_s, flood)
+    for n in (5, 12, 25, 8, 30):
+        items = synthetic_items(n, scenario.origin)
+        assert not isinstance(upload(link, items), Exception)
+        assert holds(world.fleet, 1, items)
+    assert link.signing.good > 0 and link.signing.unsigned_refused > 100
