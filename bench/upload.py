@@ -33,10 +33,10 @@ sys.path.append(str(ROOT / "tests"))
 
 from fleet_items import synthetic_items  # noqa: E402
 
-from gcs_planner.link import LinkError, Result, Upload, open_links  # noqa: E402
+from gcs_planner.link import LinkError, Result, Run, Upload, open_links, shared_loop  # noqa: E402
 from gcs_planner.mission import Autopilot  # noqa: E402
 from gcs_planner.scenario import Origin  # noqa: E402
-from gcs_planner.upload import UploadOptions, verified_upload  # noqa: E402
+from gcs_planner.upload import UploadOptions, verified_upload_task  # noqa: E402
 
 #: After a failed upload the vehicle denies others until its own upload timeout (8 s) passes.
 SETTLE_S = 9.0
@@ -87,20 +87,19 @@ def ours(urls: list[str], items, verify: bool) -> tuple[float, int]:
         for lk in links:
             lk.wait_ready(30)
 
-        def one(link) -> int:
+        def one(link):  # a task of the links' one loop: every vehicle at once, one thread
             if verify:
                 try:
-                    verified_upload(link, items, options=UploadOptions())
+                    yield from verified_upload_task(link, items, options=UploadOptions())
                 except LinkError:
                     return 1
                 return 0
             ident = link.identity
-            out = link.run(Upload(items, ident.system_id, ident.component_id))
+            out = yield Run(link, Upload(items, ident.system_id, ident.component_id))
             return 0 if out.ok or out.result is Result.UNACKNOWLEDGED else 1
 
         t0 = time.perf_counter()
-        with ThreadPoolExecutor(len(links)) as pool:
-            failed = sum(pool.map(one, links))
+        failed = sum(shared_loop(links).run_tasks([one(lk) for lk in links]))
         return time.perf_counter() - t0, failed
     finally:
         for lk in links:

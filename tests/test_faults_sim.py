@@ -145,7 +145,7 @@ def test_500_ms_latency_each_way(scenario):
     assert took > 2 * 6 * 1.0  # at least one round trip per item each way
 
 
-@pytest.mark.parametrize("n_items", [50, 300])
+@pytest.mark.parametrize("n_items", [50, pytest.param(300, marks=pytest.mark.slow)])
 def test_four_concurrent_uploads_verify_at_20_percent_loss(scenario, n_items):
     """At 20 % loss each lost request costs the vehicle's own 1 s re-request timer (ArduPilot's,
     which the mock follows): 50 items take about 30 s, 300 items about 150 s (docs/upload.md)."""
@@ -159,6 +159,18 @@ def test_four_concurrent_uploads_verify_at_20_percent_loss(scenario, n_items):
         got = list(world.fleet.autopilots[k].server.items)
         assert [(g.x, g.y, g.z) for g in got[1:]] == [(i.x, i.y, i.z) for i in items[1:]]
     print(f"\n{n_items} items x 4 at 20 % loss: {world.t - t0:.1f} s of protocol time")
+
+
+def test_the_same_lossy_run_gives_the_same_result(scenario):
+    """Deterministic: the loss, the fleet and the ground station all run on the seeded clock
+    (a whole flight is as deterministic; this is the cheap check)."""
+
+    def run():
+        world, links = world_of(4, FaultModel(loss=0.2, reorder=0.1, seed=5))
+        results = upload_all(links, synthetic_items(30, scenario.origin))
+        return results, world.t, world.line_stats()
+
+    assert run() == run()
 
 
 def test_a_vehicle_that_stops_answering_fails_within_the_timeout_while_the_others_verify(scenario):
@@ -192,6 +204,7 @@ def test_a_vehicle_that_stops_answering_fails_within_the_timeout_while_the_other
     assert all(isinstance(r, int) for i, r in enumerate(results) if i != 1), results
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("rate_hz", [500, 2000])
 def test_a_spoofing_flood_cannot_starve_a_signed_upload(scenario, rate_hz):
     """Issue 13: one of five signed uploads once failed over UDP while a peer spoofed the

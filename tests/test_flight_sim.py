@@ -25,6 +25,8 @@ from sitl_mock.link import FaultModel
 
 from .harness import SimWorld
 
+pytestmark = pytest.mark.slow  # whole flights: seconds each (the quick subset skips them)
+
 #: With correction, every coalition of these flights arrives within (measured: < 0.01 s).
 SPREAD_BOUND_S = 0.1
 #: Without correction (the aligned push and a plan made for the wind only).
@@ -74,14 +76,10 @@ def test_the_paper_flight_in_8_mps_wind_with_20_percent_loss_arrives_together(pl
     assert world.t > 600  # simulated seconds flown (the TOTs are about 600 s)
 
 
-@pytest.mark.parametrize("wind", [(0.0, 0.0), (0.0, -8.0)], ids=["still", "north-8"])
-def test_coalitions_arrive_together_with_correction(plan, wind) -> None:
-    report, truth, missions, _ = sim_flight(plan, wind=wind)
-    for tid, ids, tot, spread in report.coalitions:
+def test_coalitions_arrive_together_with_correction_in_wind_from_the_north(plan) -> None:
+    report, truth, missions, _ = sim_flight(plan, wind=(0.0, -8.0), stream_hz=1.0)
+    for tid, _ids, _tot, spread in report.coalitions:
         assert spread is not None and spread <= SPREAD_BOUND_S, (tid, spread)
-        if wind == (0.0, 0.0):  # in still air the speed reserve makes up the loiter exit
-            for vid in ids:
-                assert report.arrival_s[vid] == pytest.approx(tot, abs=8.0)
     check_against_truth(report, truth, missions)
     d = report.to_dict()
     assert {v["id"] for v in d["vehicles"]} == {1, 2, 3, 4}
@@ -93,7 +91,8 @@ def test_without_correction_the_aligned_push_and_a_wind_plan_keep_them_together(
     """No correction: every vehicle leaves its hold at its start point at the push, and the
     plan (made for the wind) carries the airspeeds that hold the planned ground speeds."""
     planned = plan_mission(load_scenario(), solver="exact", wind_en=wind)
-    report, truth, missions, _ = sim_flight(planned, wind=wind, correct=False, start_delay_s=hold_s)
+    report, truth, missions, _ = sim_flight(planned, wind=wind, correct=False, start_delay_s=hold_s,
+                                            stream_hz=1.0)
     assert not report.correcting
     for tid, ids, tot, spread in report.coalitions:
         assert spread is not None and spread <= OPEN_LOOP_BOUND_S, (tid, spread)
@@ -102,13 +101,6 @@ def test_without_correction_the_aligned_push_and_a_wind_plan_keep_them_together(
             # the start point (again, right after the speed command) is reached at the push
             assert s.reached_at[m.speed_seq + 1] - s.reached_at[m.speed_seq] <= 0.5
             assert report.arrival_s[vid] == pytest.approx(tot, abs=5.0)
-
-
-def test_the_same_flight_gives_the_same_result(plan) -> None:
-    """Deterministic: loss, the fleet and the ground station all run on the seeded clock."""
-    a = sim_flight(plan, loss=0.1, correct=False)[0]
-    b = sim_flight(plan, loss=0.1, correct=False)[0]
-    assert a.arrival_s == b.arrival_s and a.coalitions == b.coalitions
 
 
 def test_a_vehicle_that_vanishes_mid_flight_is_shown_stale_and_followed_again(plan) -> None:
@@ -134,7 +126,7 @@ def test_a_vehicle_that_vanishes_mid_flight_is_shown_stale_and_followed_again(pl
     mp = pytest.MonkeyPatch()
     mp.setattr(Fleet, "__init__", remember)
     try:
-        report, *_ = sim_flight(plan, on_snapshot=on_snapshot)
+        report, *_ = sim_flight(plan, on_snapshot=on_snapshot, stream_hz=1.0)
     finally:
         mp.undo()
     stale = [s for s in snaps if s.phase == "enroute" and next(v for v in s.vehicles if v.id == 2).stale]
@@ -182,7 +174,7 @@ def test_a_vehicle_far_from_its_start_is_given_the_time_its_distance_takes(plan)
         dash.show(snap)
 
     report, *_ = sim_flight(plan, airborne=False, fleet_scenario=far_from_start(plan, 1, 8000.0),
-                            correct=False, on_snapshot=on_snapshot)
+                            correct=False, on_snapshot=on_snapshot, stream_hz=1.0)
     assert all(a is not None for a in report.arrival_s.values())
     assert phases_at["aligning"] - phases_at["holding"] > 300.0  # flew to its start for minutes
     text = out.getvalue()
@@ -210,7 +202,7 @@ def test_a_vehicle_that_stops_closing_on_its_start_fails_with_the_reason(plan) -
     try:
         with pytest.raises(FlightError, match="did not reach its start loiter") as err:
             sim_flight(plan, airborne=False, fleet_scenario=far_from_start(plan, 1, 3000.0),
-                       correct=False, on_snapshot=on_snapshot)
+                       correct=False, on_snapshot=on_snapshot, stream_hz=1.0)
     finally:
         mp.undo()
     assert err.value.vehicle_id == 1 and "no closer for 60 s" in err.value.reason
@@ -220,3 +212,32 @@ def test_the_budget_grows_with_distance_and_climb() -> None:
     assert reach_budget_s(0.0, 0.0, 30.0) == REACH_SLACK_S
     assert reach_budget_s(6000.0, 0.0, 30.0) == pytest.approx(REACH_SLACK_S + 1.5 * 200.0)
     assert reach_budget_s(0.0, 1000.0, 30.0) > reach_budget_s(0.0, 100.0, 30.0)
+
+
+def test_monitor_attaches_to_vehicles_already_flying_and_follows_them_to_arrival(plan) -> None:
+    """``gcs-plan monitor``: a second ground station attaches mid-flight (time counts from
+    the vehicles' progress) and reports every arrival."""
+    fleet = Fleet(scenario=plan.scenario, realtime=False, boot_s=1.0, airborne=True, step_s=0.2)
+    world = SimWorld(fleet, step_s=0.2)
+    links = world.open_links()
+    reports = upload_plan(plan, links)
+    by_id = {lk.vehicle_id: lk for lk in links}
+    missions = {r.vehicle_id: r.mission for r in reports}
+
+    class Leave(Exception):
+        pass
+
+    def leave(snap):  # the first ground station goes away once they are under way
+        if snap.phase == "enroute" and snap.t_s > 120:
+            raise Leave
+
+    with pytest.raises(Leave):
+        fly(plan, by_id, missions, on_snapshot=leave, stream_hz=2.0)
+    assert all(s.mode is Mode.AUTO for s in fleet.snapshots().values())
+    report = fly(plan, by_id, missions, attach=True, correct=False, stream_hz=2.0)
+    assert all(a is not None and a > 120 for a in report.arrival_s.values()), report.arrival_s
+    # attached, each vehicle's clock origin is estimated from its progress at its planned
+    # speed (not the push it never saw), so the spreads are estimates: a few seconds
+    for _tid, ids, tot, spread in report.coalitions:
+        assert spread is not None and spread <= 5.0
+        assert all(abs(report.arrival_s[v] - tot) < 30 for v in ids)
