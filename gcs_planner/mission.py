@@ -58,6 +58,9 @@ from .plan import Plan, VehiclePlan
 from .scenario import Origin
 
 FRAME = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+#: The frame of a command without a position (DO_CHANGE_SPEED), as MAVLink specifies it;
+#: PX4 refuses such an item in a global frame (MAV_MISSION_UNSUPPORTED).
+FRAME_NONE = mavlink.MAV_FRAME_MISSION
 CMD_WAYPOINT = mavlink.MAV_CMD_NAV_WAYPOINT
 CMD_TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF
 CMD_LOITER_UNLIM = mavlink.MAV_CMD_NAV_LOITER_UNLIM
@@ -118,6 +121,22 @@ class Autopilot(Enum):
     def in_place(self) -> bool:
         """Upload overwrites the stored mission item by item (ArduPilot), not atomically."""
         return self is Autopilot.ARDUPILOT
+
+    def stored(self, item: MissionItem) -> MissionItem:
+        """``item`` as this autopilot hands it back once stored exactly (what a download of a
+        faithfully stored mission holds).
+
+        Only encodings that fly the same are absorbed; anything that would change the flight
+        (a radius cut to whole metres, a position moved) still differs. ArduPilot keeps
+        positions in degE7 whatever the frame and returns an integer frame as its float twin
+        (6 -> 3, 5 -> 0), and a command without a position in frame 0
+        (``../shared/ardupilot/README.md``, measured on ArduPlane 4.7).
+        """
+        if self is not Autopilot.ARDUPILOT:
+            return item
+        if item.command in POSITIONAL:
+            return replace(item, frame=FILE_FRAME.get(item.frame, item.frame))
+        return replace(item, frame=mavlink.MAV_FRAME_GLOBAL)
 
 
 @dataclass(frozen=True)
@@ -341,7 +360,9 @@ def vehicle_mission(
         x = y = 0
         if en is not None:
             x, y = to_global(sc.origin, float(en[0]), float(en[1]))
-        items.append(MissionItem(seq=len(items), command=command, x=x, y=y, z=f32(z) if en is not None else 0.0,
+        frame = FRAME if en is not None else FRAME_NONE
+        items.append(MissionItem(seq=len(items), command=command, frame=frame, x=x, y=y,
+                                 z=f32(z) if en is not None else 0.0,
                                  **{k: f32(v) for k, v in params.items()}))
         return len(items) - 1
 
@@ -414,7 +435,8 @@ def mission_differences(
 ) -> list[str]:
     """How a downloaded mission differs from the one sent (empty: verified).
 
-    ArduPilot's item 0 is its own home position and is not compared.
+    Each item sent is compared with what the autopilot stores of it
+    (:meth:`Autopilot.stored`); ArduPilot's item 0 is its own home position and is not compared.
     """
     if len(received) != len(sent):
         return [f"the vehicle holds {len(received)} items, {len(sent)} were sent"]
@@ -422,7 +444,7 @@ def mission_differences(
     for a, b in zip(sent, received, strict=True):
         if autopilot.home_item and a.seq == 0:
             continue
-        why = a.difference(b)
+        why = autopilot.stored(a).difference(b)
         if why:
             out.append(why)
     return out

@@ -22,7 +22,13 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl_mock import telemetry
 from sitl_mock.geo import LocalFrame
-from sitl_mock.mission_server import GLOBAL_FRAMES, MissionItem, MissionServer, UploadMode
+from sitl_mock.mission_server import (
+    GLOBAL_FRAMES,
+    MissionItem,
+    MissionServer,
+    UploadMode,
+    ardupilot_storage,
+)
 from sitl_mock.vehicle import (
     AircraftState,
     Airframe,
@@ -226,6 +232,7 @@ class Autopilot:
             legacy_requests=cfg.legacy_requests,
             may_clear=lambda: self.mode is not Mode.AUTO,
             current=self._flagged_seq,
+            storage=ardupilot_storage if cfg.identity is Identity.ARDUPILOT else None,
         )
         self.first_seq = 1 if cfg.identity is Identity.ARDUPILOT else 0
         self.current_seq = self.first_seq

@@ -160,6 +160,40 @@ def _int_xy_to_float(frame: int, x: int, y: int) -> tuple[float, float]:
     return x / scale, y / scale
 
 
+#: The float twin of each integer global frame (ArduPilot hands stored items back in it).
+_FLOAT_TWIN = {
+    mavlink.MAV_FRAME_GLOBAL_INT: mavlink.MAV_FRAME_GLOBAL,
+    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+}
+#: Commands ArduPilot stores with a location.
+_WITH_LOCATION = frozenset({
+    mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_NAV_LOITER_UNLIM,
+    mavlink.MAV_CMD_NAV_LOITER_TURNS, mavlink.MAV_CMD_NAV_LOITER_TIME, mavlink.MAV_CMD_NAV_LAND,
+    mavlink.MAV_CMD_NAV_LOITER_TO_ALT, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+})
+_LOITERS = frozenset({mavlink.MAV_CMD_NAV_LOITER_UNLIM, mavlink.MAV_CMD_NAV_LOITER_TURNS,
+                      mavlink.MAV_CMD_NAV_LOITER_TIME, mavlink.MAV_CMD_NAV_LOITER_TO_ALT})
+
+
+def ardupilot_storage(item: MissionItem) -> MissionItem:
+    """What ArduPlane 4.7 keeps of an uploaded item, as its download hands it back
+    (measured on ArduPlane SITL, ``shared/ardupilot/README.md``): an integer frame becomes its
+    float twin, a command without a location comes back in frame 0, a waypoint's hold time is
+    dropped (fixed wing ignores it), its acceptance and pass radii are whole metres (at most
+    255), a loiter radius is whole metres with its sign; fence and rally items come back in
+    frame 0 (their positions and radii unchanged)."""
+    if item.mission_type != 0 or item.command not in _WITH_LOCATION:
+        return replace(item, frame=mavlink.MAV_FRAME_GLOBAL)
+    item = replace(item, frame=_FLOAT_TWIN.get(item.frame, item.frame))
+    if item.command == mavlink.MAV_CMD_NAV_WAYPOINT:
+        return replace(item, param1=0.0, param2=float(min(255, max(0, int(item.param2)))),
+                       param3=float(min(255, int(abs(item.param3)))))
+    if item.command in _LOITERS:
+        return replace(item, param3=float(math.trunc(item.param3)))
+    return item
+
+
 def _invalid_field(item: MissionItem) -> int | None:
     """The MAV_MISSION_RESULT for an item no autopilot would store, or None.
 
@@ -196,6 +230,8 @@ class MissionServer:
     every time the stored mission changes, so the autopilot can notice.
     ``refuse_uploads_with`` (a MAV_MISSION_RESULT) makes MISSION_COUNT be
     answered with that result, as ArduPlane does while it boots (NO_SPACE).
+    ``storage`` maps an accepted item to what the vehicle keeps of it (a download returns
+    that), e.g. :func:`ardupilot_storage`.
     """
 
     def __init__(
@@ -211,6 +247,7 @@ class MissionServer:
         upload_timeout_s: float = 8.0,
         may_clear: Callable[[], bool] | None = None,
         current: Callable[[], int] | None = None,
+        storage: Callable[[MissionItem], MissionItem] | None = None,
     ) -> None:
         self.system_id = system_id
         self.component_id = component_id
@@ -222,6 +259,7 @@ class MissionServer:
         self.upload_timeout_s = upload_timeout_s
         self.may_clear = may_clear
         self.current = current
+        self.storage = storage
         self.items: list[MissionItem] = []
         self.revision = 0
         self.refuse_uploads_with: int | None = None
@@ -332,6 +370,8 @@ class MissionServer:
             self._abandon(Outcome.UPLOAD_REFUSED)
             return [self._ack(peer, refusal)]
         item = replace(item, current=0)
+        if self.storage is not None:
+            item = self.storage(item)
         up.received.append(item)
         if self.upload_mode is UploadMode.IN_PLACE:
             if item.seq < len(self.items):

@@ -14,7 +14,7 @@ import pytest
 from pymavlink import mavwp
 
 from gcs_planner.export import ExportError, export_missions, mission_files, plan_document
-from gcs_planner.mission import Autopilot, plan_missions
+from gcs_planner.mission import POSITIONAL, Autopilot, plan_missions
 from gcs_planner.plan import plan_mission
 from gcs_planner.scenario import load_scenario
 
@@ -27,9 +27,11 @@ def plan():
 
 
 def file_items(mission):
-    """The items as a file carries them: no ArduPilot home, float frame 3, renumbered."""
+    """The items as a file carries them: no ArduPilot home, float frame 3 (2, MAV_FRAME_MISSION,
+    for a command without a position, as QGroundControl writes it), renumbered."""
     items = list(mission.items)[1:] if mission.autopilot.home_item else list(mission.items)
-    return [replace(it, seq=i, frame=3, current=int(i == 0)) for i, it in enumerate(items)]
+    return [replace(it, seq=i, frame=3 if it.command in POSITIONAL else 2, current=int(i == 0))
+            for i, it in enumerate(items)]
 
 
 @pytest.mark.parametrize("autopilot", [Autopilot.ARDUPILOT, Autopilot.PX4])
@@ -114,7 +116,8 @@ def test_wpl_loads_in_the_mavproxy_loader_to_the_same_items(plan, tmp_path):
         assert home.frame == 0 and home.z == pytest.approx(plan.scenario.origin.alt_m)
         for seq in range(1, m.count):
             w, it = loader.wp(seq), m.items[seq]
-            assert (w.command, w.frame, w.autocontinue) == (it.command, 3, it.autocontinue)
+            assert (w.command, w.frame, w.autocontinue) == (it.command, 3 if it.command in POSITIONAL else 2,
+                                                             it.autocontinue)
             assert (w.param1, w.param2, w.param3, w.param4) == pytest.approx(
                 (it.param1, it.param2, it.param3, it.param4), abs=1e-6)
             if it.command != 178:

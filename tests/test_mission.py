@@ -16,6 +16,8 @@ from gcs_planner.mission import (
     CMD_TAKEOFF,
     CMD_WAYPOINT,
     FRAME,
+    FRAME_NONE,
+    POSITIONAL,
     Autopilot,
     acceptance_radius,
     airspeed_for,
@@ -104,7 +106,7 @@ def test_layout_follows_the_mission_contract(plan, autopilot):
     assert cmds[-2:] == [CMD_WAYPOINT, CMD_LOITER_UNLIM]
     assert [it.seq for it in m.items] == list(range(m.count))
     assert sum(it.current for it in m.items) == 1 and m.items[0].current == 1
-    assert all(it.frame == FRAME for it in m.items)
+    assert all(it.frame == (FRAME if it.command in POSITIONAL else FRAME_NONE) for it in m.items)
     assert all(it.mission_type == 0 and it.autocontinue == 1 for it in m.items)
     assert m.items[m.hold_seq].command == CMD_LOITER_UNLIM
     assert m.items[m.speed_seq].command == CMD_CHANGE_SPEED and m.speed_seq == m.hold_seq + 1
@@ -230,16 +232,25 @@ def test_wind_gives_a_speed_item_per_leg_after_the_waypoint_that_starts_it(plan)
 
 def test_differences_found_and_home_ignored_on_ardupilot(plan):
     m = vehicle_mission(plan, 1, Autopilot.ARDUPILOT)
-    got = list(m.items)
+    # what ArduPlane 4.7 hands back (shared/ardupilot/README.md): integer frames as their float
+    # twins, commands without a position in frame 0, its own home as item 0
+    twin = {mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT}
+    got = [replace(it, frame=twin[it.frame] if it.command in POSITIONAL else 0) for it in m.items]
     got[0] = replace(got[0], x=got[0].x + 1000, current=0)  # ArduPilot reports its own home
     got[1] = replace(got[1], current=1)  # current is state, not data
-    got[m.speed_seq] = replace(got[m.speed_seq], frame=mavlink.MAV_FRAME_MISSION)  # rewritten frame
     assert mission_differences(m.items, got, Autopilot.ARDUPILOT) == []
     assert mission_differences(m.items, got, Autopilot.PX4) != []
-    bad = list(m.items)
+    # a radius stored other than sent would fly differently: still a difference
+    loiter = replace(got[m.hold_seq], param3=got[m.hold_seq].param3 - 0.5)
+    assert "param3" in mission_differences(m.items, [*got[:m.hold_seq], loiter, *got[m.hold_seq + 1:]],
+                                           Autopilot.ARDUPILOT)[0]
+    # the integer frame itself is a different frame: a wrong altitude reference is not absorbed
+    agl = [replace(it, frame=mavlink.MAV_FRAME_GLOBAL) if it.command in POSITIONAL else it for it in got]
+    assert "frame" in mission_differences(m.items, agl, Autopilot.ARDUPILOT)[0]
+    bad = list(got)
     bad[m.speed_seq] = replace(bad[m.speed_seq], param2=bad[m.speed_seq].param2 + 0.5)
     assert "param2" in mission_differences(m.items, bad, Autopilot.ARDUPILOT)[0]
-    bad = list(m.items)
+    bad = list(got)
     bad[-1] = replace(bad[-1], y=bad[-1].y + 1)
     assert "position" in mission_differences(m.items, bad, Autopilot.ARDUPILOT)[0]
     assert "holds 3 items" in mission_differences(m.items, m.items[:3], Autopilot.ARDUPILOT)[0]

@@ -13,6 +13,17 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from .memory import MemoryVehicle
 
+#: ArduPlane hands a stored item back in the float twin of its integer frame, and a command
+#: without a position in frame 0 (shared/ardupilot/README.md).
+_ARDUPILOT_FRAME = {mavlink.MAV_FRAME_GLOBAL_INT: mavlink.MAV_FRAME_GLOBAL,
+                    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT}
+
+
+def _as_ardupilot_stores(m):
+    if m.get_type() == "MISSION_ITEM_INT":
+        m.frame = _ARDUPILOT_FRAME.get(m.frame, mavlink.MAV_FRAME_GLOBAL)
+    return m
+
 
 class UdpVehicle:
     def __init__(self, vehicle: MemoryVehicle, autopilot: int = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
@@ -59,6 +70,8 @@ class UdpVehicle:
                 for msg in self.parser.parse_buffer(data) or []:
                     self.heard.append((now, data[0], msg))
                     out = self.vehicle.receive(msg, now)
+                    if self.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA:
+                        out = [_as_ardupilot_stores(m) for m in out]
                     if self.corrupt is not None:
                         out = [self.corrupt(m) if m.get_type() == "MISSION_ITEM_INT" else m for m in out]
                     self._send(out)

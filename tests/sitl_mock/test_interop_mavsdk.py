@@ -59,10 +59,11 @@ def test_mavsdk_mission_raw_round_trip_arm_start_and_move(make_fleet, sdk, ident
     back = mr.download_mission()
     assert len(back) == len(items)
     first = 1 if ardupilot else 0
+    # ArduPlane hands integer frames back as their float twins (6 -> 3); PX4 as sent
+    frame = 3 if ardupilot else REL_INT
     for mine, theirs in zip(items[first:], back[first:], strict=True):
-        assert [getattr(theirs, f) for f in FIELDS] == pytest.approx(
-            [getattr(mine, f) for f in FIELDS]
-        )
+        want = {f: getattr(mine, f) for f in FIELDS} | {"frame": frame}
+        assert [getattr(theirs, f) for f in FIELDS] == pytest.approx([want[f] for f in FIELDS])
     if ardupilot:  # item 0 is home: where the vehicle stands, altitude above mean sea level
         assert (back[0].frame, back[0].command, back[0].z) == (0, 16, pytest.approx(584.0))
         assert (back[0].x, back[0].y) == (round(s.lat * 1e7), round(s.lon * 1e7))

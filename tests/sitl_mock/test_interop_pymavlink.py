@@ -98,7 +98,8 @@ def test_pymavlink_uploads_downloads_arms_starts_and_sees_it_move(make_fleet, ma
     got = download(peer)
     assert len(got) == wp.count()
     for mine, theirs in zip([wp.wp(i) for i in range(1, wp.count())], got[1:], strict=True):
-        assert (theirs.command, theirs.frame % 2) == (mine.command, mine.frame % 2)
+        # as ArduPlane stores it: an integer frame comes back as its float twin
+        assert (theirs.command, theirs.frame) == (mine.command, {5: 0, 6: 3}.get(mine.frame, mine.frame))
         lat_theirs = theirs.x if theirs.get_type() == "MISSION_ITEM" else theirs.x / 1e7
         lat_mine = mine.x if mine.get_type() == "MISSION_ITEM" else mine.x / 1e7
         assert lat_theirs == pytest.approx(lat_mine, abs=4e-6)  # float32 in legacy MISSION_ITEM

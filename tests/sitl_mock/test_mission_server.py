@@ -7,7 +7,13 @@ import random
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl_mock.mission_server import MissionItem, MissionServer, Outcome, UploadMode
+from sitl_mock.mission_server import (
+    MissionItem,
+    MissionServer,
+    Outcome,
+    UploadMode,
+    ardupilot_storage,
+)
 
 GCS = (255, 190)
 VEHICLE = 7
@@ -289,3 +295,33 @@ def test_items_with_impossible_fields_are_refused_with_the_matching_result():
     nan_params = item_msg(0)
     nan_params.param4 = float("nan")  # "default yaw": allowed
     assert s.receive(nan_params, 0.0)[0].type == mavlink.MAV_MISSION_ACCEPTED
+
+
+def test_ardupilot_storage_hands_back_what_arduplane_stores():
+    """The table measured on ArduPlane 4.7 SITL (shared/ardupilot/README.md), item by item."""
+    s = server(UploadMode.IN_PLACE, storage=ardupilot_storage)
+    rel_int, mission = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_FRAME_MISSION
+    sent = [  # (frame, command, param1..4)
+        (rel_int, mavlink.MAV_CMD_NAV_WAYPOINT, 1.5, 36.4, 10.7, 0.0),
+        (rel_int, mavlink.MAV_CMD_NAV_WAYPOINT, 0.0, 300.0, 0.0, 0.0),
+        (rel_int, mavlink.MAV_CMD_NAV_LOITER_UNLIM, 0.0, 0.0, 390.0, 0.0),
+        (rel_int, mavlink.MAV_CMD_NAV_LOITER_UNLIM, 0.0, 0.0, -1250.6, 0.0),
+        (mission, mavlink.MAV_CMD_DO_CHANGE_SPEED, 0.0, 17.173, -1.0, 0.0),
+        (mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_CMD_NAV_WAYPOINT, 0.0, 5.0, 0.0, 0.0),
+    ]
+    out = s.receive(count_msg(len(sent)), 0.0)
+    for seq, (frame, cmd, *params) in enumerate(sent):
+        assert out[0].seq == seq
+        out = s.receive(from_gcs(mavlink.MAVLink_mission_item_int_message(
+            VEHICLE, 1, seq, frame, cmd, 0, 1, *params, 350000000 + seq, 1490000000, 100.0)), 0.0)  # fmt: skip
+    assert out[0].type == mavlink.MAV_MISSION_ACCEPTED
+    got = [(it.frame, it.param1, it.param2, it.param3) for it in s.items]
+    assert got == [
+        (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, 0.0, 36.0, 10.0),
+        (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, 0.0, 255.0, 0.0),
+        (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, 0.0, 0.0, 390.0),
+        (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, 0.0, 0.0, -1250.0),
+        (mavlink.MAV_FRAME_GLOBAL, 0.0, pytest.approx(17.173, abs=1e-5), -1.0),
+        (mavlink.MAV_FRAME_GLOBAL, 0.0, 5.0, 0.0),
+    ]
+    assert [(it.x, it.y) for it in s.items] == [(350000000 + i, 1490000000) for i in range(len(sent))]

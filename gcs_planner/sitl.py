@@ -1,0 +1,267 @@
+"""Start and stop SITL autopilots on loopback, one per scenario vehicle (an I/O edge).
+
+ArduPlane SITL (``arduplane``, built with ``./waf configure --board sitl; ./waf plane``) runs
+one process per vehicle, each in its own working directory (it writes ``eeprom.bin`` and
+logs there). Instance ``I`` speaks MAVLink on TCP 127.0.0.1:(5760 + 10 I), the port
+``--sitl`` connects to, and exits by itself when the process that started it exits, so the
+launcher stays in the foreground while the vehicles fly.
+
+A vehicle's home (where it sits on the ground at boot) is either its scenario start, along
+its start heading, or the scenario origin (``home="origin"``), from where the mission's
+takeoff and first leg fly it to its start.
+
+Used by ``gcs-plan sitl`` and by the SITL test fixtures alike.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pymap3d
+
+from .scenario import Scenario
+
+#: ArduPlane's MAVLink port of instance 0 (SERIAL0); instance I adds 10 I.
+ARDUPILOT_BASE_PORT = 5760
+ARDUPLANE_ENV = "ARDUPLANE_SITL"
+
+
+class SitlError(RuntimeError):
+    """A SITL autopilot that cannot be found or started (the message says why)."""
+
+
+@dataclass(frozen=True)
+class Home:
+    """Where a SITL vehicle boots: WGS84 degrees, metres above mean sea level, compass heading."""
+
+    lat: float
+    lon: float
+    alt_m: float
+    heading_deg: float
+
+    def arg(self) -> str:
+        return f"{self.lat:.7f},{self.lon:.7f},{self.alt_m:.2f},{self.heading_deg:.1f}"
+
+
+def vehicle_homes(sc: Scenario, where: str = "start") -> dict[int, Home]:
+    """Each scenario vehicle's home: its start along its heading, or the scenario origin."""
+    out = {}
+    for v in sc.vehicles:
+        east, north = (v.x, v.y) if where == "start" else (0.0, 0.0)
+        lat, lon, _ = pymap3d.enu2geodetic(east, north, 0.0, sc.origin.lat, sc.origin.lon, sc.origin.alt_m)
+        out[v.id] = Home(float(lat), float(lon), sc.origin.alt_m, v.heading_deg)
+    return out
+
+
+def _search_roots() -> list[Path]:
+    """Folders holding a ``shared/`` of test autopilots: above the working directory and
+    above this source tree (a checkout next to ``shared/``)."""
+    here = [Path.cwd(), *Path.cwd().parents, *Path(__file__).resolve().parents]
+    seen: list[Path] = []
+    for p in here:
+        if p not in seen:
+            seen.append(p)
+    return seen
+
+
+def find_binary(explicit: str | None, env: str, names: Sequence[str], shared: str) -> Path:
+    """The autopilot binary: ``explicit``, else ``$env``, else ``names`` on PATH, else
+    ``shared/<shared>`` next to the working directory or this checkout.
+
+    Raises :class:`SitlError` saying where it looked.
+    """
+    for given, what in ((explicit, "the option"), (os.environ.get(env), f"${env}")):
+        if given:
+            p = Path(given).expanduser()
+            if p.is_dir():
+                p = p / names[0]
+            if p.is_file() and os.access(p, os.X_OK):
+                return p.resolve()
+            raise SitlError(f"{given} (from {what}) is not an executable {names[0]}")
+    for name in names:
+        found = shutil.which(name)
+        if found:
+            return Path(found).resolve()
+    for root in _search_roots():
+        p = root / "shared" / shared
+        if p.is_file() and os.access(p, os.X_OK):
+            return p.resolve()
+    raise SitlError(f"no {names[0]} found: give its path with --binary or ${env}, "
+                    f"or put it on PATH (looked for shared/{shared} too)")
+
+
+def find_arduplane(explicit: str | None = None) -> Path:
+    """The ArduPlane SITL binary (see :func:`find_binary`)."""
+    return find_binary(explicit, ARDUPLANE_ENV, ("arduplane",), "ardupilot/arduplane")
+
+
+def arduplane_ports(instance: int) -> tuple[tuple[str, int], ...]:
+    """What ArduPlane instance ``instance`` binds on 127.0.0.1: SERIAL0-2 (TCP), RC in (UDP)."""
+    base = ARDUPILOT_BASE_PORT + 10 * instance
+    return (("tcp", base), ("tcp", base + 2), ("tcp", base + 3), ("udp", base - 259))
+
+
+def arduplane_url(instance: int) -> str:
+    return f"tcp:127.0.0.1:{ARDUPILOT_BASE_PORT + 10 * instance}"
+
+
+def port_in_use(kind: str, port: int) -> bool:
+    """Whether 127.0.0.1:``port`` is bound (by probing a bind, so no client slot is taken)."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM if kind == "tcp" else socket.SOCK_DGRAM)
+    try:
+        s.bind(("127.0.0.1", port))
+    except OSError as err:
+        return err.errno == errno.EADDRINUSE
+    finally:
+        s.close()
+    return False
+
+
+def free_instances(count: int, ports: Callable[[int], Sequence[tuple[str, int]]], *,
+                   first: int = 0, limit: int = 200) -> list[int]:
+    """``count`` instance numbers from ``first`` up whose ports are all free now."""
+    out: list[int] = []
+    for i in range(first, first + limit):
+        if not any(port_in_use(kind, p) for kind, p in ports(i)):
+            out.append(i)
+            if len(out) == count:
+                return out
+    raise SitlError(f"no {count} free SITL instance numbers in {first}-{first + limit - 1}")
+
+
+@dataclass
+class SitlVehicle:
+    """One running SITL autopilot process."""
+
+    vehicle_id: int
+    instance: int
+    url: str
+    workdir: Path
+    process: subprocess.Popen
+    ports: tuple[tuple[str, int], ...]
+
+    def ready(self) -> bool:
+        """Its MAVLink port is listening (probed by bind, so no client slot is taken)."""
+        kind, port = self.ports[0]
+        return port_in_use(kind, port)
+
+
+@dataclass
+class SitlFleet:
+    """SITL autopilots for some scenario vehicles; a context manager that always stops them."""
+
+    vehicles: list[SitlVehicle] = field(default_factory=list)
+    _tmp: list[tempfile.TemporaryDirectory] = field(default_factory=list)
+
+    @property
+    def urls(self) -> list[str]:
+        return [v.url for v in self.vehicles]
+
+    def __enter__(self) -> SitlFleet:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def wait_ready(self, timeout_s: float = 30.0) -> None:
+        """Block until every instance listens on its MAVLink port (bounded); an instance
+        that exits first, or the timeout, raises :class:`SitlError`."""
+        deadline = time.monotonic() + timeout_s
+        pending = list(self.vehicles)
+        while pending:
+            for v in list(pending):
+                code = v.process.poll()
+                if code is not None:
+                    raise SitlError(f"vehicle {v.vehicle_id}: SITL instance {v.instance} exited "
+                                    f"with status {code} (its files: {v.workdir})")
+                if v.ready():
+                    pending.remove(v)
+            if pending and time.monotonic() > deadline:
+                raise SitlError(f"SITL instances {[v.instance for v in pending]} not listening "
+                                f"after {timeout_s:.0f} s")
+            if pending:
+                time.sleep(0.05)
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        """Terminate every instance (then kill what is left) and remove their folders."""
+        for v in self.vehicles:
+            if v.process.poll() is None:
+                v.process.send_signal(signal.SIGTERM)
+        for v in self.vehicles:
+            try:
+                v.process.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                v.process.kill()
+                v.process.wait(timeout=5)
+        self.vehicles.clear()
+        for t in self._tmp:
+            t.cleanup()
+        self._tmp.clear()
+
+
+def start_arduplane(
+    sc: Scenario,
+    vehicle_ids: Sequence[int] | None = None,
+    *,
+    binary: str | Path | None = None,
+    speedup: float = 1.0,
+    home: str = "start",
+    instances: Sequence[int] | None = None,
+    defaults: str | Path | None = None,
+    workdir: str | Path | None = None,
+    log: bool = False,
+) -> SitlFleet:
+    """Start one ArduPlane SITL per vehicle (``vehicle_ids``, default all), system id = the
+    vehicle id, fresh parameters and mission (``-w``), booting at once (``--serial0 tcp:0``).
+
+    ``instances`` default to the lowest free ones, ``defaults`` to ``plane.parm`` next to
+    the binary. Returns without waiting: see :meth:`SitlFleet.wait_ready`.
+    """
+    exe = find_arduplane(None if binary is None else str(binary))
+    ids = list(vehicle_ids) if vehicle_ids is not None else [v.id for v in sc.vehicles]
+    homes = vehicle_homes(sc, home)
+    unknown = [i for i in ids if i not in homes]
+    if unknown:
+        raise SitlError(f"no vehicle {unknown[0]} in the scenario")
+    inst = list(instances) if instances is not None else free_instances(len(ids), arduplane_ports)
+    if len(inst) != len(ids):
+        raise SitlError(f"{len(ids)} vehicles but {len(inst)} instance numbers")
+    busy = [i for i in inst if any(port_in_use(k, p) for k, p in arduplane_ports(i))]
+    if busy:
+        raise SitlError(f"SITL instance {busy[0]}: port {arduplane_url(busy[0]).rsplit(':', 1)[1]} "
+                        "or one of its others is already in use (another SITL running?)")
+    parm = Path(defaults) if defaults is not None else exe.parent / "plane.parm"
+    fleet = SitlFleet()
+    try:
+        for vid, i in zip(ids, inst, strict=True):
+            if workdir is None:
+                tmp = tempfile.TemporaryDirectory(prefix=f"arduplane-{vid}-")
+                fleet._tmp.append(tmp)
+                wd = Path(tmp.name)
+            else:
+                wd = Path(workdir) / f"vehicle-{vid}"
+                wd.mkdir(parents=True, exist_ok=True)
+            cmd = [str(exe), "--model", "plane", "--speedup", f"{speedup:g}", "-w",
+                   "--home", homes[vid].arg(), "--serial0", "tcp:0", "-I", str(i), "--sysid", str(vid)]
+            if parm.is_file():
+                cmd += ["--defaults", str(parm)]
+            out = open(wd / "arduplane.log", "wb") if log else subprocess.DEVNULL  # noqa: SIM115
+            proc = subprocess.Popen(cmd, cwd=wd, stdin=subprocess.DEVNULL, stdout=out,
+                                    stderr=subprocess.STDOUT)
+            if log:
+                out.close()
+            fleet.vehicles.append(SitlVehicle(vid, i, arduplane_url(i), wd, proc, arduplane_ports(i)))
+    except BaseException:
+        fleet.stop()
+        raise
+    return fleet
