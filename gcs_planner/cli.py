@@ -459,3 +459,67 @@ def export(scenario: Path | None, fmt: str, out_dir: Path, autopilot: str, solve
         fail(str(err), EXIT_INPUT)
     for p in paths:
         click.echo(str(p))
+
+
+# ------------------------------------------------------------------------- sitl
+
+
+@main.command()
+@SCENARIO_ARG
+@click.option("--binary", metavar="PATH", default=None,
+              help="The arduplane SITL binary (default: $ARDUPLANE_SITL, arduplane on PATH, "
+                   "or shared/ardupilot/arduplane beside the checkout).")
+@click.option("--vehicles", "n_vehicles", type=click.IntRange(min=1), default=None,
+              help="Start only the first N scenario vehicles.")
+@click.option("--speedup", type=click.FloatRange(0.1, 100.0), default=1.0, show_default=True,
+              help="Simulation speed against the wall clock.")
+@click.option("--home", type=click.Choice(["start", "origin"]), default="start", show_default=True,
+              help="Where each vehicle boots: at its scenario start (along its heading) or at the "
+                   "scenario origin (the mission's takeoff and first leg fly it to its start).")
+@click.option("--instance", "first", type=click.IntRange(0, 500), default=0, show_default=True,
+              help="Instance number of the first vehicle (instance I listens on tcp:127.0.0.1:5760+10I).")
+def sitl(scenario: Path | None, binary: str | None, n_vehicles: int | None, speedup: float,
+         home: str, first: int) -> None:
+    """Start one ArduPlane SITL per vehicle of SCENARIO until Ctrl-C.
+
+    Vehicle k of the scenario (system id = its id) runs as instance FIRST+k-1 on 127.0.0.1,
+    each in its own temporary folder with fresh parameters; the command prints the links,
+    then waits. With the default --instance 0, `gcs-plan upload SCENARIO --sitl` finds them.
+    """
+    import time
+
+    from .scenario import load_scenario
+    from .sitl import SitlError, start_arduplane
+
+    sc = load_scenario(scenario)
+    ids = [v.id for v in sc.vehicles][: n_vehicles or len(sc.vehicles)]
+    if n_vehicles is not None and n_vehicles > len(sc.vehicles):
+        fail(f"--vehicles {n_vehicles} but the scenario has {len(sc.vehicles)}", EXIT_INPUT)
+    try:
+        fleet = start_arduplane(sc, ids, binary=binary, speedup=speedup, home=home,
+                                instances=range(first, first + len(ids)))
+    except SitlError as err:
+        fail(str(err), EXIT_INPUT)
+    with fleet:
+        try:
+            fleet.wait_ready(30.0)
+        except SitlError as err:
+            fail(str(err), EXIT_LINK)
+        for v in fleet.vehicles:
+            click.echo(f"vehicle {v.vehicle_id}: ArduPlane SITL instance {v.instance} on {v.url} "
+                       f"(home at the scenario {home}, speedup {speedup:g})")
+        hint = "--sitl" if first == 0 else " ".join(f"--connect {u}" for u in fleet.urls)
+        name = scenario if scenario is not None else ""
+        click.echo(f"ready: gcs-plan upload {name} {hint} --vehicles {len(ids)} --fly   (Ctrl-C stops them)"
+                   .replace("  ", " "))
+        try:
+            while True:
+                for v in fleet.vehicles:
+                    code = v.process.poll()
+                    if code is not None:
+                        fail(f"vehicle {v.vehicle_id}: SITL instance {v.instance} exited with status {code}",
+                             EXIT_LINK)
+                time.sleep(0.5)
+        except KeyboardInterrupt:
+            click.echo("stopping the SITL instances", err=True)
+            sys.exit(130)
