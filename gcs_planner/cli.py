@@ -478,8 +478,11 @@ def export(scenario: Path | None, fmt: str, out_dir: Path, autopilot: str, solve
                    "scenario origin (the mission's takeoff and first leg fly it to its start).")
 @click.option("--instance", "first", type=click.IntRange(0, 500), default=0, show_default=True,
               help="Instance number of the first vehicle (instance I listens on tcp:127.0.0.1:5760+10I).")
+@click.option("--sim-wind", "sim_wind", type=str, default=None, metavar="E,N",
+              callback=lambda _ctx, _param, value: None if value is None else _parse_pair(value, "--sim-wind"),
+              help="Simulated wind, m/s east,north (where the air moves to), as SIM_WIND_SPD / SIM_WIND_DIR.")
 def sitl(scenario: Path | None, binary: str | None, n_vehicles: int | None, speedup: float,
-         home: str, first: int) -> None:
+         home: str, first: int, sim_wind: tuple[float, float] | None) -> None:
     """Start one ArduPlane SITL per vehicle of SCENARIO until Ctrl-C.
 
     Vehicle k of the scenario (system id = its id) runs as instance FIRST+k-1 on 127.0.0.1,
@@ -489,7 +492,7 @@ def sitl(scenario: Path | None, binary: str | None, n_vehicles: int | None, spee
     import time
 
     from .scenario import load_scenario
-    from .sitl import SitlError, start_arduplane
+    from .sitl import SitlError, sim_wind_params, start_arduplane
 
     sc = load_scenario(scenario)
     ids = [v.id for v in sc.vehicles][: n_vehicles or len(sc.vehicles)]
@@ -497,7 +500,8 @@ def sitl(scenario: Path | None, binary: str | None, n_vehicles: int | None, spee
         fail(f"--vehicles {n_vehicles} but the scenario has {len(sc.vehicles)}", EXIT_INPUT)
     try:
         fleet = start_arduplane(sc, ids, binary=binary, speedup=speedup, home=home,
-                                instances=range(first, first + len(ids)))
+                                instances=range(first, first + len(ids)),
+                                params=None if sim_wind is None else sim_wind_params(sim_wind))
     except SitlError as err:
         fail(str(err), EXIT_INPUT)
     with fleet:
@@ -507,7 +511,8 @@ def sitl(scenario: Path | None, binary: str | None, n_vehicles: int | None, spee
             fail(str(err), EXIT_LINK)
         for v in fleet.vehicles:
             click.echo(f"vehicle {v.vehicle_id}: ArduPlane SITL instance {v.instance} on {v.url} "
-                       f"(home at the scenario {home}, speedup {speedup:g})")
+                       f"(home at the scenario {home}, speedup {speedup:g}"
+                       + ("" if sim_wind is None else f", wind {sim_wind[0]:g},{sim_wind[1]:g} m/s") + ")")
         hint = "--sitl" if first == 0 else " ".join(f"--connect {u}" for u in fleet.urls)
         name = scenario if scenario is not None else ""
         click.echo(f"ready: gcs-plan upload {name} {hint} --vehicles {len(ids)} --fly   (Ctrl-C stops them)"

@@ -16,6 +16,7 @@ Used by ``gcs-plan sitl`` and by the SITL test fixtures alike.
 from __future__ import annotations
 
 import errno
+import math
 import os
 import shutil
 import signal
@@ -72,6 +73,15 @@ def _search_roots() -> list[Path]:
         if p not in seen:
             seen.append(p)
     return seen
+
+
+def sim_wind_params(wind_en: tuple[float, float]) -> dict[str, float]:
+    """ArduPilot SITL's wind parameters for a wind ``wind_en`` (east, north, m/s: where the air
+    moves to, as ``--wind`` everywhere in gcs-planner): SIM_WIND_DIR is where it comes *from*."""
+    east, north = wind_en
+    speed = math.hypot(east, north)
+    from_deg = math.degrees(math.atan2(-east, -north)) % 360.0 if speed > 0 else 0.0
+    return {"SIM_WIND_SPD": speed, "SIM_WIND_DIR": from_deg}
 
 
 def find_binary(explicit: str | None, env: str, names: Sequence[str], shared: str) -> Path:
@@ -219,13 +229,16 @@ def start_arduplane(
     instances: Sequence[int] | None = None,
     defaults: str | Path | None = None,
     workdir: str | Path | None = None,
+    params: dict[str, float] | None = None,
     log: bool = False,
 ) -> SitlFleet:
     """Start one ArduPlane SITL per vehicle (``vehicle_ids``, default all), system id = the
     vehicle id, fresh parameters and mission (``-w``), booting at once (``--serial0 tcp:0``).
 
     ``instances`` default to the lowest free ones, ``defaults`` to ``plane.parm`` next to
-    the binary. Returns without waiting: see :meth:`SitlFleet.wait_ready`.
+    the binary; ``params`` (e.g. :func:`sim_wind_params`) are written to a parameter file of
+    each instance's own, loaded after the defaults. Returns without waiting: see
+    :meth:`SitlFleet.wait_ready`.
     """
     exe = find_arduplane(None if binary is None else str(binary))
     ids = list(vehicle_ids) if vehicle_ids is not None else [v.id for v in sc.vehicles]
@@ -253,8 +266,13 @@ def start_arduplane(
                 wd.mkdir(parents=True, exist_ok=True)
             cmd = [str(exe), "--model", "plane", "--speedup", f"{speedup:g}", "-w",
                    "--home", homes[vid].arg(), "--serial0", "tcp:0", "-I", str(i), "--sysid", str(vid)]
-            if parm.is_file():
-                cmd += ["--defaults", str(parm)]
+            files = [str(parm)] if parm.is_file() else []
+            if params:
+                extra = wd / "gcs-plan.parm"
+                extra.write_text("".join(f"{k} {v:.6g}\n" for k, v in params.items()))
+                files.append(str(extra))
+            if files:
+                cmd += ["--defaults", ",".join(files)]
             out = open(wd / "arduplane.log", "wb") if log else subprocess.DEVNULL  # noqa: SIM115
             proc = subprocess.Popen(cmd, cwd=wd, stdin=subprocess.DEVNULL, stdout=out,
                                     stderr=subprocess.STDOUT)
