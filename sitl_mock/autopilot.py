@@ -32,6 +32,7 @@ from sitl_mock.mission_server import (
 from sitl_mock.vehicle import (
     AircraftState,
     Airframe,
+    eas2tas,
     heading_for_course,
     integrate,
     leg_progress,
@@ -151,11 +152,20 @@ class VehicleConfig:
     rtl_altitude_m: float = 100.0
     takeoff_alt_m: float = 50.0
     component_id: int = 1
+    #: the air's temperature for EAS2TAS (vehicle.eas2tas); None: true airspeed = commanded.
+    #: ARDUPLANE_SITL_AIR_C is what ArduPlane SITL's barometer shows.
+    air_temperature_c: float | None = None
 
     def __post_init__(self) -> None:
         self.identity = Identity(self.identity)  # also accepts "ardupilot" / "px4"
         if self.upload_mode is not None:
             self.upload_mode = UploadMode(self.upload_mode)
+
+
+#: ArduPlane SITL's air (measured: in still air at 704 m AMSL it flies 23.07 m/s over the ground
+#: at 21.57 m/s indicated, EAS2TAS 1.0695, which the standard atmosphere's pressure there gives
+#: at 29.7 degC). ArduPlane commands and reports equivalent airspeed; so does the mock.
+ARDUPLANE_SITL_AIR_C = 29.7
 
 
 @dataclass(frozen=True)
@@ -342,8 +352,10 @@ class Autopilot:
             s.turn_rate = s.climb = 0.0
             return
         course, alt_cmd, turn_ff = self._guidance()
-        psi_cmd = heading_for_course(course, max(s.airspeed, self.airframe.v_min), self.wind)
-        integrate(s, self.airframe, psi_cmd, self.airspeed_target, alt_cmd, self.wind, dt, turn_ff)
+        ratio = self.tas_ratio
+        psi_cmd = heading_for_course(course, ratio * max(s.airspeed, self.airframe.v_min), self.wind)
+        integrate(s, self.airframe, psi_cmd, self.airspeed_target, alt_cmd, self.wind, dt, turn_ff,
+                  tas_ratio=ratio)
         self._check_progress(dt)
 
     def _guidance(self) -> tuple[float, float, float]:
@@ -357,10 +369,16 @@ class Autopilot:
             radius = self._orbit_radius(nav)
             course = orbit_course(s.east, s.north, nav.point, radius, nav.clockwise)
             d = math.hypot(s.east - nav.point[0], s.north - nav.point[1])
-            ff = s.airspeed / radius if d < 2 * radius else 0.0
+            ff = self.tas_ratio * s.airspeed / radius if d < 2 * radius else 0.0
             return course, nav.alt, -ff if nav.clockwise else ff
         ground_course = math.atan2(s.ground_n, s.ground_e) if s.groundspeed > 0.1 else s.psi
         return ground_course, nav.alt, 0.0  # straight (and climbing, for a takeoff)
+
+    @property
+    def tas_ratio(self) -> float:
+        """True over equivalent airspeed where the vehicle flies now (1 without a temperature)."""
+        temp = self.cfg.air_temperature_c
+        return 1.0 if temp is None else eas2tas(self.home_alt_amsl + self.state.alt, temp)
 
     def _orbit_radius(self, nav: Nav) -> float:
         """The loiter radius flown: as asked, but never tighter than the turn rate allows."""

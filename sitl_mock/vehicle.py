@@ -5,7 +5,9 @@ The airframe is the unicycle of the paper's Eq. 6 flying through the air mass:
     x' = V cos(psi) + w_e,   y' = V sin(psi) + w_n,   psi' = u,   |u| <= c
 
 with ``psi`` the heading as a math angle (radians from east, counter-clockwise),
-``V`` the airspeed, which follows the commanded airspeed as a first-order lag,
+``V`` the true airspeed: the autopilot holds its *equivalent* airspeed (what it commands and
+reports, as real autopilots do) at the commanded value with a first-order lag, and the
+aircraft moves through the air at that times EAS2TAS (:func:`eas2tas`, 1 at sea level),
 and ``w`` the wind (ground velocity = air velocity + wind). Altitude follows
 its target at a bounded climb rate. Positions are metres east/north of the
 vehicle's local origin.
@@ -38,6 +40,18 @@ def compass_deg(psi: float) -> float:
 def math_angle(compass: float) -> float:
     """Compass degrees to a math angle in radians."""
     return math.radians(90.0 - compass)
+
+
+#: Sea-level density of the standard atmosphere (kg/m^3) and the dry-air gas constant.
+_RHO0, _R_AIR = 1.225, 287.26
+
+
+def eas2tas(alt_amsl_m: float, temperature_c: float) -> float:
+    """True over equivalent airspeed at ``alt_amsl_m``: sqrt(rho0 / rho), the pressure of
+    the standard atmosphere at that altitude, the air at ``temperature_c`` (ArduPilot's
+    ``AP_Baro::get_EAS2TAS`` from its barometer)."""
+    p = 101325.0 * (1.0 - 2.25577e-5 * max(-500.0, alt_amsl_m)) ** 5.25588
+    return math.sqrt(_RHO0 / (p / (_R_AIR * (temperature_c + 273.15))))
 
 
 @dataclass(frozen=True)
@@ -98,11 +112,13 @@ def integrate(
     wind: tuple[float, float],
     dt: float,
     turn_ff: float = 0.0,
+    tas_ratio: float = 1.0,
 ) -> None:
     """Advance the unicycle (Eq. 6) by one fixed step ``dt`` seconds.
 
     The turn rate is a proportional heading controller plus an optional
     feed-forward rate (``turn_ff``, rad/s: an orbit's V/r), saturated at c.
+    ``s.airspeed`` is the equivalent airspeed; the air velocity is ``tas_ratio`` times it.
     """
     c = frame.max_turn_rate
     u = max(-c, min(c, turn_ff + frame.heading_gain * wrap_pi(psi_cmd - s.psi)))
@@ -110,8 +126,9 @@ def integrate(
     s.psi = wrap_pi(s.psi + u * dt)
     target_v = max(frame.v_min, min(frame.v_max, airspeed_cmd))
     s.airspeed += (target_v - s.airspeed) * (1.0 - math.exp(-dt / frame.airspeed_tau_s))
-    s.ground_e = s.airspeed * math.cos(s.psi) + wind[0]
-    s.ground_n = s.airspeed * math.sin(s.psi) + wind[1]
+    tas = s.airspeed * tas_ratio
+    s.ground_e = tas * math.cos(s.psi) + wind[0]
+    s.ground_n = tas * math.sin(s.psi) + wind[1]
     s.east += s.ground_e * dt
     s.north += s.ground_n * dt
     s.odometer += math.hypot(s.ground_e, s.ground_n) * dt

@@ -7,7 +7,14 @@ import math
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl_mock.autopilot import Autopilot, Identity, Mode, VehicleConfig, px4_custom_mode
+from sitl_mock.autopilot import (
+    ARDUPLANE_SITL_AIR_C,
+    Autopilot,
+    Identity,
+    Mode,
+    VehicleConfig,
+    px4_custom_mode,
+)
 from sitl_mock.geo import LocalFrame
 from sitl_mock.mission_server import UploadMode
 from sitl_mock.vehicle import Airframe
@@ -285,3 +292,19 @@ def test_reposition_in_guided_flies_to_the_point_and_circles_it():
     assert abs(d - 250.0) < 15 and ap.state.alt == pytest.approx(150.0)
     bad = C.MAVLink_command_long_message(1, 1, C.MAV_CMD_DO_REPOSITION, 0, 0, 1, 0, 0, 95.0, 0, 100)
     assert ap.handle(from_gcs(bad), 0.0)[-1].result == C.MAV_RESULT_DENIED
+
+
+@pytest.mark.parametrize(("air_c", "ratio"), [(ARDUPLANE_SITL_AIR_C, 1.0695), (None, 1.0)])
+def test_with_a_temperature_the_mock_flies_true_airspeed_as_arduplane_does(air_c, ratio):
+    """ArduPlane SITL at 704 m AMSL in still air: 21.57 m/s indicated, 23.07 m/s over the ground
+    (EAS2TAS 1.0695): it commands and reports equivalent airspeed. So does the mock, given the air's
+    temperature."""
+    frame = LocalFrame(-35.36, 149.17, 584.0)
+    ap = Autopilot(VehicleConfig(system_id=1, frame=frame, boot_s=0.0, airborne=True, altitude_m=120.0,
+                                 air_temperature_c=air_c, airframe=Airframe(v_min=10, v_max=30, cruise=21.57)))
+    load(ap, [item(frame, 0, WAYPOINT), item(frame, 1, LOITER_UNLIM, 0, 0, p3=-300)])
+    arm_and_auto(ap)
+    run_until(ap, lambda a: a.nav.on_circle_time > 60, 400)
+    hud = ap.message("VFR_HUD")
+    assert hud.airspeed == pytest.approx(21.57, abs=0.05)
+    assert hud.groundspeed == pytest.approx(21.57 * ratio, abs=0.06)
