@@ -1,7 +1,7 @@
 """Arrival spread on real ArduPlane SITL, beside the mock flying the same missions.
 
     python bench/flight_sitl.py [--seeds 3] [--wind 0,8] [--speedup 10] [--home origin]
-                                [--plan-wind] [--open-loop] [--no-mock]
+                                [--plan-wind] [--open-loop] [--no-mock] [--out DIR]
 
 For each seed a scenario that fits ArduPlane's plane model is drawn (seed 0 is the bundled
 ``sitl-4v2t``; the others are random: vehicles west, targets east, threats and keep-out discs
@@ -74,12 +74,15 @@ def wind_en(speed: float, from_deg: float) -> tuple[float, float]:
     return (-speed * math.sin(a), -speed * math.cos(a))
 
 
-def fly(args: list[str], timeout_s: float) -> dict:
+def fly(args: list[str], timeout_s: float, keep: Path) -> dict:
+    """One ``gcs-plan`` flight; its report, dashboard and Fig. 6 kept as ``keep``.{json,log,png}."""
     t0 = time.monotonic()
-    out = subprocess.run([sys.executable, "-m", "gcs_planner", *args], cwd=ROOT, capture_output=True,
-                         text=True, timeout=timeout_s)
+    out = subprocess.run([sys.executable, "-m", "gcs_planner", *args, "--plot", str(keep.with_suffix(".png"))],
+                         cwd=ROOT, capture_output=True, text=True, timeout=timeout_s)
+    keep.with_suffix(".log").write_text(out.stderr)
     if out.returncode != 0:
         raise RuntimeError(f"gcs-plan {' '.join(args)}: exit {out.returncode}: {out.stderr.strip()[-500:]}")
+    keep.with_suffix(".json").write_text(out.stdout)
     doc = json.loads(out.stdout)
     doc["wall_s"] = time.monotonic() - t0
     return doc
@@ -95,9 +98,12 @@ def main() -> None:
     ap.add_argument("--open-loop", action="store_true", help="also fly without correction")
     ap.add_argument("--no-mock", action="store_true", help="skip the mock flights")
     ap.add_argument("--first-instance", type=int, default=40)
+    ap.add_argument("--out", type=Path, default=None, help="folder for each flight's report, log and plot")
     args = ap.parse_args()
     rows: dict[tuple[str, float, bool], list[float]] = {}
     tmp = Path(tempfile.mkdtemp(prefix="bench-flight-sitl-"))
+    out_dir = args.out or tmp
+    out_dir.mkdir(parents=True, exist_ok=True)
     for seed in range(args.seeds):
         path = tmp / f"seed{seed}.json"
         path.write_text(json.dumps(random_scenario(seed)))
@@ -105,11 +111,12 @@ def main() -> None:
         for speed in (float(w) for w in args.wind.split(",")):
             frm = WIND_FROM[seed % len(WIND_FROM)]
             w = wind_en(speed, frm)
-            plan_wind = ["--wind", f"{w[0]:.3f},{w[1]:.3f}"] if args.plan_wind and speed else []
+            plan_wind = ["--wind", f"{w[0]:.3f},{w[1]:.3f}" if args.plan_wind else "0,0"]
             for correct in (True, False) if args.open_loop else (True,):
                 extra = ([] if correct else ["--no-correct"]) + plan_wind
                 runs = [("arduplane", None)] + ([] if args.no_mock else [("mock", None)])
                 for autopilot, _ in runs:
+                    keep = out_dir / f"{autopilot}-seed{seed}-wind{speed:g}-{'closed' if correct else 'open'}"
                     if autopilot == "arduplane":
                         fleet = start_arduplane(sc, speedup=args.speedup, home=args.home,
                                                 instances=range(args.first_instance, args.first_instance + 4),
@@ -118,10 +125,10 @@ def main() -> None:
                             fleet.wait_ready(30)
                             connect = [a for u in fleet.urls for a in ("--connect", u)]
                             doc = fly(["upload", str(path), *connect, "--fly", "--json", "--solver", "exact",
-                                       "--speedup", f"{args.speedup:g}", *extra], 3600)
+                                       "--speedup", f"{args.speedup:g}", *extra], 3600, keep)
                     else:
                         doc = fly(["upload", str(path), "--fly", "--json", "--solver", "exact", "--speedup", "50",
-                                   "--mock-wind", f"{w[0]:.3f},{w[1]:.3f}", *extra], 1200)
+                                   "--mock-wind", f"{w[0]:.3f},{w[1]:.3f}", *extra], 1200, keep)
                     spreads = [t["spread_s"] for t in doc["targets"]]
                     rows.setdefault((autopilot, speed, correct), []).extend(spreads)
                     print(f"{autopilot:9s} seed {seed} wind {speed:g} m/s from {frm:03.0f} correction "

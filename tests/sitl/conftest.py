@@ -39,11 +39,11 @@ def arduplane(arduplane_binary: str) -> Iterator[Callable[..., SitlFleet]]:
     fleets: list[SitlFleet] = []
 
     def start(sc: Scenario, *, speedup: float = 10.0, home: str = "start",
-              vehicle_ids: list[int] | None = None) -> SitlFleet:
+              vehicle_ids: list[int] | None = None, params: dict[str, float] | None = None) -> SitlFleet:
         n = len(vehicle_ids) if vehicle_ids is not None else len(sc.vehicles)
         first = random.randrange(30, 120)  # clear of instances 0-3, which a user's `--sitl` means
         fleet = start_arduplane(sc, vehicle_ids, binary=arduplane_binary, speedup=speedup, home=home,
-                                instances=free_instances(n, arduplane_ports, first=first))
+                                instances=free_instances(n, arduplane_ports, first=first), params=params)
         fleets.append(fleet)
         fleet.wait_ready(30.0)
         return fleet
