@@ -173,8 +173,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--legacy-requests",
-        action="store_true",
-        help="request uploaded items with MISSION_REQUEST, as ArduPlane 4.x does",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="request uploaded items with MISSION_REQUEST (default: as the identity's autopilot "
+        "does: ArduPlane 4.x always, PX4 never)",
     )
     p.add_argument(
         "--boot-s",

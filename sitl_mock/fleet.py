@@ -128,7 +128,7 @@ class Fleet:
         faults: FaultModel | None = None,
         upload: UploadMode | str | None = None,
         identity: Identity | str = Identity.ARDUPILOT,
-        legacy_requests: bool = False,
+        legacy_requests: bool | None = None,
         boot_s: float = 3.0,
         step_s: float = DEFAULT_STEP_S,
         realtime: bool = True,

@@ -8,6 +8,7 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl_mock.autopilot import (
+    ARDUPLANE_PREARM_S,
     ARDUPLANE_SITL_AIR_C,
     Autopilot,
     Identity,
@@ -50,7 +51,7 @@ def texts(msgs) -> list[str]:
 
 
 def test_boot_phase_refuses_arming_and_uploads_then_becomes_ready():
-    ap = autopilot(boot_s=2.0)
+    ap = autopilot(boot_s=2.0, prearm_s=2.0)  # settled at boot (ArduPlane's own settling: below)
     count = ap.handle(from_gcs(C.MAVLink_mission_count_message(1, 1, 3, 0)), 0.0)
     assert count[0].type == C.MAV_MISSION_NO_SPACE  # from the very start
     ap.step(0.05)
@@ -308,3 +309,19 @@ def test_with_a_temperature_the_mock_flies_true_airspeed_as_arduplane_does(air_c
     hud = ap.message("VFR_HUD")
     assert hud.airspeed == pytest.approx(21.57, abs=0.05)
     assert hud.groundspeed == pytest.approx(21.57 * ratio, abs=0.06)
+
+
+def test_ardupilot_takes_uploads_after_boot_but_refuses_to_arm_until_its_ekf_settles():
+    """As ArduPlane 4.7 SITL: uploads after 1-2 s, arming refused (with "Arm: ..." texts) for
+    about 20 s, MISSION_REQUEST (legacy) for every item."""
+    ap = autopilot(boot_s=1.5)
+    arm = from_gcs(C.MAVLink_command_long_message(1, 1, C.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    run_until(ap, lambda a: a.time > 2.0, 100)
+    req = ap.handle(from_gcs(C.MAVLink_mission_count_message(1, 1, 2, 0)), ap.time)
+    assert [m.get_type() for m in req] == ["MISSION_REQUEST"]
+    run_until(ap, lambda a: a.time > 10.0, 400)
+    out = ap.handle(arm, ap.time)
+    assert ack_of(out) == C.MAV_RESULT_FAILED and any(t.startswith("Arm: ") for t in texts(ap.drain()))
+    assert not ap.armed
+    run_until(ap, lambda a: a.time > ARDUPLANE_PREARM_S + 0.1, 800)
+    assert ack_of(ap.handle(arm, ap.time)) == C.MAV_RESULT_ACCEPTED and ap.armed
