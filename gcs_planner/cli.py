@@ -34,6 +34,10 @@ SIGNING_KEY_OPTION = click.option(
     "--signing-key", "signing_key", metavar="HEX|@FILE|env:NAME", default=None,
     help="MAVLink 2 signing key (32 bytes): 64 hex digits, @FILE holding them, or env:NAME. "
          "Everything sent is signed; only frames signed with it are accepted. Never printed.")
+ALLOW_CONFLICTS_OPTION = click.option(
+    "--allow-conflicts", is_flag=True,
+    help="Accept a plan in which some pair of vehicles cannot be separated (the report lists "
+         "the conflicts); without it such a plan is refused, naming the pair.")
 SCENARIO_ARG = click.argument("scenario", required=False, type=click.Path(dir_okay=False, path_type=Path))
 
 
@@ -98,9 +102,10 @@ def main() -> None:
               show_default=True, help="Threat exposure per edge: Eq. 4's midpoint, or integrated along it.")
 @RESERVE_OPTION
 @WIND_OPTION
+@ALLOW_CONFLICTS_OPTION
 @user_errors
 def plan(scenario: Path | None, as_json: bool, plot: Path | None, solver: str, seed: int, k: int,
-         exposure: str, reserve: float, wind: tuple[float, float] | None) -> None:
+         exposure: str, reserve: float, wind: tuple[float, float] | None, allow_conflicts: bool) -> None:
     """Plan SCENARIO (default: the bundled paper scenario) and print the plan."""
     from .scenario import load_scenario
 
@@ -111,7 +116,7 @@ def plan(scenario: Path | None, as_json: bool, plot: Path | None, solver: str, s
     from .report import plan_table
 
     result = plan_mission(sc, solver=solver, k=k, seed=seed, exposure=exposure,  # type: ignore[arg-type]
-                          reserve=reserve, wind_en=wind or (0.0, 0.0))
+                          reserve=reserve, wind_en=wind or (0.0, 0.0), allow_conflicts=allow_conflicts)
     if plot is not None:
         from .plots import plot_plan
 
@@ -215,11 +220,12 @@ def _report_table(reports: list, sc: Any) -> Any:
 @WIND_OPTION
 @SIGNING_KEY_OPTION
 @RESERVE_OPTION
+@ALLOW_CONFLICTS_OPTION
 @user_errors
 def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...], sitl: bool, as_json: bool,
            solver: str, seed: int, speedup: float, gcs_sysid: int, fly: bool, no_correct: bool,
            plot: Path | None, mock_wind: str | None, wind: tuple[float, float] | None,
-           signing_key: str | None, reserve: float) -> None:
+           signing_key: str | None, reserve: float, allow_conflicts: bool) -> None:
     """Plan SCENARIO and upload verified missions to every vehicle, all at once.
 
     With neither --connect nor --sitl, an embedded mock fleet (sitl_mock) plays the vehicles.
@@ -250,7 +256,11 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
     # the embedded fleet's wind is known: plan for it unless told otherwise
     wind_en = wind or (mock_wind_en if mock_wind and not (sitl or urls) else (0.0, 0.0))
     key = _signing_key(signing_key)
-    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind_en)
+    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind_en,
+                          allow_conflicts=allow_conflicts)
+    if result.separation is not None and result.separation.conflicts:
+        click.echo(f"gcs-plan: warning: {len(result.separation.conflicts)} separation conflict(s) "
+                   f"accepted (--allow-conflicts): {result.separation.conflicts[0].describe()}", err=True)
 
     embedded = not sitl and not urls
     with ExitStack() as stack:
@@ -288,6 +298,7 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
             "scenario": sc.name, "solver": result.solver,
             "embedded_mock": embedded,
             "verified": all(r.verified for r in reports),
+            "separation": _separation_summary(result),
             "vehicles": [r.to_dict() for r in reports],
         }, indent=1))
     else:
@@ -299,6 +310,15 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
         click.echo(f"gcs-plan: error: vehicle {r.vehicle_id}: {r.error}", err=True)
     if failed:
         sys.exit(EXIT_LINK)
+
+
+def _separation_summary(plan_result: Any) -> dict | None:
+    """The plan's separation in an upload report: the minimum, the worst pair, any conflict."""
+    rep = plan_result.separation
+    if rep is None:
+        return None
+    d = rep.to_dict()
+    return {k: d[k] for k in ("minimum", "separated", "conflicts_accepted", "layers", "worst", "conflicts")}
 
 
 def _open_links(stack: Any, urls: tuple[str, ...], **kw: Any) -> list:
@@ -394,10 +414,11 @@ def _print_arrivals(plan_result: Any, report: Any, as_json: bool) -> None:
 @SIGNING_KEY_OPTION
 @RESERVE_OPTION
 @WIND_OPTION
+@ALLOW_CONFLICTS_OPTION
 @user_errors
 def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, as_json: bool, solver: str,
             seed: int, correct: bool, signing_key: str | None, reserve: float,
-            wind: tuple[float, float] | None) -> None:
+            wind: tuple[float, float] | None, allow_conflicts: bool) -> None:
     """Attach to vehicles already flying SCENARIO's plan and follow them to arrival."""
     from contextlib import ExitStack
 
@@ -417,7 +438,8 @@ def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, as_json: b
     except ConnectionSpecError as err:
         fail(str(err), EXIT_INPUT)
     key = _signing_key(signing_key)
-    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind or (0.0, 0.0))
+    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind or (0.0, 0.0),
+                          allow_conflicts=allow_conflicts)
     if sitl:
         urls = tuple(sitl_url(i) for i in range(len(sc.vehicles)))
     with ExitStack() as stack:
@@ -442,9 +464,10 @@ def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, as_json: b
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the DPSO solver.")
 @RESERVE_OPTION
 @WIND_OPTION
+@ALLOW_CONFLICTS_OPTION
 @user_errors
 def export(scenario: Path | None, fmt: str, out_dir: Path, autopilot: str, solver: str, seed: int,
-           reserve: float, wind: tuple[float, float] | None) -> None:
+           reserve: float, wind: tuple[float, float] | None, allow_conflicts: bool) -> None:
     """Plan SCENARIO and write each vehicle's mission as a file (written atomically)."""
     from .export import ExportError, export_missions
     from .mission import Autopilot
@@ -452,7 +475,8 @@ def export(scenario: Path | None, fmt: str, out_dir: Path, autopilot: str, solve
     from .scenario import load_scenario
 
     sc = load_scenario(scenario)
-    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind or (0.0, 0.0))
+    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind or (0.0, 0.0),
+                          allow_conflicts=allow_conflicts)
     try:
         paths = export_missions(result, out_dir, fmt, Autopilot(autopilot))
     except ExportError as err:

@@ -34,3 +34,11 @@ class UnreachableError(PlanningError):
 
 class InfeasibleError(PlanningError):
     """No assignment satisfies the coalition sizes with the routes available."""
+
+
+class SeparationError(PlanningError):
+    """Two vehicles of a plan would meet, and no altitude layer allowed separates them."""
+
+    def __init__(self, vehicle_ids: tuple[int, int], message: str) -> None:
+        self.vehicle_ids = vehicle_ids
+        super().__init__(message)

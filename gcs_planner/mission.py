@@ -1,7 +1,9 @@
 """Plan -> MAVLink mission items (pure: no sockets, no clock, no files).
 
 The mission contract of DESIGN.md, per vehicle, mission_type 0, frame
-``MAV_FRAME_GLOBAL_RELATIVE_ALT_INT`` (altitude = the scenario's ``altitude_m`` above home):
+``MAV_FRAME_GLOBAL_RELATIVE_ALT_INT`` (altitude = the vehicle's altitude layer above home,
+``VehiclePlan.altitude_m``, held from takeoff to the target; the scenario's ``altitude_m``
+when the plan carries none):
 
 ====================  =====================================================================
 [home]                ArduPilot only: item 0 is home (the autopilot keeps its own)
@@ -330,7 +332,7 @@ def vehicle_mission(
         raise ValueError(f"vehicle {vehicle_id} has no target in this plan")
     sc = plan.scenario
     radius = vp.vehicle.turn_radius()
-    alt = f32(sc.altitude_m)
+    alt = f32(vp.altitude_m if vp.altitude_m is not None else sc.altitude_m)
     wps = path_waypoints(vp.path, radius)
     accept = acceptance_radius(radius)
     loiter = loiter_radius(radius)

@@ -15,6 +15,7 @@ from .assignment import Assignment, CandidateTable, get_solver
 from .errors import InfeasibleError, UnreachableError
 from .routes import ExposureModel, Route, RouteGraph, build_route_graph, k_best_routes
 from .scenario import Scenario, Target, Vehicle
+from .separation import SeparationReport, separate
 from .smoothing import Path, elongate, smooth
 from .timing import speeds
 
@@ -46,6 +47,7 @@ class VehiclePlan:
     speed_mps: float | None = None
     arrival_s: float | None = None
     elongation_m: float = 0.0
+    altitude_m: float | None = None  # its altitude layer (issue 15); None: the scenario's
 
     @property
     def id(self) -> int:
@@ -75,6 +77,7 @@ class Plan:
     timing_ms: dict[str, float] = field(default_factory=dict)
     reserve: float = 0.0
     wind_en: tuple[float, float] = (0.0, 0.0)  # the wind planned for, m/s east/north
+    separation: SeparationReport | None = None  # the 4D check (issue 15)
 
     def vehicle(self, vehicle_id: int) -> VehiclePlan:
         for vp in self.vehicles:
@@ -108,6 +111,8 @@ class Plan:
                     path_length_m=round(vp.path.length_m, 3),
                     arrival_s=round(vp.arrival_s, 4),
                     turn_radius_m=round(vp.vehicle.turn_radius(), 2),
+                    altitude_m=round(vp.altitude_m if vp.altitude_m is not None
+                                     else self.scenario.altitude_m, 2),
                 )
             vehicles.append(d)
         return {
@@ -133,6 +138,7 @@ class Plan:
                 }
                 for (vid, tid), cands in self.candidates.items()
             ],
+            "separation": self.separation.to_dict() if self.separation is not None else None,
             "timing_ms": {k: round(v, 3) for k, v in self.timing_ms.items()},
         }
 
@@ -253,6 +259,7 @@ def plan_mission(
     exposure: ExposureModel = "midpoint",
     reserve: float = DEFAULT_RESERVE,
     wind_en: tuple[float, float] = (0.0, 0.0),
+    allow_conflicts: bool = False,
 ) -> Plan:
     """Plan a scenario end to end (the whole pipeline of DESIGN.md).
 
@@ -262,7 +269,9 @@ def plan_mission(
     and tracking error; ``reserve=0`` plans exactly Eq. 9-12's earliest common TOT.
     ``wind_en`` (m/s east, north: where the air moves to) is the wind to plan for: speeds and
     TOTs are then ground speeds every heading can hold (:func:`planning_window`) and the
-    missions carry an airspeed per leg.
+    missions carry an airspeed per leg. The plan is then separated by design
+    (``separation.separate``: approach fans, altitude layers, the 4D check); a pair that
+    cannot be separated raises ``errors.SeparationError`` unless ``allow_conflicts``.
 
     Raises ``routes.UnreachableError`` when a vehicle cannot reach a target and
     ``assignment.InfeasibleError`` when no coalition assignment exists.
@@ -296,6 +305,11 @@ def plan_mission(
     t2 = time.perf_counter()
     vehicles, coalitions = _build(scenario, candidates, result)
     t3 = time.perf_counter()
+    vehicles, coalitions, separation, separation_ms = separate(
+        scenario, vehicles, coalitions,
+        {v.id: planning_window(v, reserve, float(np.hypot(*wind))) for v in scenario.vehicles},
+        lambda path: path_is_clear(scenario, path), allow_conflicts=allow_conflicts)
+    t4 = time.perf_counter()
     return Plan(
         scenario=scenario,
         solver=solver,
@@ -306,11 +320,13 @@ def plan_mission(
         graph=graph,
         reserve=reserve,
         wind_en=wind,
+        separation=separation,
         timing_ms={
             "routes": (t1 - t0) * 1e3,
             "assignment": (t2 - t1) * 1e3,
             "paths": (t3 - t2) * 1e3,
-            "total": (t3 - t0) * 1e3,
+            "separation": separation_ms,
+            "total": (t4 - t0) * 1e3,
         },
     )
 

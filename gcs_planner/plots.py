@@ -61,6 +61,7 @@ def plan_figure(plan: Plan) -> Figure:
         tot = next((c.tot_s for c in plan.coalitions if c.target.id == t.id), None)
         label = f"target {t.id}" + (f"\nTOT {tot:.0f} s" if tot is not None else "")
         ax.annotate(label, (t.x * km, t.y * km), textcoords="offset points", xytext=(8, -18), fontsize=9)
+    _mark_closest(ax, plan, km)
     ax.plot([], [], "k--", lw=0.9, label="waypoint routes")
     ax.plot([], [], "k*", ms=10, label="targets")
     ax.set_xlim(xmin * km, xmax * km)
@@ -73,6 +74,27 @@ def plan_figure(plan: Plan) -> Figure:
     ax.grid(alpha=0.2)
     fig.tight_layout()
     return fig
+
+
+#: How many of the closest pairs Fig. 5 marks.
+MARKED_PAIRS = 3
+
+
+def _mark_closest(ax, plan: Plan, km: float) -> None:
+    """Mark where the closest pairs meet (every conflict, or the few closest separated pairs)."""
+    rep = plan.separation
+    if rep is None or not rep.pairs:
+        return
+    marked = list(rep.conflicts) or list(rep.pairs[:MARKED_PAIRS])
+    for n, p in enumerate(marked[:max(MARKED_PAIRS, len(rep.conflicts))]):
+        colour = "tab:red" if not p.separated else "tab:orange"
+        ax.plot(p.at_en[0] * km, p.at_en[1] * km, "x" if p.separated else "X", color=colour, ms=11,
+                mew=2, zorder=6,
+                label=(("conflicts" if not p.separated else "closest pairs (separated)") if n == 0 else None))
+        a, b = p.vehicles
+        ax.annotate(f"{a}-{b}: {p.horizontal_m:.0f} m h, {p.vertical_m:.0f} m v, t {p.t_s:.0f} s",
+                    (p.at_en[0] * km, p.at_en[1] * km), textcoords="offset points",
+                    xytext=(6, 6 + 11 * n), fontsize=7, color=colour)
 
 
 def save_figure(fig: Figure, out: str | os.PathLike) -> None:

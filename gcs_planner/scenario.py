@@ -105,6 +105,31 @@ class Target:
         return np.array([self.x, self.y])
 
 
+#: Default separation minima (m): the fail thresholds of ArduPilot's ADS-B avoidance
+#: (``AVD_F_DIST_XY`` 300 m, ``AVD_F_DIST_Z`` 100 m), a common floor for small fixed-wing UAVs.
+DEFAULT_HORIZONTAL_M = 300.0
+DEFAULT_VERTICAL_M = 100.0
+#: Altitude layers are this much further apart than the vertical minimum: the altitude a
+#: fixed-wing autopilot holds in cruise (±10 m) taken twice, once per vehicle of a pair.
+LAYER_MARGIN_M = 20.0
+DEFAULT_MAX_LAYERS = 8
+
+
+@dataclass(frozen=True)
+class Separation:
+    """The separation every pair of vehicles keeps at every instant (issue 15).
+
+    A pair is separated when it is at least ``horizontal_m`` apart horizontally **or**
+    ``vertical_m`` apart vertically. The planner may put vehicles on up to ``max_layers``
+    altitude layers, ``layer_step_m`` apart from the scenario's ``altitude_m`` upwards.
+    """
+
+    horizontal_m: float = DEFAULT_HORIZONTAL_M
+    vertical_m: float = DEFAULT_VERTICAL_M
+    layer_step_m: float = DEFAULT_VERTICAL_M + LAYER_MARGIN_M
+    max_layers: int = DEFAULT_MAX_LAYERS
+
+
 @dataclass(frozen=True)
 class Scenario:
     """A whole planning problem."""
@@ -118,6 +143,7 @@ class Scenario:
     vehicles: tuple[Vehicle, ...]
     targets: tuple[Target, ...]
     description: str = ""
+    separation: Separation = Separation()
 
     def vehicle(self, vehicle_id: int) -> Vehicle:
         for v in self.vehicles:
@@ -181,6 +207,13 @@ class _Target(_Strict):
     uavs_required: int = Field(ge=1)
 
 
+class _Separation(_Strict):
+    horizontal_m: float = Field(DEFAULT_HORIZONTAL_M, gt=0)
+    vertical_m: float = Field(DEFAULT_VERTICAL_M, gt=0)
+    layer_step_m: float | None = Field(None, gt=0)
+    max_layers: int = Field(DEFAULT_MAX_LAYERS, ge=1, le=32)
+
+
 class _Scenario(_Strict):
     name: str = Field(min_length=1)
     description: str = ""
@@ -188,6 +221,7 @@ class _Scenario(_Strict):
     area_m: tuple[float, float, float, float]
     altitude_m: float = Field(gt=0)
     weights: _Weights = _Weights()
+    separation: _Separation = _Separation()
     threats: list[_Threat] = []
     vehicles: list[_Vehicle] = Field(min_length=1)
     targets: list[_Target] = Field(min_length=1)
@@ -269,6 +303,12 @@ def parse_scenario(data: Any, source: str | None = None) -> Scenario:
                         f"({item.x:g}, {item.y:g}) lies inside the keep-out disc of threat {t.id!r}",
                         source,
                     )
+    sep = m.separation
+    step = sep.layer_step_m if sep.layer_step_m is not None else sep.vertical_m + LAYER_MARGIN_M
+    if step < sep.vertical_m:
+        raise ScenarioError("separation.layer_step_m",
+                            f"{step:g} m is less than the vertical minimum {sep.vertical_m:g} m: "
+                            "layers that close would not separate anyone", source)
     need = sum(t.uavs_required for t in m.targets)
     if need > len(m.vehicles):
         raise ScenarioError(
@@ -289,6 +329,7 @@ def parse_scenario(data: Any, source: str | None = None) -> Scenario:
             for v in m.vehicles
         ),
         targets=tuple(Target(t.id, t.x, t.y, t.uavs_required) for t in m.targets),
+        separation=Separation(sep.horizontal_m, sep.vertical_m, step, sep.max_layers),
     )
 
 

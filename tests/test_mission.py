@@ -129,7 +129,21 @@ def test_positions_go_through_the_scenario_origin(plan):
     assert np.allclose(local(plan, m.items[m.target_seq]), vp.path.end, atol=0.02)
     target = plan.scenario.target(vp.target_id)
     assert np.allclose(local(plan, m.items[m.target_seq]), target.position, atol=0.02)
-    assert all(it.z == plan.scenario.altitude_m for it in m.items if it.command != CMD_CHANGE_SPEED)
+    assert all(it.z == vp.altitude_m for it in m.items if it.command != CMD_CHANGE_SPEED)
+
+
+def test_each_vehicle_holds_its_own_altitude_layer_to_the_target(plan):
+    """Issue 15: the layer of the plan is the altitude of every positional item but home."""
+    for c in plan.coalitions:
+        alts = []
+        for vid in c.vehicle_ids:
+            vp = plan.vehicle(vid)
+            m = vehicle_mission(plan, vid, Autopilot.ARDUPILOT)
+            zs = {it.z for it in m.items[1:] if it.command != CMD_CHANGE_SPEED}
+            assert zs == {np.float32(vp.altitude_m)}
+            alts.append(vp.altitude_m)
+        assert len(set(alts)) == len(alts)  # coalition members never share a layer
+    assert {vp.altitude_m for vp in plan.assigned} > {plan.scenario.altitude_m}
 
 
 def test_hold_loiter_passes_through_the_start_along_the_start_heading(plan):

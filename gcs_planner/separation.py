@@ -1,0 +1,632 @@
+"""Separation: a plan in which no two vehicles ever meet (issue 15).
+
+Two vehicles are *separated* at an instant when they are at least ``horizontal_m`` apart
+horizontally or ``vertical_m`` apart vertically (the scenario's :class:`~.scenario.Separation`);
+a plan is separated when every pair is, at every instant of the flight planned from the
+synchronised start (t = 0, every vehicle at its start point) to the last arrival and the
+loiters over the targets after it.
+
+**The 4D check** (:func:`closest_approaches`). Vehicle k flies its smoothed path at its
+constant planned ground speed ``v_k = L_k / TOT`` (Eq. 13) at its altitude, and after its
+arrival circles its target within its loiter radius. Every trajectory is sampled on one
+time grid (step ``dt`` chosen so that a chord of the tightest arc flown in ``dt`` strays at
+most 1 m from it); between samples both vehicles move on straight lines, so a pair's
+closest horizontal approach in each step is the exact minimum of a quadratic, vectorised
+over all pairs and steps at once. A vehicle loitering over its target counts as anywhere
+on its loiter circle (its distance to the others is reduced by the circle's radius).
+Altitudes are constant per vehicle (the mission holds each layer from takeoff to the
+target), so a pair's separation is ``max(h_min / horizontal_m, |Δz| / vertical_m)``: its
+*margin*, separated when ≥ 1.
+
+**Separation by design** (:func:`separate`), after the assignment:
+
+1. *approach fan*: in a coalition whose members come in on courses less than
+   ``FAN_STEP_DEG`` apart (routes sharing their final edges), each member's last leg is
+   replaced by one entering the target on its own course, ``FAN_STEP_DEG`` apart,
+   from an approach fix ``fan_radius`` out; the new route is smoothed again and the
+   coalition re-timed exactly as elongation is: ``T* = max L_k / v_max_k``, the short
+   members lengthened, ``v_k = L_k / T*`` (:func:`~.timing.elongated_tot`);
+2. *altitude layers*: the pairs that come closer than ``horizontal_m`` horizontally (every
+   two members of a coalition do, over their target) must fly on different layers; the
+   layers are a greedy (DSatur) colouring of that conflict graph with at most
+   ``max_layers`` colours, layer i at ``altitude_m + i * layer_step_m``. This resolves
+   conflicts between coalitions by the same means;
+3. a pair that no layer separates is a :class:`~.errors.SeparationError` naming the pair,
+   when and where they meet, unless ``allow_conflicts``: then the plan carries the
+   conflict, and the report says it was accepted.
+
+**In flight**: :func:`current` (the closest pair among positions now) and
+:func:`flown_minimum` (the minimum over timestamped tracks, from telemetry) use the same
+margin.
+
+Pure: numpy in and out, no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .errors import SeparationError
+from .scenario import Scenario, Separation
+from .smoothing import Path, elongate, smooth
+from .timing import elongated_tot
+
+if TYPE_CHECKING:  # the plan's types; plan.py calls this module, not the other way round
+    from .plan import CoalitionPlan, VehiclePlan
+
+#: Courses of the members of a coalition on their last leg are fanned this far apart (deg).
+FAN_STEP_DEG = 30.0
+#: The approach fix lies at least this many turn radii from the target (room for the turn
+#: onto the last leg, and a straight final approach).
+FAN_RADIUS_TURNS = 4.0
+#: Largest distance from a chord of the tightest arc to the arc, per time step of the check (m).
+CHORD_ERROR_M = 1.0
+#: Longest time step of the check (s).
+MAX_STEP_S = 1.0
+#: A loiter circle is at most this much wider than the turn radius (ArduPilot stores a
+#: radius above 255 m in 10 m units, rounded up: see ``mission.loiter_radius``).
+LOITER_ROUNDING_M = 10.0
+#: Steps per block of the branch and bound in :func:`closest_approaches`.
+BLOCK_STEPS = 16
+#: Pairs whose steps are evaluated at once (bounds the memory of the pairwise arrays).
+_PAIR_BLOCK_ELEMENTS = 1 << 20
+
+
+# --------------------------------------------------------------------------- trajectories
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """One vehicle's planned flight: its path at a constant speed from t = 0, at one altitude.
+
+    After the arrival (``path.length_m / speed_mps``) it circles its target within
+    ``loiter_radius_m``.
+    """
+
+    vehicle_id: int
+    path: Path
+    speed_mps: float
+    altitude_m: float
+    loiter_radius_m: float = 0.0
+
+    @property
+    def arrival_s(self) -> float:
+        return self.path.length_m / self.speed_mps
+
+
+def time_step(trajectories: Sequence[Trajectory], chord_error_m: float = CHORD_ERROR_M) -> float:
+    """The check's time step: a chord of the tightest arc flown in it strays ≤ ``chord_error_m``.
+
+    An arc of radius ρ flown at v for dt has the sagitta ``(v dt)^2 / 8ρ``.
+    """
+    dt = MAX_STEP_S
+    for tr in trajectories:
+        rho = tr.path.min_turn_radius_m
+        if math.isfinite(rho) and tr.speed_mps > 0:
+            dt = min(dt, math.sqrt(8.0 * rho * chord_error_m) / tr.speed_mps)
+    return dt
+
+
+def positions(trajectories: Sequence[Trajectory], times_s: np.ndarray) -> np.ndarray:
+    """Planned positions ``(N, K, 2)`` at ``times_s`` (at the target after each arrival)."""
+    t = np.asarray(times_s, dtype=float)
+    return np.stack([tr.path.point_at(np.minimum(tr.speed_mps * t, tr.path.length_m))
+                     for tr in trajectories]) if trajectories else np.zeros((0, t.size, 2))
+
+
+@dataclass(frozen=True)
+class ClosestApproaches:
+    """Per pair ``(i, j)`` of trajectory indices (``i < j``): the closest horizontal approach
+    over the plan, when, and where (the midpoint of the two)."""
+
+    pairs: np.ndarray  # (P, 2) indices into the trajectories
+    horizontal_m: np.ndarray  # (P,)
+    t_s: np.ndarray  # (P,)
+    at_en: np.ndarray  # (P, 2)
+    exact: np.ndarray  # (P,) bool: evaluated step by step (see closest_approaches)
+
+
+def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = None,
+                       exact_below_m: float = math.inf) -> ClosestApproaches:
+    """The closest horizontal approach of every pair of planned trajectories (vectorised).
+
+    Sampled on one time grid of step ``dt`` (default :func:`time_step`) from 0 to the last
+    arrival; within a step both vehicles move on straight lines, so the relative position is
+    ``r(τ) = r_k + τ (r_{k+1} - r_k)`` and its smallest norm over ``τ ∈ [0, 1]`` is exact. A
+    vehicle that has arrived counts as anywhere on its loiter circle.
+
+    Branch and bound over blocks of ``BLOCK_STEPS`` steps: in a block each vehicle stays
+    within ``v * BLOCK_STEPS * dt / 2`` of its position at the block's middle sample, which
+    bounds the pair's distance there from below; the distance at a middle sample is a value
+    the minimum cannot exceed. Only the blocks whose lower bound reaches below the pair's
+    best middle value (and below ``exact_below_m``) are sampled and evaluated step by step:
+    the result is the exact minimum of the sampled motion for every pair that comes closer
+    than ``exact_below_m``; a pair that never does gets its best middle value (``exact``
+    false), at most ``(v_i + v_j) * BLOCK_STEPS * dt / 2`` above its minimum.
+    """
+    n = len(trajectories)
+    iu, ju = np.triu_indices(n, 1)
+    pairs = np.stack([iu, ju], axis=1)
+    if n < 2:
+        return ClosestApproaches(pairs, np.zeros(0), np.zeros(0), np.zeros((0, 2)), np.zeros(0, bool))
+    dt = time_step(trajectories) if dt is None else dt
+    end = max(tr.arrival_s for tr in trajectories)
+    m = BLOCK_STEPS
+    n_steps = max(1, int(math.ceil(end / dt)))
+    dt = end / n_steps if end > 0 else dt
+    n_blocks = int(math.ceil(n_steps / m))
+    arrival = np.array([tr.arrival_s for tr in trajectories])
+    rho = np.array([tr.loiter_radius_m for tr in trajectories])
+    speed = np.array([tr.speed_mps for tr in trajectories])
+
+    def at_time(k: np.ndarray) -> np.ndarray:  # sample index -> time (the padding holds the end)
+        return np.minimum(k * dt, end)
+
+    def slack(k: np.ndarray) -> np.ndarray:  # (N, ...) loitering radius at sample indices k
+        t = at_time(k)
+        return (t[None] >= arrival.reshape((n,) + (1,) * t.ndim) - 1e-9) * rho.reshape((n,) + (1,) * t.ndim)
+
+    mid = np.arange(n_blocks) * m + m // 2
+    xy_mid = positions(trajectories, at_time(mid))  # (N, B, 2)
+    s_mid, s_end = slack(mid), slack(np.arange(1, n_blocks + 1) * m)
+    d_mid = np.linalg.norm(xy_mid[iu] - xy_mid[ju], axis=-1)  # (P, B)
+    value = np.maximum(d_mid - s_mid[iu] - s_mid[ju], 0.0)
+    best_mid = np.argmin(value, axis=1)
+    upper = value[np.arange(len(pairs)), best_mid]  # (P,) a value the minimum cannot exceed
+    reach = speed * (m / 2) * dt
+    lower = d_mid - (reach[iu] + reach[ju])[:, None] - s_end[iu] - s_end[ju]
+    sel_p, sel_b = np.nonzero(lower <= np.minimum(upper, exact_below_m)[:, None] + 1e-9)
+    exact = np.zeros(len(pairs), bool)
+    exact[sel_p] = True
+    h = np.where(exact, np.inf, upper)
+    when = at_time(mid[best_mid])
+    at = 0.5 * (xy_mid[iu, best_mid] + xy_mid[ju, best_mid])
+    if len(sel_p) == 0:
+        return ClosestApproaches(pairs, h, when, at, exact)
+    # the fine samples of the blocks needed, per vehicle
+    need = np.zeros((n, n_blocks), bool)
+    need[iu[sel_p], sel_b] = True
+    need[ju[sel_p], sel_b] = True
+    fine = np.zeros((n, n_blocks, m + 1, 2))
+    ks = np.arange(m + 1)
+    for v in range(n):
+        blocks = np.flatnonzero(need[v])
+        if blocks.size:
+            t = at_time(blocks[:, None] * m + ks[None, :])
+            tr = trajectories[v]
+            fine[v, blocks] = tr.path.point_at(np.minimum(tr.speed_mps * t, tr.path.length_m))
+    per = max(1, _PAIR_BLOCK_ELEMENTS // m)
+    for c in range(0, len(sel_p), per):
+        p, bk = sel_p[c:c + per], sel_b[c:c + per]
+        i, j = iu[p], ju[p]
+        fi, fj = fine[i, bk], fine[j, bk]  # (S, m+1, 2)
+        r = fi - fj
+        r0, d = r[:, :-1], np.diff(r, axis=1)
+        dd = np.einsum("skc,skc->sk", d, d)
+        rd = np.einsum("skc,skc->sk", r0, d)
+        tau = np.clip(np.divide(-rd, dd, out=np.zeros_like(dd), where=dd > 0), 0.0, 1.0)
+        dist = np.linalg.norm(r0 + tau[..., None] * d, axis=-1)
+        k1 = bk[:, None] * m + ks[None, 1:]  # the sample ending each step
+        t1 = at_time(k1)
+        loiter = ((t1 >= arrival[i, None] - 1e-9) * rho[i, None]
+                  + (t1 >= arrival[j, None] - 1e-9) * rho[j, None])
+        dist = np.maximum(dist - loiter, 0.0)
+        best = np.argmin(dist, axis=1)
+        rows = np.arange(len(p))
+        val = dist[rows, best]
+        # per pair, the smallest over its selected blocks
+        order = np.lexsort((val, p))
+        first = order[np.r_[True, p[order][1:] != p[order][:-1]]]
+        f = first[val[first] < h[p[first]]]
+        q, bf, tq = p[f], best[f], tau[f, best[f]]
+        h[q] = val[f]
+        when[q] = at_time(bk[f] * m + bf) + tq * dt
+        mid_f = 0.5 * (fi[f] + fj[f])
+        at[q] = mid_f[np.arange(len(f)), bf] + tq[:, None] * (mid_f[np.arange(len(f)), bf + 1]
+                                                               - mid_f[np.arange(len(f)), bf])
+    return ClosestApproaches(pairs, h, when, at, exact)
+
+
+# --------------------------------------------------------------------------- the report
+
+
+def margin(horizontal_m: float | np.ndarray, vertical_m: float | np.ndarray,
+           minimum: Separation) -> np.ndarray:
+    """How well a pair is separated: ``max(h / horizontal_m, v / vertical_m)``; ≥ 1 is separated."""
+    return np.maximum(np.asarray(horizontal_m) / minimum.horizontal_m,
+                      np.asarray(vertical_m) / minimum.vertical_m)
+
+
+@dataclass(frozen=True)
+class PairSeparation:
+    """A pair's closest approach: horizontal distance, vertical distance then, when and where."""
+
+    vehicles: tuple[int, int]
+    horizontal_m: float
+    vertical_m: float
+    t_s: float
+    at_en: tuple[float, float]
+    margin: float
+
+    @property
+    def separated(self) -> bool:
+        return self.margin >= 1.0 - 1e-9
+
+    def describe(self) -> str:
+        a, b = self.vehicles
+        return (f"vehicles {a} and {b} come {self.horizontal_m:.0f} m apart horizontally and "
+                f"{self.vertical_m:.0f} m vertically at t = {self.t_s:.1f} s near "
+                f"({self.at_en[0]:.0f}, {self.at_en[1]:.0f}) m")
+
+    def to_dict(self) -> dict:
+        return {"vehicles": list(self.vehicles), "horizontal_m": round(self.horizontal_m, 1),
+                "vertical_m": round(self.vertical_m, 1), "t_s": round(self.t_s, 2),
+                "at": [round(self.at_en[0], 1), round(self.at_en[1], 1)],
+                "margin": round(self.margin, 3)}
+
+
+@dataclass(frozen=True)
+class Fan:
+    """An approach fan: the members of a coalition entering its target on their own courses."""
+
+    target_id: int
+    courses_deg: dict[int, float]  # vehicle id -> compass course of the last leg
+    extra_m: dict[int, float]  # vehicle id -> how much longer the fanned route is
+
+
+@dataclass(frozen=True)
+class SeparationReport:
+    """The plan's separation: the minimum asked for, every pair worst first, the means used."""
+
+    minimum: Separation
+    pairs: tuple[PairSeparation, ...]  # sorted by margin, worst first
+    altitudes_m: dict[int, float]
+    layers: int
+    fans: tuple[Fan, ...] = ()
+    conflicts_accepted: bool = False
+
+    @property
+    def worst(self) -> PairSeparation | None:
+        return self.pairs[0] if self.pairs else None
+
+    @property
+    def conflicts(self) -> tuple[PairSeparation, ...]:
+        return tuple(p for p in self.pairs if not p.separated)
+
+    @property
+    def separated(self) -> bool:
+        return not self.conflicts
+
+    def to_dict(self) -> dict:
+        m = self.minimum
+        return {
+            "minimum": {"horizontal_m": m.horizontal_m, "vertical_m": m.vertical_m,
+                        "layer_step_m": m.layer_step_m, "max_layers": m.max_layers},
+            "separated": self.separated,
+            "conflicts_accepted": self.conflicts_accepted,
+            "layers": self.layers,
+            "worst": self.worst.to_dict() if self.worst else None,
+            "conflicts": [p.to_dict() for p in self.conflicts],
+            "fans": [{"target": f.target_id,
+                      "courses_deg": {str(k): round(v, 1) for k, v in f.courses_deg.items()},
+                      "extra_m": {str(k): round(v, 1) for k, v in f.extra_m.items()}}
+                     for f in self.fans],
+            "pairs": [p.to_dict() for p in self.pairs],
+        }
+
+
+def report(trajectories: Sequence[Trajectory], minimum: Separation,
+           approaches: ClosestApproaches | None = None, **kw) -> SeparationReport:
+    """The separation report of trajectories at their altitudes (closest approaches computed
+    here unless given)."""
+    ca = closest_approaches(trajectories) if approaches is None else approaches
+    z = np.array([tr.altitude_m for tr in trajectories])
+    ids = [tr.vehicle_id for tr in trajectories]
+    v = np.abs(z[ca.pairs[:, 0]] - z[ca.pairs[:, 1]]) if len(ca.pairs) else np.zeros(0)
+    mg = margin(ca.horizontal_m, v, minimum)
+    order = np.lexsort((ca.horizontal_m, mg))
+    pairs = tuple(
+        PairSeparation((ids[ca.pairs[p, 0]], ids[ca.pairs[p, 1]]), float(ca.horizontal_m[p]),
+                       float(v[p]), float(ca.t_s[p]), (float(ca.at_en[p, 0]), float(ca.at_en[p, 1])),
+                       float(mg[p]))
+        for p in order)
+    layers = len({round(a, 6) for a in z.tolist()})
+    return SeparationReport(minimum, pairs, {i: float(a) for i, a in zip(ids, z, strict=True)},
+                            layers, **kw)
+
+
+# --------------------------------------------------------------------------- altitude layers
+
+
+def altitude_layers(n: int, conflicts: np.ndarray, closeness: np.ndarray, max_layers: int,
+                    allow_conflicts: bool = False) -> tuple[np.ndarray, tuple[int, int] | None]:
+    """A layer per vehicle such that no two conflicting vehicles share one (DSatur colouring).
+
+    ``conflicts`` is ``(E, 2)`` vehicle indices that must differ, ``closeness`` their
+    closest horizontal approach (the closer pair wins a contested choice). Returns the
+    layers and, when ``max_layers`` are not enough, the first pair left on one layer (with
+    ``allow_conflicts`` colouring goes on, putting such a vehicle on the layer it shares
+    with the fewest, farthest conflicting neighbours; otherwise it stops there).
+    """
+    adj: list[dict[int, float]] = [{} for _ in range(n)]
+    for (a, b), h in zip(conflicts.tolist(), np.asarray(closeness).tolist(), strict=True):
+        adj[a][b] = min(h, adj[a].get(b, math.inf))
+        adj[b][a] = adj[a][b]
+    layer = np.full(n, -1)
+    first: tuple[int, int] | None = None
+    for _ in range(n):
+        todo = np.flatnonzero(layer < 0)
+        # most distinct layers among coloured neighbours, then most neighbours, then lowest index
+        sat = [len({int(layer[u]) for u in adj[v] if layer[u] >= 0}) for v in todo]
+        v = int(todo[max(range(len(todo)), key=lambda q: (sat[q], len(adj[todo[q]]), -todo[q]))])
+        used = {int(layer[u]) for u in adj[v] if layer[u] >= 0}
+        free = [c for c in range(max_layers) if c not in used]
+        if free:
+            layer[v] = free[0]
+            continue
+        closest = min((u for u in adj[v] if layer[u] >= 0), key=lambda u: adj[v][u])
+        if first is None:
+            first = (min(v, closest), max(v, closest))
+        if not allow_conflicts:
+            return layer, first
+        cost = [sum(1.0 / (1.0 + adj[v][u]) for u in adj[v] if layer[u] == c) for c in range(max_layers)]
+        layer[v] = int(np.argmin(cost))
+    return layer, first
+
+
+# --------------------------------------------------------------------------- approach fan
+
+
+def fan_radius_m(minimum: Separation, turn_radius_m: float) -> float:
+    """Distance of the approach fix from the target: fixes of courses ``FAN_STEP_DEG``
+    apart are then at least ``horizontal_m`` apart, and there is room for the turn."""
+    half = math.radians(FAN_STEP_DEG) / 2.0
+    return max(minimum.horizontal_m / (2.0 * math.sin(half)), FAN_RADIUS_TURNS * turn_radius_m)
+
+
+def _course(u: np.ndarray) -> float:
+    """Compass course (deg) of an east/north direction."""
+    return math.degrees(math.atan2(u[0], u[1])) % 360.0
+
+
+def fan_courses(inbound_rad: np.ndarray) -> np.ndarray | None:
+    """Courses (rad, mathematical angle) ``FAN_STEP_DEG`` apart for the members of one
+    coalition, centred on their mean inbound course and kept in their order around it;
+    ``None`` when the inbound courses already are that far apart."""
+    th = np.asarray(inbound_rad, dtype=float)
+    m = len(th)
+    if m < 2:
+        return None
+    step = math.radians(FAN_STEP_DEG)
+    diff = np.abs(np.angle(np.exp(1j * (th[:, None] - th[None, :]))))
+    if diff[np.triu_indices(m, 1)].min() >= step * (1 - 1e-9):
+        return None
+    mean = float(np.angle(np.exp(1j * th).sum()))
+    rel = np.angle(np.exp(1j * (th - mean)))
+    rank = np.empty(m)
+    rank[np.argsort(rel, kind="stable")] = np.arange(m)
+    return mean + (rank - (m - 1) / 2.0) * step
+
+
+def fanned_waypoints(waypoints: np.ndarray, course_rad: float, radius_m: float) -> np.ndarray | None:
+    """The route with its last leg entering the target on ``course_rad`` from a fix
+    ``radius_m`` out; waypoints within ``2 radius_m`` of the target give way to the fix
+    (``None`` if the start itself is that close)."""
+    w = np.asarray(waypoints, dtype=float)
+    target = w[-1]
+    keep = np.linalg.norm(w[:-1] - target, axis=1) > 2.0 * radius_m
+    if not keep[0]:
+        return None
+    head = w[:-1][: int(np.argmin(keep)) if not keep.all() else len(keep)]
+    fix = target - radius_m * np.array([math.cos(course_rad), math.sin(course_rad)])
+    return np.vstack([head, fix, target])
+
+
+def _fan_coalition(
+    scenario: Scenario, members: list[VehiclePlan], windows: Mapping[int, tuple[float, float]],
+    clear: Callable[[Path], bool],
+) -> tuple[list[VehiclePlan], float, Fan] | None:
+    """The coalition with its approach fanned and re-timed, or ``None`` if it needs no fan
+    or none fits (keep-outs, area, elongation)."""
+    routes = [vp.route for vp in members]
+    inbound = np.array([math.atan2(*(r.waypoints[-1] - r.waypoints[-2])[::-1]) for r in routes])
+    courses = fan_courses(inbound)
+    if courses is None:
+        return None
+    base_paths, new_routes, extra = [], [], {}
+    for vp, route, c in zip(members, routes, courses, strict=True):
+        radius = vp.vehicle.turn_radius()
+        w = fanned_waypoints(route.waypoints, float(c), fan_radius_m(scenario.separation, radius))
+        path = None if w is None else smooth(w, radius)
+        if path is None or not clear(path):  # this member keeps its own last leg
+            base_paths.append(smooth(route.waypoints, radius))
+            new_routes.append(route)
+            continue
+        length = float(np.linalg.norm(np.diff(w, axis=0), axis=1).sum())
+        new_routes.append(replace(route, waypoints=w, length_m=length))
+        base_paths.append(path)
+        extra[vp.id] = length - route.length_m
+    if not extra:
+        return None
+    lengths = np.array([p.length_m for p in base_paths])
+    lo = np.array([windows[vp.id][0] for vp in members])
+    hi = np.array([windows[vp.id][1] for vp in members])
+    tot, elongation = elongated_tot(lengths, lo, hi)
+    tot = float(tot)
+    keepouts = [(t.x, t.y, t.radius_m) for t in scenario.threats if t.radius_m > 0]
+    out = []
+    for vp, route, path, e in zip(members, new_routes, base_paths, elongation.tolist(), strict=True):
+        if e > 1e-6:
+            try:
+                path = elongate(path, e, vp.vehicle.turn_radius(), keepouts, scenario.area_m)
+            except ValueError:
+                return None
+        out.append(replace(vp, route=route, path=path, speed_mps=path.length_m / tot,
+                           arrival_s=tot, elongation_m=float(e) if e > 1e-6 else 0.0))
+    fan = Fan(members[0].target_id, {vp.id: _course(np.array([math.cos(c), math.sin(c)]))
+                                     for vp, c in zip(out, courses, strict=True)
+                                     if vp.id in extra}, extra)
+    return out, tot, fan
+
+
+# --------------------------------------------------------------------------- by design
+
+
+def trajectories_of(vehicles: Sequence[VehiclePlan], altitudes: Mapping[int, float] | None = None,
+                    default_altitude_m: float = 0.0) -> list[Trajectory]:
+    """The assigned vehicles' planned trajectories (spares fly no mission)."""
+    out = []
+    for vp in vehicles:
+        if vp.target_id is None or vp.path is None or not vp.speed_mps:
+            continue
+        alt = (altitudes or {}).get(vp.id, vp.altitude_m if vp.altitude_m is not None else default_altitude_m)
+        out.append(Trajectory(vp.id, vp.path, float(vp.speed_mps), float(alt),
+                              vp.vehicle.turn_radius() + LOITER_ROUNDING_M))
+    return out
+
+
+def separate(
+    scenario: Scenario,
+    vehicles: tuple[VehiclePlan, ...],
+    coalitions: tuple[CoalitionPlan, ...],
+    windows: Mapping[int, tuple[float, float]],
+    clear: Callable[[Path], bool],
+    *,
+    allow_conflicts: bool = False,
+) -> tuple[tuple[VehiclePlan, ...], tuple[CoalitionPlan, ...], SeparationReport, float]:
+    """Separate a plan by design: approach fans, then altitude layers, then the 4D check.
+
+    ``windows`` are the planning windows ``(lo, hi)`` per vehicle id (the re-timing of a
+    fanned coalition uses them as the assignment did), ``clear`` tells whether a path stays
+    out of the keep-outs and inside the area. Returns the new vehicles (with
+    ``altitude_m``), coalitions (fanned ones re-timed), the report, and the milliseconds the
+    check took. Raises :class:`SeparationError` naming a pair that no layer separates,
+    unless ``allow_conflicts``.
+    """
+    t0 = time.perf_counter()
+    sep = scenario.separation
+    by_id = {vp.id: vp for vp in vehicles}
+    coalitions = tuple(coalitions)
+    fans = []
+    for ci, c in enumerate(coalitions):
+        members = [by_id[v] for v in c.vehicle_ids]
+        fanned = _fan_coalition(scenario, members, windows, clear)
+        if fanned is None:
+            continue
+        new, tot, fan = fanned
+        by_id.update({vp.id: vp for vp in new})
+        coalitions = coalitions[:ci] + (replace(c, tot_s=tot),) + coalitions[ci + 1:]
+        fans.append(fan)
+    vehicles = tuple(by_id[vp.id] for vp in vehicles)
+    trajs = trajectories_of(vehicles, default_altitude_m=scenario.altitude_m)
+    ca = closest_approaches(trajs)
+    close = ca.horizontal_m < sep.horizontal_m
+    layer, failed = altitude_layers(len(trajs), ca.pairs[close], ca.horizontal_m[close],
+                                    sep.max_layers, allow_conflicts)
+    altitudes = {tr.vehicle_id: scenario.altitude_m + int(lay) * sep.layer_step_m
+                 for tr, lay in zip(trajs, layer.tolist(), strict=True)}
+    trajs = [replace(tr, altitude_m=altitudes[tr.vehicle_id]) for tr in trajs]
+    rep = report(trajs, sep, ca, fans=tuple(fans))
+    if failed is not None and not allow_conflicts:
+        a, b = trajs[failed[0]].vehicle_id, trajs[failed[1]].vehicle_id
+        p = next(q for q in rep.pairs if set(q.vehicles) == {a, b})
+        p = replace(p, vertical_m=0.0)  # they would have to share a layer
+        raise SeparationError(
+            p.vehicles,
+            f"{p.describe()}, closer than the minimum {sep.horizontal_m:g} m / {sep.vertical_m:g} m, "
+            f"and no altitude layer of the {sep.max_layers} allowed separates them within their "
+            "speed windows (--allow-conflicts accepts the plan)")
+    if rep.conflicts:
+        rep = replace(rep, conflicts_accepted=True)
+    vehicles = tuple(replace(vp, altitude_m=altitudes.get(vp.id, scenario.altitude_m)) for vp in vehicles)
+    return vehicles, coalitions, rep, (time.perf_counter() - t0) * 1e3
+
+
+# --------------------------------------------------------------------------- in flight
+
+
+@dataclass(frozen=True)
+class Closest:
+    """The closest pair at an instant, or over a flight: distances, margin, when and where."""
+
+    vehicles: tuple[int, int]
+    horizontal_m: float
+    vertical_m: float
+    margin: float
+    t_s: float | None = None
+    at_en: tuple[float, float] | None = None
+
+    @property
+    def separated(self) -> bool:
+        return self.margin >= 1.0 - 1e-9
+
+    def to_dict(self) -> dict:
+        d = {"vehicles": list(self.vehicles), "horizontal_m": round(self.horizontal_m, 1),
+             "vertical_m": round(self.vertical_m, 1), "margin": round(self.margin, 3)}
+        if self.t_s is not None:
+            d["t_s"] = round(self.t_s, 2)
+        if self.at_en is not None:
+            d["at"] = [round(self.at_en[0], 1), round(self.at_en[1], 1)]
+        return d
+
+
+def current(positions_enu: Mapping[int, Sequence[float]], minimum: Separation) -> Closest | None:
+    """The pair with the smallest margin among vehicles at ``positions_enu`` (vehicle id ->
+    east, north, up in metres, one instant); ``None`` for fewer than two vehicles."""
+    ids = sorted(positions_enu)
+    if len(ids) < 2:
+        return None
+    p = np.array([positions_enu[i] for i in ids], dtype=float).reshape(len(ids), 3)
+    iu, ju = np.triu_indices(len(ids), 1)
+    h = np.linalg.norm(p[iu, :2] - p[ju, :2], axis=1)
+    v = np.abs(p[iu, 2] - p[ju, 2])
+    mg = margin(h, v, minimum)
+    k = int(np.lexsort((h, mg))[0])
+    mid = 0.5 * (p[iu[k], :2] + p[ju[k], :2])
+    return Closest((ids[iu[k]], ids[ju[k]]), float(h[k]), float(v[k]), float(mg[k]),
+                   at_en=(float(mid[0]), float(mid[1])))
+
+
+def flown_minimum(tracks: Mapping[int, tuple[Sequence[float], Sequence[Sequence[float]]]],
+                  minimum: Separation, dt: float = 0.2) -> Closest | None:
+    """The smallest separation margin actually flown, from timestamped tracks (telemetry).
+
+    ``tracks`` maps a vehicle id to ``(times_s, positions)``: increasing times in one
+    clock, positions ``(n, 3)`` east, north, up in metres. Every track is interpolated
+    linearly onto one grid of step ``dt`` and a pair is compared only while both are
+    tracked. Returns the worst instant of the worst pair (``t_s`` in the tracks' clock), or
+    ``None`` when no two tracks overlap in time.
+    """
+    ids = sorted(i for i, (t, _) in tracks.items() if len(t) >= 1)
+    if len(ids) < 2:
+        return None
+    ts = [np.asarray(tracks[i][0], dtype=float) for i in ids]
+    ps = [np.asarray(tracks[i][1], dtype=float).reshape(-1, 3) for i in ids]
+    lo, hi = min(t[0] for t in ts), max(t[-1] for t in ts)
+    grid = np.unique(np.concatenate([np.arange(lo, hi, dt), [hi], *ts]))
+    xyz = np.full((len(ids), grid.size, 3), np.nan)
+    for n, (t, p) in enumerate(zip(ts, ps, strict=True)):
+        inside = (grid >= t[0]) & (grid <= t[-1])
+        for c in range(3):
+            xyz[n, inside, c] = np.interp(grid[inside], t, p[:, c])
+    best: Closest | None = None
+    for a, b in zip(*np.triu_indices(len(ids), 1), strict=True):
+        both = ~(np.isnan(xyz[a, :, 0]) | np.isnan(xyz[b, :, 0]))
+        if not both.any():
+            continue
+        h = np.linalg.norm(xyz[a, both, :2] - xyz[b, both, :2], axis=1)
+        v = np.abs(xyz[a, both, 2] - xyz[b, both, 2])
+        mg = margin(h, v, minimum)
+        k = int(np.lexsort((h, mg))[0])
+        if best is None or (mg[k], h[k]) < (best.margin, best.horizontal_m):
+            g = grid[both][k]
+            mid = 0.5 * (xyz[a, both][k, :2] + xyz[b, both][k, :2])
+            best = Closest((ids[a], ids[b]), float(h[k]), float(v[k]), float(mg[k]), float(g),
+                           (float(mid[0]), float(mid[1])))
+    return best
