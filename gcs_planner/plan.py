@@ -305,27 +305,28 @@ def plan_mission(
     t2 = time.perf_counter()
     vehicles, coalitions = _build(scenario, candidates, result)
     t3 = time.perf_counter()
-    vehicles, coalitions, separation, separation_ms = separate(
-        scenario, vehicles, coalitions,
-        {v.id: planning_window(v, reserve, float(np.hypot(*wind))) for v in scenario.vehicles},
-        lambda path: path_is_clear(scenario, path), allow_conflicts=allow_conflicts)
+    sep = separate(scenario, vehicles, coalitions,
+                   {v.id: planning_window(v, reserve, float(np.hypot(*wind))) for v in scenario.vehicles},
+                   lambda path: path_is_clear(scenario, path),
+                   route_cost=lambda w: float(graph.cost(w[:-1], w[1:]).sum()),
+                   allow_conflicts=allow_conflicts)
     t4 = time.perf_counter()
     return Plan(
         scenario=scenario,
         solver=solver,
-        objective=result.objective,
-        coalitions=coalitions,
-        vehicles=vehicles,
+        objective=result.objective + sep.objective_change,
+        coalitions=sep.coalitions,
+        vehicles=sep.vehicles,
         candidates=candidates,
         graph=graph,
         reserve=reserve,
         wind_en=wind,
-        separation=separation,
+        separation=sep.report,
         timing_ms={
             "routes": (t1 - t0) * 1e3,
             "assignment": (t2 - t1) * 1e3,
             "paths": (t3 - t2) * 1e3,
-            "separation": separation_ms,
+            "separation": sep.elapsed_ms,
             "total": (t4 - t0) * 1e3,
         },
     )

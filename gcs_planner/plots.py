@@ -81,20 +81,22 @@ MARKED_PAIRS = 3
 
 
 def _mark_closest(ax, plan: Plan, km: float) -> None:
-    """Mark where the closest pairs meet (every conflict, or the few closest separated pairs)."""
+    """Mark where pairs meet: every conflict, else the closest pairs that only their
+    altitude layers separate (closer than the horizontal minimum)."""
     rep = plan.separation
-    if rep is None or not rep.pairs:
+    if rep is None:
         return
-    marked = list(rep.conflicts) or list(rep.pairs[:MARKED_PAIRS])
-    for n, p in enumerate(marked[:max(MARKED_PAIRS, len(rep.conflicts))]):
-        colour = "tab:red" if not p.separated else "tab:orange"
+    marked = list(rep.conflicts) or [p for p in rep.pairs[:MARKED_PAIRS]
+                                     if p.horizontal_m < rep.minimum.horizontal_m]
+    for n, p in enumerate(marked):
+        colour = "tab:orange" if p.separated else "tab:red"
+        label = ("conflicts" if not p.separated else "closest pairs (separated by altitude)")
         ax.plot(p.at_en[0] * km, p.at_en[1] * km, "x" if p.separated else "X", color=colour, ms=11,
-                mew=2, zorder=6,
-                label=(("conflicts" if not p.separated else "closest pairs (separated)") if n == 0 else None))
+                mew=2, zorder=6, label=label if n == 0 else None)
         a, b = p.vehicles
         ax.annotate(f"{a}-{b}: {p.horizontal_m:.0f} m h, {p.vertical_m:.0f} m v, t {p.t_s:.0f} s",
                     (p.at_en[0] * km, p.at_en[1] * km), textcoords="offset points",
-                    xytext=(6, 6 + 11 * n), fontsize=7, color=colour)
+                    xytext=(-60, 10 + 11 * (n % 3)), fontsize=7, color=colour)
 
 
 def save_figure(fig: Figure, out: str | os.PathLike) -> None:

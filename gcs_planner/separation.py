@@ -65,6 +65,9 @@ FAN_STEP_DEG = 30.0
 #: The approach fix lies at least this many turn radii from the target (room for the turn
 #: onto the last leg, and a straight final approach).
 FAN_RADIUS_TURNS = 4.0
+#: ... and at least this share of the shortest last leg of the coalition out, so that a
+#: long shared final edge is split early (the fixes are then far apart).
+FAN_LEG_SHARE = 0.5
 #: Largest distance from a chord of the tightest arc to the arc, per time step of the check (m).
 CHORD_ERROR_M = 1.0
 #: Longest time step of the check (s).
@@ -383,11 +386,13 @@ def altitude_layers(n: int, conflicts: np.ndarray, closeness: np.ndarray, max_la
 # --------------------------------------------------------------------------- approach fan
 
 
-def fan_radius_m(minimum: Separation, turn_radius_m: float) -> float:
-    """Distance of the approach fix from the target: fixes of courses ``FAN_STEP_DEG``
-    apart are then at least ``horizontal_m`` apart, and there is room for the turn."""
+def fan_radius_m(minimum: Separation, turn_radius_m: float, last_leg_m: float = 0.0) -> float:
+    """Distance of the approach fixes from the target: fixes of courses ``FAN_STEP_DEG``
+    apart are then at least ``horizontal_m`` apart, there is room for the turn, and a
+    shared last leg of ``last_leg_m`` is left at ``FAN_LEG_SHARE`` of its length."""
     half = math.radians(FAN_STEP_DEG) / 2.0
-    return max(minimum.horizontal_m / (2.0 * math.sin(half)), FAN_RADIUS_TURNS * turn_radius_m)
+    return max(minimum.horizontal_m / (2.0 * math.sin(half)), FAN_RADIUS_TURNS * turn_radius_m,
+               FAN_LEG_SHARE * last_leg_m)
 
 
 def _course(u: np.ndarray) -> float:
@@ -430,26 +435,30 @@ def fanned_waypoints(waypoints: np.ndarray, course_rad: float, radius_m: float) 
 
 def _fan_coalition(
     scenario: Scenario, members: list[VehiclePlan], windows: Mapping[int, tuple[float, float]],
-    clear: Callable[[Path], bool],
+    clear: Callable[[Path], bool], route_cost: Callable[[np.ndarray], float] | None,
 ) -> tuple[list[VehiclePlan], float, Fan] | None:
     """The coalition with its approach fanned and re-timed, or ``None`` if it needs no fan
-    or none fits (keep-outs, area, elongation)."""
+    or none fits (keep-outs, area, elongation). A fanned route's Eq. 2 cost is
+    ``route_cost(waypoints)`` (unchanged without it)."""
     routes = [vp.route for vp in members]
     inbound = np.array([math.atan2(*(r.waypoints[-1] - r.waypoints[-2])[::-1]) for r in routes])
     courses = fan_courses(inbound)
     if courses is None:
         return None
     base_paths, new_routes, extra = [], [], {}
+    last_leg = min(float(np.linalg.norm(r.waypoints[-1] - r.waypoints[-2])) for r in routes)
     for vp, route, c in zip(members, routes, courses, strict=True):
         radius = vp.vehicle.turn_radius()
-        w = fanned_waypoints(route.waypoints, float(c), fan_radius_m(scenario.separation, radius))
+        w = fanned_waypoints(route.waypoints, float(c),
+                             fan_radius_m(scenario.separation, radius, last_leg))
         path = None if w is None else smooth(w, radius)
         if path is None or not clear(path):  # this member keeps its own last leg
             base_paths.append(smooth(route.waypoints, radius))
             new_routes.append(route)
             continue
         length = float(np.linalg.norm(np.diff(w, axis=0), axis=1).sum())
-        new_routes.append(replace(route, waypoints=w, length_m=length))
+        cost = route.cost if route_cost is None else float(route_cost(w))
+        new_routes.append(replace(route, waypoints=w, length_m=length, cost=cost))
         base_paths.append(path)
         extra[vp.id] = length - route.length_m
     if not extra:
@@ -491,6 +500,19 @@ def trajectories_of(vehicles: Sequence[VehiclePlan], altitudes: Mapping[int, flo
     return out
 
 
+@dataclass(frozen=True)
+class Separated:
+    """A plan separated by design: its vehicles (with their layers; fanned ones re-routed
+    and re-timed), coalitions (re-timed), the report, how much the objective changed (the
+    fanned routes' cost and elongation), and the milliseconds it took."""
+
+    vehicles: tuple[VehiclePlan, ...]
+    coalitions: tuple[CoalitionPlan, ...]
+    report: SeparationReport
+    objective_change: float
+    elapsed_ms: float
+
+
 def separate(
     scenario: Scenario,
     vehicles: tuple[VehiclePlan, ...],
@@ -498,16 +520,16 @@ def separate(
     windows: Mapping[int, tuple[float, float]],
     clear: Callable[[Path], bool],
     *,
+    route_cost: Callable[[np.ndarray], float] | None = None,
     allow_conflicts: bool = False,
-) -> tuple[tuple[VehiclePlan, ...], tuple[CoalitionPlan, ...], SeparationReport, float]:
+) -> Separated:
     """Separate a plan by design: approach fans, then altitude layers, then the 4D check.
 
     ``windows`` are the planning windows ``(lo, hi)`` per vehicle id (the re-timing of a
     fanned coalition uses them as the assignment did), ``clear`` tells whether a path stays
-    out of the keep-outs and inside the area. Returns the new vehicles (with
-    ``altitude_m``), coalitions (fanned ones re-timed), the report, and the milliseconds the
-    check took. Raises :class:`SeparationError` naming a pair that no layer separates,
-    unless ``allow_conflicts``.
+    out of the keep-outs and inside the area, ``route_cost`` gives the Eq. 2 cost of a
+    fanned route's waypoints. Raises :class:`SeparationError` naming a pair that no layer
+    separates, unless ``allow_conflicts``.
     """
     t0 = time.perf_counter()
     sep = scenario.separation
@@ -516,13 +538,16 @@ def separate(
     fans = []
     for ci, c in enumerate(coalitions):
         members = [by_id[v] for v in c.vehicle_ids]
-        fanned = _fan_coalition(scenario, members, windows, clear)
+        fanned = _fan_coalition(scenario, members, windows, clear, route_cost)
         if fanned is None:
             continue
         new, tot, fan = fanned
         by_id.update({vp.id: vp for vp in new})
         coalitions = coalitions[:ci] + (replace(c, tot_s=tot),) + coalitions[ci + 1:]
         fans.append(fan)
+    per_m = scenario.weights.length / 1000.0  # lambda_2 per metre, as the assignment prices elongation
+    change = sum((by_id[vp.id].route.cost - vp.route.cost) + per_m * (by_id[vp.id].elongation_m - vp.elongation_m)
+                 for vp in vehicles if vp.route is not None and by_id[vp.id] is not vp)
     vehicles = tuple(by_id[vp.id] for vp in vehicles)
     trajs = trajectories_of(vehicles, default_altitude_m=scenario.altitude_m)
     ca = closest_approaches(trajs)
@@ -545,7 +570,7 @@ def separate(
     if rep.conflicts:
         rep = replace(rep, conflicts_accepted=True)
     vehicles = tuple(replace(vp, altitude_m=altitudes.get(vp.id, scenario.altitude_m)) for vp in vehicles)
-    return vehicles, coalitions, rep, (time.perf_counter() - t0) * 1e3
+    return Separated(vehicles, coalitions, rep, float(change), (time.perf_counter() - t0) * 1e3)
 
 
 # --------------------------------------------------------------------------- in flight

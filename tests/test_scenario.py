@@ -28,6 +28,8 @@ BAD_CASES = {
     "missing_vehicles.json": "vehicles: required field is missing",
     "nan_threat.json": "NaN",
     "negative_power.json": "threats[0].power",
+    "separation_layer_step_too_small.json": "separation.layer_step_m: 50 m is less than the vertical minimum",
+    "separation_zero_horizontal.json": "separation.horizontal_m",
     "speed_window_inverted.json": "vehicles[0].v_min",
     "start_in_keepout.json": "vehicles[1]: (5100, 5200) lies inside the keep-out disc of threat 'T1'",
     "syntax_error.json": "not valid JSON",
@@ -110,3 +112,22 @@ def test_model_is_frozen_and_weights_default() -> None:
     assert parse_scenario(data).weights.exposure == 1.0
     v = s.vehicles[0]
     assert v.turn_radius() == pytest.approx(50.0 / 0.17453292519943295)
+
+
+def test_separation_defaults_and_field() -> None:
+    """Issue 15: optional; defaults ArduPilot's avoidance fail thresholds, layers 20 m wider."""
+    data = json.loads((ROOT / "missions" / "paper-4v2t.json").read_text())
+    data.pop("separation", None)
+    sep = parse_scenario(data).separation
+    assert (sep.horizontal_m, sep.vertical_m, sep.layer_step_m, sep.max_layers) == (300.0, 100.0, 120.0, 8)
+    data["separation"] = {"horizontal_m": 150, "vertical_m": 30}
+    sep = parse_scenario(data).separation
+    assert (sep.horizontal_m, sep.vertical_m, sep.layer_step_m) == (150.0, 30.0, 50.0)
+    data["separation"] = {"vertical_m": 30, "layer_step_m": 30, "max_layers": 3}
+    assert parse_scenario(data).separation.layer_step_m == 30.0
+    for bad, field in (({"max_layers": 0}, "separation.max_layers"),
+                       ({"vertical_m": -1}, "separation.vertical_m"),
+                       ({"spacing": 3}, "separation.spacing: unknown field")):
+        data["separation"] = bad
+        with pytest.raises(ScenarioError, match=field.replace(".", r"\.")):
+            parse_scenario(data)
