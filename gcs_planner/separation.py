@@ -142,7 +142,8 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     Sampled on one time grid of step ``dt`` (default :func:`time_step`) from 0 to the last
     arrival; within a step both vehicles move on straight lines, so the relative position is
     ``r(τ) = r_k + τ (r_{k+1} - r_k)`` and its smallest norm over ``τ ∈ [0, 1]`` is exact. A
-    vehicle that has arrived counts as anywhere on its loiter circle.
+    vehicle that has arrived counts as anywhere on its loiter circle (from the first step
+    that starts after its arrival: the sampled position is the target then).
 
     Branch and bound over blocks of ``BLOCK_STEPS`` steps: in a block each vehicle stays
     within ``v * BLOCK_STEPS * dt / 2`` of its position at the block's middle sample, which
@@ -161,15 +162,17 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     dt = time_step(trajectories) if dt is None else dt
     end = max(tr.arrival_s for tr in trajectories)
     m = BLOCK_STEPS
-    n_steps = max(1, int(math.ceil(end / dt)))
-    dt = end / n_steps if end > 0 else dt
-    n_blocks = int(math.ceil(n_steps / m))
     arrival = np.array([tr.arrival_s for tr in trajectories])
     rho = np.array([tr.loiter_radius_m for tr in trajectories])
     speed = np.array([tr.speed_mps for tr in trajectories])
+    # the grid, with every arrival a sample of its own (the circle counts from there on),
+    # padded with the final state to whole blocks
+    grid = np.unique(np.concatenate([np.linspace(0.0, end, max(1, int(math.ceil(end / dt))) + 1), arrival]))
+    n_blocks = int(math.ceil((grid.size - 1) / m))
+    grid = np.concatenate([grid, np.full(n_blocks * m + 1 - grid.size, end)])
 
-    def at_time(k: np.ndarray) -> np.ndarray:  # sample index -> time (the padding holds the end)
-        return np.minimum(k * dt, end)
+    def at_time(k: np.ndarray) -> np.ndarray:  # sample index -> time
+        return grid[k]
 
     def slack(k: np.ndarray) -> np.ndarray:  # (N, ...) loitering radius at sample indices k
         t = at_time(k)
@@ -182,8 +185,9 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     value = np.maximum(d_mid - s_mid[iu] - s_mid[ju], 0.0)
     best_mid = np.argmin(value, axis=1)
     upper = value[np.arange(len(pairs)), best_mid]  # (P,) a value the minimum cannot exceed
-    reach = speed * (m / 2) * dt
-    lower = d_mid - (reach[iu] + reach[ju])[:, None] - s_end[iu] - s_end[ju]
+    starts = np.arange(n_blocks) * m
+    half = np.maximum(grid[mid] - grid[starts], grid[starts + m] - grid[mid])  # (B,)
+    lower = d_mid - (speed[iu] + speed[ju])[:, None] * half[None, :] - s_end[iu] - s_end[ju]
     sel_p, sel_b = np.nonzero(lower <= np.minimum(upper, exact_below_m)[:, None] + 1e-9)
     exact = np.zeros(len(pairs), bool)
     exact[sel_p] = True
@@ -215,10 +219,11 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
         rd = np.einsum("skc,skc->sk", r0, d)
         tau = np.clip(np.divide(-rd, dd, out=np.zeros_like(dd), where=dd > 0), 0.0, 1.0)
         dist = np.linalg.norm(r0 + tau[..., None] * d, axis=-1)
-        k1 = bk[:, None] * m + ks[None, 1:]  # the sample ending each step
-        t1 = at_time(k1)
-        loiter = ((t1 >= arrival[i, None] - 1e-9) * rho[i, None]
-                  + (t1 >= arrival[j, None] - 1e-9) * rho[j, None])
+        # loitering from the step after the arrival on (the step that ends at the target
+        # leads there; its end sample starts the next step, where the circle counts)
+        t0 = at_time(bk[:, None] * m + ks[None, :-1])
+        loiter = ((t0 >= arrival[i, None] - 1e-9) * rho[i, None]
+                  + (t0 >= arrival[j, None] - 1e-9) * rho[j, None])
         dist = np.maximum(dist - loiter, 0.0)
         best = np.argmin(dist, axis=1)
         rows = np.arange(len(p))
@@ -229,7 +234,8 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
         f = first[val[first] < h[p[first]]]
         q, bf, tq = p[f], best[f], tau[f, best[f]]
         h[q] = val[f]
-        when[q] = at_time(bk[f] * m + bf) + tq * dt
+        kq = bk[f] * m + bf
+        when[q] = grid[kq] + tq * (grid[kq + 1] - grid[kq])
         mid_f = 0.5 * (fi[f] + fj[f])
         at[q] = mid_f[np.arange(len(f)), bf] + tq[:, None] * (mid_f[np.arange(len(f)), bf + 1]
                                                                - mid_f[np.arange(len(f)), bf])
