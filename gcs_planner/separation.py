@@ -77,6 +77,9 @@ MAX_STEP_S = 1.0
 LOITER_ROUNDING_M = 10.0
 #: Steps per block of the branch and bound in :func:`closest_approaches`.
 BLOCK_STEPS = 16
+#: Pairs that never come closer than this many horizontal minima are reported from the
+#: check's coarse samples (an upper bound, ``exact`` false) rather than step by step.
+EXACT_WITHIN_MINIMA = 3.0
 #: Pairs whose steps are evaluated at once (bounds the memory of the pairwise arrays).
 _PAIR_BLOCK_ELEMENTS = 1 << 20
 
@@ -168,6 +171,7 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     # the grid, with every arrival a sample of its own (the circle counts from there on),
     # padded with the final state to whole blocks
     grid = np.unique(np.concatenate([np.linspace(0.0, end, max(1, int(math.ceil(end / dt))) + 1), arrival]))
+    grid = np.append(grid, end)  # a last step that starts with everyone over the target
     n_blocks = int(math.ceil((grid.size - 1) / m))
     grid = np.concatenate([grid, np.full(n_blocks * m + 1 - grid.size, end)])
 
@@ -262,6 +266,7 @@ class PairSeparation:
     t_s: float
     at_en: tuple[float, float]
     margin: float
+    exact: bool = True  # False: never within EXACT_WITHIN_MINIMA minima, an upper bound
 
     @property
     def separated(self) -> bool:
@@ -277,7 +282,7 @@ class PairSeparation:
         return {"vehicles": list(self.vehicles), "horizontal_m": round(self.horizontal_m, 1),
                 "vertical_m": round(self.vertical_m, 1), "t_s": round(self.t_s, 2),
                 "at": [round(self.at_en[0], 1), round(self.at_en[1], 1)],
-                "margin": round(self.margin, 3)}
+                "margin": round(self.margin, 3), "exact": self.exact}
 
 
 @dataclass(frozen=True)
@@ -343,7 +348,7 @@ def report(trajectories: Sequence[Trajectory], minimum: Separation,
     pairs = tuple(
         PairSeparation((ids[ca.pairs[p, 0]], ids[ca.pairs[p, 1]]), float(ca.horizontal_m[p]),
                        float(v[p]), float(ca.t_s[p]), (float(ca.at_en[p, 0]), float(ca.at_en[p, 1])),
-                       float(mg[p]))
+                       float(mg[p]), bool(ca.exact[p]))
         for p in order)
     layers = len({round(a, 6) for a in z.tolist()})
     return SeparationReport(minimum, pairs, {i: float(a) for i, a in zip(ids, z, strict=True)},
@@ -368,24 +373,26 @@ def altitude_layers(n: int, conflicts: np.ndarray, closeness: np.ndarray, max_la
         adj[a][b] = min(h, adj[a].get(b, math.inf))
         adj[b][a] = adj[a][b]
     layer = np.full(n, -1)
+    seen: list[set[int]] = [set() for _ in range(n)]  # layers taken by coloured neighbours
+    todo = set(range(n))
     first: tuple[int, int] | None = None
-    for _ in range(n):
-        todo = np.flatnonzero(layer < 0)
+    while todo:
         # most distinct layers among coloured neighbours, then most neighbours, then lowest index
-        sat = [len({int(layer[u]) for u in adj[v] if layer[u] >= 0}) for v in todo]
-        v = int(todo[max(range(len(todo)), key=lambda q: (sat[q], len(adj[todo[q]]), -todo[q]))])
-        used = {int(layer[u]) for u in adj[v] if layer[u] >= 0}
-        free = [c for c in range(max_layers) if c not in used]
+        v = max(todo, key=lambda q: (len(seen[q]), len(adj[q]), -q))
+        todo.discard(v)
+        free = [c for c in range(max_layers) if c not in seen[v]]
         if free:
             layer[v] = free[0]
-            continue
-        closest = min((u for u in adj[v] if layer[u] >= 0), key=lambda u: adj[v][u])
-        if first is None:
-            first = (min(v, closest), max(v, closest))
-        if not allow_conflicts:
-            return layer, first
-        cost = [sum(1.0 / (1.0 + adj[v][u]) for u in adj[v] if layer[u] == c) for c in range(max_layers)]
-        layer[v] = int(np.argmin(cost))
+        else:
+            closest = min((u for u in adj[v] if layer[u] >= 0), key=lambda u: adj[v][u])
+            if first is None:
+                first = (min(v, closest), max(v, closest))
+            if not allow_conflicts:
+                return layer, first
+            cost = [sum(1.0 / (1.0 + adj[v][u]) for u in adj[v] if layer[u] == c) for c in range(max_layers)]
+            layer[v] = int(np.argmin(cost))
+        for u in adj[v]:
+            seen[u].add(int(layer[v]))
     return layer, first
 
 
@@ -556,7 +563,7 @@ def separate(
                  for vp in vehicles if vp.route is not None and by_id[vp.id] is not vp)
     vehicles = tuple(by_id[vp.id] for vp in vehicles)
     trajs = trajectories_of(vehicles, default_altitude_m=scenario.altitude_m)
-    ca = closest_approaches(trajs)
+    ca = closest_approaches(trajs, exact_below_m=EXACT_WITHIN_MINIMA * sep.horizontal_m)
     close = ca.horizontal_m < sep.horizontal_m
     layer, failed = altitude_layers(len(trajs), ca.pairs[close], ca.horizontal_m[close],
                                     sep.max_layers, allow_conflicts)

@@ -193,8 +193,8 @@ def test_random_scenarios_are_separated_or_refused_naming_the_pair(sc, max_layer
     try:
         plan = plan_mission(sc, solver="exact")
     except SeparationError as err:
-        a, b = err.value.vehicle_ids
-        assert f"vehicles {a} and {b}" in str(err.value)
+        a, b = err.vehicle_ids
+        assert f"vehicles {a} and {b}" in str(err)
         accepted = plan_mission(sc, solver="exact", allow_conflicts=True)
         pair = next(p for p in accepted.separation.pairs if p.vehicles == (a, b))
         assert pair.horizontal_m < horizontal  # they do come that close

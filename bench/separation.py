@@ -1,0 +1,121 @@
+"""What separation costs: the 4D check alone at 4-64 vehicles, and the whole separation
+step (fans, layers, check) inside planning, against the rest of planning in the same run.
+
+    python bench/separation.py [--repeats 5] [--sizes 4,8,16,32,64] [--plan-64]
+
+The check alone runs on synthetic trajectories: N smoothed random routes of 5 legs across
+a 60 km x 60 km area (R = 286 m, 38-48 m/s, about 20-30 min of flight each), so that
+many pairs cross. The planning rows time ``separation.separate`` on the planner's own
+output (before separation) for each bundled scenario, and with ``--plan-64`` for a
+64-vehicle, 16-target scenario. Medians over the repeats.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from gcs_planner import plan as planner  # noqa: E402
+from gcs_planner.assignment import get_solver  # noqa: E402
+from gcs_planner.routes import build_route_graph  # noqa: E402
+from gcs_planner.scenario import bundled_scenarios, load_scenario, parse_scenario  # noqa: E402
+from gcs_planner.separation import Trajectory, altitude_layers, closest_approaches, separate  # noqa: E402
+from gcs_planner.smoothing import smooth  # noqa: E402
+
+
+def median_ms(fn, repeats: int) -> float:
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        out.append((time.perf_counter() - t0) * 1e3)
+    return statistics.median(out)
+
+
+def synthetic(n: int, seed: int = 0) -> list[Trajectory]:
+    rng = np.random.default_rng(seed)
+    trajs = []
+    for i in range(n):
+        w = np.vstack([[rng.uniform(0, 2000), rng.uniform(0, 60000)], rng.uniform(5000, 55000, (4, 2)),
+                       [rng.uniform(58000, 60000), rng.uniform(0, 60000)]])
+        trajs.append(Trajectory(i + 1, smooth(w, 286.0), float(rng.uniform(38, 48)), 1000.0, 296.0))
+    return trajs
+
+
+def check(trajs: list[Trajectory], horizontal_m: float = 300.0) -> None:
+    ca = closest_approaches(trajs, exact_below_m=3 * horizontal_m)
+    close = ca.horizontal_m < horizontal_m
+    altitude_layers(len(trajs), ca.pairs[close], ca.horizontal_m[close], 32, allow_conflicts=True)
+
+
+def big_scenario(n_v: int = 64, n_t: int = 16, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    size = 60000.0
+    return parse_scenario({
+        "name": f"bench-{n_v}v{n_t}t", "origin": {"lat": 47.4, "lon": 8.5}, "area_m": [0, 0, size, size],
+        "altitude_m": 1000.0,
+        "threats": [{"id": f"T{k}", "x": float(x), "y": float(y), "power": 1.0}
+                    for k, (x, y) in enumerate(rng.uniform(8000, 52000, (30, 2)))],
+        "vehicles": [{"id": i + 1, "x": float(rng.uniform(1000, 4000)), "y": float(rng.uniform(1000, 59000)),
+                      "v_min": 30.0, "v_max": 50.0, "max_turn_rate_deg_s": 10.0} for i in range(n_v)],
+        "targets": [{"id": j + 1, "x": float(rng.uniform(56000, 59000)), "y": float(rng.uniform(1000, 59000)),
+                     "uavs_required": n_v // n_t} for j in range(n_t)],
+    })
+
+
+def planned_stages(sc, solver: str):
+    """The planner's stages up to (not including) separation, as plan_mission runs them."""
+    t0 = time.perf_counter()
+    graph = build_route_graph(sc, planner.clearance_m(sc))
+    cands = {(v.id, t.id): planner.flyable_candidates(sc, graph, v, t, 3) for v in sc.vehicles for t in sc.targets}
+    table = planner.candidate_table(sc, cands, 3, planner.DEFAULT_RESERVE)
+    result = get_solver(solver)(table)
+    vehicles, coalitions = planner._build(sc, cands, result)
+    return graph, vehicles, coalitions, (time.perf_counter() - t0) * 1e3
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--sizes", default="4,8,16,32,64")
+    ap.add_argument("--plan-64", action="store_true", help="also plan a 64-vehicle scenario (slow)")
+    args = ap.parse_args()
+
+    print(f"medians of {args.repeats} runs\n")
+    print("| vehicles | pairs | flight (s) | 4D check + layers (ms) |")
+    print("|---:|---:|---:|---:|")
+    for n in (int(x) for x in args.sizes.split(",")):
+        trajs = synthetic(n)
+        ms = median_ms(lambda t=trajs: check(t), args.repeats)
+        print(f"| {n} | {n * (n - 1) // 2} | {max(t.arrival_s for t in trajs):.0f} | {ms:.1f} |")
+
+    scenarios = [load_scenario(p) for p in bundled_scenarios()]
+    if args.plan_64:
+        scenarios.append(big_scenario())
+    print("\n| scenario | vehicles | planning before separation (ms) | separation (ms) | fans | layers |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for sc in scenarios:
+        graph, vehicles, coalitions, before = planned_stages(sc, "exact")
+        windows = {v.id: planner.planning_window(v, planner.DEFAULT_RESERVE) for v in sc.vehicles}
+
+        def run(sc=sc, graph=graph, vehicles=vehicles, coalitions=coalitions, windows=windows):
+            return separate(sc, vehicles, coalitions, windows, lambda p: planner.path_is_clear(sc, p),
+                            route_cost=lambda w: float(graph.cost(w[:-1], w[1:]).sum()),
+                            allow_conflicts=True)
+
+        out = run()
+        ms = median_ms(run, args.repeats)
+        print(f"| {sc.name} | {len(sc.vehicles)} | {before:.0f} | {ms:.1f} | {len(out.report.fans)} | "
+              f"{out.report.layers} |")
+
+
+if __name__ == "__main__":
+    main()
