@@ -86,8 +86,8 @@ def _mark_closest(ax, plan: Plan, km: float) -> None:
     rep = plan.separation
     if rep is None:
         return
-    marked = list(rep.conflicts) or [p for p in rep.pairs[:MARKED_PAIRS]
-                                     if p.horizontal_m < rep.minimum.horizontal_m]
+    closest = [rep.table.pair(k) for k in range(min(MARKED_PAIRS, len(rep.table)))]
+    marked = list(rep.conflicts) or [p for p in closest if p.horizontal_m < rep.minimum.horizontal_m]
     for n, p in enumerate(marked):
         colour = "tab:orange" if p.separated else "tab:red"
         label = ("conflicts" if not p.separated else "closest pairs (separated by altitude)")

@@ -48,6 +48,7 @@ import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
+from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -294,24 +295,51 @@ class Fan:
     extra_m: dict[int, float]  # vehicle id -> how much longer the fanned route is
 
 
+@dataclass(frozen=True, eq=False)
+class PairTable:
+    """Every pair's closest approach as arrays, sorted worst first (margin, then distance)."""
+
+    vehicles: np.ndarray  # (P, 2) vehicle ids
+    horizontal_m: np.ndarray
+    vertical_m: np.ndarray
+    t_s: np.ndarray
+    at_en: np.ndarray  # (P, 2)
+    margin: np.ndarray
+    exact: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.margin)
+
+    def pair(self, k: int) -> PairSeparation:
+        a, b = self.vehicles[k].tolist()
+        return PairSeparation((a, b), float(self.horizontal_m[k]), float(self.vertical_m[k]),
+                              float(self.t_s[k]), (float(self.at_en[k, 0]), float(self.at_en[k, 1])),
+                              float(self.margin[k]), bool(self.exact[k]))
+
+
 @dataclass(frozen=True)
 class SeparationReport:
     """The plan's separation: the minimum asked for, every pair worst first, the means used."""
 
     minimum: Separation
-    pairs: tuple[PairSeparation, ...]  # sorted by margin, worst first
+    table: PairTable
     altitudes_m: dict[int, float]
     layers: int
     fans: tuple[Fan, ...] = ()
     conflicts_accepted: bool = False
 
+    @cached_property
+    def pairs(self) -> tuple[PairSeparation, ...]:
+        """Every pair, worst first."""
+        return tuple(self.table.pair(k) for k in range(len(self.table)))
+
     @property
     def worst(self) -> PairSeparation | None:
-        return self.pairs[0] if self.pairs else None
+        return self.table.pair(0) if len(self.table) else None
 
     @property
     def conflicts(self) -> tuple[PairSeparation, ...]:
-        return tuple(p for p in self.pairs if not p.separated)
+        return tuple(self.table.pair(k) for k in np.flatnonzero(self.table.margin < 1.0 - 1e-9))
 
     @property
     def separated(self) -> bool:
@@ -345,11 +373,9 @@ def report(trajectories: Sequence[Trajectory], minimum: Separation,
     v = np.abs(z[ca.pairs[:, 0]] - z[ca.pairs[:, 1]]) if len(ca.pairs) else np.zeros(0)
     mg = margin(ca.horizontal_m, v, minimum)
     order = np.lexsort((ca.horizontal_m, mg))
-    pairs = tuple(
-        PairSeparation((ids[ca.pairs[p, 0]], ids[ca.pairs[p, 1]]), float(ca.horizontal_m[p]),
-                       float(v[p]), float(ca.t_s[p]), (float(ca.at_en[p, 0]), float(ca.at_en[p, 1])),
-                       float(mg[p]), bool(ca.exact[p]))
-        for p in order)
+    id_arr = np.array(ids, dtype=int)
+    pairs = PairTable(id_arr[ca.pairs[order]].reshape(-1, 2), ca.horizontal_m[order], v[order],
+                      ca.t_s[order], ca.at_en[order], mg[order], ca.exact[order])
     layers = len({round(a, 6) for a in z.tolist()})
     return SeparationReport(minimum, pairs, {i: float(a) for i, a in zip(ids, z, strict=True)},
                             layers, **kw)
@@ -446,6 +472,47 @@ def fanned_waypoints(waypoints: np.ndarray, course_rad: float, radius_m: float) 
     return np.vstack([head, fix, target])
 
 
+def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radius_m: float,
+                clear: Callable[[Path], bool]) -> Path | None:
+    """The smoothed ``fanned`` route (``waypoints`` with a new tail), or ``None`` if not clear.
+
+    The fanned route keeps a head ``waypoints[:k+1]``: where ``original`` (the smoothed
+    ``waypoints``) has a straight piece on the head's last leg, the path is that original
+    up to the piece's middle, then the smoothing of the rest of the fanned route from
+    there; so only the new tail is smoothed and checked. Otherwise the whole fanned route
+    is smoothed and checked.
+    """
+    k = len(fanned) - 3  # index of the last head waypoint
+    if k >= 1:
+        a, b = fanned[k - 1], fanned[k]
+        leg = b - a
+        u = leg / np.linalg.norm(leg)
+        rel = original.starts - a
+        on_line = (np.abs(rel[:, 0] * u[1] - rel[:, 1] * u[0]) < 1e-6 * max(1.0, np.linalg.norm(leg)))
+        along = rel @ u
+        heading = np.abs(np.angle(np.exp(1j * (original.headings - math.atan2(u[1], u[0])))))
+        ok = ((original.curvatures == 0) & (original.lengths > 0) & on_line & (heading < 1e-9)
+              & (along >= -1e-6) & (along + original.lengths <= np.linalg.norm(leg) + 1e-6))
+        if ok.any():
+            i = int(np.argmax(np.where(ok, original.lengths, -1.0)))
+            half = 0.5 * float(original.lengths[i])
+            pivot = original.starts[i] + half * u
+            tail = smooth(np.vstack([pivot, fanned[k:]]), radius_m)
+            expect = float(np.linalg.norm(fanned[k] - pivot) + np.linalg.norm(np.diff(fanned[k:], axis=0), axis=1).sum())
+            if (np.allclose(tail.start, pivot, atol=1e-6) and abs(tail.length_m - expect) <= 1e-6 * expect
+                    and abs(math.remainder(float(tail.headings[0]) - float(original.headings[i]), 2 * math.pi)) < 1e-9):
+                if not clear(tail):
+                    return None
+                return Path(
+                    starts=np.vstack([original.starts[:i + 1], tail.starts]),
+                    headings=np.concatenate([original.headings[:i + 1], tail.headings]),
+                    lengths=np.concatenate([original.lengths[:i], [half], tail.lengths]),
+                    curvatures=np.concatenate([original.curvatures[:i + 1], tail.curvatures]),
+                )
+    path = smooth(fanned, radius_m)
+    return path if clear(path) else None
+
+
 def _fan_coalition(
     scenario: Scenario, members: list[VehiclePlan], windows: Mapping[int, tuple[float, float]],
     clear: Callable[[Path], bool], route_cost: Callable[[np.ndarray], float] | None,
@@ -464,9 +531,10 @@ def _fan_coalition(
         radius = vp.vehicle.turn_radius()
         w = fanned_waypoints(route.waypoints, float(c),
                              fan_radius_m(scenario.separation, radius, last_leg))
-        path = None if w is None else smooth(w, radius)
-        if path is None or not clear(path):  # this member keeps its own last leg
-            base_paths.append(smooth(route.waypoints, radius))
+        own = vp.path if vp.elongation_m == 0 else smooth(route.waypoints, radius)
+        path = None if w is None else fanned_path(own, route.waypoints, w, radius, clear)
+        if path is None:  # this member keeps its own last leg
+            base_paths.append(own)
             new_routes.append(route)
             continue
         length = float(np.linalg.norm(np.diff(w, axis=0), axis=1).sum())
@@ -573,7 +641,8 @@ def separate(
     rep = report(trajs, sep, ca, fans=tuple(fans))
     if failed is not None and not allow_conflicts:
         a, b = trajs[failed[0]].vehicle_id, trajs[failed[1]].vehicle_id
-        p = next(q for q in rep.pairs if set(q.vehicles) == {a, b})
+        k = int(np.flatnonzero((rep.table.vehicles == sorted((a, b))).all(axis=1))[0])
+        p = rep.table.pair(k)
         p = replace(p, vertical_m=0.0)  # they would have to share a layer
         raise SeparationError(
             p.vehicles,
