@@ -255,3 +255,13 @@ def test_flown_minimum_from_irregular_tracks() -> None:
     # tracks that never overlap in time give no pair
     later = (t1 + 500.0, track1[1])
     assert flown_minimum({1: track1, 2: later}, MIN) is None
+
+
+def test_upload_verifies_the_layered_missions_and_reports_the_separation() -> None:
+    """The embedded mock stores each vehicle's layer (a verified upload compares every z)."""
+    proc = subprocess.run([sys.executable, "-m", "gcs_planner", "upload", "--vehicles", "4", "--json"],
+                          capture_output=True, text=True, cwd=ROOT, timeout=180)
+    assert proc.returncode == 0, proc.stderr
+    d = json.loads(proc.stdout)
+    assert d["verified"] and d["separation"]["separated"] and d["separation"]["layers"] == 2
+    assert not d["separation"]["conflicts_accepted"] and d["separation"]["worst"]["margin"] >= 1.0
