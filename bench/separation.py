@@ -3,9 +3,11 @@ step (fans, layers, check) inside planning, against the rest of planning in the 
 
     python bench/separation.py [--repeats 5] [--sizes 4,8,16,32,64] [--plan-64]
 
-The check alone runs on synthetic trajectories: N smoothed random routes of 5 legs across
-a 60 km x 60 km area (R = 286 m, 38-48 m/s, about 20-30 min of flight each), so that
-many pairs cross. The planning rows time ``separation.separate`` on the planner's own
+The check alone runs on synthetic trajectories in a 60 km x 60 km area (R = 286 m,
+38-48 m/s): "coalitions", N routes of 4 legs from the west edge to N/4 targets on the east
+edge in coalitions of 4 (as the planner's routes run, 25-35 min of flight), and "tangle",
+N routes of 5 legs between random points all over the area (a stress case: every pair
+crosses several times, flights of up to 1.6 h). The planning rows time ``separation.separate`` on the planner's own
 output (before separation) for each bundled scenario, and with ``--plan-64`` for a
 64-vehicle, 16-target scenario. Medians over the repeats.
 """
@@ -40,7 +42,20 @@ def median_ms(fn, repeats: int) -> float:
     return statistics.median(out)
 
 
-def synthetic(n: int, seed: int = 0) -> list[Trajectory]:
+def coalition_routes(n: int, seed: int = 0) -> list[Trajectory]:
+    rng = np.random.default_rng(seed)
+    targets = rng.uniform(2000, 58000, max(1, n // 4))
+    trajs = []
+    for i in range(n):
+        y0, yt = rng.uniform(1000, 59000), targets[i // 4 % len(targets)]
+        xs = np.sort(rng.uniform(8000, 52000, 3))
+        ys = np.clip(np.linspace(y0, yt, 5)[1:4] + rng.normal(0, 4000, 3), 1000, 59000)
+        w = np.vstack([[2000, y0], np.stack([xs, ys], axis=1), [58000, yt]])
+        trajs.append(Trajectory(i + 1, smooth(w, 286.0), float(rng.uniform(38, 48)), 1000.0, 296.0))
+    return trajs
+
+
+def tangle(n: int, seed: int = 0) -> list[Trajectory]:
     rng = np.random.default_rng(seed)
     trajs = []
     for i in range(n):
@@ -90,18 +105,23 @@ def main() -> None:
     args = ap.parse_args()
 
     print(f"medians of {args.repeats} runs\n")
-    print("| vehicles | pairs | flight (s) | 4D check + layers (ms) |")
-    print("|---:|---:|---:|---:|")
+    print("| vehicles | pairs | coalitions: longest flight (s) | check + layers (ms) "
+          "| tangle: longest flight (s) | check + layers (ms) |")
+    print("|---:|---:|---:|---:|---:|---:|")
     for n in (int(x) for x in args.sizes.split(",")):
-        trajs = synthetic(n)
-        ms = median_ms(lambda t=trajs: check(t), args.repeats)
-        print(f"| {n} | {n * (n - 1) // 2} | {max(t.arrival_s for t in trajs):.0f} | {ms:.1f} |")
+        row = f"| {n} | {n * (n - 1) // 2} |"
+        for make in (coalition_routes, tangle):
+            trajs = make(n)
+            ms = median_ms(lambda t=trajs: check(t), args.repeats)
+            row += f" {max(t.arrival_s for t in trajs):.0f} | {ms:.1f} |"
+        print(row)
 
     scenarios = [load_scenario(p) for p in bundled_scenarios()]
     if args.plan_64:
         scenarios.append(big_scenario())
-    print("\n| scenario | vehicles | planning before separation (ms) | separation (ms) | fans | layers |")
-    print("|---|---:|---:|---:|---:|---:|")
+    print("\n| scenario | vehicles | planning before separation (ms) | separation (ms) | separation / before "
+          "| fans | layers |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
     for sc in scenarios:
         graph, vehicles, coalitions, before = planned_stages(sc, "exact")
         windows = {v.id: planner.planning_window(v, planner.DEFAULT_RESERVE) for v in sc.vehicles}
@@ -113,8 +133,8 @@ def main() -> None:
 
         out = run()
         ms = median_ms(run, args.repeats)
-        print(f"| {sc.name} | {len(sc.vehicles)} | {before:.0f} | {ms:.1f} | {len(out.report.fans)} | "
-              f"{out.report.layers} |")
+        print(f"| {sc.name} | {len(sc.vehicles)} | {before:.0f} | {ms:.1f} | {ms / before:.3f} | "
+              f"{len(out.report.fans)} | {out.report.layers} |")
 
 
 if __name__ == "__main__":

@@ -77,7 +77,7 @@ MAX_STEP_S = 1.0
 #: radius above 255 m in 10 m units, rounded up: see ``mission.loiter_radius``).
 LOITER_ROUNDING_M = 10.0
 #: Steps per block of the branch and bound in :func:`closest_approaches`.
-BLOCK_STEPS = 16
+BLOCK_STEPS = 32
 #: Pairs that never come closer than this many horizontal minima are reported from the
 #: check's coarse samples (an upper bound, ``exact`` false) rather than step by step.
 EXACT_WITHIN_MINIMA = 3.0
@@ -139,24 +139,52 @@ class ClosestApproaches:
     exact: np.ndarray  # (P,) bool: evaluated step by step (see closest_approaches)
 
 
+def _straight_blocks(trajectories: Sequence[Trajectory], edges_s: np.ndarray) -> np.ndarray:
+    """``(N, B)``: vehicle k moves on one straight segment at constant speed (or stays over its
+    target) through the whole block between ``edges_s[b]`` and ``edges_s[b + 1]``."""
+    out = np.zeros((len(trajectories), len(edges_s) - 1), bool)
+    for k, tr in enumerate(trajectories):
+        cum = np.cumsum(tr.path.lengths)
+        s = np.minimum(tr.speed_mps * edges_s, tr.path.length_m)
+        first = np.searchsorted(cum, s[:-1], side="right")  # segment holding each block's start
+        last = np.searchsorted(cum, s[1:], side="left")  # ... and its end
+        first = np.minimum(first, len(cum) - 1)
+        last = np.minimum(last, len(cum) - 1)
+        over = edges_s[:-1] >= tr.arrival_s - 1e-9  # already over the target
+        inside = (edges_s[:-1] < tr.arrival_s - 1e-9) & (edges_s[1:] > tr.arrival_s + 1e-9)
+        out[k] = over | ((first == last) & (tr.path.curvatures[first] == 0.0) & ~inside)
+    return out
+
+
+def _segment_closest(r0: np.ndarray, r1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Smallest ``|r0 + τ (r1 - r0)|`` over ``τ ∈ [0, 1]`` and its τ (vectorised, last axis xy)."""
+    d = r1 - r0
+    dd = np.einsum("...c,...c->...", d, d)
+    rd = np.einsum("...c,...c->...", r0, d)
+    tau = np.clip(np.divide(-rd, dd, out=np.zeros_like(dd), where=dd > 0), 0.0, 1.0)
+    return np.linalg.norm(r0 + tau[..., None] * d, axis=-1), tau
+
+
 def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = None,
                        exact_below_m: float = math.inf) -> ClosestApproaches:
     """The closest horizontal approach of every pair of planned trajectories (vectorised).
 
     Sampled on one time grid of step ``dt`` (default :func:`time_step`) from 0 to the last
-    arrival; within a step both vehicles move on straight lines, so the relative position is
-    ``r(τ) = r_k + τ (r_{k+1} - r_k)`` and its smallest norm over ``τ ∈ [0, 1]`` is exact. A
-    vehicle that has arrived counts as anywhere on its loiter circle (from the first step
-    that starts after its arrival: the sampled position is the target then).
+    arrival, every arrival a sample of its own; within a step both vehicles move on straight
+    lines, so the relative position is ``r(τ) = r_k + τ (r_{k+1} - r_k)`` and its smallest
+    norm over ``τ ∈ [0, 1]`` is exact. A vehicle that has arrived counts as anywhere on its
+    loiter circle (from the first step that starts after its arrival).
 
-    Branch and bound over blocks of ``BLOCK_STEPS`` steps: in a block each vehicle stays
-    within ``v * BLOCK_STEPS * dt / 2`` of its position at the block's middle sample, which
-    bounds the pair's distance there from below; the distance at a middle sample is a value
-    the minimum cannot exceed. Only the blocks whose lower bound reaches below the pair's
-    best middle value (and below ``exact_below_m``) are sampled and evaluated step by step:
-    the result is the exact minimum of the sampled motion for every pair that comes closer
-    than ``exact_below_m``; a pair that never does gets its best middle value (``exact``
-    false), at most ``(v_i + v_j) * BLOCK_STEPS * dt / 2`` above its minimum.
+    Branch and bound over blocks of ``BLOCK_STEPS`` steps. In a block where both vehicles
+    fly one straight segment at constant speed (or stay over their targets) the relative
+    motion is linear and the block's minimum is exact from its two end samples alone. In
+    any other block each vehicle strays at most ``v D / 2`` from the time-linear
+    interpolation of its end samples (D the block's duration), which bounds the pair's
+    distance there from below; only blocks whose bound reaches below the pair's best known
+    value (and below ``exact_below_m``) are sampled and evaluated step by step. The result
+    is the exact minimum of the sampled motion for every pair that comes closer than
+    ``exact_below_m``; a pair that never does may get a value above its minimum (``exact``
+    false).
     """
     n = len(trajectories)
     iu, ju = np.triu_indices(n, 1)
@@ -170,35 +198,51 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     rho = np.array([tr.loiter_radius_m for tr in trajectories])
     speed = np.array([tr.speed_mps for tr in trajectories])
     # the grid, with every arrival a sample of its own (the circle counts from there on),
-    # padded with the final state to whole blocks
+    # and a last step that starts with everyone over the target; padded to whole blocks
     grid = np.unique(np.concatenate([np.linspace(0.0, end, max(1, int(math.ceil(end / dt))) + 1), arrival]))
-    grid = np.append(grid, end)  # a last step that starts with everyone over the target
+    grid = np.append(grid, end)
     n_blocks = int(math.ceil((grid.size - 1) / m))
     grid = np.concatenate([grid, np.full(n_blocks * m + 1 - grid.size, end)])
+    edges = grid[np.arange(n_blocks + 1) * m]  # (B+1,)
 
-    def at_time(k: np.ndarray) -> np.ndarray:  # sample index -> time
-        return grid[k]
+    def slack_at(t: np.ndarray, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """Loiter radius of vehicles ``rows`` at times ``t`` (broadcast: rows first)."""
+        arr, r = arrival[rows], rho[rows]
+        shape = arr.shape + (1,) * np.ndim(t)
+        return (np.asarray(t)[None] >= arr.reshape(shape) - 1e-9) * r.reshape(shape)
 
-    def slack(k: np.ndarray) -> np.ndarray:  # (N, ...) loitering radius at sample indices k
-        t = at_time(k)
-        return (t[None] >= arrival.reshape((n,) + (1,) * t.ndim) - 1e-9) * rho.reshape((n,) + (1,) * t.ndim)
-
-    mid = np.arange(n_blocks) * m + m // 2
-    xy_mid = positions(trajectories, at_time(mid))  # (N, B, 2)
-    s_mid, s_end = slack(mid), slack(np.arange(1, n_blocks + 1) * m)
-    d_mid = np.linalg.norm(xy_mid[iu] - xy_mid[ju], axis=-1)  # (P, B)
-    value = np.maximum(d_mid - s_mid[iu] - s_mid[ju], 0.0)
-    best_mid = np.argmin(value, axis=1)
-    upper = value[np.arange(len(pairs)), best_mid]  # (P,) a value the minimum cannot exceed
-    starts = np.arange(n_blocks) * m
-    half = np.maximum(grid[mid] - grid[starts], grid[starts + m] - grid[mid])  # (B,)
-    lower = d_mid - (speed[iu] + speed[ju])[:, None] * half[None, :] - s_end[iu] - s_end[ju]
-    sel_p, sel_b = np.nonzero(lower <= np.minimum(upper, exact_below_m)[:, None] + 1e-9)
-    exact = np.zeros(len(pairs), bool)
-    exact[sel_p] = True
-    h = np.where(exact, np.inf, upper)
-    when = at_time(mid[best_mid])
-    at = 0.5 * (xy_mid[iu, best_mid] + xy_mid[ju, best_mid])
+    xy_e = positions(trajectories, edges)  # (N, B+1, 2)
+    straight = _straight_blocks(trajectories, edges)  # (N, B)
+    s_start = slack_at(edges[:-1])  # (N, B): loitering through the whole block
+    s_end = slack_at(edges[1:])  # (N, B): loitering by its end (the bound's side)
+    r0 = xy_e[iu, :-1] - xy_e[ju, :-1]  # (P, B, 2)
+    r1 = xy_e[iu, 1:] - xy_e[ju, 1:]
+    d_lin, tau_lin = _segment_closest(r0, r1)  # (P, B)
+    both = straight[iu] & straight[ju]
+    # (and the end sample, where one may just have arrived: the next step's start)
+    end_val = np.maximum(np.linalg.norm(r1, axis=-1) - s_end[iu] - s_end[ju], 0.0)
+    lin_val = np.maximum(d_lin - s_start[iu] - s_start[ju], 0.0)
+    tau_lin = np.where(end_val < lin_val, 1.0, tau_lin)
+    exact_val = np.where(both, np.minimum(lin_val, end_val), np.inf)
+    # true values at every block's start sample, for the pairs' upper bounds
+    start_val = np.maximum(np.linalg.norm(r0, axis=-1) - s_start[iu] - s_start[ju], 0.0)
+    best_b = np.argmin(np.minimum(exact_val, start_val), axis=1)
+    rows = np.arange(len(pairs))
+    upper = np.minimum(exact_val, start_val)[rows, best_b]
+    half = 0.5 * np.diff(edges)  # (B,)
+    dev = np.where(straight, 0.0, speed[:, None] * half[None, :])  # (N, B)
+    lower = d_lin - dev[iu] - dev[ju] - s_end[iu] - s_end[ju]
+    curved = ~both & (lower <= upper[:, None] + 1e-9)
+    sel_p, sel_b = np.nonzero(curved & (lower <= exact_below_m + 1e-9))
+    exact = ~np.any(curved & (lower > exact_below_m + 1e-9), axis=1)
+    # the best value so far: exact straight blocks, else a block start sample
+    h = upper.copy()
+    bt = np.where(np.isfinite(exact_val[rows, best_b]) & (exact_val[rows, best_b] <= start_val[rows, best_b]),
+                  tau_lin[rows, best_b], 0.0)
+    when = edges[best_b] + bt * (edges[best_b + 1] - edges[best_b])
+    mid0 = 0.5 * (xy_e[iu, best_b] + xy_e[ju, best_b])
+    mid1 = 0.5 * (xy_e[iu, best_b + 1] + xy_e[ju, best_b + 1])
+    at = mid0 + bt[:, None] * (mid1 - mid0)
     if len(sel_p) == 0:
         return ClosestApproaches(pairs, h, when, at, exact)
     # the fine samples of the blocks needed, per vehicle
@@ -210,7 +254,7 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     for v in range(n):
         blocks = np.flatnonzero(need[v])
         if blocks.size:
-            t = at_time(blocks[:, None] * m + ks[None, :])
+            t = grid[blocks[:, None] * m + ks[None, :]]
             tr = trajectories[v]
             fine[v, blocks] = tr.path.point_at(np.minimum(tr.speed_mps * t, tr.path.length_m))
     per = max(1, _PAIR_BLOCK_ELEMENTS // m)
@@ -219,20 +263,14 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
         i, j = iu[p], ju[p]
         fi, fj = fine[i, bk], fine[j, bk]  # (S, m+1, 2)
         r = fi - fj
-        r0, d = r[:, :-1], np.diff(r, axis=1)
-        dd = np.einsum("skc,skc->sk", d, d)
-        rd = np.einsum("skc,skc->sk", r0, d)
-        tau = np.clip(np.divide(-rd, dd, out=np.zeros_like(dd), where=dd > 0), 0.0, 1.0)
-        dist = np.linalg.norm(r0 + tau[..., None] * d, axis=-1)
-        # loitering from the step after the arrival on (the step that ends at the target
-        # leads there; its end sample starts the next step, where the circle counts)
-        t0 = at_time(bk[:, None] * m + ks[None, :-1])
+        dist, tau = _segment_closest(r[:, :-1], r[:, 1:])  # (S, m)
+        t0 = grid[bk[:, None] * m + ks[None, :-1]]  # loitering from the step after the arrival
         loiter = ((t0 >= arrival[i, None] - 1e-9) * rho[i, None]
                   + (t0 >= arrival[j, None] - 1e-9) * rho[j, None])
         dist = np.maximum(dist - loiter, 0.0)
         best = np.argmin(dist, axis=1)
-        rows = np.arange(len(p))
-        val = dist[rows, best]
+        srow = np.arange(len(p))
+        val = dist[srow, best]
         # per pair, the smallest over its selected blocks
         order = np.lexsort((val, p))
         first = order[np.r_[True, p[order][1:] != p[order][:-1]]]
@@ -242,8 +280,8 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
         kq = bk[f] * m + bf
         when[q] = grid[kq] + tq * (grid[kq + 1] - grid[kq])
         mid_f = 0.5 * (fi[f] + fj[f])
-        at[q] = mid_f[np.arange(len(f)), bf] + tq[:, None] * (mid_f[np.arange(len(f)), bf + 1]
-                                                               - mid_f[np.arange(len(f)), bf])
+        sf = np.arange(len(f))
+        at[q] = mid_f[sf, bf] + tq[:, None] * (mid_f[sf, bf + 1] - mid_f[sf, bf])
     return ClosestApproaches(pairs, h, when, at, exact)
 
 
