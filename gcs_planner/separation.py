@@ -12,7 +12,8 @@ arrival circles its target within its loiter radius. Every trajectory is sampled
 time grid (step ``dt`` chosen so that a chord of the tightest arc flown in ``dt`` strays at
 most 1 m from it); between samples both vehicles move on straight lines, so a pair's
 closest horizontal approach in each step is the exact minimum of a quadratic, vectorised
-over all pairs and steps at once. A vehicle loitering over its target counts as anywhere
+over pairs and steps, with a branch and bound over blocks of steps (a block in which both
+fly straight is exact from its ends; only the others are sampled). A vehicle loitering over its target counts as anywhere
 on its loiter circle (its distance to the others is reduced by the circle's radius).
 Altitudes are constant per vehicle (the mission holds each layer from takeoff to the
 target), so a pair's separation is ``max(h_min / horizontal_m, |Δz| / vertical_m)``: its
@@ -78,8 +79,8 @@ MAX_STEP_S = 1.0
 LOITER_ROUNDING_M = 10.0
 #: Steps per block of the branch and bound in :func:`closest_approaches`.
 BLOCK_STEPS = 32
-#: Pairs that never come closer than this many horizontal minima are reported from the
-#: check's coarse samples (an upper bound, ``exact`` false) rather than step by step.
+#: Pairs that never come closer than this many horizontal minima may be reported from the
+#: check's block samples (at or above their minimum, ``exact`` false) rather than step by step.
 EXACT_WITHIN_MINIMA = 3.0
 #: Pairs whose steps are evaluated at once (bounds the memory of the pairwise arrays).
 _PAIR_BLOCK_ELEMENTS = 1 << 20
@@ -127,7 +128,7 @@ def positions(trajectories: Sequence[Trajectory], times_s: np.ndarray) -> np.nda
                      for tr in trajectories]) if trajectories else np.zeros((0, t.size, 2))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ClosestApproaches:
     """Per pair ``(i, j)`` of trajectory indices (``i < j``): the closest horizontal approach
     over the plan, when, and where (the midpoint of the two)."""
@@ -136,7 +137,7 @@ class ClosestApproaches:
     horizontal_m: np.ndarray  # (P,)
     t_s: np.ndarray  # (P,)
     at_en: np.ndarray  # (P, 2)
-    exact: np.ndarray  # (P,) bool: evaluated step by step (see closest_approaches)
+    exact: np.ndarray  # (P,) bool: the exact minimum (see closest_approaches)
 
 
 def _straight_blocks(trajectories: Sequence[Trajectory], edges_s: np.ndarray) -> np.ndarray:
