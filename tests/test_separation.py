@@ -222,6 +222,22 @@ def test_cli_refuses_an_inseparable_plan_in_one_line_unless_allowed(tmp_path: Pa
     assert d["conflicts_accepted"] and d["conflicts"] and not d["separated"]
     proc = subprocess.run([*run, "--allow-conflicts"], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert proc.returncode == 0 and "accepted (--allow-conflicts)" in proc.stdout
+    assert "separation: minimum 300 m horizontally or 100 m vertically" in proc.stdout
+
+
+def test_fig5_marks_where_the_closest_pairs_meet() -> None:
+    from gcs_planner.plots import plan_figure
+
+    plan = plan_mission(load_scenario("paper-4v2t"), solver="exact")
+    fig = plan_figure(plan)
+    texts = [t.get_text() for t in fig.axes[0].texts]
+    worst = plan.separation.worst
+    assert f"{worst.vehicles[0]}-{worst.vehicles[1]}: 0 m h, 120 m v" in " ".join(texts)
+    labels = fig.axes[0].get_legend_handles_labels()[1]
+    assert "closest pairs (separated by altitude)" in labels
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
 
 
 # --------------------------------------------------------------------------- in flight
