@@ -1,0 +1,778 @@
+"""Separation: a plan in which no two vehicles ever meet (issue 15).
+
+Two vehicles are *separated* at an instant when they are at least ``horizontal_m`` apart
+horizontally or ``vertical_m`` apart vertically (the scenario's :class:`~.scenario.Separation`);
+a plan is separated when every pair is, at every instant of the flight planned from the
+synchronised start (t = 0, every vehicle at its start point) to the last arrival and the
+loiters over the targets after it.
+
+**The 4D check** (:func:`closest_approaches`). Vehicle k flies its smoothed path at its
+constant planned ground speed ``v_k = L_k / TOT`` (Eq. 13) at its altitude, and after its
+arrival circles its target within its loiter radius. Every trajectory is sampled on one
+time grid (step ``dt`` chosen so that a chord of the tightest arc flown in ``dt`` strays at
+most 1 m from it); between samples both vehicles move on straight lines, so a pair's
+closest horizontal approach in each step is the exact minimum of a quadratic, vectorised
+over pairs and steps, with a branch and bound over blocks of steps (a block in which both
+fly straight is exact from its ends; only the others are sampled). A vehicle loitering over its target counts as anywhere
+on its loiter circle (its distance to the others is reduced by the circle's radius).
+Altitudes are constant per vehicle (the mission holds each layer from takeoff to the
+target), so a pair's separation is ``max(h_min / horizontal_m, |Δz| / vertical_m)``: its
+*margin*, separated when ≥ 1.
+
+**Separation by design** (:func:`separate`), after the assignment:
+
+1. *approach fan*: in a coalition whose members come in on courses less than
+   ``FAN_STEP_DEG`` apart (routes sharing their final edges), each member's last leg is
+   replaced by one entering the target on its own course, ``FAN_STEP_DEG`` apart,
+   from an approach fix ``fan_radius`` out; the new route is smoothed again and the
+   coalition re-timed exactly as elongation is: ``T* = max L_k / v_max_k``, the short
+   members lengthened, ``v_k = L_k / T*`` (:func:`~.timing.elongated_tot`);
+2. *altitude layers*: the pairs that come closer than ``horizontal_m`` horizontally (every
+   two members of a coalition do, over their target) must fly on different layers; the
+   layers are a greedy (DSatur) colouring of that conflict graph with at most
+   ``max_layers`` colours, layer i at ``altitude_m + i * layer_step_m``. This resolves
+   conflicts between coalitions by the same means;
+3. a pair that no layer separates is a :class:`~.errors.SeparationError` naming the pair,
+   when and where they meet, unless ``allow_conflicts``: then the plan carries the
+   conflict, and the report says it was accepted.
+
+**In flight**: :func:`current` (the closest pair among positions now) and
+:func:`flown_minimum` (the minimum over timestamped tracks, from telemetry) use the same
+margin.
+
+Pure: numpy in and out, no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
+from functools import cached_property
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .errors import SeparationError
+from .scenario import Scenario, Separation
+from .smoothing import Path, elongate, smooth
+from .timing import elongated_tot
+
+if TYPE_CHECKING:  # the plan's types; plan.py calls this module, not the other way round
+    from .plan import CoalitionPlan, VehiclePlan
+
+#: Courses of the members of a coalition on their last leg are fanned this far apart (deg).
+FAN_STEP_DEG = 30.0
+#: The approach fix lies at least this many turn radii from the target (room for the turn
+#: onto the last leg, and a straight final approach).
+FAN_RADIUS_TURNS = 4.0
+#: ... and at least this share of the shortest last leg of the coalition out, so that a
+#: long shared final edge is split early (the fixes are then far apart).
+FAN_LEG_SHARE = 0.5
+#: Largest distance from a chord of the tightest arc to the arc, per time step of the check (m).
+CHORD_ERROR_M = 1.0
+#: Longest time step of the check (s).
+MAX_STEP_S = 1.0
+#: A loiter circle is at most this much wider than the turn radius (ArduPilot stores a
+#: radius above 255 m in 10 m units, rounded up: see ``mission.loiter_radius``).
+LOITER_ROUNDING_M = 10.0
+#: Steps per block of the branch and bound in :func:`closest_approaches`.
+BLOCK_STEPS = 32
+#: Pairs that never come closer than this many horizontal minima may be reported from the
+#: check's block samples (at or above their minimum, ``exact`` false) rather than step by step.
+EXACT_WITHIN_MINIMA = 3.0
+#: Pairs whose steps are evaluated at once (bounds the memory of the pairwise arrays).
+_PAIR_BLOCK_ELEMENTS = 1 << 20
+
+
+# --------------------------------------------------------------------------- trajectories
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """One vehicle's planned flight: its path at a constant speed from t = 0, at one altitude.
+
+    After the arrival (``path.length_m / speed_mps``) it circles its target within
+    ``loiter_radius_m``.
+    """
+
+    vehicle_id: int
+    path: Path
+    speed_mps: float
+    altitude_m: float
+    loiter_radius_m: float = 0.0
+
+    @property
+    def arrival_s(self) -> float:
+        return self.path.length_m / self.speed_mps
+
+
+def time_step(trajectories: Sequence[Trajectory], chord_error_m: float = CHORD_ERROR_M) -> float:
+    """The check's time step: a chord of the tightest arc flown in it strays ≤ ``chord_error_m``.
+
+    An arc of radius ρ flown at v for dt has the sagitta ``(v dt)^2 / 8ρ``.
+    """
+    dt = MAX_STEP_S
+    for tr in trajectories:
+        rho = tr.path.min_turn_radius_m
+        if math.isfinite(rho) and tr.speed_mps > 0:
+            dt = min(dt, math.sqrt(8.0 * rho * chord_error_m) / tr.speed_mps)
+    return dt
+
+
+def positions(trajectories: Sequence[Trajectory], times_s: np.ndarray) -> np.ndarray:
+    """Planned positions ``(N, K, 2)`` at ``times_s`` (at the target after each arrival)."""
+    t = np.asarray(times_s, dtype=float)
+    return np.stack([tr.path.point_at(np.minimum(tr.speed_mps * t, tr.path.length_m))
+                     for tr in trajectories]) if trajectories else np.zeros((0, t.size, 2))
+
+
+@dataclass(frozen=True, eq=False)
+class ClosestApproaches:
+    """Per pair ``(i, j)`` of trajectory indices (``i < j``): the closest horizontal approach
+    over the plan, when, and where (the midpoint of the two)."""
+
+    pairs: np.ndarray  # (P, 2) indices into the trajectories
+    horizontal_m: np.ndarray  # (P,)
+    t_s: np.ndarray  # (P,)
+    at_en: np.ndarray  # (P, 2)
+    exact: np.ndarray  # (P,) bool: the exact minimum (see closest_approaches)
+
+
+def _straight_blocks(trajectories: Sequence[Trajectory], edges_s: np.ndarray) -> np.ndarray:
+    """``(N, B)``: vehicle k moves on one straight segment at constant speed (or stays over its
+    target) through the whole block between ``edges_s[b]`` and ``edges_s[b + 1]``."""
+    out = np.zeros((len(trajectories), len(edges_s) - 1), bool)
+    for k, tr in enumerate(trajectories):
+        cum = np.cumsum(tr.path.lengths)
+        s = np.minimum(tr.speed_mps * edges_s, tr.path.length_m)
+        first = np.searchsorted(cum, s[:-1], side="right")  # segment holding each block's start
+        last = np.searchsorted(cum, s[1:], side="left")  # ... and its end
+        first = np.minimum(first, len(cum) - 1)
+        last = np.minimum(last, len(cum) - 1)
+        over = edges_s[:-1] >= tr.arrival_s - 1e-9  # already over the target
+        inside = (edges_s[:-1] < tr.arrival_s - 1e-9) & (edges_s[1:] > tr.arrival_s + 1e-9)
+        out[k] = over | ((first == last) & (tr.path.curvatures[first] == 0.0) & ~inside)
+    return out
+
+
+def _segment_closest(r0: np.ndarray, r1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Smallest ``|r0 + τ (r1 - r0)|`` over ``τ ∈ [0, 1]`` and its τ (vectorised, last axis xy)."""
+    d = r1 - r0
+    dd = np.einsum("...c,...c->...", d, d)
+    rd = np.einsum("...c,...c->...", r0, d)
+    tau = np.clip(np.divide(-rd, dd, out=np.zeros_like(dd), where=dd > 0), 0.0, 1.0)
+    return np.linalg.norm(r0 + tau[..., None] * d, axis=-1), tau
+
+
+def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = None,
+                       exact_below_m: float = math.inf) -> ClosestApproaches:
+    """The closest horizontal approach of every pair of planned trajectories (vectorised).
+
+    Sampled on one time grid of step ``dt`` (default :func:`time_step`) from 0 to the last
+    arrival, every arrival a sample of its own; within a step both vehicles move on straight
+    lines, so the relative position is ``r(τ) = r_k + τ (r_{k+1} - r_k)`` and its smallest
+    norm over ``τ ∈ [0, 1]`` is exact. A vehicle that has arrived counts as anywhere on its
+    loiter circle (from the first step that starts after its arrival).
+
+    Branch and bound over blocks of ``BLOCK_STEPS`` steps. In a block where both vehicles
+    fly one straight segment at constant speed (or stay over their targets) the relative
+    motion is linear and the block's minimum is exact from its two end samples alone. In
+    any other block each vehicle strays at most ``v D / 2`` from the time-linear
+    interpolation of its end samples (D the block's duration), which bounds the pair's
+    distance there from below; only blocks whose bound reaches below the pair's best known
+    value (and below ``exact_below_m``) are sampled and evaluated step by step. The result
+    is the exact minimum of the sampled motion for every pair that comes closer than
+    ``exact_below_m``; a pair that never does may get a value above its minimum (``exact``
+    false).
+    """
+    n = len(trajectories)
+    iu, ju = np.triu_indices(n, 1)
+    pairs = np.stack([iu, ju], axis=1)
+    if n < 2:
+        return ClosestApproaches(pairs, np.zeros(0), np.zeros(0), np.zeros((0, 2)), np.zeros(0, bool))
+    dt = time_step(trajectories) if dt is None else dt
+    end = max(tr.arrival_s for tr in trajectories)
+    m = BLOCK_STEPS
+    arrival = np.array([tr.arrival_s for tr in trajectories])
+    rho = np.array([tr.loiter_radius_m for tr in trajectories])
+    speed = np.array([tr.speed_mps for tr in trajectories])
+    # the grid, with every arrival a sample of its own (the circle counts from there on),
+    # and a last step that starts with everyone over the target; padded to whole blocks
+    grid = np.unique(np.concatenate([np.linspace(0.0, end, max(1, int(math.ceil(end / dt))) + 1), arrival]))
+    grid = np.append(grid, end)
+    n_blocks = int(math.ceil((grid.size - 1) / m))
+    grid = np.concatenate([grid, np.full(n_blocks * m + 1 - grid.size, end)])
+    edges = grid[np.arange(n_blocks + 1) * m]  # (B+1,)
+
+    def slack_at(t: np.ndarray, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """Loiter radius of vehicles ``rows`` at times ``t`` (broadcast: rows first)."""
+        arr, r = arrival[rows], rho[rows]
+        shape = arr.shape + (1,) * np.ndim(t)
+        return (np.asarray(t)[None] >= arr.reshape(shape) - 1e-9) * r.reshape(shape)
+
+    xy_e = positions(trajectories, edges)  # (N, B+1, 2)
+    straight = _straight_blocks(trajectories, edges)  # (N, B)
+    s_start = slack_at(edges[:-1])  # (N, B): loitering through the whole block
+    s_end = slack_at(edges[1:])  # (N, B): loitering by its end (the bound's side)
+    r0 = xy_e[iu, :-1] - xy_e[ju, :-1]  # (P, B, 2)
+    r1 = xy_e[iu, 1:] - xy_e[ju, 1:]
+    d_lin, tau_lin = _segment_closest(r0, r1)  # (P, B)
+    both = straight[iu] & straight[ju]
+    # (and the end sample, where one may just have arrived: the next step's start)
+    end_val = np.maximum(np.linalg.norm(r1, axis=-1) - s_end[iu] - s_end[ju], 0.0)
+    lin_val = np.maximum(d_lin - s_start[iu] - s_start[ju], 0.0)
+    tau_lin = np.where(end_val < lin_val, 1.0, tau_lin)
+    exact_val = np.where(both, np.minimum(lin_val, end_val), np.inf)
+    # true values at every block's start sample, for the pairs' upper bounds
+    start_val = np.maximum(np.linalg.norm(r0, axis=-1) - s_start[iu] - s_start[ju], 0.0)
+    best_b = np.argmin(np.minimum(exact_val, start_val), axis=1)
+    rows = np.arange(len(pairs))
+    upper = np.minimum(exact_val, start_val)[rows, best_b]
+    half = 0.5 * np.diff(edges)  # (B,)
+    dev = np.where(straight, 0.0, speed[:, None] * half[None, :])  # (N, B)
+    lower = d_lin - dev[iu] - dev[ju] - s_end[iu] - s_end[ju]
+    curved = ~both & (lower <= upper[:, None] + 1e-9)
+    sel_p, sel_b = np.nonzero(curved & (lower <= exact_below_m + 1e-9))
+    exact = ~np.any(curved & (lower > exact_below_m + 1e-9), axis=1)
+    # the best value so far: exact straight blocks, else a block start sample
+    h = upper.copy()
+    bt = np.where(np.isfinite(exact_val[rows, best_b]) & (exact_val[rows, best_b] <= start_val[rows, best_b]),
+                  tau_lin[rows, best_b], 0.0)
+    when = edges[best_b] + bt * (edges[best_b + 1] - edges[best_b])
+    mid0 = 0.5 * (xy_e[iu, best_b] + xy_e[ju, best_b])
+    mid1 = 0.5 * (xy_e[iu, best_b + 1] + xy_e[ju, best_b + 1])
+    at = mid0 + bt[:, None] * (mid1 - mid0)
+    if len(sel_p) == 0:
+        return ClosestApproaches(pairs, h, when, at, exact)
+    # the fine samples of the blocks needed, per vehicle
+    need = np.zeros((n, n_blocks), bool)
+    need[iu[sel_p], sel_b] = True
+    need[ju[sel_p], sel_b] = True
+    fine = np.zeros((n, n_blocks, m + 1, 2))
+    ks = np.arange(m + 1)
+    for v in range(n):
+        blocks = np.flatnonzero(need[v])
+        if blocks.size:
+            t = grid[blocks[:, None] * m + ks[None, :]]
+            tr = trajectories[v]
+            fine[v, blocks] = tr.path.point_at(np.minimum(tr.speed_mps * t, tr.path.length_m))
+    per = max(1, _PAIR_BLOCK_ELEMENTS // m)
+    for c in range(0, len(sel_p), per):
+        p, bk = sel_p[c:c + per], sel_b[c:c + per]
+        i, j = iu[p], ju[p]
+        fi, fj = fine[i, bk], fine[j, bk]  # (S, m+1, 2)
+        r = fi - fj
+        dist, tau = _segment_closest(r[:, :-1], r[:, 1:])  # (S, m)
+        t0 = grid[bk[:, None] * m + ks[None, :-1]]  # loitering from the step after the arrival
+        loiter = ((t0 >= arrival[i, None] - 1e-9) * rho[i, None]
+                  + (t0 >= arrival[j, None] - 1e-9) * rho[j, None])
+        dist = np.maximum(dist - loiter, 0.0)
+        best = np.argmin(dist, axis=1)
+        srow = np.arange(len(p))
+        val = dist[srow, best]
+        # per pair, the smallest over its selected blocks
+        order = np.lexsort((val, p))
+        first = order[np.r_[True, p[order][1:] != p[order][:-1]]]
+        f = first[val[first] < h[p[first]]]
+        q, bf, tq = p[f], best[f], tau[f, best[f]]
+        h[q] = val[f]
+        kq = bk[f] * m + bf
+        when[q] = grid[kq] + tq * (grid[kq + 1] - grid[kq])
+        mid_f = 0.5 * (fi[f] + fj[f])
+        sf = np.arange(len(f))
+        at[q] = mid_f[sf, bf] + tq[:, None] * (mid_f[sf, bf + 1] - mid_f[sf, bf])
+    return ClosestApproaches(pairs, h, when, at, exact)
+
+
+# --------------------------------------------------------------------------- the report
+
+
+def margin(horizontal_m: float | np.ndarray, vertical_m: float | np.ndarray,
+           minimum: Separation) -> np.ndarray:
+    """How well a pair is separated: ``max(h / horizontal_m, v / vertical_m)``; ≥ 1 is separated."""
+    return np.maximum(np.asarray(horizontal_m) / minimum.horizontal_m,
+                      np.asarray(vertical_m) / minimum.vertical_m)
+
+
+@dataclass(frozen=True)
+class PairSeparation:
+    """A pair's closest approach: horizontal distance, vertical distance then, when and where."""
+
+    vehicles: tuple[int, int]
+    horizontal_m: float
+    vertical_m: float
+    t_s: float
+    at_en: tuple[float, float]
+    margin: float
+    exact: bool = True  # False: never within EXACT_WITHIN_MINIMA minima, an upper bound
+
+    @property
+    def separated(self) -> bool:
+        return self.margin >= 1.0 - 1e-9
+
+    def describe(self) -> str:
+        a, b = self.vehicles
+        return (f"vehicles {a} and {b} come {self.horizontal_m:.0f} m apart horizontally and "
+                f"{self.vertical_m:.0f} m vertically at t = {self.t_s:.1f} s near "
+                f"({self.at_en[0]:.0f}, {self.at_en[1]:.0f}) m")
+
+    def to_dict(self) -> dict:
+        return {"vehicles": list(self.vehicles), "horizontal_m": round(self.horizontal_m, 1),
+                "vertical_m": round(self.vertical_m, 1), "t_s": round(self.t_s, 2),
+                "at": [round(self.at_en[0], 1), round(self.at_en[1], 1)],
+                "margin": round(self.margin, 3), "exact": self.exact}
+
+
+@dataclass(frozen=True)
+class Fan:
+    """An approach fan: the members of a coalition entering its target on their own courses."""
+
+    target_id: int
+    courses_deg: dict[int, float]  # vehicle id -> compass course of the last leg
+    extra_m: dict[int, float]  # vehicle id -> how much longer the fanned route is
+
+
+@dataclass(frozen=True, eq=False)
+class PairTable:
+    """Every pair's closest approach as arrays, sorted worst first (margin, then distance)."""
+
+    vehicles: np.ndarray  # (P, 2) vehicle ids
+    horizontal_m: np.ndarray
+    vertical_m: np.ndarray
+    t_s: np.ndarray
+    at_en: np.ndarray  # (P, 2)
+    margin: np.ndarray
+    exact: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.margin)
+
+    def pair(self, k: int) -> PairSeparation:
+        a, b = self.vehicles[k].tolist()
+        return PairSeparation((a, b), float(self.horizontal_m[k]), float(self.vertical_m[k]),
+                              float(self.t_s[k]), (float(self.at_en[k, 0]), float(self.at_en[k, 1])),
+                              float(self.margin[k]), bool(self.exact[k]))
+
+
+@dataclass(frozen=True)
+class SeparationReport:
+    """The plan's separation: the minimum asked for, every pair worst first, the means used."""
+
+    minimum: Separation
+    table: PairTable
+    altitudes_m: dict[int, float]
+    layers: int
+    fans: tuple[Fan, ...] = ()
+    conflicts_accepted: bool = False
+
+    @cached_property
+    def pairs(self) -> tuple[PairSeparation, ...]:
+        """Every pair, worst first."""
+        return tuple(self.table.pair(k) for k in range(len(self.table)))
+
+    @property
+    def worst(self) -> PairSeparation | None:
+        return self.table.pair(0) if len(self.table) else None
+
+    @property
+    def conflicts(self) -> tuple[PairSeparation, ...]:
+        return tuple(self.table.pair(k) for k in np.flatnonzero(self.table.margin < 1.0 - 1e-9))
+
+    @property
+    def separated(self) -> bool:
+        return not self.conflicts
+
+    def to_dict(self) -> dict:
+        m = self.minimum
+        return {
+            "minimum": {"horizontal_m": m.horizontal_m, "vertical_m": m.vertical_m,
+                        "layer_step_m": m.layer_step_m, "max_layers": m.max_layers},
+            "separated": self.separated,
+            "conflicts_accepted": self.conflicts_accepted,
+            "layers": self.layers,
+            "worst": self.worst.to_dict() if self.worst else None,
+            "conflicts": [p.to_dict() for p in self.conflicts],
+            "fans": [{"target": f.target_id,
+                      "courses_deg": {str(k): round(v, 1) for k, v in f.courses_deg.items()},
+                      "extra_m": {str(k): round(v, 1) for k, v in f.extra_m.items()}}
+                     for f in self.fans],
+            "pairs": [p.to_dict() for p in self.pairs],
+        }
+
+
+def report(trajectories: Sequence[Trajectory], minimum: Separation,
+           approaches: ClosestApproaches | None = None, **kw) -> SeparationReport:
+    """The separation report of trajectories at their altitudes (closest approaches computed
+    here unless given)."""
+    ca = closest_approaches(trajectories) if approaches is None else approaches
+    z = np.array([tr.altitude_m for tr in trajectories])
+    ids = [tr.vehicle_id for tr in trajectories]
+    v = np.abs(z[ca.pairs[:, 0]] - z[ca.pairs[:, 1]]) if len(ca.pairs) else np.zeros(0)
+    mg = margin(ca.horizontal_m, v, minimum)
+    order = np.lexsort((ca.horizontal_m, mg))
+    id_arr = np.array(ids, dtype=int)
+    pairs = PairTable(id_arr[ca.pairs[order]].reshape(-1, 2), ca.horizontal_m[order], v[order],
+                      ca.t_s[order], ca.at_en[order], mg[order], ca.exact[order])
+    layers = len({round(a, 6) for a in z.tolist()})
+    return SeparationReport(minimum, pairs, {i: float(a) for i, a in zip(ids, z, strict=True)},
+                            layers, **kw)
+
+
+# --------------------------------------------------------------------------- altitude layers
+
+
+def altitude_layers(n: int, conflicts: np.ndarray, closeness: np.ndarray, max_layers: int,
+                    allow_conflicts: bool = False) -> tuple[np.ndarray, tuple[int, int] | None]:
+    """A layer per vehicle such that no two conflicting vehicles share one (DSatur colouring).
+
+    ``conflicts`` is ``(E, 2)`` vehicle indices that must differ, ``closeness`` their
+    closest horizontal approach (the closer pair wins a contested choice). Returns the
+    layers and, when ``max_layers`` are not enough, the first pair left on one layer (with
+    ``allow_conflicts`` colouring goes on, putting such a vehicle on the layer it shares
+    with the fewest, farthest conflicting neighbours; otherwise it stops there).
+    """
+    adj: list[dict[int, float]] = [{} for _ in range(n)]
+    for (a, b), h in zip(conflicts.tolist(), np.asarray(closeness).tolist(), strict=True):
+        adj[a][b] = min(h, adj[a].get(b, math.inf))
+        adj[b][a] = adj[a][b]
+    layer = np.full(n, -1)
+    seen: list[set[int]] = [set() for _ in range(n)]  # layers taken by coloured neighbours
+    todo = set(range(n))
+    first: tuple[int, int] | None = None
+    while todo:
+        # most distinct layers among coloured neighbours, then most neighbours, then lowest index
+        v = max(todo, key=lambda q: (len(seen[q]), len(adj[q]), -q))
+        todo.discard(v)
+        free = [c for c in range(max_layers) if c not in seen[v]]
+        if free:
+            layer[v] = free[0]
+        else:
+            closest = min((u for u in adj[v] if layer[u] >= 0), key=lambda u: adj[v][u])
+            if first is None:
+                first = (min(v, closest), max(v, closest))
+            if not allow_conflicts:
+                return layer, first
+            cost = [sum(1.0 / (1.0 + adj[v][u]) for u in adj[v] if layer[u] == c) for c in range(max_layers)]
+            layer[v] = int(np.argmin(cost))
+        for u in adj[v]:
+            seen[u].add(int(layer[v]))
+    return layer, first
+
+
+# --------------------------------------------------------------------------- approach fan
+
+
+def fan_radius_m(minimum: Separation, turn_radius_m: float, last_leg_m: float = 0.0) -> float:
+    """Distance of the approach fixes from the target: fixes of courses ``FAN_STEP_DEG``
+    apart are then at least ``horizontal_m`` apart, there is room for the turn, and a
+    shared last leg of ``last_leg_m`` is left at ``FAN_LEG_SHARE`` of its length."""
+    half = math.radians(FAN_STEP_DEG) / 2.0
+    return max(minimum.horizontal_m / (2.0 * math.sin(half)), FAN_RADIUS_TURNS * turn_radius_m,
+               FAN_LEG_SHARE * last_leg_m)
+
+
+def _course(u: np.ndarray) -> float:
+    """Compass course (deg) of an east/north direction."""
+    return math.degrees(math.atan2(u[0], u[1])) % 360.0
+
+
+def fan_courses(inbound_rad: np.ndarray) -> np.ndarray | None:
+    """Courses (rad, mathematical angle) ``FAN_STEP_DEG`` apart for the members of one
+    coalition, centred on their mean inbound course and kept in their order around it;
+    ``None`` when the inbound courses already are that far apart."""
+    th = np.asarray(inbound_rad, dtype=float)
+    m = len(th)
+    if m < 2:
+        return None
+    step = math.radians(FAN_STEP_DEG)
+    diff = np.abs(np.angle(np.exp(1j * (th[:, None] - th[None, :]))))
+    if diff[np.triu_indices(m, 1)].min() >= step * (1 - 1e-9):
+        return None
+    mean = float(np.angle(np.exp(1j * th).sum()))
+    rel = np.angle(np.exp(1j * (th - mean)))
+    rank = np.empty(m)
+    rank[np.argsort(rel, kind="stable")] = np.arange(m)
+    return mean + (rank - (m - 1) / 2.0) * step
+
+
+def fanned_waypoints(waypoints: np.ndarray, course_rad: float, radius_m: float) -> np.ndarray | None:
+    """The route with its last leg entering the target on ``course_rad`` from a fix
+    ``radius_m`` out; waypoints within ``2 radius_m`` of the target give way to the fix
+    (``None`` if the start itself is that close)."""
+    w = np.asarray(waypoints, dtype=float)
+    target = w[-1]
+    keep = np.linalg.norm(w[:-1] - target, axis=1) > 2.0 * radius_m
+    if not keep[0]:
+        return None
+    head = w[:-1][: int(np.argmin(keep)) if not keep.all() else len(keep)]
+    fix = target - radius_m * np.array([math.cos(course_rad), math.sin(course_rad)])
+    return np.vstack([head, fix, target])
+
+
+def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radius_m: float,
+                clear: Callable[[Path], bool]) -> Path | None:
+    """The smoothed ``fanned`` route (``waypoints`` with a new tail), or ``None`` if not clear.
+
+    The fanned route keeps a head ``waypoints[:k+1]``: where ``original`` (the smoothed
+    ``waypoints``) has a straight piece on the head's last leg, the path is that original
+    up to the piece's middle, then the smoothing of the rest of the fanned route from
+    there; so only the new tail is smoothed and checked. Otherwise the whole fanned route
+    is smoothed and checked.
+    """
+    k = len(fanned) - 3  # index of the last head waypoint
+    if k >= 1:
+        a, b = fanned[k - 1], fanned[k]
+        leg = b - a
+        u = leg / np.linalg.norm(leg)
+        rel = original.starts - a
+        on_line = (np.abs(rel[:, 0] * u[1] - rel[:, 1] * u[0]) < 1e-6 * max(1.0, np.linalg.norm(leg)))
+        along = rel @ u
+        heading = np.abs(np.angle(np.exp(1j * (original.headings - math.atan2(u[1], u[0])))))
+        ok = ((original.curvatures == 0) & (original.lengths > 0) & on_line & (heading < 1e-9)
+              & (along >= -1e-6) & (along + original.lengths <= np.linalg.norm(leg) + 1e-6))
+        if ok.any():
+            i = int(np.argmax(np.where(ok, original.lengths, -1.0)))
+            half = 0.5 * float(original.lengths[i])
+            pivot = original.starts[i] + half * u
+            tail = smooth(np.vstack([pivot, fanned[k:]]), radius_m)
+            expect = float(np.linalg.norm(fanned[k] - pivot) + np.linalg.norm(np.diff(fanned[k:], axis=0), axis=1).sum())
+            if (np.allclose(tail.start, pivot, atol=1e-6) and abs(tail.length_m - expect) <= 1e-6 * expect
+                    and abs(math.remainder(float(tail.headings[0]) - float(original.headings[i]), 2 * math.pi)) < 1e-9):
+                if not clear(tail):
+                    return None
+                return Path(
+                    starts=np.vstack([original.starts[:i + 1], tail.starts]),
+                    headings=np.concatenate([original.headings[:i + 1], tail.headings]),
+                    lengths=np.concatenate([original.lengths[:i], [half], tail.lengths]),
+                    curvatures=np.concatenate([original.curvatures[:i + 1], tail.curvatures]),
+                )
+    path = smooth(fanned, radius_m)
+    return path if clear(path) else None
+
+
+def _fan_coalition(
+    scenario: Scenario, members: list[VehiclePlan], windows: Mapping[int, tuple[float, float]],
+    clear: Callable[[Path], bool], route_cost: Callable[[np.ndarray], float] | None,
+) -> tuple[list[VehiclePlan], float, Fan] | None:
+    """The coalition with its approach fanned and re-timed, or ``None`` if it needs no fan
+    or none fits (keep-outs, area, elongation). A fanned route's Eq. 2 cost is
+    ``route_cost(waypoints)`` (unchanged without it)."""
+    routes = [vp.route for vp in members]
+    inbound = np.array([math.atan2(*(r.waypoints[-1] - r.waypoints[-2])[::-1]) for r in routes])
+    courses = fan_courses(inbound)
+    if courses is None:
+        return None
+    base_paths, new_routes, extra = [], [], {}
+    last_leg = min(float(np.linalg.norm(r.waypoints[-1] - r.waypoints[-2])) for r in routes)
+    for vp, route, c in zip(members, routes, courses, strict=True):
+        radius = vp.vehicle.turn_radius()
+        w = fanned_waypoints(route.waypoints, float(c),
+                             fan_radius_m(scenario.separation, radius, last_leg))
+        own = vp.path if vp.elongation_m == 0 else smooth(route.waypoints, radius)
+        path = None if w is None else fanned_path(own, route.waypoints, w, radius, clear)
+        if path is None:  # this member keeps its own last leg
+            base_paths.append(own)
+            new_routes.append(route)
+            continue
+        length = float(np.linalg.norm(np.diff(w, axis=0), axis=1).sum())
+        cost = route.cost if route_cost is None else float(route_cost(w))
+        new_routes.append(replace(route, waypoints=w, length_m=length, cost=cost))
+        base_paths.append(path)
+        extra[vp.id] = length - route.length_m
+    if not extra:
+        return None
+    lengths = np.array([p.length_m for p in base_paths])
+    lo = np.array([windows[vp.id][0] for vp in members])
+    hi = np.array([windows[vp.id][1] for vp in members])
+    tot, elongation = elongated_tot(lengths, lo, hi)
+    tot = float(tot)
+    keepouts = [(t.x, t.y, t.radius_m) for t in scenario.threats if t.radius_m > 0]
+    out = []
+    for vp, route, path, e in zip(members, new_routes, base_paths, elongation.tolist(), strict=True):
+        if e > 1e-6:
+            try:
+                path = elongate(path, e, vp.vehicle.turn_radius(), keepouts, scenario.area_m)
+            except ValueError:
+                return None
+        out.append(replace(vp, route=route, path=path, speed_mps=path.length_m / tot,
+                           arrival_s=tot, elongation_m=float(e) if e > 1e-6 else 0.0))
+    fan = Fan(members[0].target_id, {vp.id: _course(np.array([math.cos(c), math.sin(c)]))
+                                     for vp, c in zip(out, courses, strict=True)
+                                     if vp.id in extra}, extra)
+    return out, tot, fan
+
+
+# --------------------------------------------------------------------------- by design
+
+
+def trajectories_of(vehicles: Sequence[VehiclePlan], altitudes: Mapping[int, float] | None = None,
+                    default_altitude_m: float = 0.0) -> list[Trajectory]:
+    """The assigned vehicles' planned trajectories (spares fly no mission)."""
+    out = []
+    for vp in vehicles:
+        if vp.target_id is None or vp.path is None or not vp.speed_mps:
+            continue
+        alt = (altitudes or {}).get(vp.id, vp.altitude_m if vp.altitude_m is not None else default_altitude_m)
+        out.append(Trajectory(vp.id, vp.path, float(vp.speed_mps), float(alt),
+                              vp.vehicle.turn_radius() + LOITER_ROUNDING_M))
+    return out
+
+
+@dataclass(frozen=True)
+class Separated:
+    """A plan separated by design: its vehicles (with their layers; fanned ones re-routed
+    and re-timed), coalitions (re-timed), the report, how much the objective changed (the
+    fanned routes' cost and elongation), and the milliseconds it took."""
+
+    vehicles: tuple[VehiclePlan, ...]
+    coalitions: tuple[CoalitionPlan, ...]
+    report: SeparationReport
+    objective_change: float
+    elapsed_ms: float
+
+
+def separate(
+    scenario: Scenario,
+    vehicles: tuple[VehiclePlan, ...],
+    coalitions: tuple[CoalitionPlan, ...],
+    windows: Mapping[int, tuple[float, float]],
+    clear: Callable[[Path], bool],
+    *,
+    route_cost: Callable[[np.ndarray], float] | None = None,
+    allow_conflicts: bool = False,
+) -> Separated:
+    """Separate a plan by design: approach fans, then altitude layers, then the 4D check.
+
+    ``windows`` are the planning windows ``(lo, hi)`` per vehicle id (the re-timing of a
+    fanned coalition uses them as the assignment did), ``clear`` tells whether a path stays
+    out of the keep-outs and inside the area, ``route_cost`` gives the Eq. 2 cost of a
+    fanned route's waypoints. Raises :class:`SeparationError` naming a pair that no layer
+    separates, unless ``allow_conflicts``.
+    """
+    t0 = time.perf_counter()
+    sep = scenario.separation
+    by_id = {vp.id: vp for vp in vehicles}
+    coalitions = tuple(coalitions)
+    fans = []
+    for ci, c in enumerate(coalitions):
+        members = [by_id[v] for v in c.vehicle_ids]
+        fanned = _fan_coalition(scenario, members, windows, clear, route_cost)
+        if fanned is None:
+            continue
+        new, tot, fan = fanned
+        by_id.update({vp.id: vp for vp in new})
+        coalitions = coalitions[:ci] + (replace(c, tot_s=tot),) + coalitions[ci + 1:]
+        fans.append(fan)
+    per_m = scenario.weights.length / 1000.0  # lambda_2 per metre, as the assignment prices elongation
+    change = sum((by_id[vp.id].route.cost - vp.route.cost) + per_m * (by_id[vp.id].elongation_m - vp.elongation_m)
+                 for vp in vehicles if vp.route is not None and by_id[vp.id] is not vp)
+    vehicles = tuple(by_id[vp.id] for vp in vehicles)
+    trajs = trajectories_of(vehicles, default_altitude_m=scenario.altitude_m)
+    ca = closest_approaches(trajs, exact_below_m=EXACT_WITHIN_MINIMA * sep.horizontal_m)
+    close = ca.horizontal_m < sep.horizontal_m
+    layer, failed = altitude_layers(len(trajs), ca.pairs[close], ca.horizontal_m[close],
+                                    sep.max_layers, allow_conflicts)
+    altitudes = {tr.vehicle_id: scenario.altitude_m + int(lay) * sep.layer_step_m
+                 for tr, lay in zip(trajs, layer.tolist(), strict=True)}
+    trajs = [replace(tr, altitude_m=altitudes[tr.vehicle_id]) for tr in trajs]
+    rep = report(trajs, sep, ca, fans=tuple(fans))
+    if failed is not None and not allow_conflicts:
+        a, b = trajs[failed[0]].vehicle_id, trajs[failed[1]].vehicle_id
+        k = int(np.flatnonzero((rep.table.vehicles == sorted((a, b))).all(axis=1))[0])
+        p = rep.table.pair(k)
+        p = replace(p, vertical_m=0.0)  # they would have to share a layer
+        raise SeparationError(
+            p.vehicles,
+            f"{p.describe()}, closer than the minimum {sep.horizontal_m:g} m / {sep.vertical_m:g} m, "
+            f"and no altitude layer of the {sep.max_layers} allowed separates them within their "
+            "speed windows (--allow-conflicts accepts the plan)")
+    if rep.conflicts:
+        rep = replace(rep, conflicts_accepted=True)
+    vehicles = tuple(replace(vp, altitude_m=altitudes.get(vp.id, scenario.altitude_m)) for vp in vehicles)
+    return Separated(vehicles, coalitions, rep, float(change), (time.perf_counter() - t0) * 1e3)
+
+
+# --------------------------------------------------------------------------- in flight
+
+
+@dataclass(frozen=True)
+class Closest:
+    """The closest pair at an instant, or over a flight: distances, margin, when and where."""
+
+    vehicles: tuple[int, int]
+    horizontal_m: float
+    vertical_m: float
+    margin: float
+    t_s: float | None = None
+    at_en: tuple[float, float] | None = None
+
+    @property
+    def separated(self) -> bool:
+        return self.margin >= 1.0 - 1e-9
+
+    def to_dict(self) -> dict:
+        d = {"vehicles": list(self.vehicles), "horizontal_m": round(self.horizontal_m, 1),
+             "vertical_m": round(self.vertical_m, 1), "margin": round(self.margin, 3)}
+        if self.t_s is not None:
+            d["t_s"] = round(self.t_s, 2)
+        if self.at_en is not None:
+            d["at"] = [round(self.at_en[0], 1), round(self.at_en[1], 1)]
+        return d
+
+
+def current(positions_enu: Mapping[int, Sequence[float]], minimum: Separation) -> Closest | None:
+    """The pair with the smallest margin among vehicles at ``positions_enu`` (vehicle id ->
+    east, north, up in metres, one instant); ``None`` for fewer than two vehicles."""
+    ids = sorted(positions_enu)
+    if len(ids) < 2:
+        return None
+    p = np.array([positions_enu[i] for i in ids], dtype=float).reshape(len(ids), 3)
+    iu, ju = np.triu_indices(len(ids), 1)
+    h = np.linalg.norm(p[iu, :2] - p[ju, :2], axis=1)
+    v = np.abs(p[iu, 2] - p[ju, 2])
+    mg = margin(h, v, minimum)
+    k = int(np.lexsort((h, mg))[0])
+    mid = 0.5 * (p[iu[k], :2] + p[ju[k], :2])
+    return Closest((ids[iu[k]], ids[ju[k]]), float(h[k]), float(v[k]), float(mg[k]),
+                   at_en=(float(mid[0]), float(mid[1])))
+
+
+def flown_minimum(tracks: Mapping[int, tuple[Sequence[float], Sequence[Sequence[float]]]],
+                  minimum: Separation, dt: float = 0.2) -> Closest | None:
+    """The smallest separation margin actually flown, from timestamped tracks (telemetry).
+
+    ``tracks`` maps a vehicle id to ``(times_s, positions)``: increasing times in one
+    clock, positions ``(n, 3)`` east, north, up in metres. Every track is interpolated
+    linearly onto one grid of step ``dt`` and a pair is compared only while both are
+    tracked. Returns the worst instant of the worst pair (``t_s`` in the tracks' clock), or
+    ``None`` when no two tracks overlap in time.
+    """
+    ids = sorted(i for i, (t, _) in tracks.items() if len(t) >= 1)
+    if len(ids) < 2:
+        return None
+    ts = [np.asarray(tracks[i][0], dtype=float) for i in ids]
+    ps = [np.asarray(tracks[i][1], dtype=float).reshape(-1, 3) for i in ids]
+    lo, hi = min(t[0] for t in ts), max(t[-1] for t in ts)
+    grid = np.unique(np.concatenate([np.arange(lo, hi, dt), [hi], *ts]))
+    xyz = np.full((len(ids), grid.size, 3), np.nan)
+    for n, (t, p) in enumerate(zip(ts, ps, strict=True)):
+        inside = (grid >= t[0]) & (grid <= t[-1])
+        for c in range(3):
+            xyz[n, inside, c] = np.interp(grid[inside], t, p[:, c])
+    best: Closest | None = None
+    for a, b in zip(*np.triu_indices(len(ids), 1), strict=True):
+        both = ~(np.isnan(xyz[a, :, 0]) | np.isnan(xyz[b, :, 0]))
+        if not both.any():
+            continue
+        h = np.linalg.norm(xyz[a, both, :2] - xyz[b, both, :2], axis=1)
+        v = np.abs(xyz[a, both, 2] - xyz[b, both, 2])
+        mg = margin(h, v, minimum)
+        k = int(np.lexsort((h, mg))[0])
+        if best is None or (mg[k], h[k]) < (best.margin, best.horizontal_m):
+            g = grid[both][k]
+            mid = 0.5 * (xyz[a, both][k, :2] + xyz[b, both][k, :2])
+            best = Closest((ids[a], ids[b]), float(h[k]), float(v[k]), float(mg[k]), float(g),
+                           (float(mid[0]), float(mid[1])))
+    return best
