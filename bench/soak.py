@@ -78,7 +78,10 @@ def _key(items, autopilot: Autopilot) -> list[tuple]:
 
 
 def _holds(stored, items, autopilot: Autopilot) -> bool:
-    return len(stored) == len(items) and _key(stored, autopilot) == _key(items, autopilot)
+    """The vehicle stores ``items`` (as this autopilot stores them: ArduPilot's INT frames
+    come back as their twins)."""
+    return (len(stored) == len(items)
+            and _key(stored, autopilot) == _key([autopilot.stored(i) for i in items], autopilot))
 
 
 class Soak:

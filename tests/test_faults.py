@@ -34,22 +34,18 @@ def scenario():
     return load_scenario(None)
 
 
-#: ArduPilot stores the INT frames as their non-INT twins (../shared/ardupilot/README.md).
-_STORED_FRAME = {5: 0, 6: 3, 11: 10}
-
-
-def _key(items: Sequence[MissionItem], autopilot: Autopilot) -> list[tuple]:
-    """What must match, item by item (ArduPilot keeps its own home as item 0, and stores the
-    INT frames as their twins)."""
+def _key(items: Sequence[MissionItem], autopilot: Autopilot, sent: bool = False) -> list[tuple]:
+    """What must match, item by item (ArduPilot keeps its own home as item 0); items sent are
+    taken as the autopilot stores them (ArduPilot: INT frames as their twins, radii whole)."""
     skip = 1 if autopilot.home_item else 0
-    frame = (lambda f: _STORED_FRAME.get(f, f)) if autopilot is Autopilot.ARDUPILOT else (lambda f: f)
-    return [(i.command, frame(i.frame), i.x, i.y, i.z, i.param1, i.param2, i.param3, i.param4)
-            for i in items[skip:]]
+    form = autopilot.stored if sent else (lambda i: i)
+    return [(i.command, i.frame, i.x, i.y, i.z, i.param1, i.param2, i.param3, i.param4)
+            for i in map(form, items[skip:])]
 
 
 def holds(fleet, vid: int, items: Sequence[MissionItem], autopilot: Autopilot = Autopilot.ARDUPILOT) -> bool:
     got = fleet.vehicle(vid).mission
-    return len(got) == len(items) and _key(got, autopilot) == _key(items, autopilot)
+    return len(got) == len(items) and _key(got, autopilot) == _key(items, autopilot, sent=True)
 
 
 def check_upload_outcome(fleet, vid: int, new: Sequence[MissionItem], old: Sequence[MissionItem],
