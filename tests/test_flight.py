@@ -36,7 +36,7 @@ def test_upload_fly_json_from_the_cli(tmp_path: Path) -> None:
     d = json.loads(proc.stdout)
     assert d["correction"] is True
     assert all(v["arrival_s"] > 0 for v in d["vehicles"])
-    assert all(t["spread_s"] <= SPREAD_BOUND_S for t in d["targets"])
+    assert all(t["spread_s"] <= SPREAD_BOUND_S for t in d["targets"]), d["targets"]
     assert fig.read_bytes()[:4] == b"\x89PNG"
     # stderr is not a terminal: the dashboard prints plain periodic lines there, not escapes
     assert "phase=enroute" in proc.stderr and "\x1b[" not in proc.stderr
