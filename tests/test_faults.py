@@ -47,7 +47,8 @@ def _key(items: Sequence[MissionItem], autopilot: Autopilot) -> list[tuple]:
 
 def holds(fleet, vid: int, items: Sequence[MissionItem], autopilot: Autopilot = Autopilot.ARDUPILOT) -> bool:
     got = fleet.vehicle(vid).mission
-    return len(got) == len(items) and _key(got, autopilot) == _key(items, autopilot)
+    stored = [autopilot.stored(i) for i in items]  # as the autopilot keeps them (float-twin frames)
+    return len(got) == len(items) and _key(got, autopilot) == _key(stored, autopilot)
 
 
 def check_upload_outcome(fleet, vid: int, new: Sequence[MissionItem], old: Sequence[MissionItem],

@@ -75,6 +75,7 @@ def test_plan_uploads_verified_to_the_in_process_fleet(plan, scenario):
             got = stored_items(fleet, r.vehicle_id)
             assert len(got) == len(expected) == r.items
             for a, b in zip(expected[1:], got[1:], strict=True):
+                a = Autopilot.ARDUPILOT.stored(a)  # as ArduPilot keeps it: float-twin frames
                 assert (b.command, b.frame, b.x, b.y) == (a.command, a.frame, a.x, a.y)
                 assert (b.param1, b.param2, b.param3, b.param4, b.z) == (a.param1, a.param2, a.param3, a.param4, a.z)
 
