@@ -2,39 +2,42 @@
 
 The Voronoi diagram of the threat sites (Eq. 1) has edges that are as far as possible from
 the two nearest threats. Its ridges, unbounded ones included, are clipped to the area (inset
-by a clearance, see below) with shapely; together with the inset area's boundary they are
-noded into a planar graph whose faces are the Voronoi cells. A vehicle's start and a target
-are joined to the vertices of the cell that holds them (a cell is convex, so those joins stay
-inside it), and to each other when they share a cell.
+by a clearance, see below); together with the inset area's boundary, cut where the ridges
+meet it, they form a planar graph whose faces are the Voronoi cells. A vehicle's start and a
+target are joined to the vertices of the cell that holds them (a cell is convex, so those
+joins stay inside it), and to each other when they share a cell.
 
 Edge cost, Eq. 2: ``J = lambda_1 * exposure + lambda_2 * L``, with lengths and distances in
 **kilometres**, so that with the default weights (1, 1) a kilometre of flight weighs as much
 as the exposure of passing 1 km from a threat of power 1. Exposure is, per Eq. 3-4,
 ``sum_k power_k / d_k^4`` with ``d_k`` the distance from the edge's midpoint to threat k
 (``exposure="midpoint"``, the paper's), or the same integrand integrated along the edge
-(``exposure="integrated"``: ``sum_k ∫ power_k / d_k(s)^4 ds`` by the midpoint rule on
+(``"integrated"``: ``sum_k ∫ power_k / d_k(s)^4 ds`` by the midpoint rule on
 sub-segments of at most 500 m; units km^-3 · km). Distances below 1 m are taken as 1 m.
 
 Keep-out discs are hard: an edge that passes closer than ``radius + clearance`` to a disc's
 centre is removed. The clearance is the largest turn radius: a smoothed path strays at most
 R from its waypoint route (see ``smoothing``), so it stays out of the discs and in the area.
 
-Routes are the k best loopless paths (Yen's algorithm over ``scipy.sparse.csgraph``'s
-Dijkstra), cheapest first.
+Routes are the k best loopless paths (Yen's algorithm), cheapest first. All vehicles share
+one shortest-path tree per target (``scipy.sparse.csgraph.dijkstra`` from the target);
+Yen's spur paths are read off that tree whenever the tree path leaves the spur's root
+untouched (an O(1) test on the tree's pre-order intervals), which makes it exact, and
+only the rare spur whose cheapest continuation would loop back is searched afresh.
 """
 
 from __future__ import annotations
 
 import heapq
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
 import shapely
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
+from scipy.sparse.csgraph import depth_first_order, dijkstra
 from scipy.spatial import QhullError, Voronoi, cKDTree
-from shapely.geometry import LineString, MultiLineString, Point, box
 
 from .errors import UnreachableError
 from .scenario import Scenario, Target, Threat, Vehicle
@@ -46,6 +49,8 @@ KM = 1000.0
 INTEGRATION_STEP_M = 500.0
 #: Distances to a threat below this are clamped, so that the cost stays finite (metres).
 MIN_DISTANCE_M = 1.0
+#: Pairs (segment, threat) per block of the dense exposure sum: bounds its memory (~8 MB).
+_BLOCK = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -61,25 +66,74 @@ class Route:
 class RouteGraph:
     """The Voronoi route graph: nodes (metres), undirected edges and their Eq. 2 costs.
 
-    ``cells`` are the Voronoi cells clipped to the inset area (shapely polygons);
-    ``ridges`` are the clipped Voronoi edges as ``(n, 2, 2)`` segments, for plotting.
+    ``cells`` are the Voronoi cells clipped to the inset area (shapely polygons, built on
+    first use); ``ridges`` are the clipped Voronoi edges as ``(n, 2, 2)`` segments, for
+    plotting. ``sites`` are the distinct threat sites and ``cell_nodes[i]`` the corners of
+    site i's clipped cell (node indices).
     """
 
     nodes: np.ndarray  # (N, 2)
     edges: np.ndarray  # (E, 2) node indices, usable edges only
     edge_cost: np.ndarray  # (E,)
     ridges: np.ndarray  # (S, 2, 2)
-    cells: tuple[shapely.Polygon, ...]
     threat_xy: np.ndarray  # (M, 2)
     threat_power: np.ndarray  # (M,)
     keepouts: np.ndarray  # (D, 3): x, y, radius + clearance
     weights: tuple[float, float]
     exposure: ExposureModel
     clearance_m: float
+    inner: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # the inset area
+    sites: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    cell_nodes: tuple[np.ndarray, ...] = ()
+    all_segments: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), int), repr=False)
 
     def cost(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Eq. 2 costs of segments ``a[i] -> b[i]`` with this graph's threats and weights."""
         return edge_costs(a, b, self.threat_xy, self.threat_power, self.weights, self.exposure)
+
+    @cached_property
+    def cells(self) -> tuple[shapely.Polygon, ...]:
+        """The faces of the graph (every noded segment, usable or not): the clipped cells."""
+        lines = shapely.linestrings(self.nodes[self.all_segments])
+        return tuple(shapely.get_parts(shapely.polygonize(lines)))
+
+    @cached_property
+    def _site_tree(self) -> cKDTree | None:
+        return cKDTree(self.sites) if len(self.sites) else None
+
+    @cached_property
+    def _csr(self) -> csr_matrix:
+        """The usable edges, both ways, as a CSR matrix over the graph nodes."""
+        n = len(self.nodes)
+        u, v = self.edges[:, 0], self.edges[:, 1]
+        w = np.maximum(self.edge_cost, 1e-12)  # csgraph reads an explicit 0 as no edge
+        m = csr_matrix((np.concatenate([w, w]), (np.concatenate([u, v]), np.concatenate([v, u]))),
+                       shape=(n, n))
+        m.sort_indices()
+        return m
+
+    def cell_index(self, point: np.ndarray) -> int:
+        """The clipped cell holding ``point`` (outside the inset area: the nearest cell)."""
+        if self._site_tree is None:
+            return 0
+        x0, y0, x1, y1 = self.inner
+        q = np.array([min(max(point[0], x0), x1), min(max(point[1], y0), y1)])
+        return int(self._site_tree.query(q)[1])
+
+    def corners(self, cell: int) -> np.ndarray:
+        """Node indices of a cell's corners."""
+        return self.cell_nodes[cell] if self.cell_nodes else np.arange(len(self.nodes))
+
+    @cached_property
+    def _trees(self) -> dict[tuple[float, float], _TargetTree]:
+        return {}
+
+    def target_tree(self, goal: np.ndarray) -> _TargetTree:
+        """The shortest-path tree towards ``goal`` (built once per target, shared by all vehicles)."""
+        key = (float(goal[0]), float(goal[1]))
+        if key not in self._trees:
+            self._trees[key] = _TargetTree(self, np.asarray(goal, dtype=float))
+        return self._trees[key]
 
 
 # --------------------------------------------------------------------- exposure
@@ -96,23 +150,38 @@ def exposure_cost(
 
     ``midpoint``: ``sum_k p_k / d_k^4`` at the segment midpoint (Eq. 4).
     ``integrated``: ``sum_k ∫ p_k / d_k(s)^4 ds`` over the segment, midpoint rule.
+    The sum over every threat is dense (exact), in blocks that bound its memory.
     """
     a = np.atleast_2d(a) / KM
     b = np.atleast_2d(b) / KM
-    if len(threat_xy) == 0:
+    if len(threat_xy) == 0 or len(a) == 0:
         return np.zeros(len(a))
-    p = threat_xy / KM
-    floor = MIN_DISTANCE_M / KM
+    p = np.asarray(threat_xy, dtype=float) / KM
+    power = np.asarray(threat_power, dtype=float)
     if model == "midpoint":
-        mid = (a + b) / 2
-        d = np.maximum(np.linalg.norm(mid[:, None, :] - p[None], axis=-1), floor)
-        return (threat_power / d**4).sum(axis=1)
+        return _inverse_fourth_sums((a + b) / 2, p, power)
     length = np.linalg.norm(b - a, axis=1)
-    n = np.maximum(1, np.ceil(length * KM / INTEGRATION_STEP_M).astype(int)).max()
+    n = int(np.maximum(1, np.ceil(length * KM / INTEGRATION_STEP_M).astype(int)).max())
     t = (np.arange(n) + 0.5) / n  # the same n for all keeps it vectorised; n >= ceil(L/step)
     pts = a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]  # (E, n, 2)
-    d = np.maximum(np.linalg.norm(pts[:, :, None, :] - p[None, None], axis=-1), floor)
-    return (threat_power / d**4).sum(axis=(1, 2)) * length / n
+    sums = _inverse_fourth_sums(pts.reshape(-1, 2), p, power).reshape(len(a), n)
+    return sums.sum(axis=1) * length / n
+
+
+def _inverse_fourth_sums(q: np.ndarray, p: np.ndarray, power: np.ndarray) -> np.ndarray:
+    """``sum_k power_k / max(|q_i - p_k|, floor)^4`` per point (km), blocked over points."""
+    floor2 = (MIN_DISTANCE_M / KM) ** 2
+    out = np.empty(len(q))
+    step = max(1, _BLOCK // max(1, len(p)))
+    px, py = p[:, 0], p[:, 1]
+    for i in range(0, len(q), step):
+        qq = q[i : i + step]
+        d2 = (qq[:, 0, None] - px) ** 2
+        d2 += (qq[:, 1, None] - py) ** 2
+        np.maximum(d2, floor2, out=d2)
+        d2 *= d2
+        out[i : i + step] = (power / d2).sum(axis=1)
+    return out
 
 
 def edge_costs(
@@ -138,15 +207,16 @@ def _unique_sites(threats: tuple[Threat, ...]) -> np.ndarray:
     return np.unique(np.round(xy, 6), axis=0)
 
 
-def voronoi_ridges(sites: np.ndarray, reach: float) -> list[LineString]:
-    """The Voronoi ridges of ``sites`` as segments; unbounded ones cut at ``reach`` metres.
+def voronoi_segments(sites: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """The Voronoi ridges of ``sites`` as segments ``(S, 2, 2)``, with their two sites ``(S, 2)``.
 
-    Fewer than three sites, or collinear ones, have parallel ridges (the perpendicular
-    bisectors of neighbouring sites), built directly since Qhull refuses flat inputs.
+    Unbounded ridges are cut at ``reach`` metres. Fewer than three sites, or collinear
+    ones, have parallel ridges (the perpendicular bisectors of neighbouring sites), built
+    directly since Qhull refuses flat inputs.
     """
     n = len(sites)
     if n < 2:
-        return []
+        return np.zeros((0, 2, 2)), np.zeros((0, 2), int)
     centred = sites - sites.mean(axis=0)
     _, sv, vt = np.linalg.svd(centred, full_matrices=False)
     if n < 3 or sv[-1] <= 1e-9 * max(sv[0], 1.0):
@@ -154,33 +224,80 @@ def voronoi_ridges(sites: np.ndarray, reach: float) -> list[LineString]:
         normal = np.array([-axis[1], axis[0]])
         order = np.argsort(centred @ axis)
         mids = (sites[order[:-1]] + sites[order[1:]]) / 2
-        return [LineString([m - reach * normal, m + reach * normal]) for m in mids]
+        segs = np.stack([mids - reach * normal, mids + reach * normal], axis=1)
+        return segs, np.column_stack([order[:-1], order[1:]])
     try:
         vor = Voronoi(sites)
     except QhullError:  # pragma: no cover - duplicates are removed and flat sets handled above
-        return []
-    centre = sites.mean(axis=0)
-    lines = []
-    for (p0, p1), ridge in zip(vor.ridge_points, vor.ridge_vertices, strict=True):
-        ridge = np.asarray(ridge)
-        if (ridge >= 0).all():
-            lines.append(LineString(vor.vertices[ridge]))
-            continue
-        finite = vor.vertices[ridge[ridge >= 0][0]]
+        return np.zeros((0, 2, 2)), np.zeros((0, 2), int)
+    rp = np.asarray(vor.ridge_points)
+    rv = np.asarray(vor.ridge_vertices)
+    segs = np.empty((len(rv), 2, 2))
+    finite = (rv >= 0).all(axis=1)
+    segs[finite] = vor.vertices[rv[finite]]
+    inf = ~finite
+    if inf.any():
+        p0, p1 = rp[inf, 0], rp[inf, 1]
+        start = vor.vertices[rv[inf].max(axis=1)]
         tangent = sites[p1] - sites[p0]
-        normal = np.array([-tangent[1], tangent[0]]) / np.linalg.norm(tangent)
+        normal = np.column_stack([-tangent[:, 1], tangent[:, 0]])
+        normal /= np.linalg.norm(normal, axis=1, keepdims=True)
         midpoint = (sites[p0] + sites[p1]) / 2
-        direction = np.sign(np.dot(midpoint - centre, normal)) * normal
-        if not direction.any():
-            direction = normal
-        lines.append(LineString([finite, finite + direction * reach]))
-    return lines
+        side = np.sign(((midpoint - sites.mean(axis=0)) * normal).sum(axis=1))
+        side[side == 0] = 1.0
+        segs[inf, 0] = start
+        segs[inf, 1] = start + side[:, None] * normal * reach
+    return segs, rp
 
 
-def _inset_area(area: tuple[float, float, float, float], clearance: float) -> shapely.Polygon:
+def voronoi_ridges(sites: np.ndarray, reach: float) -> list[shapely.LineString]:
+    """The Voronoi ridges of ``sites`` as shapely segments (see :func:`voronoi_segments`)."""
+    return list(shapely.linestrings(voronoi_segments(sites, reach)[0]))
+
+
+def _clip_segments(seg: np.ndarray, box: tuple[float, float, float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Liang-Barsky clipping of segments ``(S, 2, 2)`` to a box; returns the clipped and which remain."""
+    x0, y0, x1, y1 = box
+    a, d = seg[:, 0], seg[:, 1] - seg[:, 0]
+    lo = np.zeros(len(seg))
+    hi = np.ones(len(seg))
+    keep = np.ones(len(seg), bool)
+    for p, q in ((-d[:, 0], a[:, 0] - x0), (d[:, 0], x1 - a[:, 0]),
+                 (-d[:, 1], a[:, 1] - y0), (d[:, 1], y1 - a[:, 1])):
+        par = p == 0
+        keep &= ~(par & (q < 0))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = q / p
+        lo = np.where(~par & (p < 0), np.maximum(lo, r), lo)
+        hi = np.where(~par & (p > 0), np.minimum(hi, r), hi)
+    keep &= lo < hi
+    out = np.stack([a + lo[:, None] * d, a + hi[:, None] * d], axis=1)
+    out[..., 0] = np.clip(out[..., 0], x0, x1)
+    out[..., 1] = np.clip(out[..., 1], y0, y1)
+    # snap to the box what clipping put on it
+    for axis, edge in ((0, x0), (0, x1), (1, y0), (1, y1)):
+        near = np.abs(out[..., axis] - edge) <= 1e-9 * max(abs(x1 - x0), abs(y1 - y0), 1.0)
+        out[..., axis][near] = edge
+    return out[keep], keep
+
+
+def _inset_area(area: tuple[float, float, float, float], clearance: float) -> tuple[float, float, float, float]:
     xmin, ymin, xmax, ymax = area
     c = min(clearance, 0.25 * (xmax - xmin), 0.25 * (ymax - ymin))
-    return box(xmin + c, ymin + c, xmax - c, ymax - c)
+    return (xmin + c, ymin + c, xmax - c, ymax - c)
+
+
+def _boundary_segments(points: np.ndarray, box: tuple[float, float, float, float]) -> np.ndarray:
+    """The box's boundary cut at ``points`` (on it) and at its corners, as segments ``(B, 2, 2)``."""
+    x0, y0, x1, y1 = box
+    w, h = x1 - x0, y1 - y0
+    corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+    p = np.unique(np.vstack([corners, points]), axis=0)  # snapped: exactly on the box
+    s = np.where(p[:, 1] == y0, p[:, 0] - x0,
+        np.where(p[:, 0] == x1, w + p[:, 1] - y0,
+        np.where(p[:, 1] == y1, w + h + x1 - p[:, 0], 2 * w + h + y1 - p[:, 1])))
+    p = p[np.argsort(s, kind="stable")]
+    return np.stack([p, np.roll(p, -1, axis=0)], axis=1)
 
 
 def build_route_graph(
@@ -195,17 +312,33 @@ def build_route_graph(
     sites = _unique_sites(scenario.threats)
     xmin, ymin, xmax, ymax = scenario.area_m
     reach = 4.0 * float(np.hypot(xmax - xmin, ymax - ymin)) + 1.0
-    ridges = [r.intersection(inner) for r in voronoi_ridges(sites, reach)]
-    ridges = [g for g in ridges if not g.is_empty and g.length > 0]
-    noded = shapely.unary_union([inner.boundary, *ridges])
-    cells = tuple(shapely.get_parts(shapely.polygonize(shapely.get_parts(noded))))
-    segments = _segments(noded)
+    raw, ridge_sites = voronoi_segments(sites, reach)
+    ridges, kept = _clip_segments(raw, inner)
+    long_enough = np.linalg.norm(ridges[:, 1] - ridges[:, 0], axis=1) > 0
+    ridges, ridge_sites = ridges[long_enough], ridge_sites[kept][long_enough]
+    x0, y0, x1, y1 = inner
+    ends = ridges.reshape(-1, 2)
+    on_box = (ends[:, 0] == x0) | (ends[:, 0] == x1) | (ends[:, 1] == y0) | (ends[:, 1] == y1)
+    boundary = _boundary_segments(ends[on_box], inner)
+    if len(sites):  # each boundary piece lies in the cell of the site nearest its midpoint
+        boundary_sites = cKDTree(sites).query(boundary.mean(axis=1))[1]
+    else:
+        boundary_sites = np.zeros(len(boundary), int)
+    segments = np.concatenate([ridges, boundary])
 
     nodes, inverse = np.unique(np.round(segments.reshape(-1, 2), 6), axis=0, return_inverse=True)
-    edges = inverse.reshape(-1, 2)
-    edges = edges[edges[:, 0] != edges[:, 1]]
-    edges = np.unique(np.sort(edges, axis=1), axis=0)
+    seg_nodes = inverse.reshape(-1, 2)
+    # the corners of each site's cell: the ends of the segments on its boundary
+    owner = np.concatenate([ridge_sites[:, 0], ridge_sites[:, 1], boundary_sites])
+    ends_of = np.concatenate([seg_nodes[: len(ridges)], seg_nodes[: len(ridges)], seg_nodes[len(ridges):]])
+    n_cells = max(len(sites), 1)
+    pairs = np.unique(np.column_stack([np.repeat(owner, 2), ends_of.ravel()]), axis=0)
+    split = np.searchsorted(pairs[:, 0], np.arange(n_cells + 1))
+    cell_nodes = tuple(pairs[split[i]: split[i + 1], 1] for i in range(n_cells))
 
+    edges = seg_nodes[seg_nodes[:, 0] != seg_nodes[:, 1]]
+    edges = np.unique(np.sort(edges, axis=1), axis=0)
+    all_segments = edges
     keepouts = np.array(
         [[t.x, t.y, t.radius_m + clearance_m] for t in scenario.threats if t.radius_m > 0]
     ).reshape(-1, 3)
@@ -216,119 +349,327 @@ def build_route_graph(
     threat_power = np.array([t.power for t in scenario.threats])
     weights = (scenario.weights.exposure, scenario.weights.length)
     cost = edge_costs(nodes[edges[:, 0]], nodes[edges[:, 1]], threat_xy, threat_power, weights, exposure)
-    ridge_segs = np.concatenate([_segments(r) for r in ridges]) if ridges else np.zeros((0, 2, 2))
     return RouteGraph(
         nodes=nodes,
         edges=edges,
         edge_cost=cost,
-        ridges=ridge_segs,
-        cells=cells,
+        ridges=ridges,
         threat_xy=threat_xy,
         threat_power=threat_power,
         keepouts=keepouts,
         weights=weights,
         exposure=exposure,
         clearance_m=clearance_m,
+        inner=inner,
+        sites=sites,
+        cell_nodes=cell_nodes,
+        all_segments=all_segments,
     )
-
-
-def _segments(geom: shapely.Geometry) -> np.ndarray:
-    """All two-point segments of a (multi)line geometry, shape ``(n, 2, 2)``."""
-    out = []
-    for part in shapely.get_parts(geom):
-        if isinstance(part, (LineString, MultiLineString)) or part.geom_type == "LinearRing":
-            c = np.asarray(part.coords)
-            if len(c) >= 2:
-                out.append(np.stack([c[:-1], c[1:]], axis=1))
-    return np.concatenate(out) if out else np.zeros((0, 2, 2))
 
 
 def _clear_of(a: np.ndarray, b: np.ndarray, discs: np.ndarray) -> np.ndarray:
-    """Which segments ``a[i] -> b[i]`` keep outside every disc ``(x, y, r)`` (vectorised)."""
+    """Which segments ``a[i] -> b[i]`` keep outside every disc ``(x, y, r)`` (vectorised).
+
+    Only the (segment, disc) pairs a k-d tree finds close enough to touch are measured.
+    """
     if len(discs) == 0 or len(a) == 0:
         return np.ones(len(a), dtype=bool)
-    c = discs[None, :, :2]
-    ab = (b - a)[:, None, :]
-    t = np.einsum("ijk,ijk->ij", c - a[:, None, :], ab) / np.maximum(
-        np.einsum("ijk,ijk->ij", ab, ab), 1e-12
-    )
-    closest = a[:, None, :] + np.clip(t, 0, 1)[..., None] * ab
-    d = np.linalg.norm(closest - c, axis=-1)
-    return (d >= discs[None, :, 2]).all(axis=1)
+    mid = (a + b) / 2
+    half = np.linalg.norm(b - a, axis=1) / 2
+    reach = float(half.max() + discs[:, 2].max())
+    pairs = cKDTree(mid).sparse_distance_matrix(cKDTree(discs[:, :2]), reach, output_type="ndarray")
+    i, j = pairs["i"], pairs["j"]
+    near = pairs["v"] < half[i] + discs[j, 2]
+    i, j = i[near], j[near]
+    c = discs[j, :2]
+    ab = b[i] - a[i]
+    t = np.clip(((c - a[i]) * ab).sum(axis=1) / np.maximum((ab * ab).sum(axis=1), 1e-12), 0, 1)
+    d = np.linalg.norm(a[i] + t[:, None] * ab - c, axis=1)
+    clear = np.ones(len(a), dtype=bool)
+    clear[i[d < discs[j, 2]]] = False
+    return clear
 
 
 # ----------------------------------------------------------------------- k-best
 
 
-def _cell_of(graph: RouteGraph, point: np.ndarray) -> shapely.Polygon | None:
-    """The Voronoi cell holding ``point`` (or, outside the inset area, the nearest cell)."""
-    p = Point(point)
-    best, best_d = None, np.inf
-    for cell in graph.cells:
-        d = cell.distance(p)
-        if d == 0:
-            return cell
-        if d < best_d:
-            best, best_d = cell, d
-    return best
+def _joins(graph: RouteGraph, point: np.ndarray, other: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes that ``point`` is joined to (the corners of its cell) and the joins' Eq. 2 costs.
+
+    A join may start inside the clearance band of a disc that ``point`` (or ``other``,
+    the far end of the query) is near: there, it only has to stay out of the disc itself.
+    """
+    corners = graph.corners(graph.cell_index(point))
+    discs = _relaxed(graph, point, other)
+    a = np.broadcast_to(point, (len(corners), 2))
+    ok = _clear_of(a, graph.nodes[corners], discs)
+    corners = corners[ok]
+    return corners, graph.cost(a[: len(corners)], graph.nodes[corners])
 
 
-def _join_edges(graph: RouteGraph, point: np.ndarray, index: int) -> list[tuple[int, int]]:
-    """Edges from ``point`` (node ``index``) to every corner of the cell that holds it."""
-    cell = _cell_of(graph, point)
-    if cell is None:
-        return []
-    corners = np.asarray(cell.exterior.coords)[:-1]
-    # the corners are graph nodes: cells and edges come from the same noding
-    dist, idx = cKDTree(graph.nodes).query(corners, distance_upper_bound=1e-3)
-    return [(index, int(i)) for i in np.unique(idx[np.isfinite(dist)])]
+def _relaxed(graph: RouteGraph, *points: np.ndarray) -> np.ndarray:
+    discs = graph.keepouts.copy()
+    for p in points:
+        if len(discs):
+            near = np.linalg.norm(discs[:, :2] - p, axis=1) < discs[:, 2]
+            discs[near, 2] = np.maximum(discs[near, 2] - graph.clearance_m, 0.0)
+    return discs
+
+
+def _direct(graph: RouteGraph, start: np.ndarray, goal: np.ndarray) -> float:
+    """Cost of the start-goal join when both lie in one cell and it is clear, else inf."""
+    if graph.cell_index(start) != graph.cell_index(goal):
+        return np.inf
+    if not _clear_of(start[None], goal[None], _relaxed(graph, start, goal))[0]:
+        return np.inf
+    return float(graph.cost(start[None], goal[None])[0])
+
+
+class _TargetTree:
+    """The graph with the goal joined in, and its shortest-path tree towards the goal.
+
+    Node ``g = N`` is the goal. ``dist`` and ``parent`` give every node's cheapest way to
+    the goal; ``tin`` / ``size`` are the tree's pre-order intervals: ``v`` lies in the
+    subtree of ``x`` (its tree path passes ``x``) iff ``tin[x] <= tin[v] < tin[x] + size[x]``.
+    """
+
+    def __init__(self, graph: RouteGraph, goal: np.ndarray) -> None:
+        n = len(graph.nodes)
+        self.graph, self.goal, self.g = graph, goal, n
+        corners, w = _joins(graph, goal, goal)
+        base = graph._csr
+        m = csr_matrix(
+            (np.concatenate([base.data, np.maximum(w, 1e-12), np.maximum(w, 1e-12)]),
+             (np.concatenate([np.repeat(np.arange(n), np.diff(base.indptr)), np.full(len(w), n), corners]),
+              np.concatenate([base.indices, corners, np.full(len(w), n)]))),
+            shape=(n + 1, n + 1))
+        m.sort_indices()
+        self.m = m
+        self.keys = np.repeat(np.arange(n + 1), np.diff(m.indptr)) * (n + 2) + m.indices
+        dist, pred = dijkstra(m, indices=n, return_predecessors=True)
+        self.dist, self.parent = dist, pred
+        # pre-order intervals of the tree
+        reached = np.flatnonzero(pred >= 0)
+        tree = csr_matrix((np.ones(len(reached)), (pred[reached], reached)), shape=(n + 1, n + 1))
+        order = depth_first_order(tree, n, directed=True, return_predecessors=False)
+        tin = np.full(n + 2, -1, dtype=np.int64)
+        tin[order] = np.arange(len(order))
+        size = np.zeros(n + 2, dtype=np.int64)
+        size[order] = 1
+        depth = _depths(pred, n)
+        for level in range(int(depth[order].max()), 0, -1):
+            at = order[depth[order] == level]
+            np.add.at(size, pred[at], size[at])
+        self.tin, self.size = tin, size
+
+    def weight(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Edge weights ``a[i] -> b[i]`` (edges of this graph)."""
+        return self.m.data[np.searchsorted(self.keys, a * (self.g + 2) + b)]
+
+    def tree_path(self, v: int) -> list[int]:
+        out = [v]
+        parent = self.parent
+        while out[-1] != self.g:
+            out.append(int(parent[out[-1]]))
+        return out
+
+
+def _depths(pred: np.ndarray, root: int) -> np.ndarray:
+    """Hops from every node to the root along ``pred`` (pointer jumping; -1 where unreached)."""
+    idx = np.arange(len(pred))
+    p = np.where(pred >= 0, pred, idx)
+    d = (p != idx).astype(np.int64)
+    while True:
+        nxt = p[p]
+        if (nxt == p).all():
+            return np.where((pred >= 0) | (idx == root), d, -1)
+        d = d + d[p]
+        p = nxt
+
+
+class RouteSearch:
+    """The k best loopless routes from a start to a goal, produced on demand (Yen's algorithm).
+
+    ``routes(k)`` returns the k cheapest (fewer when fewer exist), cheapest first; asking
+    for more later continues the search where it stopped.
+    """
+
+    def __init__(self, graph: RouteGraph, start: np.ndarray, goal: np.ndarray) -> None:
+        self.graph = graph
+        self.tree = tree = graph.target_tree(goal)
+        n = len(graph.nodes)
+        self.s, self.g = n + 1, n
+        self.start = np.asarray(start, dtype=float)
+        corners, w = _joins(graph, self.start, tree.goal)
+        direct = _direct(graph, self.start, tree.goal)
+        if np.isfinite(direct):
+            corners, w = np.append(corners, n), np.append(w, direct)
+        order = np.argsort(corners)
+        self.s_nodes, self.s_w = corners[order], np.maximum(w[order], 1e-12)
+        self.found: list[tuple[float, list[int]]] = []
+        self._heap: list[tuple] = []
+        self._seen: set[tuple[int, ...]] = set()
+        self._count = 0
+        self._pair: csr_matrix | None = None
+        self._routes: list[Route] = []
+        self._done = False
+        total = self.s_w + tree.dist[self.s_nodes]
+        if len(total) and np.isfinite(total.min()):
+            self._push(float(total.min()), [self.s], "tree", int(self.s_nodes[np.argmin(total)]))
+
+    # A candidate is (cost, count, root, kind, data): kind "tree" continues from node ``data``
+    # along the target's tree; "tail" continues by the explicit nodes ``data``; "bound" is a
+    # lower bound whose spur (``data``: the banned next nodes) is searched when it comes up.
+    def _push(self, cost: float, root: list[int], kind: str, data: object) -> None:
+        self._count += 1
+        heapq.heappush(self._heap, (cost, self._count, root, kind, data))
+
+    def _edge_weights(self, path: list[int]) -> np.ndarray:
+        p = np.asarray(path)
+        w = np.empty(len(p) - 1)
+        first = p[0] == self.s
+        if first:
+            w[0] = self.s_w[np.searchsorted(self.s_nodes, p[1])]
+        w[int(first):] = self.tree.weight(p[int(first):-1], p[int(first) + 1:])
+        return w
+
+    def routes(self, k: int) -> list[Route]:
+        """The ``k`` cheapest routes found so far or now (fewer when fewer exist)."""
+        while len(self._routes) < k and not self._done:
+            nxt = self._next()
+            if nxt is None:
+                self._done = True
+                break
+            cost, path = nxt
+            w = self.graph.nodes[[p for p in path[1:-1]]]
+            w = np.vstack([self.start, w.reshape(-1, 2), self.tree.goal])
+            length = float(np.linalg.norm(np.diff(w, axis=0), axis=1).sum())
+            self._routes.append(Route(w, float(np.sum(self._edge_weights(path))), length))
+        return self._routes[:k]
+
+    def _next(self) -> tuple[float, list[int]] | None:
+        while self._heap:
+            cost, _, root, kind, data = heapq.heappop(self._heap)
+            if kind == "bound":  # search the spur for real, and queue the result
+                spur = self._spur(root, data)
+                if spur is not None:
+                    self._push(self._root_cost(root) + spur[0], root, "tail", spur[1])
+                continue
+            path = root + (self.tree.tree_path(data) if kind == "tree" else list(data))
+            key = tuple(path)
+            if key in self._seen:
+                continue
+            self._seen.add(key)
+            self.found.append((cost, path))
+            self._spurs(path, dev=len(root) - 1)
+            return cost, path
+        return None
+
+    def _root_cost(self, root: list[int]) -> float:
+        return float(self._edge_weights(root).sum()) if len(root) > 1 else 0.0
+
+    def _spurs(self, path: list[int], dev: int) -> None:
+        """Queue, for every spur node of ``path`` from its deviation on, its cheapest continuation."""
+        tree = self.tree
+        p = np.asarray(path)
+        n_spur = len(p) - 1
+        spur_idx = np.arange(dev, n_spur)
+        if len(spur_idx) == 0:
+            return
+        w_path = self._edge_weights(path)
+        cum = np.concatenate([[0.0], np.cumsum(w_path)])
+        # banned next nodes: those of every found path sharing the root up to the spur
+        banned: dict[int, set[int]] = {int(i): {int(p[i + 1])} for i in spur_idx}
+        for _, other in self.found[:-1]:
+            m = min(len(other), len(p))
+            o = np.asarray(other[:m])
+            diff = np.flatnonzero(o != p[:m])
+            lcp = int(diff[0]) if len(diff) else m
+            for i in range(dev, min(lcp, n_spur)):
+                if i + 1 < len(other):
+                    banned[i].add(int(other[i + 1]))
+        # neighbours of every spur node
+        rows, us, ws = [], [], []
+        m = tree.m
+        for i in spur_idx:
+            a = p[i]
+            if a == self.s:
+                nb, w = self.s_nodes, self.s_w
+            else:
+                nb, w = m.indices[m.indptr[a]: m.indptr[a + 1]], m.data[m.indptr[a]: m.indptr[a + 1]]
+            rows.append(np.full(len(nb), i))
+            us.append(nb)
+            ws.append(w)
+        row, u, w = np.concatenate(rows), np.concatenate(us), np.concatenate(ws)
+        pos = np.full(len(tree.tin), len(p) + 1)
+        pos[p] = np.arange(len(p))
+        allowed = pos[u] > row  # not a root node
+        ban_keys = np.array([i * (len(pos) + 1) + b for i, bs in banned.items() for b in bs])
+        allowed &= ~np.isin(row * (len(pos) + 1) + u, ban_keys)
+        lb = cum[row] + w + tree.dist[u]
+        allowed &= np.isfinite(lb)
+        if not allowed.any():
+            return
+        row, u, lb = row[allowed], u[allowed], lb[allowed]
+        # the tree path from u avoids the root p[:i+1] iff u is in no root node's subtree
+        tin_root, size_root = tree.tin[p[:-1]], tree.size[p[:-1]]
+        inside = (tin_root[None] <= tree.tin[u][:, None]) & (tree.tin[u][:, None] < tin_root[None] + size_root[None])
+        inside &= np.arange(len(p) - 1)[None] <= row[:, None]
+        valid = ~inside.any(axis=1)
+        order = np.lexsort((lb, row))
+        first = order[np.r_[True, row[order][1:] != row[order][:-1]]]
+        for c in first:
+            i = int(row[c])
+            root = path[: i + 1]
+            if valid[c]:
+                self._push(float(lb[c]), root, "tree", int(u[c]))
+            else:
+                self._push(float(lb[c]), root, "bound", tuple(sorted(banned[i])))
+
+    def _spur(self, root: list[int], banned: tuple) -> tuple[float, tuple[int, ...]] | None:
+        """The cheapest continuation from ``root[-1]`` to the goal avoiding the root's other
+        nodes and the banned next nodes: its cost and its nodes after ``root[-1]``."""
+        if self._pair is None:
+            t = self.tree.m
+            n1 = t.shape[0]
+            rows = np.concatenate([np.repeat(np.arange(n1), np.diff(t.indptr)),
+                                   np.full(len(self.s_nodes), self.s)])
+            cols = np.concatenate([t.indices, self.s_nodes])
+            data = np.concatenate([t.data, self.s_w])
+            self._pair = csr_matrix((data, (rows, cols)), shape=(n1 + 1, n1 + 1))
+            self._pair.sort_indices()
+        m = self._pair
+        data = m.data.copy()
+        for a in root[:-1]:  # cutting a node's outgoing edges is enough: nothing leaves it
+            data[m.indptr[a]: m.indptr[a + 1]] = np.inf
+        a = root[-1]
+        cut = np.isin(m.indices[m.indptr[a]: m.indptr[a + 1]], np.asarray(banned, dtype=int))
+        data[m.indptr[a] + np.flatnonzero(cut)] = np.inf
+        dist, pred = dijkstra(csr_matrix((data, m.indices, m.indptr), shape=m.shape),
+                              indices=a, return_predecessors=True)
+        if not np.isfinite(dist[self.g]):
+            return None
+        tail = [self.g]
+        while tail[-1] != a:
+            tail.append(int(pred[tail[-1]]))
+        return float(dist[self.g]), tuple(tail[::-1][1:])
 
 
 def _query_matrix(
     graph: RouteGraph, start: np.ndarray, goal: np.ndarray
 ) -> tuple[csr_matrix, np.ndarray, int, int]:
-    """The graph plus a start and a goal node joined into their cells, as a CSR matrix."""
-    n = len(graph.nodes)
-    s, g = n, n + 1
-    nodes = np.vstack([graph.nodes, start, goal])
-    joins = _join_edges(graph, start, s) + _join_edges(graph, goal, g)
-    if _cell_of(graph, start) is _cell_of(graph, goal):
-        joins.append((s, g))
-    joins_arr = np.array(joins, dtype=int).reshape(-1, 2)
-    # a join may start inside the clearance band of a disc its endpoint is near: there, it only
-    # has to stay out of the disc itself
-    discs = graph.keepouts.copy()
-    for p in (start, goal):
-        if len(discs):
-            near = np.linalg.norm(discs[:, :2] - p, axis=1) < discs[:, 2]
-            discs[near, 2] = np.maximum(discs[near, 2] - graph.clearance_m, 0.0)
-    a, b = nodes[joins_arr[:, 0]], nodes[joins_arr[:, 1]]
-    joins_arr = joins_arr[_clear_of(a, b, discs)]
-    join_cost = graph.cost(nodes[joins_arr[:, 0]], nodes[joins_arr[:, 1]])
-    u = np.concatenate([graph.edges[:, 0], joins_arr[:, 0]])
-    v = np.concatenate([graph.edges[:, 1], joins_arr[:, 1]])
-    w = np.concatenate([graph.edge_cost, join_cost])
-    w = np.maximum(w, 1e-12)  # csgraph reads an explicit 0 as no edge
-    m = csr_matrix((np.concatenate([w, w]), (np.concatenate([u, v]), np.concatenate([v, u]))),
-                   shape=(n + 2, n + 2))
-    m.sum_duplicates()
-    return m, nodes, s, g
-
-
-def _shortest(m: csr_matrix, data: np.ndarray, src: int, dst: int) -> tuple[float, list[int]] | None:
-    mm = csr_matrix((data, m.indices, m.indptr), shape=m.shape)
-    dist, pred = dijkstra(mm, indices=src, return_predecessors=True)
-    if not np.isfinite(dist[dst]):
-        return None
-    path = [dst]
-    while path[-1] != src:
-        path.append(int(pred[path[-1]]))
-    return float(dist[dst]), path[::-1]
-
-
-def _positions(m: csr_matrix, a: int, b: int) -> np.ndarray:
-    row = slice(m.indptr[a], m.indptr[a + 1])
-    return m.indptr[a] + np.flatnonzero(m.indices[row] == b)
+    """The graph plus a start and a goal node joined into their cells, as a CSR matrix
+    (the graph :class:`RouteSearch` searches; nodes ``s = N + 1``, ``g = N``)."""
+    search = RouteSearch(graph, start, goal)
+    t = search.tree.m
+    n1 = t.shape[0]
+    rows = np.concatenate([np.repeat(np.arange(n1), np.diff(t.indptr)),
+                           np.full(len(search.s_nodes), search.s), search.s_nodes])
+    cols = np.concatenate([t.indices, search.s_nodes, np.full(len(search.s_nodes), search.s)])
+    data = np.concatenate([t.data, search.s_w, search.s_w])
+    m = csr_matrix((data, (rows, cols)), shape=(n1 + 1, n1 + 1))
+    nodes = np.vstack([graph.nodes, goal, start])
+    return m, nodes, search.s, search.g
 
 
 def k_best_routes(graph: RouteGraph, vehicle: Vehicle, target: Target, k: int = 3) -> list[Route]:
@@ -336,52 +677,9 @@ def k_best_routes(graph: RouteGraph, vehicle: Vehicle, target: Target, k: int = 
 
     Fewer than ``k`` come back when fewer exist. Raises :class:`UnreachableError` when none does.
     """
-    start, goal = vehicle.position, target.position
-    m, nodes, s, g = _query_matrix(graph, start, goal)
-    base = m.data.copy()
-    first = _shortest(m, base, s, g)
-    if first is None:
+    routes = RouteSearch(graph, vehicle.position, target.position).routes(k)
+    if not routes:
         raise UnreachableError(
             vehicle.id, target.id, "every route is blocked by keep-out discs or leaves the area"
         )
-    found: list[tuple[float, list[int]]] = [first]
-    pending: list[tuple[float, list[int]]] = []
-    seen = {tuple(first[1])}
-    col_of = {}
-
-    def cut_node(data: np.ndarray, a: int) -> None:
-        data[m.indptr[a]: m.indptr[a + 1]] = np.inf
-        if a not in col_of:
-            col_of[a] = np.flatnonzero(m.indices == a)
-        data[col_of[a]] = np.inf
-
-    while len(found) < k:
-        _, prev = found[-1]
-        for i in range(len(prev) - 1):
-            spur, root = prev[i], prev[: i + 1]
-            data = base.copy()
-            for _, p in found:
-                if p[: i + 1] == root and len(p) > i + 1:
-                    data[_positions(m, p[i], p[i + 1])] = np.inf
-                    data[_positions(m, p[i + 1], p[i])] = np.inf
-            for a in root[:-1]:
-                cut_node(data, a)
-            spur_path = _shortest(m, data, spur, g)
-            if spur_path is None:
-                continue
-            path = root[:-1] + spur_path[1]
-            if tuple(path) in seen:
-                continue
-            seen.add(tuple(path))
-            cost = sum(base[_positions(m, a, b)].min() for a, b in zip(path[:-1], path[1:], strict=True))
-            heapq.heappush(pending, (cost, path))
-        if not pending:
-            break
-        found.append(heapq.heappop(pending))
-    routes = []
-    for _, path in found:
-        w = nodes[path]
-        cost = float(graph.cost(w[:-1], w[1:]).sum())
-        length = float(np.linalg.norm(np.diff(w, axis=0), axis=1).sum())
-        routes.append(Route(w, cost, length))
     return routes
