@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .assignment import Assignment, CandidateTable, get_solver
 from .errors import InfeasibleError, UnreachableError
-from .routes import ExposureModel, Route, RouteGraph, build_route_graph, k_best_routes
+from .routes import ExposureModel, Route, RouteGraph, RouteSearch, build_route_graph
 from .scenario import Scenario, Target, Vehicle
 from .smoothing import Path, elongate, smooth
 from .timing import speeds
@@ -24,14 +26,21 @@ PATH_SAMPLE_M = 50.0
 
 @dataclass(frozen=True)
 class Candidate:
-    """One of the k routes of a vehicle to a target, smoothed for that vehicle."""
+    """One of the k routes of a vehicle to a target; its path is smoothed when first asked for.
+
+    ``length_m`` is the length the candidate table holds: the route's (a smoothed path is
+    as long as its route by construction) until the path has been checked, then the
+    exact length of the path.
+    """
 
     route: Route
-    path: Path
+    turn_radius_m: float
+    length_m: float
 
-    @property
-    def length_m(self) -> float:
-        return self.path.length_m
+    @cached_property
+    def path(self) -> Path:
+        """The route smoothed for the vehicle (Eq. 6, at R for its v_max)."""
+        return smooth(self.route.waypoints, self.turn_radius_m)
 
 
 @dataclass(frozen=True)
@@ -142,56 +151,111 @@ def clearance_m(scenario: Scenario) -> float:
 
     A smoothed turn stays within R of its corner's legs (see ``smoothing``), so routes kept
     R clear give paths that stay out of keep-out discs and inside the area; where the
-    smoother had to collapse a very short leg that bound can fail, and
-    :func:`flyable_candidates` checks every sampled path anyway.
+    smoother had to collapse a very short leg that bound can fail, and every chosen path is
+    checked anyway (:class:`_PairRoutes`).
     """
     return max(v.turn_radius() for v in scenario.vehicles)
 
 
-#: Extra routes searched per pair, so that k flyable ones remain after :func:`flyable_candidates`.
+#: Extra routes searched per pair, so that k flyable ones remain after the checks.
 SPARE_ROUTES = 3
 #: Relative tolerance within which a smoothed path counts as length-matched to its route.
 LENGTH_MATCH_REL = 1e-3
+#: A checked path whose length differs from the table's by more than this (relative)
+#: changes the table, and the assignment is solved again.
+_RESOLVE_REL = 1e-12
 
 
-def path_is_clear(scenario: Scenario, path: Path, spacing_m: float = 10.0) -> bool:
+class Keepouts:
+    """The scenario's area and keep-out discs, with a k-d tree over the discs' centres."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.area = scenario.area_m
+        self.discs = np.array([[t.x, t.y, t.radius_m] for t in scenario.threats
+                               if t.radius_m > 0]).reshape(-1, 3)
+        self.tree = cKDTree(self.discs[:, :2]) if len(self.discs) else None
+
+    def clear(self, pts: np.ndarray) -> bool:
+        """The points lie inside the area and out of every keep-out disc."""
+        xmin, ymin, xmax, ymax = self.area
+        eps = 1e-6
+        if not ((pts[:, 0] >= xmin - eps).all() and (pts[:, 0] <= xmax + eps).all()
+                and (pts[:, 1] >= ymin - eps).all() and (pts[:, 1] <= ymax + eps).all()):
+            return False
+        if self.tree is None:
+            return True
+        near = cKDTree(pts).sparse_distance_matrix(self.tree, float(self.discs[:, 2].max()),
+                                                   output_type="ndarray")
+        return bool((near["v"] >= self.discs[near["j"], 2]).all())
+
+
+def path_is_clear(scenario: Scenario, path: Path, spacing_m: float = 10.0,
+                  keepouts: Keepouts | None = None) -> bool:
     """The sampled path stays inside the area and out of every keep-out disc."""
-    pts = path.sample(spacing_m)
-    xmin, ymin, xmax, ymax = scenario.area_m
-    eps = 1e-6
-    if not ((pts[:, 0] >= xmin - eps).all() and (pts[:, 0] <= xmax + eps).all()
-            and (pts[:, 1] >= ymin - eps).all() and (pts[:, 1] <= ymax + eps).all()):
-        return False
-    discs = np.array([[t.x, t.y, t.radius_m] for t in scenario.threats if t.radius_m > 0])
-    if len(discs) == 0:
-        return True
-    d = np.linalg.norm(pts[:, None, :] - discs[None, :, :2], axis=-1)
-    return bool((d >= discs[None, :, 2]).all())
+    return (keepouts or Keepouts(scenario)).clear(path.sample(spacing_m))
 
 
-def flyable_candidates(
-    scenario: Scenario, graph: RouteGraph, vehicle: Vehicle, target: Target, k: int
-) -> tuple[Candidate, ...]:
-    """The k cheapest routes whose smoothed paths are clear and length-matched.
+class _PairRoutes:
+    """The candidates of one (vehicle, target): the k cheapest routes not yet found unflyable.
 
-    A route whose smoothed path would enter a keep-out disc or leave the area (possible when
-    the smoother has to collapse a very short leg) is dropped. So is one whose path cannot be
-    made as long as the route (a sharp reversal on a short leg), unless no route of the pair
-    can: then the best of those stays, timed on its path's exact length as every path is.
-    Raises :class:`UnreachableError` when no route has a clear path.
+    Routes come from Yen's search on demand; a route's path is smoothed and checked only
+    when the solver chooses it (:meth:`check`). A route whose path enters a keep-out disc
+    or leaves the area is dropped, and so is one whose path cannot be made as long as the
+    route (a sharp reversal on a short leg) unless no route of the pair can: then the best
+    of those stays, timed on its path's exact length as every path is. Up to
+    ``k + SPARE_ROUTES`` routes are searched.
     """
-    radius = vehicle.turn_radius()
-    clear = [
-        c
-        for r in k_best_routes(graph, vehicle, target, k + SPARE_ROUTES)
-        if path_is_clear(scenario, (c := Candidate(r, smooth(r.waypoints, radius))).path)
-    ]
-    if not clear:
-        raise UnreachableError(vehicle.id, target.id,
-                               "no route leaves room to smooth it clear of the keep-out discs")
-    matched = [c for c in clear
-               if abs(c.path.length_m - c.route.length_m) <= LENGTH_MATCH_REL * c.route.length_m]
-    return tuple((matched or clear)[:k])
+
+    def __init__(self, search: RouteSearch, vehicle: Vehicle, target: Target, k: int,
+                 keepouts: Keepouts) -> None:
+        self.search, self.vehicle, self.target, self.k = search, vehicle, target, k
+        self.keepouts = keepouts
+        self.radius = vehicle.turn_radius()
+        self.status: dict[int, str] = {}  # route index -> "ok", "long" (not matched), "blocked"
+        self._cands: dict[int, Candidate] = {}
+        self.indices: tuple[int, ...] = ()
+
+    def candidates(self) -> tuple[Candidate, ...]:
+        """The current k candidates (``indices`` says which routes they are)."""
+        n = self.k
+        while True:
+            routes = self.search.routes(n)
+            usable = [i for i in range(len(routes)) if self.status.get(i) not in ("blocked", "long")]
+            if len(usable) >= self.k or len(routes) < n or n >= self.k + SPARE_ROUTES:
+                break
+            n += 1
+        if not usable:  # clear but longer than their routes: the best of those
+            usable = sorted(i for i, st in self.status.items() if st == "long")
+        self.indices = tuple(usable[: self.k])
+        return tuple(self._candidate(i) for i in self.indices)
+
+    def _candidate(self, i: int) -> Candidate:
+        if i not in self._cands:
+            r = self.search.routes(i + 1)[i]
+            self._cands[i] = Candidate(r, self.radius, r.length_m)
+        return self._cands[i]
+
+    def check(self, i: int) -> None:
+        """Smooth route ``i`` and record whether its path is clear and length-matched."""
+        if i in self.status:
+            return
+        c = self._candidate(i)
+        path = c.path
+        if not self.keepouts.clear(path.sample(10.0)):
+            self.status[i] = "blocked"
+            return
+        matched = abs(path.length_m - c.route.length_m) <= LENGTH_MATCH_REL * c.route.length_m
+        self.status[i] = "ok" if matched else "long"
+        checked = Candidate(c.route, c.turn_radius_m, path.length_m)
+        checked.__dict__["path"] = path  # the cached smoothing
+        self._cands[i] = checked
+
+    def unreachable(self) -> UnreachableError:
+        if self.status and all(st == "blocked" for st in self.status.values()):
+            why = "no route leaves room to smooth it clear of the keep-out discs"
+        else:
+            why = "every route is blocked by keep-out discs or leaves the area"
+        return UnreachableError(self.vehicle.id, self.target.id, why)
 
 
 #: Default share of each speed window held back for in-flight correction (see plan_mission).
@@ -268,31 +332,42 @@ def plan_mission(
     ``assignment.InfeasibleError`` when no coalition assignment exists.
     """
     solve = get_solver(solver)
-    t0 = time.perf_counter()
-    graph = build_route_graph(scenario, clearance_m(scenario), exposure=exposure)
-    candidates: dict[tuple[int, int], tuple[Candidate, ...]] = {}
-    unreachable: list[UnreachableError] = []
-    for v in scenario.vehicles:
-        for t in scenario.targets:
-            try:
-                candidates[(v.id, t.id)] = flyable_candidates(scenario, graph, v, t, k)
-            except UnreachableError as err:  # other vehicles may still serve the target
-                unreachable.append(err)
-                candidates[(v.id, t.id)] = ()
-    t1 = time.perf_counter()
     if not 0.0 <= reserve < 0.5:
         raise ValueError(f"reserve must be in [0, 0.5), not {reserve}")
     wind = (float(wind_en[0]), float(wind_en[1]))
-    table = candidate_table(scenario, candidates, k, reserve, float(np.hypot(*wind)))
-    try:
-        if solver == "dpso":
-            result: Assignment = solve(table, seed=seed)  # type: ignore[call-arg]
-        else:
-            result = solve(table)
-    except InfeasibleError as err:
-        if unreachable:  # the reason is a blocked route: name it
-            raise unreachable[0] from err
-        raise
+    t0 = time.perf_counter()
+    graph = build_route_graph(scenario, clearance_m(scenario), exposure=exposure)
+    t_graph = time.perf_counter()
+    keepouts = Keepouts(scenario)
+    pairs = {
+        (v.id, t.id): _PairRoutes(RouteSearch(graph, v.position, t.position), v, t, k, keepouts)
+        for v in scenario.vehicles
+        for t in scenario.targets
+    }
+    candidates = {key: pr.candidates() for key, pr in pairs.items()}
+    t1 = time.perf_counter()
+    t_solve = t_check = 0.0
+    rounds = 0
+    while True:  # solve, check the chosen paths; again if that changed the table
+        rounds += 1
+        ta = time.perf_counter()
+        result = _solve(scenario, solver, solve, seed, candidates, pairs, k, reserve, wind)
+        tb = time.perf_counter()
+        changed = False
+        for i, v in enumerate(scenario.vehicles):
+            j = int(result.target[i])
+            if j < 0:
+                continue
+            key = (v.id, scenario.targets[j].id)
+            pr = pairs[key]
+            pr.check(pr.indices[int(result.route[i])])
+            now = pr.candidates()
+            changed |= _differs(now, candidates[key])
+            candidates[key] = now
+        t_solve += tb - ta
+        t_check += time.perf_counter() - tb
+        if not changed:
+            break
     t2 = time.perf_counter()
     vehicles, coalitions = _build(scenario, candidates, result)
     t3 = time.perf_counter()
@@ -307,12 +382,39 @@ def plan_mission(
         reserve=reserve,
         wind_en=wind,
         timing_ms={
+            "graph": (t_graph - t0) * 1e3,
             "routes": (t1 - t0) * 1e3,
-            "assignment": (t2 - t1) * 1e3,
+            "assignment": t_solve * 1e3,
+            "smoothing": t_check * 1e3,
             "paths": (t3 - t2) * 1e3,
             "total": (t3 - t0) * 1e3,
+            "rounds": float(rounds),
         },
     )
+
+
+def _differs(now: tuple[Candidate, ...], before: tuple[Candidate, ...]) -> bool:
+    """Whether the table's entries of a pair changed by more than rounding."""
+    if len(now) != len(before):
+        return True
+    return any(a.route is not b.route or abs(a.length_m - b.length_m) > _RESOLVE_REL * b.length_m
+               for a, b in zip(now, before, strict=True))
+
+
+def _solve(scenario: Scenario, solver: str, solve, seed: int,
+           candidates: dict[tuple[int, int], tuple[Candidate, ...]],
+           pairs: dict[tuple[int, int], _PairRoutes], k: int, reserve: float,
+           wind: tuple[float, float]) -> Assignment:
+    table = candidate_table(scenario, candidates, k, reserve, float(np.hypot(*wind)))
+    try:
+        if solver == "dpso":
+            return solve(table, seed=seed)  # type: ignore[call-arg]
+        return solve(table)
+    except InfeasibleError as err:
+        blocked = [pr for key, pr in pairs.items() if not candidates[key]]
+        if blocked:  # the reason is a blocked route: name it
+            raise blocked[0].unreachable() from err
+        raise
 
 
 def _build(

@@ -116,9 +116,20 @@ class RouteGraph:
         """The clipped cell holding ``point`` (outside the inset area: the nearest cell)."""
         if self._site_tree is None:
             return 0
-        x0, y0, x1, y1 = self.inner
-        q = np.array([min(max(point[0], x0), x1), min(max(point[1], y0), y1)])
-        return int(self._site_tree.query(q)[1])
+        key = (float(point[0]), float(point[1]))
+        if key not in self._cell_cache:
+            x0, y0, x1, y1 = self.inner
+            q = np.array([min(max(key[0], x0), x1), min(max(key[1], y0), y1)])
+            self._cell_cache[key] = int(self._site_tree.query(q)[1])
+        return self._cell_cache[key]
+
+    @cached_property
+    def _cell_cache(self) -> dict[tuple[float, float], int]:
+        return {}
+
+    @cached_property
+    def _join_cache(self) -> dict[tuple, tuple[np.ndarray, np.ndarray]]:
+        return {}
 
     def corners(self, cell: int) -> np.ndarray:
         """Node indices of a cell's corners."""
@@ -374,6 +385,12 @@ def _clear_of(a: np.ndarray, b: np.ndarray, discs: np.ndarray) -> np.ndarray:
     """
     if len(discs) == 0 or len(a) == 0:
         return np.ones(len(a), dtype=bool)
+    if len(a) * len(discs) <= 4096:  # few pairs: measure them all
+        c = discs[None, :, :2]
+        ab = (b - a)[:, None, :]
+        t = ((c - a[:, None, :]) * ab).sum(axis=2) / np.maximum((ab * ab).sum(axis=2), 1e-12)
+        d = np.linalg.norm(a[:, None, :] + np.clip(t, 0, 1)[..., None] * ab - c, axis=-1)
+        return (d >= discs[None, :, 2]).all(axis=1)
     mid = (a + b) / 2
     half = np.linalg.norm(b - a, axis=1) / 2
     reach = float(half.max() + discs[:, 2].max())
@@ -399,12 +416,15 @@ def _joins(graph: RouteGraph, point: np.ndarray, other: np.ndarray) -> tuple[np.
     A join may start inside the clearance band of a disc that ``point`` (or ``other``,
     the far end of the query) is near: there, it only has to stay out of the disc itself.
     """
-    corners = graph.corners(graph.cell_index(point))
     discs = _relaxed(graph, point, other)
-    a = np.broadcast_to(point, (len(corners), 2))
-    ok = _clear_of(a, graph.nodes[corners], discs)
-    corners = corners[ok]
-    return corners, graph.cost(a[: len(corners)], graph.nodes[corners])
+    key = (float(point[0]), float(point[1]), discs[:, 2].tobytes())
+    if key not in graph._join_cache:
+        corners = graph.corners(graph.cell_index(point))
+        a = np.broadcast_to(point, (len(corners), 2))
+        ok = _clear_of(a, graph.nodes[corners], discs)
+        corners = corners[ok]
+        graph._join_cache[key] = (corners, graph.cost(a[: len(corners)], graph.nodes[corners]))
+    return graph._join_cache[key]
 
 
 def _relaxed(graph: RouteGraph, *points: np.ndarray) -> np.ndarray:
@@ -491,7 +511,12 @@ class RouteSearch:
     """The k best loopless routes from a start to a goal, produced on demand (Yen's algorithm).
 
     ``routes(k)`` returns the k cheapest (fewer when fewer exist), cheapest first; asking
-    for more later continues the search where it stopped.
+    for more later continues the search where it stopped. Lawler's rule applies: a path's
+    spurs start at the node where it left its parent. A candidate is ``(cost, count,
+    path index, spur index, kind, data)``, its root being that found path up to the spur:
+    kind ``"tree"`` continues from node ``data`` along the target's tree, ``"tail"`` by
+    the explicit nodes ``data``, and ``"bound"`` is a lower bound whose spur (``data``:
+    the banned next nodes) is searched only when it comes to the top.
     """
 
     def __init__(self, graph: RouteGraph, start: np.ndarray, goal: np.ndarray) -> None:
@@ -506,31 +531,25 @@ class RouteSearch:
             corners, w = np.append(corners, n), np.append(w, direct)
         order = np.argsort(corners)
         self.s_nodes, self.s_w = corners[order], np.maximum(w[order], 1e-12)
-        self.found: list[tuple[float, list[int]]] = []
+        self.found: list[tuple[float, list[int], int]] = []  # cost, nodes, deviation index
         self._heap: list[tuple] = []
         self._seen: set[tuple[int, ...]] = set()
         self._count = 0
+        self._pending = False  # the spurs of the last found path are still to be queued
         self._pair: csr_matrix | None = None
         self._routes: list[Route] = []
         self._done = False
         total = self.s_w + tree.dist[self.s_nodes]
         if len(total) and np.isfinite(total.min()):
-            self._push(float(total.min()), [self.s], "tree", int(self.s_nodes[np.argmin(total)]))
+            self._heap.append((float(total.min()), 0, -1, 0, "tree", int(self.s_nodes[np.argmin(total)])))
 
-    # A candidate is (cost, count, root, kind, data): kind "tree" continues from node ``data``
-    # along the target's tree; "tail" continues by the explicit nodes ``data``; "bound" is a
-    # lower bound whose spur (``data``: the banned next nodes) is searched when it comes up.
-    def _push(self, cost: float, root: list[int], kind: str, data: object) -> None:
-        self._count += 1
-        heapq.heappush(self._heap, (cost, self._count, root, kind, data))
-
-    def _edge_weights(self, path: list[int]) -> np.ndarray:
+    def _edge_weights(self, path: list[int] | np.ndarray) -> np.ndarray:
         p = np.asarray(path)
         w = np.empty(len(p) - 1)
-        first = p[0] == self.s
+        first = int(p[0] == self.s)
         if first:
             w[0] = self.s_w[np.searchsorted(self.s_nodes, p[1])]
-        w[int(first):] = self.tree.weight(p[int(first):-1], p[int(first) + 1:])
+        w[first:] = self.tree.weight(p[first:-1], p[first + 1:])
         return w
 
     def routes(self, k: int) -> list[Route]:
@@ -540,95 +559,112 @@ class RouteSearch:
             if nxt is None:
                 self._done = True
                 break
-            cost, path = nxt
-            w = self.graph.nodes[[p for p in path[1:-1]]]
-            w = np.vstack([self.start, w.reshape(-1, 2), self.tree.goal])
+            path = nxt
+            w = np.vstack([self.start, self.graph.nodes[path[1:-1]].reshape(-1, 2), self.tree.goal])
             length = float(np.linalg.norm(np.diff(w, axis=0), axis=1).sum())
             self._routes.append(Route(w, float(np.sum(self._edge_weights(path))), length))
         return self._routes[:k]
 
-    def _next(self) -> tuple[float, list[int]] | None:
+    def _root(self, fid: int, i: int) -> list[int]:
+        return [self.s] if fid < 0 else self.found[fid][1][: i + 1]
+
+    def _next(self) -> list[int] | None:
+        if self._pending:
+            self._pending = False
+            self._spurs(len(self.found) - 1)
         while self._heap:
-            cost, _, root, kind, data = heapq.heappop(self._heap)
+            cost, _, fid, i, kind, data = heapq.heappop(self._heap)
+            root = self._root(fid, i)
             if kind == "bound":  # search the spur for real, and queue the result
-                spur = self._spur(root, data)
+                spur = self._spur(root, self._bans(fid, i, data[0]), data[1])
                 if spur is not None:
-                    self._push(self._root_cost(root) + spur[0], root, "tail", spur[1])
+                    rc = float(self._edge_weights(root).sum()) if len(root) > 1 else 0.0
+                    self._count += 1
+                    heapq.heappush(self._heap, (rc + spur[0], self._count, fid, i, "tail", spur[1]))
                 continue
             path = root + (self.tree.tree_path(data) if kind == "tree" else list(data))
             key = tuple(path)
             if key in self._seen:
                 continue
             self._seen.add(key)
-            self.found.append((cost, path))
-            self._spurs(path, dev=len(root) - 1)
-            return cost, path
+            self.found.append((cost, path, len(root) - 1))
+            self._pending = True
+            return path
         return None
 
-    def _root_cost(self, root: list[int]) -> float:
-        return float(self._edge_weights(root).sum()) if len(root) > 1 else 0.0
-
-    def _spurs(self, path: list[int], dev: int) -> None:
-        """Queue, for every spur node of ``path`` from its deviation on, its cheapest continuation."""
-        tree = self.tree
+    def _spurs(self, fid: int) -> None:
+        """Queue, for every spur node of found path ``fid`` from its deviation on, its cheapest
+        continuation: the best first edge by ``edge + tree distance``, exact when the tree
+        path from there leaves the root alone, a lower bound otherwise."""
+        tree, m = self.tree, self.tree.m
+        _, path, dev = self.found[fid]
         p = np.asarray(path)
         n_spur = len(p) - 1
-        spur_idx = np.arange(dev, n_spur)
-        if len(spur_idx) == 0:
+        if dev >= n_spur:
             return
-        w_path = self._edge_weights(path)
-        cum = np.concatenate([[0.0], np.cumsum(w_path)])
-        # banned next nodes: those of every found path sharing the root up to the spur
-        banned: dict[int, set[int]] = {int(i): {int(p[i + 1])} for i in spur_idx}
-        for _, other in self.found[:-1]:
-            m = min(len(other), len(p))
-            o = np.asarray(other[:m])
-            diff = np.flatnonzero(o != p[:m])
-            lcp = int(diff[0]) if len(diff) else m
-            for i in range(dev, min(lcp, n_spur)):
-                if i + 1 < len(other):
-                    banned[i].add(int(other[i + 1]))
-        # neighbours of every spur node
-        rows, us, ws = [], [], []
-        m = tree.m
-        for i in spur_idx:
-            a = p[i]
-            if a == self.s:
-                nb, w = self.s_nodes, self.s_w
-            else:
-                nb, w = m.indices[m.indptr[a]: m.indptr[a + 1]], m.data[m.indptr[a]: m.indptr[a + 1]]
-            rows.append(np.full(len(nb), i))
-            us.append(nb)
-            ws.append(w)
-        row, u, w = np.concatenate(rows), np.concatenate(us), np.concatenate(ws)
-        pos = np.full(len(tree.tin), len(p) + 1)
-        pos[p] = np.arange(len(p))
-        allowed = pos[u] > row  # not a root node
-        ban_keys = np.array([i * (len(pos) + 1) + b for i, bs in banned.items() for b in bs])
-        allowed &= ~np.isin(row * (len(pos) + 1) + u, ban_keys)
+        cum = np.concatenate([[0.0], np.cumsum(self._edge_weights(p))])
+        # neighbours of every spur node, gathered from the CSR rows (the start has its own)
+        spur_idx = np.arange(dev, n_spur)
+        graph_spurs = spur_idx[p[spur_idx] != self.s]
+        a = p[graph_spurs]
+        lo, cnt = m.indptr[a], m.indptr[a + 1] - m.indptr[a]
+        offs = np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))
+        row, u, w = np.repeat(graph_spurs, cnt), m.indices[offs], m.data[offs]
+        if dev == 0:
+            row = np.concatenate([np.zeros(len(self.s_nodes), int), row])
+            u = np.concatenate([self.s_nodes, u])
+            w = np.concatenate([self.s_w, w])
+        # banned first edges: the next node of every found path sharing the root
+        banned = u == p[row + 1]
+        for j, (_, other, _) in enumerate(self.found):
+            if j == fid:
+                continue
+            o = np.asarray(other)
+            k = min(len(o) - 1, n_spur)
+            diff = np.flatnonzero(o[:k] != p[:k])
+            lcp = int(diff[0]) if len(diff) else k  # they share p[:lcp]
+            if lcp > dev:
+                banned |= (row < lcp) & (u == o[np.minimum(row + 1, len(o) - 1)])
+        # not a root node
+        order = np.argsort(p)
+        at = np.minimum(np.searchsorted(p[order], u), len(p) - 1)
+        in_path = p[order][at] == u
+        allowed = ~banned & ~(in_path & (order[at] <= row))
         lb = cum[row] + w + tree.dist[u]
         allowed &= np.isfinite(lb)
         if not allowed.any():
             return
         row, u, lb = row[allowed], u[allowed], lb[allowed]
-        # the tree path from u avoids the root p[:i+1] iff u is in no root node's subtree
-        tin_root, size_root = tree.tin[p[:-1]], tree.size[p[:-1]]
-        inside = (tin_root[None] <= tree.tin[u][:, None]) & (tree.tin[u][:, None] < tin_root[None] + size_root[None])
-        inside &= np.arange(len(p) - 1)[None] <= row[:, None]
+        # the tree path from u avoids the root p[:i+1] iff u lies in no root node's subtree
+        tin_u = tree.tin[u][:, None]
+        tin_r, size_r = tree.tin[p[:-1]][None], tree.size[p[:-1]][None]
+        inside = (tin_r <= tin_u) & (tin_u < tin_r + size_r) & (np.arange(n_spur)[None] <= row[:, None])
         valid = ~inside.any(axis=1)
-        order = np.lexsort((lb, row))
-        first = order[np.r_[True, row[order][1:] != row[order][:-1]]]
-        for c in first:
-            i = int(row[c])
-            root = path[: i + 1]
-            if valid[c]:
-                self._push(float(lb[c]), root, "tree", int(u[c]))
-            else:
-                self._push(float(lb[c]), root, "bound", tuple(sorted(banned[i])))
+        # per spur: the best valid continuation (an exact path, an upper bound on the spur)
+        ub = np.full(n_spur, np.inf)
+        np.minimum.at(ub, row[valid], lb[valid])
+        best = np.lexsort((lb, row))
+        best = best[np.r_[True, row[best][1:] != row[best][:-1]]]
+        row, u, lb, valid = row[best], u[best], lb[best], valid[best]
+        for i, uu, c, ok in zip(row.tolist(), u.tolist(), lb.tolist(), valid.tolist(), strict=True):
+            self._count += 1
+            if ok:
+                self._heap.append((c, self._count, fid, i, "tree", uu))
+            else:  # the spur's search needs to look no further than its best valid one
+                self._heap.append((c, self._count, fid, i, "bound", (len(self.found), ub[i] - cum[i])))
+        heapq.heapify(self._heap)
 
-    def _spur(self, root: list[int], banned: tuple) -> tuple[float, tuple[int, ...]] | None:
+    def _bans(self, fid: int, i: int, n_found: int) -> tuple[int, ...]:
+        """The next nodes, after the root ``found[fid][:i+1]``, of the first ``n_found``
+        found paths that share it (those found when the candidate was made)."""
+        root = self.found[fid][1][: i + 1]
+        return tuple(sorted({other[i + 1] for _, other, _ in self.found[:n_found]
+                             if len(other) > i + 1 and other[: i + 1] == root}))
+
+    def _spur(self, root: list[int], banned: tuple, limit: float = np.inf) -> tuple[float, tuple[int, ...]] | None:
         """The cheapest continuation from ``root[-1]`` to the goal avoiding the root's other
-        nodes and the banned next nodes: its cost and its nodes after ``root[-1]``."""
+        nodes and the banned next nodes: its cost and its nodes after ``root[-1]``.
+        ``limit`` is an upper bound of its cost (the search goes no further)."""
         if self._pair is None:
             t = self.tree.m
             n1 = t.shape[0]
@@ -646,7 +682,8 @@ class RouteSearch:
         cut = np.isin(m.indices[m.indptr[a]: m.indptr[a + 1]], np.asarray(banned, dtype=int))
         data[m.indptr[a] + np.flatnonzero(cut)] = np.inf
         dist, pred = dijkstra(csr_matrix((data, m.indices, m.indptr), shape=m.shape),
-                              indices=a, return_predecessors=True)
+                              indices=a, return_predecessors=True,
+                              limit=limit * (1 + 1e-9) + 1e-9 if np.isfinite(limit) else np.inf)
         if not np.isfinite(dist[self.g]):
             return None
         tail = [self.g]
