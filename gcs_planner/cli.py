@@ -108,7 +108,6 @@ def plan(scenario: Path | None, as_json: bool, plot: Path | None, solver: str, s
     if plot is not None:
         check_output_file(plot)
     from .plan import plan_mission
-    from .report import plan_table
 
     result = plan_mission(sc, solver=solver, k=k, seed=seed, exposure=exposure,  # type: ignore[arg-type]
                           reserve=reserve, wind_en=wind or (0.0, 0.0))
@@ -119,9 +118,9 @@ def plan(scenario: Path | None, as_json: bool, plot: Path | None, solver: str, s
     if as_json:
         click.echo(json.dumps(result.to_dict(), indent=1))
     else:
-        from rich.console import Console
+        from .report import print_plan
 
-        Console().print(plan_table(result))
+        print_plan(result)
         if plot is not None:
             click.echo(f"figure written to {plot}")
 

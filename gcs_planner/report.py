@@ -1,36 +1,73 @@
-"""Readable renderings of a plan for the terminal (rich tables built from data)."""
+"""Readable renderings of a plan for the terminal (rich tables built from data).
+
+Numbers are never cut short: every column is as wide as its widest cell (``no_wrap``,
+``min_width``), and :func:`print_plan` widens the console to the tables' natural width
+when the terminal (or, for a file or pipe, rich's default of 80 columns) is narrower.
+Columns that say nothing for a plan are left out (elongation when nobody is elongated,
+the speed window when every vehicle has the same one: it goes in the title), so a large
+team still fits; vehicles are listed by id, one row each.
+"""
 
 from __future__ import annotations
 
-from rich.console import Group
+import sys
+from typing import IO
+
+from rich.console import Console, Group
+from rich.measure import Measurement
 from rich.table import Table
+from rich.text import Text
 
 from .plan import Plan
+
+
+def _table(headers: list[str], rows: list[list[str]], title: str | None = None) -> Table:
+    t = Table(title=title, title_justify="left")
+    for i, h in enumerate(headers):
+        widest = max([len(h)] + [len(r[i]) for r in rows])
+        t.add_column(h, justify="right", no_wrap=True, min_width=widest)
+    for r in rows:
+        t.add_row(*r)
+    return t
 
 
 def plan_table(plan: Plan) -> Group:
     """Per coalition: target, vehicles, TOT; per vehicle: route, length, cost, speed, arrival."""
     sc = plan.scenario
     wind = f"; wind {plan.wind_en[0]:g},{plan.wind_en[1]:g} m/s E,N" if any(plan.wind_en) else ""
-    head = Table(title=f"{sc.name}: {len(sc.vehicles)} vehicles, {len(sc.targets)} targets, "
-               f"{len(sc.threats)} threats; solver {plan.solver}, objective {plan.objective:.3f}{wind}",
-               title_justify="left")
-    for col in ("target", "vehicles", "TOT (s)"):
-        head.add_column(col, justify="right")
-    for c in plan.coalitions:
-        head.add_row(str(c.target.id), ", ".join(map(str, c.vehicle_ids)), f"{c.tot_s:.1f}")
-    rows = Table()
+    windows = {f"{v.v_min:g}-{v.v_max:g}" for v in sc.vehicles}
+    same_window = len(windows) == 1
+    title = Text(f"{sc.name}: {len(sc.vehicles)} vehicles, {len(sc.targets)} targets, "
+                 f"{len(sc.threats)} threats; solver {plan.solver}, objective {plan.objective:.3f}{wind}"
+                 + (f"; speed window {next(iter(windows))} m/s" if same_window else ""))
+    head = _table(["target", "vehicles", "TOT (s)"],
+                  [[str(c.target.id), ", ".join(map(str, c.vehicle_ids)), f"{c.tot_s:.1f}"]
+                   for c in plan.coalitions])
+    elongated = any(vp.elongation_m > 0 for vp in plan.vehicles)
     speed = "ground speed (m/s)" if any(plan.wind_en) else "speed (m/s)"
-    for col in ("vehicle", "target", "route", "length (m)", "elongation (m)", "cost", speed,
-                "window (m/s)", "arrival (s)"):
-        rows.add_column(col, justify="right")
+    headers = ["vehicle", "target", "route", "length (m)"] + (["elongation (m)"] if elongated else [])
+    headers += ["cost", speed] + ([] if same_window else ["window (m/s)"]) + ["arrival (s)"]
+    rows = []
     for vp in plan.vehicles:
         v = vp.vehicle
+        window = [] if same_window else [f"{v.v_min:g}-{v.v_max:g}"]
         if vp.target_id is None:
-            rows.add_row(str(v.id), "spare", "-", "-", "-", "-", "-", f"{v.v_min:g}-{v.v_max:g}", "-")
+            rows.append([str(v.id), "spare", "-", "-"] + (["-"] if elongated else []) + ["-", "-"]
+                        + window + ["-"])
             continue
         assert vp.route is not None and vp.path is not None
-        rows.add_row(str(v.id), str(vp.target_id), str(vp.route_index), f"{vp.path.length_m:.1f}",
-                     f"{vp.elongation_m:.1f}", f"{vp.route.cost:.3f}", f"{vp.speed_mps:.2f}",
-                     f"{v.v_min:g}-{v.v_max:g}", f"{vp.arrival_s:.1f}")
-    return Group(head, rows)
+        rows.append([str(v.id), str(vp.target_id), str(vp.route_index), f"{vp.path.length_m:.1f}"]
+                    + ([f"{vp.elongation_m:.1f}"] if elongated else [])
+                    + [f"{vp.route.cost:.3f}", f"{vp.speed_mps:.2f}"] + window + [f"{vp.arrival_s:.1f}"])
+    return Group(title, head, _table(headers, rows))
+
+
+def print_plan(plan: Plan, file: IO[str] | None = None) -> None:
+    """Print :func:`plan_table` without cutting a number short, however narrow the output."""
+    out = file or sys.stdout
+    console = Console(file=out)
+    tables = plan_table(plan)
+    need = max(Measurement.get(console, console.options, r).maximum for r in tables.renderables[1:])
+    if need > console.width:
+        console = Console(file=out, width=need)
+    console.print(tables)

@@ -31,16 +31,18 @@ from __future__ import annotations
 import heapq
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-import shapely
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import depth_first_order, dijkstra
 from scipy.spatial import QhullError, Voronoi, cKDTree
 
 from .errors import UnreachableError
 from .scenario import Scenario, Target, Threat, Vehicle
+
+if TYPE_CHECKING:
+    import shapely
 
 ExposureModel = Literal["midpoint", "integrated"]
 
@@ -94,6 +96,8 @@ class RouteGraph:
     @cached_property
     def cells(self) -> tuple[shapely.Polygon, ...]:
         """The faces of the graph (every noded segment, usable or not): the clipped cells."""
+        import shapely
+
         lines = shapely.linestrings(self.nodes[self.all_segments])
         return tuple(shapely.get_parts(shapely.polygonize(lines)))
 
@@ -263,6 +267,8 @@ def voronoi_segments(sites: np.ndarray, reach: float) -> tuple[np.ndarray, np.nd
 
 def voronoi_ridges(sites: np.ndarray, reach: float) -> list[shapely.LineString]:
     """The Voronoi ridges of ``sites`` as shapely segments (see :func:`voronoi_segments`)."""
+    import shapely
+
     return list(shapely.linestrings(voronoi_segments(sites, reach)[0]))
 
 

@@ -25,32 +25,24 @@ from .table import (
 Solver = Callable[[CandidateTable], Assignment]
 
 
-def _solvers() -> dict[str, Solver]:
-    from .exact import solve_enumeration
-
-    solvers: dict[str, Solver] = {"enumeration": solve_enumeration, "exact": solve_enumeration}
-    try:  # the MILP and DPSO solvers register themselves when present
-        from .milp import solve_milp
-
-        solvers["milp"] = solvers["exact"] = solve_milp
-    except ImportError:
-        pass
-    try:
-        from .dpso import solve_dpso
-
-        solvers["dpso"] = solve_dpso
-    except ImportError:
-        pass
-    return solvers
+#: Solver names and the modules that hold them (imported only when asked for).
+_SOLVERS = {
+    "dpso": ("dpso", "solve_dpso"),
+    "exact": ("milp", "solve_milp"),
+    "milp": ("milp", "solve_milp"),
+    "enumeration": ("exact", "solve_enumeration"),
+}
 
 
 def get_solver(name: str) -> Solver:
     """The solver registered under ``name`` (``dpso``, ``exact``, ``milp``, ``enumeration``)."""
-    solvers = _solvers()
+    import importlib
+
     try:
-        return solvers[name]
+        module, func = _SOLVERS[name]
     except KeyError:
-        raise ValueError(f"unknown solver {name!r}; choose from {', '.join(sorted(solvers))}") from None
+        raise ValueError(f"unknown solver {name!r}; choose from {', '.join(sorted(_SOLVERS))}") from None
+    return getattr(importlib.import_module(f"{__name__}.{module}"), func)
 
 
 __all__ = [

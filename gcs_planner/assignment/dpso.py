@@ -76,6 +76,59 @@ def _combos(k: int, m: int) -> np.ndarray:
     return np.array(list(itertools.product(range(k), repeat=m)), dtype=int).reshape(-1, m)
 
 
+class TotTable:
+    """Per target, every vehicle's best route value at each candidate TOT, looked up later.
+
+    The optimal TOT of a coalition is one of its members' ``L / vmax`` (see
+    :func:`coalition_best_routes`), so the candidate TOTs of target j are all the
+    ``L / vmax`` of its routes (``times[j]``, sorted); ``value[j][q, v]`` is vehicle v's best
+    ``cost + elongation`` at TOT ``times[j][q]`` (:func:`_member_values`, ``inf`` when no
+    route arrives by then) and ``route[j][q, v]`` the route that gives it. A coalition's
+    value is then ``min_q sum_v value[j][q, v]``: exact, and a table lookup.
+    """
+
+    def __init__(self, table: CandidateTable) -> None:
+        self.times: list[np.ndarray] = []
+        self.value: list[np.ndarray] = []
+        self.route: list[np.ndarray] = []
+        for j in range(table.shape[1]):
+            fast = (table.length_m[:, j] / table.v_max[:, None]).ravel()
+            t = np.unique(fast[np.isfinite(fast)])
+            length = table.length_m[:, j]
+            ok = np.isfinite(length)[None] & (length[None] / table.v_max[None, :, None] <= t[:, None, None])
+            with np.errstate(invalid="ignore"):
+                elong = np.maximum(0.0, t[:, None, None] * table.v_min[None, :, None] - length[None])
+                f = np.where(ok, table.cost[:, j][None] + table.elongation_cost_per_m * elong, np.inf)
+            self.times.append(t)
+            self.route.append(np.argmin(f, axis=2))
+            self.value.append(f.min(axis=2))
+
+    def coalitions(self, j: int, members: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Values ``(N,)`` and routes ``(N, m)`` of the coalitions ``members`` ``(N, m)`` of target j."""
+        val = self.value[j]
+        if len(val) == 0:
+            return np.full(len(members), np.inf), np.zeros(members.shape, int)
+        total = val[:, members].sum(axis=2)  # (Q, N)
+        q = np.argmin(total, axis=0)
+        rows = np.arange(len(members))
+        return total[q, rows], self.route[j][q[:, None], members]
+
+    def replacements(self, j: int, members: np.ndarray) -> np.ndarray:
+        """:func:`replacement_values` by lookup: ``[i, b]`` = members with member i replaced by b."""
+        val = self.value[j]  # (Q, V)
+        m = len(members)
+        if len(val) == 0:
+            return np.full((m, val.shape[1]), np.inf)
+        mine = val[:, members]  # (Q, m)
+        bad = ~np.isfinite(mine)
+        finite_sum = np.where(bad, 0.0, mine).sum(axis=1)
+        n_bad = bad.sum(axis=1)
+        others = np.where(n_bad[:, None] - bad > 0, np.inf, finite_sum[:, None] - np.where(bad, 0.0, mine))
+        out = (others[:, :, None] + val[:, None, :]).min(axis=0)  # (m, V)
+        out[:, members] = np.inf
+        return out
+
+
 def coalition_best_routes(
     table: CandidateTable, j: int, members: np.ndarray, method: str = "auto"
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -176,19 +229,21 @@ def replacement_values(table: CandidateTable, j: int, members: np.ndarray) -> np
 
 
 def _best_cycle(d: np.ndarray) -> tuple[float, tuple[int, int, int]]:
-    """The cheapest 3-cycle ``D[a, b] + D[b, c] + D[c, a]``, in blocks to bound memory."""
-    n = len(d)
-    block = max(1, (1 << 21) // max(1, n * n))
-    best, where = np.inf, (0, 0, 0)
-    for a0 in range(0, n, block):
-        with np.errstate(invalid="ignore"):  # inf + -inf: no move (an infeasible coalition)
-            cyc = d[a0 : a0 + block, :, None] + d[None, :, :] + d.T[a0 : a0 + block, None, :]
-        cyc[np.isnan(cyc)] = np.inf
-        i = int(np.argmin(cyc))
-        if cyc.flat[i] < best:
-            a, b, c = np.unravel_index(i, cyc.shape)
-            best, where = float(cyc.flat[i]), (int(a) + a0, int(b), int(c))
-    return best, where
+    """The cheapest 3-cycle ``D[a, b] + D[b, c] + D[c, a]``.
+
+    A cycle sums to less than 0 only if one of its steps does, and a cycle can start at
+    any of its steps: so only the negative ``D[a, b]`` are tried as first steps, each with
+    every ``c`` at once. Returns ``(inf, (0, 0, 0))`` when no step is negative.
+    """
+    a, b = np.nonzero(d < 0)
+    if len(a) == 0:
+        return np.inf, (0, 0, 0)
+    with np.errstate(invalid="ignore"):  # inf + -inf: no move (an infeasible coalition)
+        cyc = d[a, b][:, None] + d[b, :] + d[:, a].T
+    cyc[np.isnan(cyc)] = np.inf
+    i = int(np.argmin(cyc))
+    p, c = np.unravel_index(i, cyc.shape)
+    return float(cyc.flat[i]), (int(a[p]), int(b[p]), int(c))
 
 
 def local_search(
@@ -197,6 +252,7 @@ def local_search(
     route: np.ndarray,
     max_moves: int = 200,
     cycles: bool = True,
+    tots: TotTable | None = None,
 ) -> tuple[np.ndarray, np.ndarray, int, int]:
     """Steepest descent over member swaps and 3-cycles, with the best routes of every coalition.
 
@@ -206,8 +262,10 @@ def local_search(
     (:func:`replacement_values`), each changed coalition at its best route choice, and the
     best improving one is applied until none is left. When no swap improves, cyclic
     exchanges of three vehicles in three different coalitions (or spares) are tried
-    (``cycles``). Returns ``(target, route, moves applied, coalitions valued)``.
+    (``cycles``). ``tots`` (built from the table when not given) makes each valuation a
+    lookup. Returns ``(target, route, moves applied, coalitions valued)``.
     """
+    tots = tots or TotTable(table)
     target = np.array(target, dtype=int)
     route = np.array(route, dtype=int)
     n_v, n_t, _ = table.shape
@@ -222,10 +280,10 @@ def local_search(
         m = len(members)
         if m == 0:
             return
-        val, best = coalition_best_routes(table, j, members[None])
+        val, best = tots.coalitions(j, members[None])
         route[members] = best[0]
         value_of[members] = val[0]
-        replaced[members] = replacement_values(table, j, members)
+        replaced[members] = tots.replacements(j, members)
         valued += 1 + m * n_v
 
     for j in range(n_t):
@@ -265,9 +323,10 @@ def local_search(
 class _Swarm:
     """The vectorised operators over a swarm of label/route positions (Eq. 14-15)."""
 
-    def __init__(self, table: CandidateTable, rng: np.random.Generator) -> None:
+    def __init__(self, table: CandidateTable, rng: np.random.Generator, tots: TotTable | None = None) -> None:
         n_v, n_t, n_k = table.shape
         self.table, self.rng = table, rng
+        self.tots = tots or TotTable(table)
         self.n_v, self.spare = n_v, n_t
         exists = table.route_exists
         self.route_ok = np.concatenate([exists, np.ones((n_v, 1, n_k), bool)], axis=1)  # (V, T+1, K)
@@ -350,7 +409,7 @@ class _Swarm:
             if m == 0:
                 continue
             members = np.argsort(x != j, axis=1, kind="stable")[:, :m]
-            _, best = coalition_best_routes(self.table, j, members)
+            _, best = self.tots.coalitions(j, members)
             np.put_along_axis(r, members, best, axis=1)
 
     def repair(self, x: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -406,7 +465,8 @@ def solve_dpso(
     check_feasible(table)
     rng = np.random.default_rng(seed)
     n_v, n_t, n_k = table.shape
-    swarm = _Swarm(table, rng)
+    tots = TotTable(table)
+    swarm = _Swarm(table, rng, tots)
     n_p = max(2, params.n_particles)
 
     labels = np.full(n_v, n_t)
@@ -444,7 +504,7 @@ def solve_dpso(
         nonlocal ls_moves, ls_coalitions, evaluations
         key = px.tobytes()
         if key not in polished:
-            t, rt, moves, valued = local_search(table, *swarm.to_assignment(px, pr))
+            t, rt, moves, valued = local_search(table, *swarm.to_assignment(px, pr), tots=tots)
             ls_moves += moves
             ls_coalitions += valued
             v = float(evaluate_swarm(table, t[None], rt[None])[0])
