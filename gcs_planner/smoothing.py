@@ -276,6 +276,50 @@ def _corner(u1: np.ndarray, u2: np.ndarray, radius: float) -> _Corner:
     return _Corner(beta, sign, d_grid, foot_grid, d_root, foot_root)
 
 
+def _corners(u: np.ndarray, radius: float) -> list[_Corner]:
+    """:func:`_corner` for every corner of a route at once (unit legs ``u``, ``(n, 2)``).
+
+    The roots are found by bisection on all corners together, to the same tolerance as
+    :func:`_root_d`'s brentq (``1e-13 R``).
+    """
+    u1, u2 = u[:-1], u[1:]
+    if len(u1) == 0:
+        return []
+    cross = u1[:, 0] * u2[:, 1] - u1[:, 1] * u2[:, 0]
+    dot = np.clip((u1 * u2).sum(axis=1), -1.0, 1.0)
+    beta = np.arctan2(np.abs(cross), dot)
+    sign = np.where(cross >= 0.0, 1.0, -1.0)
+    sa = np.sin(0.5 * (math.pi - beta))
+    d_max = np.where(sa > 1.0 / _D_GRID_MAX, radius / np.maximum(sa, 1e-300), _D_GRID_MAX * radius)
+    n_lo = _GRID // 4
+    f_lo = np.arange(n_lo) / n_lo  # linspace(0, R, n_lo, endpoint=False)
+    f_hi = np.linspace(0.0, 1.0, _GRID - n_lo)
+    d_grid = np.concatenate([np.broadcast_to(radius * f_lo, (len(beta), n_lo)),
+                             radius + (d_max - radius)[:, None] * f_hi[None]], axis=1)
+    d_grid[:, n_lo:][:, -1] = d_max  # exact end points, as linspace gives them
+    foot_grid = _transition(beta[:, None], radius, d_grid)[0]
+    # roots of the excess in [R, d_max] (decreasing in d), as _root_d
+    lo = np.full(len(beta), radius)
+    hi = d_max.copy()
+    e_lo = _transition(beta, radius, lo)[1]
+    e_hi = _transition(beta, radius, hi)[1]
+    root = np.where(beta < _TINY_TURN, d_max, np.where(e_hi >= 0.0, d_max, np.where(e_lo <= 0.0, radius, np.nan)))
+    todo = np.isnan(root)
+    if todo.any():
+        b, a, c = beta[todo], lo[todo], hi[todo]
+        for _ in range(200):
+            if ((c - a) <= 1e-13 * radius).all():
+                break
+            mid = 0.5 * (a + c)
+            pos = _transition(b, radius, mid)[1] > 0.0
+            a = np.where(pos, mid, a)
+            c = np.where(pos, c, mid)
+        root[todo] = 0.5 * (a + c)
+    foot_root = _transition(beta, radius, root)[0]
+    return [_Corner(float(beta[i]), float(sign[i]), d_grid[i], foot_grid[i], float(root[i]), float(foot_root[i]))
+            for i in range(len(beta))]
+
+
 def _fit(c: _Corner, cap: float, radius: float) -> tuple[float, float, float]:
     """Choose ``d`` with footprint ``<= cap`` closest in length to the corner.
 
@@ -303,11 +347,12 @@ def _fit(c: _Corner, cap: float, radius: float) -> tuple[float, float, float]:
             if over(d) > 0:  # keep the feasible side of the bracket
                 d = float(c.d_grid[g])
     g = int(np.clip(np.searchsorted(c.d_grid, d), 0, _GRID - 1))
-    lo_i = hi_i = g
-    while lo_i > 0 and ok[lo_i - 1]:
-        lo_i -= 1
-    while hi_i < _GRID - 1 and ok[hi_i + 1]:
-        hi_i += 1
+    # the run of feasible grid points around g
+    below = np.flatnonzero(~ok[:g])
+    lo_i = int(below[-1]) + 1 if len(below) else 0
+    lo_i = min(lo_i, g)
+    above = np.flatnonzero(~ok[g + 1:])
+    hi_i = g + int(above[0]) if len(above) else _GRID - 1
     d_lo = min(d, float(c.d_grid[lo_i])) if ok[lo_i] else d
     d_hi = max(d, float(c.d_grid[hi_i])) if ok[hi_i] else d
     return d, d_lo, d_hi
@@ -335,7 +380,7 @@ def _plan(w: np.ndarray, radius: float) -> tuple[list[_Corner], list[float], int
     legs = np.diff(w, axis=0)
     lens = np.linalg.norm(legs, axis=1)
     u = legs / lens[:, None]
-    corners = [_corner(u[i - 1], u[i], radius) for i in range(1, len(w) - 1)]
+    corners = _corners(u, radius)
     want = [0.0] + [c.foot_root for c in corners] + [0.0]
     least = [0.0] + [float(c.foot_grid.min()) for c in corners] + [0.0]
     cap_end = [0.0] * len(w)  # room for waypoint i's transition on the leg before it
