@@ -41,6 +41,7 @@ from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from ..timing import elongated_tot
 from .table import (
@@ -68,6 +69,8 @@ class DPSOParams:
     local_search: bool = True  # swap local search on each new global best ...
     ls_per_iter: int = 4  # ... and on this many of the personal bests improved per iteration
     restarts: int = 2  # on stagnation, scatter the swarm again (keeping the global best)
+    reassign: bool = True  # on a new best, re-solve the assignment at its TOTs (:func:`reassign`)
+    proven_stall_iter: int = 4  # stall allowed once the best reaches the lower bound (an optimum)
 
 
 @lru_cache(maxsize=64)
@@ -226,6 +229,63 @@ def replacement_values(table: CandidateTable, j: int, members: np.ndarray) -> np
     out = np.where(np.isfinite(out), out, np.inf)
     out[:, members] = np.inf
     return out
+
+
+def reassign(
+    table: CandidateTable, tots: TotTable, target: np.ndarray, route: np.ndarray, span: int = 4
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Re-solve who serves which target with every TOT fixed, exactly, and move the TOTs.
+
+    With target j's TOT fixed at T_j each vehicle's best value there is known
+    (``tots.value``), so the best assignment for those TOTs is a linear assignment of
+    vehicles to coalition slots (Hungarian method): it makes any chain of exchanges at
+    once, which swaps and 3-cycles cannot. Starting from the TOTs of ``target``, each
+    target's TOT is then moved to each of its ``span`` neighbouring candidate times
+    either way, keeping a move when the assignment improves. Returns the best
+    ``(target, route, value)`` found, its routes chosen per coalition afterwards.
+    """
+    n_v, n_t, _ = table.shape
+    req = np.asarray(table.required, dtype=int)
+    slots = np.repeat(np.arange(n_t), req)
+    start = evaluate(table, target, route, "dpso")
+    q = np.array([min(int(np.searchsorted(tots.times[j], start.tot_s[j] * (1 - 1e-12))),
+                      max(len(tots.times[j]) - 1, 0)) for j in range(n_t)])
+    big = 1e6 * (1.0 + float(np.nanmax(np.where(np.isfinite(table.cost), np.abs(table.cost), 0.0))))
+
+    def rows(j: int, qj: int) -> np.ndarray:
+        v = tots.value[j][qj] if len(tots.value[j]) else np.full(n_v, np.inf)
+        return np.where(np.isfinite(v), v, big)
+
+    blocks = [rows(j, q[j]) for j in range(n_t)]
+
+    def solve(blocks: list[np.ndarray]) -> tuple[float, np.ndarray]:
+        c = np.vstack([np.repeat(b[None], m, axis=0) for b, m in zip(blocks, req, strict=True)])
+        r, col = linear_sum_assignment(c)
+        t = np.full(n_v, -1)
+        t[col] = slots[r]
+        return float(c[r, col].sum()), t
+
+    best_v, best_t = solve(blocks)
+    for j in range(n_t):
+        if req[j] == 0:
+            continue
+        for d in [*range(1, span + 1), *range(-1, -span - 1, -1)]:
+            qj = q[j] + d
+            if not 0 <= qj < len(tots.times[j]):
+                continue
+            trial = list(blocks)
+            trial[j] = rows(j, qj)
+            v, t = solve(trial)
+            if v < best_v - 1e-12 * abs(best_v):
+                best_v, best_t, blocks, q[j] = v, t, trial, qj
+    out_r = np.full(n_v, -1)
+    for j in range(n_t):
+        members = np.flatnonzero(best_t == j)
+        if len(members):
+            _, rt = tots.coalitions(j, members[None])
+            out_r[members] = rt[0]
+    value = float(evaluate_swarm(table, best_t[None], out_r[None])[0])
+    return best_t, out_r, value
 
 
 def _best_cycle(d: np.ndarray) -> tuple[float, tuple[int, int, int]]:
@@ -471,7 +531,15 @@ def solve_dpso(
 
     labels = np.full(n_v, n_t)
     labels[: int(np.sum(table.required))] = np.repeat(np.arange(n_t), table.required)
-    greedy_x, greedy_r = swarm.from_assignment(*greedy_assignment(table))
+    greedy_t, greedy_rt = greedy_assignment(table)
+    greedy_x, greedy_r = swarm.from_assignment(greedy_t, greedy_rt)
+    # a lower bound: the cheapest routes for the coalition sizes, elongation left out
+    assigned = greedy_t >= 0
+    bound = float(table.cost[np.flatnonzero(assigned), greedy_t[assigned], greedy_rt[assigned]].sum())
+
+    def proven(v: float) -> bool:
+        """The value reaches the lower bound: nothing can beat it."""
+        return v <= bound + 1e-12 * max(1.0, abs(bound))
 
     def scatter() -> tuple[np.ndarray, np.ndarray]:
         """Random permutations of the label multiset, repaired, routes at random."""
@@ -494,6 +562,7 @@ def solve_dpso(
     ls_moves = ls_coalitions = 0
 
     polished: dict[bytes, tuple[np.ndarray, np.ndarray, float]] = {}  # labels -> local optimum
+    best_known = [np.inf]  # the best value any polish has reached
 
     def polish(px: np.ndarray, pr: np.ndarray, pv: float) -> tuple[np.ndarray, np.ndarray, float]:
         """Local search from one position; the better of the two is returned.
@@ -509,6 +578,17 @@ def solve_dpso(
             ls_coalitions += valued
             v = float(evaluate_swarm(table, t[None], rt[None])[0])
             evaluations += 1
+            while params.reassign and np.isfinite(v) and v < best_known[0]:  # a new best: go deeper
+                best_known[0] = v
+                t2, r2, _ = reassign(table, tots, t, rt)
+                t2, r2, moves, valued = local_search(table, t2, r2, tots=tots)
+                ls_moves += moves
+                ls_coalitions += valued
+                v2 = float(evaluate_swarm(table, t2[None], r2[None])[0])
+                evaluations += 2
+                if not v2 < v - 1e-12 * abs(v):
+                    break
+                t, rt, v = t2, r2, v2
             lx, lr = swarm.from_assignment(t, rt)
             polished[key] = polished[lx.tobytes()] = (lx, lr, v)
         lx, lr, v = polished[key]
@@ -523,7 +603,7 @@ def solve_dpso(
             x[p], r[p] = px, pr
             best_x[p], best_r[p], best_v[p] = px, pr, pv
 
-    if params.local_search:
+    if params.local_search and not proven(float(best_v.min())):
         memetic(np.argsort(best_v, kind="stable")[: max(1, params.ls_per_iter)])
     g = int(np.argmin(best_v))
     gx, gr, gv = best_x[g].copy(), best_r[g].copy(), float(best_v[g])
@@ -555,6 +635,9 @@ def solve_dpso(
             stall = 0
         else:
             stall += 1
+            if proven(gv) and stall >= min(params.stall_iter, params.proven_stall_iter):
+                stop = "stagnation"  # at the lower bound: an optimum, proven
+                break
             if stall >= params.stall_iter:
                 if restarts == params.restarts:
                     stop = "stagnation"
@@ -581,5 +664,6 @@ def solve_dpso(
         "ls_runs": len({id(v) for v in polished.values()}),
         "seed": seed,
         "particles": n_p,
+        "proven_optimal": proven(gv),
     }
     return Assignment(result.target, result.route, result.objective, result.tot_s, result.elongation_m, "dpso", stats)
