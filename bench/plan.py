@@ -1,14 +1,23 @@
-"""Planning time per bundled scenario: the planner core in-process, and the whole CLI process.
+"""Planning time: per bundled scenario (core in-process and the whole CLI), and at scale.
 
     python bench/plan.py [--repeats 7] [--solver dpso]
+    python bench/plan.py --scaling [--repeats 3] [--plot docs/img/plan-scaling.png]
 
-Prints a markdown table of medians over the repeats. The baseline measured in the same run
-is a bare ``python -c pass`` start, so the CLI column reads as "times an interpreter start".
+The first form prints a markdown table of medians over the repeats; its baseline, measured
+in the same run, is a bare ``python -c pass`` start, so the CLI column reads as "times an
+interpreter start". ``--scaling`` plans seeded random scenarios (``bench/scenarios.py``:
+vehicles west, targets east, threats between, some with keep-out discs) over threats
+22 ... 4000 (4 vehicles x 2 targets) and teams 4 x 2 ... 64 x 16 (1000 threats), each row
+in a fresh process so that its peak memory (``ru_maxrss``) is its own; it prints the time
+per stage, the process CPU time of the core and the peak memory, fits the exponent of
+``time ~ size^p`` on log-log axes and draws the figure.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import resource
 import statistics
 import subprocess
 import sys
@@ -18,8 +27,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from gcs_planner.plan import plan_mission  # noqa: E402
-from gcs_planner.scenario import bundled_scenarios, load_scenario  # noqa: E402
+STAGES = ("graph", "routes", "assignment", "smoothing", "paths", "total")
+#: (threats, vehicles, targets, vehicles per target)
+THREAT_ROWS = [(22, 4, 2, 2), (100, 4, 2, 2), (400, 4, 2, 2), (1000, 4, 2, 2), (2000, 4, 2, 2), (4000, 4, 2, 2)]
+TEAM_ROWS = [(1000, 4, 2, 2), (1000, 8, 4, 2), (1000, 16, 8, 2), (1000, 32, 16, 2), (1000, 64, 16, 4)]
 
 
 def median_s(fn, repeats: int) -> float:
@@ -31,11 +42,9 @@ def median_s(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=7)
-    ap.add_argument("--solver", default="dpso")
-    args = ap.parse_args()
+def bundled(args: argparse.Namespace) -> None:
+    from gcs_planner.plan import plan_mission
+    from gcs_planner.scenario import bundled_scenarios, load_scenario
 
     def run(*cmd: str) -> None:
         subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True)
@@ -44,19 +53,139 @@ def main() -> None:
     print(f"solver {args.solver}, medians of {args.repeats} runs; "
           f"baseline: bare interpreter start {bare * 1e3:.0f} ms\n")
     print("| scenario | threats | vehicles x targets | routes (ms) | assignment (ms) | core total (ms) "
-          "| CLI process (ms) | CLI / bare start |")
-    print("|---|---|---|---|---|---|---|---|")
+          "| core CPU (ms) | CLI process (ms) | CLI / bare start |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for path in bundled_scenarios():
         sc = load_scenario(path)
+        plan_mission(sc, solver=args.solver)  # warm: first-call costs are not planning
         stages: list[dict] = []
-        core = median_s(lambda sc=sc, stages=stages: stages.append(plan_mission(sc, solver=args.solver).timing_ms),
-                        args.repeats)
+        cpu: list[float] = []
+
+        def once(sc=sc, stages=stages, cpu=cpu) -> None:
+            c0 = time.process_time()
+            stages.append(plan_mission(sc, solver=args.solver).timing_ms)
+            cpu.append(time.process_time() - c0)
+
+        core = median_s(once, args.repeats)
         cli = median_s(lambda p=path: run(sys.executable, "-m", "gcs_planner", "plan", str(p),
                                           "--json", "--solver", args.solver), args.repeats)
         routes = statistics.median(s["routes"] for s in stages)
         assign = statistics.median(s["assignment"] for s in stages)
         print(f"| {sc.name} | {len(sc.threats)} | {len(sc.vehicles)} x {len(sc.targets)} | "
-              f"{routes:.0f} | {assign:.0f} | {core * 1e3:.0f} | {cli * 1e3:.0f} | {cli / bare:.1f} |")
+              f"{routes:.1f} | {assign:.1f} | {core * 1e3:.1f} | {statistics.median(cpu) * 1e3:.1f} "
+              f"| {cli * 1e3:.0f} | {cli / bare:.1f} |")
+
+
+def one_row(spec: str, repeats: int, solver: str) -> None:
+    """Plan one random scenario ``threats,vehicles,targets,per_target`` and print JSON (child process)."""
+    from bench.scenarios import random_scenario
+    from gcs_planner.plan import plan_mission
+
+    n, v, t, per = map(int, spec.split(","))
+    runs = []
+    for seed in range(repeats):
+        sc = random_scenario(seed + 1, n, v, t, per)
+        c0, t0 = time.process_time(), time.perf_counter()
+        plan = plan_mission(sc, solver=solver)
+        runs.append({**plan.timing_ms, "wall": (time.perf_counter() - t0) * 1e3,
+                     "cpu": (time.process_time() - c0) * 1e3, "objective": plan.objective})
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
+    print(json.dumps({"spec": [n, v, t, per], "median": med, "peak_mb": peak_mb, "runs": len(runs)}))
+
+
+def fit_exponent(x: list[float], y: list[float]) -> float:
+    """Slope of log y against log x (least squares): the p of y ~ x^p."""
+    import numpy as np
+
+    return float(np.polyfit(np.log(x), np.log(y), 1)[0])
+
+
+def scaling(args: argparse.Namespace) -> None:
+    def row(spec: tuple[int, int, int, int]) -> dict:
+        out = subprocess.run([sys.executable, __file__, "--row", ",".join(map(str, spec)),
+                              "--repeats", str(args.repeats), "--solver", args.solver],
+                             cwd=ROOT, check=True, capture_output=True, text=True)
+        return json.loads(out.stdout.strip().splitlines()[-1])
+
+    bare = median_s(lambda: subprocess.run([sys.executable, "-c", "import numpy, scipy.sparse"],
+                                           check=True, capture_output=True), 3)
+    print(f"solver {args.solver}; medians over {args.repeats} seeded scenarios per row; every row in "
+          f"a fresh process (a bare interpreter with numpy and scipy.sparse starts in {bare * 1e3:.0f} ms)\n")
+    head = ("| threats | vehicles x targets (per target) | " + " | ".join(f"{s} (ms)" for s in STAGES)
+            + " | core CPU (ms) | peak memory (MB) |")
+    print(head)
+    print("|" + "---|" * (len(STAGES) + 4))
+    results: dict[str, list[dict]] = {"threats": [], "teams": []}
+    for key, rows in (("threats", THREAT_ROWS), ("teams", TEAM_ROWS)):
+        for spec in rows:
+            r = row(spec)
+            results[key].append(r)
+            n, v, t, per = spec
+            m = r["median"]
+            print(f"| {n} | {v} x {t} ({per}) | " + " | ".join(f"{m[s]:.1f}" for s in STAGES)
+                  + f" | {m['cpu']:.1f} | {r['peak_mb']:.0f} |", flush=True)
+    th = [r for r in results["threats"] if r["spec"][0] >= 100]
+    tm = results["teams"]
+    p_threats = fit_exponent([r["spec"][0] for r in th], [r["median"]["total"] for r in th])
+    p_threats_cpu = fit_exponent([r["spec"][0] for r in th], [r["median"]["cpu"] for r in th])
+    pairs = [r["spec"][1] * r["spec"][2] for r in tm]
+    p_teams = fit_exponent(pairs, [r["median"]["total"] for r in tm])
+    p_teams_cpu = fit_exponent(pairs, [r["median"]["cpu"] for r in tm])
+    print(f"\nfitted exponents (log-log least squares): total time ~ threats^{p_threats:.2f} "
+          f"(CPU ^{p_threats_cpu:.2f}, 100-4000 threats, 4 x 2); "
+          f"~ (vehicles x targets)^{p_teams:.2f} (CPU ^{p_teams_cpu:.2f}, 1000 threats)")
+    if args.plot:
+        draw(results, Path(args.plot), p_threats, p_teams)
+        print(f"figure written to {args.plot}")
+
+
+def draw(results: dict, out: Path, p_threats: float, p_teams: float) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.8), dpi=110)
+    for ax, key, xlabel, p in ((axes[0], "threats", "threats (4 vehicles x 2 targets)", p_threats),
+                               (axes[1], "teams", "vehicles x targets (1000 threats)", p_teams)):
+        rows = results[key]
+        x = [r["spec"][0] if key == "threats" else r["spec"][1] * r["spec"][2] for r in rows]
+        for stage, style in zip(STAGES, ("-o", "-s", "-^", "-v", "-x", "-D"), strict=True):
+            y = [max(r["median"][stage], 1e-3) for r in rows]
+            ax.loglog(x, y, style, label=stage, lw=2.2 if stage == "total" else 1.2)
+        mem = ax.twinx()
+        mem.plot(x, [r["peak_mb"] for r in rows], ":", color="0.4", label="peak memory")
+        mem.set_ylabel("peak memory (MB)")
+        mem.set_yscale("log")
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("time (ms)")
+        ax.set_title(f"total ~ x^{p:.2f}")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8, loc="upper left")
+    fig.suptitle("gcs-plan: planning time per stage and peak memory (bench/plan.py --scaling)")
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=None, help="runs per row (default 7, or 3 with --scaling)")
+    ap.add_argument("--solver", default="dpso")
+    ap.add_argument("--scaling", action="store_true", help="random scenarios of growing size")
+    ap.add_argument("--plot", default=str(ROOT / "docs" / "img" / "plan-scaling.png"),
+                    help="figure of --scaling (empty: none)")
+    ap.add_argument("--row", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.row:
+        one_row(args.row, args.repeats or 1, args.solver)
+    elif args.scaling:
+        args.repeats = args.repeats or 3
+        scaling(args)
+    else:
+        args.repeats = args.repeats or 7
+        bundled(args)
 
 
 if __name__ == "__main__":

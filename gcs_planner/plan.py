@@ -184,6 +184,13 @@ class Keepouts:
             return False
         if self.tree is None:
             return True
+        r = self.discs[:, 2]
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        near = ((self.discs[:, :2] > lo - r[:, None]) & (self.discs[:, :2] < hi + r[:, None])).all(axis=1)
+        discs = self.discs[near]
+        if len(pts) * len(discs) <= 1 << 20:  # few pairs: measure them all
+            d2 = ((pts[:, None, :] - discs[None, :, :2]) ** 2).sum(axis=2)
+            return bool((d2 >= discs[None, :, 2] ** 2).all())
         near = cKDTree(pts).sparse_distance_matrix(self.tree, float(self.discs[:, 2].max()),
                                                    output_type="ndarray")
         return bool((near["v"] >= self.discs[near["j"], 2]).all())

@@ -305,16 +305,19 @@ def _corners(u: np.ndarray, radius: float) -> list[_Corner]:
     e_hi = _transition(beta, radius, hi)[1]
     root = np.where(beta < _TINY_TURN, d_max, np.where(e_hi >= 0.0, d_max, np.where(e_lo <= 0.0, radius, np.nan)))
     todo = np.isnan(root)
-    if todo.any():
+    if todo.any():  # regula falsi with the Illinois step: a few passes over all corners
         b, a, c = beta[todo], lo[todo], hi[todo]
-        for _ in range(200):
-            if ((c - a) <= 1e-13 * radius).all():
+        fa, fc = e_lo[todo], e_hi[todo]
+        x = a.copy()
+        for _ in range(100):
+            x = np.clip((a * fc - c * fa) / (fc - fa), a, c)
+            fx = _transition(b, radius, x)[1]
+            right = fx > 0.0  # the root lies above x
+            a, fa, c, fc = (np.where(right, x, a), np.where(right, fx, fa * np.where(right, 1.0, 0.5)),
+                            np.where(right, c, x), np.where(right, fc * 0.5, fx))
+            if ((c - a) <= 1e-13 * radius).all() or (np.abs(fx) <= 1e-15 * radius).all():
                 break
-            mid = 0.5 * (a + c)
-            pos = _transition(b, radius, mid)[1] > 0.0
-            a = np.where(pos, mid, a)
-            c = np.where(pos, c, mid)
-        root[todo] = 0.5 * (a + c)
+        root[todo] = x
     foot_root = _transition(beta, radius, root)[0]
     return [_Corner(float(beta[i]), float(sign[i]), d_grid[i], foot_grid[i], float(root[i]), float(foot_root[i]))
             for i in range(len(beta))]
