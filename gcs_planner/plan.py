@@ -7,13 +7,13 @@ the plan JSON of DESIGN.md.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .assignment import Assignment, CandidateTable, get_solver
+from .assignment import Assignment, CandidateTable, evaluate, get_solver
 from .errors import InfeasibleError, UnreachableError
 from .routes import ExposureModel, Route, RouteGraph, RouteSearch, build_route_graph
 from .scenario import Scenario, Target, Vehicle
@@ -196,10 +196,28 @@ class Keepouts:
         return bool((near["v"] >= self.discs[near["j"], 2]).all())
 
 
+    def clear_path(self, path: Path, spacing_m: float = 10.0) -> bool:
+        """:meth:`clear` for a path sampled ``spacing_m`` apart, sampling only the segments
+        that could reach a disc or the area's edge (every point of a segment lies within
+        its length of its start)."""
+        reach = path.lengths + 1e-6
+        x0, y0, x1, y1 = self.area
+        s = path.starts
+        near = ((s[:, 0] - reach < x0) | (s[:, 0] + reach > x1) | (s[:, 1] - reach < y0)
+                | (s[:, 1] + reach > y1))
+        if self.tree is not None:
+            d = np.linalg.norm(s[:, None, :] - self.discs[None, :, :2], axis=2)
+            near |= (d < reach[:, None] + self.discs[None, :, 2]).any(axis=1)
+        if not near.any():
+            return True
+        part = Path(path.starts[near], path.headings[near], path.lengths[near], path.curvatures[near])
+        return self.clear(part.sample(spacing_m))
+
+
 def path_is_clear(scenario: Scenario, path: Path, spacing_m: float = 10.0,
                   keepouts: Keepouts | None = None) -> bool:
     """The sampled path stays inside the area and out of every keep-out disc."""
-    return (keepouts or Keepouts(scenario)).clear(path.sample(spacing_m))
+    return (keepouts or Keepouts(scenario)).clear_path(path, spacing_m)
 
 
 class _PairRoutes:
@@ -248,7 +266,7 @@ class _PairRoutes:
             return
         c = self._candidate(i)
         path = c.path
-        if not self.keepouts.clear(path.sample(10.0)):
+        if not self.keepouts.clear_path(path):
             self.status[i] = "blocked"
             return
         matched = abs(path.length_m - c.route.length_m) <= LENGTH_MATCH_REL * c.route.length_m
@@ -375,6 +393,10 @@ def plan_mission(
         t_check += time.perf_counter() - tb
         if not changed:
             break
+    # the checked paths' exact lengths (equal to the table's to 1e-12) time the chosen ones
+    final = candidate_table(scenario, candidates, k, reserve, float(np.hypot(*wind)))
+    timed = evaluate(final, result.target, result.route, result.solver)
+    result = replace(timed, stats=result.stats)
     t2 = time.perf_counter()
     vehicles, coalitions = _build(scenario, candidates, result)
     t3 = time.perf_counter()

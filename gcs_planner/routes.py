@@ -543,6 +543,7 @@ class RouteSearch:
         self._count = 0
         self._pending = False  # the spurs of the last found path are still to be queued
         self._pair: csr_matrix | None = None
+        self._pair_data = np.zeros(0)
         self._routes: list[Route] = []
         self._done = False
         total = self.s_w + tree.dist[self.s_nodes]
@@ -680,15 +681,15 @@ class RouteSearch:
             data = np.concatenate([t.data, self.s_w])
             self._pair = csr_matrix((data, (rows, cols)), shape=(n1 + 1, n1 + 1))
             self._pair.sort_indices()
+            self._pair_data = self._pair.data.copy()
         m = self._pair
-        data = m.data.copy()
-        for a in root[:-1]:  # cutting a node's outgoing edges is enough: nothing leaves it
-            data[m.indptr[a]: m.indptr[a + 1]] = np.inf
+        m.data[:] = self._pair_data
+        cut = [np.arange(m.indptr[a], m.indptr[a + 1]) for a in root[:-1]]
         a = root[-1]
-        cut = np.isin(m.indices[m.indptr[a]: m.indptr[a + 1]], np.asarray(banned, dtype=int))
-        data[m.indptr[a] + np.flatnonzero(cut)] = np.inf
-        dist, pred = dijkstra(csr_matrix((data, m.indices, m.indptr), shape=m.shape),
-                              indices=a, return_predecessors=True,
+        row = np.arange(m.indptr[a], m.indptr[a + 1])
+        cut.append(row[np.isin(m.indices[row], np.asarray(banned, dtype=int))])
+        m.data[np.concatenate(cut)] = np.inf  # a cut node's outgoing edges: nothing leaves it
+        dist, pred = dijkstra(m, indices=a, return_predecessors=True,
                               limit=limit * (1 + 1e-9) + 1e-9 if np.isfinite(limit) else np.inf)
         if not np.isfinite(dist[self.g]):
             return None
