@@ -197,20 +197,36 @@ class Keepouts:
 
 
     def clear_path(self, path: Path, spacing_m: float = 10.0) -> bool:
-        """:meth:`clear` for a path sampled ``spacing_m`` apart, sampling only the segments
-        that could reach a disc or the area's edge (every point of a segment lies within
-        its length of its start)."""
-        reach = path.lengths + 1e-6
+        """:meth:`clear` for a path sampled ``spacing_m`` apart, sampling only what could
+        reach a disc or the area's edge: a straight segment is measured exactly (inside the
+        area iff its ends are, distance to each disc centre), an arc is sampled only when
+        a disc or the edge lies within half its length of its middle."""
         x0, y0, x1, y1 = self.area
-        s = path.starts
-        near = ((s[:, 0] - reach < x0) | (s[:, 0] + reach > x1) | (s[:, 1] - reach < y0)
-                | (s[:, 1] + reach > y1))
+        eps = 1e-6
+        ends = path._ends
+        line = path.curvatures == 0.0
+        half = path.lengths / 2 + 1e-9
+        mid = path.point_at(path._cum[:-1] + half)
+        out = ((ends[:, 0] < x0 - eps) | (ends[:, 0] > x1 + eps) | (ends[:, 1] < y0 - eps) | (ends[:, 1] > y1 + eps)
+               | (path.starts[:, 0] < x0 - eps) | (path.starts[:, 0] > x1 + eps)
+               | (path.starts[:, 1] < y0 - eps) | (path.starts[:, 1] > y1 + eps))
+        if (out & line).any():
+            return False
+        sample = ~line & ((mid[:, 0] - half < x0) | (mid[:, 0] + half > x1) | (mid[:, 1] - half < y0)
+                          | (mid[:, 1] + half > y1))
         if self.tree is not None:
-            d = np.linalg.norm(s[:, None, :] - self.discs[None, :, :2], axis=2)
-            near |= (d < reach[:, None] + self.discs[None, :, 2]).any(axis=1)
-        if not near.any():
+            c, r = self.discs[:, :2], self.discs[:, 2]
+            a, b = path.starts[line], ends[line]
+            ab = (b - a)[:, None, :]
+            t = np.clip(((c[None] - a[:, None]) * ab).sum(axis=2) / np.maximum((ab**2).sum(axis=2), 1e-300), 0, 1)
+            d = np.linalg.norm(a[:, None] + t[..., None] * ab - c[None], axis=2)
+            if (d < r[None]).any():
+                return False
+            near = np.linalg.norm(mid[:, None, :] - c[None], axis=2) < half[:, None] + r[None]
+            sample |= ~line & near.any(axis=1)
+        if not sample.any():
             return True
-        part = Path(path.starts[near], path.headings[near], path.lengths[near], path.curvatures[near])
+        part = Path(path.starts[sample], path.headings[sample], path.lengths[sample], path.curvatures[sample])
         return self.clear(part.sample(spacing_m))
 
 

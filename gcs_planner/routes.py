@@ -566,16 +566,16 @@ class RouteSearch:
             if nxt is None:
                 self._done = True
                 break
-            path = nxt
+            cost, path = nxt  # the queue's key is the route's cost: the routes come sorted
             w = np.vstack([self.start, self.graph.nodes[path[1:-1]].reshape(-1, 2), self.tree.goal])
             length = float(np.linalg.norm(np.diff(w, axis=0), axis=1).sum())
-            self._routes.append(Route(w, float(np.sum(self._edge_weights(path))), length))
+            self._routes.append(Route(w, float(cost), length))
         return self._routes[:k]
 
     def _root(self, fid: int, i: int) -> list[int]:
         return [self.s] if fid < 0 else self.found[fid][1][: i + 1]
 
-    def _next(self) -> list[int] | None:
+    def _next(self) -> tuple[float, list[int]] | None:
         if self._pending:
             self._pending = False
             self._spurs(len(self.found) - 1)
@@ -596,7 +596,7 @@ class RouteSearch:
             self._seen.add(key)
             self.found.append((cost, path, len(root) - 1))
             self._pending = True
-            return path
+            return cost, path
         return None
 
     def _spurs(self, fid: int) -> None:
