@@ -67,7 +67,8 @@ def print_plan(plan: Plan, file: IO[str] | None = None) -> None:
     out = file or sys.stdout
     console = Console(file=out)
     tables = plan_table(plan)
-    need = max(Measurement.get(console, console.options, r).maximum for r in tables.renderables[1:])
+    wide = console.options.update(max_width=1 << 16)  # a measurement is capped at the width it is given
+    need = max(Measurement.get(console, wide, r).maximum for r in tables.renderables[1:])
     if need > console.width:
         console = Console(file=out, width=need)
     console.print(tables)

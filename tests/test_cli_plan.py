@@ -67,3 +67,26 @@ def test_plan_for_a_wind() -> None:
     assert all(38.0 < v["speed_mps"] < 42.0 for v in d["vehicles"] if v["target"] is not None)
     proc = gcs_plan("plan", "--wind", "0,12")
     assert "12 m/s wind leaves no ground speed" in proc.stderr
+
+
+def test_large_plan_table_never_cuts_a_number(tmp_path: Path) -> None:
+    """64 vehicles, piped and with an 60-column terminal width: every figure is whole."""
+    import os
+
+    sys.path.insert(0, str(ROOT))
+    from bench.scenarios import scenario_dict
+
+    path = tmp_path / "big.json"
+    path.write_text(json.dumps(scenario_dict(3, 60, 64, 16, 4)))
+    env = {**os.environ, "COLUMNS": "60"}
+    table = subprocess.run([sys.executable, "-m", "gcs_planner", "plan", str(path)], capture_output=True,
+                           text=True, cwd=ROOT, timeout=300, env=env)
+    assert table.returncode == 0, table.stderr
+    assert "…" not in table.stdout
+    d = json.loads(gcs_plan("plan", str(path), "--json", timeout=300).stdout)
+    rows = {line.split("│")[1].strip(): line for line in table.stdout.splitlines()
+            if line.startswith("│") and line.split("│")[1].strip().isdigit()}
+    for v in d["vehicles"]:
+        row = rows.get(str(v["id"]))
+        assert row is not None, v["id"]
+        assert f"{v['path_length_m']:.1f}" in row and f"{v['arrival_s']:.1f}" in row

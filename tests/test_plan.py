@@ -137,3 +137,27 @@ def test_a_wind_too_strong_for_the_speed_window_is_one_clear_error() -> None:
 
     with pytest.raises(InfeasibleError, match="12 m/s wind leaves no ground speed"):
         plan_mission(load_scenario(), wind_en=(12.0, 0.0))
+
+
+def test_a_chosen_route_whose_path_is_not_clear_is_replaced(monkeypatch) -> None:
+    """Paths are smoothed only when chosen; one that fails its check leaves the table."""
+    from gcs_planner.plan import Keepouts
+
+    sc = load_scenario()
+    first = plan_mission(sc, solver="exact")
+    vp = first.assigned[0]
+    bad = vp.route.waypoints
+    check = Keepouts.clear_path
+
+    def refuse_that_route(self, path, spacing_m=10.0):
+        if np.allclose(path.start, bad[0]) and path.length_m == pytest.approx(vp.route.length_m, rel=1e-9):
+            return False
+        return check(self, path, spacing_m)
+
+    monkeypatch.setattr(Keepouts, "clear_path", refuse_that_route)
+    plan = plan_mission(sc, solver="exact")
+    check_plan(plan)
+    assert plan.timing_ms["rounds"] >= 2  # solved again without it
+    assert all(not np.array_equal(c.route.waypoints, bad) for c in plan.candidates[(vp.id, vp.target_id)])
+    again = plan.vehicle(vp.id)
+    assert again.route is None or not np.array_equal(again.route.waypoints, bad)

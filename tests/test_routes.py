@@ -158,3 +158,29 @@ def _segments_distance(w: np.ndarray, p: np.ndarray) -> np.ndarray:
     ab = b - a
     t = np.clip(((p - a) * ab).sum(1) / np.maximum((ab * ab).sum(1), 1e-12), 0, 1)
     return np.linalg.norm(a + t[:, None] * ab - p, axis=1)
+
+
+def test_yen_matches_brute_force_with_keepouts_and_joins_near_discs() -> None:
+    # a disc next to the start (the join relaxation) and one in the middle
+    sc = scenario_with([{"x": 2400.0, "y": 3000.0, "radius_m": 600.0}, {"x": 7000.0, "y": 9000.0},
+                        {"x": 11000.0, "y": 12500.0, "radius_m": 500.0}, {"x": 13000.0, "y": 6000.0},
+                        {"x": 8500.0, "y": 15500.0, "power": 2.0}, {"x": 15500.0, "y": 11000.0}])
+    g, routes = routes_of(sc, k=8)
+    brute = _simple_path_costs(g, sc, 8)
+    assert len(routes) == len(brute)
+    assert [r.cost for r in routes] == pytest.approx(brute, rel=1e-9)
+
+
+def test_route_search_continues_where_it_stopped() -> None:
+    from gcs_planner.routes import RouteSearch
+
+    sc = load_scenario()
+    g = build_route_graph(sc, clearance_m(sc))
+    v, t = sc.vehicles[0], sc.targets[0]
+    search = RouteSearch(g, v.position, t.position)
+    first = search.routes(2)
+    more = search.routes(6)
+    fresh = RouteSearch(g, v.position, t.position).routes(6)
+    assert more[:2] == first
+    assert [r.cost for r in more] == [r.cost for r in fresh]
+    assert all(np.array_equal(a.waypoints, b.waypoints) for a, b in zip(more, fresh, strict=True))
