@@ -5,10 +5,13 @@ Run from the repository root::
     python bench/assignment.py            # full run (a few minutes on one core)
     python bench/assignment.py --quick    # fewer instances, for a smoke test
 
-Prints two markdown tables: the agreement of DPSO with the exact optimum on the seeded
-random instances of ``random_instance`` (up to 8 vehicles x 4 targets x k = 3), and, per
+Prints three markdown tables: the agreement of DPSO with the exact optimum on the seeded
+random instances of ``random_instance`` (up to 8 vehicles x 4 targets x k = 3); per
 instance size up to 64 x 16, the median DPSO and MILP times and DPSO's gap to the MILP
-optimum (only where the MILP proves optimality within its time limit).
+optimum (only where the MILP proves optimality within its time limit); and, the issue's
+bar, DPSO at 64 x 16 x 3 on ``--seeds64`` seeded tables (a quarter of them loaded: every
+target needs 4, no spares): how often it finds the MILP's optimum, and its wall and
+process CPU time (the CPU time is what to read on a shared machine).
 """
 
 from __future__ import annotations
@@ -137,13 +140,34 @@ def scaling(sizes, time_limit: float, windows_up_to: int) -> list[dict]:
     return rows
 
 
+def at_64x16(n: int) -> dict:
+    """DPSO against the MILP optimum on ``n`` seeded 64 x 16 x 3 tables (the last quarter loaded)."""
+    wall, cpu, hits, proven = [], [], 0, 0
+    for seed in range(n):
+        table = sized_table(64, 16, seed, seed >= n - n // 4)
+        opt = solve_milp(table).objective
+        c0 = time.process_time()
+        dpso, t = timed(solve_dpso, table, seed=seed)
+        cpu.append(time.process_time() - c0)
+        wall.append(t)
+        hits += abs(dpso.objective - opt) <= 1e-9 * opt
+        proven += bool(dpso.stats.get("proven_optimal"))
+    return {"n": n, "hits": hits, "proven": proven, "wall": statistics.median(wall),
+            "cpu": statistics.median(cpu), "cpu_max": max(cpu)}
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--instances", type=int, default=200, help="random instances for the agreement rate")
     ap.add_argument("--time-limit", type=float, default=60.0, help="MILP time limit per instance, s")
     ap.add_argument("--windows-up-to", type=int, default=64, help="run the paper's window form up to this many vehicles")
     ap.add_argument("--quick", action="store_true", help="20 instances and one seed per size")
+    ap.add_argument("--seeds64", type=int, default=24, help="seeded 64 x 16 x 3 tables for the DPSO bar")
+    ap.add_argument("--only64", action="store_true", help="only the 64 x 16 x 3 table")
     args = ap.parse_args(argv)
+    if args.only64:
+        print_64(at_64x16(args.seeds64))
+        return
     sizes = [(v, t, 1, loaded) for v, t, _, loaded in SIZES] if args.quick else SIZES
     n = 20 if args.quick else args.instances
 
@@ -179,7 +203,17 @@ def main(argv: list[str] | None = None) -> None:
             f"| {r['exact_hits']}/{r['optimal']} | {100 * r['gap_median']:.3f} % | {100 * r['gap_max']:.3f} % "
             f"| {windows} |"
         )
+    print_64(at_64x16(args.seeds64))
     print(f"\nTotal bench time {time.perf_counter() - t0:.0f} s.")
+
+
+def print_64(r: dict) -> None:
+    print(f"\n### DPSO at 64 x 16 x 3 ({r['n']} seeded tables, {r['n'] // 4} of them loaded)\n")
+    print("| DPSO = MILP optimum | proven optimal by DPSO's bound | DPSO wall, median | "
+          "DPSO CPU, median | DPSO CPU, max |")
+    print("|---|---|---|---|---|")
+    print(f"| {r['hits']}/{r['n']} ({100 * r['hits'] / r['n']:.0f} %) | {r['proven']}/{r['n']} "
+          f"| {r['wall']:.3f} s | {r['cpu']:.3f} s | {r['cpu_max']:.3f} s |")
 
 
 if __name__ == "__main__":

@@ -507,6 +507,34 @@ class _Swarm:
         return ~self.reach[self.vidx, x].all(axis=1)
 
 
+def lower_bound(table: CandidateTable) -> float:
+    """A lower bound of the objective: a linear assignment of vehicles to coalition slots.
+
+    Target j's TOT is at least ``T_j``, the ``required[j]``-th earliest arrival any vehicle
+    can make there (a coalition waits for its slowest member), so a member on route r
+    pays at least ``cost + elongation_cost_per_m * max(0, T_j vmin - L)``; the cheapest
+    such price per (vehicle, target), assigned to the slots with the Hungarian method,
+    bounds every assignment from below. An assignment that reaches it is optimal.
+    """
+    n_v, n_t, _ = table.shape
+    req = np.asarray(table.required, dtype=int)
+    exists = table.route_exists
+    with np.errstate(invalid="ignore"):
+        fastest = np.where(exists, table.length_m / table.v_max[:, None, None], np.inf).min(axis=2)  # (V, T)
+        t_low = np.array([np.sort(fastest[:, j])[max(req[j] - 1, 0)] if req[j] else 0.0 for j in range(n_t)])
+        t_low = np.where(np.isfinite(t_low), t_low, 0.0)
+        elong = np.maximum(0.0, t_low[None, :, None] * table.v_min[:, None, None] - table.length_m)
+        price = np.where(exists, table.cost + table.elongation_cost_per_m * elong, np.inf).min(axis=2)
+    slots = np.repeat(np.arange(n_t), req)
+    if len(slots) == 0:
+        return 0.0
+    big = 1e6 * (1.0 + float(np.nanmax(np.where(np.isfinite(price), np.abs(price), 0.0))))
+    c = np.where(np.isfinite(price), price, big)[:, slots].T
+    rows, cols = linear_sum_assignment(c)
+    value = float(c[rows, cols].sum())
+    return value if value < big else -np.inf
+
+
 def solve_dpso(
     table: CandidateTable, seed: int | None = 0, params: DPSOParams | None = None, **overrides: object
 ) -> Assignment:
@@ -533,9 +561,7 @@ def solve_dpso(
     labels[: int(np.sum(table.required))] = np.repeat(np.arange(n_t), table.required)
     greedy_t, greedy_rt = greedy_assignment(table)
     greedy_x, greedy_r = swarm.from_assignment(greedy_t, greedy_rt)
-    # a lower bound: the cheapest routes for the coalition sizes, elongation left out
-    assigned = greedy_t >= 0
-    bound = float(table.cost[np.flatnonzero(assigned), greedy_t[assigned], greedy_rt[assigned]].sum())
+    bound = lower_bound(table)
 
     def proven(v: float) -> bool:
         """The value reaches the lower bound: nothing can beat it."""
