@@ -488,6 +488,17 @@ class _TargetTree:
             np.add.at(size, pred[at], size[at])
         self.tin, self.size = tin, size
 
+    @cached_property
+    def adjacency(self) -> list[list[tuple[int, float]]]:
+        """Per node, its ``(neighbour, weight)`` pairs (for the spur searches)."""
+        ind, w, ptr = self.m.indices.tolist(), self.m.data.tolist(), self.m.indptr.tolist()
+        return [list(zip(ind[ptr[i]: ptr[i + 1]], w[ptr[i]: ptr[i + 1]], strict=True))
+                for i in range(len(ptr) - 1)]
+
+    @cached_property
+    def dist_list(self) -> list[float]:
+        return self.dist.tolist()
+
     def weight(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Edge weights ``a[i] -> b[i]`` (edges of this graph)."""
         return self.m.data[np.searchsorted(self.keys, a * (self.g + 2) + b)]
@@ -542,8 +553,6 @@ class RouteSearch:
         self._seen: set[tuple[int, ...]] = set()
         self._count = 0
         self._pending = False  # the spurs of the last found path are still to be queued
-        self._pair: csr_matrix | None = None
-        self._pair_data = np.zeros(0)
         self._routes: list[Route] = []
         self._done = False
         total = self.s_w + tree.dist[self.s_nodes]
@@ -671,32 +680,50 @@ class RouteSearch:
     def _spur(self, root: list[int], banned: tuple, limit: float = np.inf) -> tuple[float, tuple[int, ...]] | None:
         """The cheapest continuation from ``root[-1]`` to the goal avoiding the root's other
         nodes and the banned next nodes: its cost and its nodes after ``root[-1]``.
-        ``limit`` is an upper bound of its cost (the search goes no further)."""
-        if self._pair is None:
-            t = self.tree.m
-            n1 = t.shape[0]
-            rows = np.concatenate([np.repeat(np.arange(n1), np.diff(t.indptr)),
-                                   np.full(len(self.s_nodes), self.s)])
-            cols = np.concatenate([t.indices, self.s_nodes])
-            data = np.concatenate([t.data, self.s_w])
-            self._pair = csr_matrix((data, (rows, cols)), shape=(n1 + 1, n1 + 1))
-            self._pair.sort_indices()
-            self._pair_data = self._pair.data.copy()
-        m = self._pair
-        m.data[:] = self._pair_data
-        cut = [np.arange(m.indptr[a], m.indptr[a + 1]) for a in root[:-1]]
+
+        A* with the tree's distances to the goal as the heuristic (exact distances in the
+        whole graph, so a lower bound in the restricted one, and consistent): the search
+        keeps to the few nodes near the best detour. ``limit`` is an upper bound of the
+        cost (a valid continuation is known at that cost): nothing beyond it is expanded.
+        """
+        tree = self.tree
+        adj, h = tree.adjacency, tree.dist_list
         a = root[-1]
-        row = np.arange(m.indptr[a], m.indptr[a + 1])
-        cut.append(row[np.isin(m.indices[row], np.asarray(banned, dtype=int))])
-        m.data[np.concatenate(cut)] = np.inf  # a cut node's outgoing edges: nothing leaves it
-        dist, pred = dijkstra(m, indices=a, return_predecessors=True,
-                              limit=limit * (1 + 1e-9) + 1e-9 if np.isfinite(limit) else np.inf)
-        if not np.isfinite(dist[self.g]):
-            return None
-        tail = [self.g]
-        while tail[-1] != a:
-            tail.append(int(pred[tail[-1]]))
-        return float(dist[self.g]), tuple(tail[::-1][1:])
+        blocked = set(root[:-1])
+        first_banned = set(banned)
+        bound = limit * (1 + 1e-9) + 1e-9
+        best = {a: 0.0}
+        parent: dict[int, int] = {}
+        heap = [(0.0, 0.0, a)]
+        goal = self.g
+        while heap:
+            f, g, v = heapq.heappop(heap)
+            if g > best[v]:
+                continue
+            if v == goal:
+                tail = [goal]
+                while tail[-1] != a:
+                    tail.append(parent[tail[-1]])
+                return g, tuple(tail[::-1][1:])
+            if f > bound:
+                return None
+            edges = self._start_adjacency if v == self.s else adj[v]
+            for u, w in edges:
+                if u in blocked or (v == a and u in first_banned):
+                    continue
+                ng = g + w
+                if ng < best.get(u, np.inf):
+                    hu = h[u]
+                    if hu == np.inf:
+                        continue
+                    best[u] = ng
+                    parent[u] = v
+                    heapq.heappush(heap, (ng + hu, ng, u))
+        return None
+
+    @cached_property
+    def _start_adjacency(self) -> list[tuple[int, float]]:
+        return list(zip(self.s_nodes.tolist(), self.s_w.tolist(), strict=True))
 
 
 def _query_matrix(
