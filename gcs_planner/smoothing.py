@@ -309,13 +309,18 @@ def _corners(u: np.ndarray, radius: float) -> list[_Corner]:
         b, a, c = beta[todo], lo[todo], hi[todo]
         fa, fc = e_lo[todo], e_hi[todo]
         x = a.copy()
+        side = np.zeros(len(b))  # which end the last step moved: +1 the lower, -1 the upper
         for _ in range(100):
+            prev = x
             x = np.clip((a * fc - c * fa) / (fc - fa), a, c)
             fx = _transition(b, radius, x)[1]
-            right = fx > 0.0  # the root lies above x
-            a, fa, c, fc = (np.where(right, x, a), np.where(right, fx, fa * np.where(right, 1.0, 0.5)),
-                            np.where(right, c, x), np.where(right, fc * 0.5, fx))
-            if ((c - a) <= 1e-13 * radius).all() or (np.abs(fx) <= 1e-15 * radius).all():
+            right = fx > 0.0  # the root lies above x: x becomes the lower end
+            halve_c = right & (side == 1.0)  # the same end moved twice: halve the other's value
+            halve_a = ~right & (side == -1.0)
+            a, fa = np.where(right, x, a), np.where(right, fx, np.where(halve_a, 0.5 * fa, fa))
+            c, fc = np.where(right, c, x), np.where(right, np.where(halve_c, 0.5 * fc, fc), fx)
+            side = np.where(right, 1.0, -1.0)
+            if ((c - a) <= 1e-13 * radius).all() or (np.abs(x - prev) <= 1e-14 * np.maximum(x, radius)).all():
                 break
         root[todo] = x
     foot_root = _transition(beta, radius, root)[0]
