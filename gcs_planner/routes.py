@@ -576,8 +576,10 @@ class RouteSearch:
                 self._done = True
                 break
             cost, path = nxt  # the queue's key is the route's cost: the routes come sorted
-            w = np.vstack([self.start, self.graph.nodes[path[1:-1]].reshape(-1, 2), self.tree.goal])
-            length = float(np.linalg.norm(np.diff(w, axis=0), axis=1).sum())
+            w = np.empty((len(path), 2))
+            w[0], w[1:-1], w[-1] = self.start, self.graph.nodes[path[1:-1]], self.tree.goal
+            d = w[1:] - w[:-1]
+            length = float(np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]).sum())
             self._routes.append(Route(w, float(cost), length))
         return self._routes[:k]
 
