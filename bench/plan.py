@@ -27,7 +27,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-STAGES = ("graph", "routes", "assignment", "smoothing", "paths", "total")
+#: Stages of ``Plan.timing_ms`` (``search`` is ``routes`` less ``graph``: Yen's k-best), and the total.
+STAGES = ("graph", "search", "assignment", "smoothing", "paths", "total")
 #: (threats, vehicles, targets, vehicles per target)
 THREAT_ROWS = [(22, 4, 2, 2), (100, 4, 2, 2), (400, 4, 2, 2), (1000, 4, 2, 2), (2000, 4, 2, 2), (4000, 4, 2, 2)]
 TEAM_ROWS = [(1000, 4, 2, 2), (1000, 8, 4, 2), (1000, 16, 8, 2), (1000, 32, 16, 2), (1000, 64, 16, 4)]
@@ -87,7 +88,8 @@ def one_row(spec: str, repeats: int, solver: str) -> None:
         sc = random_scenario(seed + 1, n, v, t, per)
         c0, t0 = time.process_time(), time.perf_counter()
         plan = plan_mission(sc, solver=solver)
-        runs.append({**plan.timing_ms, "wall": (time.perf_counter() - t0) * 1e3,
+        runs.append({**plan.timing_ms, "search": plan.timing_ms["routes"] - plan.timing_ms["graph"],
+                     "wall": (time.perf_counter() - t0) * 1e3,
                      "cpu": (time.process_time() - c0) * 1e3, "objective": plan.objective})
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     med = {k: statistics.median(r[k] for r in runs) for k in runs[0]}
@@ -136,7 +138,7 @@ def scaling(args: argparse.Namespace) -> None:
           f"(CPU ^{p_threats_cpu:.2f}, 100-4000 threats, 4 x 2); "
           f"~ (vehicles x targets)^{p_teams:.2f} (CPU ^{p_teams_cpu:.2f}, 1000 threats)")
     if args.plot:
-        draw(results, Path(args.plot), p_threats, p_teams)
+        draw(results, Path(args.plot), p_threats_cpu, p_teams_cpu)
         print(f"figure written to {args.plot}")
 
 
@@ -151,16 +153,17 @@ def draw(results: dict, out: Path, p_threats: float, p_teams: float) -> None:
                                (axes[1], "teams", "vehicles x targets (1000 threats)", p_teams)):
         rows = results[key]
         x = [r["spec"][0] if key == "threats" else r["spec"][1] * r["spec"][2] for r in rows]
-        for stage, style in zip(STAGES, ("-o", "-s", "-^", "-v", "-x", "-D"), strict=True):
+        for stage, style in zip((*STAGES, "cpu"), ("-o", "-s", "-^", "-v", "-x", "-D", "--D"), strict=True):
             y = [max(r["median"][stage], 1e-3) for r in rows]
-            ax.loglog(x, y, style, label=stage, lw=2.2 if stage == "total" else 1.2)
+            label = {"cpu": "total, process CPU", "total": "total, wall"}.get(stage, stage)
+            ax.loglog(x, y, style, label=label, lw=2.2 if stage in ("total", "cpu") else 1.2)
         mem = ax.twinx()
         mem.plot(x, [r["peak_mb"] for r in rows], ":", color="0.4", label="peak memory")
         mem.set_ylabel("peak memory (MB)")
         mem.set_yscale("log")
         ax.set_xlabel(xlabel)
         ax.set_ylabel("time (ms)")
-        ax.set_title(f"total ~ x^{p:.2f}")
+        ax.set_title(f"CPU total ~ x^{p:.2f}")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8, loc="upper left")
     fig.suptitle("gcs-plan: planning time per stage and peak memory (bench/plan.py --scaling)")

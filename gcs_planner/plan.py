@@ -394,17 +394,7 @@ def plan_mission(
         ta = time.perf_counter()
         result = _solve(scenario, solver, solve, seed, candidates, pairs, k, reserve, wind)
         tb = time.perf_counter()
-        changed = False
-        for i, v in enumerate(scenario.vehicles):
-            j = int(result.target[i])
-            if j < 0:
-                continue
-            key = (v.id, scenario.targets[j].id)
-            pr = pairs[key]
-            pr.check(pr.indices[int(result.route[i])])
-            now = pr.candidates()
-            changed |= _differs(now, candidates[key])
-            candidates[key] = now
+        changed = _check_chosen(scenario, result, pairs, candidates)
         t_solve += tb - ta
         t_check += time.perf_counter() - tb
         if not changed:
@@ -436,6 +426,28 @@ def plan_mission(
             "rounds": float(rounds),
         },
     )
+
+
+def _check_chosen(scenario: Scenario, result: Assignment, pairs: dict[tuple[int, int], _PairRoutes],
+                  candidates: dict[tuple[int, int], tuple[Candidate, ...]]) -> bool:
+    """Smooth and check every chosen candidate (:meth:`_PairRoutes.check`) and update the
+    table; returns whether it changed, so that the assignment is solved again.
+
+    A further check of the chosen paths belongs here as well: a pair whose chosen route
+    fails it drops that route (``_PairRoutes.status``), and the loop solves again.
+    """
+    changed = False
+    for i, v in enumerate(scenario.vehicles):
+        j = int(result.target[i])
+        if j < 0:
+            continue
+        key = (v.id, scenario.targets[j].id)
+        pr = pairs[key]
+        pr.check(pr.indices[int(result.route[i])])
+        now = pr.candidates()
+        changed |= _differs(now, candidates[key])
+        candidates[key] = now
+    return changed
 
 
 def _differs(now: tuple[Candidate, ...], before: tuple[Candidate, ...]) -> bool:
