@@ -1,7 +1,11 @@
-"""The pipeline: Scenario -> routes -> smoothing -> candidate table -> assignment -> Plan.
+"""The pipeline: Scenario -> routes -> candidate table -> assignment -> smoothing -> Plan.
 
-Pure: frozen dataclasses and numpy arrays in and out, no I/O. ``Plan.to_dict`` gives
-the plan JSON of DESIGN.md.
+The k best routes of every (vehicle, target) fill the candidate table with their lengths
+(a smoothed path is as long as its route by construction); only the routes the solver
+chooses are smoothed and checked, and a check that changes the table (a path not clear
+of the keep-outs, or longer than its route) sends the table back to the solver
+(:func:`plan_mission`, :func:`_check_chosen`). Pure: frozen dataclasses and numpy arrays
+in and out, no I/O. ``Plan.to_dict`` gives the plan JSON of DESIGN.md.
 """
 
 from __future__ import annotations

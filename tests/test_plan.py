@@ -161,3 +161,18 @@ def test_a_chosen_route_whose_path_is_not_clear_is_replaced(monkeypatch) -> None
     assert all(not np.array_equal(c.route.waypoints, bad) for c in plan.candidates[(vp.id, vp.target_id)])
     again = plan.vehicle(vp.id)
     assert again.route is None or not np.array_equal(again.route.waypoints, bad)
+
+
+@pytest.mark.parametrize("name", ["paper-4v2t", "team-8v4t"])
+def test_objective_is_the_optimum_over_the_reported_candidates(name: str) -> None:
+    """The exact plan's objective is the enumeration's optimum over the table it reports."""
+    from gcs_planner.assignment.exact import solve_enumeration
+    from gcs_planner.plan import candidate_table
+
+    plan = plan_mission(load_scenario(name), solver="exact")
+    table = candidate_table(plan.scenario, plan.candidates, 3, plan.reserve)
+    assert plan.objective == pytest.approx(solve_enumeration(table).objective, rel=1e-9)
+    for vp in plan.assigned:  # the chosen candidates carry their checked paths' lengths
+        chosen = plan.candidates[(vp.id, vp.target_id)][vp.route_index]
+        if vp.elongation_m == 0:
+            assert chosen.length_m == vp.path.length_m
