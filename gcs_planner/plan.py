@@ -19,7 +19,14 @@ from scipy.spatial import cKDTree
 
 from .assignment import Assignment, CandidateTable, evaluate, get_solver
 from .errors import InfeasibleError, UnreachableError
-from .routes import ExposureModel, Route, RouteGraph, RouteSearch, build_route_graph
+from .routes import (
+    ExposureModel,
+    Route,
+    RouteGraph,
+    RouteSearch,
+    build_route_graph,
+    prefetch_routes,
+)
 from .scenario import Scenario, Target, Vehicle
 from .smoothing import Path, elongate, smooth
 from .timing import speeds
@@ -389,6 +396,7 @@ def plan_mission(
         for v in scenario.vehicles
         for t in scenario.targets
     }
+    prefetch_routes([pr.search for pr in pairs.values()], k)  # all vehicles of a target at once
     candidates = {key: pr.candidates() for key, pr in pairs.items()}
     t1 = time.perf_counter()
     t_solve = t_check = 0.0

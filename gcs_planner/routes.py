@@ -728,6 +728,123 @@ class RouteSearch:
         return list(zip(self.s_nodes.tolist(), self.s_w.tolist(), strict=True))
 
 
+def prefetch_routes(searches: list[RouteSearch], k: int) -> None:
+    """Find the first ``k`` routes of many searches, the spur sets of the searches towards
+    one target computed together (:func:`_batch_spurs`): the same routes as asking each
+    search on its own, with one numpy pass per target and round instead of one per pair."""
+    groups: dict[int, list[RouteSearch]] = {}
+    for search in searches:
+        groups.setdefault(id(search.tree), []).append(search)
+    for r in range(1, k + 1):
+        for group in groups.values():
+            _batch_spurs([q for q in group if q._pending and len(q._routes) < r and not q._done])
+            for q in group:
+                q.routes(r)
+
+
+def _batch_spurs(searches: list[RouteSearch]) -> None:
+    """:meth:`RouteSearch._spurs` of the last found path of every search, all sharing one
+    target tree, vectorised over the searches."""
+    if not searches:
+        return
+    tree, m = searches[0].tree, searches[0].tree.m
+    big = len(tree.tin) + 1
+    paths = [np.asarray(q.found[-1][1]) for q in searches]
+    devs = np.array([q.found[-1][2] for q in searches])
+    lens = np.array([len(p) for p in paths])
+    off = np.concatenate([[0], np.cumsum(lens)])
+    flat = np.concatenate(paths)
+    # prefix costs along every path: the first edge leaves the start, the others are graph edges
+    w_flat = np.zeros(len(flat))
+    first_w = np.array([q.s_w[np.searchsorted(q.s_nodes, p[1])] for q, p in zip(searches, paths, strict=True)])
+    inner = np.ones(len(flat), bool)
+    inner[off[1:] - 1] = False  # the last node has no next edge
+    inner[off[:-1]] = False  # the start's edge is looked up per search
+    idx = np.flatnonzero(inner)
+    w_flat[idx + 1] = tree.weight(flat[idx], flat[idx + 1])
+    w_flat[off[:-1] + 1] = first_w
+    w_flat[off[:-1]] = 0.0
+    cum = np.cumsum(w_flat)
+    cum -= np.repeat(cum[off[:-1]], lens)  # per path, cost from its start
+    # spur nodes: graph nodes from max(dev, 1) to the second last; the start when dev == 0
+    q_of = np.repeat(np.arange(len(searches)), lens)
+    pos_in = np.arange(len(flat)) - off[q_of]
+    is_spur = (pos_in >= np.maximum(devs[q_of], 1)) & (pos_in < lens[q_of] - 1)
+    sp = np.flatnonzero(is_spur)
+    a = flat[sp]
+    lo, cnt = m.indptr[a], m.indptr[a + 1] - m.indptr[a]
+    offs = np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))
+    eq, ei = np.repeat(q_of[sp], cnt), np.repeat(pos_in[sp], cnt)
+    u, w = m.indices[offs], m.data[offs]
+    starts = [qi for qi in range(len(searches)) if devs[qi] == 0]
+    if starts:
+        eq = np.concatenate([eq] + [np.full(len(searches[qi].s_nodes), qi) for qi in starts])
+        ei = np.concatenate([ei] + [np.zeros(len(searches[qi].s_nodes), int) for qi in starts])
+        u = np.concatenate([u] + [searches[qi].s_nodes for qi in starts])
+        w = np.concatenate([w] + [searches[qi].s_w for qi in starts])
+    order = np.lexsort((ei, eq))
+    eq, ei, u, w = eq[order], ei[order], u[order], w[order]
+    # banned first edges: the next node of every found path sharing the root
+    banned = u == flat[off[eq] + ei + 1]
+    bounds = np.searchsorted(eq, np.arange(len(searches) + 1))
+    for qi, q in enumerate(searches):
+        if len(q.found) < 2:
+            continue
+        p, dev = paths[qi], devs[qi]
+        sl = slice(bounds[qi], bounds[qi + 1])
+        row, uu = ei[sl], u[sl]
+        for _, other, _ in q.found[:-1]:
+            o = np.asarray(other)
+            k = min(len(o) - 1, len(p) - 1)
+            diff = np.flatnonzero(o[:k] != p[:k])
+            lcp = int(diff[0]) if len(diff) else k
+            if lcp > dev:
+                banned[sl] |= (row < lcp) & (uu == o[np.minimum(row + 1, len(o) - 1)])
+    # not a root node of its own path
+    keys = q_of.astype(np.int64) * big + flat
+    key_order = np.argsort(keys, kind="stable")
+    sorted_keys = keys[key_order]
+    ek = eq.astype(np.int64) * big + u
+    at = np.minimum(np.searchsorted(sorted_keys, ek), len(sorted_keys) - 1)
+    in_path = sorted_keys[at] == ek
+    root_node = in_path & (pos_in[key_order[at]] <= ei)
+    lb = cum[off[eq] + ei] + w + tree.dist[u]
+    allowed = ~banned & ~root_node & np.isfinite(lb)
+    eq, ei, u, lb = eq[allowed], ei[allowed], u[allowed], lb[allowed]
+    if len(eq) == 0:
+        for q in searches:
+            q._pending = False
+        return
+    # the tree path from u avoids its root iff u lies in no root node's subtree
+    width = int(lens.max()) - 1
+    pad_tin = np.full((len(searches), width), -1, dtype=np.int64)
+    pad_size = np.zeros((len(searches), width), dtype=np.int64)
+    for qi, p in enumerate(paths):
+        pad_tin[qi, : len(p) - 1] = tree.tin[p[:-1]]
+        pad_size[qi, : len(p) - 1] = tree.size[p[:-1]]
+    tin_u = tree.tin[u][:, None]
+    rt, rs = pad_tin[eq], pad_size[eq]
+    inside = (rt <= tin_u) & (tin_u < rt + rs) & (np.arange(width)[None] <= ei[:, None])
+    valid = ~inside.any(axis=1)
+    spur_id = off[eq] + ei
+    ub = np.full(len(flat), np.inf)
+    np.minimum.at(ub, spur_id[valid], lb[valid])
+    best = np.lexsort((lb, spur_id))
+    best = best[np.r_[True, spur_id[best][1:] != spur_id[best][:-1]]]
+    for qi, i, uu, c, ok, sid in zip(eq[best].tolist(), ei[best].tolist(), u[best].tolist(), lb[best].tolist(),
+                                     valid[best].tolist(), spur_id[best].tolist(), strict=True):
+        q = searches[qi]
+        q._count += 1
+        fid = len(q.found) - 1
+        if ok:
+            q._heap.append((c, q._count, fid, i, "tree", uu))
+        else:
+            q._heap.append((c, q._count, fid, i, "bound", (len(q.found), float(ub[sid] - cum[sid]))))
+    for q in searches:
+        heapq.heapify(q._heap)
+        q._pending = False
+
+
 def _query_matrix(
     graph: RouteGraph, start: np.ndarray, goal: np.ndarray
 ) -> tuple[csr_matrix, np.ndarray, int, int]:

@@ -184,3 +184,19 @@ def test_route_search_continues_where_it_stopped() -> None:
     assert more[:2] == first
     assert [r.cost for r in more] == [r.cost for r in fresh]
     assert all(np.array_equal(a.waypoints, b.waypoints) for a, b in zip(more, fresh, strict=True))
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(scenarios(max_vehicles=4, max_targets=2))
+def test_prefetched_routes_are_the_routes_of_each_search(sc) -> None:
+    """The spur sets of all vehicles of a target computed together find the same routes."""
+    from gcs_planner.routes import RouteSearch, prefetch_routes
+
+    g = build_route_graph(sc, clearance_m(sc))
+    alone = [RouteSearch(g, v.position, t.position) for v in sc.vehicles for t in sc.targets]
+    together = [RouteSearch(g, v.position, t.position) for v in sc.vehicles for t in sc.targets]
+    prefetch_routes(together, 3)
+    for a, b in zip(alone, together, strict=True):
+        ra, rb = a.routes(5), b.routes(5)
+        assert [r.cost for r in ra] == pytest.approx([r.cost for r in rb], rel=1e-12)
+        assert all(np.array_equal(x.waypoints, y.waypoints) for x, y in zip(ra, rb, strict=True))
