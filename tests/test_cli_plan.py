@@ -79,11 +79,12 @@ def test_large_plan_table_never_cuts_a_number(tmp_path: Path) -> None:
     path = tmp_path / "big.json"
     path.write_text(json.dumps(scenario_dict(3, 60, 64, 16, 4)))
     env = {**os.environ, "COLUMNS": "60"}
-    table = subprocess.run([sys.executable, "-m", "gcs_planner", "plan", str(path)], capture_output=True,
-                           text=True, cwd=ROOT, timeout=300, env=env)
+    # 64 vehicles into 16 targets need more than the 8 default altitude layers: accepted, as said
+    table = subprocess.run([sys.executable, "-m", "gcs_planner", "plan", str(path), "--allow-conflicts"],
+                           capture_output=True, text=True, cwd=ROOT, timeout=300, env=env)
     assert table.returncode == 0, table.stderr
     assert "…" not in table.stdout
-    d = json.loads(gcs_plan("plan", str(path), "--json", timeout=300).stdout)
+    d = json.loads(gcs_plan("plan", str(path), "--json", "--allow-conflicts", timeout=300).stdout)
     rows = {line.split("│")[1].strip(): line for line in table.stdout.splitlines()
             if line.startswith("│") and line.split("│")[1].strip().isdigit()}
     for v in d["vehicles"]:
