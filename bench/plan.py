@@ -87,7 +87,7 @@ def one_row(spec: str, repeats: int, solver: str) -> None:
     for seed in range(repeats):
         sc = random_scenario(seed + 1, n, v, t, per)
         c0, t0 = time.process_time(), time.perf_counter()
-        plan = plan_mission(sc, solver=solver)
+        plan = plan_mission(sc, solver=solver, allow_conflicts=True)  # dense teams need > 8 layers
         runs.append({**plan.timing_ms, "search": plan.timing_ms["routes"] - plan.timing_ms["graph"],
                      "wall": (time.perf_counter() - t0) * 1e3,
                      "cpu": (time.process_time() - c0) * 1e3, "objective": plan.objective})
