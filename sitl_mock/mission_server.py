@@ -20,6 +20,17 @@ With ``home`` given (ArduPilot's convention), item 0 is home: whatever is
 uploaded as item 0 is stored, but reading item 0 always returns the home
 position (a NAV_WAYPOINT in ``MAV_FRAME_GLOBAL``, altitude above mean sea
 level), as ``AP_Mission::read_cmd_from_storage`` does.
+
+Fence and rally points (``mission_type`` 1 and 2) are stored too, each in its own
+list (``fence``, ``rally``; ``plan_revision`` counts their changes), by the same
+protocol with the mission_type carried in every reply. Under ArduPilot's convention
+(``home`` given), as ``MissionItemProtocol_Fence`` / ``_Rally`` do: a fence upload is
+atomic (stored on completion, refused with MAV_MISSION_ERROR and "Fence validation
+failed" when a polygon's vertices do not come as one run of param1 items), rally points
+overwrite in place; only fence commands (5000-5004) and MAV_CMD_NAV_RALLY_POINT in a
+relative-altitude frame are taken; a download gives a fence item back in frame 0 with
+z = 0 and a rally point in frame 3 with its altitude in whole metres. Under PX4's, both
+are atomic and read back as sent.
 """
 
 from __future__ import annotations
@@ -57,6 +68,16 @@ LOCAL_FRAMES = frozenset(
 )
 
 INT32_MAX = 2**31 - 1
+
+MISSION, FENCE, RALLY = (mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE,
+                         mavlink.MAV_MISSION_TYPE_RALLY)
+#: MAV_CMD_NAV_FENCE_RETURN_POINT .. MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
+FENCE_COMMANDS = frozenset(range(mavlink.MAV_CMD_NAV_FENCE_RETURN_POINT,
+                                 mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION + 1))
+POLYGON_COMMANDS = frozenset({mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+                              mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION})
+CIRCLE_COMMANDS = frozenset({mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+                             mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION})
 
 
 class UploadMode(enum.Enum):
@@ -182,6 +203,7 @@ class _Upload:
     """An upload in progress: who sends it, how many items, which one is next."""
 
     peer: tuple[int, int]
+    mission_type: int
     count: int
     next_seq: int
     last_request: float
@@ -211,6 +233,9 @@ class MissionServer:
         upload_timeout_s: float = 8.0,
         may_clear: Callable[[], bool] | None = None,
         current: Callable[[], int] | None = None,
+        mission_types: frozenset[int] = frozenset({MISSION, FENCE, RALLY}),
+        max_fence_items: int = 84,
+        max_rally_items: int = 20,
     ) -> None:
         self.system_id = system_id
         self.component_id = component_id
@@ -224,6 +249,12 @@ class MissionServer:
         self.current = current
         self.items: list[MissionItem] = []
         self.revision = 0
+        self.mission_types = mission_types
+        self.max_fence_items = max_fence_items
+        self.max_rally_items = max_rally_items
+        self.fence: list[MissionItem] = []
+        self.rally: list[MissionItem] = []
+        self.plan_revision = 0  # changes of the fence or the rally points
         self.refuse_uploads_with: int | None = None
         self.outcomes: list[Outcome] = []
         self._upload: _Upload | None = None
@@ -239,8 +270,29 @@ class MissionServer:
     def last_outcome(self) -> Outcome | None:
         return self.outcomes[-1] if self.outcomes else None
 
-    def item(self, seq: int) -> MissionItem | None:
+    @property
+    def ardupilot(self) -> bool:
+        """ArduPilot's conventions (home as item 0) rather than PX4's."""
+        return self.home is not None
+
+    def stored(self, mission_type: int) -> list[MissionItem]:
+        """The stored list of ``mission_type`` (mission, fence or rally points)."""
+        return {MISSION: self.items, FENCE: self.fence, RALLY: self.rally}[mission_type]
+
+    def item(self, seq: int, mission_type: int = MISSION) -> MissionItem | None:
         """The item as a download returns it (home for item 0 under ArduPilot's rule)."""
+        if mission_type != MISSION:
+            items = self.stored(mission_type)
+            if not 0 <= seq < len(items):
+                return None
+            it = items[seq]
+            if not self.ardupilot:
+                return it
+            if mission_type == FENCE:
+                return replace(it, frame=mavlink.MAV_FRAME_GLOBAL, z=0.0, current=0, autocontinue=0,
+                               param2=0.0, param3=0.0, param4=0.0)
+            return replace(it, frame=mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, z=float(int(it.z)),
+                           current=0, autocontinue=0, param1=0.0, param2=0.0, param3=0.0, param4=0.0)
         if seq == 0 and self.home is not None:
             item = replace(self.home(), seq=0)
         elif 0 <= seq < len(self.items):
@@ -262,10 +314,10 @@ class MissionServer:
         kind = msg.get_type()
         if (
             kind != "MISSION_ACK"
-            and mission_type != mavlink.MAV_MISSION_TYPE_MISSION
+            and mission_type not in self.mission_types
             and not (kind == "MISSION_CLEAR_ALL" and mission_type == mavlink.MAV_MISSION_TYPE_ALL)
         ):
-            # Fence and rally points (and unknown plan types) are not stored here.
+            # Unknown plan types (and any this server is told not to store) are refused.
             if kind == "MISSION_CLEAR_ALL":
                 self.outcomes.append(Outcome.CLEAR_REFUSED)
             elif kind == "MISSION_COUNT":
@@ -280,8 +332,9 @@ class MissionServer:
             return []
         if now - up.last_progress > self.upload_timeout_s:
             self._abandon(Outcome.UPLOAD_TIMED_OUT)
-            self.statustexts.append("Mission upload timeout")
-            return [self._ack(up.peer, mavlink.MAV_MISSION_OPERATION_CANCELLED)]
+            what = {FENCE: "Fence", RALLY: "Rally"}.get(up.mission_type, "Mission")
+            self.statustexts.append(f"{what} upload timeout")
+            return [self._ack(up.peer, mavlink.MAV_MISSION_OPERATION_CANCELLED, up.mission_type)]
         if now - up.last_request >= self.request_timeout_s:
             up.last_request = now
             return [self._request(up)]
@@ -289,81 +342,130 @@ class MissionServer:
 
     # ----------------------------------------------------------------- handlers
 
+    def _mode(self, mission_type: int) -> UploadMode:
+        """ArduPilot writes a fence only once it is complete; everything else as configured."""
+        return UploadMode.ATOMIC if mission_type == FENCE else self.upload_mode
+
     def _on_count(self, msg, peer, now):
+        mt = getattr(msg, "mission_type", MISSION)
         if self.refuse_uploads_with is not None:
             self.outcomes.append(Outcome.UPLOAD_REFUSED)
-            return [self._ack(peer, self.refuse_uploads_with)]
+            return [self._ack(peer, self.refuse_uploads_with, mt)]
         if self._upload is not None:
-            if self._upload.peer != peer:
-                return [self._ack(peer, mavlink.MAV_MISSION_DENIED)]
+            if self._upload.peer != peer or self._upload.mission_type != mt:
+                return [self._ack(peer, mavlink.MAV_MISSION_DENIED, mt)]
             self.outcomes.append(Outcome.UPLOAD_RESTARTED)
             self._upload = None
         count = int(msg.count)
-        if count > self.max_items:
+        limit = {MISSION: self.max_items, FENCE: self.max_fence_items, RALLY: self.max_rally_items}[mt]
+        if count > limit:
             self.outcomes.append(Outcome.UPLOAD_REFUSED)
-            self.statustexts.append(f"Only {self.max_items} items are supported")
-            return [self._ack(peer, mavlink.MAV_MISSION_NO_SPACE)]
-        if self.upload_mode is UploadMode.IN_PLACE and count < len(self.items):
-            del self.items[count:]
-            self.revision += 1
+            what = {FENCE: "fence", RALLY: "rally"}.get(mt, "")
+            self.statustexts.append(f"Only {limit} {what + ' ' if what else ''}items are supported")
+            return [self._ack(peer, mavlink.MAV_MISSION_NO_SPACE, mt)]
+        stored = self.stored(mt)
+        if self._mode(mt) is UploadMode.IN_PLACE and count < len(stored):
+            del stored[count:]
+            self._changed(mt)
         if count == 0:
-            self._store([])
+            self._store([], mt)
             self.outcomes.append(Outcome.UPLOAD_ACCEPTED)
-            return [self._ack(peer, mavlink.MAV_MISSION_ACCEPTED)]
-        self._upload = _Upload(peer, count, 0, now, now, [])
+            return [self._ack(peer, mavlink.MAV_MISSION_ACCEPTED, mt)]
+        self._upload = _Upload(peer, mt, count, 0, now, now, [])
         return [self._request(self._upload)]
 
     def _on_item(self, msg, peer, now):
         up = self._upload
         if up is None:
             return []  # a late duplicate after completion: nothing to do
+        mt = up.mission_type
+        if getattr(msg, "mission_type", MISSION) != mt:
+            return []  # an item of another plan type: not part of this upload
         if peer != up.peer:
-            return [self._ack(peer, mavlink.MAV_MISSION_DENIED)]
+            return [self._ack(peer, mavlink.MAV_MISSION_DENIED, mt)]
         if msg.seq < up.next_seq:
             return []  # duplicate of an item already stored; the request stands
         if msg.seq != up.next_seq:
-            return [self._ack(peer, mavlink.MAV_MISSION_INVALID_SEQUENCE)]
+            return [self._ack(peer, mavlink.MAV_MISSION_INVALID_SEQUENCE, mt)]
         item = MissionItem.from_message(msg)
         if item.frame not in GLOBAL_FRAMES | LOCAL_FRAMES | {mavlink.MAV_FRAME_MISSION}:
             self._abandon(Outcome.UPLOAD_REFUSED)
-            return [self._ack(peer, mavlink.MAV_MISSION_UNSUPPORTED_FRAME)]
-        refusal = _invalid_field(item)
+            return [self._ack(peer, mavlink.MAV_MISSION_UNSUPPORTED_FRAME, mt)]
+        refusal = _invalid_field(item) if mt == MISSION else self._invalid_plan_item(item, mt)
         if refusal is not None:
             self._abandon(Outcome.UPLOAD_REFUSED)
-            return [self._ack(peer, refusal)]
+            return [self._ack(peer, refusal, mt)]
         item = replace(item, current=0)
         up.received.append(item)
-        if self.upload_mode is UploadMode.IN_PLACE:
-            if item.seq < len(self.items):
-                self.items[item.seq] = item
+        if self._mode(mt) is UploadMode.IN_PLACE:
+            stored = self.stored(mt)
+            if item.seq < len(stored):
+                stored[item.seq] = item
             else:
-                self.items.append(item)
-            self.revision += 1
+                stored.append(item)
+            self._changed(mt)
         up.next_seq += 1
         up.last_progress = now
         if up.next_seq >= up.count:
             self._upload = None
-            if self.upload_mode is UploadMode.ATOMIC:
-                self._store(up.received)
+            if mt == FENCE and self.ardupilot and not _polygons_complete(up.received):
+                self.outcomes.append(Outcome.UPLOAD_REFUSED)
+                self.statustexts.append("Fence validation failed")
+                return [self._ack(peer, mavlink.MAV_MISSION_ERROR, mt)]
+            if self._mode(mt) is UploadMode.ATOMIC:
+                self._store(up.received, mt)
             self.outcomes.append(Outcome.UPLOAD_ACCEPTED)
-            self.statustexts.append("Flight plan received")
-            return [self._ack(peer, mavlink.MAV_MISSION_ACCEPTED)]
+            self.statustexts.append({MISSION: "Flight plan received", RALLY: "Rally points received",
+                                     FENCE: "New fence"}[mt])
+            return [self._ack(peer, mavlink.MAV_MISSION_ACCEPTED, mt)]
         up.last_request = now
         return [self._request(up)]
 
+    def _invalid_plan_item(self, item: MissionItem, mission_type: int) -> int | None:
+        """The MAV_MISSION_RESULT for a fence or rally item this vehicle does not take, or None
+        (ArduPilot: ``convert_MISSION_ITEM_INT_to_AC_PolyFenceItem`` / ``_RallyLocation``)."""
+        if mission_type == FENCE:
+            if item.command not in FENCE_COMMANDS:
+                return mavlink.MAV_MISSION_UNSUPPORTED
+            if item.frame not in GLOBAL_FRAMES:
+                return mavlink.MAV_MISSION_UNSUPPORTED_FRAME
+            p1 = item.param1
+            if not math.isfinite(p1) or (item.command in POLYGON_COMMANDS and not 0 <= p1 <= 255):
+                return mavlink.MAV_MISSION_INVALID_PARAM1
+            if item.command in CIRCLE_COMMANDS and p1 <= 0:
+                return mavlink.MAV_MISSION_INVALID_PARAM1
+        else:
+            if item.command != mavlink.MAV_CMD_NAV_RALLY_POINT:
+                return mavlink.MAV_MISSION_UNSUPPORTED
+            if self.ardupilot and item.frame not in (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                                                     mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+                return mavlink.MAV_MISSION_UNSUPPORTED_FRAME
+            if not -32768 <= item.z <= 32767:
+                return mavlink.MAV_MISSION_INVALID_PARAM7
+        if abs(item.x) > 90 * 10**7:
+            return mavlink.MAV_MISSION_INVALID_PARAM5_X
+        if abs(item.y) > 180 * 10**7:
+            return mavlink.MAV_MISSION_INVALID_PARAM6_Y
+        return None
+
     def _on_request_list(self, msg, peer, now):
+        mt = getattr(msg, "mission_type", MISSION)
         if self._upload is not None:
-            return [self._ack(peer, mavlink.MAV_MISSION_DENIED)]
-        return [mavlink.MAVLink_mission_count_message(peer[0], peer[1], self._count(), 0)]
+            return [self._ack(peer, mavlink.MAV_MISSION_DENIED, mt)]
+        return [mavlink.MAVLink_mission_count_message(peer[0], peer[1], self._count(mt), mt)]
 
     def _on_request(self, msg, peer, now):
+        mt = getattr(msg, "mission_type", MISSION)
         if self._upload is not None:
-            return [self._ack(peer, mavlink.MAV_MISSION_DENIED)]
-        item = self.item(msg.seq) if msg.seq < self._count() or msg.seq == 0 else None
+            return [self._ack(peer, mavlink.MAV_MISSION_DENIED, mt)]
+        if mt == MISSION:
+            item = self.item(msg.seq) if msg.seq < self._count() or msg.seq == 0 else None
+        else:
+            item = self.item(msg.seq, mt)
         if item is None:
             return [
-                mavlink.MAVLink_mission_count_message(peer[0], peer[1], self._count(), 0),
-                self._ack(peer, mavlink.MAV_MISSION_INVALID_SEQUENCE),
+                mavlink.MAVLink_mission_count_message(peer[0], peer[1], self._count(mt), mt),
+                self._ack(peer, mavlink.MAV_MISSION_INVALID_SEQUENCE, mt),
             ]
         if msg.get_type() == "MISSION_REQUEST":
             return [item.to_item(*peer)]
@@ -379,10 +481,13 @@ class MissionServer:
         return []
 
     def _on_clear_all(self, msg, peer, now):
-        if self._upload is not None or (self.may_clear is not None and not self.may_clear()):
+        mt = msg.mission_type
+        mission_too = mt in (MISSION, mavlink.MAV_MISSION_TYPE_ALL)
+        if self._upload is not None or (mission_too and self.may_clear is not None and not self.may_clear()):
             self.outcomes.append(Outcome.CLEAR_REFUSED)
             return [self._ack(peer, mavlink.MAV_MISSION_ERROR, msg.mission_type)]
-        self._store([])
+        for t in (MISSION, FENCE, RALLY) if mt == mavlink.MAV_MISSION_TYPE_ALL else (mt,):
+            self._store([], t)
         self.outcomes.append(Outcome.CLEARED)
         return [self._ack(peer, mavlink.MAV_MISSION_ACCEPTED, msg.mission_type)]
 
@@ -399,12 +504,23 @@ class MissionServer:
 
     # ------------------------------------------------------------------ helpers
 
-    def _count(self) -> int:
-        return len(self.items)
+    def _count(self, mission_type: int = MISSION) -> int:
+        return len(self.stored(mission_type))
 
-    def _store(self, items: list[MissionItem]) -> None:
-        self.items = list(items)
-        self.revision += 1
+    def _changed(self, mission_type: int) -> None:
+        if mission_type == MISSION:
+            self.revision += 1
+        else:
+            self.plan_revision += 1
+
+    def _store(self, items: list[MissionItem], mission_type: int = MISSION) -> None:
+        if mission_type == MISSION:
+            self.items = list(items)
+        elif mission_type == FENCE:
+            self.fence = list(items)
+        else:
+            self.rally = list(items)
+        self._changed(mission_type)
 
     def _abandon(self, outcome: Outcome) -> None:
         self._upload = None
@@ -412,8 +528,24 @@ class MissionServer:
 
     def _request(self, up: _Upload) -> mavlink.MAVLink_message:
         if self.legacy_requests:
-            return mavlink.MAVLink_mission_request_message(*up.peer, up.next_seq, 0)
-        return mavlink.MAVLink_mission_request_int_message(*up.peer, up.next_seq, 0)
+            return mavlink.MAVLink_mission_request_message(*up.peer, up.next_seq, up.mission_type)
+        return mavlink.MAVLink_mission_request_int_message(*up.peer, up.next_seq, up.mission_type)
 
     def _ack(self, peer: tuple[int, int], result: int, mission_type: int = 0):
         return mavlink.MAVLink_mission_ack_message(peer[0], peer[1], result, mission_type)
+
+
+def _polygons_complete(items: list[MissionItem]) -> bool:
+    """Every polygon's vertices come as one run of ``param1`` (at least 3) items of one kind."""
+    i = 0
+    while i < len(items):
+        it = items[i]
+        if it.command not in POLYGON_COMMANDS:
+            i += 1
+            continue
+        n = int(it.param1)
+        run = items[i:i + n]
+        if n < 3 or len(run) < n or any(r.command != it.command or int(r.param1) != n for r in run):
+            return False
+        i += n
+    return True

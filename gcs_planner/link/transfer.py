@@ -37,6 +37,13 @@ Message = mavlink.MAVLink_message
 
 MISSION_TYPE = mavlink.MAV_MISSION_TYPE_MISSION
 
+#: What each MAV_MISSION_TYPE holds, for messages ("fence upload refused: ...").
+TYPE_NAME: dict[int, str] = {
+    mavlink.MAV_MISSION_TYPE_MISSION: "mission",
+    mavlink.MAV_MISSION_TYPE_FENCE: "fence",
+    mavlink.MAV_MISSION_TYPE_RALLY: "rally point",
+}
+
 #: What each MAV_MISSION_RESULT means, for a person reading the error.
 ACK_MEANING: dict[int, str] = {
     mavlink.MAV_MISSION_ACCEPTED: "accepted",
@@ -136,10 +143,12 @@ class Operation:
 
     name = "operation"
 
-    def __init__(self, target_system: int, target_component: int, timing: Timing | None = None):
+    def __init__(self, target_system: int, target_component: int, timing: Timing | None = None,
+                 mission_type: int = MISSION_TYPE):
         self.target_system = target_system
         self.target_component = target_component
         self.timing = timing or Timing()
+        self.mission_type = mission_type  # mission, fence or rally points (MAV_MISSION_TYPE)
         self.outcome: Outcome | None = None
         self._last_answer = 0.0  # when the vehicle last gave a valid answer
         self._last_sent = 0.0
@@ -172,7 +181,7 @@ class Operation:
         return []
 
     def receive(self, msg: Message, now: float) -> list[Message]:
-        if self.done or (msg.get_type().startswith("MISSION") and _mission_type(msg) != MISSION_TYPE):
+        if self.done or (msg.get_type().startswith("MISSION") and _mission_type(msg) != self.mission_type):
             return []
         return self._on(msg, now)
 
@@ -211,11 +220,15 @@ class Upload(Operation):
     name = "mission upload"
 
     def __init__(self, items: Sequence[MissionItem], target_system: int, target_component: int,
-                 timing: Timing | None = None):
-        super().__init__(target_system, target_component, timing)
+                 timing: Timing | None = None, mission_type: int | None = None):
+        kind = mission_type if mission_type is not None else (items[0].mission_type if items else MISSION_TYPE)
+        super().__init__(target_system, target_component, timing, kind)
+        self.name = f"{TYPE_NAME.get(kind, f'mission type {kind}')} upload"
         for i, it in enumerate(items):
             if it.seq != i:
                 raise ValueError(f"mission item {i} has seq {it.seq}")
+            if it.mission_type != kind:
+                raise ValueError(f"mission item {i} has mission_type {it.mission_type}, not {kind}")
         self.items = tuple(items)
         self.highest_requested = -1
 
@@ -245,7 +258,7 @@ class Upload(Operation):
 
     def _first(self) -> list[Message]:
         return [mavlink.MAVLink_mission_count_message(
-            self.target_system, self.target_component, len(self.items), MISSION_TYPE)]
+            self.target_system, self.target_component, len(self.items), self.mission_type)]
 
     def _resend_after(self) -> float:
         """MISSION_COUNT waits an answer timeout; an item waits the item timeout for the next
@@ -282,8 +295,10 @@ class Download(Operation):
 
     name = "mission download"
 
-    def __init__(self, target_system: int, target_component: int, timing: Timing | None = None):
-        super().__init__(target_system, target_component, timing)
+    def __init__(self, target_system: int, target_component: int, timing: Timing | None = None,
+                 mission_type: int = MISSION_TYPE):
+        super().__init__(target_system, target_component, timing, mission_type)
+        self.name = f"{TYPE_NAME.get(mission_type, f'mission type {mission_type}')} download"
         self.count: int | None = None
         self.items: list[MissionItem] = []
 
@@ -293,7 +308,7 @@ class Download(Operation):
 
     def _first(self) -> list[Message]:
         return [mavlink.MAVLink_mission_request_list_message(
-            self.target_system, self.target_component, MISSION_TYPE)]
+            self.target_system, self.target_component, self.mission_type)]
 
     def _resend_after(self) -> float:
         return self.timing.answer_timeout_s if self.count is None else self.timing.item_timeout_s
@@ -301,11 +316,11 @@ class Download(Operation):
     def _request(self, now: float) -> list[Message]:
         if self.count is not None and len(self.items) == self.count:
             ack = mavlink.MAVLink_mission_ack_message(
-                self.target_system, self.target_component, mavlink.MAV_MISSION_ACCEPTED, MISSION_TYPE)
+                self.target_system, self.target_component, mavlink.MAV_MISSION_ACCEPTED, self.mission_type)
             self._finish(Result.SUCCESS, f"{self.count} items downloaded")
             return [ack]
         return self._send([mavlink.MAVLink_mission_request_int_message(
-            self.target_system, self.target_component, len(self.items), MISSION_TYPE)], now)
+            self.target_system, self.target_component, len(self.items), self.mission_type)], now)
 
     def _on(self, msg: Message, now: float) -> list[Message]:
         kind = msg.get_type()
@@ -335,15 +350,20 @@ class Clear(Operation):
 
     name = "mission clear"
 
+    def __init__(self, target_system: int, target_component: int, timing: Timing | None = None,
+                 mission_type: int = MISSION_TYPE):
+        super().__init__(target_system, target_component, timing, mission_type)
+        self.name = f"{TYPE_NAME.get(mission_type, f'mission type {mission_type}')} clear"
+
     def _first(self) -> list[Message]:
         return [mavlink.MAVLink_mission_clear_all_message(
-            self.target_system, self.target_component, MISSION_TYPE)]
+            self.target_system, self.target_component, self.mission_type)]
 
     def _on(self, msg: Message, now: float) -> list[Message]:
         if msg.get_type() != "MISSION_ACK":
             return []
         if msg.type == mavlink.MAV_MISSION_ACCEPTED:
-            return self._finish(Result.SUCCESS, "mission cleared")
+            return self._finish(Result.SUCCESS, f"{TYPE_NAME.get(self.mission_type, 'items')} cleared")
         return self._rejected(msg)
 
 
@@ -380,6 +400,7 @@ class ParamRead(Operation):
         super().__init__(target_system, target_component, timing or Timing(answer_timeout_s=1.0, retries=2))
         self.names = tuple(names)
         self.values: dict[str, float] = {}
+        self.types: dict[str, int] = {}  # MAV_PARAM_TYPE of each value read
 
     def _requests(self) -> list[Message]:
         return [mavlink.MAVLink_param_request_read_message(
@@ -399,17 +420,71 @@ class ParamRead(Operation):
     def _on(self, msg: Message, now: float) -> list[Message]:
         if msg.get_type() != "PARAM_VALUE":
             return []
-        pid = msg.param_id
-        if isinstance(pid, bytes):
-            pid = pid.decode(errors="replace")
-        pid = pid.rstrip("\x00")
+        pid = param_name(msg)
         if pid in self.names and pid not in self.values:
             self.values[pid] = float(msg.param_value)
+            self.types[pid] = int(msg.param_type)
             self._answered(now)
             self._pending = self._requests()
             if not self._pending:
                 return self._finish(Result.SUCCESS, "all read")
         return []
+
+
+def param_name(msg: Message) -> str:
+    """A PARAM_VALUE's name as text (pymavlink gives bytes or str, NUL-padded)."""
+    pid = msg.param_id
+    if isinstance(pid, bytes):
+        pid = pid.decode(errors="replace")
+    return pid.rstrip("\x00")
+
+
+#: Parameter types whose values are whole numbers (compared after rounding).
+INTEGER_PARAM_TYPES = frozenset({
+    mavlink.MAV_PARAM_TYPE_UINT8, mavlink.MAV_PARAM_TYPE_INT8, mavlink.MAV_PARAM_TYPE_UINT16,
+    mavlink.MAV_PARAM_TYPE_INT16, mavlink.MAV_PARAM_TYPE_UINT32, mavlink.MAV_PARAM_TYPE_INT32,
+})
+
+
+class ParamSet(Operation):
+    """Set one parameter and check it back (parameter protocol: PARAM_SET, re-sent until
+    a PARAM_VALUE of that name comes back; mavlink.io "Write parameters").
+
+    The vehicle answers a PARAM_SET with the value it now holds: the same value is
+    SUCCESS, another one (out of range, read-only) REJECTED, naming what it kept. ``param_type``
+    should be the vehicle's own type for it (from :class:`ParamRead`); integer types compare
+    whole numbers, REAL32 to float32.
+    """
+
+    name = "parameter set"
+
+    def __init__(self, param: str, value: float, target_system: int, target_component: int,
+                 param_type: int = mavlink.MAV_PARAM_TYPE_REAL32, timing: Timing | None = None):
+        super().__init__(target_system, target_component, timing or Timing(answer_timeout_s=1.0, retries=2))
+        self.param = param
+        self.value = float(value)
+        self.param_type = param_type
+        self.name = f"setting {param}"
+        self.kept: float | None = None  # what the vehicle reported holding
+
+    def _first(self) -> list[Message]:
+        return [mavlink.MAVLink_param_set_message(
+            self.target_system, self.target_component, self.param.encode(), self.value, self.param_type)]
+
+    def _matches(self, got: float) -> bool:
+        if self.param_type in INTEGER_PARAM_TYPES:
+            return round(got) == round(self.value)
+        return f32(got) == f32(self.value)
+
+    def _on(self, msg: Message, now: float) -> list[Message]:
+        if msg.get_type() != "PARAM_VALUE" or param_name(msg) != self.param:
+            return []
+        self._answered(now)
+        self.kept = float(msg.param_value)
+        if self._matches(self.kept):
+            return self._finish(Result.SUCCESS, f"{self.param} = {self.value:g}")
+        return self._finish(Result.REJECTED, f"{self.param} set to {self.value:g} but the vehicle "
+                            f"kept {self.kept:g}")
 
 
 #: What each MAV_RESULT of a COMMAND_ACK means.

@@ -147,7 +147,7 @@ def test_ground_station_cancel_by_mission_ack_stops_the_upload():
     "mission_type", [mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY, 7]
 )
 def test_other_mission_types_are_refused_unsupported(mission_type):
-    s = server()
+    s = server(mission_types=frozenset({0}))  # a vehicle that stores no fence or rally points
     upload(s, 2)
     for msg in (count_msg(3, mission_type),
                 from_gcs(mavlink.MAVLink_mission_request_list_message(VEHICLE, 1, mission_type)),
