@@ -26,8 +26,9 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, fields
 
+from .fence import stored_differences
 from .link import Clear, Download, Link, LinkError, ParamRead, Result, Timing, Upload
-from .link.transfer import RETRY_WHEN_READY, mavlink
+from .link.transfer import RETRY_WHEN_READY, TYPE_NAME, mavlink
 from .mission import (
     Autopilot,
     MissionItem,
@@ -39,6 +40,7 @@ from .mission import (
 from .plan import Plan
 
 MAV_MISSION_OPERATION_CANCELLED = mavlink.MAV_MISSION_OPERATION_CANCELLED
+MISSION = mavlink.MAV_MISSION_TYPE_MISSION
 
 #: progress(vehicle_id, phase, done, total); phases: ready, limits, upload, verify, verified, failed
 Progress = Callable[[int, str, int, int], None]
@@ -126,11 +128,14 @@ def verified_upload(
     *,
     options: UploadOptions | None = None,
     progress: Callable[[str, int, int], None] | None = None,
+    mission_type: int = MISSION,
 ) -> int:
     """Upload ``items`` to the vehicle on ``link``, download them back and compare.
 
-    Returns the number of re-sent messages. Raises :class:`LinkError` (vehicle id and
-    reason) when the upload fails or the vehicle holds something else afterwards.
+    ``mission_type`` says what they are: the mission, the fence or the rally points
+    (:mod:`.fence`), each judged by what the autopilot stores. Returns the number of
+    re-sent messages. Raises :class:`LinkError` (vehicle id and reason) when the upload
+    fails or the vehicle holds something else afterwards.
     """
     opts = options or UploadOptions()
     ident = link.wait_vehicle()
@@ -148,7 +153,7 @@ def verified_upload(
     up, outcome = None, None
     for attempt in range(opts.attempts):
         was_booting = link.booting
-        up = Upload(items, vid, ident.component_id, opts.timing)
+        up = Upload(items, vid, ident.component_id, opts.timing, mission_type)
         outcome = link.run(up, on_progress=lambda d, t: report("upload", d, t))
         resends += up.resends
         if (outcome.result is Result.REJECTED and outcome.ack in RETRY_WHEN_READY
@@ -163,36 +168,45 @@ def verified_upload(
         break
     assert up is not None and outcome is not None
     if not outcome.ok and not up.all_sent:
-        _fail(link, vid, ident.autopilot, outcome.message, opts)
+        _fail(link, vid, ident.autopilot, outcome.message, opts, mission_type)
     # verify (also when the final ACK was lost after every item went out)
-    down = Download(vid, ident.component_id, opts.timing)
+    down = Download(vid, ident.component_id, opts.timing, mission_type)
     got = link.run(down, on_progress=lambda d, t: report("verify", d, t))
     resends += down.resends
     if not got.ok:
         why = f"uploaded but not verified: {got.message}"
         if not outcome.ok:
             why = f"{outcome.message}; then {got.message}"
-        _fail(link, vid, ident.autopilot, why, opts)
-    diff = mission_differences(items, down.items, ident.autopilot)
+        _fail(link, vid, ident.autopilot, why, opts, mission_type)
+    compare = mission_differences if mission_type == MISSION else stored_differences
+    diff = compare(items, down.items, ident.autopilot)
     if diff:
         more = f" (and {len(diff) - 1} more differences)" if len(diff) > 1 else ""
         why = f"verification failed: {diff[0]}{more}"
         if not outcome.ok:
             why = f"{outcome.message}; {why}"
-        _fail(link, vid, ident.autopilot, why, opts)
+        _fail(link, vid, ident.autopilot, why, opts, mission_type)
     report("verified", len(items), len(items))
     return resends
 
 
-def _fail(link: Link, vid: int, autopilot: Autopilot, why: str, opts: UploadOptions) -> None:
-    """Raise the failure; on an in-place autopilot say the mission is invalid, try to clear it."""
-    if autopilot.in_place:
+def _fail(link: Link, vid: int, autopilot: Autopilot, why: str, opts: UploadOptions,
+          mission_type: int = MISSION) -> None:
+    """Raise the failure; on an in-place autopilot say the mission is invalid, try to clear it.
+
+    ArduPilot writes a fence only once the upload completes (the old one stays), but
+    overwrites rally points in place like the mission: those are cleared too.
+    """
+    if autopilot.in_place and mission_type != mavlink.MAV_MISSION_TYPE_FENCE:
         ident = link.identity
         assert ident is not None
         # bounded: a vehicle that stopped answering is not waited for another 9 s
         brief = Timing(answer_timeout_s=opts.timing.answer_timeout_s, retries=1)
-        cleared = link.run(Clear(vid, ident.component_id, brief)).ok
+        cleared = link.run(Clear(vid, ident.component_id, brief, mission_type)).ok
         fate = "it was cleared" if cleared else "it could not be cleared"
+        if mission_type != MISSION:
+            raise LinkError(vid, f"{why}; the vehicle's {TYPE_NAME.get(mission_type, 'plan')}s are now "
+                            f"invalid (ArduPilot overwrites in place, {fate})")
         why += (f"; the vehicle's mission is now invalid (ArduPilot overwrites in place, {fate}): "
                 "do not start it")
         raise MissionInvalidError(vid, why)

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field, replace
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl_mock import telemetry
+from sitl_mock import fence, telemetry
 from sitl_mock.geo import LocalFrame
 from sitl_mock.mission_server import GLOBAL_FRAMES, MissionItem, MissionServer, UploadMode
 from sitl_mock.vehicle import (
@@ -209,6 +209,18 @@ class Autopilot:
             "TKOFF_ALT": (float(cfg.takeoff_alt_m), _PARAM_REAL32),
             "SYSID_THISMAV": (float(cfg.system_id), _PARAM_INT8),
         }
+        if cfg.identity is Identity.ARDUPILOT:  # ArduPlane's fence parameters and defaults
+            self.params.update({
+                "FENCE_ENABLE": (0.0, _PARAM_INT8), "FENCE_TYPE": (float(fence.FENCE_TYPE_POLYGON), _PARAM_INT8),
+                "FENCE_ACTION": (float(fence.ACTION_RTL), _PARAM_INT8), "FENCE_RET_RALLY": (0.0, _PARAM_INT8),
+            })  # fmt: skip
+        else:  # PX4's geofence action (2: hold)
+            self.params["GF_ACTION"] = (2.0, mavlink.MAV_PARAM_TYPE_INT32)
+        self.fence_shapes = fence.Shapes()
+        self.fence_breached = False
+        self.fence_recovery = False  # a breach action is under way (mode changes refused)
+        self._fence_revision = -1
+        self._rally_local: list[tuple[float, float]] = []
         self.airspeed_target = self.airframe.cruise_speed
         if cfg.airborne:
             self.state.alt = cfg.altitude_m
@@ -338,6 +350,55 @@ class Autopilot:
         psi_cmd = heading_for_course(course, max(s.airspeed, self.airframe.v_min), self.wind)
         integrate(s, self.airframe, psi_cmd, self.airspeed_target, alt_cmd, self.wind, dt, turn_ff)
         self._check_progress(dt)
+        self._check_fence()
+
+    # =============================================================== geofence
+
+    def _fence_enabled(self) -> bool:
+        if self.cfg.identity is not Identity.ARDUPILOT:
+            return False
+        if self.server.plan_revision != self._fence_revision:
+            self._fence_revision = self.server.plan_revision
+            self.fence_shapes = fence.shapes(self.server.fence, self.frame)
+            self._rally_local = [self.frame.to_local(r.x / 1e7, r.y / 1e7) for r in self.server.rally]
+        return (self.params["FENCE_ENABLE"][0] == 1.0
+                and as_int(self.params["FENCE_TYPE"][0], 0) & fence.FENCE_TYPE_POLYGON != 0
+                and not self.fence_shapes.empty)
+
+    def _check_fence(self) -> None:
+        """ArduPlane's fence_check: on a new breach while armed and flying, say so and take
+        FENCE_ACTION (RTL; or GUIDED to the nearest rally point with FENCE_RET_RALLY, else
+        to the fence return point); say when the breach clears."""
+        s = self.state
+        if not self._fence_enabled():
+            self.fence_breached = self.fence_recovery = False
+            return
+        breached = self.fence_shapes.breached((s.east, s.north))
+        if breached and not self.fence_breached and self.armed and s.airborne:
+            self.fence_breached = True
+            self._text(f"{fence.POLYGON_NAME} fence breached", mavlink.MAV_SEVERITY_NOTICE)
+            action = as_int(self.params["FENCE_ACTION"][0], 0)
+            if action == fence.ACTION_RTL:
+                self._set_mode(Mode.RTL)
+                self.fence_recovery = True
+            elif action in (fence.ACTION_GUIDED, fence.ACTION_GUIDED_THROTTLE_PASS):
+                here = (s.east, s.north)
+                target = (fence.nearest(self._rally_local, here)
+                          if self.params["FENCE_RET_RALLY"][0] == 1.0 and self._rally_local else None)
+                self._set_mode(Mode.GUIDED)
+                self.nav = Nav("loiter", point=target or self.fence_shapes.fence_return_point(self.home_local),
+                               alt=self.params["RTL_ALTITUDE"][0], radius=self.loiter_radius)  # fmt: skip
+                self.fence_recovery = True
+        elif not breached and self.fence_breached:
+            self.fence_breached = self.fence_recovery = False
+            self._text("Fence breach cleared", mavlink.MAV_SEVERITY_NOTICE)
+
+    def _rtl_point(self) -> tuple[float, float]:
+        """Where RTL flies: ArduPlane takes the nearest rally point over home."""
+        if self.cfg.identity is Identity.ARDUPILOT:
+            self._fence_enabled()  # refresh the rally points
+            return fence.nearest(self._rally_local, (self.state.east, self.state.north)) or self.home_local
+        return self.home_local
 
     def _guidance(self) -> tuple[float, float, float]:
         """Desired ground course, altitude and feed-forward turn rate for the current Nav."""
@@ -526,7 +587,7 @@ class Autopilot:
                 nav.loiter_seconds = 0.0
             return nav
         if cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            return Nav("waypoint", point=self.home_local, prev=here,
+            return Nav("waypoint", point=self._rtl_point(), prev=here,
                        alt=self.params["RTL_ALTITUDE"][0], radius=self.wp_radius, seq=item.seq)  # fmt: skip
         if cmd == mavlink.MAV_CMD_NAV_LAND:
             return Nav("land", point=point or here, prev=prev or here, alt=alt,
@@ -604,7 +665,7 @@ class Autopilot:
                 self.current_seq = self.first_seq
             self._activate(self.current_seq, prev=(s.east, s.north))
         elif mode is Mode.RTL:
-            self.nav = Nav("waypoint", point=self.home_local, prev=(s.east, s.north),
+            self.nav = Nav("waypoint", point=self._rtl_point(), prev=(s.east, s.north),
                            alt=self.params["RTL_ALTITUDE"][0], radius=self.wp_radius)  # fmt: skip
         elif mode in _ORBIT_MODES:
             self.nav = (
@@ -623,6 +684,10 @@ class Autopilot:
         except ValueError:
             return mavlink.MAV_RESULT_FAILED
         if mode is Mode.INITIALISING or self.booting:
+            return mavlink.MAV_RESULT_FAILED
+        if self.fence_recovery and self.fence_breached and mode is not self.mode:
+            # ArduPlane's FENCE_OPTIONS default (bit 0): no mode change while recovering
+            self._text(f"Mode change to {mode.name} denied, in fence recovery", mavlink.MAV_SEVERITY_NOTICE)
             return mavlink.MAV_RESULT_FAILED
         if mode is not self.mode:
             self._set_mode(mode)
@@ -710,6 +775,9 @@ class Autopilot:
                     return ack(R.MAV_RESULT_ACCEPTED)
                 if self.booting:
                     self._text("PreArm: AHRS not healthy", R.MAV_SEVERITY_CRITICAL)
+                    return ack(R.MAV_RESULT_FAILED)
+                if self._fence_enabled() and self.fence_shapes.breached((self.state.east, self.state.north)):
+                    self._text(f"PreArm: Vehicle breaching {fence.POLYGON_NAME} fence", R.MAV_SEVERITY_CRITICAL)
                     return ack(R.MAV_RESULT_FAILED)
                 self.armed = True
                 self._text("Arming motors")

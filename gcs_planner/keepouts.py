@@ -1,0 +1,169 @@
+"""Verified upload of the keep-outs to a fleet: fence, rally points, the fence parameters.
+
+After the missions (:mod:`.upload`), per vehicle and all vehicles at once:
+
+1. the fence (:func:`.fence.fence_items`, ``MAV_MISSION_TYPE_FENCE``) and then the rally
+   points (``MAV_MISSION_TYPE_RALLY``), each by the same verified upload as the mission
+   (:func:`.upload.verified_upload`: upload, download, compare with what the autopilot
+   stores);
+2. the fence parameters (:func:`.fence.fence_parameters`): each read, set where it differs,
+   and checked back (the parameter protocol answers a PARAM_SET with the value now held).
+
+The mission goes first and is never touched here: a fence the vehicle refuses (too many
+items, an unsupported item) fails this vehicle's keep-outs with the vehicle named and the
+reason, and its verified mission stays as it is. The fence is enabled only once fence and
+rally points are verified.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass, field
+
+from .fence import (
+    MISSION_TYPE_FENCE,
+    MISSION_TYPE_RALLY,
+    FenceAction,
+    Geofence,
+    fence_items,
+    fence_parameters,
+    rally_items,
+)
+from .link import Link, LinkError, ParamRead, ParamSet
+from .mission import MissionItem
+from .plan import Plan
+from .upload import Progress, UploadOptions, verified_upload
+
+
+@dataclass
+class KeepoutReport:
+    """What happened to one vehicle's fence, rally points and fence parameters."""
+
+    vehicle_id: int
+    fence_items: int = 0
+    rally_items: int = 0
+    fence_verified: bool = False
+    rally_verified: bool = False
+    enabled: bool = False  # the fence parameters are set and checked back
+    action: str | None = None
+    parameters: dict[str, float] = field(default_factory=dict)  # as the vehicle holds them
+    error: str | None = None
+    seconds: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+    def status(self) -> str:
+        """One line for the upload report."""
+        if self.error:
+            return f"FAILED: {self.error}"
+        parts = []
+        if self.fence_items:
+            parts.append(f"fence {self.fence_items} verified")
+        if self.rally_items:
+            parts.append(f"rally {self.rally_items} verified")
+        if self.enabled:
+            parts.append(f"enabled, action {self.action}")
+        elif self.fence_items:
+            parts.append("not enabled")
+        return ", ".join(parts) or "-"
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["seconds"] = round(self.seconds, 4)
+        return d
+
+
+def set_parameters(link: Link, wanted: dict[str, float], options: UploadOptions) -> dict[str, float]:
+    """Read each parameter, set those that differ, check them back; return what the vehicle
+    holds. Raises :class:`LinkError` naming a parameter it lacks or would not take."""
+    ident = link.wait_vehicle()
+    vid = ident.system_id
+    read = ParamRead(tuple(wanted), vid, ident.component_id, options.param_timing)
+    link.run(read)
+    missing = [n for n in wanted if n not in read.values]
+    if missing:
+        raise LinkError(vid, f"the vehicle has no parameter {', '.join(missing)}: fence not enabled")
+    held = dict(read.values)
+    for name, value in wanted.items():
+        if held[name] == value:
+            continue
+        op = ParamSet(name, value, vid, ident.component_id, read.types[name], options.param_timing)
+        outcome = link.run(op)
+        if not outcome.ok:
+            raise LinkError(vid, f"{outcome.message}; fence not enabled")
+        held[name] = op.kept if op.kept is not None else value
+    return held
+
+
+def upload_keepouts(
+    link: Link,
+    fence: Sequence[MissionItem],
+    rally: Sequence[MissionItem],
+    *,
+    action: FenceAction = FenceAction.RTL,
+    enable: bool = True,
+    options: UploadOptions | None = None,
+    progress: Progress | None = None,
+) -> KeepoutReport:
+    """Fence, then rally points, then the fence parameters, for the vehicle on ``link``.
+
+    Never raises for a vehicle failure: the report carries the reason.
+    """
+    opts = options or UploadOptions()
+    t0 = time.monotonic()
+    ident = link.wait_vehicle()
+    vid = ident.system_id
+    rep = KeepoutReport(vehicle_id=vid)
+
+    def say(kind: str) -> Callable[[str, int, int], None] | None:
+        if progress is None:
+            return None
+        return lambda phase, done, total: progress(vid, f"{kind} {phase}", done, total)
+
+    try:
+        if fence:
+            verified_upload(link, fence, options=opts, progress=say("fence"), mission_type=MISSION_TYPE_FENCE)
+            rep.fence_items, rep.fence_verified = len(fence), True
+        if rally:
+            verified_upload(link, rally, options=opts, progress=say("rally"), mission_type=MISSION_TYPE_RALLY)
+            rep.rally_items, rep.rally_verified = len(rally), True
+        wanted = fence_parameters(ident.autopilot, action, enable=enable, rally=bool(rally)) if fence else {}
+        if wanted:
+            if progress:
+                progress(vid, "fence params", 0, len(wanted))
+            rep.parameters = set_parameters(link, wanted, opts)
+            rep.enabled, rep.action = enable, action.value
+    except LinkError as err:
+        rep.error = err.reason
+    except Exception as err:  # noqa: BLE001 - one vehicle's bug must not sink the others
+        rep.error = f"{type(err).__name__}: {err}"
+    if rep.error and progress:
+        progress(vid, "failed", 0, 1)
+    rep.seconds = time.monotonic() - t0
+    return rep
+
+
+def upload_fleet_keepouts(
+    plan: Plan,
+    links: dict[int, Link],
+    fence: Geofence,
+    *,
+    rally: bool = True,
+    action: FenceAction = FenceAction.RTL,
+    enable: bool = True,
+    options: UploadOptions | None = None,
+    progress: Progress | None = None,
+) -> list[KeepoutReport]:
+    """:func:`upload_keepouts` for every vehicle in ``links`` (vehicle id -> link), all at
+    once; one report per vehicle, in the order of ``links``."""
+    f_items = fence_items(plan, fence)
+    r_items = rally_items(plan, fence) if rally else ()
+    with ThreadPoolExecutor(max_workers=max(1, len(links)), thread_name_prefix="keepouts") as pool:
+        futures = {vid: pool.submit(upload_keepouts, link, f_items, r_items, action=action, enable=enable,
+                                    options=options, progress=progress)
+                   for vid, link in links.items()}
+        return [futures[vid].result() for vid in links]
