@@ -112,12 +112,15 @@ def plan(scenario: Path | None, as_json: bool, plot: Path | None, solver: str, s
 
     result = plan_mission(sc, solver=solver, k=k, seed=seed, exposure=exposure,  # type: ignore[arg-type]
                           reserve=reserve, wind_en=wind or (0.0, 0.0))
+    from .fence import geofence, plan_json
+
+    keepouts = geofence(result)
     if plot is not None:
         from .plots import plot_plan
 
-        plot_plan(result, plot)
+        plot_plan(result, plot, keepouts)
     if as_json:
-        click.echo(json.dumps(result.to_dict(), indent=1))
+        click.echo(json.dumps(plan_json(result, keepouts), indent=1))
     else:
         from rich.console import Console
 
@@ -178,17 +181,24 @@ def _start_embedded_fleet(sc: Any, speedup: float, wind: tuple[float, float] = (
     raise AssertionError  # unreachable
 
 
-def _report_table(reports: list, sc: Any) -> Any:
+def _report_table(reports: list, sc: Any, keepouts: dict | None = None) -> Any:
     from rich.table import Table
 
     t = Table(title=f"{sc.name}: missions")
-    for col in ("vehicle", "target", "items", "speed m/s", "TOT s", "status"):
-        t.add_column(col, justify="right" if col not in ("status",) else "left")
+    cols = ["vehicle", "target", "items", "speed m/s", "TOT s", "status"]
+    if keepouts is not None:
+        cols.append("fence / rally")
+    for col in cols:
+        t.add_column(col, justify="right" if col not in ("status", "fence / rally") else "left")
     for r in reports:
         status = "verified" if r.verified else f"FAILED: {r.error}"
-        t.add_row(str(r.vehicle_id), str(r.target_id if r.target_id is not None else "-"), str(r.items),
-                  f"{r.speed_mps:.2f}" if r.speed_mps is not None else "-",
-                  f"{r.tot_s:.1f}" if r.tot_s is not None else "-", status)
+        row = [str(r.vehicle_id), str(r.target_id if r.target_id is not None else "-"), str(r.items),
+               f"{r.speed_mps:.2f}" if r.speed_mps is not None else "-",
+               f"{r.tot_s:.1f}" if r.tot_s is not None else "-", status]
+        if keepouts is not None:
+            k = keepouts.get(r.vehicle_id)
+            row.append(k.status() if k is not None else "not uploaded (mission not verified)")
+        t.add_row(*row)
     return t
 
 
@@ -215,14 +225,24 @@ def _report_table(reports: list, sc: Any) -> Any:
 @WIND_OPTION
 @SIGNING_KEY_OPTION
 @RESERVE_OPTION
+@click.option("--fence/--no-fence", "with_fence", default=True, show_default=True,
+              help="Also upload the geofence (the area as an inclusion polygon, each keep-out disc as an "
+                   "exclusion circle), verified, and enable it on the vehicle.")
+@click.option("--rally/--no-rally", "with_rally", default=True, show_default=True,
+              help="With the fence: also upload a rally point at every vehicle's start.")
+@click.option("--fence-action", type=click.Choice(["rtl", "guided", "report"]), default="rtl",
+              show_default=True, help="What the vehicle does on a breach (ArduPlane FENCE_ACTION 1, 6, 0).")
 @user_errors
 def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...], sitl: bool, as_json: bool,
            solver: str, seed: int, speedup: float, gcs_sysid: int, fly: bool, no_correct: bool,
            plot: Path | None, mock_wind: str | None, wind: tuple[float, float] | None,
-           signing_key: str | None, reserve: float) -> None:
+           signing_key: str | None, reserve: float, with_fence: bool, with_rally: bool,
+           fence_action: str) -> None:
     """Plan SCENARIO and upload verified missions to every vehicle, all at once.
 
-    With neither --connect nor --sitl, an embedded mock fleet (sitl_mock) plays the vehicles.
+    Then, unless --no-fence, the geofence and rally points, each verified, and the fence
+    enabled through the vehicle's parameters. With neither --connect nor --sitl, an
+    embedded mock fleet (sitl_mock) plays the vehicles.
     """
     from contextlib import ExitStack
 
@@ -251,6 +271,14 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
     wind_en = wind or (mock_wind_en if mock_wind and not (sitl or urls) else (0.0, 0.0))
     key = _signing_key(signing_key)
     result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind_en)
+    keepouts = None
+    if with_fence:  # validated before anything is sent: a plan the fence would steer is refused
+        from .fence import FenceAction, check_plan_inside, geofence
+
+        keepouts = geofence(result)
+        check_plan_inside(result, keepouts)
+    upload_all = upload_plan if keepouts is None else _with_keepouts(
+        upload_plan, keepouts, rally=with_rally, action=FenceAction(fence_action))
 
     embedded = not sitl and not urls
     with ExitStack() as stack:
@@ -265,16 +293,20 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
                        f"{fleet.port(sc.vehicles[-1].id)}", err=True)
         links = _open_links(stack, urls, system_id=gcs_sysid, signing_key=key)
         try:
-            reports = _upload_with_progress(result, links, upload_plan, quiet=as_json,
+            reports = _upload_with_progress(result, links, upload_all, quiet=as_json,
                                             options=UploadOptions())
         except LinkError as err:
             fail(str(err), EXIT_LINK)
+        fence_reports = None
+        if keepouts is not None:
+            reports, fence_reports = reports
         failed = [r for r in reports if not r.verified]
-        if fly and not failed:
+        fence_failed = [k for k in (fence_reports or {}).values() if not k.ok]
+        if fly and not failed and not fence_failed:
             if not as_json:
                 from rich.console import Console
 
-                Console().print(_report_table(reports, sc))
+                Console().print(_report_table(reports, sc, fence_reports))
             flight = _fly(result, links, reports, correct=not no_correct, quiet=as_json)
             if plot is not None:
                 from .plots import plot_arrivals
@@ -284,21 +316,51 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
             return
 
     if as_json:
+        vehicles = [r.to_dict() for r in reports]
+        if fence_reports is not None:
+            for d in vehicles:
+                k = fence_reports.get(d["vehicle_id"])
+                d["keepouts"] = k.to_dict() if k is not None else None
         click.echo(json.dumps({
             "scenario": sc.name, "solver": result.solver,
             "embedded_mock": embedded,
-            "verified": all(r.verified for r in reports),
-            "vehicles": [r.to_dict() for r in reports],
+            "verified": all(r.verified for r in reports) and not fence_failed,
+            "fence": None if keepouts is None else {**keepouts.to_dict()["fence"], "action": fence_action,
+                                                    "rally": with_rally},
+            "vehicles": vehicles,
         }, indent=1))
     else:
         from rich.console import Console
 
-        Console().print(_report_table(reports, sc))
+        Console().print(_report_table(reports, sc, fence_reports))
+        if keepouts is not None and keepouts.turn_back_short_m > 0:
+            click.echo(f"note: the inclusion fence lies {keepouts.inset_m:.0f} m inside the area, "
+                       f"{keepouts.turn_back_short_m:.0f} m less than a U-turn needs (the plan flies "
+                       "that close to the edge)", err=True)
     failed = [r for r in reports if not r.verified]
     for r in failed:
         click.echo(f"gcs-plan: error: vehicle {r.vehicle_id}: {r.error}", err=True)
-    if failed:
+    for k in fence_failed:
+        click.echo(f"gcs-plan: error: vehicle {k.vehicle_id}: {k.error} (its mission is verified)", err=True)
+    if failed or fence_failed:
         sys.exit(EXIT_LINK)
+
+
+def _with_keepouts(upload_plan: Callable[..., list], keepouts: Any, *, rally: bool, action: Any) -> Callable:
+    """``upload_plan`` followed by the fence and rally points of every verified vehicle
+    (:mod:`.keepouts`); returns (mission reports, keep-out reports by vehicle id)."""
+
+    def upload_all(plan_result: Any, links: list, options: Any = None, progress: Any = None) -> tuple:
+        from .keepouts import upload_fleet_keepouts
+
+        reports = upload_plan(plan_result, links, options=options, progress=progress)
+        by_id = {link.vehicle_id: link for link in links}
+        verified = {r.vehicle_id: by_id[r.vehicle_id] for r in reports if r.verified}
+        keep = upload_fleet_keepouts(plan_result, verified, keepouts, rally=rally, action=action,
+                                     options=options, progress=progress)
+        return reports, {k.vehicle_id: k for k in keep}
+
+    return upload_all
 
 
 def _open_links(stack: Any, urls: tuple[str, ...], **kw: Any) -> list:
@@ -442,9 +504,11 @@ def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, as_json: b
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the DPSO solver.")
 @RESERVE_OPTION
 @WIND_OPTION
+@click.option("--fence/--no-fence", "with_fence", default=True, show_default=True,
+              help="plan format: write the geofence and rally points (geoFence, rallyPoints) too.")
 @user_errors
 def export(scenario: Path | None, fmt: str, out_dir: Path, autopilot: str, solver: str, seed: int,
-           reserve: float, wind: tuple[float, float] | None) -> None:
+           reserve: float, wind: tuple[float, float] | None, with_fence: bool) -> None:
     """Plan SCENARIO and write each vehicle's mission as a file (written atomically)."""
     from .export import ExportError, export_missions
     from .mission import Autopilot
@@ -454,7 +518,7 @@ def export(scenario: Path | None, fmt: str, out_dir: Path, autopilot: str, solve
     sc = load_scenario(scenario)
     result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind or (0.0, 0.0))
     try:
-        paths = export_missions(result, out_dir, fmt, Autopilot(autopilot))
+        paths = export_missions(result, out_dir, fmt, Autopilot(autopilot), with_fence)
     except ExportError as err:
         fail(str(err), EXIT_INPUT)
     for p in paths:

@@ -9,6 +9,11 @@ and Mission Planner write them.
   ``plannedHomePosition``, not among the items (QGroundControl adds it itself for
   ArduPilot); ``firmwareType`` says whose conventions the items follow (3 ArduPilot,
   12 PX4), ``vehicleType`` 1 (fixed wing).
+  With the plan's geofence (:mod:`.fence`), ``geoFence`` holds the inclusion polygon
+  (``inclusion: true``) and an exclusion circle per keep-out disc (``inclusion: false``),
+  each ``version`` 1, in a section of ``version`` 2, and ``rallyPoints`` the rally points
+  as ``[lat, lon, alt]`` (altitude above home), as QGroundControl's GeoFenceController and
+  RallyPointController write them.
 - ``.waypoints`` (QGC WPL 110, tab separated): line 0 is home (frame 0, altitude above
   mean sea level), as MAVProxy and Mission Planner expect; the mission follows.
 
@@ -24,6 +29,7 @@ import os
 import tempfile
 from pathlib import Path
 
+from .fence import Geofence, geofence
 from .mission import (
     CMD_WAYPOINT,
     FILE_FRAME,
@@ -61,8 +67,33 @@ def _num(v: float) -> float | int:
     return int(v) if float(v).is_integer() else float(v)
 
 
-def plan_document(plan: Plan, mission: VehicleMission) -> dict:
-    """The QGroundControl ``.plan`` JSON of one vehicle's mission."""
+def _degrees(plan: Plan, east: float, north: float) -> list[float]:
+    lat, lon = to_global(plan.scenario.origin, float(east), float(north))
+    return [lat / 1e7, lon / 1e7]
+
+
+def geofence_section(plan: Plan, fence: Geofence | None) -> dict:
+    """The ``.plan`` file's ``geoFence`` (empty without a fence)."""
+    if fence is None:
+        return {"circles": [], "polygons": [], "version": 2}
+    return {
+        "circles": [{"circle": {"center": _degrees(plan, c.x, c.y), "radius": _num(c.radius_m)},
+                     "inclusion": False, "version": 1} for c in fence.exclusions],
+        "polygons": [{"inclusion": True, "polygon": [_degrees(plan, e, n) for e, n in fence.inclusion],
+                      "version": 1}],
+        "version": 2,
+    }
+
+
+def rally_section(plan: Plan, fence: Geofence | None) -> dict:
+    """The ``.plan`` file's ``rallyPoints``: ``[lat, lon, alt above home]`` each."""
+    points = [] if fence is None else [[*_degrees(plan, e, n), _num(fence.altitude_m)] for e, n in fence.rally]
+    return {"points": points, "version": 2}
+
+
+def plan_document(plan: Plan, mission: VehicleMission, fence: Geofence | None = None) -> dict:
+    """The QGroundControl ``.plan`` JSON of one vehicle's mission (with its geofence and
+    rally points when ``fence`` is given)."""
     items = []
     for jump, it in enumerate(_mission_items(mission), start=1):
         positional = it.command in POSITIONAL
@@ -82,7 +113,7 @@ def plan_document(plan: Plan, mission: VehicleMission) -> dict:
     home = _home(plan, mission)
     return {
         "fileType": "Plan",
-        "geoFence": {"circles": [], "polygons": [], "version": 2},
+        "geoFence": geofence_section(plan, fence),
         "groundStation": "QGroundControl",
         "mission": {
             "cruiseSpeed": round(mission.speed_mps, 3),
@@ -94,7 +125,7 @@ def plan_document(plan: Plan, mission: VehicleMission) -> dict:
             "vehicleType": MAV_TYPE_FIXED_WING,
             "version": 2,
         },
-        "rallyPoints": {"points": [], "version": 2},
+        "rallyPoints": rally_section(plan, fence),
         "version": 1,
     }
 
@@ -116,15 +147,18 @@ def wpl_text(plan: Plan, mission: VehicleMission) -> str:
     return "\n".join(lines) + "\n"
 
 
-def mission_files(plan: Plan, fmt: str, autopilot: Autopilot = Autopilot.ARDUPILOT) -> dict[str, str]:
-    """File name -> content for every assigned vehicle (nothing written)."""
+def mission_files(plan: Plan, fmt: str, autopilot: Autopilot = Autopilot.ARDUPILOT,
+                  fence: bool = True) -> dict[str, str]:
+    """File name -> content for every assigned vehicle (nothing written); a ``.plan`` file
+    carries the plan's geofence and rally points unless ``fence`` is false."""
     if fmt not in FORMATS:
         raise ExportError(f"unknown format {fmt!r}; choose from {', '.join(FORMATS)}")
+    keepouts = geofence(plan) if fence and fmt == "plan" else None
     out = {}
     for vid, m in plan_missions(plan, autopilot).items():
         name = f"{plan.scenario.name}-vehicle{vid}{SUFFIX[fmt]}"
         if fmt == "plan":
-            out[name] = json.dumps(plan_document(plan, m), indent=2) + "\n"
+            out[name] = json.dumps(plan_document(plan, m, keepouts), indent=2) + "\n"
         else:
             out[name] = wpl_text(plan, m)
     return out
@@ -146,9 +180,9 @@ def write_atomically(path: Path, text: str) -> None:
 
 
 def export_missions(plan: Plan, out_dir: str | Path, fmt: str,
-                    autopilot: Autopilot = Autopilot.ARDUPILOT) -> list[Path]:
+                    autopilot: Autopilot = Autopilot.ARDUPILOT, fence: bool = True) -> list[Path]:
     """Write one mission file per assigned vehicle into ``out_dir`` (created if missing)."""
-    files = mission_files(plan, fmt, autopilot)
+    files = mission_files(plan, fmt, autopilot, fence)
     d = Path(out_dir)
     if d.exists() and not d.is_dir():
         raise ExportError(f"{d}: exists and is not a directory")

@@ -315,3 +315,10 @@ def fence_parameters(autopilot: Autopilot, action: FenceAction, *, enable: bool 
     if autopilot is Autopilot.PX4 and act is not None:
         return {act[0]: act[1]}
     return {}
+
+
+def plan_json(plan: Plan, fence: Geofence | None = None) -> dict:
+    """The plan JSON (:meth:`.plan.Plan.to_dict`) with its ``fence`` and ``rally`` keys."""
+    d = plan.to_dict()
+    d.update((fence if fence is not None else geofence(plan)).to_dict())
+    return d

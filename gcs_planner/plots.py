@@ -16,14 +16,29 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.patches import Circle  # noqa: E402
+from matplotlib.patches import Circle, Polygon  # noqa: E402
 
+from .fence import Geofence  # noqa: E402
 from .plan import Plan  # noqa: E402
 
 
-def plan_figure(plan: Plan) -> Figure:
+def _draw_fence(ax, fence: Geofence, km: float) -> None:
+    """The inclusion fence (dashed outline), the exclusion circles (outlined over the
+    keep-out discs) and the rally points."""
+    ax.add_patch(Polygon(fence.inclusion * km, closed=True, fill=False, ec="tab:green", ls="--", lw=1.2,
+                         label=f"inclusion fence ({fence.inset_m:.0f} m inside the area)"))
+    for i, c in enumerate(fence.exclusions):
+        ax.add_patch(Circle((c.x * km, c.y * km), c.radius_m * km, fill=False, ec="tab:red", lw=1.2,
+                            label="exclusion fence" if i == 0 else None))
+    if len(fence.rally):
+        ax.plot(fence.rally[:, 0] * km, fence.rally[:, 1] * km, "s", mfc="none", mec="tab:green", ms=11,
+                label="rally points", zorder=4)
+
+
+def plan_figure(plan: Plan, fence: Geofence | None = None) -> Figure:
     """Area, threats and keep-out discs, Voronoi edges, waypoint routes, smoothed paths,
-    starts and targets, labelled, with a legend."""
+    starts and targets, labelled, with a legend; and the geofence and rally points when
+    ``fence`` is given."""
     sc = plan.scenario
     xmin, ymin, xmax, ymax = sc.area_m
     fig, ax = plt.subplots(figsize=(12.5, 9), dpi=110)
@@ -41,6 +56,8 @@ def plan_figure(plan: Plan) -> Figure:
             ax.add_patch(Circle((t.x * km, t.y * km), t.radius_m * km, color="tab:red", alpha=0.18,
                                 label="keep-out" if first else None))
             first = False
+    if fence is not None:
+        _draw_fence(ax, fence, km)
     colours = plt.get_cmap("tab10")
     for i, vp in enumerate(plan.vehicles):
         v = vp.vehicle
@@ -94,9 +111,9 @@ def save_figure(fig: Figure, out: str | os.PathLike) -> None:
         plt.close(fig)
 
 
-def plot_plan(plan: Plan, out: str | os.PathLike) -> None:
-    """Draw the plan (Fig. 5) into a PNG file."""
-    save_figure(plan_figure(plan), out)
+def plot_plan(plan: Plan, out: str | os.PathLike, fence: Geofence | None = None) -> None:
+    """Draw the plan (Fig. 5), with its geofence when given, into a PNG file."""
+    save_figure(plan_figure(plan, fence), out)
 
 
 def arrival_figure(plan: Plan, distance_log: dict[int, list[tuple[float, float]]],
