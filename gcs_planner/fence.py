@@ -14,7 +14,10 @@ vehicle of the plan:
 
 Fence items go with ``mission_type = MAV_MISSION_TYPE_FENCE`` in ``MAV_FRAME_GLOBAL_INT``
 (their altitude is unused: z = 0), rally points with ``MAV_MISSION_TYPE_RALLY`` in
-``MAV_FRAME_GLOBAL_RELATIVE_ALT_INT``.
+``MAV_FRAME_GLOBAL_RELATIVE_ALT_INT``. What each autopilot gives back of them when
+downloaded is :meth:`.mission.Autopilot.stored` (ArduPilot: a fence item in frame 0 with
+z = 0, a rally point in frame 3 with its altitude in whole metres), so the mission's
+:func:`.mission.mission_differences` verifies them too.
 
 Why the inset: a vehicle that crosses the inclusion fence turns back; a fixed-wing U-turn
 needs two turn radii across, plus a margin (:func:`turn_back_m`: ``2 R + 50 m``, R the
@@ -39,7 +42,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
@@ -250,54 +253,6 @@ def rally_items(plan: Plan, fence: Geofence) -> tuple[MissionItem, ...]:
         items.append(MissionItem(seq=len(items), command=CMD_RALLY_POINT, frame=RALLY_FRAME,
                                  x=x, y=y, z=f32(fence.altitude_m), mission_type=MISSION_TYPE_RALLY))
     return tuple(items)
-
-
-def stored_item(item: MissionItem, autopilot: Autopilot) -> MissionItem:
-    """A fence or rally item as the autopilot gives it back when downloaded.
-
-    ArduPilot (``MissionItemProtocol_Fence``/``_Rally``): a fence item comes back in frame 0
-    with z = 0, its param1 (vertex count, radius) kept; a rally point in frame 3
-    (``GLOBAL_RELATIVE_ALT``) with its altitude in whole metres (int16) and params 1-4 zero.
-    PX4 and others: as sent.
-    """
-    if autopilot is not Autopilot.ARDUPILOT:
-        return replace(item, current=0)
-    if item.mission_type == MISSION_TYPE_FENCE:
-        return replace(item, frame=mavlink.MAV_FRAME_GLOBAL, z=0.0, current=0, autocontinue=0,
-                       param2=0.0, param3=0.0, param4=0.0)
-    if item.mission_type == MISSION_TYPE_RALLY:
-        return replace(item, frame=mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, z=float(int(item.z)),
-                       current=0, autocontinue=0, param1=0.0, param2=0.0, param3=0.0, param4=0.0)
-    return item
-
-
-def stored_differences(sent: Sequence[MissionItem], received: Sequence[MissionItem],
-                       autopilot: Autopilot) -> list[str]:
-    """How a downloaded fence or rally list differs from what the autopilot should store
-    (empty: verified). ``autocontinue`` and ``current`` are not compared (ArduPilot zeroes
-    them); command, frame, position, altitude (1 cm) and params (float32) are."""
-    kind = "fence" if sent and sent[0].mission_type == MISSION_TYPE_FENCE else "rally"
-    if len(received) != len(sent):
-        return [f"the vehicle holds {len(received)} {kind} items, {len(sent)} were sent"]
-    out = []
-    for a, b in zip(sent, received, strict=True):
-        want = stored_item(a, autopilot)
-        if b.command != want.command:
-            out.append(f"{kind} item {a.seq}: command {b.command}, expected {want.command}")
-        elif b.frame != want.frame:
-            out.append(f"{kind} item {a.seq}: frame {b.frame}, expected {want.frame}")
-        elif (b.x, b.y) != (want.x, want.y):
-            out.append(f"{kind} item {a.seq}: position {b.lat_deg:.7f},{b.lon_deg:.7f}, "
-                       f"expected {want.lat_deg:.7f},{want.lon_deg:.7f}")
-        elif abs(b.z - want.z) > 0.01:
-            out.append(f"{kind} item {a.seq}: altitude {b.z:g}, expected {want.z:g}")
-        else:
-            for name in ("param1", "param2", "param3", "param4"):
-                p, q = getattr(want, name), getattr(b, name)
-                if abs(p - q) > 1e-6 * max(1.0, abs(p)):
-                    out.append(f"{kind} item {a.seq}: {name} {q:g}, expected {p:g}")
-                    break
-    return out
 
 
 # ------------------------------------------------------------------ parameters

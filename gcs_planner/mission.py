@@ -58,6 +58,9 @@ from .plan import Plan, VehiclePlan
 from .scenario import Origin
 
 FRAME = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+#: The frame of a command without a position (DO_CHANGE_SPEED), as MAVLink specifies it;
+#: PX4 refuses such an item in a global frame (MAV_MISSION_UNSUPPORTED).
+FRAME_NONE = mavlink.MAV_FRAME_MISSION
 CMD_WAYPOINT = mavlink.MAV_CMD_NAV_WAYPOINT
 CMD_TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF
 CMD_LOITER_UNLIM = mavlink.MAV_CMD_NAV_LOITER_UNLIM
@@ -71,6 +74,8 @@ POSITIONAL = frozenset({CMD_WAYPOINT, CMD_TAKEOFF, CMD_LOITER_UNLIM})
 FILE_FRAME = {mavlink.MAV_FRAME_GLOBAL_INT: mavlink.MAV_FRAME_GLOBAL,
               mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
               mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT}
+#: How a fence item or a rally point is named in a verification failure.
+ITEM_KIND = {mavlink.MAV_MISSION_TYPE_FENCE: "fence item", mavlink.MAV_MISSION_TYPE_RALLY: "rally item"}
 FRAME_GLOBAL = mavlink.MAV_FRAME_GLOBAL  # home in a WPL file: altitude above mean sea level
 MAV_TYPE_FIXED_WING = mavlink.MAV_TYPE_FIXED_WING
 
@@ -119,6 +124,30 @@ class Autopilot(Enum):
         """Upload overwrites the stored mission item by item (ArduPilot), not atomically."""
         return self is Autopilot.ARDUPILOT
 
+    def stored(self, item: MissionItem) -> MissionItem:
+        """``item`` as this autopilot hands it back once stored exactly (what a download of a
+        faithfully stored mission holds).
+
+        Only encodings that fly the same are absorbed; anything that would change the flight
+        (a radius cut to whole metres, a position moved) still differs. ArduPilot keeps
+        positions in degE7 whatever the frame and returns an integer frame as its float twin
+        (6 -> 3, 5 -> 0), and a command without a position in frame 0
+        (``../shared/ardupilot/README.md``, measured on ArduPlane 4.7).
+        """
+        if self is not Autopilot.ARDUPILOT:
+            return item
+        if item.mission_type == mavlink.MAV_MISSION_TYPE_FENCE:
+            # MissionItemProtocol_Fence: frame 0, z 0, only param1 (vertex count, radius) kept
+            return replace(item, frame=mavlink.MAV_FRAME_GLOBAL, z=0.0, autocontinue=0,
+                           param2=0.0, param3=0.0, param4=0.0)
+        if item.mission_type == mavlink.MAV_MISSION_TYPE_RALLY:
+            # MissionItemProtocol_Rally: frame 3, the altitude in whole metres (int16), no params
+            return replace(item, frame=mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, z=float(int(item.z)),
+                           autocontinue=0, param1=0.0, param2=0.0, param3=0.0, param4=0.0)
+        if item.command in POSITIONAL:
+            return replace(item, frame=FILE_FRAME.get(item.frame, item.frame))
+        return replace(item, frame=mavlink.MAV_FRAME_GLOBAL)
+
 
 @dataclass(frozen=True)
 class MissionItem:
@@ -150,25 +179,27 @@ class MissionItem:
         """Why ``other`` (as downloaded) is not this item, or ``None`` when it is.
 
         ``current`` is vehicle state, not mission data, and is not compared; nor are the
-        frame and position of non-positional commands. Floats compare to float32
-        precision, altitude to 1 cm (ArduPilot stores centimetres).
+        frame and position of non-positional commands (every fence item and rally point
+        is positional). Floats compare to float32 precision, altitude to 1 cm (ArduPilot
+        stores centimetres).
         """
+        what = f"{ITEM_KIND.get(self.mission_type, 'item')} {self.seq}"
         if other.command != self.command:
-            return f"item {self.seq}: command {other.command}, expected {self.command}"
+            return f"{what}: command {other.command}, expected {self.command}"
         if other.autocontinue != self.autocontinue:
-            return f"item {self.seq}: autocontinue {other.autocontinue}, expected {self.autocontinue}"
+            return f"{what}: autocontinue {other.autocontinue}, expected {self.autocontinue}"
         for name in ("param1", "param2", "param3", "param4"):
             a, b = getattr(self, name), getattr(other, name)
             if not _close(a, b, 1e-6 * max(1.0, abs(a))):
-                return f"item {self.seq}: {name} {b:g}, expected {a:g}"
-        if self.command in POSITIONAL:
+                return f"{what}: {name} {b:g}, expected {a:g}"
+        if self.command in POSITIONAL or self.mission_type != mavlink.MAV_MISSION_TYPE_MISSION:
             if other.frame != self.frame:
-                return f"item {self.seq}: frame {other.frame}, expected {self.frame}"
+                return f"{what}: frame {other.frame}, expected {self.frame}"
             if (other.x, other.y) != (self.x, self.y):
-                return (f"item {self.seq}: position {other.lat_deg:.7f},{other.lon_deg:.7f}, "
+                return (f"{what}: position {other.lat_deg:.7f},{other.lon_deg:.7f}, "
                         f"expected {self.lat_deg:.7f},{self.lon_deg:.7f}")
             if not _close(self.z, other.z, 0.01):
-                return f"item {self.seq}: altitude {other.z:g}, expected {self.z:g}"
+                return f"{what}: altitude {other.z:g}, expected {self.z:g}"
         return None
 
 
@@ -341,7 +372,9 @@ def vehicle_mission(
         x = y = 0
         if en is not None:
             x, y = to_global(sc.origin, float(en[0]), float(en[1]))
-        items.append(MissionItem(seq=len(items), command=command, x=x, y=y, z=f32(z) if en is not None else 0.0,
+        frame = FRAME if en is not None else FRAME_NONE
+        items.append(MissionItem(seq=len(items), command=command, frame=frame, x=x, y=y,
+                                 z=f32(z) if en is not None else 0.0,
                                  **{k: f32(v) for k, v in params.items()}))
         return len(items) - 1
 
@@ -414,15 +447,17 @@ def mission_differences(
 ) -> list[str]:
     """How a downloaded mission differs from the one sent (empty: verified).
 
-    ArduPilot's item 0 is its own home position and is not compared.
+    Each item sent is compared with what the autopilot stores of it
+    (:meth:`Autopilot.stored`); ArduPilot's item 0 is its own home position and is not compared.
     """
     if len(received) != len(sent):
-        return [f"the vehicle holds {len(received)} items, {len(sent)} were sent"]
+        kind = ITEM_KIND.get(sent[0].mission_type, "item") if sent else "item"
+        return [f"the vehicle holds {len(received)} {kind}s, {len(sent)} were sent"]
     out = []
     for a, b in zip(sent, received, strict=True):
-        if autopilot.home_item and a.seq == 0:
+        if autopilot.home_item and a.seq == 0 and a.mission_type == mavlink.MAV_MISSION_TYPE_MISSION:
             continue
-        why = a.difference(b)
+        why = autopilot.stored(a).difference(b)
         if why:
             out.append(why)
     return out

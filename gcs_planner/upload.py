@@ -26,7 +26,6 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, fields
 
-from .fence import stored_differences
 from .link import Clear, Download, Link, LinkError, ParamRead, Result, Timing, Upload
 from .link.transfer import RETRY_WHEN_READY, TYPE_NAME, mavlink
 from .mission import (
@@ -178,8 +177,7 @@ def verified_upload(
         if not outcome.ok:
             why = f"{outcome.message}; then {got.message}"
         _fail(link, vid, ident.autopilot, why, opts, mission_type)
-    compare = mission_differences if mission_type == MISSION else stored_differences
-    diff = compare(items, down.items, ident.autopilot)
+    diff = mission_differences(items, down.items, ident.autopilot)
     if diff:
         more = f" (and {len(diff) - 1} more differences)" if len(diff) > 1 else ""
         why = f"verification failed: {diff[0]}{more}"

@@ -181,6 +181,48 @@ def _int_xy_to_float(frame: int, x: int, y: int) -> tuple[float, float]:
     return x / scale, y / scale
 
 
+#: The float twin of each integer global frame (ArduPilot hands stored items back in it).
+_FLOAT_TWIN = {
+    mavlink.MAV_FRAME_GLOBAL_INT: mavlink.MAV_FRAME_GLOBAL,
+    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+}
+#: Commands ArduPilot stores with a location.
+_WITH_LOCATION = frozenset({
+    mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_CMD_NAV_LOITER_UNLIM,
+    mavlink.MAV_CMD_NAV_LOITER_TURNS, mavlink.MAV_CMD_NAV_LOITER_TIME, mavlink.MAV_CMD_NAV_LAND,
+    mavlink.MAV_CMD_NAV_LOITER_TO_ALT, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+})
+_LOITERS = frozenset({mavlink.MAV_CMD_NAV_LOITER_UNLIM, mavlink.MAV_CMD_NAV_LOITER_TURNS,
+                      mavlink.MAV_CMD_NAV_LOITER_TIME, mavlink.MAV_CMD_NAV_LOITER_TO_ALT})
+
+
+def ardupilot_storage(item: MissionItem) -> MissionItem:
+    """What ArduPlane 4.7 keeps of an uploaded item, as its download hands it back
+    (measured on ArduPlane SITL, ``shared/ardupilot/README.md``): an integer frame becomes its
+    float twin, a command without a location comes back in frame 0, a waypoint's hold time is
+    dropped (fixed wing ignores it), its acceptance and pass radii are whole metres (at most
+    255), a loiter radius is whole metres with its sign; a fence item comes back in frame 0
+    with z = 0 and only param1 (vertex count, radius), a rally point in frame 3 with its
+    altitude in whole metres and no params (``MissionItemProtocol_Fence`` / ``_Rally``);
+    neither keeps autocontinue."""
+    if item.mission_type == FENCE:
+        return replace(item, frame=mavlink.MAV_FRAME_GLOBAL, z=0.0, autocontinue=0,
+                       param2=0.0, param3=0.0, param4=0.0)
+    if item.mission_type == RALLY:
+        return replace(item, frame=mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, z=float(int(item.z)),
+                       autocontinue=0, param1=0.0, param2=0.0, param3=0.0, param4=0.0)
+    if item.mission_type != 0 or item.command not in _WITH_LOCATION:
+        return replace(item, frame=mavlink.MAV_FRAME_GLOBAL)
+    item = replace(item, frame=_FLOAT_TWIN.get(item.frame, item.frame))
+    if item.command == mavlink.MAV_CMD_NAV_WAYPOINT:
+        return replace(item, param1=0.0, param2=float(min(255, max(0, int(item.param2)))),
+                       param3=float(min(255, int(abs(item.param3)))))
+    if item.command in _LOITERS:
+        return replace(item, param3=float(math.trunc(item.param3)))
+    return item
+
+
 def _invalid_field(item: MissionItem) -> int | None:
     """The MAV_MISSION_RESULT for an item no autopilot would store, or None.
 
@@ -218,6 +260,8 @@ class MissionServer:
     every time the stored mission changes, so the autopilot can notice.
     ``refuse_uploads_with`` (a MAV_MISSION_RESULT) makes MISSION_COUNT be
     answered with that result, as ArduPlane does while it boots (NO_SPACE).
+    ``storage`` maps an accepted item to what the vehicle keeps of it (a download returns
+    that), e.g. :func:`ardupilot_storage`.
     """
 
     def __init__(
@@ -236,6 +280,7 @@ class MissionServer:
         mission_types: frozenset[int] = frozenset({MISSION, FENCE, RALLY}),
         max_fence_items: int = 84,
         max_rally_items: int = 20,
+        storage: Callable[[MissionItem], MissionItem] | None = None,
     ) -> None:
         self.system_id = system_id
         self.component_id = component_id
@@ -247,6 +292,7 @@ class MissionServer:
         self.upload_timeout_s = upload_timeout_s
         self.may_clear = may_clear
         self.current = current
+        self.storage = storage
         self.items: list[MissionItem] = []
         self.revision = 0
         self.mission_types = mission_types
@@ -281,18 +327,9 @@ class MissionServer:
 
     def item(self, seq: int, mission_type: int = MISSION) -> MissionItem | None:
         """The item as a download returns it (home for item 0 under ArduPilot's rule)."""
-        if mission_type != MISSION:
+        if mission_type != MISSION:  # stored as ``storage`` keeps them
             items = self.stored(mission_type)
-            if not 0 <= seq < len(items):
-                return None
-            it = items[seq]
-            if not self.ardupilot:
-                return it
-            if mission_type == FENCE:
-                return replace(it, frame=mavlink.MAV_FRAME_GLOBAL, z=0.0, current=0, autocontinue=0,
-                               param2=0.0, param3=0.0, param4=0.0)
-            return replace(it, frame=mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, z=float(int(it.z)),
-                           current=0, autocontinue=0, param1=0.0, param2=0.0, param3=0.0, param4=0.0)
+            return items[seq] if 0 <= seq < len(items) else None
         if seq == 0 and self.home is not None:
             item = replace(self.home(), seq=0)
         elif 0 <= seq < len(self.items):
@@ -396,6 +433,8 @@ class MissionServer:
             self._abandon(Outcome.UPLOAD_REFUSED)
             return [self._ack(peer, refusal, mt)]
         item = replace(item, current=0)
+        if self.storage is not None:
+            item = self.storage(item)
         up.received.append(item)
         if self._mode(mt) is UploadMode.IN_PLACE:
             stored = self.stored(mt)

@@ -23,11 +23,9 @@ from gcs_planner.fence import (
     geofence,
     plan_json,
     rally_items,
-    stored_differences,
-    stored_item,
     turn_back_m,
 )
-from gcs_planner.mission import Autopilot, to_global
+from gcs_planner.mission import Autopilot, mission_differences, to_global
 from gcs_planner.plan import plan_mission
 from gcs_planner.scenario import load_scenario
 
@@ -99,14 +97,19 @@ def test_fence_and_rally_items(paper):
 def test_ardupilot_stored_forms_verify_and_a_changed_altitude_does_not(paper):
     f = geofence(paper)
     for items in (fence_items(paper, f), rally_items(paper, f)):
-        stored = [stored_item(it, Autopilot.ARDUPILOT) for it in items]
-        assert stored_differences(items, stored, Autopilot.ARDUPILOT) == []
-        assert stored_differences(items, list(items), Autopilot.PX4) == []
+        stored = [Autopilot.ARDUPILOT.stored(it) for it in items]
+        assert {it.frame for it in stored} != {it.frame for it in items}
+        assert mission_differences(items, stored, Autopilot.ARDUPILOT) == []  # item 0 compared too
+        assert mission_differences(items, list(items), Autopilot.PX4) == []
+    fi = fence_items(paper, f)
+    moved = [Autopilot.ARDUPILOT.stored(it) for it in fi]
+    moved[0] = dataclasses.replace(moved[0], x=moved[0].x + 1)
+    assert mission_differences(fi, moved, Autopilot.ARDUPILOT)[0].startswith("fence item 0: position")
     ri = rally_items(paper, f)
-    assert stored_item(dataclasses.replace(ri[0], z=1000.7), Autopilot.ARDUPILOT).z == 1000.0  # int16 metres
-    low = [dataclasses.replace(stored_item(it, Autopilot.ARDUPILOT), z=990.0) for it in ri]
-    assert stored_differences(ri, low, Autopilot.ARDUPILOT)[0] == "rally item 0: altitude 990, expected 1000"
-    assert stored_differences(ri, low[:2], Autopilot.ARDUPILOT) == ["the vehicle holds 2 rally items, 4 were sent"]
+    assert Autopilot.ARDUPILOT.stored(dataclasses.replace(ri[0], z=1000.7)).z == 1000.0  # int16 metres
+    low = [dataclasses.replace(Autopilot.ARDUPILOT.stored(it), z=990.0) for it in ri]
+    assert mission_differences(ri, low, Autopilot.ARDUPILOT)[0] == "rally item 0: altitude 990, expected 1000"
+    assert mission_differences(ri, low[:2], Autopilot.ARDUPILOT) == ["the vehicle holds 2 rally items, 4 were sent"]
 
 
 def test_fence_parameters_enable_last():

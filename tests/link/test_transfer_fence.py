@@ -6,14 +6,13 @@ from __future__ import annotations
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from gcs_planner.fence import stored_differences
 from gcs_planner.link.transfer import Clear, Download, ParamSet, Result, Upload
-from gcs_planner.mission import Autopilot, MissionItem
+from gcs_planner.mission import Autopilot, MissionItem, mission_differences
 from sitl_mock.autopilot import Autopilot as MockAutopilot
 from sitl_mock.autopilot import VehicleConfig
 from sitl_mock.geo import LocalFrame
 from sitl_mock.mission_server import MissionItem as StoredItem
-from sitl_mock.mission_server import MissionServer, UploadMode
+from sitl_mock.mission_server import MissionServer, UploadMode, ardupilot_storage
 
 from .memory import Wire, run
 
@@ -55,7 +54,7 @@ class Recording:
 
 
 def ardupilot_server() -> MissionServer:
-    return MissionServer(1, 1, upload_mode=UploadMode.IN_PLACE, home=lambda: HOME)
+    return MissionServer(1, 1, upload_mode=UploadMode.IN_PLACE, home=lambda: HOME, storage=ardupilot_storage)
 
 
 @pytest.mark.parametrize(("items", "kind"), [(fence(), FENCE), (rally(), RALLY)])
@@ -72,7 +71,7 @@ def test_fence_and_rally_round_trip_with_their_mission_type_through_30_percent_l
     assert down.outcome.ok and vehicle.types == {kind}
     # ArduPilot gives them back in its own form (frame 0 / 3, z 0 / whole metres): verified
     assert [it.frame for it in down.items] != [it.frame for it in items]
-    assert stored_differences(items, down.items, Autopilot.ARDUPILOT) == []
+    assert mission_differences(items, down.items, Autopilot.ARDUPILOT) == []
 
 
 def test_a_moved_vertex_is_a_verification_failure():
@@ -82,7 +81,7 @@ def test_a_moved_vertex_is_a_verification_failure():
     vehicle.fence[2] = StoredItem(**{**vehicle.fence[2].__dict__, "x": vehicle.fence[2].x + 5})
     down = Download(1, 1, mission_type=FENCE)
     run(down, vehicle)
-    diff = stored_differences(items, down.items, Autopilot.ARDUPILOT)
+    diff = mission_differences(items, down.items, Autopilot.ARDUPILOT)
     assert len(diff) == 1 and diff[0].startswith("fence item 2: position")
 
 

@@ -5,7 +5,13 @@ from __future__ import annotations
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl_mock.mission_server import MissionItem, MissionServer, Outcome, UploadMode
+from sitl_mock.mission_server import (
+    MissionItem,
+    MissionServer,
+    Outcome,
+    UploadMode,
+    ardupilot_storage,
+)
 
 GCS = (255, 190)
 VEHICLE = 7
@@ -55,7 +61,7 @@ def download(s, mission_type):
 
 
 def ardupilot():
-    return MissionServer(VEHICLE, 1, upload_mode=UploadMode.IN_PLACE, home=lambda: HOME)
+    return MissionServer(VEHICLE, 1, upload_mode=UploadMode.IN_PLACE, home=lambda: HOME, storage=ardupilot_storage)
 
 
 def px4():
