@@ -137,6 +137,8 @@ def upload_keepouts(
                 progress(vid, "fence params", 0, len(wanted))
             rep.parameters = set_parameters(link, wanted, opts)
             rep.enabled, rep.action = enable, action.value
+            if progress:
+                progress(vid, "fence on" if enable else "fence off", len(wanted), len(wanted))
     except LinkError as err:
         rep.error = err.reason
     except Exception as err:  # noqa: BLE001 - one vehicle's bug must not sink the others
