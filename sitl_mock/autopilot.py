@@ -728,6 +728,8 @@ class Autopilot:
             return mavlink.MAV_RESULT_FAILED
         if self.mode is not Mode.GUIDED and not as_int(p[1], 0) & 1:
             return mavlink.MAV_RESULT_FAILED
+        if self._fence_enabled() and self.fence_shapes.breached(self.frame.to_local(lat, lon)):
+            return mavlink.MAV_RESULT_DENIED  # ArduPlane 4.7: a destination outside the fence
         if self.mode is not Mode.GUIDED:
             self._set_mode(Mode.GUIDED)
         if not math.isfinite(alt):

@@ -110,3 +110,11 @@ def test_arming_inside_an_exclusion_circle_is_refused():
 def test_px4_identity_has_no_arduplane_fence_parameters():
     ap = Autopilot(VehicleConfig(system_id=1, frame=FRAME, boot_s=0.0, identity=Identity.PX4))
     assert "FENCE_ENABLE" not in ap.params and "GF_ACTION" in ap.params
+
+
+def test_a_guided_destination_inside_an_exclusion_circle_is_denied_as_arduplane_does():
+    ap = fenced(action=1)
+    lat, lon = FRAME.to_global(*DISC[:2])
+    assert ack_of(command(ap, mavlink.MAV_CMD_DO_REPOSITION, -1, 1, 0, 0, lat, lon, 100.0)) == mavlink.MAV_RESULT_DENIED
+    lat, lon = FRAME.to_global(DISC[0] + 1000.0, 0.0)
+    assert ack_of(command(ap, mavlink.MAV_CMD_DO_REPOSITION, -1, 1, 0, 0, lat, lon, 100.0)) == mavlink.MAV_RESULT_ACCEPTED

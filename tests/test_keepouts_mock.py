@@ -1,0 +1,126 @@
+"""Fence and rally points through the real link to the mock fleet (sitl_mock, ArduPilot mode):
+verified, enabled, refused cleanly; a vehicle sent across a keep-out disc breaches and returns.
+
+The fast twin of tests/sitl/test_arduplane_fence.py. Every socket is on 127.0.0.1; every wait is
+bounded; fleets and links are closed.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from gcs_planner.fence import FenceAction, fence_items, geofence, rally_items
+from gcs_planner.keepouts import upload_fleet_keepouts
+from gcs_planner.link import open_links
+from gcs_planner.mission import Autopilot
+from gcs_planner.plan import plan_mission
+from gcs_planner.scenario import load_scenario
+from gcs_planner.upload import upload_plan
+
+from .fence_flight import fly_into_disc
+from .ports import free_base_port
+
+Fleet = pytest.importorskip("sitl_mock.fleet").Fleet
+pytestmark = pytest.mark.slow
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario("sitl-4v2t")
+
+
+@pytest.fixture(scope="module")
+def plan(scenario):
+    return plan_mission(scenario, solver="exact")
+
+
+def run_upload(plan, fleet, **kw):
+    links = open_links([f"udpout:127.0.0.1:{fleet.port(k)}" for k in (1, 2, 3, 4)])
+    try:
+        phases: dict[int, set] = {}
+        progress = lambda v, p, d, t: phases.setdefault(v, set()).add(p)  # noqa: E731
+        reports = upload_plan(plan, links, progress=progress)
+        keep = upload_fleet_keepouts(plan, {lk.vehicle_id: lk for lk in links}, geofence(plan),
+                                     progress=progress, **kw)
+        return reports, keep, phases, links
+    except BaseException:
+        for lk in links:
+            lk.close()
+        raise
+
+
+@pytest.mark.timeout(60)
+def test_fence_and_rally_verified_and_enabled_on_every_vehicle(plan, scenario):
+    fence = geofence(plan)
+    with Fleet(scenario=scenario, base_port=free_base_port(), speedup=20) as fleet:
+        reports, keep, phases, links = run_upload(plan, fleet, action=FenceAction.GUIDED)
+        for lk in links:
+            lk.close()
+        assert all(r.verified for r in reports)
+        for k in keep:
+            assert k.ok and k.fence_verified and k.rally_verified and k.enabled, k.error
+            assert {"fence upload", "fence verified", "rally verified", "fence on"} <= phases[k.vehicle_id]
+            ap = fleet.autopilots[k.vehicle_id]
+            expect = [Autopilot.ARDUPILOT.stored(it) for it in fence_items(plan, fence)]
+            assert [(i.command, i.x, i.y, i.param1) for i in ap.server.fence] == \
+                [(i.command, i.x, i.y, i.param1) for i in expect]
+            assert len(ap.server.rally) == len(rally_items(plan, fence)) == 4
+            assert ap.params["FENCE_ENABLE"][0] == 1.0 and ap.params["FENCE_ACTION"][0] == 6.0
+            assert ap.params["FENCE_RET_RALLY"][0] == 1.0
+        assert [len(fleet.autopilots[r.vehicle_id].server.items) for r in reports] == [r.items for r in reports]
+
+
+@pytest.mark.timeout(60)
+def test_a_fence_the_vehicle_refuses_fails_that_vehicle_by_name_and_leaves_its_mission(plan, scenario):
+    with Fleet(scenario=scenario, base_port=free_base_port(), speedup=20) as fleet:
+        fleet.autopilots[2].server.max_fence_items = 3  # fewer than the plan's fence needs
+        reports, keep, _, links = run_upload(plan, fleet)
+        for lk in links:
+            lk.close()
+        by_id = {k.vehicle_id: k for k in keep}
+        assert all(r.verified for r in reports)  # every mission is verified, vehicle 2's too
+        assert by_id[2].error.startswith("fence upload refused: MAV_MISSION_NO_SPACE")
+        assert not by_id[2].enabled and fleet.autopilots[2].params["FENCE_ENABLE"][0] == 0.0
+        assert fleet.autopilots[2].server.fence == [] and len(fleet.autopilots[2].server.items) > 0
+        assert all(by_id[v].ok and by_id[v].enabled for v in (1, 3, 4))
+
+
+@pytest.mark.timeout(90)
+def test_a_vehicle_sent_across_a_keep_out_disc_reports_the_breach_and_flies_rtl(plan, scenario):
+    disc = next(t for t in scenario.threats if t.id == "S1")
+    with Fleet(scenario=scenario, base_port=free_base_port(), speedup=20) as fleet:
+        reports, keep, _, links = run_upload(plan, fleet, action=FenceAction.RTL)
+        try:
+            assert all(k.enabled for k in keep)
+            texts = fly_into_disc(links[0], scenario.origin, (disc.x, disc.y), disc.radius_m,
+                                  scenario.altitude_m, timeout_s=60.0)
+        finally:
+            for lk in links:
+                lk.close()
+        assert "Polygon fence breached" in texts
+        snap = fleet.vehicle(1)
+        assert snap.mode.name == "RTL"  # and stays so once the breach has cleared
+
+
+def gcs_plan(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "gcs_planner", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=120)
+
+
+@pytest.mark.timeout(150)
+def test_upload_command_uploads_the_fence_by_default_and_not_with_no_fence():
+    out = gcs_plan("upload", "sitl-4v2t", "--json", "--solver", "exact", "--speedup", "20")
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout)
+    assert doc["verified"] and doc["fence"]["action"] == "rtl"
+    assert all(v["keepouts"]["enabled"] and v["keepouts"]["fence_verified"] for v in doc["vehicles"])
+    out = gcs_plan("upload", "sitl-4v2t", "--json", "--solver", "exact", "--speedup", "20", "--no-fence")
+    assert out.returncode == 0, out.stderr
+    doc = json.loads(out.stdout)
+    assert doc["fence"] is None and all("keepouts" not in v for v in doc["vehicles"])
