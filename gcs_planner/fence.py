@@ -46,11 +46,17 @@ from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink
 
 from .errors import PlanningError
 from .mission import (
+    CMD_FENCE_CIRCLE_EXCLUSION,
+    CMD_FENCE_POLYGON_INCLUSION,
+    CMD_RALLY_POINT,
+    FRAME,
+    FRAME_GLOBAL_INT,
     HOLD_RADIUS_FACTOR,
+    MISSION_TYPE_FENCE,
+    MISSION_TYPE_RALLY,
     Autopilot,
     MissionItem,
     f32,
@@ -61,13 +67,8 @@ from .mission import (
 from .plan import Plan
 from .scenario import Scenario
 
-MISSION_TYPE_FENCE = mavlink.MAV_MISSION_TYPE_FENCE
-MISSION_TYPE_RALLY = mavlink.MAV_MISSION_TYPE_RALLY
-CMD_POLYGON_INCLUSION = mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
-CMD_CIRCLE_EXCLUSION = mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
-CMD_RALLY_POINT = mavlink.MAV_CMD_NAV_RALLY_POINT
-FENCE_FRAME = mavlink.MAV_FRAME_GLOBAL_INT
-RALLY_FRAME = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+FENCE_FRAME = FRAME_GLOBAL_INT
+RALLY_FRAME = FRAME  # GLOBAL_RELATIVE_ALT_INT: altitude above home
 
 #: Added to the two turn radii of a U-turn: ArduPlane's FENCE_MARGIN default is 2 m; the
 #: rest covers the roll-in to the turn and a little wind.
@@ -235,11 +236,11 @@ def fence_items(plan: Plan, fence: Geofence) -> tuple[MissionItem, ...]:
     n = len(fence.inclusion)
     for e, nn in fence.inclusion:
         x, y = to_global(origin, float(e), float(nn))
-        items.append(MissionItem(seq=len(items), command=CMD_POLYGON_INCLUSION, frame=FENCE_FRAME,
+        items.append(MissionItem(seq=len(items), command=CMD_FENCE_POLYGON_INCLUSION, frame=FENCE_FRAME,
                                  param1=float(n), x=x, y=y, mission_type=MISSION_TYPE_FENCE))
     for c in fence.exclusions:
         x, y = to_global(origin, c.x, c.y)
-        items.append(MissionItem(seq=len(items), command=CMD_CIRCLE_EXCLUSION, frame=FENCE_FRAME,
+        items.append(MissionItem(seq=len(items), command=CMD_FENCE_CIRCLE_EXCLUSION, frame=FENCE_FRAME,
                                  param1=f32(c.radius_m), x=x, y=y, mission_type=MISSION_TYPE_FENCE))
     return tuple(items)
 

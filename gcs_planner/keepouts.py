@@ -23,8 +23,6 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 
 from .fence import (
-    MISSION_TYPE_FENCE,
-    MISSION_TYPE_RALLY,
     FenceAction,
     Geofence,
     fence_items,
@@ -32,7 +30,7 @@ from .fence import (
     rally_items,
 )
 from .link import Link, LinkError, ParamRead, ParamSet
-from .mission import MissionItem
+from .mission import MISSION_TYPE_FENCE, MISSION_TYPE_RALLY, MissionItem
 from .plan import Plan
 from .upload import Progress, UploadOptions, verified_upload
 

@@ -66,6 +66,14 @@ CMD_TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF
 CMD_LOITER_UNLIM = mavlink.MAV_CMD_NAV_LOITER_UNLIM
 CMD_CHANGE_SPEED = mavlink.MAV_CMD_DO_CHANGE_SPEED
 
+#: The keep-outs (:mod:`.fence`): their plan types, commands and frames.
+MISSION_TYPE_FENCE = mavlink.MAV_MISSION_TYPE_FENCE
+MISSION_TYPE_RALLY = mavlink.MAV_MISSION_TYPE_RALLY
+CMD_FENCE_POLYGON_INCLUSION = mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+CMD_FENCE_CIRCLE_EXCLUSION = mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
+CMD_RALLY_POINT = mavlink.MAV_CMD_NAV_RALLY_POINT
+FRAME_GLOBAL_INT = mavlink.MAV_FRAME_GLOBAL_INT
+
 #: Commands whose x, y, z carry a position (the others' frame and position are ignored
 #: when comparing a download with what was sent: autopilots rewrite them).
 POSITIONAL = frozenset({CMD_WAYPOINT, CMD_TAKEOFF, CMD_LOITER_UNLIM})

@@ -12,8 +12,6 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from gcs_planner.export import mission_files
 from gcs_planner.fence import (
-    MISSION_TYPE_FENCE,
-    MISSION_TYPE_RALLY,
     FenceAction,
     FenceError,
     check_plan_inside,
@@ -25,7 +23,13 @@ from gcs_planner.fence import (
     rally_items,
     turn_back_m,
 )
-from gcs_planner.mission import Autopilot, mission_differences, to_global
+from gcs_planner.mission import (
+    MISSION_TYPE_FENCE,
+    MISSION_TYPE_RALLY,
+    Autopilot,
+    mission_differences,
+    to_global,
+)
 from gcs_planner.plan import plan_mission
 from gcs_planner.scenario import load_scenario
 
