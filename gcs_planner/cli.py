@@ -187,9 +187,9 @@ def _report_table(reports: list, sc: Any, keepouts: dict | None = None) -> Any:
     t = Table(title=f"{sc.name}: missions")
     cols = ["vehicle", "target", "items", "speed m/s", "TOT s", "status"]
     if keepouts is not None:
-        cols.append("fence / rally")
+        cols += ["fence / rally", "on breach"]
     for col in cols:
-        t.add_column(col, justify="right" if col not in ("status", "fence / rally") else "left")
+        t.add_column(col, justify="right" if col not in ("status", "fence / rally", "on breach") else "left")
     for r in reports:
         status = "verified" if r.verified else f"FAILED: {r.error}"
         row = [str(r.vehicle_id), str(r.target_id if r.target_id is not None else "-"), str(r.items),
@@ -197,7 +197,7 @@ def _report_table(reports: list, sc: Any, keepouts: dict | None = None) -> Any:
                f"{r.tot_s:.1f}" if r.tot_s is not None else "-", status]
         if keepouts is not None:
             k = keepouts.get(r.vehicle_id)
-            row.append(k.status() if k is not None else "not uploaded (mission not verified)")
+            row += [k.status(), k.on_breach()] if k is not None else ["not sent (mission not verified)", "-"]
         t.add_row(*row)
     return t
 

@@ -55,19 +55,14 @@ class KeepoutReport:
         return self.error is None
 
     def status(self) -> str:
-        """One line for the upload report."""
+        """The report's "fence / rally" cell: items verified of each, or why it failed."""
         if self.error:
             return f"FAILED: {self.error}"
-        parts = []
-        if self.fence_items:
-            parts.append(f"fence {self.fence_items} verified")
-        if self.rally_items:
-            parts.append(f"rally {self.rally_items} verified")
-        if self.enabled:
-            parts.append(f"enabled, action {self.action}")
-        elif self.fence_items:
-            parts.append("not enabled")
-        return ", ".join(parts) or "-"
+        return f"{self.fence_items} / {self.rally_items} ok"
+
+    def on_breach(self) -> str:
+        """The report's "on breach" cell: the fence action once enabled, else "off"."""
+        return self.action if self.enabled and self.action else "off"
 
     def to_dict(self) -> dict:
         d = asdict(self)
