@@ -46,6 +46,7 @@ from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
+import pymap3d
 
 from .errors import PlanningError
 from .mission import (
@@ -65,7 +66,7 @@ from .mission import (
     waypoint_spacing,
 )
 from .plan import Plan
-from .scenario import Scenario
+from .scenario import Origin, Scenario
 
 FENCE_FRAME = FRAME_GLOBAL_INT
 RALLY_FRAME = FRAME  # GLOBAL_RELATIVE_ALT_INT: altitude above home
@@ -220,6 +221,23 @@ def check_plan_inside(plan: Plan, fence: Geofence) -> None:
             if gap.min() < 0:
                 raise FenceError(f"vehicle {vid}: its {name} enters the keep-out disc of "
                                  f"threat {c.label!r} (an exclusion fence); use --no-fence")
+
+
+def breach_at(fence: Geofence, origin: Origin, lat_deg: float, lon_deg: float) -> str | None:
+    """Why a vehicle at ``lat_deg, lon_deg`` would breach ``fence`` (None: it would not).
+
+    ArduPlane refuses to arm there ("Vehicle breaching Polygon fence"), and a flying vehicle
+    would take the fence action at once: the fence is not enabled for such a vehicle.
+    """
+    e, n, _ = pymap3d.geodetic2enu(lat_deg, lon_deg, origin.alt_m, origin.lat, origin.lon, origin.alt_m)
+    p = np.array([[float(e), float(n)]])
+    out = -float(_distance_inside(p, fence.inclusion)[0])
+    if out > 0:
+        return f"it is {out:.0f} m outside the inclusion fence"
+    for c in fence.exclusions:
+        if math.hypot(p[0, 0] - c.x, p[0, 1] - c.y) < c.radius_m:
+            return f"it is inside the keep-out disc of threat {c.label!r}"
+    return None
 
 
 # ------------------------------------------------------------------ items

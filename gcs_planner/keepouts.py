@@ -7,7 +7,9 @@ After the missions (:mod:`.upload`), per vehicle and all vehicles at once:
    (:func:`.upload.verified_upload`: upload, download, compare with what the autopilot
    stores);
 2. the fence parameters (:func:`.fence.fence_parameters`): each read, set where it differs,
-   and checked back (the parameter protocol answers a PARAM_SET with the value now held).
+   and checked back (the parameter protocol answers a PARAM_SET with the value now held);
+   not for a vehicle that is where the fence would be breached (it booted outside it, say):
+   ArduPlane would refuse to arm it, or take the fence action at once.
 
 The mission goes first and is never touched here: a fence the vehicle refuses (too many
 items, an unsupported item) fails this vehicle's keep-outs with the vehicle named and the
@@ -25,6 +27,7 @@ from dataclasses import asdict, dataclass, field
 from .fence import (
     FenceAction,
     Geofence,
+    breach_at,
     fence_items,
     fence_parameters,
     rally_items,
@@ -101,10 +104,14 @@ def upload_keepouts(
     enable: bool = True,
     options: UploadOptions | None = None,
     progress: Progress | None = None,
+    position_breach: Callable[[float, float], str | None] | None = None,
 ) -> KeepoutReport:
     """Fence, then rally points, then the fence parameters, for the vehicle on ``link``.
 
-    Never raises for a vehicle failure: the report carries the reason.
+    ``position_breach(lat, lon)`` says why a vehicle there would breach the fence: one that does
+    (it booted outside the area, say) does not get the fence enabled (ArduPlane would refuse
+    to arm it, or take the fence action at once) and is reported. Never raises for a
+    vehicle failure: the report carries the reason.
     """
     opts = options or UploadOptions()
     t0 = time.monotonic()
@@ -125,6 +132,12 @@ def upload_keepouts(
             verified_upload(link, rally, options=opts, progress=say("rally"), mission_type=MISSION_TYPE_RALLY)
             rep.rally_items, rep.rally_verified = len(rally), True
         wanted = fence_parameters(ident.autopilot, action, enable=enable, rally=bool(rally)) if fence else {}
+        pos = link.latest("GLOBAL_POSITION_INT")
+        known = pos is not None and (pos[0].lat, pos[0].lon) != (0, 0)  # 0, 0: no position fix yet
+        if wanted and enable and position_breach is not None and known:
+            why = position_breach(pos[0].lat / 1e7, pos[0].lon / 1e7)
+            if why:
+                raise LinkError(vid, f"fence and rally points verified but not enabled: {why}")
         if wanted:
             if progress:
                 progress(vid, "fence params", 0, len(wanted))
@@ -157,8 +170,13 @@ def upload_fleet_keepouts(
     once; one report per vehicle, in the order of ``links``."""
     f_items = fence_items(plan, fence)
     r_items = rally_items(plan, fence) if rally else ()
+    origin = plan.scenario.origin
+
+    def where(lat: float, lon: float) -> str | None:
+        return breach_at(fence, origin, lat, lon)
+
     with ThreadPoolExecutor(max_workers=max(1, len(links)), thread_name_prefix="keepouts") as pool:
         futures = {vid: pool.submit(upload_keepouts, link, f_items, r_items, action=action, enable=enable,
-                                    options=options, progress=progress)
+                                    options=options, progress=progress, position_breach=where)
                    for vid, link in links.items()}
         return [futures[vid].result() for vid in links]

@@ -14,6 +14,7 @@ from gcs_planner.export import mission_files
 from gcs_planner.fence import (
     FenceAction,
     FenceError,
+    breach_at,
     check_plan_inside,
     fence_items,
     fence_parameters,
@@ -151,3 +152,16 @@ def test_plan_export_geofence_and_rally_points_as_qgroundcontrol_writes_them(pap
     empty = json.loads(next(iter(mission_files(paper, "plan", fence=False).values())))
     assert empty["geoFence"] == {"circles": [], "polygons": [], "version": 2}
     assert empty["rallyPoints"] == {"points": [], "version": 2}
+
+
+def test_breach_at_names_where_a_vehicle_would_breach(paper):
+    f = geofence(paper)
+    o = paper.scenario.origin
+    start = paper.assigned[0].vehicle
+    lat, lon = to_global(o, start.x, start.y)
+    assert breach_at(f, o, lat / 1e7, lon / 1e7) is None
+    lat, lon = to_global(o, 0.0, 0.0)  # the origin: a corner of the area, outside the inset fence
+    assert breach_at(f, o, lat / 1e7, lon / 1e7) == f"it is {f.inset_m:.0f} m outside the inclusion fence"
+    disc = f.exclusions[0]
+    lat, lon = to_global(o, disc.x, disc.y)
+    assert breach_at(f, o, lat / 1e7, lon / 1e7) == f"it is inside the keep-out disc of threat {disc.label!r}"

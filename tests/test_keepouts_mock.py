@@ -91,6 +91,34 @@ def test_a_fence_the_vehicle_refuses_fails_that_vehicle_by_name_and_leaves_its_m
         assert all(by_id[v].ok and by_id[v].enabled for v in (1, 3, 4))
 
 
+@pytest.mark.timeout(60)
+def test_a_vehicle_outside_its_fence_does_not_get_it_enabled_and_is_named(plan, scenario):
+    fence = geofence(plan)
+    with Fleet(scenario=scenario, base_port=free_base_port(), speedup=20) as fleet:
+        with fleet.lock:  # vehicle 3 sits in the area but outside the inset inclusion fence
+            fleet.autopilots[3].state.east = fence.inclusion[0, 0] - 100.0
+        reports, keep, _, links = run_upload(plan, fleet)
+        for lk in links:
+            lk.close()
+        by_id = {k.vehicle_id: k for k in keep}
+        assert by_id[3].fence_verified and not by_id[3].enabled
+        assert by_id[3].error == "fence and rally points verified but not enabled: it is 100 m outside the inclusion fence"
+        assert fleet.autopilots[3].params["FENCE_ENABLE"][0] == 0.0
+        assert all(by_id[v].enabled for v in (1, 2, 4))
+
+
+@pytest.mark.timeout(60)
+def test_px4_vehicles_store_fence_and_rally_as_sent_and_get_gf_action(plan, scenario):
+    with Fleet(scenario=scenario, base_port=free_base_port(), speedup=20, identity="px4") as fleet:
+        reports, keep, _, links = run_upload(plan, fleet, action=FenceAction.RTL)
+        for lk in links:
+            lk.close()
+        assert all(r.verified for r in reports)
+        assert all(k.ok and k.enabled and k.parameters == {"GF_ACTION": 3.0} for k in keep), [k.error for k in keep]
+        ap = fleet.autopilots[1]
+        assert [(i.frame, i.z) for i in ap.server.rally] == [(6, 120.0)] * 4  # as sent: PX4 keeps it
+
+
 @pytest.mark.timeout(90)
 def test_a_vehicle_sent_across_a_keep_out_disc_reports_the_breach_and_flies_rtl(plan, scenario):
     disc = next(t for t in scenario.threats if t.id == "S1")
