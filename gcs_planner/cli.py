@@ -272,11 +272,10 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
     key = _signing_key(signing_key)
     result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind_en)
     keepouts = None
-    if with_fence:  # validated before anything is sent: a plan the fence would steer is refused
-        from .fence import FenceAction, check_plan_inside, geofence
+    if with_fence:
+        from .fence import FenceAction, geofence
 
         keepouts = geofence(result)
-        check_plan_inside(result, keepouts)
     upload_all = upload_plan if keepouts is None else _with_keepouts(
         upload_plan, keepouts, rally=with_rally, action=FenceAction(fence_action))
 

@@ -27,9 +27,9 @@ touch the fence (else the fence, not the plan, would steer the vehicle), and the
 keeps routes only R clear of the edge: the inset is therefore the smaller of the turn-back
 room and what the plan leaves (its flown geometry's closest approach to the edge, less
 ``PLAN_MARGIN_M``), and :attr:`Geofence.turn_back_short_m` says by how much the room falls
-short. :func:`check_plan_inside` holds every vehicle's flown geometry (start, path, hold
+short. :func:`plan_violations` holds every vehicle's flown geometry (start, path, hold
 loiter, loiter at the target) inside the inclusion fence and out of every exclusion circle,
-and refuses, naming the vehicle, a plan that is not.
+and names each vehicle whose plan is not (it gets no fence: see :mod:`.keepouts`).
 
 Autopilot settings (:func:`fence_parameters`): ArduPlane enables the fence and its action
 through ``FENCE_ENABLE``, ``FENCE_TYPE`` (bit 2: inclusion/exclusion polygons and circles),
@@ -76,7 +76,7 @@ RALLY_FRAME = FRAME  # GLOBAL_RELATIVE_ALT_INT: altitude above home
 TURN_BACK_MARGIN_M = 50.0
 #: How far the fence keeps from the plan's flown geometry where the turn-back room is
 #: more than the plan leaves: a vehicle overshoots a turn or drifts a little in wind.
-PLAN_MARGIN_M = 50.0
+PLAN_MARGIN_M = 100.0
 #: ArduPilot keeps a polygon's vertex count in a byte (MissionItemProtocol_Fence).
 MAX_POLYGON_VERTICES = 255
 
@@ -206,21 +206,32 @@ def geofence(plan: Plan, inset_m: float | None = None) -> Geofence:
                     tuple(v.id for v in starts), float(inset_m), room, float(round(sc.altitude_m)))
 
 
-def check_plan_inside(plan: Plan, fence: Geofence) -> None:
-    """Refuse a plan whose flown geometry (:func:`flown_parts`) touches the fence, naming
-    the vehicle and the part. A start outside it would also keep ArduPlane from arming
-    ("Vehicle breaching Polygon fence")."""
+def plan_violations(plan: Plan, fence: Geofence) -> dict[int, str]:
+    """Per assigned vehicle, the first part of its flown geometry (:func:`flown_parts`) that
+    touches the fence, and how (vehicles whose plan keeps clear are absent). A start outside
+    it would also keep ArduPlane from arming ("Vehicle breaching Polygon fence")."""
+    out: dict[int, str] = {}
     for vid, name, pts, r in flown_parts(plan):
+        if vid in out:
+            continue
         clear = _distance_inside(pts, fence.inclusion) - r
         if clear.min() < 0:
-            raise FenceError(
-                f"vehicle {vid}: its {name} reaches {-clear.min():.0f} m beyond the inclusion "
-                f"fence ({fence.inset_m:.0f} m inside the area); use --no-fence")
+            out[vid] = (f"its {name} reaches {-clear.min():.0f} m beyond the inclusion fence "
+                        f"({fence.inset_m:.0f} m inside the area)")
+            continue
         for c in fence.exclusions:
             gap = np.hypot(pts[:, 0] - c.x, pts[:, 1] - c.y) - c.radius_m - r
             if gap.min() < 0:
-                raise FenceError(f"vehicle {vid}: its {name} enters the keep-out disc of "
-                                 f"threat {c.label!r} (an exclusion fence); use --no-fence")
+                out[vid] = f"its {name} enters the keep-out disc of threat {c.label!r} (an exclusion fence)"
+                break
+    return out
+
+
+def check_plan_inside(plan: Plan, fence: Geofence) -> None:
+    """Refuse a plan whose flown geometry touches the fence, naming the first vehicle and
+    the part (:func:`plan_violations`)."""
+    for vid, why in plan_violations(plan, fence).items():
+        raise FenceError(f"vehicle {vid}: {why}")
 
 
 def breach_at(fence: Geofence, origin: Origin, lat_deg: float, lon_deg: float) -> str | None:

@@ -30,6 +30,7 @@ from .fence import (
     breach_at,
     fence_items,
     fence_parameters,
+    plan_violations,
     rally_items,
 )
 from .link import Link, LinkError, ParamRead, ParamSet
@@ -167,7 +168,10 @@ def upload_fleet_keepouts(
     progress: Progress | None = None,
 ) -> list[KeepoutReport]:
     """:func:`upload_keepouts` for every vehicle in ``links`` (vehicle id -> link), all at
-    once; one report per vehicle, in the order of ``links``."""
+    once; one report per vehicle, in the order of ``links``. A vehicle whose plan would
+    touch the fence (:func:`.fence.plan_violations`: the fence, not the plan, would steer
+    it) gets none, and its report says why; nothing is sent to it."""
+    refused = plan_violations(plan, fence)
     f_items = fence_items(plan, fence)
     r_items = rally_items(plan, fence) if rally else ()
     origin = plan.scenario.origin
@@ -178,5 +182,6 @@ def upload_fleet_keepouts(
     with ThreadPoolExecutor(max_workers=max(1, len(links)), thread_name_prefix="keepouts") as pool:
         futures = {vid: pool.submit(upload_keepouts, link, f_items, r_items, action=action, enable=enable,
                                     options=options, progress=progress, position_breach=where)
-                   for vid, link in links.items()}
-        return [futures[vid].result() for vid in links]
+                   for vid, link in links.items() if vid not in refused}
+        return [futures[vid].result() if vid in futures
+                else KeepoutReport(vehicle_id=vid, error=f"fence not uploaded: {refused[vid]}") for vid in links]

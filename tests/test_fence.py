@@ -12,6 +12,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from gcs_planner.export import mission_files
 from gcs_planner.fence import (
+    PLAN_MARGIN_M,
     FenceAction,
     FenceError,
     breach_at,
@@ -21,6 +22,7 @@ from gcs_planner.fence import (
     flown_parts,
     geofence,
     plan_json,
+    plan_violations,
     rally_items,
     turn_back_m,
 )
@@ -63,11 +65,11 @@ def test_where_the_plan_flies_closer_to_the_edge_the_fence_keeps_clear_of_it(tea
     f = geofence(team)
     assert 0 < f.inset_m < f.turn_back_m and f.turn_back_short_m == pytest.approx(f.turn_back_m - f.inset_m)
     check_plan_inside(team, f)
-    # the closest the plan comes to the fence is the 50 m margin
+    # the closest the plan comes to the fence is the margin kept for tracking errors
     edge = min(float(np.min(np.minimum.reduce([pts[:, 0] - f.inclusion[0, 0] - r, f.inclusion[1, 0] - pts[:, 0] - r,
                                                 pts[:, 1] - f.inclusion[0, 1] - r, f.inclusion[2, 1] - pts[:, 1] - r])))
                for _, _, pts, r in flown_parts(team))
-    assert edge == pytest.approx(50.0, abs=1e-6)
+    assert edge == pytest.approx(PLAN_MARGIN_M, abs=1e-6) == 100.0
 
 
 def test_a_plan_that_leaves_the_fence_is_refused_naming_the_vehicle(team):
@@ -82,6 +84,7 @@ def test_a_plan_whose_loiter_enters_a_keep_out_is_refused(paper):
         f.exclusions[0], x=vp.vehicle.x, y=vp.vehicle.y - 500.0, radius_m=200.0, label="X")))
     with pytest.raises(FenceError, match=rf"^vehicle {vp.id}: its .* keep-out disc of threat 'X'"):
         check_plan_inside(paper, bad)
+    assert list(plan_violations(paper, bad)) == [vp.id]
 
 
 def test_fence_and_rally_items(paper):

@@ -7,6 +7,7 @@ bounded; fleets and links are closed.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -14,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from gcs_planner.fence import FenceAction, fence_items, geofence, rally_items
+from gcs_planner.fence import Circle, FenceAction, fence_items, geofence, rally_items
 from gcs_planner.keepouts import upload_fleet_keepouts
 from gcs_planner.link import open_links
 from gcs_planner.mission import Autopilot
@@ -88,6 +89,24 @@ def test_a_fence_the_vehicle_refuses_fails_that_vehicle_by_name_and_leaves_its_m
         assert by_id[2].error.startswith("fence upload refused: MAV_MISSION_NO_SPACE")
         assert not by_id[2].enabled and fleet.autopilots[2].params["FENCE_ENABLE"][0] == 0.0
         assert fleet.autopilots[2].server.fence == [] and len(fleet.autopilots[2].server.items) > 0
+        assert all(by_id[v].ok and by_id[v].enabled for v in (1, 3, 4))
+
+
+@pytest.mark.timeout(60)
+def test_a_vehicle_whose_plan_would_touch_the_fence_gets_none_and_is_named(plan, scenario):
+    fence = geofence(plan)
+    v2 = scenario.vehicle(2)
+    bad = dataclasses.replace(fence, exclusions=(*fence.exclusions, Circle(v2.x, v2.y, 50.0, "X")))
+    with Fleet(scenario=scenario, base_port=free_base_port(), speedup=20) as fleet:
+        links = open_links([f"udpout:127.0.0.1:{fleet.port(k)}" for k in (1, 2, 3, 4)])
+        try:
+            keep = upload_fleet_keepouts(plan, {lk.vehicle_id: lk for lk in links}, bad)
+        finally:
+            for lk in links:
+                lk.close()
+        by_id = {k.vehicle_id: k for k in keep}
+        assert by_id[2].error == "fence not uploaded: its start enters the keep-out disc of threat 'X' (an exclusion fence)"
+        assert fleet.autopilots[2].server.fence == [] and fleet.autopilots[2].params["FENCE_ENABLE"][0] == 0.0
         assert all(by_id[v].ok and by_id[v].enabled for v in (1, 3, 4))
 
 
