@@ -34,7 +34,7 @@ from .fence import (
     rally_items,
 )
 from .link import Link, LinkError, ParamRead, ParamSet
-from .mission import MISSION_TYPE_FENCE, MISSION_TYPE_RALLY, MissionItem
+from .mission import MISSION_TYPE_FENCE, MISSION_TYPE_RALLY, Autopilot, MissionItem
 from .plan import Plan
 from .upload import Progress, UploadOptions, verified_upload
 
@@ -79,7 +79,8 @@ def set_parameters(link: Link, wanted: dict[str, float], options: UploadOptions)
     holds. Raises :class:`LinkError` naming a parameter it lacks or would not take."""
     ident = link.wait_vehicle()
     vid = ident.system_id
-    read = ParamRead(tuple(wanted), vid, ident.component_id, options.param_timing)
+    bytewise = ident.autopilot is Autopilot.PX4  # PX4 encodes integer values bytewise
+    read = ParamRead(tuple(wanted), vid, ident.component_id, options.param_timing, bytewise)
     link.run(read)
     missing = [n for n in wanted if n not in read.values]
     if missing:
@@ -88,7 +89,7 @@ def set_parameters(link: Link, wanted: dict[str, float], options: UploadOptions)
     for name, value in wanted.items():
         if held[name] == value:
             continue
-        op = ParamSet(name, value, vid, ident.component_id, read.types[name], options.param_timing)
+        op = ParamSet(name, value, vid, ident.component_id, read.types[name], options.param_timing, bytewise)
         outcome = link.run(op)
         if not outcome.ok:
             raise LinkError(vid, f"{outcome.message}; fence not enabled")

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import enum
 import math
+import struct
 from dataclasses import dataclass, field, replace
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -104,6 +105,10 @@ def px4_custom_mode(main: int, sub: int) -> int:
 _PARAM_INT16 = mavlink.MAV_PARAM_TYPE_INT16
 _PARAM_REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 _PARAM_INT8 = mavlink.MAV_PARAM_TYPE_INT8
+#: struct codes of the integer parameter types (PX4's bytewise encoding)
+_INT_CODES = {mavlink.MAV_PARAM_TYPE_INT8: "<b", mavlink.MAV_PARAM_TYPE_UINT8: "<B",
+              mavlink.MAV_PARAM_TYPE_INT16: "<h", mavlink.MAV_PARAM_TYPE_UINT16: "<H",
+              mavlink.MAV_PARAM_TYPE_INT32: "<i", mavlink.MAV_PARAM_TYPE_UINT32: "<I"}
 #: Accepted ranges for PARAM_SET (a value outside is refused and the old one reported).
 _PARAM_RANGES = {
     "AIRSPEED_MIN": (1.0, 200.0), "AIRSPEED_MAX": (1.0, 200.0), "AIRSPEED_CRUISE": (1.0, 200.0),
@@ -977,8 +982,22 @@ class Autopilot:
         names = list(self.params)
         value, ptype = self.params[name]
         return mavlink.MAVLink_param_value_message(
-            name.encode(), float(value), ptype, len(names), names.index(name)
+            name.encode(), self._to_wire(value, ptype), ptype, len(names), names.index(name)
         )
+
+    def _to_wire(self, value: float, ptype: int) -> float:
+        """PX4 sends an integer parameter's bytes in the float field (the parameter protocol's
+        bytewise encoding); ArduPilot casts it to a float."""
+        code = _INT_CODES.get(ptype)
+        if self.cfg.identity is not Identity.PX4 or code is None:
+            return float(value)
+        return struct.unpack("<f", struct.pack(code, int(value)).ljust(4, b"\x00"))[0]
+
+    def _from_wire(self, raw: float, ptype: int) -> float:
+        code = _INT_CODES.get(ptype)
+        if self.cfg.identity is not Identity.PX4 or code is None:
+            return float(raw)
+        return float(struct.unpack(code, struct.pack("<f", raw)[: struct.calcsize(code)])[0])
 
     def _param_read(self, msg) -> list:
         names = list(self.params)
@@ -1001,10 +1020,12 @@ class Autopilot:
             if isinstance(msg.param_id, str)
             else msg.param_id.decode(errors="replace").rstrip("\x00")
         )
-        if name not in self.params or not math.isfinite(msg.param_value):
+        if name not in self.params:
             return []
-        value = float(msg.param_value)
         _, ptype = self.params[name]
+        value = self._from_wire(msg.param_value, ptype)
+        if not math.isfinite(value):
+            return []
         if ptype != _PARAM_REAL32:
             value = float(max(-32768, min(32767, round(value))))
         lo, hi = _PARAM_RANGES.get(name, (-math.inf, math.inf))

@@ -25,6 +25,7 @@ QGroundControl's PlanManager also uses:
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
@@ -391,13 +392,15 @@ class ParamRead(Operation):
 
     A vehicle that lacks a parameter does not answer; after the silence limit the
     operation succeeds with the names it found (``values``) and the others missing.
+    ``bytewise``: integer values come in the bytewise encoding (PX4, :func:`decode_param`).
     """
 
     name = "parameter read"
 
     def __init__(self, names: Sequence[str], target_system: int, target_component: int,
-                 timing: Timing | None = None):
+                 timing: Timing | None = None, bytewise: bool = False):
         super().__init__(target_system, target_component, timing or Timing(answer_timeout_s=1.0, retries=2))
+        self.bytewise = bytewise
         self.names = tuple(names)
         self.values: dict[str, float] = {}
         self.types: dict[str, int] = {}  # MAV_PARAM_TYPE of each value read
@@ -422,7 +425,7 @@ class ParamRead(Operation):
             return []
         pid = param_name(msg)
         if pid in self.names and pid not in self.values:
-            self.values[pid] = float(msg.param_value)
+            self.values[pid] = decode_param(msg.param_value, int(msg.param_type), self.bytewise)
             self.types[pid] = int(msg.param_type)
             self._answered(now)
             self._pending = self._requests()
@@ -439,11 +442,36 @@ def param_name(msg: Message) -> str:
     return pid.rstrip("\x00")
 
 
-#: Parameter types whose values are whole numbers (compared after rounding).
-INTEGER_PARAM_TYPES = frozenset({
-    mavlink.MAV_PARAM_TYPE_UINT8, mavlink.MAV_PARAM_TYPE_INT8, mavlink.MAV_PARAM_TYPE_UINT16,
-    mavlink.MAV_PARAM_TYPE_INT16, mavlink.MAV_PARAM_TYPE_UINT32, mavlink.MAV_PARAM_TYPE_INT32,
-})
+#: Parameter types whose values are whole numbers (compared after rounding), and their
+#: struct codes for the bytewise encoding.
+INTEGER_PARAM_TYPES: dict[int, str] = {
+    mavlink.MAV_PARAM_TYPE_UINT8: "<B", mavlink.MAV_PARAM_TYPE_INT8: "<b",
+    mavlink.MAV_PARAM_TYPE_UINT16: "<H", mavlink.MAV_PARAM_TYPE_INT16: "<h",
+    mavlink.MAV_PARAM_TYPE_UINT32: "<I", mavlink.MAV_PARAM_TYPE_INT32: "<i",
+}
+
+
+def decode_param(raw: float, param_type: int, bytewise: bool) -> float:
+    """A PARAM_VALUE's ``param_value`` as the number it stands for.
+
+    The parameter protocol has two encodings of integer values in that float field
+    (mavlink.io "Parameter Protocol", MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE / _C_CAST):
+    PX4 puts the integer's bytes there (``bytewise``), ArduPilot casts it to a float.
+    """
+    code = INTEGER_PARAM_TYPES.get(param_type)
+    if not bytewise or code is None:
+        return float(raw)
+    raw_bytes = struct.pack("<f", raw)
+    return float(struct.unpack(code, raw_bytes[:struct.calcsize(code)])[0])
+
+
+def encode_param(value: float, param_type: int, bytewise: bool) -> float:
+    """The ``param_value`` of a PARAM_SET carrying ``value`` (see :func:`decode_param`)."""
+    code = INTEGER_PARAM_TYPES.get(param_type)
+    if not bytewise or code is None:
+        return float(value)
+    packed = struct.pack(code, int(round(value))).ljust(4, b"\x00")
+    return struct.unpack("<f", packed)[0]
 
 
 class ParamSet(Operation):
@@ -453,23 +481,26 @@ class ParamSet(Operation):
     The vehicle answers a PARAM_SET with the value it now holds: the same value is
     SUCCESS, another one (out of range, read-only) REJECTED, naming what it kept. ``param_type``
     should be the vehicle's own type for it (from :class:`ParamRead`); integer types compare
-    whole numbers, REAL32 to float32.
+    whole numbers, REAL32 to float32; ``bytewise`` as for :class:`ParamRead`.
     """
 
     name = "parameter set"
 
     def __init__(self, param: str, value: float, target_system: int, target_component: int,
-                 param_type: int = mavlink.MAV_PARAM_TYPE_REAL32, timing: Timing | None = None):
+                 param_type: int = mavlink.MAV_PARAM_TYPE_REAL32, timing: Timing | None = None,
+                 bytewise: bool = False):
         super().__init__(target_system, target_component, timing or Timing(answer_timeout_s=1.0, retries=2))
         self.param = param
         self.value = float(value)
         self.param_type = param_type
+        self.bytewise = bytewise
         self.name = f"setting {param}"
         self.kept: float | None = None  # what the vehicle reported holding
 
     def _first(self) -> list[Message]:
         return [mavlink.MAVLink_param_set_message(
-            self.target_system, self.target_component, self.param.encode(), self.value, self.param_type)]
+            self.target_system, self.target_component, self.param.encode(),
+            encode_param(self.value, self.param_type, self.bytewise), self.param_type)]
 
     def _matches(self, got: float) -> bool:
         if self.param_type in INTEGER_PARAM_TYPES:
@@ -480,7 +511,7 @@ class ParamSet(Operation):
         if msg.get_type() != "PARAM_VALUE" or param_name(msg) != self.param:
             return []
         self._answered(now)
-        self.kept = float(msg.param_value)
+        self.kept = decode_param(msg.param_value, int(msg.param_type), self.bytewise)
         if self._matches(self.kept):
             return self._finish(Result.SUCCESS, f"{self.param} = {self.value:g}")
         return self._finish(Result.REJECTED, f"{self.param} set to {self.value:g} but the vehicle "

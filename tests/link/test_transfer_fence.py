@@ -3,13 +3,24 @@ mock's vehicle side, in memory on a fake clock."""
 
 from __future__ import annotations
 
+import struct
+
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from gcs_planner.link.transfer import Clear, Download, ParamSet, Result, Upload
+from gcs_planner.link.transfer import (
+    Clear,
+    Download,
+    ParamRead,
+    ParamSet,
+    Result,
+    Upload,
+    decode_param,
+    encode_param,
+)
 from gcs_planner.mission import Autopilot, MissionItem, mission_differences
 from sitl_mock.autopilot import Autopilot as MockAutopilot
-from sitl_mock.autopilot import VehicleConfig
+from sitl_mock.autopilot import Identity, VehicleConfig
 from sitl_mock.geo import LocalFrame
 from sitl_mock.mission_server import MissionItem as StoredItem
 from sitl_mock.mission_server import MissionServer, UploadMode, ardupilot_storage
@@ -123,8 +134,9 @@ def test_clear_of_the_rally_points_only():
 class Params:
     """The mock autopilot's parameter protocol as a vehicle for :func:`run`."""
 
-    def __init__(self):
-        self.ap = MockAutopilot(VehicleConfig(system_id=1, frame=LocalFrame(34.25, 108.95, 400.0), boot_s=0.0))
+    def __init__(self, identity: Identity = Identity.ARDUPILOT):
+        self.ap = MockAutopilot(VehicleConfig(system_id=1, frame=LocalFrame(34.25, 108.95, 400.0), boot_s=0.0,
+                                              identity=identity))
 
     def receive(self, msg, now):
         return self.ap.handle(msg, now)
@@ -151,3 +163,18 @@ def test_a_parameter_the_vehicle_lacks_times_out():
     op = ParamSet("NO_SUCH_PARAM", 1, 1, 1)
     run(op, Params())
     assert op.outcome.result is Result.TIMEOUT
+
+
+@pytest.mark.parametrize("value", [0, 1, 3, 6])
+def test_param_set_in_the_bytewise_encoding_px4_uses(value):
+    """PX4 carries an integer parameter's bytes in PARAM_SET / PARAM_VALUE's float field."""
+    v = Params(identity=Identity.PX4)
+    op = ParamSet("GF_ACTION", value, 1, 1, mavlink.MAV_PARAM_TYPE_INT32, bytewise=True)
+    sent = op.start(0.0)[0]
+    assert sent.param_value == struct.unpack("<f", struct.pack("<i", value))[0]
+    run(op, v)
+    assert op.outcome.ok and op.kept == value and v.ap.params["GF_ACTION"][0] == value
+    read = ParamRead(("GF_ACTION",), 1, 1, bytewise=True)
+    run(read, v)
+    assert read.values == {"GF_ACTION": float(value)}
+    assert decode_param(encode_param(-1, mavlink.MAV_PARAM_TYPE_INT32, True), mavlink.MAV_PARAM_TYPE_INT32, True) == -1
