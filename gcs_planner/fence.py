@@ -14,7 +14,8 @@ vehicle of the plan:
 
 Fence items go with ``mission_type = MAV_MISSION_TYPE_FENCE`` in ``MAV_FRAME_GLOBAL_INT``
 (their altitude is unused: z = 0), rally points with ``MAV_MISSION_TYPE_RALLY`` in
-``MAV_FRAME_GLOBAL_RELATIVE_ALT_INT``. What each autopilot gives back of them when
+``MAV_FRAME_GLOBAL_RELATIVE_ALT_INT``, all with autocontinue 0 (it means nothing for them,
+and ArduPlane and PX4 both give it back as 0). What each autopilot gives back of them when
 downloaded is :meth:`.mission.Autopilot.stored` (ArduPilot: a fence item in frame 0 with
 z = 0, a rally point in frame 3 with its altitude in whole metres), so the mission's
 :func:`.mission.mission_differences` verifies them too.
@@ -266,11 +267,11 @@ def fence_items(plan: Plan, fence: Geofence) -> tuple[MissionItem, ...]:
     for e, nn in fence.inclusion:
         x, y = to_global(origin, float(e), float(nn))
         items.append(MissionItem(seq=len(items), command=CMD_FENCE_POLYGON_INCLUSION, frame=FENCE_FRAME,
-                                 param1=float(n), x=x, y=y, mission_type=MISSION_TYPE_FENCE))
+                                 autocontinue=0, param1=float(n), x=x, y=y, mission_type=MISSION_TYPE_FENCE))
     for c in fence.exclusions:
         x, y = to_global(origin, c.x, c.y)
         items.append(MissionItem(seq=len(items), command=CMD_FENCE_CIRCLE_EXCLUSION, frame=FENCE_FRAME,
-                                 param1=f32(c.radius_m), x=x, y=y, mission_type=MISSION_TYPE_FENCE))
+                                 autocontinue=0, param1=f32(c.radius_m), x=x, y=y, mission_type=MISSION_TYPE_FENCE))
     return tuple(items)
 
 
@@ -280,7 +281,7 @@ def rally_items(plan: Plan, fence: Geofence) -> tuple[MissionItem, ...]:
     items = []
     for e, n in fence.rally:
         x, y = to_global(origin, float(e), float(n))
-        items.append(MissionItem(seq=len(items), command=CMD_RALLY_POINT, frame=RALLY_FRAME,
+        items.append(MissionItem(seq=len(items), command=CMD_RALLY_POINT, frame=RALLY_FRAME, autocontinue=0,
                                  x=x, y=y, z=f32(fence.altitude_m), mission_type=MISSION_TYPE_RALLY))
     return tuple(items)
 
