@@ -7,9 +7,10 @@ After the missions (:mod:`.upload`), per vehicle and all vehicles at once:
    (:func:`.upload.verified_upload`: upload, download, compare with what the autopilot
    stores);
 2. the fence parameters (:func:`.fence.fence_parameters`): each read, set where it differs,
-   and checked back (the parameter protocol answers a PARAM_SET with the value now held);
-   not for a vehicle that is where the fence would be breached (it booted outside it, say):
-   ArduPlane would refuse to arm it, or take the fence action at once.
+   and checked back (the parameter protocol answers a PARAM_SET with the value now held).
+
+A vehicle that is where the fence would be breached (it booted outside it, say) gets none
+of it: ArduPlane would refuse to arm it, or take the fence action at once.
 
 The mission goes first and is never touched here: a fence the vehicle refuses (too many
 items, an unsupported item) fails this vehicle's keep-outs with the vehicle named and the
@@ -110,10 +111,10 @@ def upload_keepouts(
 ) -> KeepoutReport:
     """Fence, then rally points, then the fence parameters, for the vehicle on ``link``.
 
-    ``position_breach(lat, lon)`` says why a vehicle there would breach the fence: one that does
-    (it booted outside the area, say) does not get the fence enabled (ArduPlane would refuse
-    to arm it, or take the fence action at once) and is reported. Never raises for a
-    vehicle failure: the report carries the reason.
+    ``position_breach(lat, lon)`` says why a vehicle there would breach the fence: one that
+    does (it booted outside the area, say) gets nothing (ArduPlane would refuse to arm it,
+    or take the fence action at once) and is reported. Never raises for a vehicle failure:
+    the report carries the reason.
     """
     opts = options or UploadOptions()
     t0 = time.monotonic()
@@ -127,6 +128,12 @@ def upload_keepouts(
         return lambda phase, done, total: progress(vid, f"{kind} {phase}", done, total)
 
     try:
+        pos = link.latest("GLOBAL_POSITION_INT")
+        known = pos is not None and (pos[0].lat, pos[0].lon) != (0, 0)  # 0, 0: no position fix yet
+        if fence and enable and position_breach is not None and known:
+            why = position_breach(pos[0].lat / 1e7, pos[0].lon / 1e7)
+            if why:
+                raise LinkError(vid, f"fence not uploaded: {why}")
         if fence:
             verified_upload(link, fence, options=opts, progress=say("fence"), mission_type=MISSION_TYPE_FENCE)
             rep.fence_items, rep.fence_verified = len(fence), True
@@ -134,12 +141,6 @@ def upload_keepouts(
             verified_upload(link, rally, options=opts, progress=say("rally"), mission_type=MISSION_TYPE_RALLY)
             rep.rally_items, rep.rally_verified = len(rally), True
         wanted = fence_parameters(ident.autopilot, action, enable=enable, rally=bool(rally)) if fence else {}
-        pos = link.latest("GLOBAL_POSITION_INT")
-        known = pos is not None and (pos[0].lat, pos[0].lon) != (0, 0)  # 0, 0: no position fix yet
-        if wanted and enable and position_breach is not None and known:
-            why = position_breach(pos[0].lat / 1e7, pos[0].lon / 1e7)
-            if why:
-                raise LinkError(vid, f"fence and rally points verified but not enabled: {why}")
         if wanted:
             if progress:
                 progress(vid, "fence params", 0, len(wanted))

@@ -111,7 +111,7 @@ def test_a_vehicle_whose_plan_would_touch_the_fence_gets_none_and_is_named(plan,
 
 
 @pytest.mark.timeout(60)
-def test_a_vehicle_outside_its_fence_does_not_get_it_enabled_and_is_named(plan, scenario):
+def test_a_vehicle_outside_its_fence_gets_none_and_is_named(plan, scenario):
     fence = geofence(plan)
     with Fleet(scenario=scenario, base_port=free_base_port(), speedup=20) as fleet:
         with fleet.lock:  # vehicle 3 sits in the area but outside the inset inclusion fence
@@ -120,9 +120,9 @@ def test_a_vehicle_outside_its_fence_does_not_get_it_enabled_and_is_named(plan, 
         for lk in links:
             lk.close()
         by_id = {k.vehicle_id: k for k in keep}
-        assert by_id[3].fence_verified and not by_id[3].enabled
-        assert by_id[3].error == "fence and rally points verified but not enabled: it is 100 m outside the inclusion fence"
-        assert fleet.autopilots[3].params["FENCE_ENABLE"][0] == 0.0
+        assert not by_id[3].fence_verified and not by_id[3].enabled
+        assert by_id[3].error == "fence not uploaded: it is 100 m outside the inclusion fence"
+        assert fleet.autopilots[3].params["FENCE_ENABLE"][0] == 0.0 and fleet.autopilots[3].server.fence == []
         assert all(by_id[v].enabled for v in (1, 2, 4))
 
 
