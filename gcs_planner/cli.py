@@ -34,6 +34,10 @@ SIGNING_KEY_OPTION = click.option(
     "--signing-key", "signing_key", metavar="HEX|@FILE|env:NAME", default=None,
     help="MAVLink 2 signing key (32 bytes): 64 hex digits, @FILE holding them, or env:NAME. "
          "Everything sent is signed; only frames signed with it are accepted. Never printed.")
+ALLOW_CONFLICTS_OPTION = click.option(
+    "--allow-conflicts", is_flag=True,
+    help="Accept a plan in which some pair of vehicles cannot be separated (the report lists "
+         "the conflicts); without it such a plan is refused, naming the pair.")
 SCENARIO_ARG = click.argument("scenario", required=False, type=click.Path(dir_okay=False, path_type=Path))
 
 
@@ -98,9 +102,10 @@ def main() -> None:
               show_default=True, help="Threat exposure per edge: Eq. 4's midpoint, or integrated along it.")
 @RESERVE_OPTION
 @WIND_OPTION
+@ALLOW_CONFLICTS_OPTION
 @user_errors
 def plan(scenario: Path | None, as_json: bool, plot: Path | None, solver: str, seed: int, k: int,
-         exposure: str, reserve: float, wind: tuple[float, float] | None) -> None:
+         exposure: str, reserve: float, wind: tuple[float, float] | None, allow_conflicts: bool) -> None:
     """Plan SCENARIO (default: the bundled paper scenario) and print the plan."""
     from .scenario import load_scenario
 
@@ -111,7 +116,7 @@ def plan(scenario: Path | None, as_json: bool, plot: Path | None, solver: str, s
     from .report import plan_table
 
     result = plan_mission(sc, solver=solver, k=k, seed=seed, exposure=exposure,  # type: ignore[arg-type]
-                          reserve=reserve, wind_en=wind or (0.0, 0.0))
+                          reserve=reserve, wind_en=wind or (0.0, 0.0), allow_conflicts=allow_conflicts)
     from .fence import geofence, plan_json
 
     keepouts = geofence(result)
@@ -225,6 +230,7 @@ def _report_table(reports: list, sc: Any, keepouts: dict | None = None) -> Any:
 @WIND_OPTION
 @SIGNING_KEY_OPTION
 @RESERVE_OPTION
+@ALLOW_CONFLICTS_OPTION
 @click.option("--fence/--no-fence", "with_fence", default=True, show_default=True,
               help="Also upload the geofence (the area as an inclusion polygon, each keep-out disc as an "
                    "exclusion circle), verified, and enable it on the vehicle.")
@@ -236,8 +242,8 @@ def _report_table(reports: list, sc: Any, keepouts: dict | None = None) -> Any:
 def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...], sitl: bool, as_json: bool,
            solver: str, seed: int, speedup: float, gcs_sysid: int, fly: bool, no_correct: bool,
            plot: Path | None, mock_wind: str | None, wind: tuple[float, float] | None,
-           signing_key: str | None, reserve: float, with_fence: bool, with_rally: bool,
-           fence_action: str) -> None:
+           signing_key: str | None, reserve: float, allow_conflicts: bool, with_fence: bool,
+           with_rally: bool, fence_action: str) -> None:
     """Plan SCENARIO and upload verified missions to every vehicle, all at once.
 
     Then, unless --no-fence, the geofence and rally points, each verified, and the fence
@@ -270,7 +276,11 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
     # the embedded fleet's wind is known: plan for it unless told otherwise
     wind_en = wind or (mock_wind_en if mock_wind and not (sitl or urls) else (0.0, 0.0))
     key = _signing_key(signing_key)
-    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind_en)
+    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind_en,
+                          allow_conflicts=allow_conflicts)
+    if result.separation is not None and result.separation.conflicts:
+        click.echo(f"gcs-plan: warning: {len(result.separation.conflicts)} separation conflict(s) "
+                   f"accepted (--allow-conflicts): {result.separation.conflicts[0].describe()}", err=True)
     keepouts = None
     if with_fence:
         from .fence import FenceAction, geofence
@@ -324,6 +334,7 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
             "scenario": sc.name, "solver": result.solver,
             "embedded_mock": embedded,
             "verified": all(r.verified for r in reports) and not fence_failed,
+            "separation": _separation_summary(result),
             "fence": None if keepouts is None else {**keepouts.to_dict()["fence"], "action": fence_action,
                                                     "rally": with_rally},
             "vehicles": vehicles,
@@ -360,6 +371,15 @@ def _with_keepouts(upload_plan: Callable[..., list], keepouts: Any, *, rally: bo
         return reports, {k.vehicle_id: k for k in keep}
 
     return upload_all
+
+
+def _separation_summary(plan_result: Any) -> dict | None:
+    """The plan's separation in an upload report: the minimum, the worst pair, any conflict."""
+    rep = plan_result.separation
+    if rep is None:
+        return None
+    d = rep.to_dict()
+    return {k: d[k] for k in ("minimum", "separated", "conflicts_accepted", "layers", "worst", "conflicts")}
 
 
 def _open_links(stack: Any, urls: tuple[str, ...], **kw: Any) -> list:
@@ -455,10 +475,11 @@ def _print_arrivals(plan_result: Any, report: Any, as_json: bool) -> None:
 @SIGNING_KEY_OPTION
 @RESERVE_OPTION
 @WIND_OPTION
+@ALLOW_CONFLICTS_OPTION
 @user_errors
 def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, as_json: bool, solver: str,
             seed: int, correct: bool, signing_key: str | None, reserve: float,
-            wind: tuple[float, float] | None) -> None:
+            wind: tuple[float, float] | None, allow_conflicts: bool) -> None:
     """Attach to vehicles already flying SCENARIO's plan and follow them to arrival."""
     from contextlib import ExitStack
 
@@ -478,7 +499,8 @@ def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, as_json: b
     except ConnectionSpecError as err:
         fail(str(err), EXIT_INPUT)
     key = _signing_key(signing_key)
-    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind or (0.0, 0.0))
+    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind or (0.0, 0.0),
+                          allow_conflicts=allow_conflicts)
     if sitl:
         urls = tuple(sitl_url(i) for i in range(len(sc.vehicles)))
     with ExitStack() as stack:
@@ -503,11 +525,12 @@ def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, as_json: b
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the DPSO solver.")
 @RESERVE_OPTION
 @WIND_OPTION
+@ALLOW_CONFLICTS_OPTION
 @click.option("--fence/--no-fence", "with_fence", default=True, show_default=True,
               help="plan format: write the geofence and rally points (geoFence, rallyPoints) too.")
 @user_errors
 def export(scenario: Path | None, fmt: str, out_dir: Path, autopilot: str, solver: str, seed: int,
-           reserve: float, wind: tuple[float, float] | None, with_fence: bool) -> None:
+           reserve: float, wind: tuple[float, float] | None, allow_conflicts: bool, with_fence: bool) -> None:
     """Plan SCENARIO and write each vehicle's mission as a file (written atomically)."""
     from .export import ExportError, export_missions
     from .mission import Autopilot
@@ -515,7 +538,8 @@ def export(scenario: Path | None, fmt: str, out_dir: Path, autopilot: str, solve
     from .scenario import load_scenario
 
     sc = load_scenario(scenario)
-    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind or (0.0, 0.0))
+    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind or (0.0, 0.0),
+                          allow_conflicts=allow_conflicts)
     try:
         paths = export_missions(result, out_dir, fmt, Autopilot(autopilot), with_fence)
     except ExportError as err:
