@@ -116,12 +116,15 @@ def plan(scenario: Path | None, as_json: bool, plot: Path | None, solver: str, s
 
     result = plan_mission(sc, solver=solver, k=k, seed=seed, exposure=exposure,  # type: ignore[arg-type]
                           reserve=reserve, wind_en=wind or (0.0, 0.0), allow_conflicts=allow_conflicts)
+    from .fence import geofence, plan_json
+
+    keepouts = geofence(result)
     if plot is not None:
         from .plots import plot_plan
 
-        plot_plan(result, plot)
+        plot_plan(result, plot, keepouts)
     if as_json:
-        click.echo(json.dumps(result.to_dict(), indent=1))
+        click.echo(json.dumps(plan_json(result, keepouts), indent=1))
     else:
         from .report import print_plan
 
@@ -182,17 +185,24 @@ def _start_embedded_fleet(sc: Any, speedup: float, wind: tuple[float, float] = (
     raise AssertionError  # unreachable
 
 
-def _report_table(reports: list, sc: Any) -> Any:
+def _report_table(reports: list, sc: Any, keepouts: dict | None = None) -> Any:
     from rich.table import Table
 
     t = Table(title=f"{sc.name}: missions")
-    for col in ("vehicle", "target", "items", "speed m/s", "TOT s", "status"):
-        t.add_column(col, justify="right" if col not in ("status",) else "left")
+    cols = ["vehicle", "target", "items", "speed m/s", "TOT s", "status"]
+    if keepouts is not None:
+        cols += ["fence / rally", "on breach"]
+    for col in cols:
+        t.add_column(col, justify="right" if col not in ("status", "fence / rally", "on breach") else "left")
     for r in reports:
         status = "verified" if r.verified else f"FAILED: {r.error}"
-        t.add_row(str(r.vehicle_id), str(r.target_id if r.target_id is not None else "-"), str(r.items),
-                  f"{r.speed_mps:.2f}" if r.speed_mps is not None else "-",
-                  f"{r.tot_s:.1f}" if r.tot_s is not None else "-", status)
+        row = [str(r.vehicle_id), str(r.target_id if r.target_id is not None else "-"), str(r.items),
+               f"{r.speed_mps:.2f}" if r.speed_mps is not None else "-",
+               f"{r.tot_s:.1f}" if r.tot_s is not None else "-", status]
+        if keepouts is not None:
+            k = keepouts.get(r.vehicle_id)
+            row += [k.status(), k.on_breach()] if k is not None else ["not sent (mission not verified)", "-"]
+        t.add_row(*row)
     return t
 
 
@@ -220,14 +230,24 @@ def _report_table(reports: list, sc: Any) -> Any:
 @SIGNING_KEY_OPTION
 @RESERVE_OPTION
 @ALLOW_CONFLICTS_OPTION
+@click.option("--fence/--no-fence", "with_fence", default=True, show_default=True,
+              help="Also upload the geofence (the area as an inclusion polygon, each keep-out disc as an "
+                   "exclusion circle), verified, and enable it on the vehicle.")
+@click.option("--rally/--no-rally", "with_rally", default=True, show_default=True,
+              help="With the fence: also upload a rally point at every vehicle's start.")
+@click.option("--fence-action", type=click.Choice(["rtl", "guided", "report"]), default="rtl",
+              show_default=True, help="What the vehicle does on a breach (ArduPlane FENCE_ACTION 1, 6, 0).")
 @user_errors
 def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...], sitl: bool, as_json: bool,
            solver: str, seed: int, speedup: float, gcs_sysid: int, fly: bool, no_correct: bool,
            plot: Path | None, mock_wind: str | None, wind: tuple[float, float] | None,
-           signing_key: str | None, reserve: float, allow_conflicts: bool) -> None:
+           signing_key: str | None, reserve: float, allow_conflicts: bool, with_fence: bool,
+           with_rally: bool, fence_action: str) -> None:
     """Plan SCENARIO and upload verified missions to every vehicle, all at once.
 
-    With neither --connect nor --sitl, an embedded mock fleet (sitl_mock) plays the vehicles.
+    Then, unless --no-fence, the geofence and rally points, each verified, and the fence
+    enabled through the vehicle's parameters. With neither --connect nor --sitl, an
+    embedded mock fleet (sitl_mock) plays the vehicles.
     """
     from contextlib import ExitStack
 
@@ -260,6 +280,13 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
     if result.separation is not None and result.separation.conflicts:
         click.echo(f"gcs-plan: warning: {len(result.separation.conflicts)} separation conflict(s) "
                    f"accepted (--allow-conflicts): {result.separation.conflicts[0].describe()}", err=True)
+    keepouts = None
+    if with_fence:
+        from .fence import FenceAction, geofence
+
+        keepouts = geofence(result)
+    upload_all = upload_plan if keepouts is None else _with_keepouts(
+        upload_plan, keepouts, rally=with_rally, action=FenceAction(fence_action))
 
     embedded = not sitl and not urls
     with ExitStack() as stack:
@@ -274,16 +301,20 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
                        f"{fleet.port(sc.vehicles[-1].id)}", err=True)
         links = _open_links(stack, urls, system_id=gcs_sysid, signing_key=key)
         try:
-            reports = _upload_with_progress(result, links, upload_plan, quiet=as_json,
+            reports = _upload_with_progress(result, links, upload_all, quiet=as_json,
                                             options=UploadOptions())
         except LinkError as err:
             fail(str(err), EXIT_LINK)
+        fence_reports = None
+        if keepouts is not None:
+            reports, fence_reports = reports
         failed = [r for r in reports if not r.verified]
-        if fly and not failed:
+        fence_failed = [k for k in (fence_reports or {}).values() if not k.ok]
+        if fly and not failed and not fence_failed:
             if not as_json:
                 from rich.console import Console
 
-                Console().print(_report_table(reports, sc))
+                Console().print(_report_table(reports, sc, fence_reports))
             flight = _fly(result, links, reports, correct=not no_correct, quiet=as_json)
             if plot is not None:
                 from .plots import plot_arrivals
@@ -293,22 +324,52 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
             return
 
     if as_json:
+        vehicles = [r.to_dict() for r in reports]
+        if fence_reports is not None:
+            for d in vehicles:
+                k = fence_reports.get(d["vehicle_id"])
+                d["keepouts"] = k.to_dict() if k is not None else None
         click.echo(json.dumps({
             "scenario": sc.name, "solver": result.solver,
             "embedded_mock": embedded,
-            "verified": all(r.verified for r in reports),
+            "verified": all(r.verified for r in reports) and not fence_failed,
             "separation": _separation_summary(result),
-            "vehicles": [r.to_dict() for r in reports],
+            "fence": None if keepouts is None else {**keepouts.to_dict()["fence"], "action": fence_action,
+                                                    "rally": with_rally},
+            "vehicles": vehicles,
         }, indent=1))
     else:
         from rich.console import Console
 
-        Console().print(_report_table(reports, sc))
+        Console().print(_report_table(reports, sc, fence_reports))
+        if keepouts is not None and keepouts.turn_back_short_m > 0:
+            click.echo(f"note: the inclusion fence lies {keepouts.inset_m:.0f} m inside the area, "
+                       f"{keepouts.turn_back_short_m:.0f} m less than a U-turn needs (the plan flies "
+                       "that close to the edge)", err=True)
     failed = [r for r in reports if not r.verified]
     for r in failed:
         click.echo(f"gcs-plan: error: vehicle {r.vehicle_id}: {r.error}", err=True)
-    if failed:
+    for k in fence_failed:
+        click.echo(f"gcs-plan: error: vehicle {k.vehicle_id}: {k.error} (its mission is verified)", err=True)
+    if failed or fence_failed:
         sys.exit(EXIT_LINK)
+
+
+def _with_keepouts(upload_plan: Callable[..., list], keepouts: Any, *, rally: bool, action: Any) -> Callable:
+    """``upload_plan`` followed by the fence and rally points of every verified vehicle
+    (:mod:`.keepouts`); returns (mission reports, keep-out reports by vehicle id)."""
+
+    def upload_all(plan_result: Any, links: list, options: Any = None, progress: Any = None) -> tuple:
+        from .keepouts import upload_fleet_keepouts
+
+        reports = upload_plan(plan_result, links, options=options, progress=progress)
+        by_id = {link.vehicle_id: link for link in links}
+        verified = {r.vehicle_id: by_id[r.vehicle_id] for r in reports if r.verified}
+        keep = upload_fleet_keepouts(plan_result, verified, keepouts, rally=rally, action=action,
+                                     options=options, progress=progress)
+        return reports, {k.vehicle_id: k for k in keep}
+
+    return upload_all
 
 
 def _separation_summary(plan_result: Any) -> dict | None:
@@ -464,9 +525,11 @@ def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, as_json: b
 @RESERVE_OPTION
 @WIND_OPTION
 @ALLOW_CONFLICTS_OPTION
+@click.option("--fence/--no-fence", "with_fence", default=True, show_default=True,
+              help="plan format: write the geofence and rally points (geoFence, rallyPoints) too.")
 @user_errors
 def export(scenario: Path | None, fmt: str, out_dir: Path, autopilot: str, solver: str, seed: int,
-           reserve: float, wind: tuple[float, float] | None, allow_conflicts: bool) -> None:
+           reserve: float, wind: tuple[float, float] | None, allow_conflicts: bool, with_fence: bool) -> None:
     """Plan SCENARIO and write each vehicle's mission as a file (written atomically)."""
     from .export import ExportError, export_missions
     from .mission import Autopilot
@@ -477,7 +540,7 @@ def export(scenario: Path | None, fmt: str, out_dir: Path, autopilot: str, solve
     result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind or (0.0, 0.0),
                           allow_conflicts=allow_conflicts)
     try:
-        paths = export_missions(result, out_dir, fmt, Autopilot(autopilot))
+        paths = export_missions(result, out_dir, fmt, Autopilot(autopilot), with_fence)
     except ExportError as err:
         fail(str(err), EXIT_INPUT)
     for p in paths:

@@ -68,6 +68,14 @@ CMD_TAKEOFF = mavlink.MAV_CMD_NAV_TAKEOFF
 CMD_LOITER_UNLIM = mavlink.MAV_CMD_NAV_LOITER_UNLIM
 CMD_CHANGE_SPEED = mavlink.MAV_CMD_DO_CHANGE_SPEED
 
+#: The keep-outs (:mod:`.fence`): their plan types, commands and frames.
+MISSION_TYPE_FENCE = mavlink.MAV_MISSION_TYPE_FENCE
+MISSION_TYPE_RALLY = mavlink.MAV_MISSION_TYPE_RALLY
+CMD_FENCE_POLYGON_INCLUSION = mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+CMD_FENCE_CIRCLE_EXCLUSION = mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
+CMD_RALLY_POINT = mavlink.MAV_CMD_NAV_RALLY_POINT
+FRAME_GLOBAL_INT = mavlink.MAV_FRAME_GLOBAL_INT
+
 #: Commands whose x, y, z carry a position (the others' frame and position are ignored
 #: when comparing a download with what was sent: autopilots rewrite them).
 POSITIONAL = frozenset({CMD_WAYPOINT, CMD_TAKEOFF, CMD_LOITER_UNLIM})
@@ -76,6 +84,8 @@ POSITIONAL = frozenset({CMD_WAYPOINT, CMD_TAKEOFF, CMD_LOITER_UNLIM})
 FILE_FRAME = {mavlink.MAV_FRAME_GLOBAL_INT: mavlink.MAV_FRAME_GLOBAL,
               mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
               mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT: mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT}
+#: How a fence item or a rally point is named in a verification failure.
+ITEM_KIND = {mavlink.MAV_MISSION_TYPE_FENCE: "fence item", mavlink.MAV_MISSION_TYPE_RALLY: "rally item"}
 FRAME_GLOBAL = mavlink.MAV_FRAME_GLOBAL  # home in a WPL file: altitude above mean sea level
 MAV_TYPE_FIXED_WING = mavlink.MAV_TYPE_FIXED_WING
 
@@ -136,6 +146,14 @@ class Autopilot(Enum):
         """
         if self is not Autopilot.ARDUPILOT:
             return item
+        if item.mission_type == mavlink.MAV_MISSION_TYPE_FENCE:
+            # MissionItemProtocol_Fence: frame 0, z 0, only param1 (vertex count, radius) kept
+            return replace(item, frame=mavlink.MAV_FRAME_GLOBAL, z=0.0, autocontinue=0,
+                           param2=0.0, param3=0.0, param4=0.0)
+        if item.mission_type == mavlink.MAV_MISSION_TYPE_RALLY:
+            # MissionItemProtocol_Rally: frame 3, the altitude in whole metres (int16), no params
+            return replace(item, frame=mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, z=float(int(item.z)),
+                           autocontinue=0, param1=0.0, param2=0.0, param3=0.0, param4=0.0)
         if item.command in POSITIONAL:
             return replace(item, frame=FILE_FRAME.get(item.frame, item.frame))
         return replace(item, frame=mavlink.MAV_FRAME_GLOBAL)
@@ -171,25 +189,27 @@ class MissionItem:
         """Why ``other`` (as downloaded) is not this item, or ``None`` when it is.
 
         ``current`` is vehicle state, not mission data, and is not compared; nor are the
-        frame and position of non-positional commands. Floats compare to float32
-        precision, altitude to 1 cm (ArduPilot stores centimetres).
+        frame and position of non-positional commands (every fence item and rally point
+        is positional). Floats compare to float32 precision, altitude to 1 cm (ArduPilot
+        stores centimetres).
         """
+        what = f"{ITEM_KIND.get(self.mission_type, 'item')} {self.seq}"
         if other.command != self.command:
-            return f"item {self.seq}: command {other.command}, expected {self.command}"
+            return f"{what}: command {other.command}, expected {self.command}"
         if other.autocontinue != self.autocontinue:
-            return f"item {self.seq}: autocontinue {other.autocontinue}, expected {self.autocontinue}"
+            return f"{what}: autocontinue {other.autocontinue}, expected {self.autocontinue}"
         for name in ("param1", "param2", "param3", "param4"):
             a, b = getattr(self, name), getattr(other, name)
             if not _close(a, b, 1e-6 * max(1.0, abs(a))):
-                return f"item {self.seq}: {name} {b:g}, expected {a:g}"
-        if self.command in POSITIONAL:
+                return f"{what}: {name} {b:g}, expected {a:g}"
+        if self.command in POSITIONAL or self.mission_type != mavlink.MAV_MISSION_TYPE_MISSION:
             if other.frame != self.frame:
-                return f"item {self.seq}: frame {other.frame}, expected {self.frame}"
+                return f"{what}: frame {other.frame}, expected {self.frame}"
             if (other.x, other.y) != (self.x, self.y):
-                return (f"item {self.seq}: position {other.lat_deg:.7f},{other.lon_deg:.7f}, "
+                return (f"{what}: position {other.lat_deg:.7f},{other.lon_deg:.7f}, "
                         f"expected {self.lat_deg:.7f},{self.lon_deg:.7f}")
             if not _close(self.z, other.z, 0.01):
-                return f"item {self.seq}: altitude {other.z:g}, expected {self.z:g}"
+                return f"{what}: altitude {other.z:g}, expected {self.z:g}"
         return None
 
 
@@ -441,10 +461,11 @@ def mission_differences(
     (:meth:`Autopilot.stored`); ArduPilot's item 0 is its own home position and is not compared.
     """
     if len(received) != len(sent):
-        return [f"the vehicle holds {len(received)} items, {len(sent)} were sent"]
+        kind = ITEM_KIND.get(sent[0].mission_type, "item") if sent else "item"
+        return [f"the vehicle holds {len(received)} {kind}s, {len(sent)} were sent"]
     out = []
     for a, b in zip(sent, received, strict=True):
-        if autopilot.home_item and a.seq == 0:
+        if autopilot.home_item and a.seq == 0 and a.mission_type == mavlink.MAV_MISSION_TYPE_MISSION:
             continue
         why = autopilot.stored(a).difference(b)
         if why:

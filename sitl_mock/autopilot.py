@@ -16,11 +16,12 @@ from __future__ import annotations
 
 import enum
 import math
+import struct
 from dataclasses import dataclass, field, replace
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl_mock import telemetry
+from sitl_mock import fence, telemetry
 from sitl_mock.geo import LocalFrame
 from sitl_mock.mission_server import (
     GLOBAL_FRAMES,
@@ -104,6 +105,10 @@ def px4_custom_mode(main: int, sub: int) -> int:
 _PARAM_INT16 = mavlink.MAV_PARAM_TYPE_INT16
 _PARAM_REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 _PARAM_INT8 = mavlink.MAV_PARAM_TYPE_INT8
+#: struct codes of the integer parameter types (PX4's bytewise encoding)
+_INT_CODES = {mavlink.MAV_PARAM_TYPE_INT8: "<b", mavlink.MAV_PARAM_TYPE_UINT8: "<B",
+              mavlink.MAV_PARAM_TYPE_INT16: "<h", mavlink.MAV_PARAM_TYPE_UINT16: "<H",
+              mavlink.MAV_PARAM_TYPE_INT32: "<i", mavlink.MAV_PARAM_TYPE_UINT32: "<I"}
 #: Accepted ranges for PARAM_SET (a value outside is refused and the old one reported).
 _PARAM_RANGES = {
     "AIRSPEED_MIN": (1.0, 200.0), "AIRSPEED_MAX": (1.0, 200.0), "AIRSPEED_CRUISE": (1.0, 200.0),
@@ -243,6 +248,18 @@ class Autopilot:
             "TKOFF_ALT": (float(cfg.takeoff_alt_m), _PARAM_REAL32),
             "SYSID_THISMAV": (float(cfg.system_id), _PARAM_INT8),
         }
+        if cfg.identity is Identity.ARDUPILOT:  # ArduPlane's fence parameters and defaults
+            self.params.update({
+                "FENCE_ENABLE": (0.0, _PARAM_INT8), "FENCE_TYPE": (float(fence.FENCE_TYPE_POLYGON), _PARAM_INT8),
+                "FENCE_ACTION": (float(fence.ACTION_RTL), _PARAM_INT8), "FENCE_RET_RALLY": (0.0, _PARAM_INT8),
+            })  # fmt: skip
+        else:  # PX4's geofence action (2: hold)
+            self.params["GF_ACTION"] = (2.0, mavlink.MAV_PARAM_TYPE_INT32)
+        self.fence_shapes = fence.Shapes()
+        self.fence_breached = False
+        self.fence_recovery = False  # a breach action is under way (mode changes refused)
+        self._fence_revision = -1
+        self._rally_local: list[tuple[float, float]] = []
         self.airspeed_target = self.airframe.cruise_speed
         if cfg.airborne:
             self.state.alt = cfg.altitude_m
@@ -375,6 +392,55 @@ class Autopilot:
         integrate(s, self.airframe, psi_cmd, self.airspeed_target, alt_cmd, self.wind, dt, turn_ff,
                   tas_ratio=ratio)
         self._check_progress(dt)
+        self._check_fence()
+
+    # =============================================================== geofence
+
+    def _fence_enabled(self) -> bool:
+        if self.cfg.identity is not Identity.ARDUPILOT:
+            return False
+        if self.server.plan_revision != self._fence_revision:
+            self._fence_revision = self.server.plan_revision
+            self.fence_shapes = fence.shapes(self.server.fence, self.frame)
+            self._rally_local = [self.frame.to_local(r.x / 1e7, r.y / 1e7) for r in self.server.rally]
+        return (self.params["FENCE_ENABLE"][0] == 1.0
+                and as_int(self.params["FENCE_TYPE"][0], 0) & fence.FENCE_TYPE_POLYGON != 0
+                and not self.fence_shapes.empty)
+
+    def _check_fence(self) -> None:
+        """ArduPlane's fence_check: on a new breach while armed and flying, say so and take
+        FENCE_ACTION (RTL; or GUIDED to the nearest rally point with FENCE_RET_RALLY, else
+        to the fence return point); say when the breach clears."""
+        s = self.state
+        if not self._fence_enabled():
+            self.fence_breached = self.fence_recovery = False
+            return
+        breached = self.fence_shapes.breached((s.east, s.north))
+        if breached and not self.fence_breached and self.armed and s.airborne:
+            self.fence_breached = True
+            self._text(f"{fence.POLYGON_NAME} fence breached", mavlink.MAV_SEVERITY_NOTICE)
+            action = as_int(self.params["FENCE_ACTION"][0], 0)
+            if action == fence.ACTION_RTL:
+                self._set_mode(Mode.RTL)
+                self.fence_recovery = True
+            elif action in (fence.ACTION_GUIDED, fence.ACTION_GUIDED_THROTTLE_PASS):
+                here = (s.east, s.north)
+                target = (fence.nearest(self._rally_local, here)
+                          if self.params["FENCE_RET_RALLY"][0] == 1.0 and self._rally_local else None)
+                self._set_mode(Mode.GUIDED)
+                self.nav = Nav("loiter", point=target or self.fence_shapes.fence_return_point(self.home_local),
+                               alt=self.params["RTL_ALTITUDE"][0], radius=self.loiter_radius)  # fmt: skip
+                self.fence_recovery = True
+        elif not breached and self.fence_breached:
+            self.fence_breached = self.fence_recovery = False
+            self._text("Fence breach cleared", mavlink.MAV_SEVERITY_NOTICE)
+
+    def _rtl_point(self) -> tuple[float, float]:
+        """Where RTL flies: ArduPlane takes the nearest rally point over home."""
+        if self.cfg.identity is Identity.ARDUPILOT:
+            self._fence_enabled()  # refresh the rally points
+            return fence.nearest(self._rally_local, (self.state.east, self.state.north)) or self.home_local
+        return self.home_local
 
     def _guidance(self) -> tuple[float, float, float]:
         """Desired ground course, altitude and feed-forward turn rate for the current Nav."""
@@ -569,7 +635,7 @@ class Autopilot:
                 nav.loiter_seconds = 0.0
             return nav
         if cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            return Nav("waypoint", point=self.home_local, prev=here,
+            return Nav("waypoint", point=self._rtl_point(), prev=here,
                        alt=self.params["RTL_ALTITUDE"][0], radius=self.wp_radius, seq=item.seq)  # fmt: skip
         if cmd == mavlink.MAV_CMD_NAV_LAND:
             return Nav("land", point=point or here, prev=prev or here, alt=alt,
@@ -647,7 +713,7 @@ class Autopilot:
                 self.current_seq = self.first_seq
             self._activate(self.current_seq, prev=(s.east, s.north))
         elif mode is Mode.RTL:
-            self.nav = Nav("waypoint", point=self.home_local, prev=(s.east, s.north),
+            self.nav = Nav("waypoint", point=self._rtl_point(), prev=(s.east, s.north),
                            alt=self.params["RTL_ALTITUDE"][0], radius=self.wp_radius)  # fmt: skip
         elif mode in _ORBIT_MODES:
             self.nav = (
@@ -666,6 +732,10 @@ class Autopilot:
         except ValueError:
             return mavlink.MAV_RESULT_FAILED
         if mode is Mode.INITIALISING or self.booting:
+            return mavlink.MAV_RESULT_FAILED
+        if self.fence_recovery and self.fence_breached and mode is not self.mode:
+            # ArduPlane's FENCE_OPTIONS default (bit 0): no mode change while recovering
+            self._text(f"Mode change to {mode.name} denied, in fence recovery", mavlink.MAV_SEVERITY_NOTICE)
             return mavlink.MAV_RESULT_FAILED
         if mode is not self.mode:
             self._set_mode(mode)
@@ -699,6 +769,8 @@ class Autopilot:
             return mavlink.MAV_RESULT_FAILED
         if self.mode is not Mode.GUIDED and not as_int(p[1], 0) & 1:
             return mavlink.MAV_RESULT_FAILED
+        if self._fence_enabled() and self.fence_shapes.breached(self.frame.to_local(lat, lon)):
+            return mavlink.MAV_RESULT_DENIED  # ArduPlane 4.7: a destination outside the fence
         if self.mode is not Mode.GUIDED:
             self._set_mode(Mode.GUIDED)
         if not math.isfinite(alt):
@@ -758,6 +830,9 @@ class Autopilot:
                     texts = ARDUPLANE_PREARM_TEXTS if self.cfg.identity is Identity.ARDUPILOT else (
                         "Preflight Fail: ekf2 not ready",)
                     self._text(texts[int(self.time) % len(texts)], R.MAV_SEVERITY_CRITICAL)
+                    return ack(R.MAV_RESULT_FAILED)
+                if self._fence_enabled() and self.fence_shapes.breached((self.state.east, self.state.north)):
+                    self._text(f"PreArm: Vehicle breaching {fence.POLYGON_NAME} fence", R.MAV_SEVERITY_CRITICAL)
                     return ack(R.MAV_RESULT_FAILED)
                 self.armed = True
                 self._text("Arming motors")
@@ -930,8 +1005,22 @@ class Autopilot:
         names = list(self.params)
         value, ptype = self.params[name]
         return mavlink.MAVLink_param_value_message(
-            name.encode(), float(value), ptype, len(names), names.index(name)
+            name.encode(), self._to_wire(value, ptype), ptype, len(names), names.index(name)
         )
+
+    def _to_wire(self, value: float, ptype: int) -> float:
+        """PX4 sends an integer parameter's bytes in the float field (the parameter protocol's
+        bytewise encoding); ArduPilot casts it to a float."""
+        code = _INT_CODES.get(ptype)
+        if self.cfg.identity is not Identity.PX4 or code is None:
+            return float(value)
+        return struct.unpack("<f", struct.pack(code, int(value)).ljust(4, b"\x00"))[0]
+
+    def _from_wire(self, raw: float, ptype: int) -> float:
+        code = _INT_CODES.get(ptype)
+        if self.cfg.identity is not Identity.PX4 or code is None:
+            return float(raw)
+        return float(struct.unpack(code, struct.pack("<f", raw)[: struct.calcsize(code)])[0])
 
     def _param_read(self, msg) -> list:
         names = list(self.params)
@@ -954,10 +1043,12 @@ class Autopilot:
             if isinstance(msg.param_id, str)
             else msg.param_id.decode(errors="replace").rstrip("\x00")
         )
-        if name not in self.params or not math.isfinite(msg.param_value):
+        if name not in self.params:
             return []
-        value = float(msg.param_value)
         _, ptype = self.params[name]
+        value = self._from_wire(msg.param_value, ptype)
+        if not math.isfinite(value):
+            return []
         if ptype != _PARAM_REAL32:
             value = float(max(-32768, min(32767, round(value))))
         lo, hi = _PARAM_RANGES.get(name, (-math.inf, math.inf))
