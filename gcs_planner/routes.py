@@ -2,42 +2,47 @@
 
 The Voronoi diagram of the threat sites (Eq. 1) has edges that are as far as possible from
 the two nearest threats. Its ridges, unbounded ones included, are clipped to the area (inset
-by a clearance, see below) with shapely; together with the inset area's boundary they are
-noded into a planar graph whose faces are the Voronoi cells. A vehicle's start and a target
-are joined to the vertices of the cell that holds them (a cell is convex, so those joins stay
-inside it), and to each other when they share a cell.
+by a clearance, see below); together with the inset area's boundary, cut where the ridges
+meet it, they form a planar graph whose faces are the Voronoi cells. A vehicle's start and a
+target are joined to the vertices of the cell that holds them (a cell is convex, so those
+joins stay inside it), and to each other when they share a cell.
 
 Edge cost, Eq. 2: ``J = lambda_1 * exposure + lambda_2 * L``, with lengths and distances in
 **kilometres**, so that with the default weights (1, 1) a kilometre of flight weighs as much
 as the exposure of passing 1 km from a threat of power 1. Exposure is, per Eq. 3-4,
 ``sum_k power_k / d_k^4`` with ``d_k`` the distance from the edge's midpoint to threat k
 (``exposure="midpoint"``, the paper's), or the same integrand integrated along the edge
-(``exposure="integrated"``: ``sum_k ∫ power_k / d_k(s)^4 ds`` by the midpoint rule on
+(``"integrated"``: ``sum_k ∫ power_k / d_k(s)^4 ds`` by the midpoint rule on
 sub-segments of at most 500 m; units km^-3 · km). Distances below 1 m are taken as 1 m.
 
 Keep-out discs are hard: an edge that passes closer than ``radius + clearance`` to a disc's
 centre is removed. The clearance is the largest turn radius: a smoothed path strays at most
 R from its waypoint route (see ``smoothing``), so it stays out of the discs and in the area.
 
-Routes are the k best loopless paths (Yen's algorithm over ``scipy.sparse.csgraph``'s
-Dijkstra), cheapest first.
+Routes are the k best loopless paths (Yen's algorithm), cheapest first. All vehicles share
+one shortest-path tree per target (``scipy.sparse.csgraph.dijkstra`` from the target);
+Yen's spur paths are read off that tree whenever the tree path leaves the spur's root
+untouched (an O(1) test on the tree's pre-order intervals), which makes it exact, and
+only the rare spur whose cheapest continuation would loop back is searched afresh.
 """
 
 from __future__ import annotations
 
 import heapq
-from dataclasses import dataclass
-from typing import Literal
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-import shapely
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
+from scipy.sparse.csgraph import depth_first_order, dijkstra
 from scipy.spatial import QhullError, Voronoi, cKDTree
-from shapely.geometry import LineString, MultiLineString, Point, box
 
 from .errors import UnreachableError
 from .scenario import Scenario, Target, Threat, Vehicle
+
+if TYPE_CHECKING:
+    import shapely
 
 ExposureModel = Literal["midpoint", "integrated"]
 
@@ -46,6 +51,8 @@ KM = 1000.0
 INTEGRATION_STEP_M = 500.0
 #: Distances to a threat below this are clamped, so that the cost stays finite (metres).
 MIN_DISTANCE_M = 1.0
+#: Pairs (segment, threat) per block of the dense exposure sum: bounds its memory (~8 MB).
+_BLOCK = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -61,25 +68,87 @@ class Route:
 class RouteGraph:
     """The Voronoi route graph: nodes (metres), undirected edges and their Eq. 2 costs.
 
-    ``cells`` are the Voronoi cells clipped to the inset area (shapely polygons);
-    ``ridges`` are the clipped Voronoi edges as ``(n, 2, 2)`` segments, for plotting.
+    ``cells`` are the Voronoi cells clipped to the inset area (shapely polygons, built on
+    first use); ``ridges`` are the clipped Voronoi edges as ``(n, 2, 2)`` segments, for
+    plotting. ``sites`` are the distinct threat sites and ``cell_nodes[i]`` the corners of
+    site i's clipped cell (node indices).
     """
 
     nodes: np.ndarray  # (N, 2)
     edges: np.ndarray  # (E, 2) node indices, usable edges only
     edge_cost: np.ndarray  # (E,)
     ridges: np.ndarray  # (S, 2, 2)
-    cells: tuple[shapely.Polygon, ...]
     threat_xy: np.ndarray  # (M, 2)
     threat_power: np.ndarray  # (M,)
     keepouts: np.ndarray  # (D, 3): x, y, radius + clearance
     weights: tuple[float, float]
     exposure: ExposureModel
     clearance_m: float
+    inner: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # the inset area
+    sites: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    cell_nodes: tuple[np.ndarray, ...] = ()
+    all_segments: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), int), repr=False)
 
     def cost(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Eq. 2 costs of segments ``a[i] -> b[i]`` with this graph's threats and weights."""
         return edge_costs(a, b, self.threat_xy, self.threat_power, self.weights, self.exposure)
+
+    @cached_property
+    def cells(self) -> tuple[shapely.Polygon, ...]:
+        """The faces of the graph (every noded segment, usable or not): the clipped cells."""
+        import shapely
+
+        lines = shapely.linestrings(self.nodes[self.all_segments])
+        return tuple(shapely.get_parts(shapely.polygonize(lines)))
+
+    @cached_property
+    def _site_tree(self) -> cKDTree | None:
+        return cKDTree(self.sites) if len(self.sites) else None
+
+    @cached_property
+    def _csr(self) -> csr_matrix:
+        """The usable edges, both ways, as a CSR matrix over the graph nodes."""
+        n = len(self.nodes)
+        u, v = self.edges[:, 0], self.edges[:, 1]
+        w = np.maximum(self.edge_cost, 1e-12)  # csgraph reads an explicit 0 as no edge
+        m = csr_matrix((np.concatenate([w, w]), (np.concatenate([u, v]), np.concatenate([v, u]))),
+                       shape=(n, n))
+        m.sort_indices()
+        return m
+
+    def cell_index(self, point: np.ndarray) -> int:
+        """The clipped cell holding ``point`` (outside the inset area: the nearest cell)."""
+        if self._site_tree is None:
+            return 0
+        key = (float(point[0]), float(point[1]))
+        if key not in self._cell_cache:
+            x0, y0, x1, y1 = self.inner
+            q = np.array([min(max(key[0], x0), x1), min(max(key[1], y0), y1)])
+            self._cell_cache[key] = int(self._site_tree.query(q)[1])
+        return self._cell_cache[key]
+
+    @cached_property
+    def _cell_cache(self) -> dict[tuple[float, float], int]:
+        return {}
+
+    @cached_property
+    def _join_cache(self) -> dict[tuple, tuple[np.ndarray, np.ndarray]]:
+        return {}
+
+    def corners(self, cell: int) -> np.ndarray:
+        """Node indices of a cell's corners."""
+        return self.cell_nodes[cell] if self.cell_nodes else np.arange(len(self.nodes))
+
+    @cached_property
+    def _trees(self) -> dict[tuple[float, float], _TargetTree]:
+        return {}
+
+    def target_tree(self, goal: np.ndarray) -> _TargetTree:
+        """The shortest-path tree towards ``goal`` (built once per target, shared by all vehicles)."""
+        key = (float(goal[0]), float(goal[1]))
+        if key not in self._trees:
+            self._trees[key] = _TargetTree(self, np.asarray(goal, dtype=float))
+        return self._trees[key]
 
 
 # --------------------------------------------------------------------- exposure
@@ -96,23 +165,38 @@ def exposure_cost(
 
     ``midpoint``: ``sum_k p_k / d_k^4`` at the segment midpoint (Eq. 4).
     ``integrated``: ``sum_k ∫ p_k / d_k(s)^4 ds`` over the segment, midpoint rule.
+    The sum over every threat is dense (exact), in blocks that bound its memory.
     """
     a = np.atleast_2d(a) / KM
     b = np.atleast_2d(b) / KM
-    if len(threat_xy) == 0:
+    if len(threat_xy) == 0 or len(a) == 0:
         return np.zeros(len(a))
-    p = threat_xy / KM
-    floor = MIN_DISTANCE_M / KM
+    p = np.asarray(threat_xy, dtype=float) / KM
+    power = np.asarray(threat_power, dtype=float)
     if model == "midpoint":
-        mid = (a + b) / 2
-        d = np.maximum(np.linalg.norm(mid[:, None, :] - p[None], axis=-1), floor)
-        return (threat_power / d**4).sum(axis=1)
+        return _inverse_fourth_sums((a + b) / 2, p, power)
     length = np.linalg.norm(b - a, axis=1)
-    n = np.maximum(1, np.ceil(length * KM / INTEGRATION_STEP_M).astype(int)).max()
+    n = int(np.maximum(1, np.ceil(length * KM / INTEGRATION_STEP_M).astype(int)).max())
     t = (np.arange(n) + 0.5) / n  # the same n for all keeps it vectorised; n >= ceil(L/step)
     pts = a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]  # (E, n, 2)
-    d = np.maximum(np.linalg.norm(pts[:, :, None, :] - p[None, None], axis=-1), floor)
-    return (threat_power / d**4).sum(axis=(1, 2)) * length / n
+    sums = _inverse_fourth_sums(pts.reshape(-1, 2), p, power).reshape(len(a), n)
+    return sums.sum(axis=1) * length / n
+
+
+def _inverse_fourth_sums(q: np.ndarray, p: np.ndarray, power: np.ndarray) -> np.ndarray:
+    """``sum_k power_k / max(|q_i - p_k|, floor)^4`` per point (km), blocked over points."""
+    floor2 = (MIN_DISTANCE_M / KM) ** 2
+    out = np.empty(len(q))
+    step = max(1, _BLOCK // max(1, len(p)))
+    px, py = p[:, 0], p[:, 1]
+    for i in range(0, len(q), step):
+        qq = q[i : i + step]
+        d2 = (qq[:, 0, None] - px) ** 2
+        d2 += (qq[:, 1, None] - py) ** 2
+        np.maximum(d2, floor2, out=d2)
+        d2 *= d2
+        out[i : i + step] = (power / d2).sum(axis=1)
+    return out
 
 
 def edge_costs(
@@ -138,15 +222,16 @@ def _unique_sites(threats: tuple[Threat, ...]) -> np.ndarray:
     return np.unique(np.round(xy, 6), axis=0)
 
 
-def voronoi_ridges(sites: np.ndarray, reach: float) -> list[LineString]:
-    """The Voronoi ridges of ``sites`` as segments; unbounded ones cut at ``reach`` metres.
+def voronoi_segments(sites: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """The Voronoi ridges of ``sites`` as segments ``(S, 2, 2)``, with their two sites ``(S, 2)``.
 
-    Fewer than three sites, or collinear ones, have parallel ridges (the perpendicular
-    bisectors of neighbouring sites), built directly since Qhull refuses flat inputs.
+    Unbounded ridges are cut at ``reach`` metres. Fewer than three sites, or collinear
+    ones, have parallel ridges (the perpendicular bisectors of neighbouring sites), built
+    directly since Qhull refuses flat inputs.
     """
     n = len(sites)
     if n < 2:
-        return []
+        return np.zeros((0, 2, 2)), np.zeros((0, 2), int)
     centred = sites - sites.mean(axis=0)
     _, sv, vt = np.linalg.svd(centred, full_matrices=False)
     if n < 3 or sv[-1] <= 1e-9 * max(sv[0], 1.0):
@@ -154,33 +239,82 @@ def voronoi_ridges(sites: np.ndarray, reach: float) -> list[LineString]:
         normal = np.array([-axis[1], axis[0]])
         order = np.argsort(centred @ axis)
         mids = (sites[order[:-1]] + sites[order[1:]]) / 2
-        return [LineString([m - reach * normal, m + reach * normal]) for m in mids]
+        segs = np.stack([mids - reach * normal, mids + reach * normal], axis=1)
+        return segs, np.column_stack([order[:-1], order[1:]])
     try:
         vor = Voronoi(sites)
     except QhullError:  # pragma: no cover - duplicates are removed and flat sets handled above
-        return []
-    centre = sites.mean(axis=0)
-    lines = []
-    for (p0, p1), ridge in zip(vor.ridge_points, vor.ridge_vertices, strict=True):
-        ridge = np.asarray(ridge)
-        if (ridge >= 0).all():
-            lines.append(LineString(vor.vertices[ridge]))
-            continue
-        finite = vor.vertices[ridge[ridge >= 0][0]]
+        return np.zeros((0, 2, 2)), np.zeros((0, 2), int)
+    rp = np.asarray(vor.ridge_points)
+    rv = np.asarray(vor.ridge_vertices)
+    segs = np.empty((len(rv), 2, 2))
+    finite = (rv >= 0).all(axis=1)
+    segs[finite] = vor.vertices[rv[finite]]
+    inf = ~finite
+    if inf.any():
+        p0, p1 = rp[inf, 0], rp[inf, 1]
+        start = vor.vertices[rv[inf].max(axis=1)]
         tangent = sites[p1] - sites[p0]
-        normal = np.array([-tangent[1], tangent[0]]) / np.linalg.norm(tangent)
+        normal = np.column_stack([-tangent[:, 1], tangent[:, 0]])
+        normal /= np.linalg.norm(normal, axis=1, keepdims=True)
         midpoint = (sites[p0] + sites[p1]) / 2
-        direction = np.sign(np.dot(midpoint - centre, normal)) * normal
-        if not direction.any():
-            direction = normal
-        lines.append(LineString([finite, finite + direction * reach]))
-    return lines
+        side = np.sign(((midpoint - sites.mean(axis=0)) * normal).sum(axis=1))
+        side[side == 0] = 1.0
+        segs[inf, 0] = start
+        segs[inf, 1] = start + side[:, None] * normal * reach
+    return segs, rp
 
 
-def _inset_area(area: tuple[float, float, float, float], clearance: float) -> shapely.Polygon:
+def voronoi_ridges(sites: np.ndarray, reach: float) -> list[shapely.LineString]:
+    """The Voronoi ridges of ``sites`` as shapely segments (see :func:`voronoi_segments`)."""
+    import shapely
+
+    return list(shapely.linestrings(voronoi_segments(sites, reach)[0]))
+
+
+def _clip_segments(seg: np.ndarray, box: tuple[float, float, float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Liang-Barsky clipping of segments ``(S, 2, 2)`` to a box; returns the clipped and which remain."""
+    x0, y0, x1, y1 = box
+    a, d = seg[:, 0], seg[:, 1] - seg[:, 0]
+    lo = np.zeros(len(seg))
+    hi = np.ones(len(seg))
+    keep = np.ones(len(seg), bool)
+    for p, q in ((-d[:, 0], a[:, 0] - x0), (d[:, 0], x1 - a[:, 0]),
+                 (-d[:, 1], a[:, 1] - y0), (d[:, 1], y1 - a[:, 1])):
+        par = p == 0
+        keep &= ~(par & (q < 0))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = q / p
+        lo = np.where(~par & (p < 0), np.maximum(lo, r), lo)
+        hi = np.where(~par & (p > 0), np.minimum(hi, r), hi)
+    keep &= lo < hi
+    out = np.stack([a + lo[:, None] * d, a + hi[:, None] * d], axis=1)
+    out[..., 0] = np.clip(out[..., 0], x0, x1)
+    out[..., 1] = np.clip(out[..., 1], y0, y1)
+    # snap to the box what clipping put on it
+    for axis, edge in ((0, x0), (0, x1), (1, y0), (1, y1)):
+        near = np.abs(out[..., axis] - edge) <= 1e-9 * max(abs(x1 - x0), abs(y1 - y0), 1.0)
+        out[..., axis][near] = edge
+    return out[keep], keep
+
+
+def _inset_area(area: tuple[float, float, float, float], clearance: float) -> tuple[float, float, float, float]:
     xmin, ymin, xmax, ymax = area
     c = min(clearance, 0.25 * (xmax - xmin), 0.25 * (ymax - ymin))
-    return box(xmin + c, ymin + c, xmax - c, ymax - c)
+    return (xmin + c, ymin + c, xmax - c, ymax - c)
+
+
+def _boundary_segments(points: np.ndarray, box: tuple[float, float, float, float]) -> np.ndarray:
+    """The box's boundary cut at ``points`` (on it) and at its corners, as segments ``(B, 2, 2)``."""
+    x0, y0, x1, y1 = box
+    w, h = x1 - x0, y1 - y0
+    corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+    p = np.unique(np.vstack([corners, points]), axis=0)  # snapped: exactly on the box
+    s = np.where(p[:, 1] == y0, p[:, 0] - x0,
+        np.where(p[:, 0] == x1, w + p[:, 1] - y0,
+        np.where(p[:, 1] == y1, w + h + x1 - p[:, 0], 2 * w + h + y1 - p[:, 1])))
+    p = p[np.argsort(s, kind="stable")]
+    return np.stack([p, np.roll(p, -1, axis=0)], axis=1)
 
 
 def build_route_graph(
@@ -195,17 +329,33 @@ def build_route_graph(
     sites = _unique_sites(scenario.threats)
     xmin, ymin, xmax, ymax = scenario.area_m
     reach = 4.0 * float(np.hypot(xmax - xmin, ymax - ymin)) + 1.0
-    ridges = [r.intersection(inner) for r in voronoi_ridges(sites, reach)]
-    ridges = [g for g in ridges if not g.is_empty and g.length > 0]
-    noded = shapely.unary_union([inner.boundary, *ridges])
-    cells = tuple(shapely.get_parts(shapely.polygonize(shapely.get_parts(noded))))
-    segments = _segments(noded)
+    raw, ridge_sites = voronoi_segments(sites, reach)
+    ridges, kept = _clip_segments(raw, inner)
+    long_enough = np.linalg.norm(ridges[:, 1] - ridges[:, 0], axis=1) > 0
+    ridges, ridge_sites = ridges[long_enough], ridge_sites[kept][long_enough]
+    x0, y0, x1, y1 = inner
+    ends = ridges.reshape(-1, 2)
+    on_box = (ends[:, 0] == x0) | (ends[:, 0] == x1) | (ends[:, 1] == y0) | (ends[:, 1] == y1)
+    boundary = _boundary_segments(ends[on_box], inner)
+    if len(sites):  # each boundary piece lies in the cell of the site nearest its midpoint
+        boundary_sites = cKDTree(sites).query(boundary.mean(axis=1))[1]
+    else:
+        boundary_sites = np.zeros(len(boundary), int)
+    segments = np.concatenate([ridges, boundary])
 
     nodes, inverse = np.unique(np.round(segments.reshape(-1, 2), 6), axis=0, return_inverse=True)
-    edges = inverse.reshape(-1, 2)
-    edges = edges[edges[:, 0] != edges[:, 1]]
-    edges = np.unique(np.sort(edges, axis=1), axis=0)
+    seg_nodes = inverse.reshape(-1, 2)
+    # the corners of each site's cell: the ends of the segments on its boundary
+    owner = np.concatenate([ridge_sites[:, 0], ridge_sites[:, 1], boundary_sites])
+    ends_of = np.concatenate([seg_nodes[: len(ridges)], seg_nodes[: len(ridges)], seg_nodes[len(ridges):]])
+    n_cells = max(len(sites), 1)
+    pairs = np.unique(np.column_stack([np.repeat(owner, 2), ends_of.ravel()]), axis=0)
+    split = np.searchsorted(pairs[:, 0], np.arange(n_cells + 1))
+    cell_nodes = tuple(pairs[split[i]: split[i + 1], 1] for i in range(n_cells))
 
+    edges = seg_nodes[seg_nodes[:, 0] != seg_nodes[:, 1]]
+    edges = np.unique(np.sort(edges, axis=1), axis=0)
+    all_segments = edges
     keepouts = np.array(
         [[t.x, t.y, t.radius_m + clearance_m] for t in scenario.threats if t.radius_m > 0]
     ).reshape(-1, 3)
@@ -216,119 +366,500 @@ def build_route_graph(
     threat_power = np.array([t.power for t in scenario.threats])
     weights = (scenario.weights.exposure, scenario.weights.length)
     cost = edge_costs(nodes[edges[:, 0]], nodes[edges[:, 1]], threat_xy, threat_power, weights, exposure)
-    ridge_segs = np.concatenate([_segments(r) for r in ridges]) if ridges else np.zeros((0, 2, 2))
     return RouteGraph(
         nodes=nodes,
         edges=edges,
         edge_cost=cost,
-        ridges=ridge_segs,
-        cells=cells,
+        ridges=ridges,
         threat_xy=threat_xy,
         threat_power=threat_power,
         keepouts=keepouts,
         weights=weights,
         exposure=exposure,
         clearance_m=clearance_m,
+        inner=inner,
+        sites=sites,
+        cell_nodes=cell_nodes,
+        all_segments=all_segments,
     )
-
-
-def _segments(geom: shapely.Geometry) -> np.ndarray:
-    """All two-point segments of a (multi)line geometry, shape ``(n, 2, 2)``."""
-    out = []
-    for part in shapely.get_parts(geom):
-        if isinstance(part, (LineString, MultiLineString)) or part.geom_type == "LinearRing":
-            c = np.asarray(part.coords)
-            if len(c) >= 2:
-                out.append(np.stack([c[:-1], c[1:]], axis=1))
-    return np.concatenate(out) if out else np.zeros((0, 2, 2))
 
 
 def _clear_of(a: np.ndarray, b: np.ndarray, discs: np.ndarray) -> np.ndarray:
-    """Which segments ``a[i] -> b[i]`` keep outside every disc ``(x, y, r)`` (vectorised)."""
+    """Which segments ``a[i] -> b[i]`` keep outside every disc ``(x, y, r)`` (vectorised).
+
+    Only the (segment, disc) pairs a k-d tree finds close enough to touch are measured.
+    """
     if len(discs) == 0 or len(a) == 0:
         return np.ones(len(a), dtype=bool)
-    c = discs[None, :, :2]
-    ab = (b - a)[:, None, :]
-    t = np.einsum("ijk,ijk->ij", c - a[:, None, :], ab) / np.maximum(
-        np.einsum("ijk,ijk->ij", ab, ab), 1e-12
-    )
-    closest = a[:, None, :] + np.clip(t, 0, 1)[..., None] * ab
-    d = np.linalg.norm(closest - c, axis=-1)
-    return (d >= discs[None, :, 2]).all(axis=1)
+    if len(a) * len(discs) <= 4096:  # few pairs: measure them all
+        c = discs[None, :, :2]
+        ab = (b - a)[:, None, :]
+        t = ((c - a[:, None, :]) * ab).sum(axis=2) / np.maximum((ab * ab).sum(axis=2), 1e-12)
+        d = np.linalg.norm(a[:, None, :] + np.clip(t, 0, 1)[..., None] * ab - c, axis=-1)
+        return (d >= discs[None, :, 2]).all(axis=1)
+    mid = (a + b) / 2
+    half = np.linalg.norm(b - a, axis=1) / 2
+    reach = float(half.max() + discs[:, 2].max())
+    pairs = cKDTree(mid).sparse_distance_matrix(cKDTree(discs[:, :2]), reach, output_type="ndarray")
+    i, j = pairs["i"], pairs["j"]
+    near = pairs["v"] < half[i] + discs[j, 2]
+    i, j = i[near], j[near]
+    c = discs[j, :2]
+    ab = b[i] - a[i]
+    t = np.clip(((c - a[i]) * ab).sum(axis=1) / np.maximum((ab * ab).sum(axis=1), 1e-12), 0, 1)
+    d = np.linalg.norm(a[i] + t[:, None] * ab - c, axis=1)
+    clear = np.ones(len(a), dtype=bool)
+    clear[i[d < discs[j, 2]]] = False
+    return clear
 
 
 # ----------------------------------------------------------------------- k-best
 
 
-def _cell_of(graph: RouteGraph, point: np.ndarray) -> shapely.Polygon | None:
-    """The Voronoi cell holding ``point`` (or, outside the inset area, the nearest cell)."""
-    p = Point(point)
-    best, best_d = None, np.inf
-    for cell in graph.cells:
-        d = cell.distance(p)
-        if d == 0:
-            return cell
-        if d < best_d:
-            best, best_d = cell, d
-    return best
+def _joins(graph: RouteGraph, point: np.ndarray, other: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes that ``point`` is joined to (the corners of its cell) and the joins' Eq. 2 costs.
+
+    A join may start inside the clearance band of a disc that ``point`` (or ``other``,
+    the far end of the query) is near: there, it only has to stay out of the disc itself.
+    """
+    discs = _relaxed(graph, point, other)
+    key = (float(point[0]), float(point[1]), discs[:, 2].tobytes())
+    if key not in graph._join_cache:
+        corners = graph.corners(graph.cell_index(point))
+        a = np.broadcast_to(point, (len(corners), 2))
+        ok = _clear_of(a, graph.nodes[corners], discs)
+        corners = corners[ok]
+        graph._join_cache[key] = (corners, graph.cost(a[: len(corners)], graph.nodes[corners]))
+    return graph._join_cache[key]
 
 
-def _join_edges(graph: RouteGraph, point: np.ndarray, index: int) -> list[tuple[int, int]]:
-    """Edges from ``point`` (node ``index``) to every corner of the cell that holds it."""
-    cell = _cell_of(graph, point)
-    if cell is None:
-        return []
-    corners = np.asarray(cell.exterior.coords)[:-1]
-    # the corners are graph nodes: cells and edges come from the same noding
-    dist, idx = cKDTree(graph.nodes).query(corners, distance_upper_bound=1e-3)
-    return [(index, int(i)) for i in np.unique(idx[np.isfinite(dist)])]
+def _relaxed(graph: RouteGraph, *points: np.ndarray) -> np.ndarray:
+    discs = graph.keepouts.copy()
+    for p in points:
+        if len(discs):
+            near = np.linalg.norm(discs[:, :2] - p, axis=1) < discs[:, 2]
+            discs[near, 2] = np.maximum(discs[near, 2] - graph.clearance_m, 0.0)
+    return discs
+
+
+def _direct(graph: RouteGraph, start: np.ndarray, goal: np.ndarray) -> float:
+    """Cost of the start-goal join when both lie in one cell and it is clear, else inf."""
+    if graph.cell_index(start) != graph.cell_index(goal):
+        return np.inf
+    if not _clear_of(start[None], goal[None], _relaxed(graph, start, goal))[0]:
+        return np.inf
+    return float(graph.cost(start[None], goal[None])[0])
+
+
+class _TargetTree:
+    """The graph with the goal joined in, and its shortest-path tree towards the goal.
+
+    Node ``g = N`` is the goal. ``dist`` and ``parent`` give every node's cheapest way to
+    the goal; ``tin`` / ``size`` are the tree's pre-order intervals: ``v`` lies in the
+    subtree of ``x`` (its tree path passes ``x``) iff ``tin[x] <= tin[v] < tin[x] + size[x]``.
+    """
+
+    def __init__(self, graph: RouteGraph, goal: np.ndarray) -> None:
+        n = len(graph.nodes)
+        self.graph, self.goal, self.g = graph, goal, n
+        corners, w = _joins(graph, goal, goal)
+        base = graph._csr
+        m = csr_matrix(
+            (np.concatenate([base.data, np.maximum(w, 1e-12), np.maximum(w, 1e-12)]),
+             (np.concatenate([np.repeat(np.arange(n), np.diff(base.indptr)), np.full(len(w), n), corners]),
+              np.concatenate([base.indices, corners, np.full(len(w), n)]))),
+            shape=(n + 1, n + 1))
+        m.sort_indices()
+        self.m = m
+        self.keys = np.repeat(np.arange(n + 1), np.diff(m.indptr)) * (n + 2) + m.indices
+        dist, pred = dijkstra(m, indices=n, return_predecessors=True)
+        self.dist, self.parent = dist, pred
+        # pre-order intervals of the tree
+        reached = np.flatnonzero(pred >= 0)
+        tree = csr_matrix((np.ones(len(reached)), (pred[reached], reached)), shape=(n + 1, n + 1))
+        order = depth_first_order(tree, n, directed=True, return_predecessors=False)
+        tin = np.full(n + 2, -1, dtype=np.int64)
+        tin[order] = np.arange(len(order))
+        size = np.zeros(n + 2, dtype=np.int64)
+        size[order] = 1
+        depth = _depths(pred, n)
+        for level in range(int(depth[order].max()), 0, -1):
+            at = order[depth[order] == level]
+            np.add.at(size, pred[at], size[at])
+        self.tin, self.size = tin, size
+
+    @cached_property
+    def adjacency(self) -> list[list[tuple[int, float]]]:
+        """Per node, its ``(neighbour, weight)`` pairs (for the spur searches)."""
+        ind, w, ptr = self.m.indices.tolist(), self.m.data.tolist(), self.m.indptr.tolist()
+        return [list(zip(ind[ptr[i]: ptr[i + 1]], w[ptr[i]: ptr[i + 1]], strict=True))
+                for i in range(len(ptr) - 1)]
+
+    @cached_property
+    def dist_list(self) -> list[float]:
+        return self.dist.tolist()
+
+    def weight(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Edge weights ``a[i] -> b[i]`` (edges of this graph)."""
+        return self.m.data[np.searchsorted(self.keys, a * (self.g + 2) + b)]
+
+    def tree_path(self, v: int) -> list[int]:
+        out = [v]
+        parent = self.parent
+        while out[-1] != self.g:
+            out.append(int(parent[out[-1]]))
+        return out
+
+
+def _depths(pred: np.ndarray, root: int) -> np.ndarray:
+    """Hops from every node to the root along ``pred`` (pointer jumping; -1 where unreached)."""
+    idx = np.arange(len(pred))
+    p = np.where(pred >= 0, pred, idx)
+    d = (p != idx).astype(np.int64)
+    while True:
+        nxt = p[p]
+        if (nxt == p).all():
+            return np.where((pred >= 0) | (idx == root), d, -1)
+        d = d + d[p]
+        p = nxt
+
+
+class RouteSearch:
+    """The k best loopless routes from a start to a goal, produced on demand (Yen's algorithm).
+
+    ``routes(k)`` returns the k cheapest (fewer when fewer exist), cheapest first; asking
+    for more later continues the search where it stopped. Lawler's rule applies: a path's
+    spurs start at the node where it left its parent. A candidate is ``(cost, count,
+    path index, spur index, kind, data)``, its root being that found path up to the spur:
+    kind ``"tree"`` continues from node ``data`` along the target's tree, ``"tail"`` by
+    the explicit nodes ``data``, and ``"bound"`` is a lower bound whose spur (``data``:
+    the banned next nodes) is searched only when it comes to the top.
+    """
+
+    def __init__(self, graph: RouteGraph, start: np.ndarray, goal: np.ndarray) -> None:
+        self.graph = graph
+        self.tree = tree = graph.target_tree(goal)
+        n = len(graph.nodes)
+        self.s, self.g = n + 1, n
+        self.start = np.asarray(start, dtype=float)
+        corners, w = _joins(graph, self.start, tree.goal)
+        direct = _direct(graph, self.start, tree.goal)
+        if np.isfinite(direct):
+            corners, w = np.append(corners, n), np.append(w, direct)
+        order = np.argsort(corners)
+        self.s_nodes, self.s_w = corners[order], np.maximum(w[order], 1e-12)
+        self.found: list[tuple[float, list[int], int]] = []  # cost, nodes, deviation index
+        self._heap: list[tuple] = []
+        self._seen: set[tuple[int, ...]] = set()
+        self._count = 0
+        self._pending = False  # the spurs of the last found path are still to be queued
+        self._routes: list[Route] = []
+        self._done = False
+        total = self.s_w + tree.dist[self.s_nodes]
+        if len(total) and np.isfinite(total.min()):
+            self._heap.append((float(total.min()), 0, -1, 0, "tree", int(self.s_nodes[np.argmin(total)])))
+
+    def _edge_weights(self, path: list[int] | np.ndarray) -> np.ndarray:
+        p = np.asarray(path)
+        w = np.empty(len(p) - 1)
+        first = int(p[0] == self.s)
+        if first:
+            w[0] = self.s_w[np.searchsorted(self.s_nodes, p[1])]
+        w[first:] = self.tree.weight(p[first:-1], p[first + 1:])
+        return w
+
+    def routes(self, k: int) -> list[Route]:
+        """The ``k`` cheapest routes found so far or now (fewer when fewer exist)."""
+        while len(self._routes) < k and not self._done:
+            nxt = self._next()
+            if nxt is None:
+                self._done = True
+                break
+            cost, path = nxt  # the queue's key is the route's cost: the routes come sorted
+            w = np.empty((len(path), 2))
+            w[0], w[1:-1], w[-1] = self.start, self.graph.nodes[path[1:-1]], self.tree.goal
+            d = w[1:] - w[:-1]
+            length = float(np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]).sum())
+            self._routes.append(Route(w, float(cost), length))
+        return self._routes[:k]
+
+    def _root(self, fid: int, i: int) -> list[int]:
+        return [self.s] if fid < 0 else self.found[fid][1][: i + 1]
+
+    def _next(self) -> tuple[float, list[int]] | None:
+        if self._pending:
+            self._pending = False
+            self._spurs(len(self.found) - 1)
+        while self._heap:
+            cost, _, fid, i, kind, data = heapq.heappop(self._heap)
+            root = self._root(fid, i)
+            if kind == "bound":  # search the spur for real, and queue the result
+                spur = self._spur(root, self._bans(fid, i, data[0]), data[1])
+                if spur is not None:
+                    rc = float(self._edge_weights(root).sum()) if len(root) > 1 else 0.0
+                    self._count += 1
+                    heapq.heappush(self._heap, (rc + spur[0], self._count, fid, i, "tail", spur[1]))
+                continue
+            path = root + (self.tree.tree_path(data) if kind == "tree" else list(data))
+            key = tuple(path)
+            if key in self._seen:
+                continue
+            self._seen.add(key)
+            self.found.append((cost, path, len(root) - 1))
+            self._pending = True
+            return cost, path
+        return None
+
+    def _spurs(self, fid: int) -> None:
+        """Queue, for every spur node of found path ``fid`` from its deviation on, its cheapest
+        continuation: the best first edge by ``edge + tree distance``, exact when the tree
+        path from there leaves the root alone, a lower bound otherwise."""
+        tree, m = self.tree, self.tree.m
+        _, path, dev = self.found[fid]
+        p = np.asarray(path)
+        n_spur = len(p) - 1
+        if dev >= n_spur:
+            return
+        cum = np.concatenate([[0.0], np.cumsum(self._edge_weights(p))])
+        # neighbours of every spur node, gathered from the CSR rows (the start has its own)
+        spur_idx = np.arange(dev, n_spur)
+        graph_spurs = spur_idx[p[spur_idx] != self.s]
+        a = p[graph_spurs]
+        lo, cnt = m.indptr[a], m.indptr[a + 1] - m.indptr[a]
+        offs = np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))
+        row, u, w = np.repeat(graph_spurs, cnt), m.indices[offs], m.data[offs]
+        if dev == 0:
+            row = np.concatenate([np.zeros(len(self.s_nodes), int), row])
+            u = np.concatenate([self.s_nodes, u])
+            w = np.concatenate([self.s_w, w])
+        # banned first edges: the next node of every found path sharing the root
+        banned = u == p[row + 1]
+        for j, (_, other, _) in enumerate(self.found):
+            if j == fid:
+                continue
+            o = np.asarray(other)
+            k = min(len(o) - 1, n_spur)
+            diff = np.flatnonzero(o[:k] != p[:k])
+            lcp = int(diff[0]) if len(diff) else k  # they share p[:lcp]
+            if lcp > dev:
+                banned |= (row < lcp) & (u == o[np.minimum(row + 1, len(o) - 1)])
+        # not a root node
+        order = np.argsort(p)
+        at = np.minimum(np.searchsorted(p[order], u), len(p) - 1)
+        in_path = p[order][at] == u
+        allowed = ~banned & ~(in_path & (order[at] <= row))
+        lb = cum[row] + w + tree.dist[u]
+        allowed &= np.isfinite(lb)
+        if not allowed.any():
+            return
+        row, u, lb = row[allowed], u[allowed], lb[allowed]
+        # the tree path from u avoids the root p[:i+1] iff u lies in no root node's subtree
+        tin_u = tree.tin[u][:, None]
+        tin_r, size_r = tree.tin[p[:-1]][None], tree.size[p[:-1]][None]
+        inside = (tin_r <= tin_u) & (tin_u < tin_r + size_r) & (np.arange(n_spur)[None] <= row[:, None])
+        valid = ~inside.any(axis=1)
+        # per spur: the best valid continuation (an exact path, an upper bound on the spur)
+        ub = np.full(n_spur, np.inf)
+        np.minimum.at(ub, row[valid], lb[valid])
+        best = np.lexsort((lb, row))
+        best = best[np.r_[True, row[best][1:] != row[best][:-1]]]
+        row, u, lb, valid = row[best], u[best], lb[best], valid[best]
+        for i, uu, c, ok in zip(row.tolist(), u.tolist(), lb.tolist(), valid.tolist(), strict=True):
+            self._count += 1
+            if ok:
+                self._heap.append((c, self._count, fid, i, "tree", uu))
+            else:  # the spur's search needs to look no further than its best valid one
+                self._heap.append((c, self._count, fid, i, "bound", (len(self.found), ub[i] - cum[i])))
+        heapq.heapify(self._heap)
+
+    def _bans(self, fid: int, i: int, n_found: int) -> tuple[int, ...]:
+        """The next nodes, after the root ``found[fid][:i+1]``, of the first ``n_found``
+        found paths that share it (those found when the candidate was made)."""
+        root = self.found[fid][1][: i + 1]
+        return tuple(sorted({other[i + 1] for _, other, _ in self.found[:n_found]
+                             if len(other) > i + 1 and other[: i + 1] == root}))
+
+    def _spur(self, root: list[int], banned: tuple, limit: float = np.inf) -> tuple[float, tuple[int, ...]] | None:
+        """The cheapest continuation from ``root[-1]`` to the goal avoiding the root's other
+        nodes and the banned next nodes: its cost and its nodes after ``root[-1]``.
+
+        A* with the tree's distances to the goal as the heuristic (exact distances in the
+        whole graph, so a lower bound in the restricted one, and consistent): the search
+        keeps to the few nodes near the best detour. ``limit`` is an upper bound of the
+        cost (a valid continuation is known at that cost): nothing beyond it is expanded.
+        """
+        tree = self.tree
+        adj, h = tree.adjacency, tree.dist_list
+        a = root[-1]
+        blocked = set(root[:-1])
+        first_banned = set(banned)
+        bound = limit * (1 + 1e-9) + 1e-9
+        best = {a: 0.0}
+        parent: dict[int, int] = {}
+        heap = [(0.0, 0.0, a)]
+        goal = self.g
+        while heap:
+            f, g, v = heapq.heappop(heap)
+            if g > best[v]:
+                continue
+            if v == goal:
+                tail = [goal]
+                while tail[-1] != a:
+                    tail.append(parent[tail[-1]])
+                return g, tuple(tail[::-1][1:])
+            if f > bound:
+                return None
+            edges = self._start_adjacency if v == self.s else adj[v]
+            for u, w in edges:
+                if u in blocked or (v == a and u in first_banned):
+                    continue
+                ng = g + w
+                if ng < best.get(u, np.inf):
+                    hu = h[u]
+                    if hu == np.inf:
+                        continue
+                    best[u] = ng
+                    parent[u] = v
+                    heapq.heappush(heap, (ng + hu, ng, u))
+        return None
+
+    @cached_property
+    def _start_adjacency(self) -> list[tuple[int, float]]:
+        return list(zip(self.s_nodes.tolist(), self.s_w.tolist(), strict=True))
+
+
+def prefetch_routes(searches: list[RouteSearch], k: int) -> None:
+    """Find the first ``k`` routes of many searches, the spur sets of the searches towards
+    one target computed together (:func:`_batch_spurs`): the same routes as asking each
+    search on its own, with one numpy pass per target and round instead of one per pair."""
+    groups: dict[int, list[RouteSearch]] = {}
+    for search in searches:
+        groups.setdefault(id(search.tree), []).append(search)
+    for r in range(1, k + 1):
+        for group in groups.values():
+            _batch_spurs([q for q in group if q._pending and len(q._routes) < r and not q._done])
+            for q in group:
+                q.routes(r)
+
+
+def _batch_spurs(searches: list[RouteSearch]) -> None:
+    """:meth:`RouteSearch._spurs` of the last found path of every search, all sharing one
+    target tree, vectorised over the searches."""
+    if not searches:
+        return
+    tree, m = searches[0].tree, searches[0].tree.m
+    big = len(tree.tin) + 1
+    paths = [np.asarray(q.found[-1][1]) for q in searches]
+    devs = np.array([q.found[-1][2] for q in searches])
+    lens = np.array([len(p) for p in paths])
+    off = np.concatenate([[0], np.cumsum(lens)])
+    flat = np.concatenate(paths)
+    # prefix costs along every path: the first edge leaves the start, the others are graph edges
+    w_flat = np.zeros(len(flat))
+    first_w = np.array([q.s_w[np.searchsorted(q.s_nodes, p[1])] for q, p in zip(searches, paths, strict=True)])
+    inner = np.ones(len(flat), bool)
+    inner[off[1:] - 1] = False  # the last node has no next edge
+    inner[off[:-1]] = False  # the start's edge is looked up per search
+    idx = np.flatnonzero(inner)
+    w_flat[idx + 1] = tree.weight(flat[idx], flat[idx + 1])
+    w_flat[off[:-1] + 1] = first_w
+    w_flat[off[:-1]] = 0.0
+    cum = np.cumsum(w_flat)
+    cum -= np.repeat(cum[off[:-1]], lens)  # per path, cost from its start
+    # spur nodes: graph nodes from max(dev, 1) to the second last; the start when dev == 0
+    q_of = np.repeat(np.arange(len(searches)), lens)
+    pos_in = np.arange(len(flat)) - off[q_of]
+    is_spur = (pos_in >= np.maximum(devs[q_of], 1)) & (pos_in < lens[q_of] - 1)
+    sp = np.flatnonzero(is_spur)
+    a = flat[sp]
+    lo, cnt = m.indptr[a], m.indptr[a + 1] - m.indptr[a]
+    offs = np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))
+    eq, ei = np.repeat(q_of[sp], cnt), np.repeat(pos_in[sp], cnt)
+    u, w = m.indices[offs], m.data[offs]
+    starts = [qi for qi in range(len(searches)) if devs[qi] == 0]
+    if starts:
+        eq = np.concatenate([eq] + [np.full(len(searches[qi].s_nodes), qi) for qi in starts])
+        ei = np.concatenate([ei] + [np.zeros(len(searches[qi].s_nodes), int) for qi in starts])
+        u = np.concatenate([u] + [searches[qi].s_nodes for qi in starts])
+        w = np.concatenate([w] + [searches[qi].s_w for qi in starts])
+    order = np.lexsort((ei, eq))
+    eq, ei, u, w = eq[order], ei[order], u[order], w[order]
+    # banned first edges: the next node of every found path sharing the root
+    banned = u == flat[off[eq] + ei + 1]
+    bounds = np.searchsorted(eq, np.arange(len(searches) + 1))
+    for qi, q in enumerate(searches):
+        if len(q.found) < 2:
+            continue
+        p, dev = paths[qi], devs[qi]
+        sl = slice(bounds[qi], bounds[qi + 1])
+        row, uu = ei[sl], u[sl]
+        for _, other, _ in q.found[:-1]:
+            o = np.asarray(other)
+            k = min(len(o) - 1, len(p) - 1)
+            diff = np.flatnonzero(o[:k] != p[:k])
+            lcp = int(diff[0]) if len(diff) else k
+            if lcp > dev:
+                banned[sl] |= (row < lcp) & (uu == o[np.minimum(row + 1, len(o) - 1)])
+    # not a root node of its own path
+    keys = q_of.astype(np.int64) * big + flat
+    key_order = np.argsort(keys, kind="stable")
+    sorted_keys = keys[key_order]
+    ek = eq.astype(np.int64) * big + u
+    at = np.minimum(np.searchsorted(sorted_keys, ek), len(sorted_keys) - 1)
+    in_path = sorted_keys[at] == ek
+    root_node = in_path & (pos_in[key_order[at]] <= ei)
+    lb = cum[off[eq] + ei] + w + tree.dist[u]
+    allowed = ~banned & ~root_node & np.isfinite(lb)
+    eq, ei, u, lb = eq[allowed], ei[allowed], u[allowed], lb[allowed]
+    if len(eq) == 0:
+        for q in searches:
+            q._pending = False
+        return
+    # the tree path from u avoids its root iff u lies in no root node's subtree
+    width = int(lens.max()) - 1
+    pad_tin = np.full((len(searches), width), -1, dtype=np.int64)
+    pad_size = np.zeros((len(searches), width), dtype=np.int64)
+    for qi, p in enumerate(paths):
+        pad_tin[qi, : len(p) - 1] = tree.tin[p[:-1]]
+        pad_size[qi, : len(p) - 1] = tree.size[p[:-1]]
+    tin_u = tree.tin[u][:, None]
+    rt, rs = pad_tin[eq], pad_size[eq]
+    inside = (rt <= tin_u) & (tin_u < rt + rs) & (np.arange(width)[None] <= ei[:, None])
+    valid = ~inside.any(axis=1)
+    spur_id = off[eq] + ei
+    ub = np.full(len(flat), np.inf)
+    np.minimum.at(ub, spur_id[valid], lb[valid])
+    best = np.lexsort((lb, spur_id))
+    best = best[np.r_[True, spur_id[best][1:] != spur_id[best][:-1]]]
+    for qi, i, uu, c, ok, sid in zip(eq[best].tolist(), ei[best].tolist(), u[best].tolist(), lb[best].tolist(),
+                                     valid[best].tolist(), spur_id[best].tolist(), strict=True):
+        q = searches[qi]
+        q._count += 1
+        fid = len(q.found) - 1
+        if ok:
+            q._heap.append((c, q._count, fid, i, "tree", uu))
+        else:
+            q._heap.append((c, q._count, fid, i, "bound", (len(q.found), float(ub[sid] - cum[sid]))))
+    for q in searches:
+        heapq.heapify(q._heap)
+        q._pending = False
 
 
 def _query_matrix(
     graph: RouteGraph, start: np.ndarray, goal: np.ndarray
 ) -> tuple[csr_matrix, np.ndarray, int, int]:
-    """The graph plus a start and a goal node joined into their cells, as a CSR matrix."""
-    n = len(graph.nodes)
-    s, g = n, n + 1
-    nodes = np.vstack([graph.nodes, start, goal])
-    joins = _join_edges(graph, start, s) + _join_edges(graph, goal, g)
-    if _cell_of(graph, start) is _cell_of(graph, goal):
-        joins.append((s, g))
-    joins_arr = np.array(joins, dtype=int).reshape(-1, 2)
-    # a join may start inside the clearance band of a disc its endpoint is near: there, it only
-    # has to stay out of the disc itself
-    discs = graph.keepouts.copy()
-    for p in (start, goal):
-        if len(discs):
-            near = np.linalg.norm(discs[:, :2] - p, axis=1) < discs[:, 2]
-            discs[near, 2] = np.maximum(discs[near, 2] - graph.clearance_m, 0.0)
-    a, b = nodes[joins_arr[:, 0]], nodes[joins_arr[:, 1]]
-    joins_arr = joins_arr[_clear_of(a, b, discs)]
-    join_cost = graph.cost(nodes[joins_arr[:, 0]], nodes[joins_arr[:, 1]])
-    u = np.concatenate([graph.edges[:, 0], joins_arr[:, 0]])
-    v = np.concatenate([graph.edges[:, 1], joins_arr[:, 1]])
-    w = np.concatenate([graph.edge_cost, join_cost])
-    w = np.maximum(w, 1e-12)  # csgraph reads an explicit 0 as no edge
-    m = csr_matrix((np.concatenate([w, w]), (np.concatenate([u, v]), np.concatenate([v, u]))),
-                   shape=(n + 2, n + 2))
-    m.sum_duplicates()
-    return m, nodes, s, g
-
-
-def _shortest(m: csr_matrix, data: np.ndarray, src: int, dst: int) -> tuple[float, list[int]] | None:
-    mm = csr_matrix((data, m.indices, m.indptr), shape=m.shape)
-    dist, pred = dijkstra(mm, indices=src, return_predecessors=True)
-    if not np.isfinite(dist[dst]):
-        return None
-    path = [dst]
-    while path[-1] != src:
-        path.append(int(pred[path[-1]]))
-    return float(dist[dst]), path[::-1]
-
-
-def _positions(m: csr_matrix, a: int, b: int) -> np.ndarray:
-    row = slice(m.indptr[a], m.indptr[a + 1])
-    return m.indptr[a] + np.flatnonzero(m.indices[row] == b)
+    """The graph plus a start and a goal node joined into their cells, as a CSR matrix
+    (the graph :class:`RouteSearch` searches; nodes ``s = N + 1``, ``g = N``)."""
+    search = RouteSearch(graph, start, goal)
+    t = search.tree.m
+    n1 = t.shape[0]
+    rows = np.concatenate([np.repeat(np.arange(n1), np.diff(t.indptr)),
+                           np.full(len(search.s_nodes), search.s), search.s_nodes])
+    cols = np.concatenate([t.indices, search.s_nodes, np.full(len(search.s_nodes), search.s)])
+    data = np.concatenate([t.data, search.s_w, search.s_w])
+    m = csr_matrix((data, (rows, cols)), shape=(n1 + 1, n1 + 1))
+    nodes = np.vstack([graph.nodes, goal, start])
+    return m, nodes, search.s, search.g
 
 
 def k_best_routes(graph: RouteGraph, vehicle: Vehicle, target: Target, k: int = 3) -> list[Route]:
@@ -336,52 +867,9 @@ def k_best_routes(graph: RouteGraph, vehicle: Vehicle, target: Target, k: int = 
 
     Fewer than ``k`` come back when fewer exist. Raises :class:`UnreachableError` when none does.
     """
-    start, goal = vehicle.position, target.position
-    m, nodes, s, g = _query_matrix(graph, start, goal)
-    base = m.data.copy()
-    first = _shortest(m, base, s, g)
-    if first is None:
+    routes = RouteSearch(graph, vehicle.position, target.position).routes(k)
+    if not routes:
         raise UnreachableError(
             vehicle.id, target.id, "every route is blocked by keep-out discs or leaves the area"
         )
-    found: list[tuple[float, list[int]]] = [first]
-    pending: list[tuple[float, list[int]]] = []
-    seen = {tuple(first[1])}
-    col_of = {}
-
-    def cut_node(data: np.ndarray, a: int) -> None:
-        data[m.indptr[a]: m.indptr[a + 1]] = np.inf
-        if a not in col_of:
-            col_of[a] = np.flatnonzero(m.indices == a)
-        data[col_of[a]] = np.inf
-
-    while len(found) < k:
-        _, prev = found[-1]
-        for i in range(len(prev) - 1):
-            spur, root = prev[i], prev[: i + 1]
-            data = base.copy()
-            for _, p in found:
-                if p[: i + 1] == root and len(p) > i + 1:
-                    data[_positions(m, p[i], p[i + 1])] = np.inf
-                    data[_positions(m, p[i + 1], p[i])] = np.inf
-            for a in root[:-1]:
-                cut_node(data, a)
-            spur_path = _shortest(m, data, spur, g)
-            if spur_path is None:
-                continue
-            path = root[:-1] + spur_path[1]
-            if tuple(path) in seen:
-                continue
-            seen.add(tuple(path))
-            cost = sum(base[_positions(m, a, b)].min() for a, b in zip(path[:-1], path[1:], strict=True))
-            heapq.heappush(pending, (cost, path))
-        if not pending:
-            break
-        found.append(heapq.heappop(pending))
-    routes = []
-    for _, path in found:
-        w = nodes[path]
-        cost = float(graph.cost(w[:-1], w[1:]).sum())
-        length = float(np.linalg.norm(np.diff(w, axis=0), axis=1).sum())
-        routes.append(Route(w, cost, length))
     return routes

@@ -45,7 +45,8 @@ def _key(items: Sequence[MissionItem], autopilot: Autopilot, sent: bool = False)
 
 def holds(fleet, vid: int, items: Sequence[MissionItem], autopilot: Autopilot = Autopilot.ARDUPILOT) -> bool:
     got = fleet.vehicle(vid).mission
-    return len(got) == len(items) and _key(got, autopilot) == _key(items, autopilot, sent=True)
+    stored = [autopilot.stored(i) for i in items]  # as the autopilot keeps them (float-twin frames)
+    return len(got) == len(items) and _key(got, autopilot) == _key(stored, autopilot)
 
 
 def check_upload_outcome(fleet, vid: int, new: Sequence[MissionItem], old: Sequence[MissionItem],

@@ -1,7 +1,8 @@
 """The MAVLink side of the ground station: links to vehicles and the mission protocol.
 
 - :mod:`.transfer`: the mission and parameter protocols as I/O-free state machines
-  (``Upload``, ``Download``, ``Clear``, ``SetCurrent``, ``ParamRead``, ``Command``).
+  (``Upload``, ``Download``, ``Clear``, ``SetCurrent``, ``ParamRead``, ``ParamSet``,
+  ``Command``).
 - :mod:`.connection`: :class:`Link`, one vehicle over a pymavlink ``mavutil`` connection,
   with the ground station's 1 Hz HEARTBEAT.
 - :mod:`.loop`: :class:`Loop`, the one I/O loop that owns the links and the clock and
@@ -28,6 +29,7 @@ from .transfer import (
     Operation,
     Outcome,
     ParamRead,
+    ParamSet,
     Result,
     SetCurrent,
     Timing,
@@ -48,6 +50,7 @@ __all__ = [
     "Operation",
     "Outcome",
     "ParamRead",
+    "ParamSet",
     "RealTime",
     "Result",
     "Run",
