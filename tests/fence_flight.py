@@ -19,12 +19,10 @@ from gcs_planner.link import Link
 from gcs_planner.link.commands import ARDUPLANE_MODES, arm, set_mode
 
 
-def wait_for(cond, timeout_s: float, what: str, texts: list[str], poll_s: float = 0.1) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not cond():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"{what} within {timeout_s:g} s; the vehicle said: {texts[-6:]}")
-        time.sleep(poll_s)
+def wait_for(link: Link, cond, timeout_s: float, what: str, texts: list[str]) -> None:
+    """Drive the link's I/O loop (bounded) until ``cond()``."""
+    if not link.loop.run_until(cond, max(timeout_s, 0.0)):
+        raise AssertionError(f"{what} within {timeout_s:g} s; the vehicle said: {texts[-6:]}")
 
 
 def mode(link: Link) -> int | None:
@@ -63,7 +61,7 @@ def fly_into_disc(link: Link, origin, disc_en: tuple[float, float], radius_m: fl
                                        origin.lat, origin.lon, origin.alt_m)
         return float(e), float(n), pos[0].relative_alt / 1000.0
 
-    wait_for(lambda: (position() or (0, 0, -1))[2] > 40.0, deadline - time.monotonic(), "no climb to 40 m", texts)
+    wait_for(link, lambda: (position() or (0, 0, -1))[2] > 40.0, deadline - time.monotonic(), "no climb to 40 m", texts)
     e, n, _ = position()
     away = np.array(disc_en) - (e, n)
     far = np.array(disc_en) + away / np.hypot(*away) * (radius_m + 400.0)
@@ -72,9 +70,9 @@ def fly_into_disc(link: Link, origin, disc_en: tuple[float, float], radius_m: fl
         vid, comp, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mavlink.MAV_CMD_DO_REPOSITION, 0, 0,
         -1, mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, 0, round(float(lat) * 1e7), round(float(lon) * 1e7),
         alt_m))
-    wait_for(lambda: bool(acks), 10.0, "no COMMAND_ACK to DO_REPOSITION", texts)
+    wait_for(link, lambda: bool(acks), 10.0, "no COMMAND_ACK to DO_REPOSITION", texts)
     assert acks[0] == mavlink.MAV_RESULT_ACCEPTED, f"DO_REPOSITION: MAV_RESULT {acks[0]}; {texts[-4:]}"
     target = ARDUPLANE_MODES[action_mode]
-    wait_for(lambda: any("fence breached" in t for t in texts) and mode(link) == target,
+    wait_for(link, lambda: any("fence breached" in t for t in texts) and mode(link) == target,
              deadline - time.monotonic(), f"no fence breach and {action_mode}", texts)
     return texts

@@ -161,6 +161,7 @@ class Link:
         self._latest: dict[str, tuple[Message, float]] = {}
         self.statustext: deque[tuple[float, int, str]] = deque(maxlen=50)
         self._next_heartbeat = -float("inf")
+        self._listeners: list[Callable[[Message, float], None]] = []
         self.received = 0
         self.loop = loop if loop is not None else Loop()
         self.loop.add(self)
@@ -227,6 +228,11 @@ class Link:
     def latest(self, msg_type: str) -> tuple[Message, float] | None:
         """The last message of ``msg_type`` from the vehicle and when it came (loop time)."""
         return self._latest.get(msg_type)
+
+    def add_listener(self, fn: Callable[[Message, float], None]) -> None:
+        """Call ``fn(msg, now)`` for every message from the vehicle's system, in the thread
+        that drives the loop; an exception in ``fn`` ends that driving call with it."""
+        self._listeners.append(fn)
 
     @property
     def heartbeat_age_s(self) -> float | None:
@@ -364,6 +370,8 @@ class Link:
             self._latest[kind] = (msg, now)
         if kind == "STATUSTEXT":
             self.statustext.append((now, msg.severity, statustext_of(msg)))
+        for fn in self._listeners:
+            fn(msg, now)
         if comp != ident.component_id:
             return True
         target = getattr(msg, "target_system", 0)
