@@ -310,7 +310,7 @@ class Flight:
     def on_message(self, vehicle_id: int, msg: Message, now: float) -> Out:
         """Fold in one message from vehicle ``vehicle_id``; returns what to send."""
         tr = self.trackers.get(vehicle_id)
-        if tr is None or self.done:
+        if tr is None or self.phase in (Phase.DONE, Phase.FAILED):
             return []
         tr.on_message(msg, now)
         if (msg.get_srcComponent() == tr.identity.component_id
@@ -320,6 +320,8 @@ class Flight:
 
     def poll(self, now: float) -> Out:
         """Advance the phase; returns what to send (commands, re-sends, airspeeds)."""
+        if self.phase is Phase.INTERRUPTED:
+            return self._poll_interrupted(now)
         if self.done:
             return []
         if self.began is None:
@@ -339,15 +341,37 @@ class Flight:
             return []
 
     def interrupt(self, now: float) -> Out:
-        """The operator wants out: LOITER to every vehicle (three times, not waited on)."""
+        """The operator wants out: LOITER to every vehicle (the command protocol's own
+        re-sends until each acknowledges; :attr:`loitering` says when all have)."""
         self._enter(Phase.INTERRUPTED, now)
         self.message = "interrupted: vehicles told to LOITER"
         out: Out = []
-        for _ in range(3):
-            for vid, tr in self.trackers.items():
-                ident = tr.identity
-                out.append((vid, command_long(set_mode(ident.autopilot, "LOITER"), ident.system_id,
-                                              ident.component_id)))
+        for vid, tr in self.trackers.items():
+            out += self.commands[vid].start(set_mode(tr.identity.autopilot, "LOITER"), "mode LOITER", now)
+        return out
+
+    def _in_loiter(self, tr: VehicleTracker) -> bool:
+        hb = tr.heartbeat
+        return hb is not None and mode_name(tr.identity.autopilot, hb.custom_mode) == "LOITER"
+
+    @property
+    def loitering(self) -> list[int]:
+        """After :meth:`interrupt`: the vehicles that acknowledged LOITER or report it."""
+        ok = []
+        for vid, tr in self.trackers.items():
+            op = self.commands[vid].op
+            if (op is not None and op.done and op.outcome is not None and op.outcome.ok) or self._in_loiter(tr):
+                ok.append(vid)
+        return ok
+
+    def _poll_interrupted(self, now: float) -> Out:
+        out: Out = []
+        for vid, tr in self.trackers.items():
+            cmds = self.commands[vid]
+            out += cmds.poll(now)
+            op = cmds.op
+            if op is not None and op.done and not (op.outcome and op.outcome.ok) and not self._in_loiter(tr):
+                out += cmds.start(set_mode(tr.identity.autopilot, "LOITER"), "mode LOITER", now)  # again
         return out
 
     def _enter(self, phase: Phase, now: float) -> None:

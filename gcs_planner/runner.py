@@ -9,6 +9,7 @@ of phase, and turns the operator's Ctrl-C into LOITER for every vehicle and
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable, Mapping
 
 from .coordination import FlightSnapshot
@@ -19,6 +20,8 @@ from .plan import Plan
 
 #: Loop seconds between snapshots for the dashboard.
 SNAPSHOT_EVERY_S = 0.1
+#: After Ctrl-C, how long to wait (loop seconds) for every vehicle to acknowledge LOITER.
+LOITER_CONFIRM_S = 5.0
 
 
 def fly(
@@ -58,7 +61,12 @@ def fly(
         now = loop.now()
         loop.send(flight.interrupt(now))
         emit(flight.snapshot(now))
-        raise FlightInterrupted("interrupted: every vehicle was told to LOITER") from None
+        with contextlib.suppress(KeyboardInterrupt):  # a second Ctrl-C: out at once
+            # bounded: until every vehicle acknowledges
+            loop.drive(flight, lambda: len(flight.loitering) == len(flight.trackers), LOITER_CONFIRM_S)
+        late = sorted(set(flight.trackers) - set(flight.loitering))
+        note = f" (not confirmed by vehicle {', '.join(map(str, late))})" if late else ""
+        raise FlightInterrupted(f"interrupted: every vehicle was told to LOITER{note}") from None
     if flight.error is not None:
         raise flight.error
     emit(flight.snapshot(loop.now()))

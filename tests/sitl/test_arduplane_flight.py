@@ -70,8 +70,6 @@ def _modes(fleet) -> dict[int, int]:
 
 
 @pytest.mark.timeout(300)
-@pytest.mark.xfail(strict=True, reason="the arming threads go on after Ctrl-C and set AUTO again "
-                                       "(fixed by the one-loop flight machine)")
 def test_ctrl_c_in_flight_leaves_every_arduplane_in_loiter(arduplane):
     fleet = arduplane(load_scenario("sitl-4v2t"), speedup=SPEEDUP, home="start")
     proc = subprocess.Popen(fly_args(fleet.urls), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
