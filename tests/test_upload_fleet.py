@@ -117,7 +117,8 @@ def test_a_booting_vehicle_is_waited_for_not_failed(plan, scenario):
 @pytest.mark.timeout(90)
 def test_cli_uploads_to_a_separately_started_sitl_mock(tmp_path):
     base = free_base_port()
-    with sitl_mock_process(base, "--vehicles", "4", "--speedup", "20"):
+    # the vehicles stand at their starts: one 5000 km away would be outside its own fence
+    with sitl_mock_process(base, "--scenario", str(ROOT / "missions" / "paper-4v2t.json"), "--speedup", "20"):
         # wait (bounded) until all four answer: a Link per vehicle sees its HEARTBEAT
         links = open_links([f"udpout:127.0.0.1:{base + k}" for k in (1, 2, 3, 4)], timeout_s=20)
         for lk in links:
@@ -200,14 +201,17 @@ def test_link_refuses_a_port_in_use():
 
 
 @pytest.mark.timeout(90)
-def test_cli_reports_the_one_failing_vehicle_and_exits_1_while_the_others_verify(plan):
+def test_cli_reports_the_one_failing_vehicle_and_exits_1_while_the_others_verify(plan, tmp_path):
     """Vehicles 1-3: a separate sitl-mock; vehicle 4: MAVSDK with an AIRSPEED_MAX below its plan."""
     from .test_upload_mavsdk import MavsdkVehicle
 
     speed4 = plan.vehicle(4).speed_mps
     limit = float(int(speed4) - 2)
     base = free_base_port(3)
-    with sitl_mock_process(base, "--vehicles", "3", "--speedup", "20"):
+    three = json.loads((ROOT / "missions" / "paper-4v2t.json").read_text())
+    three["vehicles"] = three["vehicles"][:3]  # vehicles 1-3 at their starts, inside their fences
+    (tmp_path / "three.json").write_text(json.dumps(three))
+    with sitl_mock_process(base, "--scenario", str(tmp_path / "three.json"), "--speedup", "20"):
         v4 = MavsdkVehicle(4, params={"AIRSPEED_MIN": 20.0, "AIRSPEED_MAX": limit})
         try:
             links = open_links([f"udpout:127.0.0.1:{base + k}" for k in (1, 2, 3)], timeout_s=20)
