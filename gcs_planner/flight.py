@@ -15,11 +15,14 @@ its :class:`~.clock.VehicleClock`. The phases (:class:`Phase`) are states:
    is no fixed limit: each vehicle has the time its distance and climb take at its
    slowest airspeed (:func:`reach_budget_s`, vehicle seconds, so right at any speedup),
    and one still closing on its start is not failed;
-4. ``aligning``: pick one push instant every vehicle can make and trim each one's hold
-   airspeed so that it passes its start point then, at its planned airspeed (:mod:`.hold`);
-5. ``start``: at the push, MISSION_SET_CURRENT to each vehicle's DO_CHANGE_SPEED item, all
-   in one burst (re-sent to any still holding); arrival times count from that instant, in
-   each vehicle's own clock;
+4. ``aligning``: pick one push instant every vehicle can make, fix it in each vehicle's own
+   clock, and trim each one's hold airspeed so that it passes its start point then, at its
+   planned airspeed (:mod:`.hold`); when a vehicle's clock reaches its push it gets
+   MISSION_SET_CURRENT to its DO_CHANGE_SPEED item. Timed per vehicle on its own clock, not
+   as one burst on ours: a simulator whose rate drifts against the ground's (SITL on a
+   loaded machine ran 3.5-13.5x at ``--speedup 10``) is still pushed on its start point;
+5. ``start``: the push re-sent to any vehicle still holding; arrival times count from each
+   vehicle's push, in its own clock;
 6. ``enroute``: progress along the planned path, ETAs, and (unless ``correct=False``)
    re-commanded airspeeds so that each coalition arrives together (:mod:`.coordination`);
 7. ``done``: every vehicle has passed its closest approach to its target.
@@ -480,20 +483,44 @@ class Flight:
             for tr, st, n in zip(trackers, states, laps, strict=True):
                 # counted from the fix the push was chosen on, and every fix since
                 tr.hold_progress = HoldProgress.from_state(st, n)
-        if now >= self._push:
-            self.message = ""
-            return self._start_now(now)
-        left = self._push - now
-        self.message = f"aligning the start loiters: push in {left * trackers[0].clock.rate:.0f} s"
+                # the push in the vehicle's own clock: trimmed for and sent on that clock, so a
+                # simulator whose rate drifts against ours (SITL under load) is still pushed
+                # where its hold brought it, on its start point
+                tr.push_s = tr.clock.vehicle_at(self._push)
         out: Out = []
         for tr in trackers:
-            out += self._trim_hold(tr, self._push)
+            if tr.t0 is None and self._push_due(tr, now):
+                out += self._push_one(tr)
+        if all(tr.t0 is not None for tr in trackers):
+            self.message = ""
+            self._enter(Phase.START, now)
+            self._last_start_send = now
+            return out
+        left = max((tr.push_s or 0.0) - (tr.clock.vehicle_at(now) or 0.0) for tr in trackers if tr.t0 is None)
+        self.message = f"aligning the start loiters: push in {left:.0f} s"
+        for tr in trackers:
+            if tr.t0 is None:
+                out += self._trim_hold(tr)
         return out
 
-    def _trim_hold(self, tr: VehicleTracker, push: float) -> Out:
+    def _push_due(self, tr: VehicleTracker, now: float) -> bool:
+        """Whether this vehicle's own clock has reached its push (extrapolated from its latest
+        fix over a fraction of a fix interval, the only place a rate is used)."""
+        t = tr.clock.vehicle_at(now)
+        return t is not None and tr.push_s is not None and t >= tr.push_s
+
+    def _push_one(self, tr: VehicleTracker) -> Out:
+        """MISSION_SET_CURRENT(speed item) to one vehicle; its arrival counts from its push."""
+        tr.t0 = tr.push_s
+        tr.hold_progress = None
+        tr.commanded = tr.mission.airspeeds_mps[0]
+        return [(tr.id, set_current_message(tr.mission.speed_seq, tr.identity.system_id,
+                                            tr.identity.component_id))]
+
+    def _trim_hold(self, tr: VehicleTracker) -> Out:
         """Re-command one vehicle's hold airspeed from its latest fix (rate-limited)."""
         progress, t_fix, state = tr.hold_progress, tr.clock.vehicle_s, tr.hold_state()
-        t_push = tr.clock.vehicle_at(push)
+        t_push = tr.push_s
         if progress is None or state is None or t_fix is None or t_push is None:
             return []
         if not tr.hold_limiter.due(t_fix):
@@ -506,17 +533,14 @@ class Flight:
         return [(tr.id, command_long(change_speed(cmd), ident.system_id, ident.component_id))]
 
     def _start_now(self, now: float) -> Out:
-        """The synchronised start: MISSION_SET_CURRENT(speed item) to all, in one burst."""
+        """The unaligned start: MISSION_SET_CURRENT(speed item) to all, in one burst."""
         out: Out = []
         for vid, tr in self.trackers.items():
             t0 = tr.clock.vehicle_at(now)
             if t0 is None:
                 raise FlightError(vid, "no position telemetry at the start")
-            tr.t0 = t0
-            tr.hold_progress = None
-            tr.commanded = tr.mission.airspeeds_mps[0]
-            out.append((vid, set_current_message(tr.mission.speed_seq, tr.identity.system_id,
-                                                 tr.identity.component_id)))
+            tr.push_s = t0
+            out += self._push_one(tr)
         self._enter(Phase.START, now)
         self._last_start_send = now
         return out

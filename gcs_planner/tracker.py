@@ -56,6 +56,7 @@ class VehicleTracker:
         self.last_heard: float | None = None  # ground time of the latest message
         self.statustext: deque[tuple[float, int, str]] = deque(maxlen=20)
         self.t0: float | None = None  # vehicle clock at the synchronised start
+        self.push_s: float | None = None  # vehicle clock the push is planned for
         self.progress_s = 0.0
         self.cross_track = 0.0
         self.current_seq: int | None = None
