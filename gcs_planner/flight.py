@@ -316,8 +316,15 @@ class Flight:
             raise FlightError(vid, f"{what}: {out.message}")
 
     def _streams(self, vid: int, link: Link) -> None:
-        for msg_id in FLIGHT_STREAMS.values():
-            self._command(vid, link, message_interval(msg_id, STREAM_HZ), "telemetry rate")
+        """Ask for each flight stream; a refusal is fine for a message the vehicle already sends
+        unasked (PX4 answers FAILED for MISSION_CURRENT, which its mission manager sends on
+        every change and once a second, outside its configurable streams)."""
+        for name, msg_id in FLIGHT_STREAMS.items():
+            try:
+                self._command(vid, link, message_interval(msg_id, STREAM_HZ), f"telemetry rate of {name}")
+            except FlightError:
+                if link.latest(name) is None:
+                    raise
 
     def _arm_and_auto(self, vid: int, link: Link, timeout_s: float = 60.0) -> None:
         ap = _autopilot(link)
