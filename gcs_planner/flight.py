@@ -62,6 +62,8 @@ from .plan import Plan
 STREAM_HZ = 5.0
 #: Wall seconds without any message after which a vehicle's row is marked stale.
 STALE_AFTER_S = 2.0
+#: How long to wait for a message whose stream request was refused (wall seconds).
+UNASKED_STREAM_WAIT_S = 3.0
 #: How often the loop re-evaluates and redraws (wall seconds).
 LOOP_PERIOD_S = 0.05
 #: Vehicle-clock seconds between speed re-commands, and the least change worth sending.
@@ -316,15 +318,18 @@ class Flight:
             raise FlightError(vid, f"{what}: {out.message}")
 
     def _streams(self, vid: int, link: Link) -> None:
-        """Ask for each flight stream; a refusal is fine for a message the vehicle already sends
-        unasked (PX4 answers FAILED for MISSION_CURRENT, which its mission manager sends on
-        every change and once a second, outside its configurable streams)."""
+        """Ask for each flight stream; a refusal is fine for a message the vehicle sends unasked
+        (PX4 answers FAILED for MISSION_CURRENT, which its mission manager sends on every change
+        and about once a second, outside its configurable streams): it is awaited, bounded."""
         for name, msg_id in FLIGHT_STREAMS.items():
             try:
                 self._command(vid, link, message_interval(msg_id, STREAM_HZ), f"telemetry rate of {name}")
             except FlightError:
-                if link.latest(name) is None:
-                    raise
+                deadline = time.monotonic() + UNASKED_STREAM_WAIT_S
+                while link.latest(name) is None:
+                    if time.monotonic() > deadline:
+                        raise
+                    time.sleep(LOOP_PERIOD_S)
 
     def _arm_and_auto(self, vid: int, link: Link, timeout_s: float = 60.0) -> None:
         ap = _autopilot(link)
