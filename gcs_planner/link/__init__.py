@@ -1,7 +1,8 @@
 """The MAVLink side of the ground station: links to vehicles and the mission protocol.
 
 - :mod:`.transfer`: the mission and parameter protocols as I/O-free state machines
-  (``Upload``, ``Download``, ``Clear``, ``SetCurrent``, ``ParamRead``, ``Command``).
+  (``Upload``, ``Download``, ``Clear``, ``SetCurrent``, ``ParamRead``, ``ParamSet``,
+  ``Command``).
 - :mod:`.connection`: :class:`Link`, one vehicle over a pymavlink ``mavutil`` connection,
   with the ground station's 1 Hz HEARTBEAT and a reader thread that drives the machines.
 - :mod:`.signing`: the MAVLink 2 signing key (parsed, never shown) and its wiring.
@@ -25,6 +26,7 @@ from .transfer import (
     Operation,
     Outcome,
     ParamRead,
+    ParamSet,
     Result,
     SetCurrent,
     Timing,
@@ -44,6 +46,7 @@ __all__ = [
     "Operation",
     "Outcome",
     "ParamRead",
+    "ParamSet",
     "Result",
     "SetCurrent",
     "SigningKey",

@@ -25,6 +25,7 @@ QGroundControl's PlanManager also uses:
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
@@ -366,20 +367,62 @@ class SetCurrent(Operation):
         return []
 
 
+#: struct formats of the integer parameter types (MAV_PARAM_TYPE), little-endian.
+_PARAM_INT_FORMAT = {
+    mavlink.MAV_PARAM_TYPE_UINT8: "<B", mavlink.MAV_PARAM_TYPE_INT8: "<b",
+    mavlink.MAV_PARAM_TYPE_UINT16: "<H", mavlink.MAV_PARAM_TYPE_INT16: "<h",
+    mavlink.MAV_PARAM_TYPE_UINT32: "<I", mavlink.MAV_PARAM_TYPE_INT32: "<i",
+}
+
+
+def decode_param(value: float, param_type: int, bytewise: bool) -> float:
+    """A PARAM_VALUE's ``param_value`` as the parameter's value.
+
+    The parameter protocol (mavlink.io) has two encodings of integer parameters in the float
+    field: *bytewise* (PX4: the integer's bytes, little-endian, fill the float's bytes) and
+    *C cast* (ArduPilot: the float is the integer's value). Floats are the same in both.
+    """
+    fmt = _PARAM_INT_FORMAT.get(param_type)
+    if not bytewise or fmt is None:
+        return float(value)
+    raw = struct.pack("<f", value)
+    return float(struct.unpack(fmt, raw[:struct.calcsize(fmt)])[0])
+
+
+def encode_param(value: float, param_type: int, bytewise: bool) -> float:
+    """``value`` as the ``param_value`` of a PARAM_SET (the inverse of :func:`decode_param`)."""
+    fmt = _PARAM_INT_FORMAT.get(param_type)
+    if not bytewise or fmt is None:
+        return float(value)
+    raw = struct.pack(fmt, int(round(value))).ljust(4, b"\x00")
+    return struct.unpack("<f", raw)[0]
+
+
+def _param_id(msg: Message) -> str:
+    pid = msg.param_id
+    if isinstance(pid, bytes):
+        pid = pid.decode(errors="replace")
+    return pid.rstrip("\x00")
+
+
 class ParamRead(Operation):
     """Read parameters by name (PARAM_REQUEST_READ until PARAM_VALUE).
 
     A vehicle that lacks a parameter does not answer; after the silence limit the
-    operation succeeds with the names it found (``values``) and the others missing.
+    operation succeeds with the names it found (``values``, decoded as the vehicle encodes
+    them: ``bytewise`` for PX4, see :func:`decode_param`; their MAV_PARAM_TYPE in ``types``)
+    and the others missing.
     """
 
     name = "parameter read"
 
     def __init__(self, names: Sequence[str], target_system: int, target_component: int,
-                 timing: Timing | None = None):
+                 timing: Timing | None = None, *, bytewise: bool = False):
         super().__init__(target_system, target_component, timing or Timing(answer_timeout_s=1.0, retries=2))
         self.names = tuple(names)
+        self.bytewise = bytewise
         self.values: dict[str, float] = {}
+        self.types: dict[str, int] = {}
 
     def _requests(self) -> list[Message]:
         return [mavlink.MAVLink_param_request_read_message(
@@ -399,17 +442,55 @@ class ParamRead(Operation):
     def _on(self, msg: Message, now: float) -> list[Message]:
         if msg.get_type() != "PARAM_VALUE":
             return []
-        pid = msg.param_id
-        if isinstance(pid, bytes):
-            pid = pid.decode(errors="replace")
-        pid = pid.rstrip("\x00")
+        pid = _param_id(msg)
         if pid in self.names and pid not in self.values:
-            self.values[pid] = float(msg.param_value)
+            self.values[pid] = decode_param(msg.param_value, msg.param_type, self.bytewise)
+            self.types[pid] = msg.param_type
             self._answered(now)
             self._pending = self._requests()
             if not self._pending:
                 return self._finish(Result.SUCCESS, "all read")
         return []
+
+
+class ParamSet(Operation):
+    """Set one parameter: PARAM_SET (re-sent on silence) until the vehicle's PARAM_VALUE for it.
+
+    The vehicle answers with the value it now holds; the outcome is SUCCESS only when that is
+    the value asked for (``value`` holds what the vehicle reported), REJECTED when it kept
+    another (out of range, read-only). ``param_type`` is the parameter's MAV_PARAM_TYPE (as
+    read), ``bytewise`` the vehicle's integer encoding (:func:`decode_param`).
+    """
+
+    name = "parameter set"
+
+    def __init__(self, param: str, value: float, param_type: int, target_system: int,
+                 target_component: int, timing: Timing | None = None, *, bytewise: bool = False):
+        super().__init__(target_system, target_component, timing or Timing(answer_timeout_s=1.0, retries=4))
+        self.param = param
+        self.wanted = float(value)
+        self.param_type = param_type
+        self.bytewise = bytewise
+        self.value: float | None = None
+        self.name = f"parameter set of {param}"
+
+    def _first(self) -> list[Message]:
+        return [mavlink.MAVLink_param_set_message(
+            self.target_system, self.target_component, self.param.encode(),
+            encode_param(self.wanted, self.param_type, self.bytewise), self.param_type)]
+
+    def _on(self, msg: Message, now: float) -> list[Message]:
+        if msg.get_type() != "PARAM_VALUE" or _param_id(msg) != self.param:
+            return []
+        self._answered(now)
+        self.value = decode_param(msg.param_value, msg.param_type, self.bytewise)
+        if _close(self.value, self.wanted):
+            return self._finish(Result.SUCCESS, f"{self.param} is {self.value:g}")
+        return self._finish(Result.REJECTED, f"{self.param} stays {self.value:g} (asked for {self.wanted:g})")
+
+
+def _close(a: float, b: float) -> bool:
+    return abs(a - b) <= 1e-6 * max(1.0, abs(b))
 
 
 #: What each MAV_RESULT of a COMMAND_ACK means.

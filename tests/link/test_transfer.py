@@ -243,3 +243,98 @@ def test_command_without_answer_times_out():
         t += 0.05
         op.poll(t)
     assert op.outcome.result is Result.TIMEOUT and t == pytest.approx(9.0, abs=0.06)
+
+
+# ------------------------------------------------------------ parameter encodings and PARAM_SET
+
+class BytewiseParams:
+    """PX4's parameter server in memory: integers travel bytewise in the float field; a PARAM_SET
+    outside ``limits`` keeps the old value (and reports it); answers the first ``mute`` sets never."""
+
+    def __init__(self, params: dict[str, tuple[float, int]], limits: dict[str, tuple[float, float]] | None = None,
+                 mute: int = 0):
+        self.params = dict(params)
+        self.limits = limits or {}
+        self.mute = mute
+
+    def _value(self, name):
+        from gcs_planner.link.transfer import encode_param
+
+        v, t = self.params[name]
+        return mavlink.MAVLink_param_value_message(name.encode(), encode_param(v, t, True), t, len(self.params), 0)
+
+    def receive(self, msg, now):
+        from gcs_planner.link.transfer import decode_param
+
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+        name = name.rstrip("\x00")
+        if name not in self.params:
+            return []
+        if msg.get_type() == "PARAM_SET":
+            if self.mute > 0:
+                self.mute -= 1
+                return []
+            v = decode_param(msg.param_value, msg.param_type, True)
+            lo, hi = self.limits.get(name, (-1e9, 1e9))
+            if lo <= v <= hi:
+                self.params[name] = (v, self.params[name][1])
+        return [self._value(name)]
+
+    def poll(self, now):
+        return []
+
+
+INT32, REAL32, INT8, UINT16 = (mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_REAL32,
+                               mavlink.MAV_PARAM_TYPE_INT8, mavlink.MAV_PARAM_TYPE_UINT16)
+
+
+@pytest.mark.parametrize("ptype, value", [(INT32, 2), (INT32, -5), (INT32, 474040376), (INT8, -3),
+                                          (UINT16, 65000), (REAL32, 17.5)])
+def test_bytewise_encoding_roundtrips_and_differs_from_c_cast(ptype, value):
+    from gcs_planner.link.transfer import decode_param, encode_param
+
+    wire = encode_param(value, ptype, bytewise=True)
+    assert decode_param(wire, ptype, bytewise=True) == value
+    assert decode_param(float(value), ptype, bytewise=False) == value  # ArduPilot: the value itself
+    if ptype != REAL32:
+        assert wire != float(value)  # PX4's 2 arrives as 2.8e-45, not 2.0
+
+
+def test_param_read_decodes_px4_integers_bytewise_and_keeps_the_types():
+    v = BytewiseParams({"MIS_TKO_LAND_REQ": (2, INT32), "FW_AIRSPD_MIN": (10.0, REAL32)})
+    op = ParamRead(("MIS_TKO_LAND_REQ", "FW_AIRSPD_MIN"), 1, 1, bytewise=True)
+    run(op, v, Wire(loss=0.2, seed=1))
+    assert op.values == {"MIS_TKO_LAND_REQ": 2.0, "FW_AIRSPD_MIN": 10.0}
+    assert op.types == {"MIS_TKO_LAND_REQ": INT32, "FW_AIRSPD_MIN": REAL32}
+    naive = ParamRead(("MIS_TKO_LAND_REQ",), 1, 1)  # read as ArduPilot encodes: a denormal, not 2
+    run(naive, v)
+    assert naive.values["MIS_TKO_LAND_REQ"] < 1e-40
+
+
+def test_param_set_is_resent_until_the_vehicle_reports_the_new_value():
+    from gcs_planner.link.transfer import ParamSet
+
+    v = BytewiseParams({"MIS_TKO_LAND_REQ": (2, INT32)}, mute=2)  # the first two sets unanswered
+    op = ParamSet("MIS_TKO_LAND_REQ", 0, INT32, 1, 1, bytewise=True)
+    t = run(op, v)
+    assert op.outcome.ok and op.value == 0 and v.params["MIS_TKO_LAND_REQ"] == (0, INT32)
+    assert op.resends == 2 and t == pytest.approx(2 * op.timing.answer_timeout_s, abs=0.1)
+
+
+def test_param_set_refused_value_is_rejected_naming_what_the_vehicle_kept():
+    from gcs_planner.link.transfer import ParamSet
+
+    v = BytewiseParams({"MIS_TKO_LAND_REQ": (2, INT32)}, limits={"MIS_TKO_LAND_REQ": (0, 5)})
+    op = ParamSet("MIS_TKO_LAND_REQ", 9, INT32, 1, 1, bytewise=True)
+    run(op, v)
+    assert op.outcome.result is Result.REJECTED
+    assert "stays 2" in op.outcome.message and v.params["MIS_TKO_LAND_REQ"] == (2, INT32)
+
+
+def test_param_set_to_a_silent_vehicle_times_out():
+    from gcs_planner.link.transfer import ParamSet
+
+    op = ParamSet("MIS_TKO_LAND_REQ", 0, INT32, 1, 1, bytewise=True)
+    t = run(op, BytewiseParams({"MIS_TKO_LAND_REQ": (2, INT32)}, mute=99))
+    assert op.outcome.result is Result.TIMEOUT
+    assert t == pytest.approx(op.timing.give_up_s, abs=0.1)
