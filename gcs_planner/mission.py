@@ -130,8 +130,11 @@ class Autopilot(Enum):
         (a radius cut to whole metres, a position moved) still differs. ArduPilot keeps
         positions in degE7 whatever the frame and returns an integer frame as its float twin
         (6 -> 3, 5 -> 0), and a command without a position in frame 0
-        (``../shared/ardupilot/README.md``, measured on ArduPlane 4.7).
+        (``../shared/ardupilot/README.md``, measured on ArduPlane 4.7). PX4: see
+        :func:`_px4_stored`.
         """
+        if self is Autopilot.PX4:
+            return _px4_stored(item)
         if self is not Autopilot.ARDUPILOT:
             return item
         if item.command in POSITIONAL:
@@ -189,6 +192,26 @@ class MissionItem:
             if not _close(self.z, other.z, 0.01):
                 return f"item {self.seq}: altitude {other.z:g}, expected {self.z:g}"
         return None
+
+
+#: The parameters PX4 keeps of each positional command (1-based), as its mission manager
+#: stores and formats them (``mavlink_mission.cpp``, v1.15); the others come back 0.
+_PX4_KEPT_PARAMS = {CMD_WAYPOINT: (1, 2, 4), CMD_LOITER_UNLIM: (3, 4), CMD_TAKEOFF: (4,)}
+
+
+def _px4_stored(item: MissionItem) -> MissionItem:
+    """What PX4 hands back of ``item``: a positional command keeps only the parameters it
+    uses (a waypoint's hold time, acceptance radius and yaw; a loiter's radius and yaw; a
+    takeoff's yaw: the fixed-wing takeoff pitch is PX4's own ``FW_TKO_PITCH_MIN``), its yaw as
+    degrees in [0, 360); a command in ``MAV_FRAME_MISSION`` keeps all seven, as sent (measured
+    on PX4 v1.15 SITL)."""
+    kept = _PX4_KEPT_PARAMS.get(item.command)
+    if kept is None or item.frame == FRAME_NONE:
+        return item
+    params = {f"param{k}": (getattr(item, f"param{k}") if k in kept else 0.0) for k in (1, 2, 3, 4)}
+    if math.isfinite(params["param4"]):
+        params["param4"] = f32(params["param4"] % 360.0)
+    return replace(item, **params)
 
 
 def _close(a: float, b: float, tol: float) -> bool:

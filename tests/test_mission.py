@@ -276,3 +276,24 @@ def test_the_start_point_follows_the_speed_command(plan):
         assert (after.x, after.y) == (m.items[m.hold_seq - 1].x, m.items[m.hold_seq - 1].y)
         # wide: a vehicle a little past its start at the push takes it as reached
         assert after.param2 == exit_acceptance_radius(m.hold_radius_m) >= 0.2 * m.hold_radius_m
+
+
+def test_px4_stored_form_drops_the_parameters_px4_does_not_keep(plan):
+    m = vehicle_mission(plan, 1, Autopilot.PX4)
+    assert m.items[0].command == CMD_TAKEOFF and m.items[0].param1 > 0  # the pitch we send
+    # what PX4 v1.15 hands back: a takeoff without its pitch (PX4 uses FW_TKO_PITCH_MIN), a
+    # waypoint's pass radius and any unused parameter 0, yaw in [0, 360), DO items as sent
+    got = [replace(it, param1=0.0) if it.command == CMD_TAKEOFF else it for it in m.items]
+    assert mission_differences(m.items, got, Autopilot.PX4) == []
+    assert mission_differences(m.items, got, Autopilot.GENERIC) != []  # no one else drops it
+    sent = replace(m.items[1], param3=12.0, param4=-90.0)
+    assert Autopilot.PX4.stored(sent) == replace(sent, param3=0.0, param4=270.0)
+    speed = m.items[m.speed_seq]
+    assert speed.frame == mavlink.MAV_FRAME_MISSION and Autopilot.PX4.stored(speed) == speed
+    # what would fly differently is still a difference: a loiter radius, a position
+    bad = list(got)
+    bad[m.hold_seq] = replace(bad[m.hold_seq], param3=bad[m.hold_seq].param3 + 1.0)
+    assert "param3" in mission_differences(m.items, bad, Autopilot.PX4)[0]
+    bad = list(got)
+    bad[m.speed_seq] = replace(bad[m.speed_seq], param2=bad[m.speed_seq].param2 - 1.0)
+    assert "param2" in mission_differences(m.items, bad, Autopilot.PX4)[0]
