@@ -10,6 +10,16 @@ A vehicle's home (where it sits on the ground at boot) is either its scenario st
 its start heading, or the scenario origin (``home="origin"``), from where the mission's
 takeoff and first leg fly it to its start.
 
+PX4 SITL (v1.15 with its SIH airplane, ``shared/px4/``: ``start.sh I WORKDIR [GCS_PORT]``)
+runs one process per vehicle too. Instance ``I`` is system id ``I + 1`` (PX4's start-up script
+sets it), so vehicle ``k`` of a scenario is instance ``k - 1``. It listens for its ground
+station on UDP 127.0.0.1:(18570 + I) and sends its stream to UDP 127.0.0.1:(24550 + I) (or the
+GCS port given), which the ground station listens on (``udpin:``, ``--px4-sitl``). Its home is
+given as ``PX4_HOME_LAT`` / ``PX4_HOME_LON`` in **degE7**: this build's ``SIH_LOC_LAT0`` /
+``SIH_LOC_LON0`` are integer parameters, and degrees are truncated to whole 1e-7 degrees (a
+home near 0 N 0 E). PX4 keeps a lock file and a socket per instance in /tmp
+(``px4_lock-I``, ``px4-sock-I``): the launcher removes those of the instances it stopped.
+
 Used by ``gcs-plan sitl`` and by the SITL test fixtures alike.
 """
 
@@ -34,6 +44,13 @@ from .scenario import Scenario
 #: ArduPlane's MAVLink port of instance 0 (SERIAL0); instance I adds 10 I.
 ARDUPILOT_BASE_PORT = 5760
 ARDUPLANE_ENV = "ARDUPLANE_SITL"
+#: PX4 instance I: system id I + 1, ground-station link on UDP 18570 + I, its stream sent
+#: to UDP 24550 + I by default (``shared/px4/start.sh``).
+PX4_ENV = "PX4_SITL"
+PX4_LOCAL_BASE_PORT = 18570
+PX4_GCS_BASE_PORT = 24550
+#: Where PX4 keeps an instance's lock file and command socket (fixed in the binary).
+PX4_RUN_FILES = ("/tmp/px4_lock-{i}", "/tmp/px4-sock-{i}")
 
 
 class SitlError(RuntimeError):
@@ -149,6 +166,7 @@ class SitlVehicle:
     workdir: Path
     process: subprocess.Popen
     ports: tuple[tuple[str, int], ...]
+    run_files: bool = False  # PX4: remove its /tmp lock file and socket once stopped
 
     def ready(self) -> bool:
         """Its MAVLink port is listening (probed by bind, so no client slot is taken)."""
@@ -203,6 +221,8 @@ class SitlFleet:
             except subprocess.TimeoutExpired:
                 v.process.kill()
                 v.process.wait(timeout=5)
+            if v.run_files:
+                remove_px4_run_files(v.instance)
         self.vehicles.clear()
         for t in self._tmp:
             t.cleanup()
@@ -261,6 +281,143 @@ def start_arduplane(
             if log:
                 out.close()
             fleet.vehicles.append(SitlVehicle(vid, i, arduplane_url(i), wd, proc, arduplane_ports(i)))
+    except BaseException:
+        fleet.stop()
+        raise
+    return fleet
+
+
+# ---------------------------------------------------------------------------- PX4
+
+
+def find_px4(explicit: str | None = None) -> Path:
+    """PX4 SITL's ``start.sh``: ``explicit`` (the file or its folder), else ``$PX4_SITL``, else
+    ``shared/px4/start.sh`` next to the working directory or this checkout.
+
+    Raises :class:`SitlError` saying where it looked.
+    """
+    for given, what in ((explicit, "the option"), (os.environ.get(PX4_ENV), f"${PX4_ENV}")):
+        if given:
+            p = Path(given).expanduser()
+            if p.is_dir():
+                p = p / "start.sh"
+            if p.is_file() and (p.parent / "bin" / "px4").is_file():
+                return p.resolve()
+            raise SitlError(f"{given} (from {what}) is not a PX4 SITL folder with start.sh and bin/px4")
+    for root in _search_roots():
+        p = root / "shared" / "px4" / "start.sh"
+        if p.is_file() and (p.parent / "bin" / "px4").is_file():
+            return p.resolve()
+    raise SitlError(f"no PX4 SITL found: give its folder with --binary or ${PX4_ENV} "
+                    "(looked for shared/px4/start.sh too)")
+
+
+def px4_instance(vehicle_id: int) -> int:
+    """The PX4 instance of a vehicle: PX4 makes instance I system id I + 1."""
+    if not 1 <= vehicle_id <= 255:
+        raise SitlError(f"vehicle {vehicle_id}: PX4 SITL system ids are 1-255")
+    return vehicle_id - 1
+
+
+def px4_gcs_url(instance: int) -> str:
+    """Where the ground station listens for PX4 instance ``instance`` (``--px4-sitl``)."""
+    return f"udpin:127.0.0.1:{PX4_GCS_BASE_PORT + instance}"
+
+
+def px4_ports(instance: int) -> tuple[tuple[str, int], ...]:
+    """What PX4 instance ``instance`` binds on 127.0.0.1 (its ground-station link first: the
+    one that shows it is up; then offboard, payload, gimbal and SIH display links), and the
+    ground station's own port for it."""
+    i = instance
+    return (("udp", PX4_LOCAL_BASE_PORT + i), ("udp", 24580 + i), ("udp", 14280 + i),
+            ("udp", 13030 + i), ("udp", 19450 + i), ("udp", PX4_GCS_BASE_PORT + i))
+
+
+def px4_running(instance: int) -> bool:
+    """Whether a PX4 process holds instance ``instance``'s lock file (a stale file does not count)."""
+    import fcntl
+
+    path = Path(PX4_RUN_FILES[0].format(i=instance))
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return True
+    else:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return False
+    finally:
+        os.close(fd)
+
+
+def remove_px4_run_files(instance: int) -> None:
+    """Remove an instance's lock file and socket once no PX4 holds them."""
+    if px4_running(instance):
+        return
+    for pattern in PX4_RUN_FILES:
+        Path(pattern.format(i=instance)).unlink(missing_ok=True)
+
+
+def start_px4(
+    sc: Scenario,
+    vehicle_ids: Sequence[int] | None = None,
+    *,
+    start_script: str | Path | None = None,
+    home: str = "start",
+    gcs_ports: Sequence[int] | None = None,
+    workdir: str | Path | None = None,
+    log: bool = False,
+) -> SitlFleet:
+    """Start one PX4 SITL (SIH airplane) per vehicle (``vehicle_ids``, default all): instance
+    vehicle id - 1, a fresh working directory (fresh parameters and mission), home at the
+    vehicle's start (or the scenario origin), its stream sent to ``gcs_ports`` (default
+    24550 + instance). Real time only. Returns without waiting: see :meth:`SitlFleet.wait_ready`;
+    the vehicle's URL is then ``udpin:127.0.0.1:GCS_PORT``.
+    """
+    script = find_px4(None if start_script is None else str(start_script))
+    ids = list(vehicle_ids) if vehicle_ids is not None else [v.id for v in sc.vehicles]
+    homes = vehicle_homes(sc, home)
+    unknown = [i for i in ids if i not in homes]
+    if unknown:
+        raise SitlError(f"no vehicle {unknown[0]} in the scenario")
+    inst = [px4_instance(vid) for vid in ids]
+    ports = list(gcs_ports) if gcs_ports is not None else [PX4_GCS_BASE_PORT + i for i in inst]
+    if len(ports) != len(ids):
+        raise SitlError(f"{len(ids)} vehicles but {len(ports)} ground-station ports")
+    for vid, i, gport in zip(ids, inst, ports, strict=True):
+        if px4_running(i):
+            raise SitlError(f"vehicle {vid}: PX4 instance {i} is already running (its lock file "
+                            f"{PX4_RUN_FILES[0].format(i=i)} is held)")
+        own = [*px4_ports(i)[:-1], ("udp", gport)]
+        busy = [p for k, p in own if port_in_use(k, p)]
+        if busy:
+            raise SitlError(f"vehicle {vid}: PX4 instance {i} needs UDP port {busy[0]}, which is in use")
+    fleet = SitlFleet()
+    try:
+        for vid, i, gport in zip(ids, inst, ports, strict=True):
+            if workdir is None:
+                tmp = tempfile.TemporaryDirectory(prefix=f"px4-{vid}-")
+                fleet._tmp.append(tmp)
+                wd = Path(tmp.name)
+            else:
+                wd = Path(workdir) / f"vehicle-{vid}"
+                if wd.exists():
+                    shutil.rmtree(wd)  # a fresh folder is a fresh vehicle
+                wd.mkdir(parents=True)
+            h = homes[vid]
+            env = dict(os.environ, PX4_HOME_LAT=str(round(h.lat * 1e7)), PX4_HOME_LON=str(round(h.lon * 1e7)),
+                       PX4_HOME_ALT=f"{h.alt_m:.2f}")
+            out = open(wd / "px4.log", "wb") if log else subprocess.DEVNULL  # noqa: SIM115
+            proc = subprocess.Popen(["sh", str(script), str(i), str(wd / "px4"), str(gport)], cwd=wd, env=env,
+                                    stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
+                                    start_new_session=True)
+            if log:
+                out.close()
+            fleet.vehicles.append(SitlVehicle(vid, i, f"udpin:127.0.0.1:{gport}", wd, proc,
+                                              px4_ports(i)[:-1], run_files=True))
     except BaseException:
         fleet.stop()
         raise
