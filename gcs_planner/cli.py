@@ -34,6 +34,9 @@ SIGNING_KEY_OPTION = click.option(
     "--signing-key", "signing_key", metavar="HEX|@FILE|env:NAME", default=None,
     help="MAVLink 2 signing key (32 bytes): 64 hex digits, @FILE holding them, or env:NAME. "
          "Everything sent is signed; only frames signed with it are accepted. Never printed.")
+PX4_SITL_OPTION = click.option(
+    "--px4-sitl", is_flag=True,
+    help="PX4 SITL instances: instance i (system id i+1) listened for on udpin:127.0.0.1:(24550+i).")
 SCENARIO_ARG = click.argument("scenario", required=False, type=click.Path(dir_okay=False, path_type=Path))
 
 
@@ -199,6 +202,10 @@ def _report_table(reports: list, sc: Any) -> Any:
 @click.option("--connect", "urls", multiple=True, metavar="URL",
               help="A vehicle's link (udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT); repeat per vehicle.")
 @click.option("--sitl", is_flag=True, help="ArduPilot SITL instances: instance i on tcp:127.0.0.1:(5760+10i).")
+@PX4_SITL_OPTION
+@click.option("--allow-no-landing", is_flag=True,
+              help="PX4: where MIS_TKO_LAND_REQ would refuse to start these missions (they end in a "
+                   "loiter, without a landing), set it to 0, check it back and say so.")
 @click.option("--json", "as_json", is_flag=True, help="Print the per-vehicle report JSON on stdout.")
 @click.option("--solver", type=click.Choice(["dpso", "exact"]), default="dpso", show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the DPSO solver.")
@@ -216,7 +223,8 @@ def _report_table(reports: list, sc: Any) -> Any:
 @SIGNING_KEY_OPTION
 @RESERVE_OPTION
 @user_errors
-def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...], sitl: bool, as_json: bool,
+def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...], sitl: bool, px4_sitl: bool,
+           allow_no_landing: bool, as_json: bool,
            solver: str, seed: int, speedup: float, gcs_sysid: int, fly: bool, no_correct: bool,
            plot: Path | None, mock_wind: str | None, wind: tuple[float, float] | None,
            signing_key: str | None, reserve: float) -> None:
@@ -235,8 +243,9 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
     n_sc = len(sc.vehicles)
     if n_vehicles is not None and n_vehicles != n_sc:
         fail(f"--vehicles {n_vehicles} but scenario {sc.name!r} has {n_sc} vehicles", EXIT_INPUT)
-    if sitl and urls:
-        fail("--sitl and --connect exclude each other", EXIT_INPUT)
+    _exclusive_links(sitl, px4_sitl, urls)
+    if px4_sitl:
+        urls = _px4_sitl_urls(n_vehicles or n_sc)
     if urls and len(urls) != (n_vehicles or len(urls)):
         fail(f"--vehicles {n_vehicles} but {len(urls)} --connect URLs", EXIT_INPUT)
     try:
@@ -266,9 +275,13 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
         links = _open_links(stack, urls, system_id=gcs_sysid, signing_key=key)
         try:
             reports = _upload_with_progress(result, links, upload_plan, quiet=as_json,
-                                            options=UploadOptions())
+                                            options=UploadOptions(allow_no_landing=allow_no_landing))
         except LinkError as err:
             fail(str(err), EXIT_LINK)
+        for r in reports:
+            for name, (old, new) in r.changed_params.items():
+                click.echo(f"gcs-plan: vehicle {r.vehicle_id}: set {name} from {old:g} to {new:g} "
+                           "(--allow-no-landing); the vehicle reports the new value", err=True)
         failed = [r for r in reports if not r.verified]
         if fly and not failed:
             if not as_json:
@@ -299,6 +312,20 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
         click.echo(f"gcs-plan: error: vehicle {r.vehicle_id}: {r.error}", err=True)
     if failed:
         sys.exit(EXIT_LINK)
+
+
+def _exclusive_links(sitl: bool, px4_sitl: bool, urls: tuple[str, ...]) -> None:
+    given = [name for name, on in (("--sitl", sitl), ("--px4-sitl", px4_sitl), ("--connect", urls)) if on]
+    if len(given) > 1:
+        fail(f"{' and '.join(given)} exclude each other", EXIT_INPUT)
+
+
+def _px4_sitl_urls(n: int) -> tuple[str, ...]:
+    """``--px4-sitl``: PX4 SITL instance i sends to 127.0.0.1:(24550 + i); listen there. (PX4
+    answers only the first address that talks to it: these ports, one per instance, are it.)"""
+    from .sitl import px4_gcs_url
+
+    return tuple(px4_gcs_url(i) for i in range(n))
 
 
 def _open_links(stack: Any, urls: tuple[str, ...], **kw: Any) -> list:
@@ -387,6 +414,7 @@ def _print_arrivals(plan_result: Any, report: Any, as_json: bool) -> None:
 @SCENARIO_ARG
 @click.option("--connect", "urls", multiple=True, metavar="URL", help="A vehicle's link; repeat per vehicle.")
 @click.option("--sitl", is_flag=True, help="ArduPilot SITL instances: instance i on tcp:127.0.0.1:(5760+10i).")
+@PX4_SITL_OPTION
 @click.option("--json", "as_json", is_flag=True, help="Print the arrival report JSON on stdout.")
 @click.option("--solver", type=click.Choice(["dpso", "exact"]), default="dpso", show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
@@ -395,7 +423,7 @@ def _print_arrivals(plan_result: Any, report: Any, as_json: bool) -> None:
 @RESERVE_OPTION
 @WIND_OPTION
 @user_errors
-def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, as_json: bool, solver: str,
+def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, px4_sitl: bool, as_json: bool, solver: str,
             seed: int, correct: bool, signing_key: str | None, reserve: float,
             wind: tuple[float, float] | None) -> None:
     """Attach to vehicles already flying SCENARIO's plan and follow them to arrival."""
@@ -407,10 +435,11 @@ def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, as_json: b
     from .upload import VehicleReport
 
     sc = load_scenario(scenario)
-    if sitl and urls:
-        fail("--sitl and --connect exclude each other", EXIT_INPUT)
+    _exclusive_links(sitl, px4_sitl, urls)
+    if px4_sitl:
+        urls = _px4_sitl_urls(len(sc.vehicles))
     if not sitl and not urls:
-        fail("monitor needs the vehicles' links: --connect URL ... or --sitl", EXIT_INPUT)
+        fail("monitor needs the vehicles' links: --connect URL ..., --sitl or --px4-sitl", EXIT_INPUT)
     try:
         for u in urls:
             check_url(u)

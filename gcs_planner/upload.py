@@ -5,7 +5,10 @@ Per vehicle (each in its own thread, on its own :class:`~gcs_planner.link.Link`)
 1. wait (bounded) until the vehicle has finished booting;
 2. read its airspeed limits (``AIRSPEED_MIN`` / ``AIRSPEED_MAX``, or the older ArduPlane
    ``ARSPD_FBW_*``, or PX4's ``FW_AIRSPD_*``) where it has them, and refuse a plan whose
-   commanded airspeeds fall outside, naming the vehicle and the limits;
+   commanded airspeeds fall outside, naming the vehicle and the limits; on PX4 also read
+   ``MIS_TKO_LAND_REQ`` and refuse a mission PX4 would refuse to start (ours end in a loiter,
+   without a landing), saying how to allow it: ``allow_no_landing`` sets the parameter to 0,
+   reads it back and the report says so (never silently);
 3. build its mission items for its autopilot's conventions (HEARTBEAT) and whether it is
    on the ground (takeoff item);
 4. upload; a refusal while the vehicle is booting (MAV_MISSION_NO_SPACE, ERROR, DENIED)
@@ -26,7 +29,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, fields
 
-from .link import Clear, Download, Link, LinkError, ParamRead, Result, Timing, Upload
+from .link import Clear, Download, Link, LinkError, ParamRead, ParamSet, Result, Timing, Upload
 from .link.transfer import RETRY_WHEN_READY, mavlink
 from .mission import (
     Autopilot,
@@ -60,6 +63,7 @@ class UploadOptions:
     ready_timeout_s: float = 60.0  # how long a booting vehicle may take to become ready
     attempts: int = 3  # uploads refused while booting are retried up to this many times
     wind_en: tuple[float, float] | None = None  # overrides the plan's wind for the per-leg airspeeds
+    allow_no_landing: bool = False  # PX4: set MIS_TKO_LAND_REQ to 0 where it would refuse our missions
 
 
 @dataclass
@@ -81,6 +85,8 @@ class VehicleReport:
     airspeed_limits: list[float | None] = field(default_factory=lambda: [None, None])
     seconds: float = 0.0
     resends: int = 0
+    #: parameters the ground station changed on the vehicle (asked for): name -> [old, new]
+    changed_params: dict[str, list[float]] = field(default_factory=dict)
 
     #: the mission as uploaded (for the flight: where its hold and speed items are)
     mission: VehicleMission | None = field(default=None, repr=False, compare=False)
@@ -88,11 +94,17 @@ class VehicleReport:
     def to_dict(self) -> dict:
         d = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "mission"}
         d["airspeed_limits"] = list(self.airspeed_limits)
+        d["changed_params"] = {k: list(v) for k, v in self.changed_params.items()}
         for k in ("speed_mps", "tot_s", "seconds"):
             if d[k] is not None:
                 d[k] = round(d[k], 4)
         d["airspeeds_mps"] = [round(a, 4) for a in self.airspeeds_mps]
         return d
+
+
+def bytewise_params(autopilot: Autopilot) -> bool:
+    """Whether the autopilot sends integer parameters bytewise (PX4) rather than C-cast."""
+    return autopilot is Autopilot.PX4
 
 
 def read_airspeed_limits(
@@ -102,7 +114,8 @@ def read_airspeed_limits(
     ident = link.wait_vehicle()
     pairs = AIRSPEED_PARAMS[ident.autopilot]
     for lo_name, hi_name in pairs:
-        op = ParamRead((lo_name, hi_name), ident.system_id, ident.component_id, timing)
+        op = ParamRead((lo_name, hi_name), ident.system_id, ident.component_id, timing,
+                       bytewise=bytewise_params(ident.autopilot))
         link.run(op)
         if op.values:
             return op.values.get(lo_name), op.values.get(hi_name), f"{lo_name} / {hi_name}"
@@ -118,6 +131,69 @@ def check_limits(mission: VehicleMission, lo: float | None, hi: float | None, na
         raise LinkError(mission.vehicle_id,
                         f"planned airspeed {bad[0]:.2f} m/s is outside the vehicle's limits "
                         f"[{lo_s}, {hi_s}] m/s ({names}); mission not uploaded")
+
+
+#: PX4's rule for a mission's takeoff and landing (``MIS_TKO_LAND_REQ``, Int32).
+PX4_LANDING_PARAM = "MIS_TKO_LAND_REQ"
+PX4_LANDING_RULES = {0: "no requirements", 1: "require a takeoff", 2: "require a landing",
+                     3: "require a takeoff and a landing",
+                     4: "require both a takeoff and a landing, or neither",
+                     5: "as 4 when landed; in the air, require a landing"}
+
+
+def px4_start_refusal(rule: int, has_takeoff: bool, has_landing: bool, landed: bool) -> str | None:
+    """Why PX4 would refuse to start a mission under ``MIS_TKO_LAND_REQ = rule``, or ``None``.
+
+    PX4 v1.15's feasibility check (navigator ``FeasibilityChecker::checkTakeoffLandAvailable``):
+    the upload is accepted, but the mission is marked invalid and neither arming in mission
+    mode nor starting it is allowed. Pure.
+    """
+    if rule == 5:
+        rule = 4 if landed else 2
+    if rule in (1, 3) and not has_takeoff:
+        return "PX4 requires a takeoff in every mission"
+    if rule in (2, 3) and not has_landing:
+        return "PX4 requires a landing in every mission"
+    if rule == 4 and has_takeoff != has_landing:
+        return ("PX4 requires a mission with a takeoff to end in a landing" if has_takeoff
+                else "PX4 requires a mission with a landing to start with a takeoff")
+    return None
+
+
+def check_px4_start(link: Link, mission: VehicleMission, opts: UploadOptions,
+                    rep: VehicleReport) -> bool:
+    """Refuse (``LinkError``) a mission PX4 would not start, unless ``opts.allow_no_landing``:
+    then set ``MIS_TKO_LAND_REQ`` to 0, check the vehicle reports it, record it in ``rep``.
+
+    Returns whether the parameter was changed: PX4 judges a mission when it changes (not when
+    a parameter does), so the caller clears the stored one before uploading.
+    """
+    ident = link.wait_vehicle()
+    read = ParamRead((PX4_LANDING_PARAM,), ident.system_id, ident.component_id, opts.param_timing,
+                     bytewise=True)
+    link.run(read)
+    rule = read.values.get(PX4_LANDING_PARAM)
+    if rule is None:
+        return False
+    has_takeoff = any(it.command == mavlink.MAV_CMD_NAV_TAKEOFF for it in mission.items)
+    has_landing = any(it.command == mavlink.MAV_CMD_NAV_LAND for it in mission.items)
+    why = px4_start_refusal(int(rule), has_takeoff, has_landing, link.on_ground)
+    if why is None:
+        return False
+    setting = f"{PX4_LANDING_PARAM} = {rule:g}: {PX4_LANDING_RULES.get(int(rule), 'unknown')}"
+    if not opts.allow_no_landing:
+        raise LinkError(ident.system_id,
+                        f"{why} ({setting}) and would refuse to start this one, which ends in a loiter; "
+                        f"mission not uploaded. Allow it with --allow-no-landing (sets {PX4_LANDING_PARAM} "
+                        "to 0, no requirement) or set the parameter yourself")
+    op = ParamSet(PX4_LANDING_PARAM, 0, read.types[PX4_LANDING_PARAM], ident.system_id, ident.component_id,
+                  bytewise=True)
+    out = link.run(op)
+    if not out.ok:
+        raise LinkError(ident.system_id, f"could not set {PX4_LANDING_PARAM} to 0 ({out.message}); "
+                        "mission not uploaded")
+    rep.changed_params[PX4_LANDING_PARAM] = [float(rule), float(op.value if op.value is not None else 0)]
+    return True
 
 
 def verified_upload(
@@ -233,6 +309,10 @@ def upload_vehicle(
         rep.airspeeds_mps = list(mission.airspeeds_mps)
         if opts.check_airspeed:
             check_limits(mission, rep.airspeed_limits[0], rep.airspeed_limits[1], names)
+        if ident.autopilot is Autopilot.PX4 and check_px4_start(link, mission, opts, rep):
+            # PX4 re-judges a mission only when it changes: an identical one already stored
+            # would keep the verdict of the old rule
+            link.run(Clear(vid, ident.component_id, opts.timing))
         rep.resends = verified_upload(link, mission.items, options=opts, progress=say)
         rep.verified = True
     except MissionInvalidError as err:

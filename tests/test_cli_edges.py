@@ -45,6 +45,9 @@ def one_line(out: subprocess.CompletedProcess, status: int, message: str) -> Non
     (["monitor"], "monitor needs the vehicles' links"),
     (["monitor", "--connect", "udpout:127.0.0.1"], "bad connection string"),
     (["monitor", "--sitl", "--connect", "udpout:127.0.0.1:14541"], "--sitl and --connect exclude each other"),
+    (["monitor", "--px4-sitl", "--sitl"], "--sitl and --px4-sitl exclude each other"),
+    (["upload", "--px4-sitl", "--connect", "udpout:127.0.0.1:14541"],
+     "--px4-sitl and --connect exclude each other"),
     (["monitor", "--connect", "udpin:203.0.113.7:14550"], "cannot listen on udpin:203.0.113.7:14550"),
 ])
 def test_bad_arguments_are_one_line_and_exit_2(args, message):
