@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import enum
 import math
+import struct
 from dataclasses import dataclass, field, replace
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -28,6 +29,8 @@ from sitl_mock.mission_server import (
     MissionServer,
     UploadMode,
     ardupilot_storage,
+    px4_refusal,
+    px4_storage,
 )
 from sitl_mock.vehicle import (
     AircraftState,
@@ -103,11 +106,17 @@ def px4_custom_mode(main: int, sub: int) -> int:
 _PARAM_INT16 = mavlink.MAV_PARAM_TYPE_INT16
 _PARAM_REAL32 = mavlink.MAV_PARAM_TYPE_REAL32
 _PARAM_INT8 = mavlink.MAV_PARAM_TYPE_INT8
+_PARAM_INT32 = mavlink.MAV_PARAM_TYPE_INT32
+#: PX4's names of the airspeed parameters (the mock keeps ArduPilot's inside).
+_PX4_NAMES = {"FW_AIRSPD_MIN": "AIRSPEED_MIN", "FW_AIRSPD_MAX": "AIRSPEED_MAX",
+              "FW_AIRSPD_TRIM": "AIRSPEED_CRUISE"}
+#: PX4's MIS_TKO_LAND_REQ: which of takeoff / landing a mission must hold to be started.
+PX4_LANDING_PARAM = "MIS_TKO_LAND_REQ"
 #: Accepted ranges for PARAM_SET (a value outside is refused and the old one reported).
 _PARAM_RANGES = {
     "AIRSPEED_MIN": (1.0, 200.0), "AIRSPEED_MAX": (1.0, 200.0), "AIRSPEED_CRUISE": (1.0, 200.0),
     "WP_RADIUS": (1.0, 32767.0), "WP_LOITER_RAD": (1.0, 32767.0),
-    "RTL_ALTITUDE": (-1.0, 10000.0), "TKOFF_ALT": (0.0, 10000.0),
+    "RTL_ALTITUDE": (-1.0, 10000.0), "TKOFF_ALT": (0.0, 10000.0), PX4_LANDING_PARAM: (0.0, 5.0),
 }  # fmt: skip
 
 
@@ -151,6 +160,8 @@ class VehicleConfig:
     rtl_altitude_m: float = 100.0
     takeoff_alt_m: float = 50.0
     component_id: int = 1
+    #: PX4 only: MIS_TKO_LAND_REQ at boot (2, "require a landing", as PX4's fixed-wing defaults)
+    px4_landing_required: int = 2
 
     def __post_init__(self) -> None:
         self.identity = Identity(self.identity)  # also accepts "ardupilot" / "px4"
@@ -215,6 +226,9 @@ class Autopilot:
             "TKOFF_ALT": (float(cfg.takeoff_alt_m), _PARAM_REAL32),
             "SYSID_THISMAV": (float(cfg.system_id), _PARAM_INT8),
         }
+        if cfg.identity is Identity.PX4:
+            self.params[PX4_LANDING_PARAM] = (float(cfg.px4_landing_required), _PARAM_INT32)
+        self._mission_check: tuple[int, str | None] | None = None  # PX4: (revision, refusal)
         self.airspeed_target = self.airframe.cruise_speed
         if cfg.airborne:
             self.state.alt = cfg.altitude_m
@@ -232,7 +246,8 @@ class Autopilot:
             legacy_requests=cfg.legacy_requests,
             may_clear=lambda: self.mode is not Mode.AUTO,
             current=self._flagged_seq,
-            storage=ardupilot_storage if cfg.identity is Identity.ARDUPILOT else None,
+            storage=ardupilot_storage if cfg.identity is Identity.ARDUPILOT else px4_storage,
+            refuse=px4_refusal if cfg.identity is Identity.PX4 else None,
         )
         self.first_seq = 1 if cfg.identity is Identity.ARDUPILOT else 0
         self.current_seq = self.first_seq
@@ -426,8 +441,34 @@ class Autopilot:
     def _items(self) -> list[MissionItem]:
         return self.server.items
 
+    def px4_mission_refusal(self) -> str | None:
+        """PX4 only: why the stored mission may not be started under MIS_TKO_LAND_REQ (None:
+        it may). As PX4 v1.15, the mission is judged when it changes, with the parameter as it
+        is then (a later parameter change does not re-judge it), and the verdict is said once."""
+        if self.cfg.identity is not Identity.PX4:
+            return None
+        if self._mission_check is None or self._mission_check[0] != self.server.revision:
+            items = self._items()
+            takeoff = any(it.command == mavlink.MAV_CMD_NAV_TAKEOFF for it in items)
+            landing = any(it.command == mavlink.MAV_CMD_NAV_LAND for it in items)
+            rule = as_int(self.params[PX4_LANDING_PARAM][0], 0)
+            if rule == 5:
+                rule = 4 if not self.state.airborne else 2
+            why = None
+            if items and rule in (1, 3) and not takeoff:
+                why = "Mission rejected: Takeoff waypoint required."
+            elif items and rule in (2, 3) and not landing:
+                why = "Mission rejected: Landing waypoint/pattern required."
+            elif items and rule == 4 and takeoff != landing:
+                why = "Mission rejected: Add Landing item or remove Takeoff."
+            self._mission_check = (self.server.revision, why)
+            if why:
+                self._text(why, mavlink.MAV_SEVERITY_CRITICAL)
+        return self._mission_check[1]
+
     def _mission_changed(self) -> None:
         self.mission_revision = self.server.revision
+        self.px4_mission_refusal()
         self.jump_counts.clear()
         n = len(self._items())
         if self.mode is Mode.AUTO and self.nav.seq is not None:
@@ -718,6 +759,10 @@ class Autopilot:
                 if self.booting:
                     self._text("PreArm: AHRS not healthy", R.MAV_SEVERITY_CRITICAL)
                     return ack(R.MAV_RESULT_FAILED)
+                if self.mode is Mode.AUTO and self.px4_mission_refusal() is not None:
+                    self._text("Arming denied: Resolve system health failures first",
+                               R.MAV_SEVERITY_CRITICAL)  # fmt: skip
+                    return ack(R.MAV_RESULT_TEMPORARILY_REJECTED)
                 self.armed = True
                 self._text("Arming motors")
                 return ack(R.MAV_RESULT_ACCEPTED)
@@ -740,6 +785,8 @@ class Autopilot:
         if cmd == R.MAV_CMD_MISSION_START:
             if len(self._items()) <= self.first_seq:
                 return ack(R.MAV_RESULT_FAILED)
+            if self.px4_mission_refusal() is not None:
+                return ack(R.MAV_RESULT_DENIED)
             if self.booting:
                 return ack(R.MAV_RESULT_FAILED)
             first = as_int(p[0]) if p[0] > 0 else self.first_seq
@@ -885,16 +932,38 @@ class Autopilot:
 
     # =============================================================== parameters
 
+    def _param_name(self, wire_name: str) -> str:
+        """The mock's own name of a parameter as the ground station names it (PX4's names in
+        PX4 mode); unknown names come back unchanged."""
+        if self.cfg.identity is Identity.PX4:
+            return _PX4_NAMES.get(wire_name, wire_name)
+        return wire_name
+
+    def _wire_name(self, name: str) -> str:
+        if self.cfg.identity is Identity.PX4:
+            return next((w for w, n in _PX4_NAMES.items() if n == name), name)
+        return name
+
     def _param_value(self, name: str) -> mavlink.MAVLink_message:
         names = list(self.params)
         value, ptype = self.params[name]
+        if self.cfg.identity is Identity.PX4 and ptype != _PARAM_REAL32:
+            # PX4 sends integers bytewise: the integer's bytes in the float field
+            value = struct.unpack("<f", struct.pack("<i", int(value)))[0]
         return mavlink.MAVLink_param_value_message(
-            name.encode(), float(value), ptype, len(names), names.index(name)
+            self._wire_name(name).encode(), float(value), ptype, len(names), names.index(name)
         )
+
+    def _param_sent(self, msg) -> float:
+        """A PARAM_SET's value, decoded as this autopilot encodes integers."""
+        value = float(msg.param_value)
+        if self.cfg.identity is Identity.PX4 and msg.param_type != _PARAM_REAL32:
+            value = float(struct.unpack("<i", struct.pack("<f", value))[0])
+        return value
 
     def _param_read(self, msg) -> list:
         names = list(self.params)
-        name = (
+        name = self._param_name(
             msg.param_id.rstrip("\x00")
             if isinstance(msg.param_id, str)
             else msg.param_id.decode(errors="replace").rstrip("\x00")
@@ -908,14 +977,14 @@ class Autopilot:
         return []
 
     def _param_set(self, msg) -> list:
-        name = (
+        name = self._param_name(
             msg.param_id.rstrip("\x00")
             if isinstance(msg.param_id, str)
             else msg.param_id.decode(errors="replace").rstrip("\x00")
         )
         if name not in self.params or not math.isfinite(msg.param_value):
             return []
-        value = float(msg.param_value)
+        value = self._param_sent(msg)
         _, ptype = self.params[name]
         if ptype != _PARAM_REAL32:
             value = float(max(-32768, min(32767, round(value))))

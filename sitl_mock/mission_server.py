@@ -194,6 +194,52 @@ def ardupilot_storage(item: MissionItem) -> MissionItem:
     return item
 
 
+#: Commands PX4 v1.15 takes with a position (a global frame) and what it keeps of each:
+#: the 1-based parameters it stores (``mavlink_mission.cpp``); the others come back 0.
+_PX4_POSITIONAL = {
+    mavlink.MAV_CMD_NAV_WAYPOINT: (1, 2, 4), mavlink.MAV_CMD_NAV_LOITER_UNLIM: (3, 4),
+    mavlink.MAV_CMD_NAV_LOITER_TIME: (1, 2, 3, 4), mavlink.MAV_CMD_NAV_LAND: (2, 4),
+    mavlink.MAV_CMD_NAV_TAKEOFF: (4,), mavlink.MAV_CMD_NAV_LOITER_TO_ALT: (1, 2, 4),
+}
+#: Positional commands whose param4 PX4 keeps as a yaw (radians inside, degrees on the wire).
+_PX4_YAW = frozenset({mavlink.MAV_CMD_NAV_WAYPOINT, mavlink.MAV_CMD_NAV_LOITER_UNLIM,
+                      mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_CMD_NAV_TAKEOFF})
+#: Commands PX4 takes without a position (in MAV_FRAME_MISSION), the ones the mock runs.
+_PX4_WITHOUT_POSITION = frozenset({
+    mavlink.MAV_CMD_DO_JUMP, mavlink.MAV_CMD_DO_CHANGE_SPEED, mavlink.MAV_CMD_DO_SET_HOME,
+    mavlink.MAV_CMD_DO_LAND_START, mavlink.MAV_CMD_NAV_DELAY, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    mavlink.MAV_CMD_CONDITION_DELAY,
+})
+
+
+def px4_refusal(item: MissionItem) -> int | None:
+    """The MAV_MISSION_RESULT PX4 v1.15 answers an item with, or None when it takes it: a
+    command that needs no position in a global frame (DO_CHANGE_SPEED in frame 6, say) is
+    MAV_MISSION_UNSUPPORTED, as is a positional one in MAV_FRAME_MISSION; other frames
+    MAV_MISSION_UNSUPPORTED_FRAME (``parse_mavlink_mission_item``)."""
+    if item.mission_type != 0:
+        return None
+    if item.frame in GLOBAL_FRAMES:
+        return None if item.command in _PX4_POSITIONAL else mavlink.MAV_MISSION_UNSUPPORTED
+    if item.frame == mavlink.MAV_FRAME_MISSION:
+        return None if item.command in _PX4_WITHOUT_POSITION else mavlink.MAV_MISSION_UNSUPPORTED
+    return mavlink.MAV_MISSION_UNSUPPORTED_FRAME
+
+
+def px4_storage(item: MissionItem) -> MissionItem:
+    """What PX4 v1.15 keeps of an accepted item, as its download hands it back: a positional
+    command only the parameters it uses (a takeoff's pitch is dropped: PX4 takes it from
+    FW_TKO_PITCH_MIN), its yaw (param4) as degrees in [0, 360); an item in MAV_FRAME_MISSION
+    all of it."""
+    kept = _PX4_POSITIONAL.get(item.command)
+    if item.mission_type != 0 or kept is None or item.frame not in GLOBAL_FRAMES:
+        return item
+    params = {f"param{k}": (getattr(item, f"param{k}") if k in kept else 0.0) for k in (1, 2, 3, 4)}
+    if item.command in _PX4_YAW and math.isfinite(params["param4"]):
+        params["param4"] = params["param4"] % 360.0
+    return replace(item, **params)
+
+
 def _invalid_field(item: MissionItem) -> int | None:
     """The MAV_MISSION_RESULT for an item no autopilot would store, or None.
 
@@ -231,7 +277,8 @@ class MissionServer:
     ``refuse_uploads_with`` (a MAV_MISSION_RESULT) makes MISSION_COUNT be
     answered with that result, as ArduPlane does while it boots (NO_SPACE).
     ``storage`` maps an accepted item to what the vehicle keeps of it (a download returns
-    that), e.g. :func:`ardupilot_storage`.
+    that), e.g. :func:`ardupilot_storage`; ``refuse`` gives the MAV_MISSION_RESULT of an item
+    the vehicle does not take (None: taken), e.g. :func:`px4_refusal`.
     """
 
     def __init__(
@@ -248,6 +295,7 @@ class MissionServer:
         may_clear: Callable[[], bool] | None = None,
         current: Callable[[], int] | None = None,
         storage: Callable[[MissionItem], MissionItem] | None = None,
+        refuse: Callable[[MissionItem], int | None] | None = None,
     ) -> None:
         self.system_id = system_id
         self.component_id = component_id
@@ -260,6 +308,7 @@ class MissionServer:
         self.may_clear = may_clear
         self.current = current
         self.storage = storage
+        self.refuse = refuse
         self.items: list[MissionItem] = []
         self.revision = 0
         self.refuse_uploads_with: int | None = None
@@ -366,6 +415,8 @@ class MissionServer:
             self._abandon(Outcome.UPLOAD_REFUSED)
             return [self._ack(peer, mavlink.MAV_MISSION_UNSUPPORTED_FRAME)]
         refusal = _invalid_field(item)
+        if refusal is None and self.refuse is not None:
+            refusal = self.refuse(item)
         if refusal is not None:
             self._abandon(Outcome.UPLOAD_REFUSED)
             return [self._ack(peer, refusal)]

@@ -285,3 +285,54 @@ def test_reposition_in_guided_flies_to_the_point_and_circles_it():
     assert abs(d - 250.0) < 15 and ap.state.alt == pytest.approx(150.0)
     bad = C.MAVLink_command_long_message(1, 1, C.MAV_CMD_DO_REPOSITION, 0, 0, 1, 0, 0, 95.0, 0, 100)
     assert ap.handle(from_gcs(bad), 0.0)[-1].result == C.MAV_RESULT_DENIED
+
+
+def _px4_param(ap, name):
+    import struct
+
+    reply = ap.handle(from_gcs(C.MAVLink_param_request_read_message(1, 1, name.encode(), -1)), 0.0)[0]
+    assert reply.param_id == name
+    if reply.param_type == C.MAV_PARAM_TYPE_REAL32:
+        return reply.param_value
+    return struct.unpack("<i", struct.pack("<f", reply.param_value))[0]  # PX4 sends integers bytewise
+
+
+def test_px4_mode_refuses_a_speed_item_in_a_global_frame_and_stores_as_px4():
+    ap = autopilot(identity=Identity.PX4)
+    takeoff = item(FRAME, 0, C.MAV_CMD_NAV_TAKEOFF, 100, 100, p1=15.0)
+    speed = item(FRAME, 1, CHANGE_SPEED, p1=0.0, p2=25.0, p3=-1.0, at_origin_zero=True)  # frame 6
+    ap.handle(from_gcs(C.MAVLink_mission_count_message(1, 1, 2, 0)), 0.0)
+    ap.handle(takeoff, 0.0)
+    refused = ap.handle(speed, 0.0)[-1]
+    assert refused.get_type() == "MISSION_ACK" and refused.type == C.MAV_MISSION_UNSUPPORTED
+    speed.frame = C.MAV_FRAME_MISSION
+    load(ap, [takeoff, speed])
+    got = [ap.handle(from_gcs(C.MAVLink_mission_request_int_message(1, 1, s, 0)), 0.0)[0] for s in (0, 1)]
+    assert got[0].command == C.MAV_CMD_NAV_TAKEOFF and got[0].param1 == 0.0  # no takeoff pitch kept
+    assert (got[1].frame, got[1].param2) == (C.MAV_FRAME_MISSION, 25.0)
+    assert _px4_param(ap, "FW_AIRSPD_MIN") == 20.0 and _px4_param(ap, "FW_AIRSPD_MAX") == 50.0
+
+
+def test_px4_mode_will_not_start_a_mission_without_a_landing_until_allowed_and_rejudged():
+    ap = autopilot(identity=Identity.PX4)
+    assert _px4_param(ap, "MIS_TKO_LAND_REQ") == 2  # PX4's fixed-wing default: a landing required
+    mission = [item(FRAME, 0, C.MAV_CMD_NAV_TAKEOFF, 100, 100), item(FRAME, 1, WAYPOINT, 900, 900),
+               item(FRAME, 2, LOITER_UNLIM, 900, 900)]
+    load(ap, mission)
+    ap.step(0.05)
+    assert any("Landing waypoint/pattern" in t for t in texts(ap.drain()))
+    assert ack_of(command(ap, C.MAV_CMD_DO_SET_MODE, 1, 4, 4)) == C.MAV_RESULT_ACCEPTED
+    assert ack_of(command(ap, C.MAV_CMD_COMPONENT_ARM_DISARM, 1)) == C.MAV_RESULT_TEMPORARILY_REJECTED
+    assert any(t.startswith("Arming denied") for t in texts(ap.drain())) and not ap.armed
+    import struct
+
+    zero = struct.unpack("<f", struct.pack("<i", 0))[0]
+    set_ = ap.handle(from_gcs(C.MAVLink_param_set_message(1, 1, b"MIS_TKO_LAND_REQ", zero,
+                                                          C.MAV_PARAM_TYPE_INT32)), 0.0)
+    assert set_ and _px4_param(ap, "MIS_TKO_LAND_REQ") == 0
+    # as PX4: the stored mission keeps the verdict it got when it changed
+    assert ack_of(command(ap, C.MAV_CMD_COMPONENT_ARM_DISARM, 1)) == C.MAV_RESULT_TEMPORARILY_REJECTED
+    ap.handle(from_gcs(C.MAVLink_mission_clear_all_message(1, 1, 0)), 0.0)
+    load(ap, mission)
+    ap.step(0.05)
+    assert ack_of(command(ap, C.MAV_CMD_COMPONENT_ARM_DISARM, 1)) == C.MAV_RESULT_ACCEPTED
