@@ -239,7 +239,7 @@ def verified_upload(
         break
     assert up is not None and outcome is not None
     if not outcome.ok and not up.all_sent:
-        _fail(link, vid, ident.autopilot, outcome.message, opts)
+        _fail(link, vid, ident.autopilot, outcome.message, opts, interrupted=True)
     # verify (also when the final ACK was lost after every item went out)
     down = Download(vid, ident.component_id, opts.timing)
     got = link.run(down, on_progress=lambda d, t: report("verify", d, t))
@@ -260,8 +260,10 @@ def verified_upload(
     return resends
 
 
-def _fail(link: Link, vid: int, autopilot: Autopilot, why: str, opts: UploadOptions) -> None:
-    """Raise the failure; on an in-place autopilot say the mission is invalid, try to clear it."""
+def _fail(link: Link, vid: int, autopilot: Autopilot, why: str, opts: UploadOptions,
+          interrupted: bool = False) -> None:
+    """Raise the failure; on an in-place autopilot say the mission is invalid, try to clear it;
+    on an atomic one whose upload was ``interrupted``, say it keeps its previous mission."""
     if autopilot.in_place:
         ident = link.identity
         assert ident is not None
@@ -272,6 +274,9 @@ def _fail(link: Link, vid: int, autopilot: Autopilot, why: str, opts: UploadOpti
         why += (f"; the vehicle's mission is now invalid (ArduPilot overwrites in place, {fate}): "
                 "do not start it")
         raise MissionInvalidError(vid, why)
+    if interrupted:
+        why += ("; the vehicle keeps its previous mission (PX4 replaces a mission only once its "
+                "upload completes)")
     raise LinkError(vid, why)
 
 

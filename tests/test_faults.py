@@ -144,6 +144,7 @@ def test_a_vehicle_gone_past_the_give_up_is_reported_and_its_mission_never_silen
                 assert not holds(fleet, 1, old, ap) and not holds(fleet, 1, new, ap)  # really mixed
             else:
                 assert outcome == "failed" and "invalid" not in result.reason
+                assert "keeps its previous mission" in result.reason
                 assert holds(fleet, 1, old, ap)  # PX4: the old mission stays until a new one completes
             assert took < 9.0 + 3.0 + 2.0  # the documented bound: 9 s silence, 3 s clearing
             again = _upload(links[0], new)

@@ -86,13 +86,15 @@ def test_px4_conventions_and_legacy_requests(plan, scenario, identity, legacy):
     with Fleet(scenario=scenario, base_port=base, speedup=20, identity=identity, legacy_requests=legacy) as fleet:
         links = open_links(urls(fleet))
         try:
-            reports = upload_plan(plan, links)
+            reports = upload_plan(plan, links, options=UploadOptions(allow_no_landing=True))
         finally:
             for lk in links:
                 lk.close()
         for r in reports:
             assert r.verified, r.error
             assert r.autopilot == identity
+            # PX4 (as its fixed-wing defaults) requires a landing: the opt-in set it, and says so
+            assert r.changed_params == ({"MIS_TKO_LAND_REQ": [2.0, 0.0]} if identity == "px4" else {})
             ap = Autopilot(identity)
             expected = vehicle_mission(plan, r.vehicle_id, ap, on_ground=True).items
             got = stored_items(fleet, r.vehicle_id)
@@ -287,3 +289,19 @@ def test_cli_reports_the_one_failing_vehicle_and_exits_1_while_the_others_verify
     assert len(err_lines) == 1
     assert err_lines[0].startswith("gcs-plan: error: vehicle 4: planned airspeed")
     assert f"[20, {limit:g}] m/s" in err_lines[0] and "AIRSPEED_MAX" in err_lines[0]
+
+
+@pytest.mark.timeout(60)
+def test_px4_requiring_a_landing_is_refused_before_upload_naming_the_parameter(plan, scenario):
+    with Fleet(scenario=scenario, base_port=free_base_port(), speedup=20, identity="px4") as fleet:
+        links = open_links(urls(fleet))
+        try:
+            reports = upload_plan(plan, links)
+        finally:
+            for lk in links:
+                lk.close()
+        for r in reports:
+            assert not r.verified and r.changed_params == {}
+            assert "MIS_TKO_LAND_REQ = 2" in r.error and "--allow-no-landing" in r.error
+            assert "mission not uploaded" in r.error and stored_items(fleet, r.vehicle_id) == []
+            assert fleet.autopilots[r.vehicle_id].params["MIS_TKO_LAND_REQ"][0] == 2  # never changed silently
