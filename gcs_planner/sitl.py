@@ -387,12 +387,12 @@ def start_px4(
     ports = list(gcs_ports) if gcs_ports is not None else [PX4_GCS_BASE_PORT + i for i in inst]
     if len(ports) != len(ids):
         raise SitlError(f"{len(ids)} vehicles but {len(ports)} ground-station ports")
-    for vid, i, gport in zip(ids, inst, ports, strict=True):
+    for vid, i in zip(ids, inst, strict=True):
         if px4_running(i):
             raise SitlError(f"vehicle {vid}: PX4 instance {i} is already running (its lock file "
                             f"{PX4_RUN_FILES[0].format(i=i)} is held)")
-        own = [*px4_ports(i)[:-1], ("udp", gport)]
-        busy = [p for k, p in own if port_in_use(k, p)]
+        # (its GCS port is not checked: a ground station may listen there already)
+        busy = [p for k, p in px4_ports(i)[:-1] if port_in_use(k, p)]
         if busy:
             raise SitlError(f"vehicle {vid}: PX4 instance {i} needs UDP port {busy[0]}, which is in use")
     fleet = SitlFleet()

@@ -1,4 +1,4 @@
-"""Real autopilots for the tests: ArduPlane SITL instances, always stopped afterwards.
+"""Real autopilots for the tests: ArduPlane and PX4 SITL instances, always stopped afterwards.
 
 The binary comes from ``$ARDUPLANE_SITL`` (the file, or a folder holding ``arduplane``), else
 ``arduplane`` on PATH, else ``shared/ardupilot/arduplane`` beside the checkout; where there is
@@ -44,6 +44,58 @@ def arduplane(arduplane_binary: str) -> Iterator[Callable[..., SitlFleet]]:
         first = random.randrange(30, 120)  # clear of instances 0-3, which a user's `--sitl` means
         fleet = start_arduplane(sc, vehicle_ids, binary=arduplane_binary, speedup=speedup, home=home,
                                 instances=free_instances(n, arduplane_ports, first=first))
+        fleets.append(fleet)
+        fleet.wait_ready(30.0)
+        return fleet
+
+    yield start
+    for f in fleets:
+        f.stop()
+
+
+# ---------------------------------------------------------------------------- PX4
+# PX4 SITL (SIH airplane) from $PX4_SITL (a folder like shared/px4/, or its start.sh), else
+# shared/px4/ beside the checkout; where there is none the tests skip and say why. PX4 makes
+# instance I system id I + 1, so a test's scenario gets the ids of free instances.
+
+@pytest.fixture(scope="session")
+def px4_start_script() -> str:
+    from gcs_planner.sitl import find_px4
+
+    try:
+        return str(find_px4())
+    except SitlError as err:
+        pytest.skip(f"PX4 SITL not available: {err}")
+
+
+def px4_free_ids(n: int) -> list[int]:
+    """System ids of ``n`` consecutive free PX4 instances, clear of instances 0-3 (a user's
+    ``--px4-sitl``): PX4 instance I is system id I + 1."""
+    from gcs_planner.sitl import port_in_use, px4_ports, px4_running
+
+    def free(i: int) -> bool:
+        return not px4_running(i) and not any(port_in_use(k, p) for k, p in px4_ports(i)[:-1])
+
+    for _ in range(50):
+        first = random.randrange(20, 200)
+        if all(free(i) for i in range(first, first + n)):
+            return [i + 1 for i in range(first, first + n)]
+    raise SitlError(f"no {n} consecutive free PX4 instances")
+
+
+@pytest.fixture
+def px4(px4_start_script: str) -> Iterator[Callable[..., SitlFleet]]:
+    """``px4(scenario, gcs_ports=...)`` starts one PX4 SITL per scenario vehicle (instance =
+    vehicle id - 1, own work folder, home at the vehicle's start, its stream sent to
+    ``gcs_ports``) and waits until each listens; every fleet started is stopped (and its lock
+    files removed) when the test ends. At most 4 at once: the machine is shared."""
+    from gcs_planner.sitl import start_px4
+
+    fleets: list[SitlFleet] = []
+
+    def start(sc: Scenario, *, gcs_ports: list[int] | None = None) -> SitlFleet:
+        assert len(sc.vehicles) <= 4
+        fleet = start_px4(sc, start_script=px4_start_script, gcs_ports=gcs_ports, log=True)
         fleets.append(fleet)
         fleet.wait_ready(30.0)
         return fleet
