@@ -320,6 +320,56 @@ def _exclusive_links(sitl: bool, px4_sitl: bool, urls: tuple[str, ...]) -> None:
         fail(f"{' and '.join(given)} exclude each other", EXIT_INPUT)
 
 
+def _sitl_px4(sc: Any, scenario: Path | None, ids: list[int], binary: str | None, speedup: float,
+              home: str, first: int) -> None:
+    """``gcs-plan sitl --autopilot px4``: one PX4 SITL (SIH airplane) per vehicle until Ctrl-C
+    (or SIGTERM: PX4 does not exit with the process that started it, so both stop them)."""
+    import signal
+    import time
+
+    from .sitl import SitlError, start_px4
+
+    if speedup != 1.0:
+        fail("PX4 SITL's SIH runs in real time only: --speedup must be 1", EXIT_INPUT)
+    if first != 0:
+        fail("PX4 makes instance I system id I+1: vehicle k is instance k-1, --instance does not apply",
+             EXIT_INPUT)
+    try:
+        fleet = start_px4(sc, ids, start_script=binary, home=home)
+    except SitlError as err:
+        fail(str(err), EXIT_INPUT)
+    with fleet:
+        try:
+            fleet.wait_ready(30.0)
+        except SitlError as err:
+            fail(str(err), EXIT_LINK)
+        for v in fleet.vehicles:
+            click.echo(f"vehicle {v.vehicle_id}: PX4 SITL instance {v.instance} on {v.url} "
+                       f"(home at the scenario {home})")
+        signal.signal(signal.SIGINT, signal.default_int_handler)  # also when started in the background
+
+        def _terminated(_signum: int, _frame: Any) -> None:
+            raise KeyboardInterrupt
+
+        signal.signal(signal.SIGTERM, _terminated)
+        plain = all(v.vehicle_id == k + 1 for k, v in enumerate(fleet.vehicles))
+        hint = "--px4-sitl" if plain else " ".join(f"--connect {u}" for u in fleet.urls)
+        name = scenario if scenario is not None else ""
+        click.echo(f"ready: gcs-plan upload {name} {hint} --vehicles {len(ids)} --allow-no-landing --fly"
+                   "   (Ctrl-C stops them)".replace("  ", " "))
+        try:
+            while True:
+                for v in fleet.vehicles:
+                    code = v.process.poll()
+                    if code is not None:
+                        fail(f"vehicle {v.vehicle_id}: PX4 SITL instance {v.instance} exited with status "
+                             f"{code}", EXIT_LINK)
+                time.sleep(0.5)
+        except KeyboardInterrupt:
+            click.echo("stopping the SITL instances", err=True)
+            sys.exit(130)
+
+
 def _px4_sitl_urls(n: int) -> tuple[str, ...]:
     """``--px4-sitl``: PX4 SITL instance i sends to 127.0.0.1:(24550 + i); listen there. (PX4
     answers only the first address that talks to it: these ports, one per instance, are it.)"""
@@ -507,8 +557,11 @@ def export(scenario: Path | None, fmt: str, out_dir: Path, autopilot: str, solve
                    "scenario origin (the mission's takeoff and first leg fly it to its start).")
 @click.option("--instance", "first", type=click.IntRange(0, 500), default=0, show_default=True,
               help="Instance number of the first vehicle (instance I listens on tcp:127.0.0.1:5760+10I).")
+@click.option("--autopilot", type=click.Choice(["arduplane", "px4"]), default="arduplane", show_default=True,
+              help="px4: PX4 SITL's SIH airplane (--binary: its folder, default $PX4_SITL or "
+                   "shared/px4/); vehicle k is instance k-1, real time only.")
 def sitl(scenario: Path | None, binary: str | None, n_vehicles: int | None, speedup: float,
-         home: str, first: int) -> None:
+         home: str, first: int, autopilot: str) -> None:
     """Start one ArduPlane SITL per vehicle of SCENARIO until Ctrl-C.
 
     Vehicle k of the scenario (system id = its id) runs as instance FIRST+k-1 on 127.0.0.1,
@@ -524,6 +577,9 @@ def sitl(scenario: Path | None, binary: str | None, n_vehicles: int | None, spee
     ids = [v.id for v in sc.vehicles][: n_vehicles or len(sc.vehicles)]
     if n_vehicles is not None and n_vehicles > len(sc.vehicles):
         fail(f"--vehicles {n_vehicles} but the scenario has {len(sc.vehicles)}", EXIT_INPUT)
+    if autopilot == "px4":
+        _sitl_px4(sc, scenario, ids, binary, speedup, home, first)
+        return
     try:
         fleet = start_arduplane(sc, ids, binary=binary, speedup=speedup, home=home,
                                 instances=range(first, first + len(ids)))
