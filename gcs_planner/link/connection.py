@@ -107,6 +107,31 @@ def _check_port_free(kind: str, host: str, port: int, url: str) -> None:
         probe.close()
 
 
+class StatusTextJoiner:
+    """STATUSTEXT chunks joined into whole texts (MAVLink 2: a text longer than 50 characters
+    goes out as chunks sharing a non-zero ``id``, the last one shorter than 50; PX4 sends its
+    longer messages so, e.g. "Arming denied: Resolve system health failures first"). PX4's
+    trailing tab (its marker of a text that also went out as an event) is dropped."""
+
+    SIZE = 50
+    MAX_CHUNKS = 8  # a text whose end never comes is given out as it stands
+
+    def __init__(self) -> None:
+        self._parts: dict[int, list[str]] = {}
+
+    def add(self, text: str, text_id: int = 0) -> str | None:
+        """The whole text once complete, else ``None`` (a chunk of a longer one)."""
+        raw = text.split("\x00", 1)[0]
+        if not text_id:
+            return raw.rstrip("\t")
+        parts = self._parts.setdefault(text_id, [])
+        parts.append(raw)
+        if len(raw) < self.SIZE or len(parts) >= self.MAX_CHUNKS:
+            del self._parts[text_id]
+            return "".join(parts).rstrip("\t")
+        return None
+
+
 @dataclass(frozen=True)
 class Identity:
     """Who answered on a link, from its HEARTBEAT."""
@@ -155,6 +180,7 @@ class Link:
         self.error: str | None = None
         self._latest: dict[str, tuple[Message, float]] = {}
         self.statustext: deque[tuple[float, int, str]] = deque(maxlen=50)
+        self._texts = StatusTextJoiner()
         self._listeners: list[Callable[[Message, float], None]] = []
         self._next_heartbeat = 0.0
         self.received = 0
@@ -357,7 +383,9 @@ class Link:
             self._latest[kind] = (msg, now)
         if kind == "STATUSTEXT":
             text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else msg.text
-            self.statustext.append((now, msg.severity, text.rstrip("\x00")))
+            whole = self._texts.add(text, getattr(msg, "id", 0))
+            if whole is not None:
+                self.statustext.append((now, msg.severity, whole))
         for fn in self._listeners:
             fn(msg, now)
         if comp != ident.component_id:

@@ -81,3 +81,17 @@ def test_no_heartbeat_is_a_link_error():
         port = s.getsockname()[1]
         with Link(f"udpout:127.0.0.1:{port}") as link, pytest.raises(LinkError, match="no vehicle HEARTBEAT within 0.3 s"):
             link.wait_vehicle(0.3)
+
+
+def test_statustext_chunks_are_joined_into_the_whole_text():
+    from gcs_planner.link.connection import StatusTextJoiner
+
+    joiner = StatusTextJoiner()
+    text = "Arming denied: Resolve system health failures first\t"  # PX4's, 53 characters
+    assert joiner.add(text[:50], 7) is None
+    assert joiner.add(text[50:], 7) == "Arming denied: Resolve system health failures first"
+    assert joiner.add("Takeoff detected\t") == "Takeoff detected"  # id 0: a text of its own
+    assert joiner.add("x" * 50, 3) is None and joiner.add("", 3) == "x" * 50  # empty last chunk
+    for _ in range(StatusTextJoiner.MAX_CHUNKS - 1):
+        assert joiner.add("y" * 50, 9) is None
+    assert joiner.add("y" * 50, 9) == "y" * 50 * StatusTextJoiner.MAX_CHUNKS  # never ended: bounded
