@@ -1,6 +1,11 @@
 """Arrival spread of the paper mission flown on the mock fleet, over seeds and wind.
 
     python bench/flight.py [--seeds 3] [--wind 0,8] [--speedup 50] [--still-air-plan] [--no-align]
+    python bench/flight.py --autopilot px4 [--seeds 1] [--reserve 0.3]
+
+``--autopilot px4`` flies ``missions/px4-sih-4v2t.json`` on four PX4 SITL SIH airplanes instead
+(``gcs_planner.sitl.start_px4``, instances 0-3, fresh each run, in still air and real time:
+about six minutes a run), with the landing opt-in and the plan's ``--reserve``.
 
 The plan is made for the wind the fleet flies in (``plan --wind``: ground-speed windows
 every heading allows, an airspeed per leg); with ``--still-air-plan`` it is not, and only
@@ -51,6 +56,42 @@ def fly_once(plan, wind: tuple[float, float], correct: bool, delay_s: float, spe
     return [spread for _, _, _, spread in report.coalitions]
 
 
+def fly_px4_once(plan, correct: bool, reserve: float) -> list[float]:
+    """One flight of ``plan`` on fresh PX4 SITL instances (one per vehicle), stopped afterwards."""
+    from gcs_planner.sitl import start_px4
+    from gcs_planner.upload import UploadOptions
+
+    sc = plan.scenario
+    with start_px4(sc) as fleet:
+        fleet.wait_ready(30.0)
+        links = open_links(fleet.urls, timeout_s=30.0)
+        try:
+            reports = upload_plan(plan, links, options=UploadOptions(allow_no_landing=True))
+            assert all(r.verified for r in reports), [r.error for r in reports]
+            by_id = {link.vehicle_id: link for link in links}
+            report = Flight(plan, by_id, {r.vehicle_id: r.mission for r in reports}, correct=correct).run()
+        finally:
+            for link in links:
+                link.close()
+    return [spread for _, _, _, spread in report.coalitions]
+
+
+def main_px4(seeds: int, reserve: float) -> None:
+    plan = plan_mission(load_scenario("px4-sih-4v2t"), solver="exact", reserve=reserve)
+    rows: dict[bool, list[float]] = {}
+    for seed in range(seeds):
+        for correct in (False, True):
+            spreads = fly_px4_once(plan, correct, reserve)
+            rows.setdefault(correct, []).extend(spreads)
+            print(f"px4 run {seed} reserve {reserve:g} correction {'on ' if correct else 'off'}: spreads "
+                  + ", ".join(f"{s:.2f}" for s in spreads) + " s", flush=True)
+    print("\n| autopilot | correction | runs x coalitions | median spread (s) | max spread (s) |")
+    print("|---|---|---|---|---|")
+    for correct, spreads in sorted(rows.items()):
+        print(f"| PX4 SITL SIH | {'on' if correct else 'off'} | {len(spreads)} | "
+              f"{statistics.median(spreads):.2f} | {max(spreads):.2f} |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3)
@@ -59,7 +100,12 @@ def main() -> None:
     ap.add_argument("--base-port", type=int, default=26540)
     ap.add_argument("--still-air-plan", action="store_true", help="plan without the wind")
     ap.add_argument("--no-align", action="store_true", help="start without the aligned push")
+    ap.add_argument("--autopilot", choices=["mock", "px4"], default="mock")
+    ap.add_argument("--reserve", type=float, default=0.3, help="with --autopilot px4: the plan's reserve")
     args = ap.parse_args()
+    if args.autopilot == "px4":
+        main_px4(args.seeds, args.reserve)
+        return
     scenario = load_scenario()
     rows: dict[tuple[float, bool], list[float]] = {}
     port = args.base_port
