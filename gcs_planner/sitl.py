@@ -334,20 +334,23 @@ def px4_ports(instance: int) -> tuple[tuple[str, int], ...]:
 
 
 def px4_running(instance: int) -> bool:
-    """Whether a PX4 process holds instance ``instance``'s lock file (a stale file does not count)."""
+    """Whether a PX4 process holds instance ``instance``'s lock file (a POSIX record lock, as
+    PX4 takes it; a stale file does not count)."""
     import fcntl
 
     path = Path(PX4_RUN_FILES[0].format(i=instance))
     try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
+        fd = os.open(path, os.O_RDWR)
+    except FileNotFoundError:
         return False
+    except OSError:
+        return True  # someone else's file we may not even open: taken
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
         return True
     else:
-        fcntl.flock(fd, fcntl.LOCK_UN)
+        fcntl.lockf(fd, fcntl.LOCK_UN)
         return False
     finally:
         os.close(fd)

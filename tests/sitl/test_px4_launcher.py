@@ -46,6 +46,10 @@ def test_gcs_plan_sitl_px4_starts_prints_and_stops_its_instances(px4_start_scrip
         assert not any(port_in_use(k, p) for i in instances for k, p in px4_ports(i)[:-1])
         assert not any(Path(f"/tmp/px4_lock-{i}").exists() for i in instances)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(timeout=10)
+        if proc.poll() is None:  # stop it the way that stops its PX4 instances too
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout=10)
