@@ -48,10 +48,14 @@ def sync_mission(frame: LocalFrame, start: tuple[float, float], path: list[tuple
              (CHANGE_SPEED, 0.0, 0.0, 0.0, {"p1": 0.0, "p2": speed, "at_origin_zero": True})]  # fmt: skip
     rows += [(WAYPOINT, e, n, alt, {"p2": 30.0}) for e, n in path]
     rows.append((LOITER_UNLIM, *path[-1], alt, {}))
-    return [
+    out = [
         item(frame, seq, cmd, e, n, a, target=target, **kw)
         for seq, (cmd, e, n, a, kw) in enumerate(rows)
     ]
+    for it in out:  # a command without a position in MAV_FRAME_MISSION, as MAVLink says (PX4 insists)
+        if it.command == CHANGE_SPEED:
+            it.frame = mavlink.MAV_FRAME_MISSION
+    return out
 
 
 def load(ap: Autopilot, items: list[mavlink.MAVLink_message], now: float = 0.0) -> None:
