@@ -37,6 +37,10 @@ SIGNING_KEY_OPTION = click.option(
 PX4_SITL_OPTION = click.option(
     "--px4-sitl", is_flag=True,
     help="PX4 SITL instances: instance i (system id i+1) listened for on udpin:127.0.0.1:(24550+i).")
+ALLOW_CONFLICTS_OPTION = click.option(
+    "--allow-conflicts", is_flag=True,
+    help="Accept a plan in which some pair of vehicles cannot be separated (the report lists "
+         "the conflicts); without it such a plan is refused, naming the pair.")
 SCENARIO_ARG = click.argument("scenario", required=False, type=click.Path(dir_okay=False, path_type=Path))
 
 
@@ -101,9 +105,10 @@ def main() -> None:
               show_default=True, help="Threat exposure per edge: Eq. 4's midpoint, or integrated along it.")
 @RESERVE_OPTION
 @WIND_OPTION
+@ALLOW_CONFLICTS_OPTION
 @user_errors
 def plan(scenario: Path | None, as_json: bool, plot: Path | None, solver: str, seed: int, k: int,
-         exposure: str, reserve: float, wind: tuple[float, float] | None) -> None:
+         exposure: str, reserve: float, wind: tuple[float, float] | None, allow_conflicts: bool) -> None:
     """Plan SCENARIO (default: the bundled paper scenario) and print the plan."""
     from .scenario import load_scenario
 
@@ -111,10 +116,9 @@ def plan(scenario: Path | None, as_json: bool, plot: Path | None, solver: str, s
     if plot is not None:
         check_output_file(plot)
     from .plan import plan_mission
-    from .report import plan_table
 
     result = plan_mission(sc, solver=solver, k=k, seed=seed, exposure=exposure,  # type: ignore[arg-type]
-                          reserve=reserve, wind_en=wind or (0.0, 0.0))
+                          reserve=reserve, wind_en=wind or (0.0, 0.0), allow_conflicts=allow_conflicts)
     if plot is not None:
         from .plots import plot_plan
 
@@ -122,9 +126,9 @@ def plan(scenario: Path | None, as_json: bool, plot: Path | None, solver: str, s
     if as_json:
         click.echo(json.dumps(result.to_dict(), indent=1))
     else:
-        from rich.console import Console
+        from .report import print_plan
 
-        Console().print(plan_table(result))
+        print_plan(result)
         if plot is not None:
             click.echo(f"figure written to {plot}")
 
@@ -222,12 +226,13 @@ def _report_table(reports: list, sc: Any) -> Any:
 @WIND_OPTION
 @SIGNING_KEY_OPTION
 @RESERVE_OPTION
+@ALLOW_CONFLICTS_OPTION
 @user_errors
 def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...], sitl: bool, px4_sitl: bool,
            allow_no_landing: bool, as_json: bool,
            solver: str, seed: int, speedup: float, gcs_sysid: int, fly: bool, no_correct: bool,
            plot: Path | None, mock_wind: str | None, wind: tuple[float, float] | None,
-           signing_key: str | None, reserve: float) -> None:
+           signing_key: str | None, reserve: float, allow_conflicts: bool) -> None:
     """Plan SCENARIO and upload verified missions to every vehicle, all at once.
 
     With neither --connect nor --sitl, an embedded mock fleet (sitl_mock) plays the vehicles.
@@ -259,7 +264,11 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
     # the embedded fleet's wind is known: plan for it unless told otherwise
     wind_en = wind or (mock_wind_en if mock_wind and not (sitl or urls) else (0.0, 0.0))
     key = _signing_key(signing_key)
-    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind_en)
+    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind_en,
+                          allow_conflicts=allow_conflicts)
+    if result.separation is not None and result.separation.conflicts:
+        click.echo(f"gcs-plan: warning: {len(result.separation.conflicts)} separation conflict(s) "
+                   f"accepted (--allow-conflicts): {result.separation.conflicts[0].describe()}", err=True)
 
     embedded = not sitl and not urls
     with ExitStack() as stack:
@@ -301,6 +310,7 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
             "scenario": sc.name, "solver": result.solver,
             "embedded_mock": embedded,
             "verified": all(r.verified for r in reports),
+            "separation": _separation_summary(result),
             "vehicles": [r.to_dict() for r in reports],
         }, indent=1))
     else:
@@ -376,6 +386,15 @@ def _px4_sitl_urls(n: int) -> tuple[str, ...]:
     from .sitl import px4_gcs_url
 
     return tuple(px4_gcs_url(i) for i in range(n))
+
+
+def _separation_summary(plan_result: Any) -> dict | None:
+    """The plan's separation in an upload report: the minimum, the worst pair, any conflict."""
+    rep = plan_result.separation
+    if rep is None:
+        return None
+    d = rep.to_dict()
+    return {k: d[k] for k in ("minimum", "separated", "conflicts_accepted", "layers", "worst", "conflicts")}
 
 
 def _open_links(stack: Any, urls: tuple[str, ...], **kw: Any) -> list:
@@ -472,10 +491,11 @@ def _print_arrivals(plan_result: Any, report: Any, as_json: bool) -> None:
 @SIGNING_KEY_OPTION
 @RESERVE_OPTION
 @WIND_OPTION
+@ALLOW_CONFLICTS_OPTION
 @user_errors
 def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, px4_sitl: bool, as_json: bool, solver: str,
             seed: int, correct: bool, signing_key: str | None, reserve: float,
-            wind: tuple[float, float] | None) -> None:
+            wind: tuple[float, float] | None, allow_conflicts: bool) -> None:
     """Attach to vehicles already flying SCENARIO's plan and follow them to arrival."""
     from contextlib import ExitStack
 
@@ -496,7 +516,8 @@ def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, px4_sitl: 
     except ConnectionSpecError as err:
         fail(str(err), EXIT_INPUT)
     key = _signing_key(signing_key)
-    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind or (0.0, 0.0))
+    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind or (0.0, 0.0),
+                          allow_conflicts=allow_conflicts)
     if sitl:
         urls = tuple(sitl_url(i) for i in range(len(sc.vehicles)))
     with ExitStack() as stack:
@@ -521,9 +542,10 @@ def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, px4_sitl: 
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the DPSO solver.")
 @RESERVE_OPTION
 @WIND_OPTION
+@ALLOW_CONFLICTS_OPTION
 @user_errors
 def export(scenario: Path | None, fmt: str, out_dir: Path, autopilot: str, solver: str, seed: int,
-           reserve: float, wind: tuple[float, float] | None) -> None:
+           reserve: float, wind: tuple[float, float] | None, allow_conflicts: bool) -> None:
     """Plan SCENARIO and write each vehicle's mission as a file (written atomically)."""
     from .export import ExportError, export_missions
     from .mission import Autopilot
@@ -531,7 +553,8 @@ def export(scenario: Path | None, fmt: str, out_dir: Path, autopilot: str, solve
     from .scenario import load_scenario
 
     sc = load_scenario(scenario)
-    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind or (0.0, 0.0))
+    result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind or (0.0, 0.0),
+                          allow_conflicts=allow_conflicts)
     try:
         paths = export_missions(result, out_dir, fmt, Autopilot(autopilot))
     except ExportError as err:
@@ -557,11 +580,14 @@ def export(scenario: Path | None, fmt: str, out_dir: Path, autopilot: str, solve
                    "scenario origin (the mission's takeoff and first leg fly it to its start).")
 @click.option("--instance", "first", type=click.IntRange(0, 500), default=0, show_default=True,
               help="Instance number of the first vehicle (instance I listens on tcp:127.0.0.1:5760+10I).")
+@click.option("--sim-wind", "sim_wind", type=str, default=None, metavar="E,N",
+              callback=lambda _ctx, _param, value: None if value is None else _parse_pair(value, "--sim-wind"),
+              help="Simulated wind, m/s east,north (where the air moves to), as SIM_WIND_SPD / SIM_WIND_DIR.")
 @click.option("--autopilot", type=click.Choice(["arduplane", "px4"]), default="arduplane", show_default=True,
               help="px4: PX4 SITL's SIH airplane (--binary: its folder, default $PX4_SITL or "
                    "shared/px4/); vehicle k is instance k-1, real time only.")
 def sitl(scenario: Path | None, binary: str | None, n_vehicles: int | None, speedup: float,
-         home: str, first: int, autopilot: str) -> None:
+         home: str, first: int, sim_wind: tuple[float, float] | None, autopilot: str) -> None:
     """Start one ArduPlane SITL per vehicle of SCENARIO until Ctrl-C.
 
     Vehicle k of the scenario (system id = its id) runs as instance FIRST+k-1 on 127.0.0.1,
@@ -571,18 +597,21 @@ def sitl(scenario: Path | None, binary: str | None, n_vehicles: int | None, spee
     import time
 
     from .scenario import load_scenario
-    from .sitl import SitlError, start_arduplane
+    from .sitl import SitlError, sim_wind_params, start_arduplane
 
     sc = load_scenario(scenario)
     ids = [v.id for v in sc.vehicles][: n_vehicles or len(sc.vehicles)]
     if n_vehicles is not None and n_vehicles > len(sc.vehicles):
         fail(f"--vehicles {n_vehicles} but the scenario has {len(sc.vehicles)}", EXIT_INPUT)
     if autopilot == "px4":
+        if sim_wind is not None:
+            fail("--sim-wind sets ArduPlane's SIM_WIND_*: not available with --autopilot px4", EXIT_INPUT)
         _sitl_px4(sc, scenario, ids, binary, speedup, home, first)
         return
     try:
         fleet = start_arduplane(sc, ids, binary=binary, speedup=speedup, home=home,
-                                instances=range(first, first + len(ids)))
+                                instances=range(first, first + len(ids)),
+                                params=None if sim_wind is None else sim_wind_params(sim_wind))
     except SitlError as err:
         fail(str(err), EXIT_INPUT)
     with fleet:
@@ -592,7 +621,8 @@ def sitl(scenario: Path | None, binary: str | None, n_vehicles: int | None, spee
             fail(str(err), EXIT_LINK)
         for v in fleet.vehicles:
             click.echo(f"vehicle {v.vehicle_id}: ArduPlane SITL instance {v.instance} on {v.url} "
-                       f"(home at the scenario {home}, speedup {speedup:g})")
+                       f"(home at the scenario {home}, speedup {speedup:g}"
+                       + ("" if sim_wind is None else f", wind {sim_wind[0]:g},{sim_wind[1]:g} m/s") + ")")
         hint = "--sitl" if first == 0 else " ".join(f"--connect {u}" for u in fleet.urls)
         name = scenario if scenario is not None else ""
         click.echo(f"ready: gcs-plan upload {name} {hint} --vehicles {len(ids)} --fly   (Ctrl-C stops them)"

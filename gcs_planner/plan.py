@@ -1,20 +1,34 @@
-"""The pipeline: Scenario -> routes -> smoothing -> candidate table -> assignment -> Plan.
+"""The pipeline: Scenario -> routes -> candidate table -> assignment -> smoothing -> Plan.
 
-Pure: frozen dataclasses and numpy arrays in and out, no I/O. ``Plan.to_dict`` gives
-the plan JSON of DESIGN.md.
+The k best routes of every (vehicle, target) fill the candidate table with their lengths
+(a smoothed path is as long as its route by construction); only the routes the solver
+chooses are smoothed and checked, and a check that changes the table (a path not clear
+of the keep-outs, or longer than its route) sends the table back to the solver
+(:func:`plan_mission`, :func:`_check_chosen`). Pure: frozen dataclasses and numpy arrays
+in and out, no I/O. ``Plan.to_dict`` gives the plan JSON of DESIGN.md.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
+from scipy.spatial import cKDTree
 
-from .assignment import Assignment, CandidateTable, get_solver
+from .assignment import Assignment, CandidateTable, evaluate, get_solver
 from .errors import InfeasibleError, UnreachableError
-from .routes import ExposureModel, Route, RouteGraph, build_route_graph, k_best_routes
+from .routes import (
+    ExposureModel,
+    Route,
+    RouteGraph,
+    RouteSearch,
+    build_route_graph,
+    prefetch_routes,
+)
 from .scenario import Scenario, Target, Vehicle
+from .separation import SeparationReport, separate
 from .smoothing import Path, elongate, smooth
 from .timing import speeds
 
@@ -24,14 +38,21 @@ PATH_SAMPLE_M = 50.0
 
 @dataclass(frozen=True)
 class Candidate:
-    """One of the k routes of a vehicle to a target, smoothed for that vehicle."""
+    """One of the k routes of a vehicle to a target; its path is smoothed when first asked for.
+
+    ``length_m`` is the length the candidate table holds: the route's (a smoothed path is
+    as long as its route by construction) until the path has been checked, then the
+    exact length of the path.
+    """
 
     route: Route
-    path: Path
+    turn_radius_m: float
+    length_m: float
 
-    @property
-    def length_m(self) -> float:
-        return self.path.length_m
+    @cached_property
+    def path(self) -> Path:
+        """The route smoothed for the vehicle (Eq. 6, at R for its v_max)."""
+        return smooth(self.route.waypoints, self.turn_radius_m)
 
 
 @dataclass(frozen=True)
@@ -46,6 +67,7 @@ class VehiclePlan:
     speed_mps: float | None = None
     arrival_s: float | None = None
     elongation_m: float = 0.0
+    altitude_m: float | None = None  # its altitude layer (issue 15); None: the scenario's
 
     @property
     def id(self) -> int:
@@ -75,6 +97,7 @@ class Plan:
     timing_ms: dict[str, float] = field(default_factory=dict)
     reserve: float = 0.0
     wind_en: tuple[float, float] = (0.0, 0.0)  # the wind planned for, m/s east/north
+    separation: SeparationReport | None = None  # the 4D check (issue 15)
 
     def vehicle(self, vehicle_id: int) -> VehiclePlan:
         for vp in self.vehicles:
@@ -108,6 +131,8 @@ class Plan:
                     path_length_m=round(vp.path.length_m, 3),
                     arrival_s=round(vp.arrival_s, 4),
                     turn_radius_m=round(vp.vehicle.turn_radius(), 2),
+                    altitude_m=round(vp.altitude_m if vp.altitude_m is not None
+                                     else self.scenario.altitude_m, 2),
                 )
             vehicles.append(d)
         return {
@@ -133,6 +158,7 @@ class Plan:
                 }
                 for (vid, tid), cands in self.candidates.items()
             ],
+            "separation": self.separation.to_dict() if self.separation is not None else None,
             "timing_ms": {k: round(v, 3) for k, v in self.timing_ms.items()},
         }
 
@@ -142,56 +168,152 @@ def clearance_m(scenario: Scenario) -> float:
 
     A smoothed turn stays within R of its corner's legs (see ``smoothing``), so routes kept
     R clear give paths that stay out of keep-out discs and inside the area; where the
-    smoother had to collapse a very short leg that bound can fail, and
-    :func:`flyable_candidates` checks every sampled path anyway.
+    smoother had to collapse a very short leg that bound can fail, and every chosen path is
+    checked anyway (:class:`_PairRoutes`).
     """
     return max(v.turn_radius() for v in scenario.vehicles)
 
 
-#: Extra routes searched per pair, so that k flyable ones remain after :func:`flyable_candidates`.
+#: Extra routes searched per pair, so that k flyable ones remain after the checks.
 SPARE_ROUTES = 3
 #: Relative tolerance within which a smoothed path counts as length-matched to its route.
 LENGTH_MATCH_REL = 1e-3
+#: A checked path whose length differs from the table's by more than this (relative)
+#: changes the table, and the assignment is solved again.
+_RESOLVE_REL = 1e-12
 
 
-def path_is_clear(scenario: Scenario, path: Path, spacing_m: float = 10.0) -> bool:
+class Keepouts:
+    """The scenario's area and keep-out discs, with a k-d tree over the discs' centres."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.area = scenario.area_m
+        self.discs = np.array([[t.x, t.y, t.radius_m] for t in scenario.threats
+                               if t.radius_m > 0]).reshape(-1, 3)
+        self.tree = cKDTree(self.discs[:, :2]) if len(self.discs) else None
+
+    def clear(self, pts: np.ndarray) -> bool:
+        """The points lie inside the area and out of every keep-out disc."""
+        xmin, ymin, xmax, ymax = self.area
+        eps = 1e-6
+        if not ((pts[:, 0] >= xmin - eps).all() and (pts[:, 0] <= xmax + eps).all()
+                and (pts[:, 1] >= ymin - eps).all() and (pts[:, 1] <= ymax + eps).all()):
+            return False
+        if self.tree is None:
+            return True
+        r = self.discs[:, 2]
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        near = ((self.discs[:, :2] > lo - r[:, None]) & (self.discs[:, :2] < hi + r[:, None])).all(axis=1)
+        discs = self.discs[near]
+        if len(pts) * len(discs) <= 1 << 20:  # few pairs: measure them all
+            d2 = ((pts[:, None, :] - discs[None, :, :2]) ** 2).sum(axis=2)
+            return bool((d2 >= discs[None, :, 2] ** 2).all())
+        near = cKDTree(pts).sparse_distance_matrix(self.tree, float(self.discs[:, 2].max()),
+                                                   output_type="ndarray")
+        return bool((near["v"] >= self.discs[near["j"], 2]).all())
+
+
+    def clear_path(self, path: Path, spacing_m: float = 10.0) -> bool:
+        """:meth:`clear` for a path sampled ``spacing_m`` apart, sampling only what could
+        reach a disc or the area's edge: a straight segment is measured exactly (inside the
+        area iff its ends are, distance to each disc centre), an arc is sampled only when
+        a disc or the edge lies within half its length of its middle."""
+        x0, y0, x1, y1 = self.area
+        eps = 1e-6
+        ends = path._ends
+        line = path.curvatures == 0.0
+        half = path.lengths / 2 + 1e-9
+        mid = path.point_at(path._cum[:-1] + half)
+        out = ((ends[:, 0] < x0 - eps) | (ends[:, 0] > x1 + eps) | (ends[:, 1] < y0 - eps) | (ends[:, 1] > y1 + eps)
+               | (path.starts[:, 0] < x0 - eps) | (path.starts[:, 0] > x1 + eps)
+               | (path.starts[:, 1] < y0 - eps) | (path.starts[:, 1] > y1 + eps))
+        if (out & line).any():
+            return False
+        sample = ~line & ((mid[:, 0] - half < x0) | (mid[:, 0] + half > x1) | (mid[:, 1] - half < y0)
+                          | (mid[:, 1] + half > y1))
+        if self.tree is not None:
+            c, r = self.discs[:, :2], self.discs[:, 2]
+            a, b = path.starts[line], ends[line]
+            ab = (b - a)[:, None, :]
+            t = np.clip(((c[None] - a[:, None]) * ab).sum(axis=2) / np.maximum((ab**2).sum(axis=2), 1e-300), 0, 1)
+            d = np.linalg.norm(a[:, None] + t[..., None] * ab - c[None], axis=2)
+            if (d < r[None]).any():
+                return False
+            near = np.linalg.norm(mid[:, None, :] - c[None], axis=2) < half[:, None] + r[None]
+            sample |= ~line & near.any(axis=1)
+        if not sample.any():
+            return True
+        part = Path(path.starts[sample], path.headings[sample], path.lengths[sample], path.curvatures[sample])
+        return self.clear(part.sample(spacing_m))
+
+
+def path_is_clear(scenario: Scenario, path: Path, spacing_m: float = 10.0,
+                  keepouts: Keepouts | None = None) -> bool:
     """The sampled path stays inside the area and out of every keep-out disc."""
-    pts = path.sample(spacing_m)
-    xmin, ymin, xmax, ymax = scenario.area_m
-    eps = 1e-6
-    if not ((pts[:, 0] >= xmin - eps).all() and (pts[:, 0] <= xmax + eps).all()
-            and (pts[:, 1] >= ymin - eps).all() and (pts[:, 1] <= ymax + eps).all()):
-        return False
-    discs = np.array([[t.x, t.y, t.radius_m] for t in scenario.threats if t.radius_m > 0])
-    if len(discs) == 0:
-        return True
-    d = np.linalg.norm(pts[:, None, :] - discs[None, :, :2], axis=-1)
-    return bool((d >= discs[None, :, 2]).all())
+    return (keepouts or Keepouts(scenario)).clear_path(path, spacing_m)
 
 
-def flyable_candidates(
-    scenario: Scenario, graph: RouteGraph, vehicle: Vehicle, target: Target, k: int
-) -> tuple[Candidate, ...]:
-    """The k cheapest routes whose smoothed paths are clear and length-matched.
+class _PairRoutes:
+    """The candidates of one (vehicle, target): the k cheapest routes not yet found unflyable.
 
-    A route whose smoothed path would enter a keep-out disc or leave the area (possible when
-    the smoother has to collapse a very short leg) is dropped. So is one whose path cannot be
-    made as long as the route (a sharp reversal on a short leg), unless no route of the pair
-    can: then the best of those stays, timed on its path's exact length as every path is.
-    Raises :class:`UnreachableError` when no route has a clear path.
+    Routes come from Yen's search on demand; a route's path is smoothed and checked only
+    when the solver chooses it (:meth:`check`). A route whose path enters a keep-out disc
+    or leaves the area is dropped, and so is one whose path cannot be made as long as the
+    route (a sharp reversal on a short leg) unless no route of the pair can: then the best
+    of those stays, timed on its path's exact length as every path is. Up to
+    ``k + SPARE_ROUTES`` routes are searched.
     """
-    radius = vehicle.turn_radius()
-    clear = [
-        c
-        for r in k_best_routes(graph, vehicle, target, k + SPARE_ROUTES)
-        if path_is_clear(scenario, (c := Candidate(r, smooth(r.waypoints, radius))).path)
-    ]
-    if not clear:
-        raise UnreachableError(vehicle.id, target.id,
-                               "no route leaves room to smooth it clear of the keep-out discs")
-    matched = [c for c in clear
-               if abs(c.path.length_m - c.route.length_m) <= LENGTH_MATCH_REL * c.route.length_m]
-    return tuple((matched or clear)[:k])
+
+    def __init__(self, search: RouteSearch, vehicle: Vehicle, target: Target, k: int,
+                 keepouts: Keepouts) -> None:
+        self.search, self.vehicle, self.target, self.k = search, vehicle, target, k
+        self.keepouts = keepouts
+        self.radius = vehicle.turn_radius()
+        self.status: dict[int, str] = {}  # route index -> "ok", "long" (not matched), "blocked"
+        self._cands: dict[int, Candidate] = {}
+        self.indices: tuple[int, ...] = ()
+
+    def candidates(self) -> tuple[Candidate, ...]:
+        """The current k candidates (``indices`` says which routes they are)."""
+        n = self.k
+        while True:
+            routes = self.search.routes(n)
+            usable = [i for i in range(len(routes)) if self.status.get(i) not in ("blocked", "long")]
+            if len(usable) >= self.k or len(routes) < n or n >= self.k + SPARE_ROUTES:
+                break
+            n += 1
+        if not usable:  # clear but longer than their routes: the best of those
+            usable = sorted(i for i, st in self.status.items() if st == "long")
+        self.indices = tuple(usable[: self.k])
+        return tuple(self._candidate(i) for i in self.indices)
+
+    def _candidate(self, i: int) -> Candidate:
+        if i not in self._cands:
+            r = self.search.routes(i + 1)[i]
+            self._cands[i] = Candidate(r, self.radius, r.length_m)
+        return self._cands[i]
+
+    def check(self, i: int) -> None:
+        """Smooth route ``i`` and record whether its path is clear and length-matched."""
+        if i in self.status:
+            return
+        c = self._candidate(i)
+        path = c.path
+        if not self.keepouts.clear_path(path):
+            self.status[i] = "blocked"
+            return
+        matched = abs(path.length_m - c.route.length_m) <= LENGTH_MATCH_REL * c.route.length_m
+        self.status[i] = "ok" if matched else "long"
+        checked = Candidate(c.route, c.turn_radius_m, path.length_m)
+        checked.__dict__["path"] = path  # the cached smoothing
+        self._cands[i] = checked
+
+    def unreachable(self) -> UnreachableError:
+        if self.status and all(st == "blocked" for st in self.status.values()):
+            why = "no route leaves room to smooth it clear of the keep-out discs"
+        else:
+            why = "every route is blocked by keep-out discs or leaves the area"
+        return UnreachableError(self.vehicle.id, self.target.id, why)
 
 
 #: Default share of each speed window held back for in-flight correction (see plan_mission).
@@ -253,6 +375,7 @@ def plan_mission(
     exposure: ExposureModel = "midpoint",
     reserve: float = DEFAULT_RESERVE,
     wind_en: tuple[float, float] = (0.0, 0.0),
+    allow_conflicts: bool = False,
 ) -> Plan:
     """Plan a scenario end to end (the whole pipeline of DESIGN.md).
 
@@ -262,57 +385,122 @@ def plan_mission(
     and tracking error; ``reserve=0`` plans exactly Eq. 9-12's earliest common TOT.
     ``wind_en`` (m/s east, north: where the air moves to) is the wind to plan for: speeds and
     TOTs are then ground speeds every heading can hold (:func:`planning_window`) and the
-    missions carry an airspeed per leg.
+    missions carry an airspeed per leg. The plan is then separated by design
+    (``separation.separate``: approach fans, altitude layers, the 4D check); a pair that
+    cannot be separated raises ``errors.SeparationError`` unless ``allow_conflicts``.
 
     Raises ``routes.UnreachableError`` when a vehicle cannot reach a target and
     ``assignment.InfeasibleError`` when no coalition assignment exists.
     """
     solve = get_solver(solver)
-    t0 = time.perf_counter()
-    graph = build_route_graph(scenario, clearance_m(scenario), exposure=exposure)
-    candidates: dict[tuple[int, int], tuple[Candidate, ...]] = {}
-    unreachable: list[UnreachableError] = []
-    for v in scenario.vehicles:
-        for t in scenario.targets:
-            try:
-                candidates[(v.id, t.id)] = flyable_candidates(scenario, graph, v, t, k)
-            except UnreachableError as err:  # other vehicles may still serve the target
-                unreachable.append(err)
-                candidates[(v.id, t.id)] = ()
-    t1 = time.perf_counter()
     if not 0.0 <= reserve < 0.5:
         raise ValueError(f"reserve must be in [0, 0.5), not {reserve}")
     wind = (float(wind_en[0]), float(wind_en[1]))
-    table = candidate_table(scenario, candidates, k, reserve, float(np.hypot(*wind)))
-    try:
-        if solver == "dpso":
-            result: Assignment = solve(table, seed=seed)  # type: ignore[call-arg]
-        else:
-            result = solve(table)
-    except InfeasibleError as err:
-        if unreachable:  # the reason is a blocked route: name it
-            raise unreachable[0] from err
-        raise
+    t0 = time.perf_counter()
+    graph = build_route_graph(scenario, clearance_m(scenario), exposure=exposure)
+    t_graph = time.perf_counter()
+    keepouts = Keepouts(scenario)
+    pairs = {
+        (v.id, t.id): _PairRoutes(RouteSearch(graph, v.position, t.position), v, t, k, keepouts)
+        for v in scenario.vehicles
+        for t in scenario.targets
+    }
+    prefetch_routes([pr.search for pr in pairs.values()], k)  # all vehicles of a target at once
+    candidates = {key: pr.candidates() for key, pr in pairs.items()}
+    t1 = time.perf_counter()
+    t_solve = t_check = 0.0
+    rounds = 0
+    while True:  # solve, check the chosen paths; again if that changed the table
+        rounds += 1
+        ta = time.perf_counter()
+        result = _solve(scenario, solver, solve, seed, candidates, pairs, k, reserve, wind)
+        tb = time.perf_counter()
+        changed = _check_chosen(scenario, result, pairs, candidates)
+        t_solve += tb - ta
+        t_check += time.perf_counter() - tb
+        if not changed:
+            break
+    # the checked paths' exact lengths (equal to the table's to 1e-12) time the chosen ones
+    final = candidate_table(scenario, candidates, k, reserve, float(np.hypot(*wind)))
+    timed = evaluate(final, result.target, result.route, result.solver)
+    result = replace(timed, stats=result.stats)
     t2 = time.perf_counter()
     vehicles, coalitions = _build(scenario, candidates, result)
     t3 = time.perf_counter()
+    sep = separate(scenario, vehicles, coalitions,
+                   {v.id: planning_window(v, reserve, float(np.hypot(*wind))) for v in scenario.vehicles},
+                   lambda path: path_is_clear(scenario, path),
+                   route_cost=lambda w: float(graph.cost(w[:-1], w[1:]).sum()),
+                   allow_conflicts=allow_conflicts)
+    t4 = time.perf_counter()
     return Plan(
         scenario=scenario,
         solver=solver,
-        objective=result.objective,
-        coalitions=coalitions,
-        vehicles=vehicles,
+        objective=result.objective + sep.objective_change,
+        coalitions=sep.coalitions,
+        vehicles=sep.vehicles,
         candidates=candidates,
         graph=graph,
         reserve=reserve,
         wind_en=wind,
+        separation=sep.report,
         timing_ms={
+            "graph": (t_graph - t0) * 1e3,
             "routes": (t1 - t0) * 1e3,
-            "assignment": (t2 - t1) * 1e3,
+            "assignment": t_solve * 1e3,
+            "smoothing": t_check * 1e3,
             "paths": (t3 - t2) * 1e3,
-            "total": (t3 - t0) * 1e3,
+            "separation": sep.elapsed_ms,
+            "total": (t4 - t0) * 1e3,
+            "rounds": float(rounds),
         },
     )
+
+
+def _check_chosen(scenario: Scenario, result: Assignment, pairs: dict[tuple[int, int], _PairRoutes],
+                  candidates: dict[tuple[int, int], tuple[Candidate, ...]]) -> bool:
+    """Smooth and check every chosen candidate (:meth:`_PairRoutes.check`) and update the
+    table; returns whether it changed, so that the assignment is solved again.
+
+    A further check of the chosen paths belongs here as well: a pair whose chosen route
+    fails it drops that route (``_PairRoutes.status``), and the loop solves again.
+    """
+    changed = False
+    for i, v in enumerate(scenario.vehicles):
+        j = int(result.target[i])
+        if j < 0:
+            continue
+        key = (v.id, scenario.targets[j].id)
+        pr = pairs[key]
+        pr.check(pr.indices[int(result.route[i])])
+        now = pr.candidates()
+        changed |= _differs(now, candidates[key])
+        candidates[key] = now
+    return changed
+
+
+def _differs(now: tuple[Candidate, ...], before: tuple[Candidate, ...]) -> bool:
+    """Whether the table's entries of a pair changed by more than rounding."""
+    if len(now) != len(before):
+        return True
+    return any(a.route is not b.route or abs(a.length_m - b.length_m) > _RESOLVE_REL * b.length_m
+               for a, b in zip(now, before, strict=True))
+
+
+def _solve(scenario: Scenario, solver: str, solve, seed: int,
+           candidates: dict[tuple[int, int], tuple[Candidate, ...]],
+           pairs: dict[tuple[int, int], _PairRoutes], k: int, reserve: float,
+           wind: tuple[float, float]) -> Assignment:
+    table = candidate_table(scenario, candidates, k, reserve, float(np.hypot(*wind)))
+    try:
+        if solver == "dpso":
+            return solve(table, seed=seed)  # type: ignore[call-arg]
+        return solve(table)
+    except InfeasibleError as err:
+        blocked = [pr for key, pr in pairs.items() if not candidates[key]]
+        if blocked:  # the reason is a blocked route: name it
+            raise blocked[0].unreachable() from err
+        raise
 
 
 def _build(

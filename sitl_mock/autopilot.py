@@ -35,6 +35,7 @@ from sitl_mock.mission_server import (
 from sitl_mock.vehicle import (
     AircraftState,
     Airframe,
+    eas2tas,
     heading_for_course,
     integrate,
     leg_progress,
@@ -152,7 +153,9 @@ class VehicleConfig:
     altitude_m: float = 100.0  # above home, for an airborne start
     identity: Identity = Identity.ARDUPILOT
     upload_mode: UploadMode | None = None  # None: follow the identity
-    legacy_requests: bool = False
+    #: request items with the legacy MISSION_REQUEST; None: as the autopilot does (ArduPlane 4.x
+    #: always does, PX4 asks with MISSION_REQUEST_INT)
+    legacy_requests: bool | None = None
     boot_s: float = 3.0
     wind: tuple[float, float] = (0.0, 0.0)  # east, north m/s
     wp_radius_m: float = 90.0
@@ -160,13 +163,38 @@ class VehicleConfig:
     rtl_altitude_m: float = 100.0
     takeoff_alt_m: float = 50.0
     component_id: int = 1
+    #: the air's temperature for EAS2TAS (vehicle.eas2tas); None: true airspeed = commanded.
+    #: ARDUPLANE_SITL_AIR_C is what ArduPlane SITL's barometer shows.
+    air_temperature_c: float | None = None
+    #: seconds from power-on until arming is allowed (the EKF settling after boot). None: as
+    #: the identity's autopilot (ArduPilot: ARDUPLANE_PREARM_S), or at once for a vehicle that
+    #: boots at once (``boot_s`` 0, as tests use) or starts airborne
+    prearm_s: float | None = None
     #: PX4 only: MIS_TKO_LAND_REQ at boot (2, "require a landing", as PX4's fixed-wing defaults)
     px4_landing_required: int = 2
 
     def __post_init__(self) -> None:
         self.identity = Identity(self.identity)  # also accepts "ardupilot" / "px4"
+        if self.legacy_requests is None:
+            self.legacy_requests = self.identity is Identity.ARDUPILOT
+        if self.prearm_s is None:
+            settles = self.identity is Identity.ARDUPILOT and self.boot_s > 0 and not self.airborne
+            self.prearm_s = max(self.boot_s, ARDUPLANE_PREARM_S) if settles else self.boot_s
         if self.upload_mode is not None:
             self.upload_mode = UploadMode(self.upload_mode)
+
+
+#: ArduPlane 4.7 SITL refuses to arm for about 22 s after power-on (measured at speedup 1:
+#: "Arm: GPS 1: Bad fix", "Arm: AHRS: waiting for home", ... until "AHRS: EKF3 active" at 20 s),
+#: while it takes uploads after 1-2 s.
+ARDUPLANE_PREARM_S = 20.0
+#: What it says meanwhile, in turn.
+ARDUPLANE_PREARM_TEXTS = ("Arm: AHRS: waiting for home", "Arm: GPS 1: Bad fix", "Arm: Gyros inconsistent")
+
+#: ArduPlane SITL's air (measured: in still air at 704 m AMSL it flies 23.07 m/s over the ground
+#: at 21.57 m/s indicated, EAS2TAS 1.0695, which the standard atmosphere's pressure there gives
+#: at 29.7 degC). ArduPlane commands and reports equivalent airspeed; so does the mock.
+ARDUPLANE_SITL_AIR_C = 29.7
 
 
 @dataclass(frozen=True)
@@ -357,8 +385,10 @@ class Autopilot:
             s.turn_rate = s.climb = 0.0
             return
         course, alt_cmd, turn_ff = self._guidance()
-        psi_cmd = heading_for_course(course, max(s.airspeed, self.airframe.v_min), self.wind)
-        integrate(s, self.airframe, psi_cmd, self.airspeed_target, alt_cmd, self.wind, dt, turn_ff)
+        ratio = self.tas_ratio
+        psi_cmd = heading_for_course(course, ratio * max(s.airspeed, self.airframe.v_min), self.wind)
+        integrate(s, self.airframe, psi_cmd, self.airspeed_target, alt_cmd, self.wind, dt, turn_ff,
+                  tas_ratio=ratio)
         self._check_progress(dt)
 
     def _guidance(self) -> tuple[float, float, float]:
@@ -372,10 +402,16 @@ class Autopilot:
             radius = self._orbit_radius(nav)
             course = orbit_course(s.east, s.north, nav.point, radius, nav.clockwise)
             d = math.hypot(s.east - nav.point[0], s.north - nav.point[1])
-            ff = s.airspeed / radius if d < 2 * radius else 0.0
+            ff = self.tas_ratio * s.airspeed / radius if d < 2 * radius else 0.0
             return course, nav.alt, -ff if nav.clockwise else ff
         ground_course = math.atan2(s.ground_n, s.ground_e) if s.groundspeed > 0.1 else s.psi
         return ground_course, nav.alt, 0.0  # straight (and climbing, for a takeoff)
+
+    @property
+    def tas_ratio(self) -> float:
+        """True over equivalent airspeed where the vehicle flies now (1 without a temperature)."""
+        temp = self.cfg.air_temperature_c
+        return 1.0 if temp is None else eas2tas(self.home_alt_amsl + self.state.alt, temp)
 
     def _orbit_radius(self, nav: Nav) -> float:
         """The loiter radius flown: as asked, but never tighter than the turn rate allows."""
@@ -758,6 +794,11 @@ class Autopilot:
                     return ack(R.MAV_RESULT_ACCEPTED)
                 if self.booting:
                     self._text("PreArm: AHRS not healthy", R.MAV_SEVERITY_CRITICAL)
+                    return ack(R.MAV_RESULT_FAILED)
+                if self.time < self.cfg.prearm_s:
+                    texts = ARDUPLANE_PREARM_TEXTS if self.cfg.identity is Identity.ARDUPILOT else (
+                        "Preflight Fail: ekf2 not ready",)
+                    self._text(texts[int(self.time) % len(texts)], R.MAV_SEVERITY_CRITICAL)
                     return ack(R.MAV_RESULT_FAILED)
                 if self.mode is Mode.AUTO and self.px4_mission_refusal() is not None:
                     self._text("Arming denied: Resolve system health failures first",

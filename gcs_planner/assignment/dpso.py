@@ -41,6 +41,7 @@ from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from ..timing import elongated_tot
 from .table import (
@@ -68,12 +69,67 @@ class DPSOParams:
     local_search: bool = True  # swap local search on each new global best ...
     ls_per_iter: int = 4  # ... and on this many of the personal bests improved per iteration
     restarts: int = 2  # on stagnation, scatter the swarm again (keeping the global best)
+    reassign: bool = True  # on a new best, re-solve the assignment at its TOTs (:func:`reassign`)
+    proven_stall_iter: int = 4  # stall allowed once the best reaches the lower bound (an optimum)
 
 
 @lru_cache(maxsize=64)
 def _combos(k: int, m: int) -> np.ndarray:
     """All ``k**m`` route choices of an m-member coalition, shape ``(k**m, m)``."""
     return np.array(list(itertools.product(range(k), repeat=m)), dtype=int).reshape(-1, m)
+
+
+class TotTable:
+    """Per target, every vehicle's best route value at each candidate TOT, looked up later.
+
+    The optimal TOT of a coalition is one of its members' ``L / vmax`` (see
+    :func:`coalition_best_routes`), so the candidate TOTs of target j are all the
+    ``L / vmax`` of its routes (``times[j]``, sorted); ``value[j][q, v]`` is vehicle v's best
+    ``cost + elongation`` at TOT ``times[j][q]`` (:func:`_member_values`, ``inf`` when no
+    route arrives by then) and ``route[j][q, v]`` the route that gives it. A coalition's
+    value is then ``min_q sum_v value[j][q, v]``: exact, and a table lookup.
+    """
+
+    def __init__(self, table: CandidateTable) -> None:
+        self.times: list[np.ndarray] = []
+        self.value: list[np.ndarray] = []
+        self.route: list[np.ndarray] = []
+        for j in range(table.shape[1]):
+            fast = (table.length_m[:, j] / table.v_max[:, None]).ravel()
+            t = np.unique(fast[np.isfinite(fast)])
+            length = table.length_m[:, j]
+            ok = np.isfinite(length)[None] & (length[None] / table.v_max[None, :, None] <= t[:, None, None])
+            with np.errstate(invalid="ignore"):
+                elong = np.maximum(0.0, t[:, None, None] * table.v_min[None, :, None] - length[None])
+                f = np.where(ok, table.cost[:, j][None] + table.elongation_cost_per_m * elong, np.inf)
+            self.times.append(t)
+            self.route.append(np.argmin(f, axis=2))
+            self.value.append(f.min(axis=2))
+
+    def coalitions(self, j: int, members: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Values ``(N,)`` and routes ``(N, m)`` of the coalitions ``members`` ``(N, m)`` of target j."""
+        val = self.value[j]
+        if len(val) == 0:
+            return np.full(len(members), np.inf), np.zeros(members.shape, int)
+        total = val[:, members].sum(axis=2)  # (Q, N)
+        q = np.argmin(total, axis=0)
+        rows = np.arange(len(members))
+        return total[q, rows], self.route[j][q[:, None], members]
+
+    def replacements(self, j: int, members: np.ndarray) -> np.ndarray:
+        """:func:`replacement_values` by lookup: ``[i, b]`` = members with member i replaced by b."""
+        val = self.value[j]  # (Q, V)
+        m = len(members)
+        if len(val) == 0:
+            return np.full((m, val.shape[1]), np.inf)
+        mine = val[:, members]  # (Q, m)
+        bad = ~np.isfinite(mine)
+        finite_sum = np.where(bad, 0.0, mine).sum(axis=1)
+        n_bad = bad.sum(axis=1)
+        others = np.where(n_bad[:, None] - bad > 0, np.inf, finite_sum[:, None] - np.where(bad, 0.0, mine))
+        out = (others[:, :, None] + val[:, None, :]).min(axis=0)  # (m, V)
+        out[:, members] = np.inf
+        return out
 
 
 def coalition_best_routes(
@@ -175,20 +231,79 @@ def replacement_values(table: CandidateTable, j: int, members: np.ndarray) -> np
     return out
 
 
+def reassign(
+    table: CandidateTable, tots: TotTable, target: np.ndarray, route: np.ndarray, span: int = 4
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Re-solve who serves which target with every TOT fixed, exactly, and move the TOTs.
+
+    With target j's TOT fixed at T_j each vehicle's best value there is known
+    (``tots.value``), so the best assignment for those TOTs is a linear assignment of
+    vehicles to coalition slots (Hungarian method): it makes any chain of exchanges at
+    once, which swaps and 3-cycles cannot. Starting from the TOTs of ``target``, each
+    target's TOT is then moved to each of its ``span`` neighbouring candidate times
+    either way, keeping a move when the assignment improves. Returns the best
+    ``(target, route, value)`` found, its routes chosen per coalition afterwards.
+    """
+    n_v, n_t, _ = table.shape
+    req = np.asarray(table.required, dtype=int)
+    slots = np.repeat(np.arange(n_t), req)
+    start = evaluate(table, target, route, "dpso")
+    q = np.array([min(int(np.searchsorted(tots.times[j], start.tot_s[j] * (1 - 1e-12))),
+                      max(len(tots.times[j]) - 1, 0)) for j in range(n_t)])
+    big = 1e6 * (1.0 + float(np.nanmax(np.where(np.isfinite(table.cost), np.abs(table.cost), 0.0))))
+
+    def rows(j: int, qj: int) -> np.ndarray:
+        v = tots.value[j][qj] if len(tots.value[j]) else np.full(n_v, np.inf)
+        return np.where(np.isfinite(v), v, big)
+
+    blocks = [rows(j, q[j]) for j in range(n_t)]
+
+    def solve(blocks: list[np.ndarray]) -> tuple[float, np.ndarray]:
+        c = np.vstack([np.repeat(b[None], m, axis=0) for b, m in zip(blocks, req, strict=True)])
+        r, col = linear_sum_assignment(c)
+        t = np.full(n_v, -1)
+        t[col] = slots[r]
+        return float(c[r, col].sum()), t
+
+    best_v, best_t = solve(blocks)
+    for j in range(n_t):
+        if req[j] == 0:
+            continue
+        for d in [*range(1, span + 1), *range(-1, -span - 1, -1)]:
+            qj = q[j] + d
+            if not 0 <= qj < len(tots.times[j]):
+                continue
+            trial = list(blocks)
+            trial[j] = rows(j, qj)
+            v, t = solve(trial)
+            if v < best_v - 1e-12 * abs(best_v):
+                best_v, best_t, blocks, q[j] = v, t, trial, qj
+    out_r = np.full(n_v, -1)
+    for j in range(n_t):
+        members = np.flatnonzero(best_t == j)
+        if len(members):
+            _, rt = tots.coalitions(j, members[None])
+            out_r[members] = rt[0]
+    value = float(evaluate_swarm(table, best_t[None], out_r[None])[0])
+    return best_t, out_r, value
+
+
 def _best_cycle(d: np.ndarray) -> tuple[float, tuple[int, int, int]]:
-    """The cheapest 3-cycle ``D[a, b] + D[b, c] + D[c, a]``, in blocks to bound memory."""
-    n = len(d)
-    block = max(1, (1 << 21) // max(1, n * n))
-    best, where = np.inf, (0, 0, 0)
-    for a0 in range(0, n, block):
-        with np.errstate(invalid="ignore"):  # inf + -inf: no move (an infeasible coalition)
-            cyc = d[a0 : a0 + block, :, None] + d[None, :, :] + d.T[a0 : a0 + block, None, :]
-        cyc[np.isnan(cyc)] = np.inf
-        i = int(np.argmin(cyc))
-        if cyc.flat[i] < best:
-            a, b, c = np.unravel_index(i, cyc.shape)
-            best, where = float(cyc.flat[i]), (int(a) + a0, int(b), int(c))
-    return best, where
+    """The cheapest 3-cycle ``D[a, b] + D[b, c] + D[c, a]``.
+
+    A cycle sums to less than 0 only if one of its steps does, and a cycle can start at
+    any of its steps: so only the negative ``D[a, b]`` are tried as first steps, each with
+    every ``c`` at once. Returns ``(inf, (0, 0, 0))`` when no step is negative.
+    """
+    a, b = np.nonzero(d < 0)
+    if len(a) == 0:
+        return np.inf, (0, 0, 0)
+    with np.errstate(invalid="ignore"):  # inf + -inf: no move (an infeasible coalition)
+        cyc = d[a, b][:, None] + d[b, :] + d[:, a].T
+    cyc[np.isnan(cyc)] = np.inf
+    i = int(np.argmin(cyc))
+    p, c = np.unravel_index(i, cyc.shape)
+    return float(cyc.flat[i]), (int(a[p]), int(b[p]), int(c))
 
 
 def local_search(
@@ -197,6 +312,7 @@ def local_search(
     route: np.ndarray,
     max_moves: int = 200,
     cycles: bool = True,
+    tots: TotTable | None = None,
 ) -> tuple[np.ndarray, np.ndarray, int, int]:
     """Steepest descent over member swaps and 3-cycles, with the best routes of every coalition.
 
@@ -206,8 +322,10 @@ def local_search(
     (:func:`replacement_values`), each changed coalition at its best route choice, and the
     best improving one is applied until none is left. When no swap improves, cyclic
     exchanges of three vehicles in three different coalitions (or spares) are tried
-    (``cycles``). Returns ``(target, route, moves applied, coalitions valued)``.
+    (``cycles``). ``tots`` (built from the table when not given) makes each valuation a
+    lookup. Returns ``(target, route, moves applied, coalitions valued)``.
     """
+    tots = tots or TotTable(table)
     target = np.array(target, dtype=int)
     route = np.array(route, dtype=int)
     n_v, n_t, _ = table.shape
@@ -222,10 +340,10 @@ def local_search(
         m = len(members)
         if m == 0:
             return
-        val, best = coalition_best_routes(table, j, members[None])
+        val, best = tots.coalitions(j, members[None])
         route[members] = best[0]
         value_of[members] = val[0]
-        replaced[members] = replacement_values(table, j, members)
+        replaced[members] = tots.replacements(j, members)
         valued += 1 + m * n_v
 
     for j in range(n_t):
@@ -265,9 +383,10 @@ def local_search(
 class _Swarm:
     """The vectorised operators over a swarm of label/route positions (Eq. 14-15)."""
 
-    def __init__(self, table: CandidateTable, rng: np.random.Generator) -> None:
+    def __init__(self, table: CandidateTable, rng: np.random.Generator, tots: TotTable | None = None) -> None:
         n_v, n_t, n_k = table.shape
         self.table, self.rng = table, rng
+        self.tots = tots or TotTable(table)
         self.n_v, self.spare = n_v, n_t
         exists = table.route_exists
         self.route_ok = np.concatenate([exists, np.ones((n_v, 1, n_k), bool)], axis=1)  # (V, T+1, K)
@@ -350,7 +469,7 @@ class _Swarm:
             if m == 0:
                 continue
             members = np.argsort(x != j, axis=1, kind="stable")[:, :m]
-            _, best = coalition_best_routes(self.table, j, members)
+            _, best = self.tots.coalitions(j, members)
             np.put_along_axis(r, members, best, axis=1)
 
     def repair(self, x: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -388,6 +507,34 @@ class _Swarm:
         return ~self.reach[self.vidx, x].all(axis=1)
 
 
+def lower_bound(table: CandidateTable) -> float:
+    """A lower bound of the objective: a linear assignment of vehicles to coalition slots.
+
+    Target j's TOT is at least ``T_j``, the ``required[j]``-th earliest arrival any vehicle
+    can make there (a coalition waits for its slowest member), so a member on route r
+    pays at least ``cost + elongation_cost_per_m * max(0, T_j vmin - L)``; the cheapest
+    such price per (vehicle, target), assigned to the slots with the Hungarian method,
+    bounds every assignment from below. An assignment that reaches it is optimal.
+    """
+    n_v, n_t, _ = table.shape
+    req = np.asarray(table.required, dtype=int)
+    exists = table.route_exists
+    with np.errstate(invalid="ignore"):
+        fastest = np.where(exists, table.length_m / table.v_max[:, None, None], np.inf).min(axis=2)  # (V, T)
+        t_low = np.array([np.sort(fastest[:, j])[max(req[j] - 1, 0)] if req[j] else 0.0 for j in range(n_t)])
+        t_low = np.where(np.isfinite(t_low), t_low, 0.0)
+        elong = np.maximum(0.0, t_low[None, :, None] * table.v_min[:, None, None] - table.length_m)
+        price = np.where(exists, table.cost + table.elongation_cost_per_m * elong, np.inf).min(axis=2)
+    slots = np.repeat(np.arange(n_t), req)
+    if len(slots) == 0:
+        return 0.0
+    big = 1e6 * (1.0 + float(np.nanmax(np.where(np.isfinite(price), np.abs(price), 0.0))))
+    c = np.where(np.isfinite(price), price, big)[:, slots].T
+    rows, cols = linear_sum_assignment(c)
+    value = float(c[rows, cols].sum())
+    return value if value < big else -np.inf
+
+
 def solve_dpso(
     table: CandidateTable, seed: int | None = 0, params: DPSOParams | None = None, **overrides: object
 ) -> Assignment:
@@ -406,12 +553,19 @@ def solve_dpso(
     check_feasible(table)
     rng = np.random.default_rng(seed)
     n_v, n_t, n_k = table.shape
-    swarm = _Swarm(table, rng)
+    tots = TotTable(table)
+    swarm = _Swarm(table, rng, tots)
     n_p = max(2, params.n_particles)
 
     labels = np.full(n_v, n_t)
     labels[: int(np.sum(table.required))] = np.repeat(np.arange(n_t), table.required)
-    greedy_x, greedy_r = swarm.from_assignment(*greedy_assignment(table))
+    greedy_t, greedy_rt = greedy_assignment(table)
+    greedy_x, greedy_r = swarm.from_assignment(greedy_t, greedy_rt)
+    bound = lower_bound(table)
+
+    def proven(v: float) -> bool:
+        """The value reaches the lower bound: nothing can beat it."""
+        return v <= bound + 1e-12 * max(1.0, abs(bound))
 
     def scatter() -> tuple[np.ndarray, np.ndarray]:
         """Random permutations of the label multiset, repaired, routes at random."""
@@ -434,6 +588,7 @@ def solve_dpso(
     ls_moves = ls_coalitions = 0
 
     polished: dict[bytes, tuple[np.ndarray, np.ndarray, float]] = {}  # labels -> local optimum
+    best_known = [np.inf]  # the best value any polish has reached
 
     def polish(px: np.ndarray, pr: np.ndarray, pv: float) -> tuple[np.ndarray, np.ndarray, float]:
         """Local search from one position; the better of the two is returned.
@@ -444,11 +599,22 @@ def solve_dpso(
         nonlocal ls_moves, ls_coalitions, evaluations
         key = px.tobytes()
         if key not in polished:
-            t, rt, moves, valued = local_search(table, *swarm.to_assignment(px, pr))
+            t, rt, moves, valued = local_search(table, *swarm.to_assignment(px, pr), tots=tots)
             ls_moves += moves
             ls_coalitions += valued
             v = float(evaluate_swarm(table, t[None], rt[None])[0])
             evaluations += 1
+            while params.reassign and np.isfinite(v) and v < best_known[0]:  # a new best: go deeper
+                best_known[0] = v
+                t2, r2, _ = reassign(table, tots, t, rt)
+                t2, r2, moves, valued = local_search(table, t2, r2, tots=tots)
+                ls_moves += moves
+                ls_coalitions += valued
+                v2 = float(evaluate_swarm(table, t2[None], r2[None])[0])
+                evaluations += 2
+                if not v2 < v - 1e-12 * abs(v):
+                    break
+                t, rt, v = t2, r2, v2
             lx, lr = swarm.from_assignment(t, rt)
             polished[key] = polished[lx.tobytes()] = (lx, lr, v)
         lx, lr, v = polished[key]
@@ -463,7 +629,7 @@ def solve_dpso(
             x[p], r[p] = px, pr
             best_x[p], best_r[p], best_v[p] = px, pr, pv
 
-    if params.local_search:
+    if params.local_search and not proven(float(best_v.min())):
         memetic(np.argsort(best_v, kind="stable")[: max(1, params.ls_per_iter)])
     g = int(np.argmin(best_v))
     gx, gr, gv = best_x[g].copy(), best_r[g].copy(), float(best_v[g])
@@ -495,6 +661,9 @@ def solve_dpso(
             stall = 0
         else:
             stall += 1
+            if proven(gv) and stall >= min(params.stall_iter, params.proven_stall_iter):
+                stop = "stagnation"  # at the lower bound: an optimum, proven
+                break
             if stall >= params.stall_iter:
                 if restarts == params.restarts:
                     stop = "stagnation"
@@ -521,5 +690,6 @@ def solve_dpso(
         "ls_runs": len({id(v) for v in polished.values()}),
         "seed": seed,
         "particles": n_p,
+        "proven_optimal": proven(gv),
     }
     return Assignment(result.target, result.route, result.objective, result.tot_s, result.elongation_m, "dpso", stats)

@@ -7,7 +7,15 @@ import math
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl_mock.autopilot import Autopilot, Identity, Mode, VehicleConfig, px4_custom_mode
+from sitl_mock.autopilot import (
+    ARDUPLANE_PREARM_S,
+    ARDUPLANE_SITL_AIR_C,
+    Autopilot,
+    Identity,
+    Mode,
+    VehicleConfig,
+    px4_custom_mode,
+)
 from sitl_mock.geo import LocalFrame
 from sitl_mock.mission_server import UploadMode
 from sitl_mock.vehicle import Airframe
@@ -43,7 +51,7 @@ def texts(msgs) -> list[str]:
 
 
 def test_boot_phase_refuses_arming_and_uploads_then_becomes_ready():
-    ap = autopilot(boot_s=2.0)
+    ap = autopilot(boot_s=2.0, prearm_s=2.0)  # settled at boot (ArduPlane's own settling: below)
     count = ap.handle(from_gcs(C.MAVLink_mission_count_message(1, 1, 3, 0)), 0.0)
     assert count[0].type == C.MAV_MISSION_NO_SPACE  # from the very start
     ap.step(0.05)
@@ -336,3 +344,35 @@ def test_px4_mode_will_not_start_a_mission_without_a_landing_until_allowed_and_r
     load(ap, mission)
     ap.step(0.05)
     assert ack_of(command(ap, C.MAV_CMD_COMPONENT_ARM_DISARM, 1)) == C.MAV_RESULT_ACCEPTED
+
+
+@pytest.mark.parametrize(("air_c", "ratio"), [(ARDUPLANE_SITL_AIR_C, 1.0695), (None, 1.0)])
+def test_with_a_temperature_the_mock_flies_true_airspeed_as_arduplane_does(air_c, ratio):
+    """ArduPlane SITL at 704 m AMSL in still air: 21.57 m/s indicated, 23.07 m/s over the ground
+    (EAS2TAS 1.0695): it commands and reports equivalent airspeed. So does the mock, given the air's
+    temperature."""
+    frame = LocalFrame(-35.36, 149.17, 584.0)
+    ap = Autopilot(VehicleConfig(system_id=1, frame=frame, boot_s=0.0, airborne=True, altitude_m=120.0,
+                                 air_temperature_c=air_c, airframe=Airframe(v_min=10, v_max=30, cruise=21.57)))
+    load(ap, [item(frame, 0, WAYPOINT), item(frame, 1, LOITER_UNLIM, 0, 0, p3=-300)])
+    arm_and_auto(ap)
+    run_until(ap, lambda a: a.nav.on_circle_time > 60, 400)
+    hud = ap.message("VFR_HUD")
+    assert hud.airspeed == pytest.approx(21.57, abs=0.05)
+    assert hud.groundspeed == pytest.approx(21.57 * ratio, abs=0.06)
+
+
+def test_ardupilot_takes_uploads_after_boot_but_refuses_to_arm_until_its_ekf_settles():
+    """As ArduPlane 4.7 SITL: uploads after 1-2 s, arming refused (with "Arm: ..." texts) for
+    about 20 s, MISSION_REQUEST (legacy) for every item."""
+    ap = autopilot(boot_s=1.5)
+    arm = from_gcs(C.MAVLink_command_long_message(1, 1, C.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    run_until(ap, lambda a: a.time > 2.0, 100)
+    req = ap.handle(from_gcs(C.MAVLink_mission_count_message(1, 1, 2, 0)), ap.time)
+    assert [m.get_type() for m in req] == ["MISSION_REQUEST"]
+    run_until(ap, lambda a: a.time > 10.0, 400)
+    out = ap.handle(arm, ap.time)
+    assert ack_of(out) == C.MAV_RESULT_FAILED and any(t.startswith("Arm: ") for t in texts(ap.drain()))
+    assert not ap.armed
+    run_until(ap, lambda a: a.time > ARDUPLANE_PREARM_S + 0.1, 800)
+    assert ack_of(ap.handle(arm, ap.time)) == C.MAV_RESULT_ACCEPTED and ap.armed
