@@ -186,13 +186,13 @@ def check_px4_start(link: Link, mission: VehicleMission, opts: UploadOptions,
                         f"{why} ({setting}) and would refuse to start this one, which ends in a loiter; "
                         f"mission not uploaded. Allow it with --allow-no-landing (sets {PX4_LANDING_PARAM} "
                         "to 0, no requirement) or set the parameter yourself")
-    op = ParamSet(PX4_LANDING_PARAM, 0, read.types[PX4_LANDING_PARAM], ident.system_id, ident.component_id,
-                  bytewise=True)
+    op = ParamSet(PX4_LANDING_PARAM, 0, ident.system_id, ident.component_id,
+                  param_type=read.types[PX4_LANDING_PARAM], bytewise=True)
     out = link.run(op)
     if not out.ok:
         raise LinkError(ident.system_id, f"could not set {PX4_LANDING_PARAM} to 0 ({out.message}); "
                         "mission not uploaded")
-    rep.changed_params[PX4_LANDING_PARAM] = [float(rule), float(op.value if op.value is not None else 0)]
+    rep.changed_params[PX4_LANDING_PARAM] = [float(rule), float(op.kept if op.kept is not None else 0)]
     return True
 
 

@@ -417,7 +417,7 @@ class ParamRead(Operation):
     name = "parameter read"
 
     def __init__(self, names: Sequence[str], target_system: int, target_component: int,
-                 timing: Timing | None = None, *, bytewise: bool = False):
+                 timing: Timing | None = None, bytewise: bool = False):
         super().__init__(target_system, target_component, timing or Timing(answer_timeout_s=1.0, retries=2))
         self.names = tuple(names)
         self.bytewise = bytewise
@@ -457,36 +457,37 @@ class ParamSet(Operation):
     """Set one parameter: PARAM_SET (re-sent on silence) until the vehicle's PARAM_VALUE for it.
 
     The vehicle answers with the value it now holds; the outcome is SUCCESS only when that is
-    the value asked for (``value`` holds what the vehicle reported), REJECTED when it kept
+    the value asked for (``kept`` holds what the vehicle reported), REJECTED when it kept
     another (out of range, read-only). ``param_type`` is the parameter's MAV_PARAM_TYPE (as
     read), ``bytewise`` the vehicle's integer encoding (:func:`decode_param`).
     """
 
     name = "parameter set"
 
-    def __init__(self, param: str, value: float, param_type: int, target_system: int,
-                 target_component: int, timing: Timing | None = None, *, bytewise: bool = False):
+    def __init__(self, param: str, value: float, target_system: int, target_component: int,
+                 param_type: int = mavlink.MAV_PARAM_TYPE_REAL32, timing: Timing | None = None,
+                 bytewise: bool = False):
         super().__init__(target_system, target_component, timing or Timing(answer_timeout_s=1.0, retries=4))
         self.param = param
-        self.wanted = float(value)
+        self.value = float(value)  # asked for
         self.param_type = param_type
         self.bytewise = bytewise
-        self.value: float | None = None
+        self.kept: float | None = None  # what the vehicle reported holding
         self.name = f"parameter set of {param}"
 
     def _first(self) -> list[Message]:
         return [mavlink.MAVLink_param_set_message(
             self.target_system, self.target_component, self.param.encode(),
-            encode_param(self.wanted, self.param_type, self.bytewise), self.param_type)]
+            encode_param(self.value, self.param_type, self.bytewise), self.param_type)]
 
     def _on(self, msg: Message, now: float) -> list[Message]:
         if msg.get_type() != "PARAM_VALUE" or _param_id(msg) != self.param:
             return []
         self._answered(now)
-        self.value = decode_param(msg.param_value, msg.param_type, self.bytewise)
-        if _close(self.value, self.wanted):
-            return self._finish(Result.SUCCESS, f"{self.param} is {self.value:g}")
-        return self._finish(Result.REJECTED, f"{self.param} stays {self.value:g} (asked for {self.wanted:g})")
+        self.kept = decode_param(msg.param_value, msg.param_type, self.bytewise)
+        if _close(self.kept, self.value):
+            return self._finish(Result.SUCCESS, f"{self.param} is {self.kept:g}")
+        return self._finish(Result.REJECTED, f"{self.param} stays {self.kept:g} (asked for {self.value:g})")
 
 
 def _close(a: float, b: float) -> bool:

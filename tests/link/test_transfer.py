@@ -315,9 +315,9 @@ def test_param_set_is_resent_until_the_vehicle_reports_the_new_value():
     from gcs_planner.link.transfer import ParamSet
 
     v = BytewiseParams({"MIS_TKO_LAND_REQ": (2, INT32)}, mute=2)  # the first two sets unanswered
-    op = ParamSet("MIS_TKO_LAND_REQ", 0, INT32, 1, 1, bytewise=True)
+    op = ParamSet("MIS_TKO_LAND_REQ", 0, 1, 1, param_type=INT32, bytewise=True)
     t = run(op, v)
-    assert op.outcome.ok and op.value == 0 and v.params["MIS_TKO_LAND_REQ"] == (0, INT32)
+    assert op.outcome.ok and op.kept == 0 and v.params["MIS_TKO_LAND_REQ"] == (0, INT32)
     assert op.resends == 2 and t == pytest.approx(2 * op.timing.answer_timeout_s, abs=0.1)
 
 
@@ -325,16 +325,16 @@ def test_param_set_refused_value_is_rejected_naming_what_the_vehicle_kept():
     from gcs_planner.link.transfer import ParamSet
 
     v = BytewiseParams({"MIS_TKO_LAND_REQ": (2, INT32)}, limits={"MIS_TKO_LAND_REQ": (0, 5)})
-    op = ParamSet("MIS_TKO_LAND_REQ", 9, INT32, 1, 1, bytewise=True)
+    op = ParamSet("MIS_TKO_LAND_REQ", 9, 1, 1, param_type=INT32, bytewise=True)
     run(op, v)
     assert op.outcome.result is Result.REJECTED
-    assert "stays 2" in op.outcome.message and v.params["MIS_TKO_LAND_REQ"] == (2, INT32)
+    assert op.kept == 2 and v.params["MIS_TKO_LAND_REQ"] == (2, INT32)
 
 
 def test_param_set_to_a_silent_vehicle_times_out():
     from gcs_planner.link.transfer import ParamSet
 
-    op = ParamSet("MIS_TKO_LAND_REQ", 0, INT32, 1, 1, bytewise=True)
+    op = ParamSet("MIS_TKO_LAND_REQ", 0, 1, 1, param_type=INT32, bytewise=True)
     t = run(op, BytewiseParams({"MIS_TKO_LAND_REQ": (2, INT32)}, mute=99))
     assert op.outcome.result is Result.TIMEOUT
     assert t == pytest.approx(op.timing.give_up_s, abs=0.1)
