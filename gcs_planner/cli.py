@@ -34,6 +34,9 @@ SIGNING_KEY_OPTION = click.option(
     "--signing-key", "signing_key", metavar="HEX|@FILE|env:NAME", default=None,
     help="MAVLink 2 signing key (32 bytes): 64 hex digits, @FILE holding them, or env:NAME. "
          "Everything sent is signed; only frames signed with it are accepted. Never printed.")
+PX4_SITL_OPTION = click.option(
+    "--px4-sitl", is_flag=True,
+    help="PX4 SITL instances: instance i (system id i+1) listened for on udpin:127.0.0.1:(24550+i).")
 ALLOW_CONFLICTS_OPTION = click.option(
     "--allow-conflicts", is_flag=True,
     help="Accept a plan in which some pair of vehicles cannot be separated (the report lists "
@@ -213,6 +216,10 @@ def _report_table(reports: list, sc: Any, keepouts: dict | None = None) -> Any:
 @click.option("--connect", "urls", multiple=True, metavar="URL",
               help="A vehicle's link (udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT); repeat per vehicle.")
 @click.option("--sitl", is_flag=True, help="ArduPilot SITL instances: instance i on tcp:127.0.0.1:(5760+10i).")
+@PX4_SITL_OPTION
+@click.option("--allow-no-landing", is_flag=True,
+              help="PX4: where MIS_TKO_LAND_REQ would refuse to start these missions (they end in a "
+                   "loiter, without a landing), set it to 0, check it back and say so.")
 @click.option("--json", "as_json", is_flag=True, help="Print the per-vehicle report JSON on stdout.")
 @click.option("--solver", type=click.Choice(["dpso", "exact"]), default="dpso", show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the DPSO solver.")
@@ -238,7 +245,8 @@ def _report_table(reports: list, sc: Any, keepouts: dict | None = None) -> Any:
 @click.option("--fence-action", type=click.Choice(["rtl", "guided", "report"]), default="rtl",
               show_default=True, help="What the vehicle does on a breach (ArduPlane FENCE_ACTION 1, 6, 0).")
 @user_errors
-def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...], sitl: bool, as_json: bool,
+def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...], sitl: bool, px4_sitl: bool,
+           allow_no_landing: bool, as_json: bool,
            solver: str, seed: int, speedup: float, gcs_sysid: int, fly: bool, no_correct: bool,
            plot: Path | None, mock_wind: str | None, wind: tuple[float, float] | None,
            signing_key: str | None, reserve: float, allow_conflicts: bool, with_fence: bool,
@@ -260,8 +268,9 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
     n_sc = len(sc.vehicles)
     if n_vehicles is not None and n_vehicles != n_sc:
         fail(f"--vehicles {n_vehicles} but scenario {sc.name!r} has {n_sc} vehicles", EXIT_INPUT)
-    if sitl and urls:
-        fail("--sitl and --connect exclude each other", EXIT_INPUT)
+    _exclusive_links(sitl, px4_sitl, urls)
+    if px4_sitl:
+        urls = _px4_sitl_urls(n_vehicles or n_sc)
     if urls and len(urls) != (n_vehicles or len(urls)):
         fail(f"--vehicles {n_vehicles} but {len(urls)} --connect URLs", EXIT_INPUT)
     try:
@@ -302,12 +311,16 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
         links = _open_links(stack, urls, system_id=gcs_sysid, signing_key=key)
         try:
             reports = _upload_with_progress(result, links, upload_all, quiet=as_json,
-                                            options=UploadOptions())
+                                            options=UploadOptions(allow_no_landing=allow_no_landing))
         except LinkError as err:
             fail(str(err), EXIT_LINK)
         fence_reports = None
         if keepouts is not None:
             reports, fence_reports = reports
+        for r in reports:
+            for name, (old, new) in r.changed_params.items():
+                click.echo(f"gcs-plan: vehicle {r.vehicle_id}: set {name} from {old:g} to {new:g} "
+                           "(--allow-no-landing); the vehicle reports the new value", err=True)
         failed = [r for r in reports if not r.verified]
         fence_failed = [k for k in (fence_reports or {}).values() if not k.ok]
         if fly and not failed and not fence_failed:
@@ -370,6 +383,70 @@ def _with_keepouts(upload_plan: Callable[..., list], keepouts: Any, *, rally: bo
         return reports, {k.vehicle_id: k for k in keep}
 
     return upload_all
+
+
+def _exclusive_links(sitl: bool, px4_sitl: bool, urls: tuple[str, ...]) -> None:
+    given = [name for name, on in (("--sitl", sitl), ("--px4-sitl", px4_sitl), ("--connect", urls)) if on]
+    if len(given) > 1:
+        fail(f"{' and '.join(given)} exclude each other", EXIT_INPUT)
+
+
+def _sitl_px4(sc: Any, scenario: Path | None, ids: list[int], binary: str | None, speedup: float,
+              home: str, first: int) -> None:
+    """``gcs-plan sitl --autopilot px4``: one PX4 SITL (SIH airplane) per vehicle until Ctrl-C
+    (or SIGTERM: PX4 does not exit with the process that started it, so both stop them)."""
+    import signal
+    import time
+
+    from .sitl import SitlError, start_px4
+
+    if speedup != 1.0:
+        fail("PX4 SITL's SIH runs in real time only: --speedup must be 1", EXIT_INPUT)
+    if first != 0:
+        fail("PX4 makes instance I system id I+1: vehicle k is instance k-1, --instance does not apply",
+             EXIT_INPUT)
+    try:
+        fleet = start_px4(sc, ids, start_script=binary, home=home)
+    except SitlError as err:
+        fail(str(err), EXIT_INPUT)
+    with fleet:
+        try:
+            fleet.wait_ready(30.0)
+        except SitlError as err:
+            fail(str(err), EXIT_LINK)
+        for v in fleet.vehicles:
+            click.echo(f"vehicle {v.vehicle_id}: PX4 SITL instance {v.instance} on {v.url} "
+                       f"(home at the scenario {home})")
+        signal.signal(signal.SIGINT, signal.default_int_handler)  # also when started in the background
+
+        def _terminated(_signum: int, _frame: Any) -> None:
+            raise KeyboardInterrupt
+
+        signal.signal(signal.SIGTERM, _terminated)
+        plain = all(v.vehicle_id == k + 1 for k, v in enumerate(fleet.vehicles))
+        hint = "--px4-sitl" if plain else " ".join(f"--connect {u}" for u in fleet.urls)
+        name = scenario if scenario is not None else ""
+        click.echo(f"ready: gcs-plan upload {name} {hint} --vehicles {len(ids)} --allow-no-landing --fly"
+                   "   (Ctrl-C stops them)".replace("  ", " "))
+        try:
+            while True:
+                for v in fleet.vehicles:
+                    code = v.process.poll()
+                    if code is not None:
+                        fail(f"vehicle {v.vehicle_id}: PX4 SITL instance {v.instance} exited with status "
+                             f"{code}", EXIT_LINK)
+                time.sleep(0.5)
+        except KeyboardInterrupt:
+            click.echo("stopping the SITL instances", err=True)
+            sys.exit(130)
+
+
+def _px4_sitl_urls(n: int) -> tuple[str, ...]:
+    """``--px4-sitl``: PX4 SITL instance i sends to 127.0.0.1:(24550 + i); listen there. (PX4
+    answers only the first address that talks to it: these ports, one per instance, are it.)"""
+    from .sitl import px4_gcs_url
+
+    return tuple(px4_gcs_url(i) for i in range(n))
 
 
 def _separation_summary(plan_result: Any) -> dict | None:
@@ -467,6 +544,7 @@ def _print_arrivals(plan_result: Any, report: Any, as_json: bool) -> None:
 @SCENARIO_ARG
 @click.option("--connect", "urls", multiple=True, metavar="URL", help="A vehicle's link; repeat per vehicle.")
 @click.option("--sitl", is_flag=True, help="ArduPilot SITL instances: instance i on tcp:127.0.0.1:(5760+10i).")
+@PX4_SITL_OPTION
 @click.option("--json", "as_json", is_flag=True, help="Print the arrival report JSON on stdout.")
 @click.option("--solver", type=click.Choice(["dpso", "exact"]), default="dpso", show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
@@ -476,7 +554,7 @@ def _print_arrivals(plan_result: Any, report: Any, as_json: bool) -> None:
 @WIND_OPTION
 @ALLOW_CONFLICTS_OPTION
 @user_errors
-def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, as_json: bool, solver: str,
+def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, px4_sitl: bool, as_json: bool, solver: str,
             seed: int, correct: bool, signing_key: str | None, reserve: float,
             wind: tuple[float, float] | None, allow_conflicts: bool) -> None:
     """Attach to vehicles already flying SCENARIO's plan and follow them to arrival."""
@@ -488,10 +566,11 @@ def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, as_json: b
     from .upload import VehicleReport
 
     sc = load_scenario(scenario)
-    if sitl and urls:
-        fail("--sitl and --connect exclude each other", EXIT_INPUT)
+    _exclusive_links(sitl, px4_sitl, urls)
+    if px4_sitl:
+        urls = _px4_sitl_urls(len(sc.vehicles))
     if not sitl and not urls:
-        fail("monitor needs the vehicles' links: --connect URL ... or --sitl", EXIT_INPUT)
+        fail("monitor needs the vehicles' links: --connect URL ..., --sitl or --px4-sitl", EXIT_INPUT)
     try:
         for u in urls:
             check_url(u)
@@ -567,8 +646,11 @@ def export(scenario: Path | None, fmt: str, out_dir: Path, autopilot: str, solve
 @click.option("--sim-wind", "sim_wind", type=str, default=None, metavar="E,N",
               callback=lambda _ctx, _param, value: None if value is None else _parse_pair(value, "--sim-wind"),
               help="Simulated wind, m/s east,north (where the air moves to), as SIM_WIND_SPD / SIM_WIND_DIR.")
+@click.option("--autopilot", type=click.Choice(["arduplane", "px4"]), default="arduplane", show_default=True,
+              help="px4: PX4 SITL's SIH airplane (--binary: its folder, default $PX4_SITL or "
+                   "shared/px4/); vehicle k is instance k-1, real time only.")
 def sitl(scenario: Path | None, binary: str | None, n_vehicles: int | None, speedup: float,
-         home: str, first: int, sim_wind: tuple[float, float] | None) -> None:
+         home: str, first: int, sim_wind: tuple[float, float] | None, autopilot: str) -> None:
     """Start one ArduPlane SITL per vehicle of SCENARIO until Ctrl-C.
 
     Vehicle k of the scenario (system id = its id) runs as instance FIRST+k-1 on 127.0.0.1,
@@ -584,6 +666,11 @@ def sitl(scenario: Path | None, binary: str | None, n_vehicles: int | None, spee
     ids = [v.id for v in sc.vehicles][: n_vehicles or len(sc.vehicles)]
     if n_vehicles is not None and n_vehicles > len(sc.vehicles):
         fail(f"--vehicles {n_vehicles} but the scenario has {len(sc.vehicles)}", EXIT_INPUT)
+    if autopilot == "px4":
+        if sim_wind is not None:
+            fail("--sim-wind sets ArduPlane's SIM_WIND_*: not available with --autopilot px4", EXIT_INPUT)
+        _sitl_px4(sc, scenario, ids, binary, speedup, home, first)
+        return
     try:
         fleet = start_arduplane(sc, ids, binary=binary, speedup=speedup, home=home,
                                 instances=range(first, first + len(ids)),

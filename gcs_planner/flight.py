@@ -72,6 +72,9 @@ Out = list[tuple[int, Message]]
 
 #: Telemetry rate asked for (per second of the vehicle's clock).
 STREAM_HZ = 5.0
+#: How long to wait for a message whose stream request was refused (ground seconds).
+UNASKED_STREAM_WAIT_S = 3.0
+STREAM_NAMES = {msg_id: name for name, msg_id in FLIGHT_STREAMS.items()}
 #: Ground seconds without any message after which a vehicle's row is marked stale ...
 STALE_AFTER_S = 2.0
 #: ... and after which the flight gives it up (a vehicle clock that stops cannot time out).
@@ -294,6 +297,7 @@ class Flight:
         self.began: float | None = None  # ground time of the first poll
         self._phase_at = 0.0
         self._streams: dict[int, list[int]] = {}
+        self._refused: dict[tuple[int, str], float] = {}  # (vehicle, stream) -> when refused
         self._arming: dict[int, _Arming] = {}
         self._reach = {vid: _Reach() for vid in missions}
         self._hold_until: float | None = None  # vehicle time of the first tracker (start delay)
@@ -409,7 +413,15 @@ class Flight:
             if cmds.op is not None and cmds.op.done:
                 assert cmds.op.outcome is not None
                 if not cmds.op.outcome.ok:
-                    raise FlightError(vid, f"telemetry rate: {cmds.op.outcome.message}")
+                    # a refusal is fine for a message the vehicle sends unasked (PX4 answers
+                    # FAILED for MISSION_CURRENT, which its mission manager sends on every change
+                    # and about once a second): it is awaited, bounded
+                    name = STREAM_NAMES[pending[0]]
+                    since = self._refused.setdefault((vid, name), now)
+                    if name not in self.trackers[vid].seen:
+                        if now - since > UNASKED_STREAM_WAIT_S:
+                            raise FlightError(vid, f"telemetry rate of {name}: {cmds.op.outcome.message}")
+                        continue
                 cmds.op = None
                 pending.pop(0)
             if cmds.op is None and pending:

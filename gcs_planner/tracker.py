@@ -18,7 +18,7 @@ import pymap3d
 from .clock import VehicleClock
 from .coordination import ArrivalDetector, PathTrack, RateLimiter
 from .hold import HoldProgress, HoldState
-from .link.connection import Identity, statustext_of, vehicle_on_ground
+from .link.connection import Identity, StatusTextJoiner, statustext_of, vehicle_on_ground
 from .link.transfer import Message
 from .mission import VehicleMission
 from .plan import Plan
@@ -57,6 +57,8 @@ class VehicleTracker:
         self.statustext: deque[tuple[float, int, str]] = deque(maxlen=20)
         self.t0: float | None = None  # vehicle clock at the synchronised start
         self.push_s: float | None = None  # vehicle clock the push is planned for
+        self.seen: set[str] = set()  # the message types heard from the vehicle
+        self._texts = StatusTextJoiner()
         self.progress_s = 0.0
         self.cross_track = 0.0
         self.current_seq: int | None = None
@@ -78,8 +80,11 @@ class VehicleTracker:
         """Fold in one message from the vehicle's system."""
         self.last_heard = now
         kind = msg.get_type()
+        self.seen.add(kind)
         if kind == "STATUSTEXT":
-            self.statustext.append((now, msg.severity, statustext_of(msg)))
+            whole = self._texts.add(statustext_of(msg), getattr(msg, "id", 0))
+            if whole is not None:  # PX4 sends its longer texts in chunks
+                self.statustext.append((now, msg.severity, whole))
             return
         if msg.get_srcComponent() != self.identity.component_id:
             return

@@ -402,6 +402,7 @@ class ParamRead(Operation):
         super().__init__(target_system, target_component, timing or Timing(answer_timeout_s=1.0, retries=2))
         self.bytewise = bytewise
         self.names = tuple(names)
+        self.bytewise = bytewise
         self.values: dict[str, float] = {}
         self.types: dict[str, int] = {}  # MAV_PARAM_TYPE of each value read
 
