@@ -1062,9 +1062,6 @@ class Autopilot:
     def _param_value(self, name: str) -> mavlink.MAVLink_message:
         names = list(self.params)
         value, ptype = self.params[name]
-        if self.cfg.identity is Identity.PX4 and ptype != _PARAM_REAL32:
-            # PX4 sends integers bytewise: the integer's bytes in the float field
-            value = struct.unpack("<f", struct.pack("<i", int(value)))[0]
         return mavlink.MAVLink_param_value_message(
             self._wire_name(name).encode(), self._to_wire(value, ptype), ptype, len(names), names.index(name)
         )

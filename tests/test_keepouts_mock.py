@@ -21,7 +21,7 @@ from gcs_planner.link import open_links
 from gcs_planner.mission import Autopilot
 from gcs_planner.plan import plan_mission
 from gcs_planner.scenario import load_scenario
-from gcs_planner.upload import upload_plan
+from gcs_planner.upload import UploadOptions, upload_plan
 
 from .fence_flight import fly_into_disc
 from .ports import free_base_port
@@ -41,12 +41,12 @@ def plan(scenario):
     return plan_mission(scenario, solver="exact")
 
 
-def run_upload(plan, fleet, **kw):
+def run_upload(plan, fleet, options=None, **kw):
     links = open_links([f"udpout:127.0.0.1:{fleet.port(k)}" for k in (1, 2, 3, 4)])
     try:
         phases: dict[int, set] = {}
         progress = lambda v, p, d, t: phases.setdefault(v, set()).add(p)  # noqa: E731
-        reports = upload_plan(plan, links, progress=progress)
+        reports = upload_plan(plan, links, options=options, progress=progress)
         keep = upload_fleet_keepouts(plan, {lk.vehicle_id: lk for lk in links}, geofence(plan),
                                      progress=progress, **kw)
         return reports, keep, phases, links
@@ -129,10 +129,12 @@ def test_a_vehicle_outside_its_fence_gets_none_and_is_named(plan, scenario):
 @pytest.mark.timeout(60)
 def test_px4_vehicles_store_fence_and_rally_as_sent_and_get_gf_action(plan, scenario):
     with Fleet(scenario=scenario, base_port=free_base_port(), speedup=20, identity="px4") as fleet:
-        reports, keep, _, links = run_upload(plan, fleet, action=FenceAction.RTL)
+        # PX4 would not start a mission without a landing: allowed, as the CLI's --allow-no-landing
+        reports, keep, _, links = run_upload(plan, fleet, options=UploadOptions(allow_no_landing=True),
+                                             action=FenceAction.RTL)
         for lk in links:
             lk.close()
-        assert all(r.verified for r in reports)
+        assert all(r.verified for r in reports), [r.error for r in reports]
         assert all(k.ok and k.enabled and k.parameters == {"GF_ACTION": 3.0} for k in keep), [k.error for k in keep]
         ap = fleet.autopilots[1]
         assert [(i.frame, i.z) for i in ap.server.rally] == [(6, 120.0)] * 4  # as sent: PX4 keeps it
