@@ -42,3 +42,12 @@ class SeparationError(PlanningError):
     def __init__(self, vehicle_ids: tuple[int, int], message: str) -> None:
         self.vehicle_ids = vehicle_ids
         super().__init__(message)
+
+
+class ElongationError(PlanningError):
+    """A path that cannot be lengthened as its coalition's TOT needs: no orbit or dogleg fits
+    clear of the keep-out discs and inside the area."""
+
+
+class SolverTimeoutError(PlanningError):
+    """The exact solver found no feasible assignment within its time limit."""

@@ -1,6 +1,6 @@
 """Plan -> MAVLink mission items (pure: no sockets, no clock, no files).
 
-The mission contract of DESIGN.md, per vehicle, mission_type 0, frame
+The mission contract of docs/design.md, per vehicle, mission_type 0, frame
 ``MAV_FRAME_GLOBAL_RELATIVE_ALT_INT`` (altitude = the vehicle's altitude layer above home,
 ``VehiclePlan.altitude_m``, held from takeoff to the target; the scenario's ``altitude_m``
 when the plan carries none):
@@ -382,7 +382,7 @@ def vehicle_mission(
     on_ground: bool = True,
     wind_en: Sequence[float] | None = None,
 ) -> VehicleMission:
-    """The mission items of one assigned vehicle of ``plan`` (DESIGN.md's mission contract).
+    """The mission items of one assigned vehicle of ``plan`` (docs/design.md's mission contract).
 
     ``wind_en`` overrides the wind the plan was made for (``plan.wind_en``); in any wind
     but still air every leg gets the airspeed that holds the planned ground speed along it.

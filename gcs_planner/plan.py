@@ -5,7 +5,7 @@ The k best routes of every (vehicle, target) fill the candidate table with their
 chooses are smoothed and checked, and a check that changes the table (a path not clear
 of the keep-outs, or longer than its route) sends the table back to the solver
 (:func:`plan_mission`, :func:`_check_chosen`). Pure: frozen dataclasses and numpy arrays
-in and out, no I/O. ``Plan.to_dict`` gives the plan JSON of DESIGN.md.
+in and out, no I/O. ``Plan.to_dict`` gives the plan JSON of docs/design.md.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from .separation import SeparationReport, separate
 from .smoothing import Path, elongate, smooth
 from .timing import speeds
 
-#: Spacing of the sampled ``path`` in the plan JSON (DESIGN.md: at most 50 m).
+#: Spacing of the sampled ``path`` in the plan JSON (docs/design.md: at most 50 m).
 PATH_SAMPLE_M = 50.0
 
 
@@ -110,7 +110,7 @@ class Plan:
         return tuple(vp for vp in self.vehicles if vp.target_id is not None)
 
     def to_dict(self) -> dict:
-        """The plan JSON contract of DESIGN.md."""
+        """The plan JSON contract of docs/design.md."""
 
         def pts(a: np.ndarray) -> list[list[float]]:
             return np.round(np.asarray(a, dtype=float), 2).tolist()
@@ -377,7 +377,7 @@ def plan_mission(
     wind_en: tuple[float, float] = (0.0, 0.0),
     allow_conflicts: bool = False,
 ) -> Plan:
-    """Plan a scenario end to end (the whole pipeline of DESIGN.md).
+    """Plan a scenario end to end (the whole pipeline of docs/design.md).
 
     ``reserve`` is the share of every speed window held back at each end (default 10 %):
     TOTs and speeds are planned inside ``[v_min + r w, v_max - r w]`` (w the window's width)

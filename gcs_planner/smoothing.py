@@ -36,6 +36,8 @@ from functools import cached_property
 import numpy as np
 from scipy.optimize import brentq
 
+from .errors import ElongationError
+
 TWO_PI = 2.0 * math.pi
 #: Turn angles below this (rad) get the inscribed arc: its length differs from the
 #: corner's by ``R β³ / 12``, far below a nanometre.
@@ -725,7 +727,7 @@ def elongate(
     keepouts: Sequence[tuple[float, float, float]] = (),
     area: tuple[float, float, float, float] | None = None,
 ) -> Path:
-    """Lengthen ``path`` by exactly ``extra_m`` metres, flyably (issue 3; DESIGN.md timing).
+    """Lengthen ``path`` by exactly ``extra_m`` metres, flyably (issue 3; docs/design.md timing).
 
     Used when a coalition's TOT windows (Eq. 9-13) are disjoint: the short member flies
     a known extra distance. Three shapes are tried, in this order:
@@ -769,7 +771,7 @@ def elongate(
         placed = _place(segs, loops, rest, radius, ko, area, margin)
         if placed is not None:
             return _make_path(placed)
-    raise ValueError(
+    raise ElongationError(
         f"cannot elongate the path by {extra:.1f} m: no orbit of radius >= {radius:.1f} m "
         "or dogleg fits on any straight piece clear of the keep-out discs and inside the area"
     )

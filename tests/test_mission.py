@@ -1,4 +1,4 @@
-"""Plan -> mission items: the layout of DESIGN.md, geodesy, spacing, wind legs, comparison."""
+"""Plan -> mission items: the layout of docs/design.md, geodesy, spacing, wind legs, comparison."""
 
 from __future__ import annotations
 
@@ -117,7 +117,7 @@ def test_speed_item_is_the_planned_airspeed(plan):
     vp = plan.vehicle(2)
     m = vehicle_mission(plan, 2)
     sp = m.items[m.speed_seq]
-    assert sp.param1 == 0.0  # airspeed, not ground speed (DESIGN.md)
+    assert sp.param1 == 0.0  # airspeed, not ground speed (docs/design.md)
     assert sp.param2 == pytest.approx(vp.speed_mps, rel=1e-6)
     assert sp.param3 == -1.0  # throttle unchanged
     assert m.tot_s == vp.arrival_s

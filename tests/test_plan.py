@@ -1,4 +1,4 @@
-"""The whole planner pipeline over random scenarios (DESIGN.md's plan invariants)."""
+"""The whole planner pipeline over random scenarios (docs/design.md's plan invariants)."""
 
 from __future__ import annotations
 
@@ -53,7 +53,7 @@ def test_bundled_scenarios_plan(name: str) -> None:
     for v in d["vehicles"]:
         if v["target"] is not None:
             steps = np.linalg.norm(np.diff(np.array(v["path"]), axis=0), axis=1)
-            assert steps.max() <= 50.0 + 1e-6  # DESIGN.md: sampled at most 50 m apart
+            assert steps.max() <= 50.0 + 1e-6  # docs/design.md: sampled at most 50 m apart
 
 
 @settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])

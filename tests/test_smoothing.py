@@ -9,6 +9,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from gcs_planner.errors import ElongationError
 from gcs_planner.smoothing import (
     Path,
     elongate,
@@ -436,5 +437,5 @@ def test_elongate_zero_is_identity_and_bad_values_raise():
 def test_elongate_raises_when_nothing_fits():
     radius = 300.0
     path = smooth(np.array([[0.0, 0.0], [10000.0, 0.0]]), radius)
-    with pytest.raises(ValueError, match="cannot elongate"):
+    with pytest.raises(ElongationError, match="cannot elongate"):  # a PlanningError: exit 2 at the CLI
         elongate(path, 1000.0, radius, [], area=(-1.0, -100.0, 10001.0, 100.0))

@@ -1,4 +1,4 @@
-"""DESIGN.md: mission and link are the only parts of gcs_planner that import pymavlink;
+"""docs/design.md: mission and link are the only parts of gcs_planner that import pymavlink;
 the arrows point one way (cli -> upload -> link -> mission -> plan); the planner core and
 the flight's machines read no clock and start no thread; the mock is an independent peer."""
 
@@ -39,7 +39,7 @@ def test_link_and_mission_do_not_import_upward():
 
 
 def test_the_planner_core_is_pure():
-    """DESIGN.md: the planner core takes and returns dataclasses and arrays; no sockets,
+    """docs/design.md: the planner core takes and returns dataclasses and arrays; no sockets,
     processes, terminal or MAVLink (scenario.py alone reads files: it is the parser)."""
     core = ["scenario.py", "routes.py", "smoothing.py", "timing.py", "plan.py", "coordination.py",
             "errors.py", *(f"assignment/{p.name}" for p in (PKG / "assignment").glob("*.py"))]

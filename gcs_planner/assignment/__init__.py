@@ -4,7 +4,7 @@ The planner hands every solver the same :class:`CandidateTable` (per vehicle, ta
 route: cost and flyable length) and gets back an :class:`Assignment`. A solver is a plain
 function ``CandidateTable -> Assignment``; see :data:`SOLVERS`.
 
-The objective (DESIGN.md) is the sum of the assigned vehicles' route costs plus the cost
+The objective (docs/design.md) is the sum of the assigned vehicles' route costs plus the cost
 of the elongation their coalitions need, subject to: every target gets exactly
 ``uavs_required`` vehicles and a vehicle serves at most one target.
 """

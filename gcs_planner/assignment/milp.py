@@ -28,6 +28,7 @@ import numpy as np
 from scipy.optimize import Bounds, LinearConstraint, milp
 from scipy.sparse import coo_matrix
 
+from ..errors import SolverTimeoutError
 from .table import Assignment, CandidateTable, InfeasibleError, check_feasible, evaluate
 
 _STATUS = {0: "optimal", 1: "limit", 2: "infeasible", 3: "unbounded", 4: "error"}
@@ -57,7 +58,7 @@ def solve_milp(
     solver's value, equal to ``objective`` up to tolerance), ``dual_bound``, ``mip_gap``,
     ``time_s``, ``nodes``, ``variables``, ``constraints``, ``form``. A time limit that
     ends with a feasible solution returns it with ``optimal`` false; one without raises
-    ``TimeoutError``. Raises :class:`InfeasibleError` naming the target when too few
+    :class:`~gcs_planner.errors.SolverTimeoutError`. Raises :class:`InfeasibleError` naming the target when too few
     vehicles have routes (or, without elongation, when no windows can be made to meet).
     """
     check_feasible(table)
@@ -147,7 +148,8 @@ def solve_milp(
         )
     if res.x is None:
         if res.status == 1:
-            raise TimeoutError(f"the MILP found no feasible assignment within {time_limit} s")
+            raise SolverTimeoutError(f"the exact solver (MILP) found no feasible assignment within "
+                                     f"{time_limit:g} s: try --solver dpso")
         raise RuntimeError(f"the MILP failed: {res.message}")
     chosen = np.flatnonzero(res.x[:n_x] > 0.5)
     target = np.full(n_v, -1)

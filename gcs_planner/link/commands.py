@@ -86,7 +86,7 @@ def message_interval(message_id: int, rate_hz: float) -> CommandSpec:
 
 
 def change_speed(airspeed_mps: float) -> CommandSpec:
-    """MAV_CMD_DO_CHANGE_SPEED as airspeed (param1 = 0; DESIGN.md on why not ground speed)."""
+    """MAV_CMD_DO_CHANGE_SPEED as airspeed (param1 = 0; docs/design.md on why not ground speed)."""
     return CommandSpec(mavlink.MAV_CMD_DO_CHANGE_SPEED, (0, airspeed_mps, -1, 0, 0, 0, 0))
 
 

@@ -12,6 +12,7 @@ from gcs_planner.assignment.dpso import solve_dpso
 from gcs_planner.assignment.exact import solve_enumeration
 from gcs_planner.assignment.milp import solve_milp
 from gcs_planner.assignment.synthetic import random_instance, random_table
+from gcs_planner.errors import SolverTimeoutError
 
 from .oracle import brute_force, make_table
 
@@ -188,7 +189,7 @@ def test_milp_time_limit_reports_its_status():
     table = random_table(np.random.default_rng(3), 40, 10, 3, required=np.full(10, 4), heterogeneous=True)
     try:
         result = solve_milp(table, time_limit=0.05)
-    except TimeoutError as err:
+    except SolverTimeoutError as err:  # a planning error: one line at the CLI
         assert "0.05" in str(err)
         return
     assert result.stats["status"] in ("optimal", "limit")
