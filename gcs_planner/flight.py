@@ -66,6 +66,7 @@ from .link.connection import GCS_SYSTEM_ID, Identity, LinkError
 from .link.transfer import Command, Message, Timing
 from .mission import VehicleMission
 from .plan import Plan
+from .separation import flown_minimum
 from .tracker import CORRECTION_INTERVAL_S, VehicleTracker
 
 Out = list[tuple[int, Message]]
@@ -135,10 +136,15 @@ class ArrivalReport:
     coalitions: tuple[tuple[int, tuple[int, ...], float, float | None], ...]  # target, ids, tot, spread
     correcting: bool
     distance_log: dict[int, list[tuple[float, float]]] = field(default_factory=dict)
+    #: the closest pair actually flown from the push on (``separation.Closest.to_dict``), and the
+    #: plan's own closest pair, so the plan's promise can be checked against the flight
+    separation_flown: dict | None = None
+    separation_planned: dict | None = None
 
     def to_dict(self) -> dict:
         return {
             "correction": self.correcting,
+            "separation": {"flown": self.separation_flown, "planned": self.separation_planned},
             "vehicles": [{"id": vid, "arrival_s": None if a is None else round(a, 3)}
                          for vid, a in sorted(self.arrival_s.items())],
             "targets": [{"id": tid, "vehicles": list(ids), "tot_s": round(tot, 3),
@@ -696,5 +702,11 @@ class Flight:
             times = [arrival[v] for v in ids]
             spread = (max(times) - min(times)) if times and all(x is not None for x in times) else None
             coalitions.append((c.target.id, ids, c.tot_s, spread))
+        tracks = {vid: ([f[0] for f in t.flown], [f[1:] for f in t.flown])
+                  for vid, t in self.trackers.items() if t.flown}
+        flown = flown_minimum(tracks, self.plan.scenario.separation)
+        planned = self.plan.separation.worst if self.plan.separation is not None else None
         return ArrivalReport(arrival, tuple(coalitions), self.correct,
-                             {vid: list(t.distance_log) for vid, t in self.trackers.items()})
+                             {vid: list(t.distance_log) for vid, t in self.trackers.items()},
+                             separation_flown=None if flown is None else flown.to_dict(),
+                             separation_planned=None if planned is None else planned.to_dict())

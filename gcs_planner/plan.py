@@ -98,6 +98,9 @@ class Plan:
     reserve: float = 0.0
     wind_en: tuple[float, float] = (0.0, 0.0)  # the wind planned for, m/s east/north
     separation: SeparationReport | None = None  # the 4D check (issue 15)
+    #: what the approach fans changed in the objective (their re-costed routes): ``objective``
+    #: less this is the assignment's own optimum over ``candidates``
+    fan_objective: float = 0.0
 
     def vehicle(self, vehicle_id: int) -> VehiclePlan:
         for vp in self.vehicles:
@@ -437,6 +440,7 @@ def plan_mission(
         scenario=scenario,
         solver=solver,
         objective=result.objective + sep.objective_change,
+        fan_objective=sep.objective_change,
         coalitions=sep.coalitions,
         vehicles=sep.vehicles,
         candidates=candidates,

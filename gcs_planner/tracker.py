@@ -58,6 +58,7 @@ class VehicleTracker:
         self.t0: float | None = None  # vehicle clock at the synchronised start
         self.push_s: float | None = None  # vehicle clock the push is planned for
         self.seen: set[str] = set()  # the message types heard from the vehicle
+        self.flown: list[tuple[float, float, float, float]] = []  # (ground t, e, n, alt AMSL) since the push
         self._texts = StatusTextJoiner()
         self.progress_s = 0.0
         self.cross_track = 0.0
@@ -117,6 +118,9 @@ class VehicleTracker:
             self.progress_s, self.cross_track = self.track.project(pos, self.progress_s)
             self.detector.update(t, pos)
             self.distance_log.append((t, float(np.linalg.norm(pos - self.detector.target))))
+            # where it flew, on the ground's clock (one clock for every vehicle): east, north,
+            # altitude above mean sea level, for the separation actually flown
+            self.flown.append((now, float(e), float(n), msg.alt / 1000.0))
 
     def _mission_current(self, seq: int) -> None:
         previous, self.current_seq = self.current_seq, seq

@@ -84,6 +84,13 @@ def test_coalitions_arrive_together_with_correction_in_wind_from_the_north(plan)
     d = report.to_dict()
     assert {v["id"] for v in d["vehicles"]} == {1, 2, 3, 4}
     assert all("spread_s" in t for t in d["targets"])
+    # the separation actually flown keeps the plan's promise: coalition members meet over their
+    # target, each on its own altitude layer (the tracking tolerance: 10 % of the minimum)
+    flown, planned = d["separation"]["flown"], d["separation"]["planned"]
+    assert planned is not None and planned["margin"] >= 1.0
+    assert flown is not None and flown["margin"] >= 0.9, flown
+    assert flown["horizontal_m"] < plan.scenario.separation.horizontal_m  # they did come close ...
+    assert flown["vertical_m"] >= 0.9 * plan.scenario.separation.vertical_m  # ... one above the other
 
 
 @pytest.mark.parametrize(("wind", "hold_s"), [((0.0, 0.0), 0.0), ((0.0, 8.0), 23.0)], ids=["still", "south-8"])

@@ -149,11 +149,12 @@ def test_a_chosen_route_whose_path_is_not_clear_is_replaced(monkeypatch) -> None
     sc = load_scenario()
     first = plan_mission(sc, solver="exact")
     vp = first.assigned[0]
-    bad = vp.route.waypoints
+    chosen = first.candidates[(vp.id, vp.target_id)][vp.route_index].route  # before any approach fan
+    bad = chosen.waypoints
     check = Keepouts.clear_path
 
     def refuse_that_route(self, path, spacing_m=10.0):
-        if np.allclose(path.start, bad[0]) and path.length_m == pytest.approx(vp.route.length_m, rel=1e-9):
+        if np.allclose(path.start, bad[0]) and path.length_m == pytest.approx(chosen.length_m, rel=1e-9):
             return False
         return check(self, path, spacing_m)
 
@@ -174,8 +175,10 @@ def test_objective_is_the_optimum_over_the_reported_candidates(name: str) -> Non
 
     plan = plan_mission(load_scenario(name), solver="exact")
     table = candidate_table(plan.scenario, plan.candidates, 3, plan.reserve)
-    assert plan.objective == pytest.approx(solve_enumeration(table).objective, rel=1e-9)
+    # the approach fans (separation) re-cost their routes after the assignment: that change apart
+    assert plan.objective - plan.fan_objective == pytest.approx(solve_enumeration(table).objective, rel=1e-9)
+    fanned = {vid for f in (plan.separation.fans if plan.separation else ()) for vid in f.courses_deg}
     for vp in plan.assigned:  # the chosen candidates carry their checked paths' lengths
         chosen = plan.candidates[(vp.id, vp.target_id)][vp.route_index]
-        if vp.elongation_m == 0:
+        if vp.elongation_m == 0 and vp.id not in fanned:
             assert chosen.length_m == vp.path.length_m

@@ -187,7 +187,7 @@ def test_boot_phase_over_udp(make_fleet, make_peer):
 
 @pytest.mark.parametrize("mode", ["atomic", "in-place"])
 def test_abandoned_upload_over_udp_keeps_or_truncates(make_fleet, make_peer, mode):
-    fleet = make_fleet(1, speedup=5, upload=mode)
+    fleet = make_fleet(1, speedup=5, upload=mode, legacy_requests=False)  # asks with _INT
     peer = make_peer(fleet.port(1))
     peer.hello()
     wp = mission(fleet, legacy_items=False)
