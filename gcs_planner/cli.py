@@ -538,6 +538,12 @@ def _print_arrivals(plan_result: Any, report: Any, as_json: bool) -> None:
         t.add_row(str(tid), ", ".join(map(str, ids)), f"{tot:.2f}", arr,
                   "-" if spread is None else f"{spread:.2f}")
     Console().print(t)
+    flown = report.separation_flown
+    if flown is not None:
+        a, b = flown["vehicles"]
+        click.echo(f"closest pair flown: UAV{a}-UAV{b}, {flown['horizontal_m']:.0f} m apart and "
+                   f"{flown['vertical_m']:.0f} m above each other (margin {flown['margin']:.2f} of the "
+                   "scenario's minimum separation)")
 
 
 @main.command()

@@ -16,6 +16,7 @@ estimate (the wind triangle), then clipped to the vehicle's airspeed window.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -231,3 +232,5 @@ class FlightSnapshot:
     correcting: bool = True
     message: str = ""
     elapsed_s: float = 0.0  # ground seconds since the flight began (t_s counts only from the push)
+    #: the closest pair now (``separation.Closest``: horizontal, vertical, margin to the minimum)
+    closest: Any = None

@@ -58,6 +58,8 @@ def render(snap: FlightSnapshot) -> Group:
         ct.add_row(str(c.target_id), ", ".join(map(str, c.vehicle_ids)), f"{c.tot_s:.1f}",
                    _f(c.arrival_s, ".1f"), _f(c.predicted_spread_s, ".2f"), _f(c.measured_spread_s, ".2f"))
     parts: list = [head, vt, ct]
+    if snap.closest is not None:
+        parts.append(Text(closest_line(snap.closest), style="green" if snap.closest.separated else "bold red"))
     if snap.message:
         parts.append(Text(snap.message, style="yellow"))
     notes = [f"UAV{v.id}: {v.status_text}" for v in snap.vehicles if v.status_text]
@@ -82,7 +84,16 @@ def plain_lines(snap: FlightSnapshot) -> list[str]:
     for c in snap.coalitions:
         out.append(f"  target {c.target_id} tot {c.tot_s:.1f} s predicted spread "
                    f"{_f(c.predicted_spread_s, '.2f')} s")
+    if snap.closest is not None:
+        out.append(f"  {closest_line(snap.closest)}")
     return out
+
+
+def closest_line(c) -> str:
+    """The closest pair now, against the scenario's minimum separation."""
+    a, b = c.vehicles
+    return (f"closest pair UAV{a}-UAV{b}: {c.horizontal_m:.0f} m apart, {c.vertical_m:.0f} m above each "
+            f"other (margin {c.margin:.2f}{'' if c.separated else ', BELOW THE MINIMUM'})")
 
 
 class Dashboard:

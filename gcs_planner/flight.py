@@ -66,6 +66,7 @@ from .link.connection import GCS_SYSTEM_ID, Identity, LinkError
 from .link.transfer import Command, Message, Timing
 from .mission import VehicleMission
 from .plan import Plan
+from .separation import current as current_separation
 from .separation import flown_minimum
 from .tracker import CORRECTION_INTERVAL_S, VehicleTracker
 
@@ -688,10 +689,14 @@ class Flight:
                 measured_spread_s=float(max(done) - min(done)) if len(done) == len(ids) else None,
             ))
         t_any = next((t for t in (tr.now_s(now) for tr in self.trackers.values()) if t is not None), None)
+        here = {vid: (float(tr.pos[0]), float(tr.pos[1]), tr.alt_amsl_m) for vid, tr in self.trackers.items()
+                if tr.pos is not None and tr.alt_amsl_m is not None and tr.last_heard is not None
+                and now - tr.last_heard <= STALE_AFTER_S}
         return FlightSnapshot(t_s=t_any or 0.0, phase=self.phase.value, vehicles=tuple(rows),
                               coalitions=tuple(coalitions), correcting=self.correct,
                               message=self.message,
-                              elapsed_s=0.0 if self.began is None else now - self.began)
+                              elapsed_s=0.0 if self.began is None else now - self.began,
+                              closest=current_separation(here, self.plan.scenario.separation))
 
     def report(self) -> ArrivalReport:
         arrival = {vid: (t.detector.best_t if t.detector.arrived else None)

@@ -58,6 +58,7 @@ class VehicleTracker:
         self.t0: float | None = None  # vehicle clock at the synchronised start
         self.push_s: float | None = None  # vehicle clock the push is planned for
         self.seen: set[str] = set()  # the message types heard from the vehicle
+        self.alt_amsl_m: float | None = None
         self.flown: list[tuple[float, float, float, float]] = []  # (ground t, e, n, alt AMSL) since the push
         self._texts = StatusTextJoiner()
         self.progress_s = 0.0
@@ -108,6 +109,7 @@ class VehicleTracker:
         self.fixes += 1
         self.pos = pos
         self.relative_alt_m = msg.relative_alt / 1000.0
+        self.alt_amsl_m = msg.alt / 1000.0
         self.ground_vel = np.array([msg.vy, msg.vx]) / 100.0  # east, north
         w = self.wind_estimate()
         self.wind = w if self.wind is None else self.wind + WIND_SMOOTHING * (w - self.wind)

@@ -71,3 +71,18 @@ def test_plain_lines_come_periodically_in_every_phase_before_the_push() -> None:
     assert out.count("phase=holding") == 30
     assert out.count("phase=aligning") == 6
     assert out.count("phase=streams") == 1
+
+
+def test_the_closest_pair_is_shown_and_marked_when_below_the_minimum():
+    from gcs_planner.coordination import FlightSnapshot
+    from gcs_planner.dashboard import plain_lines
+    from gcs_planner.scenario import Separation
+    from gcs_planner.separation import current
+
+    minimum = Separation(horizontal_m=300.0, vertical_m=100.0)
+    apart = current({1: (0.0, 0.0, 1000.0), 2: (50.0, 0.0, 1120.0), 3: (5000.0, 0.0, 1000.0)}, minimum)
+    snap = FlightSnapshot(t_s=1.0, phase="enroute", vehicles=(), coalitions=(), closest=apart)
+    line = plain_lines(snap)[-1]
+    assert "UAV1-UAV2" in line and "50 m apart" in line and "120 m above" in line and "BELOW" not in line
+    close = current({1: (0.0, 0.0, 1000.0), 2: (50.0, 0.0, 1040.0)}, minimum)
+    assert "BELOW THE MINIMUM" in plain_lines(FlightSnapshot(1.0, "enroute", (), (), closest=close))[-1]
