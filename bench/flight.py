@@ -3,6 +3,10 @@
     python bench/flight.py [--seeds 3] [--wind 0,8] [--speedup 50] [--still-air-plan] [--no-align]
                            [--clock real|sim] [--loss 0.0]
     python bench/flight.py --autopilot px4 [--seeds 1] [--reserve 0.3]
+    python bench/flight.py --autopilot arduplane [--seeds 3] [--wind 0,8] [--open-loop] ...
+
+``--autopilot arduplane`` runs ``bench/flight_arduplane.py`` (its options follow): the same
+missions on four ArduPlane SITL instances and on the mock, side by side, through the CLI.
 
 ``--autopilot px4`` flies ``missions/px4-sih-4v2t.json`` on four PX4 SITL SIH airplanes instead
 (``gcs_planner.sitl.start_px4``, instances 0-3, fresh each run, in still air and real time:
@@ -113,6 +117,11 @@ def main_px4(seeds: int, reserve: float) -> None:
 
 
 def main() -> None:
+    if sys.argv[1:3] == ["--autopilot", "arduplane"]:
+        from bench.flight_arduplane import main as main_arduplane
+
+        sys.argv = [sys.argv[0], *sys.argv[3:]]
+        return main_arduplane()
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--wind", default="0,8", help="wind speeds, m/s, comma-separated")
@@ -123,7 +132,8 @@ def main() -> None:
     ap.add_argument("--clock", choices=["real", "sim"], default="real",
                     help="real: UDP in real time at --speedup; sim: one process, simulated clock")
     ap.add_argument("--loss", type=float, default=0.0, help="with --clock sim: datagram loss each way")
-    ap.add_argument("--autopilot", choices=["mock", "px4"], default="mock")
+    ap.add_argument("--autopilot", choices=["mock", "px4", "arduplane"], default="mock",
+                    help="arduplane: first on the command line, then bench/flight_arduplane.py's options")
     ap.add_argument("--reserve", type=float, default=0.3, help="with --autopilot px4: the plan's reserve")
     args = ap.parse_args()
     if args.autopilot == "px4":

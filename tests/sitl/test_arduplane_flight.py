@@ -3,7 +3,7 @@ refusals while the EKF settles), takeoff from a home far from the start, the hol
 push, the in-flight correction, the arrival report; wind; Ctrl-C leaving every vehicle in LOITER.
 
 Bounds here are generous (a flight runs at a speedup that keeps CI short, on a loaded machine);
-``bench/flight_sitl.py`` carries the figures.
+``bench/flight.py --autopilot arduplane`` carries the figures.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Arrival spread on real ArduPlane SITL, beside the mock flying the same missions.
 
-    python bench/flight_sitl.py [--seeds 3] [--wind 0,8] [--speedup 10] [--home origin]
-                                [--plan-wind] [--open-loop] [--no-mock] [--out DIR]
+    python bench/flight.py --autopilot arduplane [--seeds 3] [--wind 0,8] [--speedup 10] [--home origin]
+                                              [--plan-wind] [--open-loop] [--no-mock] [--out DIR]
 
 For each seed a scenario that fits ArduPlane's plane model is drawn (seed 0 is the bundled
 ``sitl-4v2t``; the others are random: vehicles west, targets east, threats and keep-out discs
