@@ -91,6 +91,9 @@ MAV_TYPE_FIXED_WING = mavlink.MAV_TYPE_FIXED_WING
 
 #: Minimum climb pitch of the fixed-wing takeoff item (degrees, param1).
 TAKEOFF_PITCH_DEG = 15.0
+#: Altitude of the takeoff item (m above home; ArduPlane's TKOFF_ALT default): the vehicle
+#: climbs the rest towards its start and round its hold loiter there.
+TAKEOFF_ALT_M = 50.0
 #: Hold loiter radius in minimum turn radii: a circle flown at the full turn rate has no
 #: rate left to hold it in wind or in a gust, and drifts outward (so would the push timing).
 HOLD_RADIUS_FACTOR = 1.35
@@ -415,7 +418,10 @@ def vehicle_mission(
     if autopilot.home_item:
         add(CMD_WAYPOINT, vp.vehicle.position, z=0.0)
     if on_ground:
-        add(CMD_TAKEOFF, vp.vehicle.position, param1=TAKEOFF_PITCH_DEG)
+        # climb out only to TAKEOFF_ALT_M: the rest of the climb is flown on the way to the start
+        # and round the hold at the start, not straight out along the runway heading for
+        # kilometres (through a keep-out disc, and the fence, on a high mission)
+        add(CMD_TAKEOFF, vp.vehicle.position, z=min(alt, f32(TAKEOFF_ALT_M)), param1=TAKEOFF_PITCH_DEG)
     add(CMD_WAYPOINT, start, param2=accept)
     hold_radius = loiter_radius(HOLD_RADIUS_FACTOR * radius)
     centre = hold_centre(start, float(vp.path.heading_at(0.0)), hold_radius)

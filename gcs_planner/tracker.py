@@ -32,6 +32,10 @@ HOLD_RADII = 2.5
 WIND_SMOOTHING = 0.1
 
 
+#: How far from the hold's altitude (m) a vehicle still counts as holding.
+HOLD_ALT_TOL_M = 15.0
+
+
 class VehicleTracker:
     """Telemetry of one vehicle as it arrives (see the module docstring)."""
 
@@ -176,8 +180,13 @@ class VehicleTracker:
         return off, climb
 
     def holding(self) -> bool:
+        """On its hold item, near the hold circle, and at the hold's altitude (the climb after a
+        low takeoff is finished round the hold)."""
         off = self.hold_offset_m()
         if off is None or self.current_seq != self.mission.hold_seq:
+            return False
+        alt = self.mission.items[self.mission.hold_seq].z
+        if self.relative_alt_m is not None and abs(self.relative_alt_m - alt) > max(HOLD_ALT_TOL_M, 0.05 * alt):
             return False
         return off <= HOLD_RADII * self.vehicle.turn_radius() + 50
 

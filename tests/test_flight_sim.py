@@ -183,7 +183,7 @@ def test_a_vehicle_far_from_its_start_is_given_the_time_its_distance_takes(plan)
     report, *_ = sim_flight(plan, airborne=False, fleet_scenario=far_from_start(plan, 1, 8000.0),
                             correct=False, on_snapshot=on_snapshot, stream_hz=1.0)
     assert all(a is not None for a in report.arrival_s.values())
-    assert phases_at["aligning"] - phases_at["holding"] > 300.0  # flew to its start for minutes
+    assert phases_at["aligning"] - phases_at["holding"] > 150.0  # 8 km: past the old fixed 120 s
     text = out.getvalue()
     assert text.count("phase=holding") >= (phases_at["aligning"] - phases_at["holding"]) // 30 - 1
     assert text.count("phase=arming") >= 1 and text.count("phase=aligning") >= 2

@@ -18,6 +18,7 @@ from gcs_planner.mission import (
     FRAME,
     FRAME_NONE,
     POSITIONAL,
+    TAKEOFF_ALT_M,
     Autopilot,
     acceptance_radius,
     airspeed_for,
@@ -131,17 +132,20 @@ def test_positions_go_through_the_scenario_origin(plan):
     assert np.allclose(local(plan, m.items[m.target_seq]), vp.path.end, atol=0.02)
     target = plan.scenario.target(vp.target_id)
     assert np.allclose(local(plan, m.items[m.target_seq]), target.position, atol=0.02)
-    assert all(it.z == vp.altitude_m for it in m.items if it.command != CMD_CHANGE_SPEED)
+    assert all(it.z == vp.altitude_m for it in m.items if it.command not in (CMD_CHANGE_SPEED, CMD_TAKEOFF))
+    # the takeoff climbs out to 50 m only: the rest is climbed on the way and round the hold
+    assert [it.z for it in m.items if it.command == CMD_TAKEOFF] == [min(vp.altitude_m, TAKEOFF_ALT_M)]
 
 
 def test_each_vehicle_holds_its_own_altitude_layer_to_the_target(plan):
-    """Issue 15: the layer of the plan is the altitude of every positional item but home."""
+    """Issue 15: the layer of the plan is the altitude of every positional item but home and the
+    takeoff (which climbs out to TAKEOFF_ALT_M)."""
     for c in plan.coalitions:
         alts = []
         for vid in c.vehicle_ids:
             vp = plan.vehicle(vid)
             m = vehicle_mission(plan, vid, Autopilot.ARDUPILOT)
-            zs = {it.z for it in m.items[1:] if it.command != CMD_CHANGE_SPEED}
+            zs = {it.z for it in m.items[1:] if it.command not in (CMD_CHANGE_SPEED, CMD_TAKEOFF)}
             assert zs == {np.float32(vp.altitude_m)}
             alts.append(vp.altitude_m)
         assert len(set(alts)) == len(alts)  # coalition members never share a layer
