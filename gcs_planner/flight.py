@@ -707,7 +707,8 @@ class Flight:
             times = [arrival[v] for v in ids]
             spread = (max(times) - min(times)) if times and all(x is not None for x in times) else None
             coalitions.append((c.target.id, ids, c.tot_s, spread))
-        tracks = {vid: ([f[0] for f in t.flown], [f[1:] for f in t.flown])
+        base = min((t.flown[0][0] for t in self.trackers.values() if t.flown), default=0.0)
+        tracks = {vid: ([f[0] - base for f in t.flown], [f[1:] for f in t.flown])  # s since the push
                   for vid, t in self.trackers.items() if t.flown}
         flown = flown_minimum(tracks, self.plan.scenario.separation)
         planned = self.plan.separation.worst if self.plan.separation is not None else None
