@@ -56,6 +56,9 @@ from .mission import (
 from .plan import Plan
 
 MAV_MISSION_OPERATION_CANCELLED = mavlink.MAV_MISSION_OPERATION_CANCELLED
+#: Seconds to wait before looking again at an atomic autopilot's mission whose count did not
+#: match right after an accepted upload.
+ATOMIC_SETTLE_S = 1.0
 MISSION = mavlink.MAV_MISSION_TYPE_MISSION
 
 #: progress(vehicle_id, phase, done, total); phases: ready, limits, upload, verify, verified, failed
@@ -294,6 +297,18 @@ def verified_upload_task(
         if not outcome.ok:
             why = f"{outcome.message}; then {got.message}"
         yield from _fail(link, vid, ident.autopilot, why, opts, mission_type)
+    if (outcome.ok and not ident.autopilot.in_place and len(down.items) != len(items)
+            and mission_type == MISSION):
+        # PX4 swaps the new mission in once the upload completes (its dataman, asynchronously):
+        # a download asked for at once once still showed the old one (0 items after a clear,
+        # in CI on a loaded machine). Look again, once, a moment later.
+        yield WaitFor(lambda: False, ATOMIC_SETTLE_S)
+        down = Download(vid, ident.component_id, opts.timing, mission_type)
+        got = yield Run(link, down, on_progress=lambda d, t: report("verify", d, t))
+        resends += down.resends
+        if not got.ok:
+            yield from _fail(link, vid, ident.autopilot, f"uploaded but not verified: {got.message}",
+                             opts, mission_type)
     diff = mission_differences(items, down.items, ident.autopilot)
     if diff:
         more = f" (and {len(diff) - 1} more differences)" if len(diff) > 1 else ""
