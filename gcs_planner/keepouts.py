@@ -129,7 +129,12 @@ def upload_keepouts(
 
     try:
         pos = link.latest("GLOBAL_POSITION_INT")
-        known = pos is not None and (pos[0].lat, pos[0].lon) != (0, 0)  # 0, 0: no position fix yet
+        gps = link.latest("GPS_RAW_INT")
+        # a position is known once the GPS has a 3D fix (a freshly booted ArduPlane reports one
+        # thousands of km off before); a vehicle that sends no GPS_RAW_INT is taken at its word,
+        # but for 0, 0 (no position yet)
+        fixed = gps is None or gps[0].fix_type >= 3
+        known = pos is not None and fixed and (pos[0].lat, pos[0].lon) != (0, 0)
         if fence and enable and position_breach is not None and known:
             why = position_breach(pos[0].lat / 1e7, pos[0].lon / 1e7)
             if why:

@@ -50,8 +50,9 @@ def test_four_arduplanes_take_off_far_from_their_starts_and_arrive_together(ardu
     for t in report["targets"]:  # together, and near the time planned for them
         for vid in t["vehicles"]:
             assert abs(arrivals[vid] - t["tot_s"]) < 0.1 * t["tot_s"]
-    # the plain dashboard (stderr is not a terminal) kept printing while they armed and flew
-    assert out.stderr.count("phase=") >= 10
+    # the plain dashboard (stderr is not a terminal) printed in every phase, not only from the push
+    printed = {line.split("phase=")[1].split()[0] for line in out.stderr.splitlines() if "phase=" in line}
+    assert {"streams", "arming", "holding", "aligning", "enroute", "done"} <= printed, printed
 
 
 def _modes(fleet) -> dict[int, int]:
