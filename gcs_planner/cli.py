@@ -395,9 +395,6 @@ def _sitl_px4(sc: Any, scenario: Path | None, ids: list[int], binary: str | None
               home: str, first: int) -> None:
     """``gcs-plan sitl --autopilot px4``: one PX4 SITL (SIH airplane) per vehicle until Ctrl-C
     (or SIGTERM: PX4 does not exit with the process that started it, so both stop them)."""
-    import signal
-    import time
-
     from .sitl import SitlError, start_px4
 
     if speedup != 1.0:
@@ -409,32 +406,41 @@ def _sitl_px4(sc: Any, scenario: Path | None, ids: list[int], binary: str | None
         fleet = start_px4(sc, ids, start_script=binary, home=home)
     except SitlError as err:
         fail(str(err), EXIT_INPUT)
+    plain = all(v.vehicle_id == k + 1 for k, v in enumerate(fleet.vehicles))
+    hint = "--px4-sitl" if plain else " ".join(f"--connect {u}" for u in fleet.urls)
+    _serve_sitl(fleet, "PX4", f"home at the scenario {home}",
+                f"gcs-plan upload {scenario or ''} {hint} --vehicles {len(ids)} --allow-no-landing --fly")
+
+
+def _serve_sitl(fleet: Any, kind: str, where: str, ready: str) -> None:
+    """Wait until every SITL instance of ``fleet`` listens, print their links and ``ready``, then
+    watch them until Ctrl-C or SIGTERM (exit 130), or one exits (exit 1); always stop them all."""
+    import signal
+    import time
+
+    from .sitl import SitlError
+
     with fleet:
         try:
             fleet.wait_ready(30.0)
         except SitlError as err:
             fail(str(err), EXIT_LINK)
         for v in fleet.vehicles:
-            click.echo(f"vehicle {v.vehicle_id}: PX4 SITL instance {v.instance} on {v.url} "
-                       f"(home at the scenario {home})")
+            click.echo(f"vehicle {v.vehicle_id}: {kind} SITL instance {v.instance} on {v.url} ({where})")
         signal.signal(signal.SIGINT, signal.default_int_handler)  # also when started in the background
 
         def _terminated(_signum: int, _frame: Any) -> None:
             raise KeyboardInterrupt
 
-        signal.signal(signal.SIGTERM, _terminated)
-        plain = all(v.vehicle_id == k + 1 for k, v in enumerate(fleet.vehicles))
-        hint = "--px4-sitl" if plain else " ".join(f"--connect {u}" for u in fleet.urls)
-        name = scenario if scenario is not None else ""
-        click.echo(f"ready: gcs-plan upload {name} {hint} --vehicles {len(ids)} --allow-no-landing --fly"
-                   "   (Ctrl-C stops them)".replace("  ", " "))
+        signal.signal(signal.SIGTERM, _terminated)  # PX4 does not exit with its parent: stop it here
+        click.echo(f"ready: {' '.join(ready.split())}   (Ctrl-C stops them)")
         try:
             while True:
                 for v in fleet.vehicles:
                     code = v.process.poll()
                     if code is not None:
-                        fail(f"vehicle {v.vehicle_id}: PX4 SITL instance {v.instance} exited with status "
-                             f"{code}", EXIT_LINK)
+                        fail(f"vehicle {v.vehicle_id}: {kind} SITL instance {v.instance} exited with "
+                             f"status {code}", EXIT_LINK)
                 time.sleep(0.5)
         except KeyboardInterrupt:
             click.echo("stopping the SITL instances", err=True)
@@ -663,8 +669,6 @@ def sitl(scenario: Path | None, binary: str | None, n_vehicles: int | None, spee
     each in its own temporary folder with fresh parameters; the command prints the links,
     then waits. With the default --instance 0, `gcs-plan upload SCENARIO --sitl` finds them.
     """
-    import time
-
     from .scenario import load_scenario
     from .sitl import SitlError, sim_wind_params, start_arduplane
 
@@ -683,27 +687,7 @@ def sitl(scenario: Path | None, binary: str | None, n_vehicles: int | None, spee
                                 params=None if sim_wind is None else sim_wind_params(sim_wind))
     except SitlError as err:
         fail(str(err), EXIT_INPUT)
-    with fleet:
-        try:
-            fleet.wait_ready(30.0)
-        except SitlError as err:
-            fail(str(err), EXIT_LINK)
-        for v in fleet.vehicles:
-            click.echo(f"vehicle {v.vehicle_id}: ArduPlane SITL instance {v.instance} on {v.url} "
-                       f"(home at the scenario {home}, speedup {speedup:g}"
-                       + ("" if sim_wind is None else f", wind {sim_wind[0]:g},{sim_wind[1]:g} m/s") + ")")
-        hint = "--sitl" if first == 0 else " ".join(f"--connect {u}" for u in fleet.urls)
-        name = scenario if scenario is not None else ""
-        click.echo(f"ready: gcs-plan upload {name} {hint} --vehicles {len(ids)} --fly   (Ctrl-C stops them)"
-                   .replace("  ", " "))
-        try:
-            while True:
-                for v in fleet.vehicles:
-                    code = v.process.poll()
-                    if code is not None:
-                        fail(f"vehicle {v.vehicle_id}: SITL instance {v.instance} exited with status {code}",
-                             EXIT_LINK)
-                time.sleep(0.5)
-        except KeyboardInterrupt:
-            click.echo("stopping the SITL instances", err=True)
-            sys.exit(130)
+    wind = "" if sim_wind is None else f", wind {sim_wind[0]:g},{sim_wind[1]:g} m/s"
+    hint = "--sitl" if first == 0 else " ".join(f"--connect {u}" for u in fleet.urls)
+    _serve_sitl(fleet, "ArduPlane", f"home at the scenario {home}, speedup {speedup:g}{wind}",
+                f"gcs-plan upload {scenario or ''} {hint} --vehicles {len(ids)} --fly")
