@@ -538,7 +538,13 @@ def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radiu
             pivot = original.starts[i] + half * u
             tail = smooth(np.vstack([pivot, fanned[k:]]), radius_m)
             expect = float(np.linalg.norm(fanned[k] - pivot) + np.linalg.norm(np.diff(fanned[k:], axis=0), axis=1).sum())
+            # the head is the original only if it is as long as the route up to the pivot
+            # (not so where the original made up a length mismatch before the pivot)
+            head = math.fsum(original.lengths[:i].tolist()) + half
+            head_route = float(np.linalg.norm(np.diff(fanned[:k], axis=0), axis=1).sum()
+                               + np.linalg.norm(pivot - fanned[k - 1]))
             if (np.allclose(tail.start, pivot, atol=1e-6) and abs(tail.length_m - expect) <= 1e-6 * expect
+                    and abs(head - head_route) <= 1e-6 * max(head_route, radius_m)
                     and abs(math.remainder(float(tail.headings[0]) - float(original.headings[i]), 2 * math.pi)) < 1e-9):
                 if not clear(tail):
                     return None

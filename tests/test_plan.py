@@ -62,6 +62,32 @@ def test_random_scenarios_plan(sc) -> None:
     check_plan(plan_mission(sc, solver="exact"))
 
 
+def test_a_fanned_approach_keeps_the_route_length() -> None:
+    """Hypothesis found it (CI, 2026-12-14): vehicle 3's route overshoots target 1 and turns
+    back; its approach is fanned, and the fanned path was spliced onto a head of the original
+    smoothing that was 110 m longer than the route up to the splice (the original had made
+    up a mismatch there). A spliced head must be as long as the route it replaces."""
+    from gcs_planner.scenario import parse_scenario
+
+    def uav(i, x, y):
+        return {"id": i, "x": x, "y": y, "heading_deg": 0.0, "v_min": 18.0, "v_max": 26.0,
+                "max_turn_rate_deg_s": 6.0}
+
+    sc = parse_scenario({
+        "name": "overshoot", "origin": {"lat": 47.4, "lon": 8.5}, "area_m": [0, 0, 20000, 20000],
+        "altitude_m": 600.0,
+        "threats": [{"id": i, "x": x, "y": y, "power": 1.0} for i, x, y in
+                    [("T0", 10000.0, 4656.25), ("T1", 3500.0, 500.0), ("T2", 3500.0, 500.0),
+                     ("T3", 8375.0, 19500.0), ("T4", 16500.0, 500.0)]],
+        "vehicles": [uav(1, 600.0, 19400.0), uav(2, 600.0, 600.0), uav(3, 600.0, 10000.0)],
+        "targets": [{"id": 1, "x": 18000.0, "y": 10000.0, "uavs_required": 2},
+                    {"id": 2, "x": 19400.0, "y": 600.0, "uavs_required": 1}],
+    })
+    plan = plan_mission(sc, solver="exact")
+    assert plan.separation is not None and plan.separation.fans  # the approach is fanned
+    check_plan(plan)
+
+
 def _walled(second_vehicle_free: bool):
     from gcs_planner.scenario import parse_scenario
 
