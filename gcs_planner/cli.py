@@ -397,18 +397,16 @@ def _sitl_px4(sc: Any, scenario: Path | None, ids: list[int], binary: str | None
     (or SIGTERM: PX4 does not exit with the process that started it, so both stop them)."""
     from .sitl import SitlError, start_px4
 
-    if speedup != 1.0:
-        fail("PX4 SITL's SIH runs in real time only: --speedup must be 1", EXIT_INPUT)
     if first != 0:
         fail("PX4 makes instance I system id I+1: vehicle k is instance k-1, --instance does not apply",
              EXIT_INPUT)
     try:
-        fleet = start_px4(sc, ids, start_script=binary, home=home)
+        fleet = start_px4(sc, ids, start_script=binary, home=home, speedup=speedup)
     except SitlError as err:
         fail(str(err), EXIT_INPUT)
     plain = all(v.vehicle_id == k + 1 for k, v in enumerate(fleet.vehicles))
     hint = "--px4-sitl" if plain else " ".join(f"--connect {u}" for u in fleet.urls)
-    _serve_sitl(fleet, "PX4", f"home at the scenario {home}",
+    _serve_sitl(fleet, "PX4", f"home at the scenario {home}, speedup {speedup:g}",
                 f"gcs-plan upload {scenario or ''} {hint} --vehicles {len(ids)} --allow-no-landing --fly")
 
 
@@ -443,6 +441,10 @@ def _serve_sitl(fleet: Any, kind: str, where: str, ready: str) -> None:
                              f"status {code}", EXIT_LINK)
                 time.sleep(0.5)
         except KeyboardInterrupt:
+            # a second Ctrl-C (or a SIGTERM after it) must not cut the stop short: PX4
+            # instances left running would hold their ports and lock files
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
             click.echo("stopping the SITL instances", err=True)
             sys.exit(130)
 

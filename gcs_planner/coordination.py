@@ -15,7 +15,8 @@ estimate (the wind triangle), then clipped to the vehicle's airspeed window.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -139,6 +140,96 @@ class RateLimiter:
         """Send the next value whatever it is: the vehicle's own target has changed (a
         mission speed item overrides the last commanded airspeed)."""
         self.last_t, self.last_value = -np.inf, np.nan
+
+
+#: A vehicle short of (or above) its commanded airspeed by more than this (m/s) ...
+REACH_GAP_MPS = 0.5
+#: ... for this long (vehicle seconds: several airspeed time constants) cannot fly it: it
+#: reaches what it flew over the last REACH_WINDOW_S of that stretch.
+REACH_SETTLE_S = 15.0
+REACH_WINDOW_S = 5.0
+#: Inside the gap, the mean of (flown - commanded) is its airspeed bias: learnt once a command
+#: has stood BIAS_SETTLE_S (the response has settled), averaged over about BIAS_TAU_S.
+BIAS_SETTLE_S = 6.0
+BIAS_TAU_S = 20.0
+BIAS_CHANGE_MPS = 0.3  # a command moved by this much is a new command
+
+
+@dataclass
+class AirspeedReach:
+    """The airspeeds a vehicle is *seen* to fly under our commands, inside ``[v_min, v_max]``.
+
+    An autopilot may not fly every airspeed it accepts, nor exactly the one commanded. PX4's
+    SIH airplane on its hold circle, commanded 13 m/s, flies about 11.3 (a ceiling), and
+    commanded 10.55 it flies about 10.7 (a bias). Two things are learnt from ``(t,
+    commanded, airspeed)`` (vehicle seconds):
+
+    - a ceiling ``hi`` (floor ``lo``): a vehicle more than :data:`REACH_GAP_MPS` short of
+      (above) its command for :data:`REACH_SETTLE_S` reaches only the most (least) it flew over
+      the last :data:`REACH_WINDOW_S`; flying past that later moves it back;
+    - a ``bias``: the mean of flown minus commanded airspeed, inside the gap, once a command
+      has stood :data:`BIAS_SETTLE_S`.
+
+    :attr:`window` is what the timing (the push, the coalition's arrival) may plan on, and
+    :meth:`command_for` the command that flies a wanted airspeed. Pure.
+    """
+
+    v_min: float
+    v_max: float
+    lo: float = np.nan
+    hi: float = np.nan
+    bias: float = 0.0
+    _side: int = 0  # the current stretch: +1 short of the command, -1 above it, 0 on it
+    _since: float = 0.0
+    _recent: deque = field(default_factory=deque)  # (t, airspeed) of the stretch's last seconds
+    _cmd: float = np.nan  # the standing command and since when
+    _cmd_since: float = 0.0
+    _last_t: float | None = None
+
+    def __post_init__(self) -> None:
+        self.lo = self.v_min if np.isnan(self.lo) else self.lo
+        self.hi = self.v_max if np.isnan(self.hi) else self.hi
+
+    @property
+    def window(self) -> tuple[float, float]:
+        """The airspeeds it flies when commanded anything in ``[v_min, v_max]``."""
+        lo = max(self.lo, min(self.v_min + self.bias, self.hi))
+        hi = min(self.hi, max(self.v_max + self.bias, lo))
+        return lo, max(lo, hi)
+
+    def command_for(self, airspeed: float) -> float:
+        """The command (inside ``[v_min, v_max]``) that flies ``airspeed``, bias taken off."""
+        return float(np.clip(airspeed - self.bias, self.v_min, self.v_max))
+
+    def update(self, t: float, commanded: float | None, airspeed: float) -> bool:
+        """Fold in one airspeed reading; True when the window changed."""
+        before = self.window
+        dt = 0.0 if self._last_t is None else max(t - self._last_t, 0.0)
+        self._last_t = t
+        if commanded is None:
+            return False
+        if airspeed > self.hi:  # flown faster than it was thought to reach
+            self.hi = min(airspeed, self.v_max)
+        if airspeed < self.lo:
+            self.lo = max(airspeed, self.v_min)
+        side = 1 if airspeed < commanded - REACH_GAP_MPS else (-1 if airspeed > commanded + REACH_GAP_MPS else 0)
+        if side != self._side:
+            self._side, self._since = side, t
+            self._recent.clear()
+        self._recent.append((t, airspeed))
+        while self._recent[0][0] < t - REACH_WINDOW_S:
+            self._recent.popleft()
+        if side and t - self._since >= REACH_SETTLE_S:
+            flown = [a for _, a in self._recent]
+            if side == 1:
+                self.hi = float(np.clip(max(flown), self.lo, self.hi))
+            else:
+                self.lo = float(np.clip(min(flown), self.lo, self.hi))
+        if not abs(commanded - self._cmd) < BIAS_CHANGE_MPS:
+            self._cmd, self._cmd_since = commanded, t
+        elif side == 0 and t - self._cmd_since >= BIAS_SETTLE_S:
+            self.bias += min(dt / BIAS_TAU_S, 1.0) * ((airspeed - commanded) - self.bias)
+        return self.window != before
 
 
 @dataclass

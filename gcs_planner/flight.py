@@ -43,6 +43,7 @@ from enum import Enum
 import numpy as np
 
 from .coordination import (
+    AirspeedReach,
     CoalitionStatus,
     FlightSnapshot,
     VehicleStatus,
@@ -50,7 +51,7 @@ from .coordination import (
     ground_speed_for,
     speed_command,
 )
-from .hold import FINAL_S, HoldProgress, hold_airspeed, push_delay
+from .hold import FINAL_S, HoldProgress, arc_time, hold_airspeed, push_delay
 from .link.commands import (
     FLIGHT_STREAMS,
     CommandSpec,
@@ -95,6 +96,10 @@ PROGRESS_MIN_M = 20.0
 #: final part at the planned airspeed, and a limit on how long the fleet may circle.
 PUSH_LEAD_S = FINAL_S + 10.0
 PUSH_HORIZON_S = 900.0
+#: The push is chosen again (at most PUSH_REPLANS times) when a vehicle is seen unable to
+#: fly the airspeeds it needs to make it (``AirspeedReach``) by more than this (vehicle s).
+PUSH_REPLAN_SLACK_S = 1.0
+PUSH_REPLANS = 3
 #: The synchronised start: re-sent to a vehicle still on its hold item every RESEND_S,
 #: given up after CONFIRM_S (ground seconds).
 START_RESEND_S = 0.3
@@ -310,6 +315,7 @@ class Flight:
         self._hold_until: float | None = None  # vehicle time of the first tracker (start delay)
         self._settle_deadline: float | None = None
         self._push: float | None = None  # ground time of the push
+        self._push_replans = 0
         self._last_start_send = 0.0
         self._attach_pending = False
         self._worked_at = -math.inf
@@ -510,6 +516,18 @@ class Flight:
         for tr in trackers:
             if tr.t0 is None and self._push_due(tr, now):
                 out += self._push_one(tr)
+        if self._push_replans < PUSH_REPLANS and all(tr.t0 is None for tr in trackers):
+            late = next((tr for tr in trackers if self._cannot_make_push(tr)), None)
+            if late is not None:
+                self._push_replans += 1
+                self._push = None
+                for tr in trackers:
+                    tr.push_s, tr.hold_progress = None, None
+                self._settle_deadline = now + min(tr.clock.ground_span(60.0) for tr in trackers)
+                lo, hi = late.airspeed_reach.window
+                self.message = (f"vehicle {late.id} flies its hold at {lo:.1f}-{hi:.1f} m/s only: "
+                                f"choosing the push again")
+                return []
         if all(tr.t0 is not None for tr in trackers):
             self.message = ""
             self._enter(Phase.START, now)
@@ -522,6 +540,21 @@ class Flight:
                 out += self._trim_hold(tr)
         return out
 
+    def _cannot_make_push(self, tr: VehicleTracker) -> bool:
+        """Whether a vehicle not yet pushed, flying the airspeeds it is seen to reach, would be
+        at its exit more than :data:`PUSH_REPLAN_SLACK_S` off its push (checked when what it
+        reaches changes)."""
+        if tr.t0 is not None or not tr.airspeed_reach_changed:
+            return False
+        tr.airspeed_reach_changed = False
+        state, progress, t_fix = tr.hold_state(), tr.hold_progress, tr.clock.vehicle_s
+        if state is None or progress is None or t_fix is None or tr.push_s is None:
+            return False
+        remaining = tr.push_s - t_fix
+        lo, hi = state.reach
+        fastest, slowest = arc_time(state, max(progress.to_go, 0.0), np.array([hi, lo]))
+        return bool(fastest > remaining + PUSH_REPLAN_SLACK_S or slowest < remaining - PUSH_REPLAN_SLACK_S)
+
     def _push_due(self, tr: VehicleTracker, now: float) -> bool:
         """Whether this vehicle's own clock has reached its push (extrapolated from its latest
         fix over a fraction of a fix interval, the only place a rate is used)."""
@@ -533,6 +566,8 @@ class Flight:
         tr.t0 = tr.push_s
         tr.hold_progress = None
         tr.commanded = tr.mission.airspeeds_mps[0]
+        # learnt afresh en route: a bank-limited top speed on the hold circle is no limit on the path
+        tr.airspeed_reach = AirspeedReach(tr.vehicle.v_min, tr.vehicle.v_max)
         return [(tr.id, set_current_message(tr.mission.speed_seq, tr.identity.system_id,
                                             tr.identity.component_id))]
 
@@ -544,7 +579,7 @@ class Flight:
             return []
         if not tr.hold_limiter.due(t_fix):
             return []
-        cmd = hold_airspeed(state, progress.to_go, t_push - t_fix)
+        cmd = tr.airspeed_reach.command_for(hold_airspeed(state, progress.to_go, t_push - t_fix))
         if not tr.hold_limiter.should_send(t_fix, cmd):
             return []
         tr.commanded = cmd
@@ -633,10 +668,13 @@ class Flight:
             tracks = [m.track.tangent(f[2]) for m, f in zip(live, fixes, strict=True)]
             winds = [m.wind_estimate() for m in live]
             # the ground-speed windows the airspeed limits give in this wind, along the track
-            g_min = np.array([max(ground_speed_for(m.vehicle.v_min, tr, w), 1.0)
-                              for m, tr, w in zip(live, tracks, winds, strict=True)])
-            g_max = np.array([max(ground_speed_for(m.vehicle.v_max, tr, w), 1.0)
-                              for m, tr, w in zip(live, tracks, winds, strict=True)])
+            # the ground-speed windows of the airspeeds each is seen to reach (AirspeedReach):
+            # a member that cannot fly its top speed moves the coalition's arrival, not its partners
+            seen = [m.airspeed_reach.window for m in live]
+            g_min = np.array([max(ground_speed_for(a[0], tr, w), 1.0)
+                              for a, tr, w in zip(seen, tracks, winds, strict=True)])
+            g_max = np.array([max(ground_speed_for(a[1], tr, w), 1.0)
+                              for a, tr, w in zip(seen, tracks, winds, strict=True)])
             arrival = coalition_arrival(t, c.tot_s, to_go, g_min, g_max)
             for m, (tm, d, _), tr, w in zip(live, fixes, tracks, winds, strict=True):
                 cmd = speed_command(tm, arrival, d, tr, w, m.vehicle.v_min, m.vehicle.v_max)

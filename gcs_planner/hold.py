@@ -59,6 +59,19 @@ class HoldState:
     hi: float
     airspeed: float | None = None  # the airspeed flown now (VFR_HUD), for the lag
     velocity: np.ndarray | None = None  # (2,) ground velocity now, m/s east/north
+    #: the airspeeds the vehicle is seen to fly on its circle when commanded ``[lo, hi]``
+    #: (``coordination.AirspeedReach.window``): the push is planned on these
+    seen: tuple[float, float] | None = None
+
+    @property
+    def reach(self) -> tuple[float, float]:
+        """The airspeeds it can be planned to fly: ``[lo, hi]``, or what it is seen to fly."""
+        return (self.lo, self.hi) if self.seen is None else self.seen
+
+    @property
+    def final_flown(self) -> float:
+        """The airspeed it will fly when commanded its first one: that, if it reaches it."""
+        return float(np.clip(self.final_airspeed, *self.reach))
 
     @property
     def on_circle(self) -> bool:
@@ -116,15 +129,18 @@ def push_delay(
 
     Vehicle k can be at its exit ``n`` laps on at any time between flying there at the top
     and at the bottom of its window (only :data:`PLANNING_AUTHORITY` of the way from its
-    first airspeed to either edge is planned on). ``rates`` are each vehicle's clock rate
+    first airspeed to either edge is planned on, and no further than the airspeeds it is
+    seen to reach, :attr:`HoldState.reach`). ``rates`` are each vehicle's clock rate
     (vehicle seconds per wall second: a mock at ``--speedup``). Returns ``(delay, laps)``
     with ``delay >= lead_s`` (wall seconds), or ``None`` if no push within ``horizon_s``
     suits every vehicle.
     """
     intervals = []  # per vehicle: (n_laps, 2) wall-second windows
     for st, rate in zip(states, rates, strict=True):
-        lo = st.final_airspeed - PLANNING_AUTHORITY * max(st.final_airspeed - st.lo, 0.0)
-        hi = st.final_airspeed + PLANNING_AUTHORITY * max(st.hi - st.final_airspeed, 0.0)
+        reach_lo, reach_hi = st.reach
+        a = st.final_airspeed
+        lo = max(a - PLANNING_AUTHORITY * max(a - reach_lo, 0.0), reach_lo)
+        hi = min(a + PLANNING_AUTHORITY * max(reach_hi - a, 0.0), reach_hi)
         speeds = np.array([hi, lo])
         first = arc_time(st, st.angle_to_exit, speeds)  # (2,): fast, slow
         lap = arc_time(st, TWO_PI, speeds)
@@ -155,12 +171,13 @@ def hold_airspeed(state: HoldState, angle_to_go: float, remaining_s: float) -> f
     (:data:`AIRSPEED_LAG_S`) is taken off the arc first.
     """
     a_final = state.final_airspeed
+    flown = state.final_flown  # what it flies when commanded a_final (short of it, if out of reach)
     if state.airspeed is not None:
-        angle_to_go -= (state.airspeed - a_final) * AIRSPEED_LAG_S / state.radius
+        angle_to_go -= (state.airspeed - flown) * AIRSPEED_LAG_S / state.radius
     if angle_to_go <= 0 or remaining_s <= 0:
         return float(np.clip(a_final, state.lo, state.hi))
     tracks, ds = _arc(state, angle_to_go)
-    final_times = _piece_times(tracks, ds, np.array([a_final]), state.wind)[0]
+    final_times = _piece_times(tracks, ds, np.array([flown]), state.wind)[0]
     from_end = np.cumsum(final_times[::-1])[::-1]  # seconds from each piece to the exit
     head = from_end > FINAL_S
     lo, hi = state.lo, state.hi

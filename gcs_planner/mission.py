@@ -290,9 +290,11 @@ def acceptance_radius(turn_radius_m: float) -> float:
 
 
 def exit_acceptance_radius(hold_radius_m: float) -> float:
-    """Acceptance radius of the start point after the hold: a quarter of the hold radius
-    (whole metres, at most 255), a quarter-radian of the circle either side of the start."""
-    return float(min(255, max(1, round(hold_radius_m / 4.0))))
+    """Acceptance radius of the start point after the hold: half the hold radius (whole
+    metres, at most 255), half a radian of the circle either side of the start. A vehicle
+    whose push came late (PX4 SITL at 4x under load: 4 vehicle seconds, some 50 m) is still
+    inside it and goes on, where with a quarter of the radius PX4 turned back for the point."""
+    return float(min(255, max(1, round(hold_radius_m / 2.0))))
 
 
 def loiter_radius(turn_radius_m: float) -> float:

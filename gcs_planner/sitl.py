@@ -391,11 +391,14 @@ def start_px4(
     gcs_ports: Sequence[int] | None = None,
     workdir: str | Path | None = None,
     log: bool = False,
+    speedup: float = 1.0,
 ) -> SitlFleet:
     """Start one PX4 SITL (SIH airplane) per vehicle (``vehicle_ids``, default all): instance
     vehicle id - 1, a fresh working directory (fresh parameters and mission), home at the
     vehicle's start (or the scenario origin), its stream sent to ``gcs_ports`` (default
-    24550 + instance). Real time only. Returns without waiting: see :meth:`SitlFleet.wait_ready`;
+    24550 + instance). ``speedup`` is PX4's ``PX4_SIM_SPEED_FACTOR``: SIH then runs lockstep
+    that many times faster than real time (as far as the machine keeps up; PX4 scales its
+    link-loss timeouts with it). Returns without waiting: see :meth:`SitlFleet.wait_ready`;
     the vehicle's URL is then ``udpin:127.0.0.1:GCS_PORT``.
     """
     script = find_px4(None if start_script is None else str(start_script))
@@ -404,6 +407,8 @@ def start_px4(
     unknown = [i for i in ids if i not in homes]
     if unknown:
         raise SitlError(f"no vehicle {unknown[0]} in the scenario")
+    if not (math.isfinite(speedup) and 0.1 <= speedup <= 100.0):
+        raise SitlError(f"speedup must be in 0.1-100, got {speedup:g}")
     inst = [px4_instance(vid) for vid in ids]
     ports = list(gcs_ports) if gcs_ports is not None else [PX4_GCS_BASE_PORT + i for i in inst]
     if len(ports) != len(ids):
@@ -430,7 +435,7 @@ def start_px4(
                 wd.mkdir(parents=True)
             h = homes[vid]
             env = dict(os.environ, PX4_HOME_LAT=str(round(h.lat * 1e7)), PX4_HOME_LON=str(round(h.lon * 1e7)),
-                       PX4_HOME_ALT=f"{h.alt_m:.2f}")
+                       PX4_HOME_ALT=f"{h.alt_m:.2f}", PX4_SIM_SPEED_FACTOR=f"{speedup:g}")
             out = open(wd / "px4.log", "wb") if log else subprocess.DEVNULL  # noqa: SIM115
             proc = subprocess.Popen(["sh", str(script), str(i), str(wd / "px4"), str(gport)], cwd=wd, env=env,
                                     stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,

@@ -16,7 +16,7 @@ import numpy as np
 import pymap3d
 
 from .clock import VehicleClock
-from .coordination import ArrivalDetector, PathTrack, RateLimiter
+from .coordination import AirspeedReach, ArrivalDetector, PathTrack, RateLimiter
 from .hold import HoldProgress, HoldState
 from .link.connection import Identity, StatusTextJoiner, statustext_of, vehicle_on_ground
 from .link.transfer import Message
@@ -72,6 +72,10 @@ class VehicleTracker:
         self.limiter = RateLimiter(CORRECTION_INTERVAL_S, CORRECTION_MIN_CHANGE_MPS)
         self.hold_limiter = RateLimiter(CORRECTION_INTERVAL_S, CORRECTION_MIN_CHANGE_MPS)
         self.hold_progress: HoldProgress | None = None
+        #: the airspeeds it is seen to reach under our commands (hold trims, then the
+        #: correction): learnt afresh on the hold circle and from the push
+        self.airspeed_reach = AirspeedReach(self.vehicle.v_min, self.vehicle.v_max)
+        self.airspeed_reach_changed = False
         self.wind: np.ndarray | None = None  # running mean of :meth:`wind_estimate`
         self.distance_log: list[tuple[float, float]] = []
         self.fixes = 0  # position fixes seen
@@ -100,6 +104,11 @@ class VehicleTracker:
             self.heartbeat = msg
         elif kind == "VFR_HUD":
             self.hud = msg
+            # only while our commands are in force: before the push is chosen the vehicle flies
+            # its own takeoff and hold speeds, whatever ``commanded`` says
+            t = self.clock.vehicle_s
+            if t is not None and (self.hold_progress is not None or self.t0 is not None):
+                self.airspeed_reach_changed |= self.airspeed_reach.update(t, self.commanded, float(msg.airspeed))
         elif kind == "EXTENDED_SYS_STATE":
             self.ext_state = msg
         elif kind == "MISSION_CURRENT":
@@ -201,7 +210,7 @@ class VehicleTracker:
                          final_airspeed=self.mission.airspeeds_mps[0],
                          lo=self.vehicle.v_min, hi=self.vehicle.v_max,
                          airspeed=float(self.hud.airspeed) if self.hud is not None else None,
-                         velocity=self.ground_vel.copy())
+                         velocity=self.ground_vel.copy(), seen=self.airspeed_reach.window)
 
     def wind_estimate(self) -> np.ndarray:
         """Wind = ground velocity - air velocity (VFR_HUD airspeed along the heading)."""

@@ -16,12 +16,13 @@ Vehicle k has system id k and listens on 127.0.0.1:(base_port + k).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import select
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -114,7 +115,10 @@ class Fleet:
     ``upload`` ("atomic" / "in-place"; default follows ``identity``),
     ``identity`` ("ardupilot" / "px4"), ``legacy_requests``, ``boot_s``
     (simulated seconds of boot phase; 0 to skip), ``step_s`` (fixed step),
-    ``realtime`` (False: time moves only with :meth:`advance`), ``signing_key``.
+    ``realtime`` (False: time moves only with :meth:`advance`), ``signing_key``,
+    ``airframe`` (overrides of :class:`~sitl_mock.vehicle.Airframe` fields for every
+    vehicle, e.g. ``{"orbit_airspeed_centre": 11.3, "orbit_airspeed_gain": 0.7}``: an aircraft
+    that does not fly the airspeed it is commanded, like PX4's SIH airplane on a loiter).
     """
 
     def __init__(
@@ -136,6 +140,7 @@ class Fleet:
         realtime: bool = True,
         signing_key: bytes | None = None,
         altitude_m: float = 100.0,
+        airframe: Mapping[str, float] | None = None,
     ) -> None:
         if not (math.isfinite(speedup) and speedup > 0):
             raise ValueError(f"speedup must be a positive number, got {speedup}")
@@ -151,6 +156,8 @@ class Fleet:
         self.autopilots: dict[int, Autopilot] = {}
         for cfg in self._configs(vehicles, scenario, home, airborne, wind, _parse_upload(upload),
                                  _parse_identity(identity), legacy_requests, boot_s, altitude_m):  # fmt: skip
+            if airframe:
+                cfg = dataclasses.replace(cfg, airframe=dataclasses.replace(cfg.airframe, **airframe))
             self.autopilots[cfg.system_id] = Autopilot(cfg)
         for sysid in self.autopilots:
             if not 1 <= sysid <= 255 or not 0 < base_port + sysid < 65536:

@@ -65,6 +65,22 @@ class Airframe:
     airspeed_tau_s: float = 2.0
     climb_rate_mps: float = 5.0
     heading_gain: float = 1.0
+    #: The most airspeed it flies whatever is commanded (``None``: ``v_max``): PX4's SIH
+    #: airplane tops out near 13.7 m/s in level flight.
+    top_airspeed: float | None = None
+    #: On a loiter circle it flies ``centre + gain * (commanded - centre)``, not the command:
+    #: PX4's SIH airplane on its hold, commanded 10.55 / 12 / 13 m/s, flew about 10.7 / 11.7
+    #: / 12.4 (docs/px4.md): gain 0.7 about 11.3. ``None``: it flies the command.
+    orbit_airspeed_centre: float | None = None
+    orbit_airspeed_gain: float = 1.0
+
+    def flown_airspeed(self, commanded: float, orbiting: bool) -> float:
+        """The airspeed it settles at when commanded ``commanded``."""
+        if orbiting and self.orbit_airspeed_centre is not None:
+            c = self.orbit_airspeed_centre
+            commanded = c + self.orbit_airspeed_gain * (commanded - c)
+        top = self.v_max if self.top_airspeed is None else min(self.v_max, self.top_airspeed)
+        return max(self.v_min, min(top, commanded))
 
     @property
     def cruise_speed(self) -> float:
@@ -124,7 +140,7 @@ def integrate(
     u = max(-c, min(c, turn_ff + frame.heading_gain * wrap_pi(psi_cmd - s.psi)))
     s.turn_rate = u
     s.psi = wrap_pi(s.psi + u * dt)
-    target_v = max(frame.v_min, min(frame.v_max, airspeed_cmd))
+    target_v = frame.flown_airspeed(airspeed_cmd, orbiting=turn_ff != 0.0)
     s.airspeed += (target_v - s.airspeed) * (1.0 - math.exp(-dt / frame.airspeed_tau_s))
     tas = s.airspeed * tas_ratio
     s.ground_e = tas * math.cos(s.psi) + wind[0]

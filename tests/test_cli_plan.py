@@ -90,4 +90,7 @@ def test_large_plan_table_never_cuts_a_number(tmp_path: Path) -> None:
     for v in d["vehicles"]:
         row = rows.get(str(v["id"]))
         assert row is not None, v["id"]
-        assert f"{v['path_length_m']:.1f}" in row and f"{v['arrival_s']:.1f}" in row
+        cells = [float(c) for c in (x.strip() for x in row.split("│")) if c.replace(".", "", 1).isdigit()]
+        # the table shows one decimal; the JSON's rounding to 3 may round a half the other way
+        for value in (v["path_length_m"], v["arrival_s"]):
+            assert any(abs(c - value) <= 0.05 + 1e-6 for c in cells), (value, row)

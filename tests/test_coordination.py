@@ -10,6 +10,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from gcs_planner.coordination import (
+    REACH_SETTLE_S,
+    AirspeedReach,
     ArrivalDetector,
     PathTrack,
     RateLimiter,
@@ -139,3 +141,68 @@ def test_arrival_after_passing_the_target_waypoint_waits_for_the_closest_approac
             break
     assert det.arrived and det.best_t == pytest.approx(15.0, abs=1e-6)
     assert det.best_d == pytest.approx(150.0)
+
+
+def _lagged(reach: AirspeedReach, commands, ceiling: float, floor: float, tau: float = 2.0,
+            a0: float = 12.0, dt: float = 0.5, t0: float = 0.0) -> list[tuple[float, float, float]]:
+    """Feed ``reach`` an aircraft that follows its command with a first-order lag ``tau``
+    inside ``[floor, ceiling]`` (what it can fly) from time ``t0``; ``commands`` is a list of
+    (seconds, value); returns what was fed."""
+    a, t, seen = a0, t0, []
+    for duration, cmd in commands:
+        for _ in range(int(duration / dt)):
+            a += (float(np.clip(cmd, floor, ceiling)) - a) * (1 - math.exp(-dt / tau))
+            t += dt
+            reach.update(t, cmd, a)
+            seen.append((t, cmd, a))
+    return seen
+
+
+def test_airspeed_reach_learns_a_ceiling_below_the_window_and_only_after_settling() -> None:
+    """PX4's SIH airplane on its hold: commanded 13, it flies about 11.3."""
+    reach = AirspeedReach(10.5, 13.0)
+    _lagged(reach, [(REACH_SETTLE_S - 2.0, 13.0)], ceiling=11.3, floor=10.5)
+    assert reach.hi == 13.0  # not yet: a slow aircraft may still be accelerating
+    _lagged(reach, [(30.0, 13.0)], ceiling=11.3, floor=10.5, a0=11.0, t0=REACH_SETTLE_S - 2.0)
+    assert reach.hi == pytest.approx(11.3, abs=0.01) and reach.lo == 10.5
+
+
+def test_airspeed_reach_is_not_lowered_by_a_vehicle_that_follows_its_commands() -> None:
+    """Steps of 2.5 m/s with a 2 s lag (the mock, ArduPlane): short of the command only for
+    a few seconds each time, so the window stays whole."""
+    reach = AirspeedReach(10.0, 20.0)
+    _lagged(reach, [(20.0, 20.0), (20.0, 10.0), (20.0, 17.5), (20.0, 12.5)] * 3, ceiling=20.0, floor=10.0)
+    assert (reach.lo, reach.hi) == (10.0, 20.0)
+
+
+def test_airspeed_reach_learns_a_floor_and_is_raised_again_by_what_is_flown() -> None:
+    reach = AirspeedReach(10.0, 20.0)
+    _lagged(reach, [(40.0, 10.0)], ceiling=20.0, floor=11.5, a0=15.0)
+    assert reach.lo == pytest.approx(11.5, abs=0.01)
+    _lagged(reach, [(40.0, 20.0)], ceiling=17.0, floor=11.5, a0=11.5, t0=40.0)
+    assert reach.hi == pytest.approx(17.0, abs=0.01)
+    # flown faster later (out of the bank, say): the ceiling follows, up to the window
+    _lagged(reach, [(40.0, 20.0)], ceiling=25.0, floor=11.5, a0=17.0, t0=80.0)
+    assert reach.hi == pytest.approx(20.0, abs=1e-6) and reach.lo == pytest.approx(11.5, abs=0.01)
+
+
+def test_airspeed_reach_learns_a_bias_and_commands_it_away() -> None:
+    """PX4's SIH airplane on its hold, commanded 10.55, flies about 10.7: a vehicle at the
+    floor of its window is faster than the timing thought, and the window it flies is
+    shifted by the bias."""
+    reach = AirspeedReach(10.5, 13.0)
+    a, t = 11.0, 0.0
+    for _ in range(200):  # 100 s at 0.5 s: a steady command flown 0.17 m/s fast
+        a += (10.55 + 0.17 - a) * (1 - math.exp(-0.5 / 2.0))
+        t += 0.5
+        reach.update(t, 10.55, a)
+    assert reach.bias == pytest.approx(0.17, abs=0.02)
+    lo, hi = reach.window
+    assert lo == pytest.approx(10.67, abs=0.02) and hi == 13.0  # not past what was ever flown
+    assert reach.command_for(11.0) == pytest.approx(10.83, abs=0.02)
+    assert reach.command_for(10.5) == 10.5  # never outside the window
+    # a new command: the bias is not learnt from the response while it settles
+    before = reach.bias
+    reach.update(t + 0.5, 12.5, 10.9)
+    reach.update(t + 1.0, 12.5, 11.5)
+    assert reach.bias == before
