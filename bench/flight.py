@@ -2,15 +2,16 @@
 
     python bench/flight.py [--seeds 3] [--wind 0,8] [--speedup 50] [--still-air-plan] [--no-align]
                            [--clock real|sim] [--loss 0.0]
-    python bench/flight.py --autopilot px4 [--seeds 1] [--reserve 0.3]
+    python bench/flight.py --autopilot px4 [--seeds 1] [--reserve 0.3] [--speedup 4]
     python bench/flight.py --autopilot arduplane [--seeds 3] [--wind 0,8] [--open-loop] ...
 
 ``--autopilot arduplane`` runs ``bench/flight_arduplane.py`` (its options follow): the same
 missions on four ArduPlane SITL instances and on the mock, side by side, through the CLI.
 
 ``--autopilot px4`` flies ``missions/px4-sih-4v2t.json`` on four PX4 SITL SIH airplanes instead
-(``gcs_planner.sitl.start_px4``, instances 0-3, fresh each run, in still air and real time:
-about six minutes a run), with the landing opt-in and the plan's ``--reserve``.
+(``gcs_planner.sitl.start_px4``, instances 0-3, fresh each run, in still air, SIH at
+``--speedup`` (PX4_SIM_SPEED_FACTOR; default here 4: two minutes a run, six in real time),
+with the landing opt-in and the plan's ``--reserve``.
 
 The plan is made for the wind the fleet flies in (``plan --wind``: ground-speed windows
 every heading allows, an airspeed per leg); with ``--still-air-plan`` it is not, and only
@@ -80,13 +81,13 @@ def fly_once(plan, wind: tuple[float, float], correct: bool, delay_s: float, spe
     return [spread for _, _, _, spread in report.coalitions]
 
 
-def fly_px4_once(plan, correct: bool, reserve: float) -> list[float]:
+def fly_px4_once(plan, correct: bool, reserve: float, speedup: float = 1.0) -> list[float]:
     """One flight of ``plan`` on fresh PX4 SITL instances (one per vehicle), stopped afterwards."""
     from gcs_planner.sitl import start_px4
     from gcs_planner.upload import UploadOptions
 
     sc = plan.scenario
-    with start_px4(sc) as fleet:
+    with start_px4(sc, speedup=speedup) as fleet:
         fleet.wait_ready(30.0)
         links = open_links(fleet.urls, timeout_s=30.0)
         try:
@@ -100,14 +101,14 @@ def fly_px4_once(plan, correct: bool, reserve: float) -> list[float]:
     return [spread for _, _, _, spread in report.coalitions]
 
 
-def main_px4(seeds: int, reserve: float) -> None:
+def main_px4(seeds: int, reserve: float, speedup: float) -> None:
     plan = plan_mission(load_scenario("px4-sih-4v2t"), solver="exact", reserve=reserve)
     rows: dict[bool, list[float]] = {}
     for seed in range(seeds):
         for correct in (False, True):
-            spreads = fly_px4_once(plan, correct, reserve)
+            spreads = fly_px4_once(plan, correct, reserve, speedup)
             rows.setdefault(correct, []).extend(spreads)
-            print(f"px4 run {seed} reserve {reserve:g} correction {'on ' if correct else 'off'}: spreads "
+            print(f"px4 run {seed} speedup {speedup:g} reserve {reserve:g} correction {'on ' if correct else 'off'}: spreads "
                   + ", ".join(f"{s:.2f}" for s in spreads) + " s", flush=True)
     print("\n| autopilot | correction | runs x coalitions | median spread (s) | max spread (s) |")
     print("|---|---|---|---|---|")
@@ -125,7 +126,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--wind", default="0,8", help="wind speeds, m/s, comma-separated")
-    ap.add_argument("--speedup", type=float, default=50.0)
+    ap.add_argument("--speedup", type=float, default=None, help="default 50 (the mock), 4 (PX4 SITL)")
     ap.add_argument("--base-port", type=int, default=26540)
     ap.add_argument("--still-air-plan", action="store_true", help="plan without the wind")
     ap.add_argument("--no-align", action="store_true", help="start without the aligned push")
@@ -137,8 +138,9 @@ def main() -> None:
     ap.add_argument("--reserve", type=float, default=0.3, help="with --autopilot px4: the plan's reserve")
     args = ap.parse_args()
     if args.autopilot == "px4":
-        main_px4(args.seeds, args.reserve)
+        main_px4(args.seeds, args.reserve, args.speedup or 4.0)
         return
+    args.speedup = args.speedup or 50.0
     scenario = load_scenario()
     rows: dict[tuple[float, bool], list[float]] = {}
     port = args.base_port

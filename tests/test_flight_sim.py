@@ -39,13 +39,13 @@ def plan():
 
 
 def sim_flight(plan, *, wind=(0.0, 0.0), loss=0.0, airborne=True, fleet_scenario=None, step_s=0.2,
-               on_snapshot=None, **fly_options):
+               on_snapshot=None, fleet_options=None, upload_options=None, **fly_options):
     """Upload and fly ``plan`` on a fresh in-process fleet; (report, truth, missions, world)."""
     fleet = Fleet(scenario=fleet_scenario or plan.scenario, realtime=False, boot_s=2.0, wind=wind,
-                  airborne=airborne, step_s=step_s)
+                  airborne=airborne, step_s=step_s, **(fleet_options or {}))
     world = SimWorld(fleet, faults=FaultModel(loss=loss, seed=1), step_s=step_s)
     links = world.open_links()
-    reports = upload_plan(plan, links)
+    reports = upload_plan(plan, links, options=upload_options)
     assert all(r.verified for r in reports), [r.error for r in reports]
     by_id = {lk.vehicle_id: lk for lk in links}
     missions = {r.vehicle_id: r.mission for r in reports}
@@ -108,6 +108,27 @@ def test_without_correction_the_aligned_push_and_a_wind_plan_keep_them_together(
             # the start point (again, right after the speed command) is reached at the push
             assert s.reached_at[m.speed_seq + 1] - s.reached_at[m.speed_seq] <= 0.5
             assert report.arrival_s[vid] == pytest.approx(tot, abs=5.0)
+
+
+#: PX4's SIH airplane as the mock flies it: on its hold circle it flies 0.7 of each commanded
+#: change about 11.3 m/s (commanded 10.55 / 12 / 13: about 10.8 / 11.8 / 12.5), tops out at
+#: 13.7 and is slow to accelerate (docs/px4.md).
+SIH_LIKE = {"top_airspeed": 13.7, "orbit_airspeed_centre": 11.3, "orbit_airspeed_gain": 0.7,
+            "airspeed_tau_s": 4.0}
+
+
+def test_vehicles_that_do_not_fly_their_commanded_hold_airspeed_still_arrive_together() -> None:
+    """The push is planned on what each vehicle is seen to fly (coordination.AirspeedReach),
+    and its hold trims are commanded with its bias taken off."""
+    from gcs_planner.upload import UploadOptions
+
+    sih = plan_mission(load_scenario("px4-sih-4v2t"), solver="exact", reserve=0.3)
+    report, truth, missions, _ = sim_flight(sih, fleet_options={"identity": "px4", "airframe": SIH_LIKE},
+                                            upload_options=UploadOptions(allow_no_landing=True))
+    assert len(report.coalitions) == 2
+    for tid, _ids, _tot, spread in report.coalitions:
+        assert spread is not None and spread <= SPREAD_BOUND_S, (tid, spread)
+    check_against_truth(report, truth, missions)
 
 
 def test_a_vehicle_that_vanishes_mid_flight_is_shown_stale_and_followed_again(plan) -> None:

@@ -85,17 +85,17 @@ def px4_free_ids(n: int) -> list[int]:
 
 @pytest.fixture
 def px4(px4_start_script: str) -> Iterator[Callable[..., SitlFleet]]:
-    """``px4(scenario, gcs_ports=...)`` starts one PX4 SITL per scenario vehicle (instance =
-    vehicle id - 1, own work folder, home at the vehicle's start, its stream sent to
-    ``gcs_ports``) and waits until each listens; every fleet started is stopped (and its lock
+    """``px4(scenario, gcs_ports=..., speedup=...)`` starts one PX4 SITL per scenario vehicle
+    (instance = vehicle id - 1, own work folder, home at the vehicle's start, its stream sent
+    to ``gcs_ports``, SIH at ``speedup``) and waits until each listens; every fleet started is stopped (and its lock
     files removed) when the test ends. At most 4 at once: the machine is shared."""
     from gcs_planner.sitl import start_px4
 
     fleets: list[SitlFleet] = []
 
-    def start(sc: Scenario, *, gcs_ports: list[int] | None = None) -> SitlFleet:
+    def start(sc: Scenario, *, gcs_ports: list[int] | None = None, speedup: float = 1.0) -> SitlFleet:
         assert len(sc.vehicles) <= 4
-        fleet = start_px4(sc, start_script=px4_start_script, gcs_ports=gcs_ports, log=True)
+        fleet = start_px4(sc, start_script=px4_start_script, gcs_ports=gcs_ports, log=True, speedup=speedup)
         fleets.append(fleet)
         fleet.wait_ready(30.0)
         return fleet

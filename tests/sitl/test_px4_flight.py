@@ -1,11 +1,13 @@
-"""The whole ``--fly`` path on four PX4 SITL SIH airplanes, closed loop, in real time.
+"""The whole ``--fly`` path on four PX4 SITL SIH airplanes, closed loop, SIH at 4x real time.
 
 Upload (with the landing opt-in), AUTO.MISSION and arming, the hold, the aligned push, the speed
-commands and the correction, the arrival report: every coalition arrives within 2 s of itself
-(measured: 0.2-1.8 s; the issue's 1.0 s is not met yet on one coalition, docs/px4.md).
-The SIH airplane holds 10.5-13 m/s in turns and climbs too (FW_AIRSPD_MAX 20 is out of its
-reach, and it accelerates slowly), so the plan holds back 30 % of that window at each end
-(``--reserve 0.3``) for the correction; a flight takes about six minutes of wall time.
+commands and the correction, the arrival report: every coalition arrives within 1 s of itself
+(bench/flight.py --autopilot px4 carries the figures, docs/px4.md). The SIH airplane holds
+10.5-13 m/s in turns and climbs too (FW_AIRSPD_MAX 20 is out of its reach, and it accelerates
+slowly), and on its hold circle it does not fly what it is commanded (the flight learns what it
+does fly: coordination.AirspeedReach), so the plan holds back 30 % of that window at each end
+(``--reserve 0.3``) for the correction. PX4_SIM_SPEED_FACTOR 4: about two minutes of wall time
+(six in real time); PX4 scales its own link-loss timeouts with it.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ pytestmark = [pytest.mark.sitl, pytest.mark.slow, pytest.mark.timeout(900)]
 
 def test_four_px4_fly_the_plan_and_every_coalition_arrives_together(px4, tmp_path):
     sc_path = px4_scenario(tmp_path, 4)
-    fleet = px4(load_scenario(sc_path))
+    fleet = px4(load_scenario(sc_path), speedup=4.0)
     plot = tmp_path / "arrivals.png"
     out = subprocess.run([sys.executable, "-m", "gcs_planner", "upload", str(sc_path), *connect(fleet.urls),
                           "--allow-no-landing", "--fly", "--reserve", "0.3", "--json", "--plot", str(plot)],
@@ -37,7 +39,7 @@ def test_four_px4_fly_the_plan_and_every_coalition_arrives_together(px4, tmp_pat
     assert report["correction"] and len(report["targets"]) == 2
     assert all(v["arrival_s"] is not None for v in report["vehicles"])
     for t in report["targets"]:
-        assert t["spread_s"] <= 2.0, report
+        assert t["spread_s"] <= 1.0, report
         # on its planned TOT, within what the correction could not make up of the start
         assert all(abs(v["arrival_s"] - t["tot_s"]) < 15.0 for v in report["vehicles"] if v["id"] in t["vehicles"])
     assert plot.stat().st_size > 10_000  # Fig. 6 drawn

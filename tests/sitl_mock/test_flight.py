@@ -101,6 +101,20 @@ def test_turn_rate_never_exceeds_the_limit():
         assert abs(s.turn_rate) <= c + 1e-12
 
 
+def test_an_airframe_that_does_not_fly_its_command_settles_where_it_says():
+    """PX4's SIH airplane as the mock flies it: a ceiling on the path, and on a loiter 0.7 of
+    each commanded change about 11.3 m/s."""
+    sih = Airframe(v_min=10.5, v_max=13.0, max_turn_rate_deg_s=10.0, top_airspeed=12.5,
+                   orbit_airspeed_centre=11.3, orbit_airspeed_gain=0.7)
+    for cmd, orbiting, flown in [(13.0, False, 12.5), (11.0, False, 11.0), (13.0, True, 12.49),
+                                 (10.55, True, 10.775), (10.0, True, 10.5)]:
+        s = AircraftState(airspeed=11.0, psi=0.0)
+        for _ in range(600):  # 30 s: 15 airspeed time constants
+            integrate(s, sih, 0.0, cmd, 0.0, (0.0, 0.0), 0.05, turn_ff=0.1 if orbiting else 0.0)
+        assert s.airspeed == pytest.approx(flown, abs=1e-3), (cmd, orbiting)
+    assert Airframe(v_min=10.0, v_max=20.0).flown_airspeed(17.0, orbiting=True) == 17.0  # by default: the command
+
+
 def test_line_following_converges_onto_the_segment():
     s = AircraftState(east=0.0, north=800.0, airspeed=40.0, psi=0.0)
     a, b = (0.0, 0.0), (20000.0, 0.0)
