@@ -1,4 +1,4 @@
-"""The whole ``--fly`` path on four PX4 SITL SIH airplanes, closed loop, SIH at 4x real time.
+"""The whole ``--fly`` path on four PX4 SITL SIH airplanes, closed loop, SIH at 2x real time.
 
 Upload (with the landing opt-in), AUTO.MISSION and arming, the hold, the aligned push, the speed
 commands and the correction, the arrival report: every coalition arrives within 1 s of itself
@@ -6,8 +6,9 @@ commands and the correction, the arrival report: every coalition arrives within 
 10.5-13 m/s in turns and climbs too (FW_AIRSPD_MAX 20 is out of its reach, and it accelerates
 slowly), and on its hold circle it does not fly what it is commanded (the flight learns what it
 does fly: coordination.AirspeedReach), so the plan holds back 30 % of that window at each end
-(``--reserve 0.3``) for the correction. PX4_SIM_SPEED_FACTOR 4: about two minutes of wall time
-(six in real time); PX4 scales its own link-loss timeouts with it.
+(``--reserve 0.3``) for the correction. PX4_SIM_SPEED_FACTOR 2: about three minutes of wall time
+(six in real time; 4x flies too, in two, but leaves PX4 little slack on a loaded machine: its
+own protocol timeouts run on its faster clock).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ pytestmark = [pytest.mark.sitl, pytest.mark.slow, pytest.mark.timeout(900)]
 
 def test_four_px4_fly_the_plan_and_every_coalition_arrives_together(px4, tmp_path):
     sc_path = px4_scenario(tmp_path, 4)
-    fleet = px4(load_scenario(sc_path), speedup=4.0)
+    fleet = px4(load_scenario(sc_path), speedup=2.0)
     plot = tmp_path / "arrivals.png"
     out = subprocess.run([sys.executable, "-m", "gcs_planner", "upload", str(sc_path), *connect(fleet.urls),
                           "--allow-no-landing", "--fly", "--reserve", "0.3", "--json", "--plot", str(plot)],

@@ -20,9 +20,11 @@ pytestmark = [pytest.mark.sitl, pytest.mark.timeout(120)]
 
 @pytest.mark.parametrize("stop", [signal.SIGINT, signal.SIGTERM])
 def test_gcs_plan_sitl_px4_starts_prints_and_stops_its_instances(px4_start_script, tmp_path, stop):
+    """(With Ctrl-C at a speedup: PX4_SIM_SPEED_FACTOR, said on every instance's line.)"""
     sc_path = px4_scenario(tmp_path, 2)
+    speedup = ["--speedup", "2"] if stop == signal.SIGINT else []
     proc = subprocess.Popen([sys.executable, "-m", "gcs_planner", "sitl", str(sc_path), "--autopilot", "px4",
-                             "--binary", px4_start_script], cwd=ROOT, stdout=subprocess.PIPE,
+                             "--binary", px4_start_script, *speedup], cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
         lines = []
@@ -40,6 +42,8 @@ def test_gcs_plan_sitl_px4_starts_prints_and_stops_its_instances(px4_start_scrip
         for i, line in zip(instances, lines, strict=False):
             assert f"on udpin:127.0.0.1:{24550 + i}" in line
         assert "--connect udpin:127.0.0.1:" in lines[-1] and "--allow-no-landing" in lines[-1]
+        if speedup:
+            assert all("speedup 2" in line for line in lines[:-1]), lines
         proc.send_signal(stop)
         assert proc.wait(timeout=30) == 130
         assert not any(px4_running(i) for i in instances)
