@@ -225,7 +225,8 @@ def _unique_sites(threats: tuple[Threat, ...]) -> np.ndarray:
 def voronoi_segments(sites: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
     """The Voronoi ridges of ``sites`` as segments ``(S, 2, 2)``, with their two sites ``(S, 2)``.
 
-    Unbounded ridges are cut at ``reach`` metres. Fewer than three sites, or collinear
+    Unbounded ridges are cut ``reach`` metres beyond the midpoint of their two sites
+    (their finite vertex may lie far outside: nearly collinear sites). Fewer than three sites, or collinear
     ones, have parallel ridges (the perpendicular bisectors of neighbouring sites), built
     directly since Qhull refuses flat inputs.
     """
@@ -260,8 +261,12 @@ def voronoi_segments(sites: np.ndarray, reach: float) -> tuple[np.ndarray, np.nd
         midpoint = (sites[p0] + sites[p1]) / 2
         side = np.sign(((midpoint - sites.mean(axis=0)) * normal).sum(axis=1))
         side[side == 0] = 1.0
+        direction = side[:, None] * normal
+        # the ray leaves its finite vertex, which can lie far outside the area (nearly
+        # collinear sites): it reaches ``reach`` beyond the point where it passes the sites
+        ahead = np.maximum(((midpoint - start) * direction).sum(axis=1), 0.0)
         segs[inf, 0] = start
-        segs[inf, 1] = start + side[:, None] * normal * reach
+        segs[inf, 1] = start + direction * (ahead + reach)[:, None]
     return segs, rp
 
 

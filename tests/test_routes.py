@@ -131,8 +131,7 @@ def test_yen_matches_brute_force_enumeration() -> None:
     assert [r.cost for r in routes] == pytest.approx(brute, rel=1e-9)
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow],
-          derandomize=True)  # the nearly collinear case it once found is pinned below
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(scenarios())
 def test_k_best_routes_are_loopless_distinct_sorted_and_clear(sc) -> None:
     c = clearance_m(sc)
@@ -203,11 +202,9 @@ def test_prefetched_routes_are_the_routes_of_each_search(sc) -> None:
         assert all(np.array_equal(x.waypoints, y.waypoints) for x, y in zip(ra, rb, strict=True))
 
 
-@pytest.mark.xfail(strict=True, reason="known bug: with nearly collinear sites (four on one line, "
-                   "one 406 m off it) the cell of (3500, 17125) gets no ridges, so a start in it "
-                   "has no joins; the graph before the planning-at-scale rewrite reached it")
 def test_a_start_in_the_cell_of_a_nearly_collinear_site_is_reached() -> None:
-    """Found by the property test above (hypothesis); kept as a regression test."""
+    """Found by the property test above (hypothesis); kept as a regression test: the start
+    is joined to the corners of its own cell (before the fix the cell had no ridges)."""
     doc = {"name": "collinear", "origin": {"lat": 47.4, "lon": 8.5, "alt_m": 500.0},
            "area_m": [0, 0, 20000, 20000], "altitude_m": 600.0,
            "threats": [{"id": f"T{i}", "x": x, "y": y, "power": 1.0}
@@ -217,5 +214,11 @@ def test_a_start_in_the_cell_of_a_nearly_collinear_site_is_reached() -> None:
                          "v_max": 26.0, "max_turn_rate_deg_s": 6.0}],
            "targets": [{"id": 1, "x": 19400.0, "y": 600.0, "uavs_required": 1}]}
     sc = parse_scenario(doc)
-    routes = k_best_routes(build_route_graph(sc, clearance_m(sc)), sc.vehicles[0], sc.targets[0], 3)
-    assert routes and routes[0].cost == pytest.approx(26.41, abs=0.01)  # as the graph before
+    g = build_route_graph(sc, clearance_m(sc))
+    # Qhull puts the finite ends of the bisectors y = 13562.5 and y = 18312.5 (the start's
+    # cell is the strip between them) 200-400 km east: their rays must still cross the area
+    assert len(g.cells) == 5 and all(len(c) for c in g.cell_nodes)  # every site has its cell
+    routes = k_best_routes(g, sc.vehicles[0], sc.targets[0], 3)
+    assert routes
+    assert all(r.waypoints[1][1] in (pytest.approx(13562.5), pytest.approx(18312.5)) for r in routes)
+    assert [r.cost for r in routes] == pytest.approx(_simple_path_costs(g, sc, 3), rel=1e-9)
