@@ -648,7 +648,7 @@ def solve_dpso(
         evaluations += n_p
         better = value < best_v
         best_x[better], best_r[better], best_v[better] = x[better], r[better], value[better]
-        if params.local_search:
+        if params.local_search and not proven(gv):  # at the bound nothing can beat the best
             improved = np.flatnonzero(better)
             top = improved[np.argsort(best_v[improved], kind="stable")[: params.ls_per_iter]]
             g = int(np.argmin(best_v))
