@@ -11,7 +11,8 @@ instance size up to 64 x 16, the median DPSO and MILP times and DPSO's gap to th
 optimum (only where the MILP proves optimality within its time limit); and, the issue's
 bar, DPSO at 64 x 16 x 3 on ``--seeds64`` seeded tables (a quarter of them loaded: every
 target needs 4, no spares): how often it finds the MILP's optimum, and its wall and
-process CPU time (the CPU time is what to read on a shared machine).
+process CPU time (the CPU time is what to read on a shared machine). Where the MILP stops
+at its time limit, its best solution is the reference (DPSO counts if it is as good or better).
 """
 
 from __future__ import annotations
@@ -142,17 +143,19 @@ def scaling(sizes, time_limit: float, windows_up_to: int) -> list[dict]:
 
 def at_64x16(n: int) -> dict:
     """DPSO against the MILP optimum on ``n`` seeded 64 x 16 x 3 tables (the last quarter loaded)."""
-    wall, cpu, hits, proven = [], [], 0, 0
+    wall, cpu, hits, proven, milp_proven = [], [], 0, 0, 0
     for seed in range(n):
         table = sized_table(64, 16, seed, seed >= n - n // 4)
-        opt = solve_milp(table).objective
+        milp = solve_milp(table)
+        opt = milp.objective  # the optimum, or the best the MILP found in its time limit
+        milp_proven += bool(milp.stats["optimal"])
         c0 = time.process_time()
         dpso, t = timed(solve_dpso, table, seed=seed)
         cpu.append(time.process_time() - c0)
         wall.append(t)
-        hits += abs(dpso.objective - opt) <= 1e-9 * opt
+        hits += dpso.objective <= opt + 1e-9 * opt  # as good as the MILP (or better, where it timed out)
         proven += bool(dpso.stats.get("proven_optimal"))
-    return {"n": n, "hits": hits, "proven": proven, "wall": statistics.median(wall),
+    return {"n": n, "hits": hits, "proven": proven, "milp_proven": milp_proven, "wall": statistics.median(wall),
             "cpu": statistics.median(cpu), "cpu_max": max(cpu)}
 
 
@@ -209,10 +212,11 @@ def main(argv: list[str] | None = None) -> None:
 
 def print_64(r: dict) -> None:
     print(f"\n### DPSO at 64 x 16 x 3 ({r['n']} seeded tables, {r['n'] // 4} of them loaded)\n")
-    print("| DPSO = MILP optimum | proven optimal by DPSO's bound | DPSO wall, median | "
-          "DPSO CPU, median | DPSO CPU, max |")
-    print("|---|---|---|---|---|")
-    print(f"| {r['hits']}/{r['n']} ({100 * r['hits'] / r['n']:.0f} %) | {r['proven']}/{r['n']} "
+    print("| DPSO = MILP optimum (or better) | MILP proven optimal | proven optimal by DPSO's bound "
+          "| DPSO wall, median | DPSO CPU, median | DPSO CPU, max |")
+    print("|---|---|---|---|---|---|")
+    print(f"| {r['hits']}/{r['n']} ({100 * r['hits'] / r['n']:.0f} %) | {r['milp_proven']}/{r['n']} "
+          f"| {r['proven']}/{r['n']} "
           f"| {r['wall']:.3f} s | {r['cpu']:.3f} s | {r['cpu_max']:.3f} s |")
 
 
