@@ -116,6 +116,14 @@ class RouteGraph:
         m.sort_indices()
         return m
 
+    @cached_property
+    def _adjacency(self) -> list[list[tuple[int, float]]]:
+        """Per node, its ``(neighbour, weight)`` pairs of :attr:`_csr` (sorted by neighbour)."""
+        m = self._csr
+        ind, w, ptr = m.indices.tolist(), m.data.tolist(), m.indptr.tolist()
+        return [list(zip(ind[ptr[i]: ptr[i + 1]], w[ptr[i]: ptr[i + 1]], strict=True))
+                for i in range(len(ptr) - 1)]
+
     def cell_index(self, point: np.ndarray) -> int:
         """The clipped cell holding ``point`` (outside the inset area: the nearest cell)."""
         if self._site_tree is None:
@@ -495,10 +503,16 @@ class _TargetTree:
 
     @cached_property
     def adjacency(self) -> list[list[tuple[int, float]]]:
-        """Per node, its ``(neighbour, weight)`` pairs (for the spur searches)."""
-        ind, w, ptr = self.m.indices.tolist(), self.m.data.tolist(), self.m.indptr.tolist()
-        return [list(zip(ind[ptr[i]: ptr[i + 1]], w[ptr[i]: ptr[i + 1]], strict=True))
-                for i in range(len(ptr) - 1)]
+        """Per node, its ``(neighbour, weight)`` pairs (for the spur searches): the graph's
+        lists, shared by every target, with the goal's joins appended (the goal is the last
+        node, so each list stays sorted as the CSR rows are)."""
+        adj = list(self.graph._adjacency)
+        row = self.m.indptr[self.g], self.m.indptr[self.g + 1]
+        corners, w = self.m.indices[row[0]: row[1]].tolist(), self.m.data[row[0]: row[1]].tolist()
+        for c, wc in zip(corners, w, strict=True):
+            adj[c] = [*adj[c], (self.g, wc)]
+        adj.append(list(zip(corners, w, strict=True)))
+        return adj
 
     @cached_property
     def dist_list(self) -> list[float]:
@@ -836,16 +850,21 @@ def _batch_spurs(searches: list[RouteSearch]) -> None:
     np.minimum.at(ub, spur_id[valid], lb[valid])
     best = np.lexsort((lb, spur_id))
     best = best[np.r_[True, spur_id[best][1:] != spur_id[best][:-1]]]
-    for qi, i, uu, c, ok, sid in zip(eq[best].tolist(), ei[best].tolist(), u[best].tolist(), lb[best].tolist(),
-                                     valid[best].tolist(), spur_id[best].tolist(), strict=True):
-        q = searches[qi]
-        q._count += 1
-        fid = len(q.found) - 1
-        if ok:
-            q._heap.append((c, q._count, fid, i, "tree", uu))
-        else:
-            q._heap.append((c, q._count, fid, i, "bound", (len(q.found), float(ub[sid] - cum[sid]))))
-    for q in searches:
+    # queue them as RouteSearch._spurs does, one search after another (``best`` is sorted
+    # by search): the k-th entry of a search gets its counter plus k
+    qb = eq[best]
+    group = np.searchsorted(qb, np.arange(len(searches) + 1))
+    sizes = np.diff(group)
+    counts = np.repeat(np.array([q._count for q in searches]) - group[:-1], sizes) + np.arange(1, len(best) + 1)
+    heaps = [q._heap for q in searches]
+    fids = [len(q.found) - 1 for q in searches]
+    found = [len(q.found) for q in searches]
+    for qi, i, uu, c, ok, b, n in zip(qb.tolist(), ei[best].tolist(), u[best].tolist(), lb[best].tolist(),
+                                      valid[best].tolist(), (ub[spur_id[best]] - cum[spur_id[best]]).tolist(),
+                                      counts.tolist(), strict=True):
+        heaps[qi].append((c, n, fids[qi], i, "tree", uu) if ok else (c, n, fids[qi], i, "bound", (found[qi], b)))
+    for qi, q in enumerate(searches):
+        q._count += int(sizes[qi])
         heapq.heapify(q._heap)
         q._pending = False
 
