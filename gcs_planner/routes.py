@@ -124,6 +124,20 @@ class RouteGraph:
         return [list(zip(ind[ptr[i]: ptr[i + 1]], w[ptr[i]: ptr[i + 1]], strict=True))
                 for i in range(len(ptr) - 1)]
 
+    def discs_around(self, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The keep-out discs (indices) whose ``radius + clearance`` holds ``point``, and its
+        distances to their centres (cached per point)."""
+        key = (float(point[0]), float(point[1]))
+        if key not in self._disc_cache:
+            d = np.linalg.norm(self.keepouts[:, :2] - np.asarray(point, dtype=float), axis=1)
+            idx = np.flatnonzero(d < self.keepouts[:, 2])
+            self._disc_cache[key] = (idx, d[idx])
+        return self._disc_cache[key]
+
+    @cached_property
+    def _disc_cache(self) -> dict[tuple[float, float], tuple[np.ndarray, np.ndarray]]:
+        return {}
+
     def cell_index(self, point: np.ndarray) -> int:
         """The clipped cell holding ``point`` (outside the inset area: the nearest cell)."""
         if self._site_tree is None:
@@ -447,10 +461,15 @@ def _joins(graph: RouteGraph, point: np.ndarray, other: np.ndarray) -> tuple[np.
 
 
 def _relaxed(graph: RouteGraph, *points: np.ndarray) -> np.ndarray:
-    discs = graph.keepouts.copy()
+    """The keep-out discs with the clearance taken off those each point lies within (in
+    turn); the graph's own array (not to be written to) when no point is near a disc."""
+    discs = graph.keepouts
     for p in points:
-        if len(discs):
-            near = np.linalg.norm(discs[:, :2] - p, axis=1) < discs[:, 2]
+        idx, dist = graph.discs_around(p)
+        near = idx[dist < discs[idx, 2]]
+        if len(near):
+            if discs is graph.keepouts:
+                discs = discs.copy()
             discs[near, 2] = np.maximum(discs[near, 2] - graph.clearance_m, 0.0)
     return discs
 
