@@ -604,7 +604,7 @@ def solve_dpso(
             ls_coalitions += valued
             v = float(evaluate_swarm(table, t[None], rt[None])[0])
             evaluations += 1
-            while params.reassign and np.isfinite(v) and v < best_known[0]:  # a new best: go deeper
+            while params.reassign and np.isfinite(v) and v < best_known[0] and not proven(v):  # a new best: go deeper
                 best_known[0] = v
                 t2, r2, _ = reassign(table, tots, t, rt)
                 t2, r2, moves, valued = local_search(table, t2, r2, tots=tots)
