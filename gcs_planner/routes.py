@@ -29,6 +29,7 @@ only the rare spur whose cheapest continuation would loop back is searched afres
 from __future__ import annotations
 
 import heapq
+from bisect import bisect_right
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import TYPE_CHECKING, Literal
@@ -537,6 +538,14 @@ class _TargetTree:
     def dist_list(self) -> list[float]:
         return self.dist.tolist()
 
+    @cached_property
+    def tin_list(self) -> list[int]:
+        return self.tin.tolist()
+
+    @cached_property
+    def size_list(self) -> list[int]:
+        return self.size.tolist()
+
     def weight(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Edge weights ``a[i] -> b[i]`` (edges of this graph)."""
         return self.m.data[np.searchsorted(self.keys, a * (self.g + 2) + b)]
@@ -723,14 +732,27 @@ class RouteSearch:
 
         A* with the tree's distances to the goal as the heuristic (exact distances in the
         whole graph, so a lower bound in the restricted one, and consistent): the search
-        keeps to the few nodes near the best detour. ``limit`` is an upper bound of the
-        cost (a valid continuation is known at that cost): nothing beyond it is expanded.
+        keeps to the few nodes near the best detour, and ends at the first node whose tree
+        path avoids the root (that path is then shortest in the restricted graph too, and
+        with positive weights it cannot cross the search's own path: a node of it would
+        have been taken first). ``limit`` is an upper bound of the cost (a valid
+        continuation is known at that cost): nothing beyond it is expanded.
         """
         tree = self.tree
-        adj, h = tree.adjacency, tree.dist_list
+        adj, h, tin = tree.adjacency, tree.dist_list, tree.tin_list
         a = root[-1]
         blocked = set(root[:-1])
         first_banned = set(banned)
+        # the root's subtrees as merged pre-order intervals: a node inside one leads back to the root
+        spans = sorted((tin[r], tin[r] + tree.size_list[r]) for r in root if tin[r] >= 0)
+        starts: list[int] = []
+        ends: list[int] = []
+        for lo, hi in spans:
+            if ends and lo <= ends[-1]:
+                ends[-1] = max(ends[-1], hi)
+            else:
+                starts.append(lo)
+                ends.append(hi)
         bound = limit * (1 + 1e-9) + 1e-9
         best = {a: 0.0}
         parent: dict[int, int] = {}
@@ -740,13 +762,15 @@ class RouteSearch:
             f, g, v = heapq.heappop(heap)
             if g > best[v]:
                 continue
-            if v == goal:
-                tail = [goal]
-                while tail[-1] != a:
-                    tail.append(parent[tail[-1]])
-                return g, tuple(tail[::-1][1:])
             if f > bound:
                 return None
+            if v != a:
+                at = bisect_right(starts, tin[v]) - 1
+                if at < 0 or tin[v] >= ends[at]:  # the tree path from v avoids the root
+                    tail = [v]
+                    while tail[-1] != a:
+                        tail.append(parent[tail[-1]])
+                    return f, (*tail[-2::-1], *tree.tree_path(v)[1:])
             edges = self._start_adjacency if v == self.s else adj[v]
             for u, w in edges:
                 if u in blocked or (v == a and u in first_banned):
