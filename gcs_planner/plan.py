@@ -432,7 +432,7 @@ def plan_mission(
     t3 = time.perf_counter()
     sep = separate(scenario, vehicles, coalitions,
                    {v.id: planning_window(v, reserve, float(np.hypot(*wind))) for v in scenario.vehicles},
-                   lambda path: path_is_clear(scenario, path),
+                   keepouts.clear_path,
                    route_cost=lambda w: float(graph.cost(w[:-1], w[1:]).sum()),
                    allow_conflicts=allow_conflicts)
     t4 = time.perf_counter()

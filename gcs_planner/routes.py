@@ -516,8 +516,9 @@ class _TargetTree:
         size = np.zeros(n + 2, dtype=np.int64)
         size[order] = 1
         depth = _depths(pred, n)
-        for level in range(int(depth[order].max()), 0, -1):
-            at = order[depth[order] == level]
+        below = order[order != n]  # every reached node but the root, deepest level first
+        below = below[np.argsort(-depth[below], kind="stable")]
+        for at in np.split(below, np.flatnonzero(np.diff(depth[below])) + 1):
             np.add.at(size, pred[at], size[at])
         self.tin, self.size = tin, size
 
