@@ -3,9 +3,10 @@
     python bench/plan.py [--repeats 7] [--solver dpso]
     python bench/plan.py --scaling [--repeats 3] [--plot docs/img/plan-scaling.png]
 
-The first form prints a markdown table of medians over the repeats; its baseline, measured
-in the same run, is a bare ``python -c pass`` start, so the CLI column reads as "times an
-interpreter start". ``--scaling`` plans seeded random scenarios (``bench/scenarios.py``:
+The first form prints a markdown table of medians over the repeats; its baselines, measured
+in the same run, are a bare ``python -c pass`` start, so the CLI column reads as "times an
+interpreter start", and the import floor (``IMPORT_FLOOR``: the libraries the command
+cannot do without), so that what the CLI adds of its own shows. ``--scaling`` plans seeded random scenarios (``bench/scenarios.py``:
 vehicles west, targets east, threats between, some with keep-out discs) over threats
 22 ... 4000 (4 vehicles x 2 targets) and teams 4 x 2 ... 64 x 16 (1000 threats), each row
 in a fresh process so that its peak memory (``ru_maxrss``) is its own; it prints the time
@@ -28,7 +29,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 #: Stages of ``Plan.timing_ms`` (``search`` is ``routes`` less ``graph``: Yen's k-best), and the total.
-STAGES = ("graph", "search", "assignment", "smoothing", "paths", "total")
+STAGES = ("graph", "search", "assignment", "smoothing", "paths", "separation", "total")
+#: What ``gcs-plan plan --json`` cannot avoid importing (smoothing and the solvers need
+#: scipy.optimize, the routes scipy.spatial and scipy.sparse.csgraph, the scenario pydantic).
+IMPORT_FLOOR = "import click, numpy, pydantic, scipy.optimize, scipy.spatial, scipy.sparse.csgraph"
 #: (threats, vehicles, targets, vehicles per target)
 THREAT_ROWS = [(22, 4, 2, 2), (100, 4, 2, 2), (400, 4, 2, 2), (1000, 4, 2, 2), (2000, 4, 2, 2), (4000, 4, 2, 2)]
 TEAM_ROWS = [(1000, 4, 2, 2), (1000, 8, 4, 2), (1000, 16, 8, 2), (1000, 32, 16, 2), (1000, 64, 16, 4)]
@@ -51,11 +55,13 @@ def bundled(args: argparse.Namespace) -> None:
         subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True)
 
     bare = median_s(lambda: run(sys.executable, "-c", "pass"), args.repeats)
+    floor = median_s(lambda: run(sys.executable, "-c", IMPORT_FLOOR), args.repeats)
     print(f"solver {args.solver}, medians of {args.repeats} runs; "
-          f"baseline: bare interpreter start {bare * 1e3:.0f} ms\n")
+          f"baselines: bare interpreter start {bare * 1e3:.0f} ms, the import floor "
+          f"(python -c '{IMPORT_FLOOR}') {floor * 1e3:.0f} ms\n")
     print("| scenario | threats | vehicles x targets | routes (ms) | assignment (ms) | core total (ms) "
-          "| core CPU (ms) | CLI process (ms) | CLI / bare start |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| core CPU (ms) | CLI process (ms) | CLI / bare start | CLI less the import floor (ms) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for path in bundled_scenarios():
         sc = load_scenario(path)
         plan_mission(sc, solver=args.solver)  # warm: first-call costs are not planning
@@ -74,7 +80,7 @@ def bundled(args: argparse.Namespace) -> None:
         assign = statistics.median(s["assignment"] for s in stages)
         print(f"| {sc.name} | {len(sc.threats)} | {len(sc.vehicles)} x {len(sc.targets)} | "
               f"{routes:.1f} | {assign:.1f} | {core * 1e3:.1f} | {statistics.median(cpu) * 1e3:.1f} "
-              f"| {cli * 1e3:.0f} | {cli / bare:.1f} |")
+              f"| {cli * 1e3:.0f} | {cli / bare:.1f} | {(cli - floor) * 1e3:.0f} |")
 
 
 def one_row(spec: str, repeats: int, solver: str) -> None:
@@ -153,7 +159,7 @@ def draw(results: dict, out: Path, p_threats: float, p_teams: float) -> None:
                                (axes[1], "teams", "vehicles x targets (1000 threats)", p_teams)):
         rows = results[key]
         x = [r["spec"][0] if key == "threats" else r["spec"][1] * r["spec"][2] for r in rows]
-        for stage, style in zip((*STAGES, "cpu"), ("-o", "-s", "-^", "-v", "-x", "-D", "--D"), strict=True):
+        for stage, style in zip((*STAGES, "cpu"), ("-o", "-s", "-^", "-v", "-x", "-P", "-D", "--D"), strict=True):
             y = [max(r["median"][stage], 1e-3) for r in rows]
             label = {"cpu": "total, process CPU", "total": "total, wall"}.get(stage, stage)
             ax.loglog(x, y, style, label=label, lw=2.2 if stage in ("total", "cpu") else 1.2)

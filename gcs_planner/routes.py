@@ -758,7 +758,6 @@ class RouteSearch:
         best = {a: 0.0}
         parent: dict[int, int] = {}
         heap = [(0.0, 0.0, a)]
-        goal = self.g
         while heap:
             f, g, v = heapq.heappop(heap)
             if g > best[v]:
