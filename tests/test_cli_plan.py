@@ -90,4 +90,7 @@ def test_large_plan_table_never_cuts_a_number(tmp_path: Path) -> None:
     for v in d["vehicles"]:
         row = rows.get(str(v["id"]))
         assert row is not None, v["id"]
-        assert f"{v['path_length_m']:.1f}" in row and f"{v['arrival_s']:.1f}" in row
+        cells = [float(c) for c in row.split("│")[1:-1] if c.strip().replace(".", "", 1).isdigit()]
+        # the table rounds the exact figure to 0.1, the JSON to 0.001: within 0.05 + 0.001
+        for figure in (v["path_length_m"], v["arrival_s"]):
+            assert any(abs(c - figure) <= 0.0505 for c in cells), (figure, row)
