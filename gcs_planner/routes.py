@@ -553,10 +553,14 @@ class _TargetTree:
 
     def tree_path(self, v: int) -> list[int]:
         out = [v]
-        parent = self.parent
+        parent = self.parent_list
         while out[-1] != self.g:
-            out.append(int(parent[out[-1]]))
+            out.append(parent[out[-1]])
         return out
+
+    @cached_property
+    def parent_list(self) -> list[int]:
+        return self.parent.tolist()
 
 
 def _depths(pred: np.ndarray, root: int) -> np.ndarray:
