@@ -248,10 +248,10 @@ def _unique_sites(threats: tuple[Threat, ...]) -> np.ndarray:
 def voronoi_segments(sites: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
     """The Voronoi ridges of ``sites`` as segments ``(S, 2, 2)``, with their two sites ``(S, 2)``.
 
-    Unbounded ridges are cut ``reach`` metres beyond the midpoint of their two sites
-    (their finite vertex may lie far outside: nearly collinear sites). Fewer than three sites, or collinear
-    ones, have parallel ridges (the perpendicular bisectors of neighbouring sites), built
-    directly since Qhull refuses flat inputs.
+    Unbounded ridges are cut ``reach`` metres beyond the midpoint of their two sites (their
+    finite vertex may lie far outside: nearly collinear sites). Fewer than three sites, or
+    collinear ones, have parallel ridges (the perpendicular bisectors of neighbouring
+    sites), built directly since Qhull refuses flat inputs.
     """
     n = len(sites)
     if n < 2:
