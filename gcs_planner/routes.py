@@ -29,6 +29,7 @@ only the rare spur whose cheapest continuation would loop back is searched afres
 from __future__ import annotations
 
 import heapq
+from bisect import bisect_right
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import TYPE_CHECKING, Literal
@@ -115,6 +116,28 @@ class RouteGraph:
                        shape=(n, n))
         m.sort_indices()
         return m
+
+    @cached_property
+    def _adjacency(self) -> list[list[tuple[int, float]]]:
+        """Per node, its ``(neighbour, weight)`` pairs of :attr:`_csr` (sorted by neighbour)."""
+        m = self._csr
+        ind, w, ptr = m.indices.tolist(), m.data.tolist(), m.indptr.tolist()
+        return [list(zip(ind[ptr[i]: ptr[i + 1]], w[ptr[i]: ptr[i + 1]], strict=True))
+                for i in range(len(ptr) - 1)]
+
+    def discs_around(self, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The keep-out discs (indices) whose ``radius + clearance`` holds ``point``, and its
+        distances to their centres (cached per point)."""
+        key = (float(point[0]), float(point[1]))
+        if key not in self._disc_cache:
+            d = np.linalg.norm(self.keepouts[:, :2] - np.asarray(point, dtype=float), axis=1)
+            idx = np.flatnonzero(d < self.keepouts[:, 2])
+            self._disc_cache[key] = (idx, d[idx])
+        return self._disc_cache[key]
+
+    @cached_property
+    def _disc_cache(self) -> dict[tuple[float, float], tuple[np.ndarray, np.ndarray]]:
+        return {}
 
     def cell_index(self, point: np.ndarray) -> int:
         """The clipped cell holding ``point`` (outside the inset area: the nearest cell)."""
@@ -225,9 +248,10 @@ def _unique_sites(threats: tuple[Threat, ...]) -> np.ndarray:
 def voronoi_segments(sites: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
     """The Voronoi ridges of ``sites`` as segments ``(S, 2, 2)``, with their two sites ``(S, 2)``.
 
-    Unbounded ridges are cut at ``reach`` metres. Fewer than three sites, or collinear
-    ones, have parallel ridges (the perpendicular bisectors of neighbouring sites), built
-    directly since Qhull refuses flat inputs.
+    Unbounded ridges are cut ``reach`` metres beyond the midpoint of their two sites (their
+    finite vertex may lie far outside: nearly collinear sites). Fewer than three sites, or
+    collinear ones, have parallel ridges (the perpendicular bisectors of neighbouring
+    sites), built directly since Qhull refuses flat inputs.
     """
     n = len(sites)
     if n < 2:
@@ -260,8 +284,12 @@ def voronoi_segments(sites: np.ndarray, reach: float) -> tuple[np.ndarray, np.nd
         midpoint = (sites[p0] + sites[p1]) / 2
         side = np.sign(((midpoint - sites.mean(axis=0)) * normal).sum(axis=1))
         side[side == 0] = 1.0
+        direction = side[:, None] * normal
+        # the ray leaves its finite vertex, which can lie far outside the area (nearly
+        # collinear sites): it reaches ``reach`` beyond the point where it passes the sites
+        ahead = np.maximum(((midpoint - start) * direction).sum(axis=1), 0.0)
         segs[inf, 0] = start
-        segs[inf, 1] = start + side[:, None] * normal * reach
+        segs[inf, 1] = start + direction * (ahead + reach)[:, None]
     return segs, rp
 
 
@@ -434,10 +462,15 @@ def _joins(graph: RouteGraph, point: np.ndarray, other: np.ndarray) -> tuple[np.
 
 
 def _relaxed(graph: RouteGraph, *points: np.ndarray) -> np.ndarray:
-    discs = graph.keepouts.copy()
+    """The keep-out discs with the clearance taken off those each point lies within (in
+    turn); the graph's own array (not to be written to) when no point is near a disc."""
+    discs = graph.keepouts
     for p in points:
-        if len(discs):
-            near = np.linalg.norm(discs[:, :2] - p, axis=1) < discs[:, 2]
+        idx, dist = graph.discs_around(p)
+        near = idx[dist < discs[idx, 2]]
+        if len(near):
+            if discs is graph.keepouts:
+                discs = discs.copy()
             discs[near, 2] = np.maximum(discs[near, 2] - graph.clearance_m, 0.0)
     return discs
 
@@ -483,21 +516,36 @@ class _TargetTree:
         size = np.zeros(n + 2, dtype=np.int64)
         size[order] = 1
         depth = _depths(pred, n)
-        for level in range(int(depth[order].max()), 0, -1):
-            at = order[depth[order] == level]
+        below = order[order != n]  # every reached node but the root, deepest level first
+        below = below[np.argsort(-depth[below], kind="stable")]
+        for at in np.split(below, np.flatnonzero(np.diff(depth[below])) + 1):
             np.add.at(size, pred[at], size[at])
         self.tin, self.size = tin, size
 
     @cached_property
     def adjacency(self) -> list[list[tuple[int, float]]]:
-        """Per node, its ``(neighbour, weight)`` pairs (for the spur searches)."""
-        ind, w, ptr = self.m.indices.tolist(), self.m.data.tolist(), self.m.indptr.tolist()
-        return [list(zip(ind[ptr[i]: ptr[i + 1]], w[ptr[i]: ptr[i + 1]], strict=True))
-                for i in range(len(ptr) - 1)]
+        """Per node, its ``(neighbour, weight)`` pairs (for the spur searches): the graph's
+        lists, shared by every target, with the goal's joins appended (the goal is the last
+        node, so each list stays sorted as the CSR rows are)."""
+        adj = list(self.graph._adjacency)
+        row = self.m.indptr[self.g], self.m.indptr[self.g + 1]
+        corners, w = self.m.indices[row[0]: row[1]].tolist(), self.m.data[row[0]: row[1]].tolist()
+        for c, wc in zip(corners, w, strict=True):
+            adj[c] = [*adj[c], (self.g, wc)]
+        adj.append(list(zip(corners, w, strict=True)))
+        return adj
 
     @cached_property
     def dist_list(self) -> list[float]:
         return self.dist.tolist()
+
+    @cached_property
+    def tin_list(self) -> list[int]:
+        return self.tin.tolist()
+
+    @cached_property
+    def size_list(self) -> list[int]:
+        return self.size.tolist()
 
     def weight(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Edge weights ``a[i] -> b[i]`` (edges of this graph)."""
@@ -505,10 +553,14 @@ class _TargetTree:
 
     def tree_path(self, v: int) -> list[int]:
         out = [v]
-        parent = self.parent
+        parent = self.parent_list
         while out[-1] != self.g:
-            out.append(int(parent[out[-1]]))
+            out.append(parent[out[-1]])
         return out
+
+    @cached_property
+    def parent_list(self) -> list[int]:
+        return self.parent.tolist()
 
 
 def _depths(pred: np.ndarray, root: int) -> np.ndarray:
@@ -685,30 +737,44 @@ class RouteSearch:
 
         A* with the tree's distances to the goal as the heuristic (exact distances in the
         whole graph, so a lower bound in the restricted one, and consistent): the search
-        keeps to the few nodes near the best detour. ``limit`` is an upper bound of the
-        cost (a valid continuation is known at that cost): nothing beyond it is expanded.
+        keeps to the few nodes near the best detour, and ends at the first node whose tree
+        path avoids the root (that path is then shortest in the restricted graph too, and
+        with positive weights it cannot cross the search's own path: a node of it would
+        have been taken first). ``limit`` is an upper bound of the cost (a valid
+        continuation is known at that cost): nothing beyond it is expanded.
         """
         tree = self.tree
-        adj, h = tree.adjacency, tree.dist_list
+        adj, h, tin = tree.adjacency, tree.dist_list, tree.tin_list
         a = root[-1]
         blocked = set(root[:-1])
         first_banned = set(banned)
+        # the root's subtrees as merged pre-order intervals: a node inside one leads back to the root
+        spans = sorted((tin[r], tin[r] + tree.size_list[r]) for r in root if tin[r] >= 0)
+        starts: list[int] = []
+        ends: list[int] = []
+        for lo, hi in spans:
+            if ends and lo <= ends[-1]:
+                ends[-1] = max(ends[-1], hi)
+            else:
+                starts.append(lo)
+                ends.append(hi)
         bound = limit * (1 + 1e-9) + 1e-9
         best = {a: 0.0}
         parent: dict[int, int] = {}
         heap = [(0.0, 0.0, a)]
-        goal = self.g
         while heap:
             f, g, v = heapq.heappop(heap)
             if g > best[v]:
                 continue
-            if v == goal:
-                tail = [goal]
-                while tail[-1] != a:
-                    tail.append(parent[tail[-1]])
-                return g, tuple(tail[::-1][1:])
             if f > bound:
                 return None
+            if v != a:
+                at = bisect_right(starts, tin[v]) - 1
+                if at < 0 or tin[v] >= ends[at]:  # the tree path from v avoids the root
+                    tail = [v]
+                    while tail[-1] != a:
+                        tail.append(parent[tail[-1]])
+                    return f, (*tail[-2::-1], *tree.tree_path(v)[1:])
             edges = self._start_adjacency if v == self.s else adj[v]
             for u, w in edges:
                 if u in blocked or (v == a and u in first_banned):
@@ -831,16 +897,21 @@ def _batch_spurs(searches: list[RouteSearch]) -> None:
     np.minimum.at(ub, spur_id[valid], lb[valid])
     best = np.lexsort((lb, spur_id))
     best = best[np.r_[True, spur_id[best][1:] != spur_id[best][:-1]]]
-    for qi, i, uu, c, ok, sid in zip(eq[best].tolist(), ei[best].tolist(), u[best].tolist(), lb[best].tolist(),
-                                     valid[best].tolist(), spur_id[best].tolist(), strict=True):
-        q = searches[qi]
-        q._count += 1
-        fid = len(q.found) - 1
-        if ok:
-            q._heap.append((c, q._count, fid, i, "tree", uu))
-        else:
-            q._heap.append((c, q._count, fid, i, "bound", (len(q.found), float(ub[sid] - cum[sid]))))
-    for q in searches:
+    # queue them as RouteSearch._spurs does, one search after another (``best`` is sorted
+    # by search): the k-th entry of a search gets its counter plus k
+    qb = eq[best]
+    group = np.searchsorted(qb, np.arange(len(searches) + 1))
+    sizes = np.diff(group)
+    counts = np.repeat(np.array([q._count for q in searches]) - group[:-1], sizes) + np.arange(1, len(best) + 1)
+    heaps = [q._heap for q in searches]
+    fids = [len(q.found) - 1 for q in searches]
+    found = [len(q.found) for q in searches]
+    for qi, i, uu, c, ok, b, n in zip(qb.tolist(), ei[best].tolist(), u[best].tolist(), lb[best].tolist(),
+                                      valid[best].tolist(), (ub[spur_id[best]] - cum[spur_id[best]]).tolist(),
+                                      counts.tolist(), strict=True):
+        heaps[qi].append((c, n, fids[qi], i, "tree", uu) if ok else (c, n, fids[qi], i, "bound", (found[qi], b)))
+    for qi, q in enumerate(searches):
+        q._count += int(sizes[qi])
         heapq.heapify(q._heap)
         q._pending = False
 

@@ -604,7 +604,7 @@ def solve_dpso(
             ls_coalitions += valued
             v = float(evaluate_swarm(table, t[None], rt[None])[0])
             evaluations += 1
-            while params.reassign and np.isfinite(v) and v < best_known[0]:  # a new best: go deeper
+            while params.reassign and np.isfinite(v) and v < best_known[0] and not proven(v):  # a new best: go deeper
                 best_known[0] = v
                 t2, r2, _ = reassign(table, tots, t, rt)
                 t2, r2, moves, valued = local_search(table, t2, r2, tots=tots)
@@ -648,7 +648,7 @@ def solve_dpso(
         evaluations += n_p
         better = value < best_v
         best_x[better], best_r[better], best_v[better] = x[better], r[better], value[better]
-        if params.local_search:
+        if params.local_search and not proven(gv):  # at the bound nothing can beat the best
             improved = np.flatnonzero(better)
             top = improved[np.argsort(best_v[improved], kind="stable")[: params.ls_per_iter]]
             g = int(np.argmin(best_v))
