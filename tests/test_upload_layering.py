@@ -41,8 +41,8 @@ def test_link_and_mission_do_not_import_upward():
 def test_the_planner_core_is_pure():
     """docs/design.md: the planner core takes and returns dataclasses and arrays; no sockets,
     processes, terminal or MAVLink (scenario.py alone reads files: it is the parser)."""
-    core = ["scenario.py", "routes.py", "smoothing.py", "timing.py", "plan.py", "coordination.py",
-            "errors.py", *(f"assignment/{p.name}" for p in (PKG / "assignment").glob("*.py"))]
+    core = ["scenario.py", "routes.py", "timing.py", "plan.py", "coordination.py", "errors.py",
+            *(f"{pkg}/{p.name}" for pkg in ("assignment", "smoothing") for p in (PKG / pkg).glob("*.py"))]
     shell = ("socket", "threading", "subprocess", "asyncio", "pymavlink", "rich", "click",
              "matplotlib", "sitl_mock", "select", "concurrent")
     for rel in core:
