@@ -14,10 +14,10 @@ import sys
 import threading
 from collections.abc import Sequence
 
-from sitl_mock.autopilot import Identity
 from sitl_mock.fleet import DEFAULT_HOME, Fleet
 from sitl_mock.link import FaultModel, PortInUseError
 from sitl_mock.mission_server import UploadMode
+from sitl_mock.modes import VehicleIdentity
 
 
 class UsageError(Exception):
@@ -167,7 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--autopilot",
-        choices=[i.value for i in Identity],
+        choices=[i.value for i in VehicleIdentity],
         default="ardupilot",
         help="identity reported in HEARTBEAT and its conventions (default ardupilot)",
     )

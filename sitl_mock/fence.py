@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl_mock.geo import LocalFrame
-from sitl_mock.mission_server import MissionItem
+from sitl_mock.mission_server import StoredItem
 
 #: ``FENCE_TYPE`` bit of the polygon and circle fences, and ``AC_Fence::get_fence_names``'s name.
 FENCE_TYPE_POLYGON = 4
@@ -63,7 +63,7 @@ class Shapes:
         return home
 
 
-def shapes(items: list[MissionItem], frame: LocalFrame) -> Shapes:
+def shapes(items: list[StoredItem], frame: LocalFrame) -> Shapes:
     """The stored fence items (runs of polygon vertices, circles, a return point) as shapes."""
     inc_p: list[tuple[Point, ...]] = []
     exc_p: list[tuple[Point, ...]] = []

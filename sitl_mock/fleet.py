@@ -27,10 +27,12 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl_mock.autopilot import Autopilot, Identity, Snapshot, VehicleConfig
+from sitl_mock.autopilot import MockAutopilot, Snapshot
+from sitl_mock.config import VehicleConfig
 from sitl_mock.geo import LocalFrame
 from sitl_mock.link import FaultModel, UdpEndpoint
 from sitl_mock.mission_server import UploadMode
+from sitl_mock.modes import VehicleIdentity
 from sitl_mock.scenario import load_starts
 from sitl_mock.signing import SigningGate
 from sitl_mock.vehicle import Airframe
@@ -96,8 +98,8 @@ def _parse_upload(upload: UploadMode | str | None) -> UploadMode | None:
     return UploadMode(upload)
 
 
-def _parse_identity(identity: Identity | str) -> Identity:
-    return identity if isinstance(identity, Identity) else Identity(identity)
+def _parse_identity(identity: VehicleIdentity | str) -> VehicleIdentity:
+    return identity if isinstance(identity, VehicleIdentity) else VehicleIdentity(identity)
 
 
 class Fleet:
@@ -129,7 +131,7 @@ class Fleet:
         wind: tuple[float, float] = (0.0, 0.0),
         faults: FaultModel | None = None,
         upload: UploadMode | str | None = None,
-        identity: Identity | str = Identity.ARDUPILOT,
+        identity: VehicleIdentity | str = VehicleIdentity.ARDUPILOT,
         legacy_requests: bool | None = None,
         boot_s: float = 3.0,
         step_s: float = DEFAULT_STEP_S,
@@ -148,10 +150,10 @@ class Fleet:
         self.faults = faults or FaultModel()
         self.signing_key = signing_key
         self.lock = threading.RLock()
-        self.autopilots: dict[int, Autopilot] = {}
+        self.autopilots: dict[int, MockAutopilot] = {}
         for cfg in self._configs(vehicles, scenario, home, airborne, wind, _parse_upload(upload),
                                  _parse_identity(identity), legacy_requests, boot_s, altitude_m):  # fmt: skip
-            self.autopilots[cfg.system_id] = Autopilot(cfg)
+            self.autopilots[cfg.system_id] = MockAutopilot(cfg)
         for sysid in self.autopilots:
             if not 1 <= sysid <= 255 or not 0 < base_port + sysid < 65536:
                 raise ValueError(

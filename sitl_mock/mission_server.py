@@ -87,7 +87,7 @@ class UploadMode(enum.Enum):
     IN_PLACE = "in-place"
 
 
-class Outcome(enum.Enum):
+class ServerOutcome(enum.Enum):
     """What an operation ended with, as seen by the vehicle."""
 
     UPLOAD_ACCEPTED = "upload accepted"
@@ -101,7 +101,7 @@ class Outcome(enum.Enum):
 
 
 @dataclass(frozen=True)
-class MissionItem:
+class StoredItem:
     """One stored mission item, in MISSION_ITEM_INT form (x, y integers)."""
 
     seq: int
@@ -127,7 +127,7 @@ class MissionItem:
         return self.y / 1e7
 
     @classmethod
-    def from_message(cls, msg: mavlink.MAVLink_message) -> MissionItem:
+    def from_message(cls, msg: mavlink.MAVLink_message) -> StoredItem:
         """From MISSION_ITEM_INT, or from the legacy float MISSION_ITEM."""
         if msg.get_type() == "MISSION_ITEM_INT":
             x, y = int(msg.x), int(msg.y)
@@ -197,7 +197,7 @@ _LOITERS = frozenset({mavlink.MAV_CMD_NAV_LOITER_UNLIM, mavlink.MAV_CMD_NAV_LOIT
                       mavlink.MAV_CMD_NAV_LOITER_TIME, mavlink.MAV_CMD_NAV_LOITER_TO_ALT})
 
 
-def ardupilot_storage(item: MissionItem) -> MissionItem:
+def ardupilot_storage(item: StoredItem) -> StoredItem:
     """What ArduPlane 4.7 keeps of an uploaded item, as its download hands it back
     (measured on ArduPlane SITL, ``shared/ardupilot/README.md``): an integer frame becomes its
     float twin, a command without a location comes back in frame 0, a waypoint's hold time is
@@ -241,7 +241,7 @@ _PX4_WITHOUT_POSITION = frozenset({
 })
 
 
-def px4_refusal(item: MissionItem) -> int | None:
+def px4_refusal(item: StoredItem) -> int | None:
     """The MAV_MISSION_RESULT PX4 v1.15 answers an item with, or None when it takes it: a
     command that needs no position in a global frame (DO_CHANGE_SPEED in frame 6, say) is
     MAV_MISSION_UNSUPPORTED, as is a positional one in MAV_FRAME_MISSION; other frames
@@ -255,7 +255,7 @@ def px4_refusal(item: MissionItem) -> int | None:
     return mavlink.MAV_MISSION_UNSUPPORTED_FRAME
 
 
-def px4_storage(item: MissionItem) -> MissionItem:
+def px4_storage(item: StoredItem) -> StoredItem:
     """What PX4 v1.15 keeps of an accepted item, as its download hands it back: a positional
     command only the parameters it uses (a takeoff's pitch is dropped: PX4 takes it from
     FW_TKO_PITCH_MIN), its yaw (param4) as degrees in [0, 360); an item in MAV_FRAME_MISSION
@@ -269,7 +269,7 @@ def px4_storage(item: MissionItem) -> MissionItem:
     return replace(item, **params)
 
 
-def _invalid_field(item: MissionItem) -> int | None:
+def _invalid_field(item: StoredItem) -> int | None:
     """The MAV_MISSION_RESULT for an item no autopilot would store, or None.
 
     As ArduPilot (``AP_Mission::mavlink_int_to_mission_cmd``): a latitude or
@@ -296,7 +296,7 @@ class _Upload:
     next_seq: int
     last_request: float
     last_progress: float
-    received: list[MissionItem]
+    received: list[StoredItem]
 
 
 class MissionServer:
@@ -317,7 +317,7 @@ class MissionServer:
         component_id: int = 1,
         *,
         upload_mode: UploadMode = UploadMode.IN_PLACE,
-        home: Callable[[], MissionItem] | None = None,
+        home: Callable[[], StoredItem] | None = None,
         legacy_requests: bool = False,
         max_items: int = 724,
         request_timeout_s: float = 1.0,
@@ -327,8 +327,8 @@ class MissionServer:
         mission_types: frozenset[int] = frozenset({MISSION, FENCE, RALLY}),
         max_fence_items: int = 84,
         max_rally_items: int = 20,
-        storage: Callable[[MissionItem], MissionItem] | None = None,
-        refuse: Callable[[MissionItem], int | None] | None = None,
+        storage: Callable[[StoredItem], StoredItem] | None = None,
+        refuse: Callable[[StoredItem], int | None] | None = None,
     ) -> None:
         self.system_id = system_id
         self.component_id = component_id
@@ -342,16 +342,16 @@ class MissionServer:
         self.current = current
         self.storage = storage
         self.refuse = refuse
-        self.items: list[MissionItem] = []
+        self.items: list[StoredItem] = []
         self.revision = 0
         self.mission_types = mission_types
         self.max_fence_items = max_fence_items
         self.max_rally_items = max_rally_items
-        self.fence: list[MissionItem] = []
-        self.rally: list[MissionItem] = []
+        self.fence: list[StoredItem] = []
+        self.rally: list[StoredItem] = []
         self.plan_revision = 0  # changes of the fence or the rally points
         self.refuse_uploads_with: int | None = None
-        self.outcomes: list[Outcome] = []
+        self.outcomes: list[ServerOutcome] = []
         self._upload: _Upload | None = None
         self.statustexts: list[str] = []
 
@@ -362,7 +362,7 @@ class MissionServer:
         return self._upload is not None
 
     @property
-    def last_outcome(self) -> Outcome | None:
+    def last_outcome(self) -> ServerOutcome | None:
         return self.outcomes[-1] if self.outcomes else None
 
     @property
@@ -370,11 +370,11 @@ class MissionServer:
         """ArduPilot's conventions (home as item 0) rather than PX4's."""
         return self.home is not None
 
-    def stored(self, mission_type: int) -> list[MissionItem]:
+    def stored(self, mission_type: int) -> list[StoredItem]:
         """The stored list of ``mission_type`` (mission, fence or rally points)."""
         return {MISSION: self.items, FENCE: self.fence, RALLY: self.rally}[mission_type]
 
-    def item(self, seq: int, mission_type: int = MISSION) -> MissionItem | None:
+    def item(self, seq: int, mission_type: int = MISSION) -> StoredItem | None:
         """The item as a download returns it (home for item 0 under ArduPilot's rule)."""
         if mission_type != MISSION:  # stored as ``storage`` keeps them
             items = self.stored(mission_type)
@@ -405,9 +405,9 @@ class MissionServer:
         ):
             # Unknown plan types (and any this server is told not to store) are refused.
             if kind == "MISSION_CLEAR_ALL":
-                self.outcomes.append(Outcome.CLEAR_REFUSED)
+                self.outcomes.append(ServerOutcome.CLEAR_REFUSED)
             elif kind == "MISSION_COUNT":
-                self.outcomes.append(Outcome.UPLOAD_REFUSED)
+                self.outcomes.append(ServerOutcome.UPLOAD_REFUSED)
             return [self._ack(peer, mavlink.MAV_MISSION_UNSUPPORTED, mission_type)]
         return handler(self, msg, peer, now)
 
@@ -417,7 +417,7 @@ class MissionServer:
         if up is None:
             return []
         if now - up.last_progress > self.upload_timeout_s:
-            self._abandon(Outcome.UPLOAD_TIMED_OUT)
+            self._abandon(ServerOutcome.UPLOAD_TIMED_OUT)
             what = {FENCE: "Fence", RALLY: "Rally"}.get(up.mission_type, "Mission")
             self.statustexts.append(f"{what} upload timeout")
             return [self._ack(up.peer, mavlink.MAV_MISSION_OPERATION_CANCELLED, up.mission_type)]
@@ -435,17 +435,17 @@ class MissionServer:
     def _on_count(self, msg, peer, now):
         mt = getattr(msg, "mission_type", MISSION)
         if self.refuse_uploads_with is not None:
-            self.outcomes.append(Outcome.UPLOAD_REFUSED)
+            self.outcomes.append(ServerOutcome.UPLOAD_REFUSED)
             return [self._ack(peer, self.refuse_uploads_with, mt)]
         if self._upload is not None:
             if self._upload.peer != peer or self._upload.mission_type != mt:
                 return [self._ack(peer, mavlink.MAV_MISSION_DENIED, mt)]
-            self.outcomes.append(Outcome.UPLOAD_RESTARTED)
+            self.outcomes.append(ServerOutcome.UPLOAD_RESTARTED)
             self._upload = None
         count = int(msg.count)
         limit = {MISSION: self.max_items, FENCE: self.max_fence_items, RALLY: self.max_rally_items}[mt]
         if count > limit:
-            self.outcomes.append(Outcome.UPLOAD_REFUSED)
+            self.outcomes.append(ServerOutcome.UPLOAD_REFUSED)
             what = {FENCE: "fence", RALLY: "rally"}.get(mt, "")
             self.statustexts.append(f"Only {limit} {what + ' ' if what else ''}items are supported")
             return [self._ack(peer, mavlink.MAV_MISSION_NO_SPACE, mt)]
@@ -455,7 +455,7 @@ class MissionServer:
             self._changed(mt)
         if count == 0:
             self._store([], mt)
-            self.outcomes.append(Outcome.UPLOAD_ACCEPTED)
+            self.outcomes.append(ServerOutcome.UPLOAD_ACCEPTED)
             return [self._ack(peer, mavlink.MAV_MISSION_ACCEPTED, mt)]
         self._upload = _Upload(peer, mt, count, 0, now, now, [])
         return [self._request(self._upload)]
@@ -473,15 +473,15 @@ class MissionServer:
             return []  # duplicate of an item already stored; the request stands
         if msg.seq != up.next_seq:
             return [self._ack(peer, mavlink.MAV_MISSION_INVALID_SEQUENCE, mt)]
-        item = MissionItem.from_message(msg)
+        item = StoredItem.from_message(msg)
         if item.frame not in GLOBAL_FRAMES | LOCAL_FRAMES | {mavlink.MAV_FRAME_MISSION}:
-            self._abandon(Outcome.UPLOAD_REFUSED)
+            self._abandon(ServerOutcome.UPLOAD_REFUSED)
             return [self._ack(peer, mavlink.MAV_MISSION_UNSUPPORTED_FRAME, mt)]
         refusal = _invalid_field(item) if mt == MISSION else self._invalid_plan_item(item, mt)
         if refusal is None and self.refuse is not None and mt == MISSION:
             refusal = self.refuse(item)
         if refusal is not None:
-            self._abandon(Outcome.UPLOAD_REFUSED)
+            self._abandon(ServerOutcome.UPLOAD_REFUSED)
             return [self._ack(peer, refusal, mt)]
         item = replace(item, current=0)
         if self.storage is not None:
@@ -499,19 +499,19 @@ class MissionServer:
         if up.next_seq >= up.count:
             self._upload = None
             if mt == FENCE and self.ardupilot and not _polygons_complete(up.received):
-                self.outcomes.append(Outcome.UPLOAD_REFUSED)
+                self.outcomes.append(ServerOutcome.UPLOAD_REFUSED)
                 self.statustexts.append("Fence validation failed")
                 return [self._ack(peer, mavlink.MAV_MISSION_ERROR, mt)]
             if self._mode(mt) is UploadMode.ATOMIC:
                 self._store(up.received, mt)
-            self.outcomes.append(Outcome.UPLOAD_ACCEPTED)
+            self.outcomes.append(ServerOutcome.UPLOAD_ACCEPTED)
             self.statustexts.append({MISSION: "Flight plan received", RALLY: "Rally points received",
                                      FENCE: "New fence"}[mt])
             return [self._ack(peer, mavlink.MAV_MISSION_ACCEPTED, mt)]
         up.last_request = now
         return [self._request(up)]
 
-    def _invalid_plan_item(self, item: MissionItem, mission_type: int) -> int | None:
+    def _invalid_plan_item(self, item: StoredItem, mission_type: int) -> int | None:
         """The MAV_MISSION_RESULT for a fence or rally item this vehicle does not take, or None
         (ArduPilot: ``convert_MISSION_ITEM_INT_to_AC_PolyFenceItem`` / ``_RallyLocation``)."""
         if mission_type == FENCE:
@@ -565,20 +565,20 @@ class MissionServer:
         up = self._upload
         if up is not None and peer == up.peer:
             # A ground station may cancel its own upload with a MISSION_ACK.
-            self._abandon(Outcome.UPLOAD_CANCELLED)
+            self._abandon(ServerOutcome.UPLOAD_CANCELLED)
         elif msg.type == mavlink.MAV_MISSION_ACCEPTED:
-            self.outcomes.append(Outcome.DOWNLOAD_ACKED)
+            self.outcomes.append(ServerOutcome.DOWNLOAD_ACKED)
         return []
 
     def _on_clear_all(self, msg, peer, now):
         mt = msg.mission_type
         mission_too = mt in (MISSION, mavlink.MAV_MISSION_TYPE_ALL)
         if self._upload is not None or (mission_too and self.may_clear is not None and not self.may_clear()):
-            self.outcomes.append(Outcome.CLEAR_REFUSED)
+            self.outcomes.append(ServerOutcome.CLEAR_REFUSED)
             return [self._ack(peer, mavlink.MAV_MISSION_ERROR, msg.mission_type)]
         for t in (MISSION, FENCE, RALLY) if mt == mavlink.MAV_MISSION_TYPE_ALL else (mt,):
             self._store([], t)
-        self.outcomes.append(Outcome.CLEARED)
+        self.outcomes.append(ServerOutcome.CLEARED)
         return [self._ack(peer, mavlink.MAV_MISSION_ACCEPTED, msg.mission_type)]
 
     _handlers = {
@@ -603,7 +603,7 @@ class MissionServer:
         else:
             self.plan_revision += 1
 
-    def _store(self, items: list[MissionItem], mission_type: int = MISSION) -> None:
+    def _store(self, items: list[StoredItem], mission_type: int = MISSION) -> None:
         if mission_type == MISSION:
             self.items = list(items)
         elif mission_type == FENCE:
@@ -612,7 +612,7 @@ class MissionServer:
             self.rally = list(items)
         self._changed(mission_type)
 
-    def _abandon(self, outcome: Outcome) -> None:
+    def _abandon(self, outcome: ServerOutcome) -> None:
         self._upload = None
         self.outcomes.append(outcome)
 
@@ -625,7 +625,7 @@ class MissionServer:
         return mavlink.MAVLink_mission_ack_message(peer[0], peer[1], result, mission_type)
 
 
-def _polygons_complete(items: list[MissionItem]) -> bool:
+def _polygons_complete(items: list[StoredItem]) -> bool:
     """Every polygon's vertices come as one run of ``param1`` (at least 3) items of one kind."""
     i = 0
     while i < len(items):

@@ -22,7 +22,7 @@ class StartsError(ValueError):
 
 
 @dataclass(frozen=True)
-class Origin:
+class StartsOrigin:
     lat: float
     lon: float
     alt_m: float
@@ -45,7 +45,7 @@ class VehicleStart:
 class Starts:
     """What the mock reads of a scenario: the origin, the altitude, the vehicles."""
 
-    origin: Origin
+    origin: StartsOrigin
     altitude_m: float
     vehicles: tuple[VehicleStart, ...]
 
@@ -67,7 +67,7 @@ def parse_starts(data: Any, source: str = "scenario") -> Starts:
     origin = data.get("origin")
     if not isinstance(origin, dict):
         raise StartsError(f"{source}: origin: missing (lat, lon, alt_m)")
-    o = Origin(_number(origin, "lat", "origin.", source), _number(origin, "lon", "origin.", source),
+    o = StartsOrigin(_number(origin, "lat", "origin.", source), _number(origin, "lon", "origin.", source),
                _number(origin, "alt_m", "origin.", source, default=0.0))
     if not (-90.0 <= o.lat <= 90.0 and -180.0 <= o.lon <= 180.0):
         raise StartsError(f"{source}: origin: ({o.lat}, {o.lon}) is not a latitude and longitude")

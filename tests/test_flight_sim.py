@@ -196,7 +196,7 @@ def test_a_vehicle_that_stops_closing_on_its_start_fails_with_the_reason(plan) -
     def on_snapshot(snap):
         if snap.phase == "holding" and fleet_ref:
             ap = fleet_ref.pop().autopilots[1]
-            ap._set_mode(Mode.LOITER)  # the vehicle stops flying its mission where it is
+            ap.set_mode(Mode.LOITER)  # the vehicle stops flying its mission where it is
 
     original = Fleet.__init__
 

@@ -114,3 +114,72 @@ def test_the_ground_station_imports_the_mock_only_where_it_starts_one():
                     assert not any(a.name.startswith("sitl_mock") for a in sub.names), path
                 elif isinstance(sub, ast.ImportFrom):
                     assert not (sub.module or "").startswith("sitl_mock"), path
+
+
+def import_graph(pkg: Path) -> dict[str, set[str]]:
+    """Module -> the modules of the same package it imports (at any level, TYPE_CHECKING too).
+
+    Modules are dotted names relative to ``pkg``'s parent (``sitl_mock.fleet``); a package is
+    named by its ``__init__``; ``from p import x`` counts as importing ``p.x`` when that is a
+    module, else ``p``."""
+    root = pkg.parent
+    names = {".".join(p.relative_to(root).with_suffix("").parts).removesuffix(".__init__"): p
+             for p in pkg.rglob("*.py")}
+    graph: dict[str, set[str]] = {}
+    for name, path in names.items():
+        here = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        out: set[str] = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+                bases = []
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    up = here.split(".")[: len(here.split(".")) - node.level + 1]
+                    base = ".".join([*up, base] if base else up)
+                targets = [base]
+                bases = [f"{base}.{a.name}" for a in node.names]
+            else:
+                continue
+            subs = [b for b in bases if b in names]
+            out |= set(subs) if subs and len(subs) == len(bases) else {t for t in targets if t in names}
+        graph[name] = out - {name}
+    return graph
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Every import cycle found by a depth-first walk (each as the modules along it)."""
+    found, done, stack = [], set(), []
+
+    def visit(m: str) -> None:
+        if m in stack:
+            found.append(stack[stack.index(m):] + [m])
+            return
+        if m in done:
+            return
+        stack.append(m)
+        for n in sorted(graph.get(m, ())):
+            visit(n)
+        stack.pop()
+        done.add(m)
+
+    for m in sorted(graph):
+        visit(m)
+    return found
+
+
+def test_cycles_are_found(tmp_path):
+    """The check below can fail: a type-only import back is a cycle too."""
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from pkg import b\n")
+    (pkg / "b.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from pkg.a import A\n")
+    (pkg / "c.py").write_text("from . import a\n")
+    assert cycles(import_graph(pkg)) == [["pkg.a", "pkg.b", "pkg.a"]]
+
+
+def test_the_mock_has_no_import_cycle():
+    """Issue 13: the mock autopilot's parts import one way (telemetry no longer imports back)."""
+    assert cycles(import_graph(MOCK)) == []

@@ -19,11 +19,11 @@ from gcs_planner.link.transfer import (
     encode_param,
 )
 from gcs_planner.mission import Autopilot, MissionItem, mission_differences
-from sitl_mock.autopilot import Autopilot as MockAutopilot
-from sitl_mock.autopilot import Identity, VehicleConfig
+from sitl_mock.autopilot import MockAutopilot
+from sitl_mock.config import VehicleConfig
 from sitl_mock.geo import LocalFrame
-from sitl_mock.mission_server import MissionItem as StoredItem
-from sitl_mock.mission_server import MissionServer, UploadMode, ardupilot_storage
+from sitl_mock.mission_server import MissionServer, StoredItem, UploadMode, ardupilot_storage
+from sitl_mock.modes import VehicleIdentity
 
 from .memory import Wire, run
 
@@ -134,7 +134,7 @@ def test_clear_of_the_rally_points_only():
 class Params:
     """The mock autopilot's parameter protocol as a vehicle for :func:`run`."""
 
-    def __init__(self, identity: Identity = Identity.ARDUPILOT):
+    def __init__(self, identity: VehicleIdentity = VehicleIdentity.ARDUPILOT):
         self.ap = MockAutopilot(VehicleConfig(system_id=1, frame=LocalFrame(34.25, 108.95, 400.0), boot_s=0.0,
                                               identity=identity))
 
@@ -168,7 +168,7 @@ def test_a_parameter_the_vehicle_lacks_times_out():
 @pytest.mark.parametrize("value", [0, 1, 3, 6])
 def test_param_set_in_the_bytewise_encoding_px4_uses(value):
     """PX4 carries an integer parameter's bytes in PARAM_SET / PARAM_VALUE's float field."""
-    v = Params(identity=Identity.PX4)
+    v = Params(identity=VehicleIdentity.PX4)
     op = ParamSet("GF_ACTION", value, 1, 1, mavlink.MAV_PARAM_TYPE_INT32, bytewise=True)
     sent = op.start(0.0)[0]
     assert sent.param_value == struct.unpack("<f", struct.pack("<i", value))[0]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: F401 - re-exported for tests
 
-from sitl_mock.autopilot import Autopilot
+from sitl_mock.autopilot import MockAutopilot
 from sitl_mock.geo import LocalFrame
 
 GCS = (255, 190)
@@ -58,7 +58,7 @@ def sync_mission(frame: LocalFrame, start: tuple[float, float], path: list[tuple
     return out
 
 
-def load(ap: Autopilot, items: list[mavlink.MAVLink_message], now: float = 0.0) -> None:
+def load(ap: MockAutopilot, items: list[mavlink.MAVLink_message], now: float = 0.0) -> None:
     """Upload ``items`` through the vehicle's own mission protocol, in memory."""
     out = ap.handle(
         from_gcs(mavlink.MAVLink_mission_count_message(ap.sysid, 1, len(items), 0)), now
@@ -71,7 +71,7 @@ def load(ap: Autopilot, items: list[mavlink.MAVLink_message], now: float = 0.0) 
     assert out[-1].get_type() == "MISSION_ACK" and out[-1].type == mavlink.MAV_MISSION_ACCEPTED, out
 
 
-def command(ap: Autopilot, cmd: int, *params: float) -> list[mavlink.MAVLink_message]:
+def command(ap: MockAutopilot, cmd: int, *params: float) -> list[mavlink.MAVLink_message]:
     p = list(params) + [0.0] * (7 - len(params))
     return ap.handle(from_gcs(mavlink.MAVLink_command_long_message(ap.sysid, 1, cmd, 0, *p)), 0.0)
 
@@ -82,7 +82,7 @@ def ack_of(replies: list[mavlink.MAVLink_message]) -> int:
     return acks[0].result
 
 
-def run_until(ap: Autopilot, cond, max_s: float, dt: float = 0.05) -> list[mavlink.MAVLink_message]:
+def run_until(ap: MockAutopilot, cond, max_s: float, dt: float = 0.05) -> list[mavlink.MAVLink_message]:
     """Step until ``cond(ap)`` holds (at most ``max_s`` simulated seconds); return what was said."""
     said: list[mavlink.MAVLink_message] = []
     t = 0.0
@@ -94,7 +94,7 @@ def run_until(ap: Autopilot, cond, max_s: float, dt: float = 0.05) -> list[mavli
     return said
 
 
-def arm_and_auto(ap: Autopilot) -> None:
+def arm_and_auto(ap: MockAutopilot) -> None:
     assert (
         ack_of(command(ap, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)) == mavlink.MAV_RESULT_ACCEPTED
     )

@@ -7,17 +7,11 @@ import math
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl_mock.autopilot import (
-    ARDUPLANE_PREARM_S,
-    ARDUPLANE_SITL_AIR_C,
-    Autopilot,
-    Identity,
-    Mode,
-    VehicleConfig,
-    px4_custom_mode,
-)
+from sitl_mock.autopilot import MockAutopilot
+from sitl_mock.config import ARDUPLANE_PREARM_S, ARDUPLANE_SITL_AIR_C, VehicleConfig
 from sitl_mock.geo import LocalFrame
 from sitl_mock.mission_server import UploadMode
+from sitl_mock.modes import Mode, VehicleIdentity, px4_custom_mode
 from sitl_mock.vehicle import Airframe
 
 from .missions import (
@@ -40,10 +34,10 @@ FRAME = LocalFrame(34.25, 108.95, 400.0)
 C = mavlink
 
 
-def autopilot(**kw) -> Autopilot:
+def autopilot(**kw) -> MockAutopilot:
     kw.setdefault("boot_s", 0.0)
     kw.setdefault("airframe", Airframe(v_min=20, v_max=50, max_turn_rate_deg_s=12))
-    return Autopilot(VehicleConfig(system_id=kw.pop("system_id", 1), frame=FRAME, **kw))
+    return MockAutopilot(VehicleConfig(system_id=kw.pop("system_id", 1), frame=FRAME, **kw))
 
 
 def texts(msgs) -> list[str]:
@@ -240,7 +234,7 @@ def test_change_speed_item_outside_limits_is_skipped_with_statustext():
 
 
 def test_px4_identity_modes_no_home_item_and_atomic_upload():
-    ap = autopilot(identity=Identity.PX4)
+    ap = autopilot(identity=VehicleIdentity.PX4)
     assert ap.server.upload_mode is UploadMode.ATOMIC and ap.server.home is None
     load(ap, [item(FRAME, 0, WAYPOINT, 100, 100), item(FRAME, 1, WAYPOINT, 200, 200)])
     got = ap.handle(from_gcs(C.MAVLink_mission_request_int_message(1, 1, 0, 0)), 0.0)[0]
@@ -306,7 +300,7 @@ def _px4_param(ap, name):
 
 
 def test_px4_mode_refuses_a_speed_item_in_a_global_frame_and_stores_as_px4():
-    ap = autopilot(identity=Identity.PX4)
+    ap = autopilot(identity=VehicleIdentity.PX4)
     takeoff = item(FRAME, 0, C.MAV_CMD_NAV_TAKEOFF, 100, 100, p1=15.0)
     speed = item(FRAME, 1, CHANGE_SPEED, p1=0.0, p2=25.0, p3=-1.0, at_origin_zero=True)  # frame 6
     ap.handle(from_gcs(C.MAVLink_mission_count_message(1, 1, 2, 0)), 0.0)
@@ -322,7 +316,7 @@ def test_px4_mode_refuses_a_speed_item_in_a_global_frame_and_stores_as_px4():
 
 
 def test_px4_mode_will_not_start_a_mission_without_a_landing_until_allowed_and_rejudged():
-    ap = autopilot(identity=Identity.PX4)
+    ap = autopilot(identity=VehicleIdentity.PX4)
     assert _px4_param(ap, "MIS_TKO_LAND_REQ") == 2  # PX4's fixed-wing default: a landing required
     mission = [item(FRAME, 0, C.MAV_CMD_NAV_TAKEOFF, 100, 100), item(FRAME, 1, WAYPOINT, 900, 900),
                item(FRAME, 2, LOITER_UNLIM, 900, 900)]
@@ -352,7 +346,7 @@ def test_with_a_temperature_the_mock_flies_true_airspeed_as_arduplane_does(air_c
     (EAS2TAS 1.0695): it commands and reports equivalent airspeed. So does the mock, given the air's
     temperature."""
     frame = LocalFrame(-35.36, 149.17, 584.0)
-    ap = Autopilot(VehicleConfig(system_id=1, frame=frame, boot_s=0.0, airborne=True, altitude_m=120.0,
+    ap = MockAutopilot(VehicleConfig(system_id=1, frame=frame, boot_s=0.0, airborne=True, altitude_m=120.0,
                                  air_temperature_c=air_c, airframe=Airframe(v_min=10, v_max=30, cruise=21.57)))
     load(ap, [item(frame, 0, WAYPOINT), item(frame, 1, LOITER_UNLIM, 0, 0, p3=-300)])
     arm_and_auto(ap)

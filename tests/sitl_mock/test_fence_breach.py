@@ -7,8 +7,10 @@ import math
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl_mock.autopilot import Autopilot, Identity, Mode, VehicleConfig
+from sitl_mock.autopilot import MockAutopilot
+from sitl_mock.config import VehicleConfig
 from sitl_mock.geo import LocalFrame
+from sitl_mock.modes import Mode, VehicleIdentity
 from sitl_mock.vehicle import Airframe
 
 from .missions import ack_of, command, from_gcs, run_until
@@ -35,9 +37,9 @@ def send(ap, items, mission_type):
     assert out[-1].type == mavlink.MAV_MISSION_ACCEPTED
 
 
-def fenced(action: float, ret_rally: float = 0.0, enable: float = 1.0) -> Autopilot:
+def fenced(action: float, ret_rally: float = 0.0, enable: float = 1.0) -> MockAutopilot:
     """Airborne, flying east at 100 m toward DISC, with a fence and rally points uploaded."""
-    ap = Autopilot(VehicleConfig(system_id=1, frame=FRAME, boot_s=0.0, airborne=True, heading_deg=90.0,
+    ap = MockAutopilot(VehicleConfig(system_id=1, frame=FRAME, boot_s=0.0, airborne=True, heading_deg=90.0,
                                  airframe=Airframe(v_min=20, v_max=50, max_turn_rate_deg_s=12)))
     send(ap, [fence_item(i, mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION, e, n, 4.0)
               for i, (e, n) in enumerate(AREA)]
@@ -100,7 +102,7 @@ def test_a_disabled_fence_is_not_acted_on():
 
 
 def test_arming_inside_an_exclusion_circle_is_refused():
-    ap = Autopilot(VehicleConfig(system_id=1, frame=FRAME, boot_s=0.0, start=DISC[:2]))
+    ap = MockAutopilot(VehicleConfig(system_id=1, frame=FRAME, boot_s=0.0, start=DISC[:2]))
     send(ap, [fence_item(0, mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION, *DISC)], FENCE)
     ap.params["FENCE_ENABLE"] = (1.0, mavlink.MAV_PARAM_TYPE_INT8)
     assert ack_of(command(ap, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)) == mavlink.MAV_RESULT_FAILED
@@ -108,7 +110,7 @@ def test_arming_inside_an_exclusion_circle_is_refused():
 
 
 def test_px4_identity_has_no_arduplane_fence_parameters():
-    ap = Autopilot(VehicleConfig(system_id=1, frame=FRAME, boot_s=0.0, identity=Identity.PX4))
+    ap = MockAutopilot(VehicleConfig(system_id=1, frame=FRAME, boot_s=0.0, identity=VehicleIdentity.PX4))
     assert "FENCE_ENABLE" not in ap.params and "GF_ACTION" in ap.params
 
 

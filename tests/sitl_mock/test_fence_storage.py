@@ -6,9 +6,9 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl_mock.mission_server import (
-    MissionItem,
     MissionServer,
-    Outcome,
+    ServerOutcome,
+    StoredItem,
     UploadMode,
     ardupilot_storage,
 )
@@ -19,7 +19,7 @@ FENCE, RALLY = mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY
 VERTEX = mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
 CIRCLE = mavlink.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
 RALLY_POINT = mavlink.MAV_CMD_NAV_RALLY_POINT
-HOME = MissionItem(0, mavlink.MAV_FRAME_GLOBAL, 16, 0, 1, 0, 0, 0, 0, -353632620, 1491652370, 584.0)
+HOME = StoredItem(0, mavlink.MAV_FRAME_GLOBAL, 16, 0, 1, 0, 0, 0, 0, -353632620, 1491652370, 584.0)
 
 
 def gcs(msg):
@@ -111,7 +111,7 @@ def test_more_fence_items_than_the_vehicle_holds_is_no_space():
     s = ardupilot()
     s.max_fence_items = 4
     assert upload(s, fence_items(), FENCE).type == mavlink.MAV_MISSION_NO_SPACE
-    assert s.last_outcome is Outcome.UPLOAD_REFUSED
+    assert s.last_outcome is ServerOutcome.UPLOAD_REFUSED
 
 
 def test_clearing_the_fence_leaves_the_mission_and_rally_points():

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from sitl_mock.autopilot import Autopilot, VehicleConfig
+from sitl_mock.autopilot import MockAutopilot
+from sitl_mock.config import VehicleConfig
 from sitl_mock.geo import LocalFrame
 from sitl_mock.vehicle import (
     AircraftState,
@@ -24,10 +25,10 @@ FRAME = LocalFrame(34.25, 108.95, 400.0)
 AIRFRAME = Airframe(v_min=30, v_max=50, max_turn_rate_deg_s=10)
 
 
-def flying(wind=(0.0, 0.0), heading_deg=90.0) -> Autopilot:
+def flying(wind=(0.0, 0.0), heading_deg=90.0) -> MockAutopilot:
     cfg = VehicleConfig(system_id=1, frame=FRAME, airframe=AIRFRAME, airborne=True, altitude_m=1000,
                         boot_s=0.0, wind=wind, heading_deg=heading_deg)  # fmt: skip
-    return Autopilot(cfg)
+    return MockAutopilot(cfg)
 
 
 def wavy_path(length_m: float, spacing: float = 50.0) -> list[tuple[float, float]]:

@@ -8,9 +8,9 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl_mock.mission_server import (
-    MissionItem,
     MissionServer,
-    Outcome,
+    ServerOutcome,
+    StoredItem,
     UploadMode,
     ardupilot_storage,
 )
@@ -77,7 +77,7 @@ def test_upload_then_download_round_trip(mode):
         assert (got[0].seq, got[0].x, got[0].y, got[0].z, got[0].command) == (
             seq, sent.x, sent.y, sent.z, sent.command)  # fmt: skip
     assert s.receive(from_gcs(mavlink.MAVLink_mission_ack_message(VEHICLE, 1, 0, 0)), 1.0) == []
-    assert s.last_outcome is Outcome.DOWNLOAD_ACKED
+    assert s.last_outcome is ServerOutcome.DOWNLOAD_ACKED
 
 
 def test_rerequests_a_lost_item_then_gives_up_with_operation_cancelled():
@@ -91,7 +91,7 @@ def test_rerequests_a_lost_item_then_gives_up_with_operation_cancelled():
     assert kinds(s.poll(2.3)) == ["MISSION_REQUEST_INT"]
     out = s.poll(0.1 + s.upload_timeout_s + 0.01)
     assert kinds(out) == ["MISSION_ACK"] and out[0].type == mavlink.MAV_MISSION_OPERATION_CANCELLED
-    assert s.last_outcome is Outcome.UPLOAD_TIMED_OUT and not s.uploading
+    assert s.last_outcome is ServerOutcome.UPLOAD_TIMED_OUT and not s.uploading
     assert s.poll(100.0) == []
 
 
@@ -102,7 +102,7 @@ def test_repeated_count_restarts_the_transfer_from_item_zero():
     s.receive(item_msg(1), 0.0)
     out = s.receive(count_msg(2), 0.5)
     assert kinds(out) == ["MISSION_REQUEST_INT"] and out[0].seq == 0
-    assert Outcome.UPLOAD_RESTARTED in s.outcomes
+    assert ServerOutcome.UPLOAD_RESTARTED in s.outcomes
     s.receive(item_msg(0, lat=30.0), 0.6)
     out = s.receive(item_msg(1, lat=30.0), 0.7)
     assert out[0].type == mavlink.MAV_MISSION_ACCEPTED
@@ -127,7 +127,7 @@ def test_abandoned_upload_keeps_old_mission_in_atomic_mode():
     s.receive(count_msg(3), 10.0)
     s.receive(item_msg(0, lat=50.0), 10.0)
     s.poll(30.0)  # silence past the upload timeout
-    assert s.last_outcome is Outcome.UPLOAD_TIMED_OUT
+    assert s.last_outcome is ServerOutcome.UPLOAD_TIMED_OUT
     assert len(s.items) == 5 and all(i.x == round((10.0 + i.seq * 1e-3) * 1e7) for i in s.items)
 
 
@@ -146,7 +146,7 @@ def test_ground_station_cancel_by_mission_ack_stops_the_upload():
     s.receive(count_msg(3), 0.0)
     assert s.receive(from_gcs(mavlink.MAVLink_mission_ack_message(VEHICLE, 1,
                      mavlink.MAV_MISSION_OPERATION_CANCELLED, 0)), 0.1) == []  # fmt: skip
-    assert not s.uploading and s.last_outcome is Outcome.UPLOAD_CANCELLED
+    assert not s.uploading and s.last_outcome is ServerOutcome.UPLOAD_CANCELLED
 
 
 @pytest.mark.parametrize(
@@ -167,7 +167,7 @@ def test_other_mission_types_are_refused_unsupported(mission_type):
 
 
 def test_home_convention_item_zero_reads_back_as_home():
-    home = MissionItem(
+    home = StoredItem(
         0, mavlink.MAV_FRAME_GLOBAL, 16, 0, 1, 0, 0, 0, 0, -353632620, 1491652370, 584.0
     )
     s = server(UploadMode.IN_PLACE, home=lambda: home)

@@ -11,7 +11,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl_mock.autopilot import Autopilot, VehicleConfig
+from sitl_mock.autopilot import MockAutopilot
+from sitl_mock.config import VehicleConfig
 from sitl_mock.fleet import Codec
 from sitl_mock.geo import LocalFrame
 
@@ -81,10 +82,10 @@ def random_absurd(rng: random.Random) -> mavlink.MAVLink_message:
     return cls(*values)
 
 
-def loaded_autopilot(**kw) -> Autopilot:
+def loaded_autopilot(**kw) -> MockAutopilot:
     from .missions import arm_and_auto, load
 
-    ap = Autopilot(VehicleConfig(system_id=1, frame=FRAME, boot_s=0.0, airborne=True, **kw))
+    ap = MockAutopilot(VehicleConfig(system_id=1, frame=FRAME, boot_s=0.0, airborne=True, **kw))
     load(
         ap,
         sync_mission(
@@ -95,7 +96,7 @@ def loaded_autopilot(**kw) -> Autopilot:
     return ap
 
 
-def assert_sane(ap: Autopilot) -> None:
+def assert_sane(ap: MockAutopilot) -> None:
     s = ap.state
     assert all(map(math.isfinite, (s.east, s.north, s.alt, s.psi, s.airspeed, s.groundspeed)))
     assert 0.0 <= s.airspeed <= ap.airframe.v_max + 1e-6, (s.airspeed, ap.airframe.v_max)
