@@ -85,7 +85,7 @@ def coalition_arrival(
     return 0.5 * (earliest + latest)
 
 
-def airspeed_for(ground_speed: float, track: np.ndarray, wind: np.ndarray) -> float:
+def wind_triangle_airspeed(ground_speed: float, track: np.ndarray, wind: np.ndarray) -> float:
     """Airspeed that gives ``ground_speed`` along the unit ``track`` in ``wind`` (m/s, ENU).
 
     The wind triangle with the aircraft crabbing to hold its track: air velocity =
@@ -96,7 +96,7 @@ def airspeed_for(ground_speed: float, track: np.ndarray, wind: np.ndarray) -> fl
 
 def ground_speed_for(airspeed: float, track: np.ndarray, wind: np.ndarray) -> float:
     """Ground speed along the unit ``track`` when flying ``airspeed`` in ``wind``, crabbing to
-    hold the track: ``w·t + sqrt(a² - (w×t)²)`` (the inverse of :func:`airspeed_for`)."""
+    hold the track: ``w·t + sqrt(a² - (w×t)²)`` (the inverse of :func:`wind_triangle_airspeed`)."""
     track = np.asarray(track, dtype=float)
     wind = np.asarray(wind, dtype=float)
     along = float(wind @ track)
@@ -111,7 +111,7 @@ def speed_command(
     """The airspeed to command now so that the vehicle reaches its target at ``arrival``."""
     remaining = max(arrival - t, 1e-3)
     ground = max(to_go, 0.0) / remaining
-    return float(np.clip(airspeed_for(ground, track, wind), v_min, v_max))
+    return float(np.clip(wind_triangle_airspeed(ground, track, wind), v_min, v_max))
 
 
 @dataclass

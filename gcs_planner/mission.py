@@ -55,7 +55,7 @@ import numpy as np
 import pymap3d
 from pymavlink.dialects.v20 import common as mavlink
 
-from .coordination import airspeed_for as wind_triangle_airspeed
+from .coordination import wind_triangle_airspeed
 from .plan import Plan, VehiclePlan
 from .scenario import Origin
 

@@ -13,10 +13,10 @@ from gcs_planner.coordination import (
     ArrivalDetector,
     PathTrack,
     RateLimiter,
-    airspeed_for,
     coalition_arrival,
     ground_speed_for,
     speed_command,
+    wind_triangle_airspeed,
 )
 
 
@@ -52,7 +52,7 @@ def test_coalition_arrival_keeps_tot_while_feasible() -> None:
 def test_wind_triangle(g: float, track_angle: float, w: float, w_angle: float) -> None:
     t = np.array([math.cos(track_angle), math.sin(track_angle)])
     wind = w * np.array([math.cos(w_angle), math.sin(w_angle)])
-    a = airspeed_for(g, t, wind)
+    a = wind_triangle_airspeed(g, t, wind)
     # flying airspeed a with the crab that holds the track gives ground speed g along it
     air = g * t - wind
     assert np.linalg.norm(air) == pytest.approx(a)
@@ -63,8 +63,8 @@ def test_wind_triangle(g: float, track_angle: float, w: float, w_angle: float) -
 
 def test_headwind_needs_more_airspeed() -> None:
     east = np.array([1.0, 0.0])
-    assert airspeed_for(40.0, east, np.array([-8.0, 0.0])) == pytest.approx(48.0)
-    assert airspeed_for(40.0, east, np.array([8.0, 0.0])) == pytest.approx(32.0)
+    assert wind_triangle_airspeed(40.0, east, np.array([-8.0, 0.0])) == pytest.approx(48.0)
+    assert wind_triangle_airspeed(40.0, east, np.array([8.0, 0.0])) == pytest.approx(32.0)
     assert speed_command(0.0, 100.0, 6000.0, east, np.zeros(2), 30.0, 50.0) == 50.0  # clipped
 
 
