@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl_mock.autopilot import Mode
 from sitl_mock.fleet import Fleet
 from sitl_mock.geo import LocalFrame
+from sitl_mock.modes import Mode
 from sitl_mock.scenario import load_starts
 
 from .missions import arm_and_auto, command, load, sync_mission

@@ -13,7 +13,7 @@ from mavsdk.plugins.action.action import Action  # noqa: E402
 from mavsdk.plugins.mission_raw.mission_raw import MissionItem, MissionRaw  # noqa: E402
 from mavsdk.plugins.telemetry.telemetry import Telemetry  # noqa: E402
 
-from sitl_mock.autopilot import Mode  # noqa: E402
+from sitl_mock.modes import Mode  # noqa: E402
 
 pytestmark = pytest.mark.interop
 

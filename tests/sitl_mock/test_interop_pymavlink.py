@@ -8,8 +8,8 @@ import pytest
 from pymavlink import mavwp
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sitl_mock.autopilot import Mode
 from sitl_mock.link import FaultModel
+from sitl_mock.modes import Mode
 
 pytestmark = pytest.mark.interop
 
