@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -27,6 +27,7 @@ from sitl_mock.vehicle import AircraftState
 R = mavlink
 
 
+@runtime_checkable
 class CommandHost(Protocol):
     """What the command handlers read of and do to their vehicle."""
 

@@ -9,7 +9,7 @@ the few things of an autopilot it needs, so it imports no autopilot.
 from __future__ import annotations
 
 import math
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -23,6 +23,7 @@ from sitl_mock.vehicle import AircraftState
 MAV_CMD_NAV_LAST = 95  # commands below this are NAV commands (mavlink.io convention)
 
 
+@runtime_checkable
 class MissionHost(Protocol):
     """What mission execution reads of and does to its vehicle."""
 

@@ -9,6 +9,7 @@ from dataclasses import replace
 from pymavlink.dialects.v20 import ardupilotmega as C
 
 from sitl_mock import commands, telemetry
+from sitl_mock.execution import MissionHost
 from sitl_mock.guidance import Arrival, Nav, progress
 from sitl_mock.modes import Mode, VehicleIdentity, custom_mode, decode_mode, px4_custom_mode
 from sitl_mock.vehicle import AircraftState, Airframe
@@ -76,3 +77,9 @@ def test_the_command_table_answers_what_it_does_not_hold_as_unsupported():
     replies = command(ap, C.MAV_CMD_GET_MESSAGE_INTERVAL, C.MAVLINK_MSG_ID_VFR_HUD)
     assert [m.get_type() for m in replies] == ["MESSAGE_INTERVAL", "COMMAND_ACK"]
     assert replies[0].interval_us == 250000
+
+
+def test_the_autopilot_is_what_its_parts_act_on():
+    ap = autopilot()
+    assert isinstance(ap, MissionHost) and isinstance(ap, commands.CommandHost)
+    assert not isinstance(object(), MissionHost)
