@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -21,9 +21,9 @@ from sitl_mock.vehicle import compass_deg, wrap_pi
 GRAVITY = 9.80665
 
 
-@dataclass(frozen=True, slots=True)
-class TelemetrySnapshot:
-    """What one vehicle's telemetry shows at one simulated instant."""
+class TelemetrySnapshot(NamedTuple):
+    """What one vehicle's telemetry shows at one simulated instant (a named tuple: immutable,
+    and cheap to take a few times a second for hundreds of vehicles)."""
 
     system_id: int
     identity: VehicleIdentity

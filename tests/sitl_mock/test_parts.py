@@ -4,7 +4,6 @@ guidance progress and the command table, each without an autopilot around it."""
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 from pymavlink.dialects.v20 import ardupilotmega as C
 
@@ -36,7 +35,7 @@ def test_telemetry_is_built_from_a_snapshot_alone():
     assert telemetry.MESSAGES["EXTENDED_SYS_STATE"](SNAP).landed_state == C.MAV_LANDED_STATE_LANDING
     cur = telemetry.MESSAGES["MISSION_CURRENT"](SNAP)
     assert (cur.seq, cur.total, cur.mission_state, cur.mission_mode) == (3, 9, 3, 1)
-    ardu = telemetry.MESSAGES["HEARTBEAT"](replace(SNAP, identity=VehicleIdentity.ARDUPILOT, armed=False))
+    ardu = telemetry.MESSAGES["HEARTBEAT"](SNAP._replace(identity=VehicleIdentity.ARDUPILOT, armed=False))
     assert ardu.custom_mode == Mode.AUTO and not ardu.base_mode & C.MAV_MODE_FLAG_SAFETY_ARMED
 
 
