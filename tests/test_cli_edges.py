@@ -2,28 +2,28 @@
 one clear line on stderr and exit 2 (bad input) or 1 (the link), before anything is sent.
 
 Nothing here sends a datagram: the errors come before any network, and the only connection
-tried is a TCP connect to a closed 127.0.0.1 port.
+tried is a TCP connect to a closed 127.0.0.1 port. The commands run in this process through
+click's CliRunner (tests/cli_runs.py); `python -m gcs_planner` itself is smoke-tested elsewhere.
 """
 
 from __future__ import annotations
 
 import socket
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+from . import cli_runs
+from .cli_runs import Run
+
 pytestmark = pytest.mark.timeout(60)
 
 
-def gcs_plan(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "gcs_planner", *args, "--solver", "exact"], cwd=ROOT,
-                          capture_output=True, text=True, timeout=60)
+def gcs_plan(*args: str) -> Run:
+    """In-process (tests/cli_runs.py): the real entry point is smoke-tested elsewhere."""
+    return cli_runs.gcs_plan(*args, "--solver", "exact")
 
 
-def one_line(out: subprocess.CompletedProcess, status: int, message: str) -> None:
+def one_line(out: Run, status: int, message: str) -> None:
     assert out.returncode == status, out.stderr
     assert out.stderr.count("\n") == 1 and out.stderr.startswith("gcs-plan: error: "), out.stderr
     assert message in out.stderr and "Traceback" not in out.stderr and out.stdout == ""

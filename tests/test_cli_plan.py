@@ -1,4 +1,5 @@
-"""``gcs-plan plan`` through the real command line."""
+"""``gcs-plan plan`` through the command line: the real ``python -m gcs_planner`` for the
+contract, the plot and a large piped table; in-process (tests/cli_runs.py) for the errors."""
 
 from __future__ import annotations
 
@@ -8,6 +9,8 @@ import sys
 from pathlib import Path
 
 import pytest
+
+from . import cli_runs
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -49,23 +52,24 @@ def test_plan_table_and_plot(tmp_path: Path) -> None:
 
 
 def test_bad_arguments_exit_2_with_one_line(tmp_path: Path) -> None:
+    """In-process (tests/cli_runs.py): the same one-line errors, without a process each."""
     for args in (["plan", "--solver", "magic"], ["plan", "--routes", "0"], ["plan", "--bogus"],
                  ["frobnicate"], ["plan", "--plot", str(tmp_path / "no" / "such" / "dir.png")],
                  ["plan", "--wind", "8"], ["plan", "--wind", "nan,1"], ["plan", "--wind", "0,12"]):
-        proc = gcs_plan(*args)
+        proc = cli_runs.gcs_plan(*args)
         assert proc.returncode == 2, (args, proc.stderr)
         assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr, args
     assert list(tmp_path.iterdir()) == []
 
 
 def test_plan_for_a_wind() -> None:
-    proc = gcs_plan("plan", "--json", "--solver", "exact", "--wind", "0,8")
+    proc = cli_runs.gcs_plan("plan", "--json", "--solver", "exact", "--wind", "0,8")
     assert proc.returncode == 0, proc.stderr
     d = json.loads(proc.stdout)
     assert d["wind_mps"] == [0.0, 8.0]
     # every heading must hold the ground speed: at most v_max - |w| less the reserve
     assert all(38.0 < v["speed_mps"] < 42.0 for v in d["vehicles"] if v["target"] is not None)
-    proc = gcs_plan("plan", "--wind", "0,12")
+    proc = cli_runs.gcs_plan("plan", "--wind", "0,12")
     assert "12 m/s wind leaves no ground speed" in proc.stderr
 
 

@@ -12,6 +12,8 @@ import yaml
 
 from gcs_planner.scenario import ScenarioError, bundled_scenarios, load_scenario, parse_scenario
 
+from .cli_runs import gcs_plan
+
 ROOT = Path(__file__).resolve().parents[1]
 BAD = Path(__file__).parent / "bad_scenarios"
 
@@ -62,15 +64,25 @@ def test_bad_scenario_is_refused_with_the_field(name: str) -> None:
 
 
 def test_bad_scenarios_exit_2_with_one_line() -> None:
-    """Through the real CLI, one process for the whole corpus is too coarse: run each."""
+    """Through the CLI, each file on its own run (in-process: tests/cli_runs.py; the real
+    ``python -m gcs_planner plan`` is smoke-tested in test_cli_plan.py and just below)."""
     for name, fragment in BAD_CASES.items():
-        proc = subprocess.run([sys.executable, "-m", "gcs_planner", "plan", str(BAD / name)],
-                              capture_output=True, text=True, cwd=ROOT, timeout=60)
+        proc = gcs_plan("plan", str(BAD / name))
         assert proc.returncode == 2, (name, proc.stderr)
         lines = proc.stderr.strip().splitlines()
         assert len(lines) == 1, (name, proc.stderr)
         assert fragment in lines[0] and "Traceback" not in proc.stderr
         assert proc.stdout == ""
+
+
+def test_a_bad_scenario_through_the_real_entry_point() -> None:
+    proc = subprocess.run([sys.executable, "-m", "gcs_planner", "plan", str(BAD / "unknown_field.json")],
+                          capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("gcs-plan: error: "), proc.stderr
+    assert BAD_CASES["unknown_field.json"] in lines[0]
+    assert "Traceback" not in proc.stderr and proc.stdout == ""
 
 
 def test_missing_file_is_one_line(tmp_path: Path) -> None:

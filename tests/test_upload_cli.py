@@ -2,20 +2,11 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-from pathlib import Path
-
 import pytest
 
 from gcs_planner.link import ConnectionSpecError, check_url, sitl_url
 
-ROOT = Path(__file__).resolve().parent.parent
-
-
-def gcs_plan(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "gcs_planner", *args], cwd=ROOT, capture_output=True,
-                          text=True, timeout=60)
+from .cli_runs import gcs_plan  # in-process; `python -m gcs_planner` is smoke-tested elsewhere
 
 
 @pytest.mark.parametrize(("args", "message"), [
