@@ -18,6 +18,8 @@ from gcs_planner.mission import POSITIONAL, Autopilot, plan_missions
 from gcs_planner.plan import plan_mission
 from gcs_planner.scenario import load_scenario
 
+from .cli_runs import gcs_plan
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -166,6 +168,5 @@ def test_cli_export(tmp_path):
     assert out.returncode == 0, out.stderr
     files = sorted((tmp_path / "m").glob("*.plan"))
     assert len(files) == 4 and out.stdout.split() == [str(p) for p in files]
-    bad = subprocess.run([sys.executable, "-m", "gcs_planner", "export", "--format", "plan", "--out",
-                          str(files[0]), "--solver", "exact"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    bad = gcs_plan("export", "--format", "plan", "--out", str(files[0]), "--solver", "exact")  # in-process
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "not a directory" in bad.stderr

@@ -9,9 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
@@ -23,12 +20,12 @@ from gcs_planner.plan import plan_mission
 from gcs_planner.scenario import load_scenario
 from gcs_planner.upload import UploadOptions, upload_plan
 
+from .cli_runs import gcs_plan
 from .fence_flight import fly_into_disc
 from .ports import free_base_port
 
 Fleet = pytest.importorskip("sitl_mock.fleet").Fleet
 pytestmark = pytest.mark.slow
-ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(scope="module")
@@ -157,13 +154,10 @@ def test_a_vehicle_sent_across_a_keep_out_disc_reports_the_breach_and_flies_rtl(
         assert snap.mode.name == "RTL"  # and stays so once the breach has cleared
 
 
-def gcs_plan(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "gcs_planner", *args], cwd=ROOT, capture_output=True,
-                          text=True, timeout=120)
-
-
 @pytest.mark.timeout(150)
 def test_upload_command_uploads_the_fence_by_default_and_not_with_no_fence():
+    """In-process (tests/cli_runs.py), the embedded fleet as ever: the real process is
+    smoke-tested in test_upload_fleet.py."""
     out = gcs_plan("upload", "sitl-4v2t", "--json", "--solver", "exact", "--speedup", "20")
     assert out.returncode == 0, out.stderr
     doc = json.loads(out.stdout)

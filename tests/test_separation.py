@@ -5,8 +5,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +26,7 @@ from gcs_planner.separation import (
 )
 from gcs_planner.smoothing import smooth
 
+from .cli_runs import gcs_plan
 from .strategies import scenarios
 from .test_plan import check_plan
 
@@ -210,17 +209,16 @@ def test_cli_refuses_an_inseparable_plan_in_one_line_unless_allowed(tmp_path: Pa
     data["separation"] = {"max_layers": 1}
     f = tmp_path / "one-layer.json"
     f.write_text(json.dumps(data))
-    run = [sys.executable, "-m", "gcs_planner", "plan", str(f), "--solver", "exact"]
-    proc = subprocess.run(run, capture_output=True, text=True, cwd=ROOT, timeout=120)
+    run = ["plan", str(f), "--solver", "exact"]  # in-process (tests/cli_runs.py)
+    proc = gcs_plan(*run)
     assert proc.returncode == 2 and proc.stdout == ""
     line, = proc.stderr.strip().splitlines()
     assert line.startswith("gcs-plan: error: vehicles ") and "--allow-conflicts" in line
-    proc = subprocess.run([*run, "--allow-conflicts", "--json"], capture_output=True, text=True,
-                          cwd=ROOT, timeout=120)
+    proc = gcs_plan(*run, "--allow-conflicts", "--json")
     assert proc.returncode == 0, proc.stderr
     d = json.loads(proc.stdout)["separation"]
     assert d["conflicts_accepted"] and d["conflicts"] and not d["separated"]
-    proc = subprocess.run([*run, "--allow-conflicts"], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    proc = gcs_plan(*run, "--allow-conflicts")
     assert proc.returncode == 0 and "accepted (--allow-conflicts)" in proc.stdout
     assert "separation: minimum 300 m horizontally or 100 m vertically" in proc.stdout
 
@@ -275,8 +273,7 @@ def test_flown_minimum_from_irregular_tracks() -> None:
 
 def test_upload_verifies_the_layered_missions_and_reports_the_separation() -> None:
     """The embedded mock stores each vehicle's layer (a verified upload compares every z)."""
-    proc = subprocess.run([sys.executable, "-m", "gcs_planner", "upload", "--vehicles", "4", "--json"],
-                          capture_output=True, text=True, cwd=ROOT, timeout=180)
+    proc = gcs_plan("upload", "--vehicles", "4", "--json")  # in-process, its fleet embedded as ever
     assert proc.returncode == 0, proc.stderr
     d = json.loads(proc.stdout)
     assert d["verified"] and d["separation"]["separated"] and d["separation"]["layers"] == 2

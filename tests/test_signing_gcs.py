@@ -7,12 +7,8 @@ Every socket is on 127.0.0.1; every wait is bounded; links, fleets and processes
 from __future__ import annotations
 
 import hashlib
-import os
 import socket
-import subprocess
-import sys
 import time
-from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -20,10 +16,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from gcs_planner.link import Link, LinkError, Loop, SigningKey, SigningKeyError, parse_signing_key
 from gcs_planner.link.signing import EPOCH_2015, enable_signing, next_link_id, signing_timestamp
 
+from . import cli_runs
+from .cli_runs import Run
 from .ports import free_base_port
 
 pytestmark = pytest.mark.timeout(60)
-ROOT = Path(__file__).resolve().parent.parent
 KEY = bytes(range(32))
 KEY_HEX = KEY.hex()
 OTHER = hashlib.sha256(b"another fleet").digest()
@@ -160,16 +157,17 @@ def test_the_link_signs_every_frame_with_its_own_link_id_and_a_current_timestamp
 Fleet = pytest.importorskip("sitl_mock.fleet").Fleet
 
 
-def gcs_plan(*args: str, env: dict | None = None, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "gcs_planner", *args], cwd=ROOT, capture_output=True,
-                          text=True, timeout=timeout, env={**os.environ, **(env or {})})
+def gcs_plan(*args: str, env: dict | None = None) -> Run:
+    """In-process (tests/cli_runs.py): no 1.5 s of imports per run; the real entry point is
+    smoke-tested in test_cli_plan.py and test_upload_fleet.py."""
+    return cli_runs.gcs_plan(*args, env=env)
 
 
 def _connect(fleet) -> list[str]:
     return [a for k in (1, 2, 3, 4) for a in ("--connect", f"udpout:127.0.0.1:{fleet.port(k)}")]
 
 
-def _no_key_in(out: subprocess.CompletedProcess, key: bytes = KEY) -> None:
+def _no_key_in(out: Run, key: bytes = KEY) -> None:
     for text in (out.stdout, out.stderr):
         low = text.lower()
         assert key.hex() not in low and key.hex()[:16] not in low

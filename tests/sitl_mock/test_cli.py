@@ -1,4 +1,5 @@
-"""The ``sitl-mock`` command line, run as a subprocess from the repository root."""
+"""The ``sitl-mock`` command line: its bad arguments in-process (tests/cli_runs.py), its
+status lines, signals and a port clash as a subprocess from the repository root."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from .. import cli_runs
 from .conftest import free_base_port
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -36,7 +38,7 @@ def sitl_mock(*args: str, timeout: float = 20.0) -> subprocess.CompletedProcess:
     ],  # fmt: skip
 )
 def test_bad_arguments_give_one_line_and_status_2(args):
-    r = sitl_mock(*args)
+    r = cli_runs.sitl_mock(*args)  # in-process: the real process is started just below
     assert r.returncode == 2, r
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("sitl-mock: error:"), r.stderr
