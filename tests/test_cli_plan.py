@@ -88,7 +88,7 @@ def test_large_plan_table_never_cuts_a_number(tmp_path: Path) -> None:
                            capture_output=True, text=True, cwd=ROOT, timeout=300, env=env)
     assert table.returncode == 0, table.stderr
     assert "…" not in table.stdout
-    d = json.loads(gcs_plan("plan", str(path), "--json", "--allow-conflicts", timeout=300).stdout)
+    d = json.loads(cli_runs.gcs_plan("plan", str(path), "--json", "--allow-conflicts").stdout)
     rows = {line.split("│")[1].strip(): line for line in table.stdout.splitlines()
             if line.startswith("│") and line.split("│")[1].strip().isdigit()}
     for v in d["vehicles"]:

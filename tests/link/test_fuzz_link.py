@@ -40,7 +40,7 @@ from .udp_vehicle import UdpVehicle
 
 VEHICLE = (7, 1)
 #: CI runs a bounded fuzz; a longer run: GCS_PLANNER_FUZZ_EXAMPLES=20000 pytest tests/link/test_fuzz_link.py
-EXAMPLES = int(os.environ.get("GCS_PLANNER_FUZZ_EXAMPLES", "150"))
+EXAMPLES = int(os.environ.get("GCS_PLANNER_FUZZ_EXAMPLES", "300"))
 _ENC = mavlink.MAVLink(None, srcSystem=VEHICLE[0], srcComponent=VEHICLE[1])
 
 
@@ -66,7 +66,7 @@ def _check_out(op, out) -> None:
 
 
 @settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(rng=st.randoms(use_true_random=False), n_items=st.integers(0, 12), which=st.integers(0, 5),
+@given(rng=st.randoms(use_true_random=True), n_items=st.integers(0, 12), which=st.integers(0, 5),
        steps=st.integers(1, 120))
 def test_state_machines_survive_absurd_messages(rng, n_items, which, steps):
     op = _operations(n_items)[which]
@@ -94,7 +94,7 @@ def test_state_machines_survive_absurd_messages(rng, n_items, which, steps):
 
 
 @settings(max_examples=max(1, EXAMPLES * 2 // 5), deadline=None)
-@given(rng=st.randoms(use_true_random=False), n=st.integers(1, 10))
+@given(rng=st.randoms(use_true_random=True), n=st.integers(1, 10))
 def test_an_upload_with_hostile_messages_in_between_still_completes_with_the_real_vehicle(rng, n):
     """Absurd messages from the vehicle's own id mixed into a real exchange: the machine may
     fail (a spoofed refusal), but a success means every item went to the vehicle."""
