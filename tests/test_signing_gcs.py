@@ -195,35 +195,52 @@ def test_upload_with_the_right_key_verifies(keyed_fleet, tmp_path):
     assert all(ap.signing_rejections == 0 for ap in keyed_fleet.autopilots.values())
 
 
-@pytest.mark.slow
-def test_upload_with_a_wrong_key_fails_clearly_within_the_heartbeat_timeout(keyed_fleet):
-    t0 = time.monotonic()
-    out = gcs_plan("upload", "--solver", "exact", "--signing-key", "env:GCS_TEST_KEY", *_connect(keyed_fleet),
-                   env={"GCS_TEST_KEY": OTHER.hex()})
-    took = time.monotonic() - t0
-    assert out.returncode == 1, out.stderr
-    assert out.stderr.count("\n") == 1
-    assert "no vehicle HEARTBEAT within 10 s" in out.stderr and "signed with a different key" in out.stderr
-    assert took < 10 + 15  # the documented 10 s, plus start-up and planning on a loaded machine
-    _no_key_in(out)
-    _no_key_in(out, OTHER)
-    assert all(len(keyed_fleet.vehicle(k).mission) == 0 for k in (1, 2, 3, 4))
+# The two failures below wait out protocol timeouts (10 s for a HEARTBEAT; 2 x 3 s
+# parameters, 9 s upload, 3 s clearing): on the simulated clock (tests/harness) they take no wall time
+# and the documented bounds are exact. The command line's part (exit 1, one line per failed
+# vehicle, "verified": false) is tested in test_upload_cli.py and test_upload_fleet.py.
 
 
-@pytest.mark.slow
-def test_upload_without_a_key_to_a_keyed_fleet_fails_clearly(keyed_fleet):
-    """The keyed mock ignores unsigned mission messages: the upload times out (params 3 s,
-    upload 9 s, clearing 3 s at most) and says the vehicle wants signing."""
-    t0 = time.monotonic()
-    out = gcs_plan("upload", "--solver", "exact", "--json", *_connect(keyed_fleet))
-    took = time.monotonic() - t0
-    assert out.returncode == 1
-    errors = [ln for ln in out.stderr.splitlines() if ln.startswith("gcs-plan: error:")]
-    assert len(errors) == 4 and all("give its signing key (--signing-key)" in e for e in errors)
-    assert '"verified": false' in out.stdout
-    assert took < 3 + 9 + 3 + 15
-    assert all(len(keyed_fleet.vehicle(k).mission) == 0 for k in (1, 2, 3, 4))
-    assert all(ap.signing_rejections > 0 for ap in keyed_fleet.autopilots.values())
+def _sim_keyed_fleet(key: bytes = KEY):
+    from gcs_planner.scenario import load_scenario
+
+    from .harness import SimWorld
+
+    fleet = Fleet(scenario=load_scenario(None), realtime=False, boot_s=0.0, signing_key=key)
+    return fleet, SimWorld(fleet)
+
+
+def test_upload_with_a_wrong_key_fails_clearly_within_the_heartbeat_timeout():
+    fleet, world = _sim_keyed_fleet()
+    with pytest.raises(LinkError) as err:
+        world.open_links(signing_key=SigningKey(OTHER), timeout_s=10.0)  # the CLI's 10 s
+    text = str(err.value)
+    assert "no vehicle HEARTBEAT within 10 s" in text and "signed with a different key" in text
+    assert "\n" not in text
+    assert world.now() == pytest.approx(10.0, abs=0.2)  # the documented 10 s, not more
+    for key in (KEY, OTHER):
+        assert key.hex() not in text.lower() and key.hex()[:16] not in text.lower()
+    assert all(len(fleet.vehicle(k).mission) == 0 for k in (1, 2, 3, 4))
+
+
+def test_upload_without_a_key_to_a_keyed_fleet_fails_clearly():
+    """The keyed mock ignores unsigned mission messages: the upload times out (the airspeed
+    parameters 3 s for each of ArduPilot's two name pairs, upload 9 s, clearing 3 s at most)
+    and says the vehicle wants signing."""
+    from gcs_planner.plan import plan_mission
+    from gcs_planner.scenario import load_scenario
+    from gcs_planner.upload import upload_plan
+
+    fleet, world = _sim_keyed_fleet()
+    links = world.open_links()  # an unkeyed ground station still hears the signed HEARTBEATs
+    t0 = world.now()
+    reports = upload_plan(plan_mission(load_scenario(None), solver="exact"), links)
+    took = world.now() - t0
+    assert len(reports) == 4 and not any(r.verified for r in reports)
+    assert all("give its signing key (--signing-key)" in r.error for r in reports), [r.error for r in reports]
+    assert took <= 2 * 3 + 9 + 3 + 0.5  # the documented bounds, on the simulated clock
+    assert all(len(fleet.vehicle(k).mission) == 0 for k in (1, 2, 3, 4))
+    assert all(ap.signing_rejections > 0 for ap in fleet.autopilots.values())
 
 
 @pytest.mark.slow
