@@ -48,7 +48,7 @@ def test_dashboard_rows_update_and_mark_a_silent_vehicle_stale() -> None:
     sc = load_scenario()
     base = free_base_port(4)
     session = f"gcs-{uuid.uuid4().hex[:8]}"
-    with Fleet(scenario=sc, base_port=base, speedup=15, boot_s=1.0) as fleet:
+    with Fleet(scenario=sc, base_port=base, speedup=30, boot_s=1.0) as fleet:
         urls = " ".join(f"--connect udpout:127.0.0.1:{base + v.id}" for v in sc.vehicles)
         cmd = f"env -u COLUMNS -u LINES {sys.executable} -m gcs_planner upload {urls} --fly --solver exact; sleep 30"
         subprocess.run(["tmux", "new-session", "-d", "-s", session, "-x", "160", "-y", "45",
