@@ -7,12 +7,8 @@ Every socket is on 127.0.0.1; every wait is bounded; links, fleets and processes
 from __future__ import annotations
 
 import hashlib
-import os
 import socket
-import subprocess
-import sys
 import time
-from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -20,10 +16,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from gcs_planner.link import Link, LinkError, Loop, SigningKey, SigningKeyError, parse_signing_key
 from gcs_planner.link.signing import EPOCH_2015, enable_signing, next_link_id, signing_timestamp
 
+from . import cli_runs
+from .cli_runs import Run
 from .ports import free_base_port
 
 pytestmark = pytest.mark.timeout(60)
-ROOT = Path(__file__).resolve().parent.parent
 KEY = bytes(range(32))
 KEY_HEX = KEY.hex()
 OTHER = hashlib.sha256(b"another fleet").digest()
@@ -160,16 +157,17 @@ def test_the_link_signs_every_frame_with_its_own_link_id_and_a_current_timestamp
 Fleet = pytest.importorskip("sitl_mock.fleet").Fleet
 
 
-def gcs_plan(*args: str, env: dict | None = None, timeout: float = 60) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "gcs_planner", *args], cwd=ROOT, capture_output=True,
-                          text=True, timeout=timeout, env={**os.environ, **(env or {})})
+def gcs_plan(*args: str, env: dict | None = None) -> Run:
+    """In-process (tests/cli_runs.py): no 1.5 s of imports per run; the real entry point is
+    smoke-tested in test_cli_plan.py and test_upload_fleet.py."""
+    return cli_runs.gcs_plan(*args, env=env)
 
 
 def _connect(fleet) -> list[str]:
     return [a for k in (1, 2, 3, 4) for a in ("--connect", f"udpout:127.0.0.1:{fleet.port(k)}")]
 
 
-def _no_key_in(out: subprocess.CompletedProcess, key: bytes = KEY) -> None:
+def _no_key_in(out: Run, key: bytes = KEY) -> None:
     for text in (out.stdout, out.stderr):
         low = text.lower()
         assert key.hex() not in low and key.hex()[:16] not in low
@@ -197,35 +195,52 @@ def test_upload_with_the_right_key_verifies(keyed_fleet, tmp_path):
     assert all(ap.signing_rejections == 0 for ap in keyed_fleet.autopilots.values())
 
 
-@pytest.mark.slow
-def test_upload_with_a_wrong_key_fails_clearly_within_the_heartbeat_timeout(keyed_fleet):
-    t0 = time.monotonic()
-    out = gcs_plan("upload", "--solver", "exact", "--signing-key", "env:GCS_TEST_KEY", *_connect(keyed_fleet),
-                   env={"GCS_TEST_KEY": OTHER.hex()})
-    took = time.monotonic() - t0
-    assert out.returncode == 1, out.stderr
-    assert out.stderr.count("\n") == 1
-    assert "no vehicle HEARTBEAT within 10 s" in out.stderr and "signed with a different key" in out.stderr
-    assert took < 10 + 15  # the documented 10 s, plus start-up and planning on a loaded machine
-    _no_key_in(out)
-    _no_key_in(out, OTHER)
-    assert all(len(keyed_fleet.vehicle(k).mission) == 0 for k in (1, 2, 3, 4))
+# The two failures below wait out protocol timeouts (10 s for a HEARTBEAT; 2 x 3 s
+# parameters, 9 s upload, 3 s clearing): on the simulated clock (tests/harness) they take no wall time
+# and the documented bounds are exact. The command line's part (exit 1, one line per failed
+# vehicle, "verified": false) is tested in test_upload_cli.py and test_upload_fleet.py.
 
 
-@pytest.mark.slow
-def test_upload_without_a_key_to_a_keyed_fleet_fails_clearly(keyed_fleet):
-    """The keyed mock ignores unsigned mission messages: the upload times out (params 3 s,
-    upload 9 s, clearing 3 s at most) and says the vehicle wants signing."""
-    t0 = time.monotonic()
-    out = gcs_plan("upload", "--solver", "exact", "--json", *_connect(keyed_fleet))
-    took = time.monotonic() - t0
-    assert out.returncode == 1
-    errors = [ln for ln in out.stderr.splitlines() if ln.startswith("gcs-plan: error:")]
-    assert len(errors) == 4 and all("give its signing key (--signing-key)" in e for e in errors)
-    assert '"verified": false' in out.stdout
-    assert took < 3 + 9 + 3 + 15
-    assert all(len(keyed_fleet.vehicle(k).mission) == 0 for k in (1, 2, 3, 4))
-    assert all(ap.signing_rejections > 0 for ap in keyed_fleet.autopilots.values())
+def _sim_keyed_fleet(key: bytes = KEY):
+    from gcs_planner.scenario import load_scenario
+
+    from .harness import SimWorld
+
+    fleet = Fleet(scenario=load_scenario(None), realtime=False, boot_s=0.0, signing_key=key)
+    return fleet, SimWorld(fleet)
+
+
+def test_upload_with_a_wrong_key_fails_clearly_within_the_heartbeat_timeout():
+    fleet, world = _sim_keyed_fleet()
+    with pytest.raises(LinkError) as err:
+        world.open_links(signing_key=SigningKey(OTHER), timeout_s=10.0)  # the CLI's 10 s
+    text = str(err.value)
+    assert "no vehicle HEARTBEAT within 10 s" in text and "signed with a different key" in text
+    assert "\n" not in text
+    assert world.now() == pytest.approx(10.0, abs=0.2)  # the documented 10 s, not more
+    for key in (KEY, OTHER):
+        assert key.hex() not in text.lower() and key.hex()[:16] not in text.lower()
+    assert all(len(fleet.vehicle(k).mission) == 0 for k in (1, 2, 3, 4))
+
+
+def test_upload_without_a_key_to_a_keyed_fleet_fails_clearly():
+    """The keyed mock ignores unsigned mission messages: the upload times out (the airspeed
+    parameters 3 s for each of ArduPilot's two name pairs, upload 9 s, clearing 3 s at most)
+    and says the vehicle wants signing."""
+    from gcs_planner.plan import plan_mission
+    from gcs_planner.scenario import load_scenario
+    from gcs_planner.upload import upload_plan
+
+    fleet, world = _sim_keyed_fleet()
+    links = world.open_links()  # an unkeyed ground station still hears the signed HEARTBEATs
+    t0 = world.now()
+    reports = upload_plan(plan_mission(load_scenario(None), solver="exact"), links)
+    took = world.now() - t0
+    assert len(reports) == 4 and not any(r.verified for r in reports)
+    assert all("give its signing key (--signing-key)" in r.error for r in reports), [r.error for r in reports]
+    assert took <= 2 * 3 + 9 + 3 + 0.5  # the documented bounds, on the simulated clock
+    assert all(len(fleet.vehicle(k).mission) == 0 for k in (1, 2, 3, 4))
+    assert all(ap.signing_rejections > 0 for ap in fleet.autopilots.values())
 
 
 @pytest.mark.slow
