@@ -5,8 +5,10 @@ For 1 and 4 vehicles x 50 and 300 items, lossless and at 10 % loss, a separately
 
 - ``gcs-planner upload``: :class:`gcs_planner.link.Upload` only (comparable with MAVSDK);
 - ``gcs-planner verified``: upload + download + item-by-item comparison (what the CLI does);
-- ``MAVSDK MissionRaw``: ``MissionRaw.upload_mission`` (MAVSDK 4's C++ core), one ``Mavsdk``
-  ground-station instance per vehicle, the vehicles' uploads run concurrently in threads.
+- ``MAVSDK upload``: ``MissionRaw.upload_mission`` (MAVSDK 4's C++ core), one ``Mavsdk``
+  ground-station instance per vehicle, the vehicles' uploads run concurrently in threads;
+- ``MAVSDK verified``: ``upload_mission`` then ``download_mission`` and the same item-by-item
+  comparison (:func:`gcs_planner.mission.mission_differences`): like with like.
 
 Items per second = items x vehicles / wall time of the concurrent batch, failed vehicles
 included; the median of ``--repeats`` runs, and how many vehicle uploads completed. After a
@@ -34,7 +36,8 @@ sys.path.append(str(ROOT / "tests"))
 from fleet_items import synthetic_items  # noqa: E402
 
 from gcs_planner.link import LinkError, Result, Run, Upload, open_links, shared_loop  # noqa: E402
-from gcs_planner.mission import Autopilot  # noqa: E402
+from gcs_planner.mission import Autopilot, mission_differences  # noqa: E402
+from gcs_planner.mission import MissionItem as GcsItem  # noqa: E402
 from gcs_planner.scenario import Origin  # noqa: E402
 from gcs_planner.upload import UploadOptions, verified_upload_task  # noqa: E402
 
@@ -106,8 +109,9 @@ def ours(urls: list[str], items, verify: bool) -> tuple[float, int]:
             lk.close()
 
 
-def mavsdk_upload(urls: list[str], items) -> tuple[float, int]:
-    """Seconds for the concurrent batch, and how many vehicles' uploads MAVSDK gave up."""
+def mavsdk_upload(urls: list[str], items, verify: bool = False) -> tuple[float, int]:
+    """Seconds for the concurrent batch, and how many vehicles' uploads MAVSDK gave up (or,
+    ``verify``: whose download back did not fail and did not differ from what was sent)."""
     from mavsdk import ComponentType, Configuration, Mavsdk, MavsdkError
     from mavsdk.plugins.mission_raw import MissionItem, MissionRaw
 
@@ -127,6 +131,13 @@ def mavsdk_upload(urls: list[str], items) -> tuple[float, int]:
         def one(raw) -> int:
             try:
                 raw.upload_mission(mitems)
+                if verify:
+                    got = [GcsItem(seq=i.seq, command=i.command, frame=i.frame, current=i.current,
+                                   autocontinue=i.autocontinue, param1=i.param1, param2=i.param2,
+                                   param3=i.param3, param4=i.param4, x=i.x, y=i.y, z=i.z,
+                                   mission_type=i.mission_type) for i in raw.download_mission()]
+                    if mission_differences(items, got, Autopilot.ARDUPILOT):
+                        return 1
             except MavsdkError:
                 return 1
             return 0
@@ -140,56 +151,72 @@ def mavsdk_upload(urls: list[str], items) -> tuple[float, int]:
             sdk.destroy()
 
 
+KINDS = ("upload", "mavsdk", "verified", "mavsdk verified")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--quick", action="store_true", help="50 items only")
+    ap.add_argument("--loss", default="0,0.1", help="loss levels, comma separated (default 0,0.1)")
+    ap.add_argument("--vehicles", default="1,4", help="fleet sizes, comma separated (default 1,4)")
     args = ap.parse_args()
     sizes = (50,) if args.quick else (50, 300)
+    losses = [float(v) for v in args.loss.split(",")]
+    fleets = [int(v) for v in args.vehicles.split(",")]
     rows = []
-    for loss in (0.0, 0.1):
-        proc, base = start_mock(4, loss)
+    for loss in losses:
+        proc, base = start_mock(max(fleets), loss)
         try:
-            for n_vehicles in (1, 4):
+            for n_vehicles in fleets:
                 urls = [f"udpout:127.0.0.1:{base + k}" for k in range(1, n_vehicles + 1)]
                 for n_items in sizes:
                     items = synthetic_items(n_items, HOME, Autopilot.ARDUPILOT)
-                    total = n_items * n_vehicles
-                    t: dict[str, list[float]] = {"upload": [], "verified": [], "mavsdk": []}
-                    fails = {k: 0 for k in t}
+                    runs_of = {"upload": lambda u=urls, i=items: ours(u, i, verify=False),
+                               "mavsdk": lambda u=urls, i=items: mavsdk_upload(u, i),
+                               "verified": lambda u=urls, i=items: ours(u, i, verify=True),
+                               "mavsdk verified": lambda u=urls, i=items: mavsdk_upload(u, i, verify=True)}
+                    t: dict[str, list[float]] = {k: [] for k in KINDS}
+                    fails = {k: 0 for k in KINDS}
                     for _ in range(args.repeats):
-                        for key, fn in (("upload", lambda u=urls, i=items: ours(u, i, verify=False)),
-                                        ("mavsdk", lambda u=urls, i=items: mavsdk_upload(u, i)),
-                                        ("verified", lambda u=urls, i=items: ours(u, i, verify=True))):
-                            seconds, failed = fn()
+                        for key in KINDS:
+                            seconds, failed = runs_of[key]()
                             t[key].append(seconds)
                             fails[key] += failed
                             if failed:  # the vehicle still holds the abandoned upload: let it time out
                                 time.sleep(SETTLE_S)
-                    med = {k: statistics.median(v) for k, v in t.items()}
                     runs = args.repeats * n_vehicles
-                    row = (n_vehicles, n_items, loss, total / med["upload"], total / med["verified"],
-                           total / med["mavsdk"], med["mavsdk"] / med["upload"],
-                           f"{runs - fails['upload']}/{runs}", f"{runs - fails['verified']}/{runs}",
-                           f"{runs - fails['mavsdk']}/{runs}")
-                    rows.append(row)
-                    print(f"  {n_vehicles} x {n_items:3d} items, loss {loss:.0%}: ours {row[3]:8.1f} it/s, "
-                          f"verified {row[4]:8.1f} it/s, MAVSDK {row[5]:8.1f} it/s, completed "
-                          f"{row[7]} {row[8]} {row[9]}", file=sys.stderr, flush=True)
+                    total = n_items * n_vehicles
+                    rate = {k: total / statistics.median(v) for k, v in t.items()}
+                    done = {k: runs - fails[k] for k in KINDS}
+                    rows.append((n_vehicles, n_items, loss, rate, done, runs))
+                    print(f"  {n_vehicles} x {n_items:3d} items, loss {loss:.0%}: "
+                          + ", ".join(f"{k} {rate[k]:.1f} it/s ({done[k]}/{runs})" for k in KINDS),
+                          file=sys.stderr, flush=True)
         finally:
             stop(proc)
-    print(f"median of {args.repeats} runs; completed = vehicle uploads that succeeded / attempted")
-    print("| vehicles | items | loss | gcs-planner upload (items/s) | gcs-planner verified (items/s) "
-          "| MAVSDK MissionRaw (items/s) | MAVSDK time / ours | completed: ours, verified, MAVSDK |")
-    print("|---:|---:|---:|---:|---:|---:|---:|---|")
-    def rate(value: float, completed: str) -> str:
-        done, runs = completed.split("/")
-        return f"{value:.1f}" if done == runs else f"failed ({completed} completed)"
+    print(f"median of {args.repeats} runs; completed = vehicle transfers that succeeded / attempted")
+    print("| vehicles | items | loss | upload: gcs-planner (items/s) | upload: MAVSDK (items/s) | ours / MAVSDK "
+          "| verified: gcs-planner (items/s) | verified: MAVSDK (items/s) | ours / MAVSDK "
+          "| completed: upload ours, MAVSDK; verified ours, MAVSDK |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
 
-    for v, n, loss, a, b, c, r, fa, fb, fc in rows:
-        ratio = f"{r:.2f}" if fc.split("/")[0] == fc.split("/")[1] else "-"
-        print(f"| {v} | {n} | {loss:.0%} | {rate(a, fa)} | {rate(b, fb)} | {rate(c, fc)} | {ratio} | "
-              f"{fa}, {fb}, {fc} |")
+    def cell(rate: dict[str, float], done: dict[str, int], runs: int, key: str) -> str:
+        return f"{rate[key]:.0f}" if done[key] == runs else f"failed ({done[key]}/{runs})"
+
+    def ratio(rate: dict[str, float], done: dict[str, int], runs: int, ours_k: str, theirs: str) -> str:
+        ok = done[ours_k] == runs and done[theirs] == runs
+        return f"{rate[ours_k] / rate[theirs]:.2f}" if ok else "-"
+
+    for v, n, loss, rate, done, runs in rows:
+        print(f"| {v} | {n} | {loss:.0%} | {cell(rate, done, runs, 'upload')} | {cell(rate, done, runs, 'mavsdk')} "
+              f"| {ratio(rate, done, runs, 'upload', 'mavsdk')} | {cell(rate, done, runs, 'verified')} "
+              f"| {cell(rate, done, runs, 'mavsdk verified')} "
+              f"| {ratio(rate, done, runs, 'verified', 'mavsdk verified')} | "
+              + "; ".join(f"{done[a]}/{runs}, {done[b]}/{runs}" for a, b in (("upload", "mavsdk"),
+                                                                              ("verified", "mavsdk verified")))
+              + " |")
+
 
 if __name__ == "__main__":
     main()

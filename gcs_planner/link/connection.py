@@ -55,6 +55,10 @@ ARDUPLANE_INITIALISING = 16
 SITL_BASE_PORT = 5760  # ArduPilot SITL instance i serves tcp:127.0.0.1:(5760 + 10 i)
 #: Messages read from one link in one step of the loop (a flood cannot starve the others).
 MAX_READ_PER_STEP = 1000
+#: Bytes asked of a socket at once (a UDP datagram; the MAVLink frames a TCP stream holds).
+READ_CHUNK = 65535
+#: Connections read in chunks and parsed directly (see :meth:`Link.read`).
+_CHUNKED = (mavutil.mavudp, mavutil.mavtcp)
 
 
 class LinkError(RuntimeError):
@@ -338,25 +342,75 @@ class Link:
 
     def read(self, now: float) -> list[Message]:
         """Everything that has arrived (bounded, so a flood cannot starve the rest of the
-        step), handled; returns the messages from the vehicle, for the loop's machines."""
+        step), handled; returns the messages from the vehicle, for the loop's machines.
+
+        A UDP or TCP socket is read in whole chunks and parsed by pymavlink directly (not
+        through ``mavutil``'s ``recv_msg``, whose per-message bookkeeping this link does not
+        use): every frame of a datagram is handled at once, and a datagram's leftover bytes (a
+        truncated frame) are dropped with it rather than prefixed to the next one."""
         mine: list[Message] = []
         if self.closed:
             return mine
+        conn = self._conn
+        chunked = isinstance(conn, _CHUNKED)
+        budget = MAX_READ_PER_STEP
+        while budget > 0:
+            if chunked:
+                msgs = self._read_chunk(conn)
+                if msgs is None:
+                    break
+            else:
+                try:
+                    msg = conn.recv_msg()
+                except mavlink.MAVError as err:  # a frame pymavlink could not parse
+                    self._drop(f"unparsable frame: {err}")
+                    budget -= 1
+                    continue
+                except OSError as err:  # the peer closed a TCP link
+                    self.error = f"receive failed: {err.strerror or err}"
+                    self.closed = True
+                    break
+                if msg is None:
+                    break
+                msgs = (msg,)
+            for msg in msgs:
+                budget -= 1
+                if self._handle(msg, now):
+                    mine.append(msg)
+        return mine
+
+    def _read_chunk(self, conn: Any) -> list[Message] | None:
+        """The frames of one datagram (UDP) or of what the stream holds (TCP); ``None`` when
+        nothing is waiting or the link just closed."""
+        try:
+            data = conn.recv(READ_CHUNK)
+        except OSError as err:  # the peer closed a TCP link
+            self.error = f"receive failed: {err.strerror or err}"
+            self.closed = True
+            return None
+        if not data:
+            return None
+        if conn.first_byte:
+            conn.auto_mavlink_version(data)
+        mav = conn.mav
+        out: list[Message] = []
+        chunk = data
         for _ in range(MAX_READ_PER_STEP):
             try:
-                msg = self._conn.recv_msg()
+                msg = mav.parse_char(chunk)
             except mavlink.MAVError as err:  # a frame pymavlink could not parse
                 self._drop(f"unparsable frame: {err}")
+                chunk = b""
                 continue
-            except OSError as err:  # the peer closed a TCP link
-                self.error = f"receive failed: {err.strerror or err}"
-                self.closed = True
-                break
             if msg is None:
                 break
-            if self._handle(msg, now):
-                mine.append(msg)
-        return mine
+            out.append(msg)
+            if not mav.buf:  # pymavlink empties its buffer once every byte is parsed
+                return out
+            chunk = b""
+        if isinstance(conn, mavutil.mavudp):  # a datagram holds whole frames: forget any remnant
+            mav.buf, mav.buf_index, mav.expected_length = bytearray(), 0, mavlink.HEADER_LEN_V1 + 2
+        return out
 
     def poll(self, now: float) -> None:
         """The ground station's heartbeat when due, and the running operation's re-sends."""

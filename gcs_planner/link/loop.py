@@ -21,11 +21,10 @@ runs at a time.
 
 from __future__ import annotations
 
-import contextlib
 import select
 import threading
 import time
-from collections.abc import Callable, Generator, Iterable, Sequence
+from collections.abc import Callable, Collection, Generator, Iterable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -39,11 +38,14 @@ STEP_S = 0.01
 
 
 class World(Protocol):
-    """Where time comes from and how the loop waits for input."""
+    """Where time comes from and how the loop waits for input.
+
+    ``wait`` may return the links that have input (the others are not read this step);
+    ``None`` means: read them all."""
 
     def now(self) -> float: ...
 
-    def wait(self, links: Sequence[Link], timeout_s: float) -> None: ...
+    def wait(self, links: Sequence[Link], timeout_s: float) -> Collection[Link] | None: ...
 
 
 class RealTime:
@@ -52,13 +54,25 @@ class RealTime:
     def now(self) -> float:
         return time.monotonic()
 
-    def wait(self, links: Sequence[Link], timeout_s: float) -> None:
-        fds = [fd for fd in (lk.fileno() for lk in links) if fd is not None and fd >= 0]
-        if not fds:
+    def wait(self, links: Sequence[Link], timeout_s: float) -> Collection[Link] | None:
+        """Block until a socket is readable (or ``timeout_s``); the links to read: those with
+        input, and those without a socket (an in-memory connection), which are always read."""
+        by_fd: dict[int, Link] = {}
+        always: list[Link] = []
+        for lk in links:
+            fd = lk.fileno()
+            if fd is None or fd < 0:
+                always.append(lk)
+            else:
+                by_fd[fd] = lk
+        if not by_fd:
             time.sleep(timeout_s)
-            return
-        with contextlib.suppress(OSError, ValueError):  # a link closed under us: its read says so
-            select.select(fds, [], [], timeout_s)
+            return None
+        try:
+            ready, _, _ = select.select(list(by_fd), [], [], timeout_s)
+        except (OSError, ValueError):  # a link closed under us: its read says so
+            return None
+        return [by_fd[fd] for fd in ready] + always
 
 
 class Machine(Protocol):
@@ -178,15 +192,18 @@ class Loop:
         """Wait (at most ``max_wait_s``) for input, read and dispatch it, poll every machine
         and link, send what they answer. Returns the loop time of the step."""
         with self._driving:
+            world = self.world
             live = [lk for lk in self.links if not lk.closed]
-            self.world.wait(live, max_wait_s)
-            for link in live:
-                now = self.world.now()  # per link: reading a busy one takes time
-                for msg in link.read(now):
+            ready = world.wait(live, max_wait_s)
+            for link in live if ready is None else ready:
+                now = world.now()  # per link: reading a busy one takes time
+                msgs = link.read(now)
+                if msgs and self.machines:
                     vid = link.vehicle_id
-                    for machine in list(self.machines):
-                        self.send(machine.on_message(vid, msg, now))
-            now = self.world.now()
+                    for msg in msgs:
+                        for machine in list(self.machines):
+                            self.send(machine.on_message(vid, msg, now))
+            now = world.now()
             for link in live:
                 link.poll(now)
             for machine in list(self.machines):

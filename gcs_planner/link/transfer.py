@@ -127,12 +127,24 @@ def item_from_message(msg: Message) -> MissionItem:
         if not all(math.isfinite(v) and abs(v * 1e7) < 2**31 for v in (x, y)):
             raise ValueError(f"mission item {msg.seq}: coordinates {x!r}, {y!r} are not degrees")
         x, y = int(round(x * 1e7)), int(round(y * 1e7))
+    p1, p2, p3, p4, z = _float32s(msg.param1, msg.param2, msg.param3, msg.param4, msg.z)
     return MissionItem(
         seq=msg.seq, command=msg.command, frame=msg.frame, current=msg.current,
-        autocontinue=msg.autocontinue, param1=f32(msg.param1), param2=f32(msg.param2),
-        param3=f32(msg.param3), param4=f32(msg.param4), x=int(x), y=int(y), z=f32(msg.z),
-        mission_type=getattr(msg, "mission_type", MISSION_TYPE),
+        autocontinue=msg.autocontinue, param1=p1, param2=p2, param3=p3, param4=p4,
+        x=int(x), y=int(y), z=z, mission_type=getattr(msg, "mission_type", MISSION_TYPE),
     )
+
+
+_FIVE_FLOAT32 = struct.Struct("<5f")
+
+
+def _float32s(*values: float) -> tuple[float, ...]:
+    """``values`` as the float32s they are on the wire (one struct round trip for the five
+    floats of an item; :func:`~..mission.f32` for a value beyond float32's range)."""
+    try:
+        return _FIVE_FLOAT32.unpack(_FIVE_FLOAT32.pack(*values))
+    except (OverflowError, struct.error):
+        return tuple(f32(v) for v in values)
 
 
 def _mission_type(msg: Message) -> int:
@@ -232,6 +244,7 @@ class Upload(Operation):
                 raise ValueError(f"mission item {i} has mission_type {it.mission_type}, not {kind}")
         self.items = tuple(items)
         self.highest_requested = -1
+        self._messages: dict[int, Message] = {}
 
     @property
     def progress(self) -> tuple[int, int]:
@@ -277,7 +290,11 @@ class Upload(Operation):
                 return []  # a stale or corrupt request: the vehicle will re-request
             self._answered(now)
             self.highest_requested = max(self.highest_requested, seq)
-            return self._send([item_message(self.items[seq], self.target_system, self.target_component)], now)
+            msg = self._messages.get(seq)
+            if msg is None:  # built once: a re-request is answered with the same message
+                msg = self._messages[seq] = item_message(self.items[seq], self.target_system,
+                                                         self.target_component)
+            return self._send([msg], now)
         if kind == "MISSION_ACK":
             if msg.type == mavlink.MAV_MISSION_ACCEPTED:
                 if self.highest_requested == len(self.items) - 1 or not self.items:
