@@ -1,10 +1,12 @@
 """Verified upload of the keep-outs to a fleet: fence, rally points, the fence parameters.
 
-After the missions (:mod:`.upload`), per vehicle and all vehicles at once:
+After the missions (:mod:`.upload`), per vehicle and all vehicles at once, each vehicle's
+keep-outs one task of the fleet's one I/O loop (:mod:`.link.loop`), beside the others, no
+threads:
 
 1. the fence (:func:`.fence.fence_items`, ``MAV_MISSION_TYPE_FENCE``) and then the rally
    points (``MAV_MISSION_TYPE_RALLY``), each by the same verified upload as the mission
-   (:func:`.upload.verified_upload`: upload, download, compare with what the autopilot
+   (:func:`.upload.verified_upload_task`: upload, download, compare with what the autopilot
    stores);
 2. the fence parameters (:func:`.fence.fence_parameters`): each read, set where it differs,
    and checked back (the parameter protocol answers a PARAM_SET with the value now held).
@@ -20,9 +22,7 @@ rally points are verified.
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 
 from .fence import (
@@ -34,10 +34,10 @@ from .fence import (
     plan_violations,
     rally_items,
 )
-from .link import Link, LinkError, ParamRead, ParamSet
+from .link import Link, LinkError, ParamRead, ParamSet, Run, shared_loop
 from .mission import MISSION_TYPE_FENCE, MISSION_TYPE_RALLY, Autopilot, MissionItem
 from .plan import Plan
-from .upload import Progress, UploadOptions, verified_upload
+from .upload import Progress, Task, UploadOptions, verified_upload_task
 
 
 @dataclass
@@ -78,11 +78,18 @@ class KeepoutReport:
 def set_parameters(link: Link, wanted: dict[str, float], options: UploadOptions) -> dict[str, float]:
     """Read each parameter, set those that differ, check them back; return what the vehicle
     holds. Raises :class:`LinkError` naming a parameter it lacks or would not take."""
-    ident = link.wait_vehicle()
+    link.wait_vehicle()
+    return link.loop.run_task(set_parameters_task(link, wanted, options))
+
+
+def set_parameters_task(link: Link, wanted: dict[str, float], options: UploadOptions) -> Task:
+    """:func:`set_parameters` as a task of the loop (the vehicle already identified)."""
+    ident = link.identity
+    assert ident is not None
     vid = ident.system_id
     bytewise = ident.autopilot is Autopilot.PX4  # PX4 encodes integer values bytewise
     read = ParamRead(tuple(wanted), vid, ident.component_id, options.param_timing, bytewise)
-    link.run(read)
+    yield Run(link, read)
     missing = [n for n in wanted if n not in read.values]
     if missing:
         raise LinkError(vid, f"the vehicle has no parameter {', '.join(missing)}: fence not enabled")
@@ -91,7 +98,7 @@ def set_parameters(link: Link, wanted: dict[str, float], options: UploadOptions)
         if held[name] == value:
             continue
         op = ParamSet(name, value, vid, ident.component_id, read.types[name], options.param_timing, bytewise)
-        outcome = link.run(op)
+        outcome = yield Run(link, op)
         if not outcome.ok:
             raise LinkError(vid, f"{outcome.message}; fence not enabled")
         held[name] = op.kept if op.kept is not None else value
@@ -116,9 +123,29 @@ def upload_keepouts(
     or take the fence action at once) and is reported. Never raises for a vehicle failure:
     the report carries the reason.
     """
+    link.wait_vehicle()
+    return link.loop.run_task(upload_keepouts_task(link, fence, rally, action=action, enable=enable,
+                                                   options=options, progress=progress,
+                                                   position_breach=position_breach))
+
+
+def upload_keepouts_task(
+    link: Link,
+    fence: Sequence[MissionItem],
+    rally: Sequence[MissionItem],
+    *,
+    action: FenceAction = FenceAction.RTL,
+    enable: bool = True,
+    options: UploadOptions | None = None,
+    progress: Progress | None = None,
+    position_breach: Callable[[float, float], str | None] | None = None,
+) -> Task:
+    """:func:`upload_keepouts` as a task of the loop (the vehicle already identified); returns
+    the :class:`KeepoutReport`."""
     opts = options or UploadOptions()
-    t0 = time.monotonic()
-    ident = link.wait_vehicle()
+    t0 = link.loop.now()
+    ident = link.identity
+    assert ident is not None
     vid = ident.system_id
     rep = KeepoutReport(vehicle_id=vid)
 
@@ -140,16 +167,18 @@ def upload_keepouts(
             if why:
                 raise LinkError(vid, f"fence not uploaded: {why}")
         if fence:
-            verified_upload(link, fence, options=opts, progress=say("fence"), mission_type=MISSION_TYPE_FENCE)
+            yield from verified_upload_task(link, fence, options=opts, progress=say("fence"),
+                                            mission_type=MISSION_TYPE_FENCE)
             rep.fence_items, rep.fence_verified = len(fence), True
         if rally:
-            verified_upload(link, rally, options=opts, progress=say("rally"), mission_type=MISSION_TYPE_RALLY)
+            yield from verified_upload_task(link, rally, options=opts, progress=say("rally"),
+                                            mission_type=MISSION_TYPE_RALLY)
             rep.rally_items, rep.rally_verified = len(rally), True
         wanted = fence_parameters(ident.autopilot, action, enable=enable, rally=bool(rally)) if fence else {}
         if wanted:
             if progress:
                 progress(vid, "fence params", 0, len(wanted))
-            rep.parameters = set_parameters(link, wanted, opts)
+            rep.parameters = yield from set_parameters_task(link, wanted, opts)
             rep.enabled, rep.action = enable, action.value
             if progress:
                 progress(vid, "fence on" if enable else "fence off", len(wanted), len(wanted))
@@ -159,7 +188,7 @@ def upload_keepouts(
         rep.error = f"{type(err).__name__}: {err}"
     if rep.error and progress:
         progress(vid, "failed", 0, 1)
-    rep.seconds = time.monotonic() - t0
+    rep.seconds = link.loop.now() - t0
     return rep
 
 
@@ -186,9 +215,12 @@ def upload_fleet_keepouts(
     def where(lat: float, lon: float) -> str | None:
         return breach_at(fence, origin, lat, lon)
 
-    with ThreadPoolExecutor(max_workers=max(1, len(links)), thread_name_prefix="keepouts") as pool:
-        futures = {vid: pool.submit(upload_keepouts, link, f_items, r_items, action=action, enable=enable,
-                                    options=options, progress=progress, position_breach=where)
-                   for vid, link in links.items() if vid not in refused}
-        return [futures[vid].result() if vid in futures
-                else KeepoutReport(vehicle_id=vid, error=f"fence not uploaded: {refused[vid]}") for vid in links]
+    todo = {vid: link for vid, link in links.items() if vid not in refused}
+    for link in todo.values():
+        link.wait_vehicle()
+    done = shared_loop(list(todo.values())).run_tasks([
+        upload_keepouts_task(link, f_items, r_items, action=action, enable=enable, options=options,
+                             progress=progress, position_breach=where) for link in todo.values()])
+    reports = dict(zip(todo, done, strict=True))
+    return [reports[vid] if vid in reports
+            else KeepoutReport(vehicle_id=vid, error=f"fence not uploaded: {refused[vid]}") for vid in links]

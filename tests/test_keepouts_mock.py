@@ -11,6 +11,7 @@ import dataclasses
 import json
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import pytest
@@ -41,14 +42,22 @@ def plan(scenario):
     return plan_mission(scenario, solver="exact")
 
 
-def run_upload(plan, fleet, options=None, **kw):
+def run_upload(plan, fleet, options=None, events=None, **kw):
+    """Missions then keep-outs on the four vehicles; ``events`` (if given) gets every keep-out
+    progress call as (thread id, vehicle, phase)."""
     links = open_links([f"udpout:127.0.0.1:{fleet.port(k)}" for k in (1, 2, 3, 4)])
     try:
         phases: dict[int, set] = {}
         progress = lambda v, p, d, t: phases.setdefault(v, set()).add(p)  # noqa: E731
         reports = upload_plan(plan, links, options=options, progress=progress)
+
+        def keep_progress(v, p, d, t):
+            progress(v, p, d, t)
+            if events is not None:
+                events.append((threading.get_ident(), v, p))
+
         keep = upload_fleet_keepouts(plan, {lk.vehicle_id: lk for lk in links}, geofence(plan),
-                                     progress=progress, **kw)
+                                     progress=keep_progress, **kw)
         return reports, keep, phases, links
     except BaseException:
         for lk in links:
@@ -60,10 +69,17 @@ def run_upload(plan, fleet, options=None, **kw):
 def test_fence_and_rally_verified_and_enabled_on_every_vehicle(plan, scenario):
     fence = geofence(plan)
     with Fleet(scenario=scenario, base_port=free_base_port(), speedup=20) as fleet:
-        reports, keep, phases, links = run_upload(plan, fleet, action=FenceAction.GUIDED)
+        events: list = []
+        reports, keep, phases, links = run_upload(plan, fleet, action=FenceAction.GUIDED, events=events)
         for lk in links:
             lk.close()
         assert all(r.verified for r in reports)
+        # one loop drives all four (issue 13): every call on this thread, and every vehicle's
+        # fence under way before any vehicle's is verified
+        assert {t for t, _, _ in events} == {threading.get_ident()}
+        phases_seen = [(v, p) for _, v, p in events]
+        first_verified = min(i for i, (_, p) in enumerate(phases_seen) if p == "fence verified")
+        assert {v for v, p in phases_seen[:first_verified] if p == "fence upload"} == {1, 2, 3, 4}
         for k in keep:
             assert k.ok and k.fence_verified and k.rally_verified and k.enabled, k.error
             assert {"fence upload", "fence verified", "rally verified", "fence on"} <= phases[k.vehicle_id]

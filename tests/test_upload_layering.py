@@ -96,6 +96,17 @@ def test_the_flight_machines_read_no_clock_and_start_no_thread():
         assert not clock_reads(PKG / rel), (rel, clock_reads(PKG / rel))
 
 
+def test_the_uploads_are_tasks_of_the_loop():
+    """Issue 13: mission, fence and rally uploads are tasks of the one I/O loop: no thread,
+    no clock of their own (the loop's ``now``)."""
+    io = ("socket", "threading", "subprocess", "asyncio", "time", "select", "concurrent")
+    for rel in ("upload.py", "keepouts.py"):
+        for m in imports(PKG / rel):
+            name = m.lstrip(".")
+            assert not any(name == s or name.startswith(s + ".") for s in io), (rel, m)
+        assert not clock_reads(PKG / rel), (rel, clock_reads(PKG / rel))
+
+
 def test_the_mock_imports_nothing_of_the_ground_station():
     for path in MOCK.rglob("*.py"):
         for m in imports(path):
