@@ -40,6 +40,7 @@ from typing import Any
 os.environ.setdefault("MAVLINK20", "1")  # mission_type and MISSION_ITEM_INT need MAVLink 2
 
 from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import ardupilotmega  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from ..mission import Autopilot  # noqa: E402
@@ -59,6 +60,10 @@ MAX_READ_PER_STEP = 1000
 READ_CHUNK = 65535
 #: Connections read in chunks and parsed directly (see :meth:`Link.read`).
 _CHUNKED = (mavutil.mavudp, mavutil.mavtcp)
+#: Bytes of a MAVLink 2 frame around its payload (10 header, 2 checksum).
+_V2_MIN_FRAME = 12
+#: What pymavlink raises for a frame it cannot take, in either dialect a connection may use.
+_MAV_ERRORS = (mavlink.MAVError, ardupilotmega.MAVError)
 
 
 class LinkError(RuntimeError):
@@ -340,14 +345,19 @@ class Link:
 
     # ---------------------------------------------------------------- the loop's side
 
-    def read(self, now: float) -> list[Message]:
-        """Everything that has arrived (bounded, so a flood cannot starve the rest of the
-        step), handled; returns the messages from the vehicle, for the loop's machines.
+    def read(self, now: float, once: bool = False) -> list[Message]:
+        """What has arrived (bounded, so a flood cannot starve the rest of the step), handled;
+        returns the messages from the vehicle, for the loop's machines. ``once``: one datagram
+        (or one read of a TCP stream) only, for a loop that knows the socket is readable and
+        asks again (no read that finds nothing).
 
         A UDP or TCP socket is read in whole chunks and parsed by pymavlink directly (not
         through ``mavutil``'s ``recv_msg``, whose per-message bookkeeping this link does not
-        use): every frame of a datagram is handled at once, and a datagram's leftover bytes (a
-        truncated frame) are dropped with it rather than prefixed to the next one."""
+        use): a datagram that is one whole MAVLink 2 frame (as every autopilot sends them) goes
+        straight to ``MAVLink.decode``; any other chunk through pymavlink's parser, every frame
+        of it at once, a datagram's leftover bytes (a truncated frame) dropped with it rather
+        than prefixed to the next one. A frame that does not decode (CRC, signature, garbage)
+        is dropped and counted."""
         mine: list[Message] = []
         if self.closed:
             return mine
@@ -362,7 +372,7 @@ class Link:
             else:
                 try:
                     msg = conn.recv_msg()
-                except mavlink.MAVError as err:  # a frame pymavlink could not parse
+                except _MAV_ERRORS as err:  # a frame pymavlink could not parse
                     self._drop(f"unparsable frame: {err}")
                     budget -= 1
                     continue
@@ -377,6 +387,8 @@ class Link:
                 budget -= 1
                 if self._handle(msg, now):
                     mine.append(msg)
+            if once and chunked:
+                break
         return mine
 
     def _read_chunk(self, conn: Any) -> list[Message] | None:
@@ -393,12 +405,25 @@ class Link:
         if conn.first_byte:
             conn.auto_mavlink_version(data)
         mav = conn.mav
+        udp = isinstance(conn, mavutil.mavudp)
+        n = len(data)
+        if (udp and n >= _V2_MIN_FRAME and data[0] == mavlink.PROTOCOL_MARKER_V2 and not mav.buf
+                and data[2] & ~mavlink.MAVLINK_IFLAG_SIGNED == 0
+                and n == _V2_MIN_FRAME + data[1] + (mavlink.MAVLINK_SIGNATURE_BLOCK_LEN if data[2] else 0)):
+            try:  # one whole frame: pymavlink's decode, without its byte-stream parser
+                msg = mav.decode(bytearray(data))
+            except _MAV_ERRORS as err:
+                self._drop(f"undecodable frame: {err}")
+                return []
+            mav.total_bytes_received += n
+            mav.total_packets_received += 1
+            return [msg]
         out: list[Message] = []
         chunk = data
         for _ in range(MAX_READ_PER_STEP):
             try:
                 msg = mav.parse_char(chunk)
-            except mavlink.MAVError as err:  # a frame pymavlink could not parse
+            except _MAV_ERRORS as err:  # a frame pymavlink could not parse
                 self._drop(f"unparsable frame: {err}")
                 chunk = b""
                 continue
@@ -408,7 +433,7 @@ class Link:
             if not mav.buf:  # pymavlink empties its buffer once every byte is parsed
                 return out
             chunk = b""
-        if isinstance(conn, mavutil.mavudp):  # a datagram holds whole frames: forget any remnant
+        if udp:  # a datagram holds whole frames: forget any remnant
             mav.buf, mav.buf_index, mav.expected_length = bytearray(), 0, mavlink.HEADER_LEN_V1 + 2
         return out
 
