@@ -92,3 +92,53 @@ def test_statustext_chunks_are_joined_into_the_whole_text():
     for _ in range(StatusTextJoiner.MAX_CHUNKS - 1):
         assert joiner.add("y" * 50, 9) is None
     assert joiner.add("y" * 50, 9) == "y" * 50 * StatusTextJoiner.MAX_CHUNKS  # never ended: bounded
+
+
+def test_a_datagram_is_read_whole_and_alone():
+    """Each UDP datagram is parsed on its own: two frames in one are both taken, a truncated
+    frame's remnant does not swallow the next datagram's frame, a frame whose checksum is wrong
+    is dropped and counted."""
+    import socket
+
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(5)
+    port = sock.getsockname()[1]
+
+    class Out:
+        def write(self, b):
+            pass
+
+    mav = mavlink.MAVLink(Out(), srcSystem=7, srcComponent=1)
+
+    def frame(msg) -> bytes:
+        return bytes(msg.pack(mav))
+
+    def hb() -> bytes:
+        return frame(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_PX4,
+                                                       0, 0, mavlink.MAV_STATE_STANDBY, 3))
+
+    def text(t: str) -> bytes:
+        return frame(mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_INFO, t.encode()))
+
+    try:
+        with Link(f"udpout:127.0.0.1:{port}") as link:
+            link.loop.step()  # the GCS heartbeat tells the vehicle where we are
+            _, gcs = sock.recvfrom(4096)
+            sock.sendto(hb() + text("one") + text("two"), gcs)
+            link.wait_vehicle(5)
+            assert link.loop.run_until(lambda: len(link.statustext) >= 2, 5)
+            assert [t for _, _, t in link.statustext] == ["one", "two"]
+            sock.sendto(text("cut")[:-5], gcs)  # a truncated frame...
+            sock.sendto(text("whole"), gcs)  # ...and the next datagram's frame is still read
+            assert link.loop.run_until(lambda: len(link.statustext) >= 3, 5)
+            assert [t for _, _, t in link.statustext][2:] == ["whole"]
+            bad = bytearray(text("bad crc"))
+            bad[-1] ^= 0xFF
+            dropped = link.dropped
+            sock.sendto(bytes(bad), gcs)
+            sock.sendto(text("after"), gcs)
+            assert link.loop.run_until(lambda: len(link.statustext) >= 4, 5)
+            assert [t for _, _, t in link.statustext][3:] == ["after"] and link.dropped == dropped + 1
+    finally:
+        sock.close()
