@@ -202,7 +202,9 @@ def main() -> None:
     print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
 
     def cell(rate: dict[str, float], done: dict[str, int], runs: int, key: str) -> str:
-        return f"{rate[key]:.0f}" if done[key] == runs else f"failed ({done[key]}/{runs})"
+        if done[key] != runs:
+            return f"failed ({done[key]}/{runs})"
+        return f"{rate[key]:.0f}" if rate[key] >= 100 else f"{rate[key]:.1f}"
 
     def ratio(rate: dict[str, float], done: dict[str, int], runs: int, ours_k: str, theirs: str) -> str:
         ok = done[ours_k] == runs and done[theirs] == runs
