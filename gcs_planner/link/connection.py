@@ -40,6 +40,7 @@ from typing import Any
 os.environ.setdefault("MAVLINK20", "1")  # mission_type and MISSION_ITEM_INT need MAVLink 2
 
 from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import ardupilotmega  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from ..mission import Autopilot  # noqa: E402
@@ -55,6 +56,14 @@ ARDUPLANE_INITIALISING = 16
 SITL_BASE_PORT = 5760  # ArduPilot SITL instance i serves tcp:127.0.0.1:(5760 + 10 i)
 #: Messages read from one link in one step of the loop (a flood cannot starve the others).
 MAX_READ_PER_STEP = 1000
+#: Bytes asked of a socket at once (a UDP datagram; the MAVLink frames a TCP stream holds).
+READ_CHUNK = 65535
+#: Connections read in chunks and parsed directly (see :meth:`Link.read`).
+_CHUNKED = (mavutil.mavudp, mavutil.mavtcp)
+#: Bytes of a MAVLink 2 frame around its payload (10 header, 2 checksum).
+_V2_MIN_FRAME = 12
+#: What pymavlink raises for a frame it cannot take, in either dialect a connection may use.
+_MAV_ERRORS = (mavlink.MAVError, ardupilotmega.MAVError)
 
 
 class LinkError(RuntimeError):
@@ -336,27 +345,97 @@ class Link:
 
     # ---------------------------------------------------------------- the loop's side
 
-    def read(self, now: float) -> list[Message]:
-        """Everything that has arrived (bounded, so a flood cannot starve the rest of the
-        step), handled; returns the messages from the vehicle, for the loop's machines."""
+    def read(self, now: float, once: bool = False) -> list[Message]:
+        """What has arrived (bounded, so a flood cannot starve the rest of the step), handled;
+        returns the messages from the vehicle, for the loop's machines. ``once``: one datagram
+        (or one read of a TCP stream) only, for a loop that knows the socket is readable and
+        asks again (no read that finds nothing).
+
+        A UDP or TCP socket is read in whole chunks and parsed by pymavlink directly (not
+        through ``mavutil``'s ``recv_msg``, whose per-message bookkeeping this link does not
+        use): a datagram that is one whole MAVLink 2 frame (as every autopilot sends them) goes
+        straight to ``MAVLink.decode``; any other chunk through pymavlink's parser, every frame
+        of it at once, a datagram's leftover bytes (a truncated frame) dropped with it rather
+        than prefixed to the next one. A frame that does not decode (CRC, signature, garbage)
+        is dropped and counted."""
         mine: list[Message] = []
         if self.closed:
             return mine
+        conn = self._conn
+        chunked = isinstance(conn, _CHUNKED)
+        budget = MAX_READ_PER_STEP
+        while budget > 0:
+            if chunked:
+                msgs = self._read_chunk(conn)
+                if msgs is None:
+                    break
+            else:
+                try:
+                    msg = conn.recv_msg()
+                except _MAV_ERRORS as err:  # a frame pymavlink could not parse
+                    self._drop(f"unparsable frame: {err}")
+                    budget -= 1
+                    continue
+                except OSError as err:  # the peer closed a TCP link
+                    self.error = f"receive failed: {err.strerror or err}"
+                    self.closed = True
+                    break
+                if msg is None:
+                    break
+                msgs = (msg,)
+            for msg in msgs:
+                budget -= 1
+                if self._handle(msg, now):
+                    mine.append(msg)
+            if once and chunked:
+                break
+        return mine
+
+    def _read_chunk(self, conn: Any) -> list[Message] | None:
+        """The frames of one datagram (UDP) or of what the stream holds (TCP); ``None`` when
+        nothing is waiting or the link just closed."""
+        try:
+            data = conn.recv(READ_CHUNK)
+        except OSError as err:  # the peer closed a TCP link
+            self.error = f"receive failed: {err.strerror or err}"
+            self.closed = True
+            return None
+        if not data:
+            return None
+        if conn.first_byte:
+            conn.auto_mavlink_version(data)
+        mav = conn.mav
+        udp = isinstance(conn, mavutil.mavudp)
+        n = len(data)
+        if (udp and n >= _V2_MIN_FRAME and data[0] == mavlink.PROTOCOL_MARKER_V2 and not mav.buf
+                and data[2] & ~mavlink.MAVLINK_IFLAG_SIGNED == 0
+                and n == _V2_MIN_FRAME + data[1] + (mavlink.MAVLINK_SIGNATURE_BLOCK_LEN if data[2] else 0)):
+            try:  # one whole frame: pymavlink's decode, without its byte-stream parser
+                msg = mav.decode(bytearray(data))
+            except _MAV_ERRORS as err:
+                self._drop(f"undecodable frame: {err}")
+                return []
+            mav.total_bytes_received += n
+            mav.total_packets_received += 1
+            return [msg]
+        out: list[Message] = []
+        chunk = data
         for _ in range(MAX_READ_PER_STEP):
             try:
-                msg = self._conn.recv_msg()
-            except mavlink.MAVError as err:  # a frame pymavlink could not parse
+                msg = mav.parse_char(chunk)
+            except _MAV_ERRORS as err:  # a frame pymavlink could not parse
                 self._drop(f"unparsable frame: {err}")
+                chunk = b""
                 continue
-            except OSError as err:  # the peer closed a TCP link
-                self.error = f"receive failed: {err.strerror or err}"
-                self.closed = True
-                break
             if msg is None:
                 break
-            if self._handle(msg, now):
-                mine.append(msg)
-        return mine
+            out.append(msg)
+            if not mav.buf:  # pymavlink empties its buffer once every byte is parsed
+                return out
+            chunk = b""
+        if udp:  # a datagram holds whole frames: forget any remnant
+            mav.buf, mav.buf_index, mav.expected_length = bytearray(), 0, mavlink.HEADER_LEN_V1 + 2
+        return out
 
     def poll(self, now: float) -> None:
         """The ground station's heartbeat when due, and the running operation's re-sends."""
