@@ -59,6 +59,12 @@ MAV_MISSION_OPERATION_CANCELLED = mavlink.MAV_MISSION_OPERATION_CANCELLED
 #: Seconds to wait before looking again at an atomic autopilot's mission whose count did not
 #: match right after an accepted upload.
 ATOMIC_SETTLE_S = 1.0
+#: PX4 answers a MISSION_COUNT with MAV_MISSION_ERROR while its mission manager is busy with
+#: another transfer (a list it is still sending: another ground station's download, or one
+#: whose last ACK it missed) until its protocol timeout, 5 s of its clock without a message
+#: (seen in CI under load). Such a refusal, before any item was asked for, is tried again after
+#: this long (wall seconds: at least PX4's 5 s at any SIH speedup).
+PX4_BUSY_WAIT_S = 5.5
 MISSION = mavlink.MAV_MISSION_TYPE_MISSION
 
 #: progress(vehicle_id, phase, done, total); phases: ready, limits, upload, verify, verified, failed
@@ -278,6 +284,12 @@ def verified_upload_task(
         if (outcome.result is Result.REJECTED and outcome.ack in RETRY_WHEN_READY
                 and (was_booting or link.booting) and attempt + 1 < opts.attempts):
             yield from wait_ready()
+            continue
+        if (outcome.result is Result.REJECTED and outcome.ack == mavlink.MAV_MISSION_ERROR
+                and ident.autopilot is Autopilot.PX4 and up.highest_requested < 0
+                and attempt + 1 < opts.attempts):
+            report("busy", 0, 1)
+            yield WaitFor(lambda: link.closed, PX4_BUSY_WAIT_S)
             continue
         if (outcome.result is Result.REJECTED and outcome.ack == MAV_MISSION_OPERATION_CANCELLED
                 and up.highest_requested < 0 and attempt + 1 < opts.attempts):

@@ -46,6 +46,10 @@ from sitl_mock.modes import ORBIT_MODES, Mode, VehicleIdentity, decode_mode
 from sitl_mock.parameters import ParameterProtocol, as_int, default_parameters
 from sitl_mock.vehicle import AircraftState, eas2tas, heading_for_course, integrate
 
+#: PX4's mission protocol timeout (MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT, 5 s): a list it
+#: has begun sending keeps its mission manager busy until then, or the peer's MISSION_ACK.
+PX4_MISSION_TIMEOUT_S = 5.0
+
 
 @dataclass(frozen=True)
 class Snapshot:
@@ -119,6 +123,7 @@ class MockAutopilot:
             current=lambda: self.mission.flagged_seq(),
             storage=ardupilot_storage if ardupilot else px4_storage,
             refuse=None if ardupilot else px4_refusal,
+            busy_after_list_s=None if ardupilot else PX4_MISSION_TIMEOUT_S,
         )
         self.mode = Mode.INITIALISING
         self.mission = MissionExecution(self, cfg.identity)

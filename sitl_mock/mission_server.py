@@ -306,6 +306,10 @@ class MissionServer:
     every time the stored mission changes, so the autopilot can notice.
     ``refuse_uploads_with`` (a MAV_MISSION_RESULT) makes MISSION_COUNT be
     answered with that result, as ArduPlane does while it boots (NO_SPACE).
+    ``busy_after_list_s`` makes it PX4's mission manager: once it has answered a
+    MISSION_REQUEST_LIST it is sending that list until the peer's MISSION_ACK, or until that
+    many seconds pass without a message from the peer (PX4: 5 s), and answers any
+    MISSION_COUNT meanwhile with MAV_MISSION_ERROR (busy).
     ``storage`` maps an accepted item to what the vehicle keeps of it (a download returns
     that), e.g. :func:`ardupilot_storage`; ``refuse`` gives the MAV_MISSION_RESULT of an item
     the vehicle does not take (None: taken), e.g. :func:`px4_refusal`.
@@ -329,6 +333,7 @@ class MissionServer:
         max_rally_items: int = 20,
         storage: Callable[[StoredItem], StoredItem] | None = None,
         refuse: Callable[[StoredItem], int | None] | None = None,
+        busy_after_list_s: float | None = None,
     ) -> None:
         self.system_id = system_id
         self.component_id = component_id
@@ -342,6 +347,8 @@ class MissionServer:
         self.current = current
         self.storage = storage
         self.refuse = refuse
+        self.busy_after_list_s = busy_after_list_s
+        self._sending: tuple[tuple[int, int], float] | None = None  # (peer, last heard) of a list being sent
         self.items: list[StoredItem] = []
         self.revision = 0
         self.mission_types = mission_types
@@ -432,8 +439,16 @@ class MissionServer:
         """ArduPilot writes a fence only once it is complete; everything else as configured."""
         return UploadMode.ATOMIC if mission_type == FENCE else self.upload_mode
 
+    def _busy_sending(self, now: float) -> bool:
+        if self._sending is not None and now - self._sending[1] > (self.busy_after_list_s or 0.0):
+            self._sending = None  # PX4's protocol timeout: back to idle
+        return self._sending is not None
+
     def _on_count(self, msg, peer, now):
         mt = getattr(msg, "mission_type", MISSION)
+        if self._busy_sending(now):
+            self.outcomes.append(ServerOutcome.UPLOAD_REFUSED)
+            return [self._ack(peer, mavlink.MAV_MISSION_ERROR, mt)]
         if self.refuse_uploads_with is not None:
             self.outcomes.append(ServerOutcome.UPLOAD_REFUSED)
             return [self._ack(peer, self.refuse_uploads_with, mt)]
@@ -542,12 +557,16 @@ class MissionServer:
         mt = getattr(msg, "mission_type", MISSION)
         if self._upload is not None:
             return [self._ack(peer, mavlink.MAV_MISSION_DENIED, mt)]
+        if self.busy_after_list_s is not None and self._count(mt) > 0:
+            self._sending = (peer, now)
         return [mavlink.MAVLink_mission_count_message(peer[0], peer[1], self._count(mt), mt)]
 
     def _on_request(self, msg, peer, now):
         mt = getattr(msg, "mission_type", MISSION)
         if self._upload is not None:
             return [self._ack(peer, mavlink.MAV_MISSION_DENIED, mt)]
+        if self._sending is not None and self._sending[0] == peer:
+            self._sending = (peer, now)
         if mt == MISSION:
             item = self.item(msg.seq) if msg.seq < self._count() or msg.seq == 0 else None
         else:
@@ -562,6 +581,8 @@ class MissionServer:
         return [item.to_item_int(*peer)]
 
     def _on_ack(self, msg, peer, now):
+        if self._sending is not None and self._sending[0] == peer:
+            self._sending = None
         up = self._upload
         if up is not None and peer == up.peer:
             # A ground station may cancel its own upload with a MISSION_ACK.

@@ -236,3 +236,25 @@ def test_a_spoofing_flood_cannot_starve_a_signed_upload(scenario, rate_hz):
         assert not isinstance(upload(link, items), Exception)
         assert holds(world.fleet, 1, items)
     assert link.signing.good > 0 and link.signing.unsigned_refused > 100
+
+
+def test_px4_busy_sending_its_list_to_another_ground_station_is_waited_out_not_failed(scenario):
+    """PX4 answers MISSION_COUNT with MAV_MISSION_ERROR while it is still sending its list to
+    someone (another ground station's download it never finished) until its 5 s protocol
+    timeout: the upload is tried again after PX4_BUSY_WAIT_S and verifies."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    from gcs_planner.upload import PX4_BUSY_WAIT_S
+    from sitl_mock.mission_server import ServerOutcome
+
+    world, links = world_of(1, identity="px4")
+    items = synthetic_items(20, scenario.origin, Autopilot.PX4)
+    assert not isinstance(upload(links[0], items), LinkError)  # something to list
+    other = mavlink.MAVLink(None, srcSystem=200, srcComponent=190)  # a second ground station
+    world.fleet.exchange(1, [other.mission_request_list_encode(1, 1).pack(other)], world.t)
+    phases, t0 = [], world.t
+    result = upload(links[0], items, progress=lambda p, d, t: phases.append(p))
+    assert not isinstance(result, LinkError), result
+    assert "busy" in phases and world.t - t0 >= PX4_BUSY_WAIT_S
+    assert world.fleet.autopilots[1].server.outcomes.count(ServerOutcome.UPLOAD_REFUSED) == 1
+    assert holds(world.fleet, 1, items, Autopilot.PX4)
