@@ -667,9 +667,9 @@ class Flight:
             to_go = np.array([f[1] for f in fixes])
             tracks = [m.track.tangent(f[2]) for m, f in zip(live, fixes, strict=True)]
             winds = [m.wind_estimate() for m in live]
-            # the ground-speed windows, in this wind along the track, of the airspeeds each is
-            # seen to fly (AirspeedReach): a member that cannot fly its top speed moves the
-            # coalition's arrival, not its partners
+            # the ground-speed windows the airspeed limits give in this wind, along the track
+            # the ground-speed windows of the airspeeds each is seen to reach (AirspeedReach):
+            # a member that cannot fly its top speed moves the coalition's arrival, not its partners
             seen = [m.airspeed_reach.window for m in live]
             g_min = np.array([max(ground_speed_for(a[0], tr, w), 1.0)
                               for a, tr, w in zip(seen, tracks, winds, strict=True)])

@@ -81,20 +81,6 @@ def vehicle_homes(sc: Scenario, where: str = "start") -> dict[int, Home]:
     return out
 
 
-def _fleet_homes(sc: Scenario, vehicle_ids: Sequence[int] | None, home: str,
-                 speedup: float) -> tuple[list[int], dict[int, Home]]:
-    """The vehicles a launcher starts (default all) and their homes; a vehicle the scenario
-    does not have, or a speedup outside 0.1-100, is a :class:`SitlError`."""
-    ids = list(vehicle_ids) if vehicle_ids is not None else [v.id for v in sc.vehicles]
-    homes = vehicle_homes(sc, home)
-    unknown = [i for i in ids if i not in homes]
-    if unknown:
-        raise SitlError(f"no vehicle {unknown[0]} in the scenario")
-    if not (math.isfinite(speedup) and 0.1 <= speedup <= 100.0):
-        raise SitlError(f"speedup must be in 0.1-100, got {speedup:g}")
-    return ids, homes
-
-
 def _search_roots() -> list[Path]:
     """Folders holding a ``shared/`` of test autopilots: above the working directory and
     above this source tree (a checkout next to ``shared/``)."""
@@ -275,7 +261,11 @@ def start_arduplane(
     :meth:`SitlFleet.wait_ready`.
     """
     exe = find_arduplane(None if binary is None else str(binary))
-    ids, homes = _fleet_homes(sc, vehicle_ids, home, speedup)
+    ids = list(vehicle_ids) if vehicle_ids is not None else [v.id for v in sc.vehicles]
+    homes = vehicle_homes(sc, home)
+    unknown = [i for i in ids if i not in homes]
+    if unknown:
+        raise SitlError(f"no vehicle {unknown[0]} in the scenario")
     inst = list(instances) if instances is not None else free_instances(len(ids), arduplane_ports)
     if len(inst) != len(ids):
         raise SitlError(f"{len(ids)} vehicles but {len(inst)} instance numbers")
@@ -412,7 +402,13 @@ def start_px4(
     the vehicle's URL is then ``udpin:127.0.0.1:GCS_PORT``.
     """
     script = find_px4(None if start_script is None else str(start_script))
-    ids, homes = _fleet_homes(sc, vehicle_ids, home, speedup)
+    ids = list(vehicle_ids) if vehicle_ids is not None else [v.id for v in sc.vehicles]
+    homes = vehicle_homes(sc, home)
+    unknown = [i for i in ids if i not in homes]
+    if unknown:
+        raise SitlError(f"no vehicle {unknown[0]} in the scenario")
+    if not (math.isfinite(speedup) and 0.1 <= speedup <= 100.0):
+        raise SitlError(f"speedup must be in 0.1-100, got {speedup:g}")
     inst = [px4_instance(vid) for vid in ids]
     ports = list(gcs_ports) if gcs_ports is not None else [PX4_GCS_BASE_PORT + i for i in inst]
     if len(ports) != len(ids):

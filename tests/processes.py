@@ -1,11 +1,9 @@
-"""Processes of the CLI tests: a separately started ``sitl-mock`` (always stopped afterwards),
-and reading a launcher's output up to its ready line."""
+"""A separately started ``sitl-mock`` process for the CLI tests, always stopped afterwards."""
 
 from __future__ import annotations
 
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -28,18 +26,3 @@ def sitl_mock_process(base_port: int, *args: str) -> Iterator[subprocess.Popen]:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait(timeout=5)
-
-
-def lines_until_ready(proc: subprocess.Popen, timeout_s: float = 60.0) -> list[str]:
-    """``proc``'s stdout lines up to and including the first starting ``ready:`` (``gcs-plan
-    sitl``), or all it printed before it closed its output or ``timeout_s`` passed."""
-    lines: list[str] = []
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if not line:
-            break
-        lines.append(line)
-        if line.startswith("ready:"):
-            break
-    return lines

@@ -6,13 +6,12 @@ import re
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
 from gcs_planner.sitl import arduplane_ports, free_instances, port_in_use
-
-from ..processes import lines_until_ready
 
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = [pytest.mark.sitl, pytest.mark.timeout(120)]
@@ -27,7 +26,15 @@ def test_gcs_plan_sitl_starts_the_fleet_prints_its_links_and_stops_it_on_ctrl_c(
                              "--speedup", "5", "--instance", str(first), "--binary", arduplane_binary],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        lines = lines_until_ready(proc)
+        lines = []
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if line.startswith("ready:"):
+                break
         assert lines and lines[-1].startswith("ready:"), (lines, proc.stderr.read() if proc.poll() else "")
         urls = re.findall(r"tcp:127\.0\.0\.1:\d+", "".join(lines[:-1]))
         assert urls == [f"tcp:127.0.0.1:{5760 + 10 * i}" for i in instances]

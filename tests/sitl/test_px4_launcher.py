@@ -5,13 +5,13 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
 from gcs_planner.sitl import port_in_use, px4_ports, px4_running
 
-from ..processes import lines_until_ready
 from .test_px4_upload import px4_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -27,7 +27,15 @@ def test_gcs_plan_sitl_px4_starts_prints_and_stops_its_instances(px4_start_scrip
                              "--binary", px4_start_script, *speedup], cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
-        lines = lines_until_ready(proc)
+        lines = []
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if line.startswith("ready:"):
+                break
         assert lines and lines[-1].startswith("ready:"), (lines, proc.stderr.read() if proc.poll() else "")
         instances = [int(line.split("instance ")[1].split()[0]) for line in lines[:-1]]
         assert len(instances) == 2 and all(px4_running(i) for i in instances)
