@@ -1,23 +1,79 @@
-"""Suite-wide collection rules.
+"""Suite-wide rules: how the tests share the machine.
 
-Run in parallel (``pytest -n 2 --dist loadgroup``, pytest-xdist), the real-autopilot tests
-(tests/sitl) all go to one worker, one after another: they start ArduPlane / PX4 processes
-that fly in real time and would starve each other of the two cores; the other worker takes
-everything else. Without xdist this changes nothing.
+``python -m pytest`` runs on three workers (pytest-xdist, ``-n 3 --dist loadgroup`` in
+pyproject.toml), on two cores. Most of a real-time test is waiting: for SITL processes that
+fly in real time, or for a mock fleet flying over UDP at a speedup. So
+
+- the SITL flights (:data:`FLIGHTS`) run one after another on one worker, the PX4 flight
+  first (three minutes at PX4's 2x): four ArduPlanes at 5x take more than a core, four PX4
+  at 2x most of one, and two such fleets at once starve each other (measured: spreads of
+  4.7 s where 1 s is asked, uploads cancelled);
+- the other real-time tests (ArduPlane and PX4 uploads, fences, launchers, the mock flights
+  over UDP and the terminal dashboard: :data:`REAL_TIME`) run one after another on a second;
+- a third worker takes the CPU-bound rest (planning, property tests, in-process flights on
+  the simulated clock) at a lower priority (``os.nice``), so that it takes only the CPU the
+  real-time tests leave; the first two join it when their groups are done.
+
+Without xdist (``-n 0``) none of this applies and the tests run in order.
 """
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
-SITL_TESTS = Path(__file__).resolve().parent / "sitl"
+TESTS = Path(__file__).resolve().parent
+SITL_TESTS = TESTS / "sitl"
+#: The SITL flights, in this order (the longest first).
+FLIGHTS = (SITL_TESTS / "test_px4_flight.py", SITL_TESTS / "test_arduplane_flight.py")
+#: Tests outside tests/sitl whose bounds assume the real-time processes get the CPU they need.
+REAL_TIME = {TESTS / name for name in (
+    "test_flight.py", "test_dashboard_tmux.py", "test_keepouts_mock.py", "sitl_mock/test_fleet.py",
+)}
+#: How much lower the priority of the CPU-bound tests is, run beside the real-time ones.
+BATCH_NICENESS = 10
+
+# Hypothesis: no per-example deadline on a shared machine (CI's profile, loaded where $CI is
+# set, has none either).
+settings.register_profile("suite", deadline=None)
+if not os.environ.get("CI"):
+    settings.load_profile("suite")
+
+
+def _group(item: pytest.Item) -> str | None:
+    if item.path in FLIGHTS:
+        return "sitl-flights"
+    if SITL_TESTS in item.path.parents or item.path in REAL_TIME:
+        return "real-time"
+    return None
+
+
+def _parallel(config: pytest.Config) -> bool:
+    return config.pluginmanager.hasplugin("xdist") and bool(getattr(config.option, "numprocesses", None))
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    if not config.pluginmanager.hasplugin("xdist"):
+    if not _parallel(config):
         return
     for item in items:
-        if SITL_TESTS in item.path.parents:
-            item.add_marker(pytest.mark.xdist_group("sitl"))
+        group = _group(item)
+        if group is not None:
+            item.add_marker(pytest.mark.xdist_group(group))
+    # xdist hands out the largest group first (the real-time tests), then the others in the
+    # order of the items: the flights go to the second worker at once, the PX4 flight first
+    items.sort(key=lambda item: (_group(item) is None, FLIGHTS.index(item.path) if item.path in FLIGHTS else 0))
+
+
+_niced = False
+
+
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    """A worker that has done its real-time group runs the CPU-bound tests at low priority."""
+    global _niced
+    if _niced or not os.environ.get("PYTEST_XDIST_WORKER") or _group(item) is not None or not hasattr(os, "nice"):
+        return
+    os.nice(BATCH_NICENESS)
+    _niced = True

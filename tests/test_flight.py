@@ -2,9 +2,10 @@
 
 The flights themselves (wind, loss, no correction, a vanishing vehicle, far starts) are
 flown on the simulated clock in tests/test_flight_sim.py; these two check that the same
-machine flies over sockets, in real time at --speedup, from the command line. The bounds
-are loose so that a loaded CI machine does not fail them (at speedup 40 a tenth of a
-wall second is four seconds of the vehicles' clock).
+machine flies over sockets, in real time at --speedup, from the command line. They fly the
+bundled ``sitl-4v2t`` (TOTs of about 270 s, where the paper's are 600 s: the flight is the
+same machine, and half as long). The bounds are loose so that a loaded CI machine does not
+fail them (at speedup 40 a tenth of a wall second is four seconds of the vehicles' clock).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ SPREAD_BOUND_S = 1.5  # tests/test_flight_sim.py and bench/flight.py measure < 0
 def test_upload_fly_json_from_the_cli(tmp_path: Path) -> None:
     fig = tmp_path / "arrivals.png"
     proc = subprocess.run(
-        [sys.executable, "-m", "gcs_planner", "upload", "--vehicles", "4", "--fly", "--speedup", "40",
+        [sys.executable, "-m", "gcs_planner", "upload", "sitl-4v2t", "--vehicles", "4", "--fly", "--speedup", "40",
          "--json", "--solver", "exact", "--plot", str(fig)],
         capture_output=True, text=True, cwd=ROOT, timeout=240)
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -51,11 +52,11 @@ def test_ctrl_c_leaves_every_vehicle_loitering() -> None:
 
     from sitl_mock import Mode
 
-    sc = load_scenario()
+    sc = load_scenario("sitl-4v2t")
     base = free_base_port(4)
     with Fleet(scenario=sc, base_port=base, speedup=30, boot_s=0.5) as fleet:
         urls = [a for v in sc.vehicles for a in ("--connect", f"udpout:127.0.0.1:{base + v.id}")]
-        proc = subprocess.Popen([sys.executable, "-m", "gcs_planner", "upload", *urls, "--fly",
+        proc = subprocess.Popen([sys.executable, "-m", "gcs_planner", "upload", "sitl-4v2t", *urls, "--fly",
                                  "--solver", "exact"], cwd=ROOT, stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
         try:

@@ -7,6 +7,7 @@ none the tests skip and say why.
 
 from __future__ import annotations
 
+import os
 import random
 from collections.abc import Callable, Iterator
 
@@ -68,6 +69,14 @@ def px4_start_script() -> str:
         pytest.skip(f"PX4 SITL not available: {err}")
 
 
+def px4_instance_range() -> range:
+    """Where this test process picks PX4 instances: 20-109 or 110-199 by xdist worker, so that
+    two workers starting fleets at the same moment cannot pick the same instances."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")[2:]
+    low = 20 + 90 * (int(worker) % 2 if worker.isdigit() else 0)
+    return range(low, low + 90)
+
+
 def px4_free_ids(n: int) -> list[int]:
     """System ids of ``n`` consecutive free PX4 instances, clear of instances 0-3 (a user's
     ``--px4-sitl``): PX4 instance I is system id I + 1."""
@@ -76,8 +85,9 @@ def px4_free_ids(n: int) -> list[int]:
     def free(i: int) -> bool:
         return not px4_running(i) and not any(port_in_use(k, p) for k, p in px4_ports(i)[:-1])
 
+    where = px4_instance_range()
     for _ in range(50):
-        first = random.randrange(20, 200)
+        first = random.randrange(where.start, where.stop - n + 1)
         if all(free(i) for i in range(first, first + n)):
             return [i + 1 for i in range(first, first + n)]
     raise SitlError(f"no {n} consecutive free PX4 instances")

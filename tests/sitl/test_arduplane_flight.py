@@ -3,7 +3,12 @@ refusals while the EKF settles), takeoff from a home far from the start, the hol
 push, the in-flight correction, the arrival report; wind; Ctrl-C leaving every vehicle in LOITER.
 
 Bounds here are generous (a flight runs at a speedup that keeps CI short, on a loaded machine);
-``bench/flight.py --autopilot arduplane`` carries the figures.
+``bench/flight.py --autopilot arduplane`` carries the figures. The suite flies the wind case
+(8 m/s from the west, the plan made for still air, so only the correction's wind estimate
+keeps them together). The still-air flight, a subset of what it checks, is the bench's
+(``python bench/flight.py --autopilot arduplane --seeds 1 --wind 0 --speedup 20``): four
+ArduPlanes at 20x take more than a core for 40 s, and the suite's two cores fly them after
+the PX4 flight (tests/conftest.py), where every minute counts.
 """
 
 from __future__ import annotations
@@ -35,7 +40,7 @@ def fly_args(urls: list[str], *extra: str) -> list[str]:
 
 
 @pytest.mark.timeout(600)
-@pytest.mark.parametrize("wind", [(0.0, 0.0), (8.0, 0.0)], ids=["still", "8mps-from-west"])
+@pytest.mark.parametrize("wind", [(8.0, 0.0)], ids=["8mps-from-west"])
 def test_four_arduplanes_take_off_far_from_their_starts_and_arrive_together(arduplane, wind):
     fleet = arduplane(load_scenario("sitl-4v2t"), speedup=SPEEDUP, home="origin",
                       params=sim_wind_params(wind) if any(wind) else None)

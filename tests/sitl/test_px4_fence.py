@@ -20,6 +20,8 @@ from gcs_planner.mission import MISSION_TYPE_FENCE, MISSION_TYPE_RALLY, Autopilo
 from gcs_planner.plan import plan_mission
 from gcs_planner.scenario import load_scenario
 
+from .conftest import px4_instance_range
+
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = [pytest.mark.sitl, pytest.mark.timeout(120)]
 
@@ -50,7 +52,8 @@ def px4_vehicle_1():
     script = px4_start_script()
     sc = load_scenario("sitl-4v2t")
     lat, lon = to_global(sc.origin, sc.vehicle(1).x, sc.vehicle(1).y)
-    instance = next(i for i in random.sample(range(20, 60), 40)
+    where = px4_instance_range()
+    instance = next(i for i in random.sample(where, len(where))
                     if all(free(p) for p in (18570 + i, 24550 + i, 24580 + i)))
     work = tempfile.mkdtemp(prefix="px4-fence-")
     env = dict(os.environ, PX4_HOME_LAT=f"{lat / 1e7:.7f}", PX4_HOME_LON=f"{lon / 1e7:.7f}",
