@@ -6,8 +6,9 @@ two outer arcs turning the other way, all of radius R. Its middle circle's centr
 on the corner's bisector at distance ``d`` from the waypoint, ``R <= d <= R / sin α``
 (``α`` = half the interior angle): ``d = R / sin α`` is the inscribed arc (κ = 1, shorter
 than the corner) and ``d = R`` the circle through the waypoint (κ = 0, longer). The ``d``
-that makes the transition exactly as long as the two leg pieces it replaces is found with
-``scipy.optimize.brentq``, so the smoothed path is as long as the route. Where a leg is
+that makes the transition exactly as long as the two leg pieces it replaces is found for
+all corners of a route at once (regula falsi in numpy, bracketed from a table of the
+roots at R = 1), so the smoothed path is as long as the route. Where a leg is
 short, ``0 <= d < R`` (the middle circle encloses the waypoint) is used too: a longer
 turn that reaches only ``√3 R`` along the legs.
 
@@ -21,12 +22,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cache, cached_property
 
 import numpy as np
 from scipy.optimize import brentq
 
 from .elongation import dogleg, dogleg_extra, dogleg_shape
-from .path import Path, Segment
+from .path import Path, Segment, segment_points
 
 #: Turn angles below this (rad) get the inscribed arc: its length differs from the
 #: corner's by ``R β³ / 12``, far below a nanometre.
@@ -95,121 +97,161 @@ def transition_footprint(turn_angle_rad: float, turn_radius_m: float) -> float:
 
 
 @dataclass(frozen=True)
-class _Corner:
-    beta: float  # turn angle, [0, π]
-    sign: float  # +1 left turn, -1 right turn
-    d_grid: np.ndarray
-    foot_grid: np.ndarray
-    d_root: float
-    foot_root: float
+class _Corners:
+    """Every corner of a route (arrays over corners): turn angle β in [0, π], side (+1 left,
+    -1 right), the length-matched ``d`` and its footprint. The ``d`` grid on which each
+    corner's feasible transitions are looked up is built only when a leg is too short for
+    the roots (:attr:`grid`): most routes never need it."""
+
+    beta: np.ndarray
+    sign: np.ndarray
+    d_max: np.ndarray
+    d_root: np.ndarray
+    foot_root: np.ndarray
+    radius: float
+
+    def __len__(self) -> int:
+        return len(self.beta)
+
+    @cached_property
+    def grid(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(d_grid, foot_grid)``, ``(n, _GRID)`` each: ``d`` from 0 to ``d_max`` (a quarter
+        of the points below R) and the footprint at each."""
+        radius, d_max = self.radius, self.d_max
+        # d < R (κ < 0: the middle circle encloses the waypoint) is longer still but reaches
+        # only √3 R along the legs at d = 0: the room-saving turn for sharp corners
+        n_lo = _GRID // 4
+        f_lo = np.arange(n_lo) / n_lo  # linspace(0, R, n_lo, endpoint=False)
+        f_hi = np.linspace(0.0, 1.0, _GRID - n_lo)
+        d_grid = np.concatenate([np.broadcast_to(radius * f_lo, (len(self.beta), n_lo)),
+                                 radius + (d_max - radius)[:, None] * f_hi[None]], axis=1)
+        d_grid[:, n_lo:][:, -1] = d_max  # exact end points, as linspace gives them
+        return d_grid, _transition(self.beta[:, None], radius, d_grid)[0]
+
+    @cached_property
+    def least(self) -> list[float]:
+        """The smallest footprint on the grid, per corner (never above ``foot_root``)."""
+        return self.grid[1].min(axis=1).tolist()
 
 
-def _corner(u1: np.ndarray, u2: np.ndarray, radius: float) -> _Corner:
-    cross = float(u1[0] * u2[1] - u1[1] * u2[0])
-    dot = float(np.clip(u1 @ u2, -1.0, 1.0))
-    beta = math.atan2(abs(cross), dot)
-    sign = 1.0 if cross >= 0.0 else -1.0
-    # d < R (κ < 0: the middle circle encloses the waypoint) is longer still but reaches
-    # only √3 R along the legs at d = 0: the room-saving turn for sharp corners
-    d_grid = np.concatenate(
-        [
-            np.linspace(0.0, radius, _GRID // 4, endpoint=False),
-            np.linspace(radius, _d_max(beta, radius), _GRID - _GRID // 4),
-        ]
-    )
-    foot_grid = _transition(np.float64(beta), radius, d_grid)[0]
-    d_root = _root_d(beta, radius)
-    foot_root = float(_transition(np.float64(beta), radius, np.float64(d_root))[0])
-    return _Corner(beta, sign, d_grid, foot_grid, d_root, foot_root)
+def _illinois(beta: np.ndarray, radius: float, a: np.ndarray, c: np.ndarray, fa: np.ndarray,
+              fc: np.ndarray) -> np.ndarray:
+    """Roots of the excess (decreasing in ``d``) bracketed by ``[a, c]`` (``fa > 0 > fc``):
+    regula falsi with the Illinois step, all corners at once, to ``1e-13 R`` as
+    :func:`_root_d`'s brentq."""
+    x = a.copy()
+    side = np.zeros(len(beta))  # which end the last step moved: +1 the lower, -1 the upper
+    for _ in range(100):
+        prev = x
+        x = np.clip((a * fc - c * fa) / (fc - fa), a, c)
+        fx = _transition(beta, radius, x)[1]
+        right = fx > 0.0  # the root lies above x: x becomes the lower end
+        halve_c = right & (side == 1.0)  # the same end moved twice: halve the other's value
+        halve_a = ~right & (side == -1.0)
+        a, fa = np.where(right, x, a), np.where(right, fx, np.where(halve_a, 0.5 * fa, fa))
+        c, fc = np.where(right, c, x), np.where(right, np.where(halve_c, 0.5 * fc, fc), fx)
+        side = np.where(right, 1.0, -1.0)
+        if ((c - a) <= 1e-13 * radius).all() or (np.abs(x - prev) <= 1e-14 * np.maximum(x, radius)).all():
+            break
+    return x
 
 
-def _corners(u: np.ndarray, radius: float) -> list[_Corner]:
-    """:func:`_corner` for every corner of a route at once (unit legs ``u``, ``(n, 2)``).
+def _d_max_of(beta: np.ndarray, radius: float) -> np.ndarray:
+    """:func:`_d_max` over an array of turn angles."""
+    sa = np.sin(0.5 * (math.pi - beta))
+    return np.where(sa > 1.0 / _D_GRID_MAX, radius / np.maximum(sa, 1e-300), _D_GRID_MAX * radius)
 
-    The roots are found by bisection on all corners together, to the same tolerance as
-    :func:`_root_d`'s brentq (``1e-13 R``).
+
+#: Turn angles of the table of length-matched ``d / R`` that brackets each corner's root.
+_ROOT_TABLE_N = 4097
+#: Half-width of that bracket, in R (far above the table's interpolation error).
+_ROOT_BRACKET = 1e-6
+
+
+@cache
+def _root_table() -> tuple[np.ndarray, np.ndarray]:
+    """``(β, d / R)``: the length-matched ``d`` at R = 1 on a grid of turn angles (found
+    once, on the whole bracket ``[R, d_max]``), interpolated to start each root's search
+    close to it; NaN where the root is an end of the bracket."""
+    beta = np.linspace(0.0, math.pi, _ROOT_TABLE_N)
+    hi = _d_max_of(beta, 1.0)
+    lo = np.ones_like(beta)
+    e_lo, e_hi = _transition(beta, 1.0, lo)[1], _transition(beta, 1.0, hi)[1]
+    inner = (beta >= _TINY_TURN) & (e_hi < 0.0) & (e_lo > 0.0)
+    root = np.full_like(beta, np.nan)
+    root[inner] = _illinois(beta[inner], 1.0, lo[inner], hi[inner], e_lo[inner], e_hi[inner])
+    return beta, root
+
+
+def _corners(u: np.ndarray, radius: float) -> _Corners:
+    """Every corner of a route at once (unit legs ``u``, ``(n, 2)``).
+
+    Each root of the excess is bracketed within ``1e-6 R`` from :func:`_root_table` (or on
+    the whole ``[R, d_max]`` where that bracket misses it) and found by :func:`_illinois`.
     """
     u1, u2 = u[:-1], u[1:]
-    if len(u1) == 0:
-        return []
     cross = u1[:, 0] * u2[:, 1] - u1[:, 1] * u2[:, 0]
     dot = np.clip((u1 * u2).sum(axis=1), -1.0, 1.0)
     beta = np.arctan2(np.abs(cross), dot)
     sign = np.where(cross >= 0.0, 1.0, -1.0)
-    sa = np.sin(0.5 * (math.pi - beta))
-    d_max = np.where(sa > 1.0 / _D_GRID_MAX, radius / np.maximum(sa, 1e-300), _D_GRID_MAX * radius)
-    n_lo = _GRID // 4
-    f_lo = np.arange(n_lo) / n_lo  # linspace(0, R, n_lo, endpoint=False)
-    f_hi = np.linspace(0.0, 1.0, _GRID - n_lo)
-    d_grid = np.concatenate([np.broadcast_to(radius * f_lo, (len(beta), n_lo)),
-                             radius + (d_max - radius)[:, None] * f_hi[None]], axis=1)
-    d_grid[:, n_lo:][:, -1] = d_max  # exact end points, as linspace gives them
-    foot_grid = _transition(beta[:, None], radius, d_grid)[0]
+    d_max = _d_max_of(beta, radius)
     # roots of the excess in [R, d_max] (decreasing in d), as _root_d
     lo = np.full(len(beta), radius)
-    hi = d_max.copy()
     e_lo = _transition(beta, radius, lo)[1]
-    e_hi = _transition(beta, radius, hi)[1]
+    e_hi = _transition(beta, radius, d_max)[1]
     root = np.where(beta < _TINY_TURN, d_max, np.where(e_hi >= 0.0, d_max, np.where(e_lo <= 0.0, radius, np.nan)))
-    todo = np.isnan(root)
-    if todo.any():  # regula falsi with the Illinois step: a few passes over all corners
-        b, a, c = beta[todo], lo[todo], hi[todo]
-        fa, fc = e_lo[todo], e_hi[todo]
-        x = a.copy()
-        side = np.zeros(len(b))  # which end the last step moved: +1 the lower, -1 the upper
-        for _ in range(100):
-            prev = x
-            x = np.clip((a * fc - c * fa) / (fc - fa), a, c)
-            fx = _transition(b, radius, x)[1]
-            right = fx > 0.0  # the root lies above x: x becomes the lower end
-            halve_c = right & (side == 1.0)  # the same end moved twice: halve the other's value
-            halve_a = ~right & (side == -1.0)
-            a, fa = np.where(right, x, a), np.where(right, fx, np.where(halve_a, 0.5 * fa, fa))
-            c, fc = np.where(right, c, x), np.where(right, np.where(halve_c, 0.5 * fc, fc), fx)
-            side = np.where(right, 1.0, -1.0)
-            if ((c - a) <= 1e-13 * radius).all() or (np.abs(x - prev) <= 1e-14 * np.maximum(x, radius)).all():
-                break
-        root[todo] = x
+    todo = np.flatnonzero(np.isnan(root))
+    if len(todo):
+        b, a, c, fa, fc = beta[todo], lo[todo], d_max[todo], e_lo[todo], e_hi[todo]
+        guess = radius * np.interp(b, *_root_table())
+        near = np.isfinite(guess)
+        ga = np.clip(guess - _ROOT_BRACKET * radius, a, c)
+        gc = np.clip(guess + _ROOT_BRACKET * radius, a, c)
+        fga, fgc = _transition(b, radius, ga)[1], _transition(b, radius, gc)[1]
+        near &= (fga > 0.0) & (fgc < 0.0)  # the narrow bracket holds the root
+        a, c = np.where(near, ga, a), np.where(near, gc, c)
+        fa, fc = np.where(near, fga, fa), np.where(near, fgc, fc)
+        root[todo] = _illinois(b, radius, a, c, fa, fc)
     foot_root = _transition(beta, radius, root)[0]
-    return [_Corner(float(beta[i]), float(sign[i]), d_grid[i], foot_grid[i], float(root[i]), float(foot_root[i]))
-            for i in range(len(beta))]
+    return _Corners(beta, sign, d_max, root, foot_root, radius)
 
 
-def _fit(c: _Corner, cap: float, radius: float) -> tuple[float, float, float]:
-    """Choose ``d`` with footprint ``<= cap`` closest in length to the corner.
+def _fit(c: _Corners, i: int, cap: float, radius: float) -> tuple[float, float, float]:
+    """Choose ``d`` of corner ``i`` with footprint ``<= cap`` closest in length to the corner.
 
     Returns ``(d, d_lo, d_hi)``: the choice and the feasible interval around it (used to
     move this corner off its root to make up another corner's mismatch).
     """
-    beta = np.float64(c.beta)
-    ok = c.foot_grid <= cap * (1.0 + 1e-12) + 1e-12 * radius
+    beta = np.float64(c.beta[i])
+    d_grid, foot_grid = c.grid[0][i], c.grid[1][i]
+    ok = foot_grid <= cap * (1.0 + 1e-12) + 1e-12 * radius
     if not ok.any():  # the cap is the smallest footprint, up to rounding
-        ok = c.foot_grid <= c.foot_grid.min()
-    if c.foot_root <= cap:
-        d = c.d_root
+        ok = foot_grid <= foot_grid.min()
+    if c.foot_root[i] <= cap:
+        d = float(c.d_root[i])
     else:
-        exc = _transition(beta, radius, c.d_grid)[1]
+        exc = _transition(beta, radius, d_grid)[1]
         g = int(np.argmin(np.where(ok, np.abs(exc), np.inf)))
-        d = float(c.d_grid[g])
+        d = float(d_grid[g])
         # refine towards the root, up to where the footprint reaches the cap
         nb = g + (1 if exc[g] > 0 else -1)
 
         def over(x: float) -> float:
             return float(_transition(beta, radius, np.float64(x))[0]) - cap
 
-        if 0 <= nb < _GRID and not ok[nb] and over(c.d_grid[g]) <= 0.0 < over(c.d_grid[nb]):
-            d = brentq(over, c.d_grid[g], c.d_grid[nb], xtol=1e-12 * radius)
+        if 0 <= nb < _GRID and not ok[nb] and over(d_grid[g]) <= 0.0 < over(d_grid[nb]):
+            d = brentq(over, d_grid[g], d_grid[nb], xtol=1e-12 * radius)
             if over(d) > 0:  # keep the feasible side of the bracket
-                d = float(c.d_grid[g])
-    g = int(np.clip(np.searchsorted(c.d_grid, d), 0, _GRID - 1))
+                d = float(d_grid[g])
+    g = int(np.clip(np.searchsorted(d_grid, d), 0, _GRID - 1))
     # the run of feasible grid points around g
     below = np.flatnonzero(~ok[:g])
     lo_i = int(below[-1]) + 1 if len(below) else 0
     lo_i = min(lo_i, g)
     above = np.flatnonzero(~ok[g + 1:])
     hi_i = g + int(above[0]) if len(above) else _GRID - 1
-    d_lo = min(d, float(c.d_grid[lo_i])) if ok[lo_i] else d
-    d_hi = max(d, float(c.d_grid[hi_i])) if ok[hi_i] else d
+    d_lo = min(d, float(d_grid[lo_i])) if ok[lo_i] else d
+    d_hi = max(d, float(d_grid[hi_i])) if ok[hi_i] else d
     return d, d_lo, d_hi
 
 
@@ -224,32 +266,37 @@ def _clean(w: np.ndarray, scale: float) -> np.ndarray:
     return w[keep]
 
 
-def _plan(w: np.ndarray, radius: float) -> tuple[list[_Corner], list[float], int | None]:
+def _plan(w: np.ndarray, radius: float) -> tuple[_Corners, list[float], int | None]:
     """Per-corner caps on the footprint from the leg lengths; or a leg too short for them.
 
     Each leg is shared by the transitions at its two ends. A leg long enough for both
     root transitions gives each what it needs; otherwise the leg is split between them
     above their smallest possible footprints, in proportion to what each lacks. When
-    even the smallest footprints do not fit, returns the index of that leg.
+    even the smallest footprints do not fit, returns the index of that leg. (The smallest
+    footprints are never above the roots', so a leg with room to spare for both roots
+    needs no look at them.)
     """
     legs = np.diff(w, axis=0)
     lens = np.linalg.norm(legs, axis=1)
     u = legs / lens[:, None]
     corners = _corners(u, radius)
-    want = [0.0] + [c.foot_root for c in corners] + [0.0]
-    least = [0.0] + [float(c.foot_grid.min()) for c in corners] + [0.0]
+    want = [0.0, *corners.foot_root.tolist(), 0.0]
+    spare = 1e-9 * radius  # far above the rounding of the sums below
     cap_end = [0.0] * len(w)  # room for waypoint i's transition on the leg before it
     cap_start = [0.0] * len(w)  # room for waypoint i's transition on the leg after it
-    for j, length in enumerate(lens):
+    for j, length in enumerate(lens.tolist()):
         a, b = j, j + 1
-        slack = length - least[a] - least[b]
-        if slack < 0.0:
-            return corners, [], j
-        lack_a, lack_b = want[a] - least[a], want[b] - least[b]
-        if want[a] + want[b] <= length:
+        fits = want[a] + want[b] <= length
+        if not fits or length - want[a] - want[b] < spare:
+            least = [0.0, *corners.least, 0.0]
+            slack = length - least[a] - least[b]
+            if slack < 0.0:
+                return corners, [], j
+        if fits:
             share = 0.5 if a and b < len(w) - 1 else (1.0 if b == len(w) - 1 else 0.0)
             cap_start[a] = want[a] + share * (length - want[a] - want[b])
         else:
+            lack_a, lack_b = want[a] - least[a], want[b] - least[b]
             share = lack_a / (lack_a + lack_b) if lack_a + lack_b > 0 else 0.5
             cap_start[a] = least[a] + slack * share
         cap_end[b] = length - cap_start[a]
@@ -311,22 +358,31 @@ def smooth(waypoints: np.ndarray, turn_radius_m: float) -> Path:
         w = _collapse(w, short_leg, scale)
     if len(w) == 1:  # a route back to its start with legs shorter than any turn
         return Path.from_segments([Segment(w[0], 0.0, 0.0, 0.0)])
-    fits = [_fit(c, cap, radius) for c, cap in zip(corners, caps, strict=True)]
-    d = _balance(corners, fits, radius)
-    segs = _build(w, corners, d, radius)
-    short = route_length - math.fsum(s.length for s in segs)
+    d = _choose(corners, caps, radius)
+    path = _build(w, corners, d, radius)
+    short = route_length - math.fsum(path.lengths.tolist())
     if short > 1e-9 * route_length:
-        segs = _make_up(segs, short, radius)
-    return Path.from_segments(segs)
+        return Path.from_segments(_make_up(path.segments(), short, radius))
+    return Path.from_segments(path.segments()) if (path.lengths == 0.0).any() else path
 
 
-def _balance(
-    corners: list[_Corner], fits: list[tuple[float, float, float]], radius: float
-) -> list[float]:
-    """Move all corners off their roots together so the excesses sum to zero, if they can."""
-    if not corners:
+def _choose(corners: _Corners, caps: list[float], radius: float) -> list[float]:
+    """Each corner's ``d``: its root where the cap allows, else the closest feasible, all
+    then moved off together (:func:`_balance`) where the excesses do not sum to zero."""
+    if not len(corners):
         return []
-    beta = np.array([c.beta for c in corners])
+    at_root = corners.foot_root <= np.array(caps)
+    if at_root.all():  # the common case: no grid, no search
+        d0 = corners.d_root
+        if abs(math.fsum(_transition(corners.beta, radius, d0)[1].tolist())) <= 1e-12 * radius * len(corners):
+            return d0.tolist()
+    fits = [_fit(corners, i, cap, radius) for i, cap in enumerate(caps)]
+    return _balance(corners, fits, radius)
+
+
+def _balance(corners: _Corners, fits: list[tuple[float, float, float]], radius: float) -> list[float]:
+    """Move all corners off their roots together so the excesses sum to zero, if they can."""
+    beta = corners.beta
     d0 = np.array([f[0] for f in fits])
     lo = np.array([f[1] for f in fits])
     hi = np.array([f[2] for f in fits])
@@ -347,41 +403,36 @@ def _balance(
     return at(lam).tolist()
 
 
-def _build(w: np.ndarray, corners: list[_Corner], d: list[float], radius: float) -> list[Segment]:
-    """Segments: straight leg pieces and each corner's three arcs (Fig. 4)."""
+def _build(w: np.ndarray, corners: _Corners, d: list[float], radius: float) -> Path:
+    """The path: straight leg pieces and each corner's three arcs (Fig. 4), vectorised
+    over the corners (zero-length pieces kept)."""
     legs = np.diff(w, axis=0)
     lens = np.linalg.norm(legs, axis=1)
     u = legs / lens[:, None]
     th = np.arctan2(u[:, 1], u[:, 0])
-    feet = [0.0]
-    trans = []
-    for i, (c, di) in enumerate(zip(corners, d, strict=True)):
-        foot, _, phi = _transition(np.float64(c.beta), radius, np.float64(di))
-        foot, phi = float(foot), float(phi)
-        feet.append(foot)
+    foot, _, phi = _transition(corners.beta, radius, np.asarray(d, dtype=float))
+    feet = np.concatenate([[0.0], foot, [0.0]])
+    n = len(lens)
+    starts = np.empty((4 * n - 3, 2))
+    headings = np.empty(4 * n - 3)
+    lengths = np.empty(4 * n - 3)
+    curvatures = np.empty(4 * n - 3)
+    starts[0::4] = w[:-1] + feet[:-1, None] * u
+    headings[0::4] = th
+    lengths[0::4] = np.maximum(0.0, lens - feet[:-1] - feet[1:])
+    curvatures[0::4] = 0.0
+    if n > 1:
         # chained from the tangent point by Eq. 6 integrated exactly: only the lengths
         # and headings come from the geometry (well conditioned even for tiny turns)
-        sg, th1 = c.sign, float(th[i])
-        plan = [
-            (th1, radius * phi, -sg / radius),
-            (th1 - sg * phi, radius * (c.beta + 2.0 * phi), sg / radius),
-            (th1 + sg * (c.beta + phi), radius * phi, -sg / radius),
-        ]
-        q = w[i + 1] - foot * u[i]
-        arcs = []
-        for h0, length, k in plan:
-            arc = Segment(q, h0, length, k)
-            arcs.append(arc)
-            q = arc.end()
-        trans.append(arcs)
-    feet.append(0.0)
-    segs: list[Segment] = []
-    for j in range(len(lens)):
-        p = w[j] + feet[j] * u[j]
-        segs.append(Segment(p, float(th[j]), max(0.0, float(lens[j] - feet[j] - feet[j + 1])), 0.0))
-        if j < len(trans):
-            segs.extend(trans[j])
-    return segs
+        sg, beta, th1 = corners.sign, corners.beta, th[:-1]
+        q = w[1:-1] - foot[:, None] * u[:-1]
+        for m, (h0, arc_len, k) in enumerate(((th1, radius * phi, -sg / radius),
+                                              (th1 - sg * phi, radius * (beta + 2.0 * phi), sg / radius),
+                                              (th1 + sg * (beta + phi), radius * phi, -sg / radius))):
+            starts[1 + m::4], headings[1 + m::4], lengths[1 + m::4], curvatures[1 + m::4] = q, h0, arc_len, k
+            if m < 2:
+                q = segment_points(q, h0, k, arc_len)
+    return Path(starts, headings, lengths, curvatures)
 
 
 def _make_up(segs: list[Segment], short: float, radius: float) -> list[Segment]:
