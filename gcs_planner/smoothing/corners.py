@@ -257,6 +257,8 @@ def _fit(c: _Corners, i: int, cap: float, radius: float) -> tuple[float, float, 
 
 def _clean(w: np.ndarray, scale: float) -> np.ndarray:
     """Drop repeated waypoints (legs shorter than ``1e-9 * scale``)."""
+    if (np.linalg.norm(np.diff(w, axis=0), axis=1) > 1e-9 * scale).all():
+        return w  # none repeated
     keep = [0]
     for i in range(1, len(w)):
         if np.linalg.norm(w[i] - w[keep[-1]]) > 1e-9 * scale:
