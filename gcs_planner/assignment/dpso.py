@@ -41,7 +41,6 @@ from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from ..timing import elongated_tot
 from .table import (
@@ -51,6 +50,7 @@ from .table import (
     evaluate,
     evaluate_swarm,
     greedy_assignment,
+    slot_assignment,
 )
 
 
@@ -260,7 +260,7 @@ def reassign(
 
     def solve(blocks: list[np.ndarray]) -> tuple[float, np.ndarray]:
         c = np.vstack([np.repeat(b[None], m, axis=0) for b, m in zip(blocks, req, strict=True)])
-        r, col = linear_sum_assignment(c)
+        r, col = slot_assignment(c)
         t = np.full(n_v, -1)
         t[col] = slots[r]
         return float(c[r, col].sum()), t
@@ -530,7 +530,7 @@ def lower_bound(table: CandidateTable) -> float:
         return 0.0
     big = 1e6 * (1.0 + float(np.nanmax(np.where(np.isfinite(price), np.abs(price), 0.0))))
     c = np.where(np.isfinite(price), price, big)[:, slots].T
-    rows, cols = linear_sum_assignment(c)
+    rows, cols = slot_assignment(c)
     value = float(c[rows, cols].sum())
     return value if value < big else -np.inf
 

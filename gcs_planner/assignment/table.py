@@ -5,9 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import maximum_bipartite_matching
+from scipy.sparse.csgraph import maximum_bipartite_matching, min_weight_full_bipartite_matching
 
 from ..errors import InfeasibleError
 from ..timing import elongated_tot
@@ -162,6 +161,24 @@ def check_feasible(table: CandidateTable) -> None:
     )
 
 
+def slot_assignment(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The cheapest assignment of every row (a coalition slot) to its own column (a vehicle),
+    ``(rows, cols)`` as ``scipy.optimize.linear_sum_assignment`` gives them, for a finite
+    dense ``(S, V)`` cost with ``S <= V``.
+
+    Solved with the sparse Jonker-Volgenant of ``scipy.sparse.csgraph`` (the graph search
+    already loaded, so planning does not import ``scipy.optimize``): its weights must be
+    non-zero, so every entry is shifted to at least 1 (each row is matched once, so the
+    shift adds the same to every assignment).
+    """
+    c = np.asarray(cost, dtype=float)
+    if c.size == 0:
+        return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
+    shifted = c - c.min() + 1.0
+    rows, cols = min_weight_full_bipartite_matching(csr_matrix(shifted))
+    return rows.astype(np.intp), cols.astype(np.intp)
+
+
 def greedy_assignment(table: CandidateTable) -> tuple[np.ndarray, np.ndarray]:
     """A feasible assignment that ignores elongation: each slot gets a vehicle on its cheapest route.
 
@@ -177,7 +194,7 @@ def greedy_assignment(table: CandidateTable) -> tuple[np.ndarray, np.ndarray]:
     best_cost = cost.min(axis=2)  # (V, T), inf where unreachable
     big = 1e6 * (1.0 + np.nanmax(np.where(np.isfinite(best_cost), np.abs(best_cost), 0.0)))
     c = np.where(np.isfinite(best_cost), best_cost, big)[:, slots].T  # (S, V)
-    rows, cols = linear_sum_assignment(c)
+    rows, cols = slot_assignment(c)
     target = np.full(n_v, -1)
     route = np.full(n_v, -1)
     target[cols] = slots[rows]

@@ -21,11 +21,11 @@ legs too short: see :func:`smooth`.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cache, cached_property
 
 import numpy as np
-from scipy.optimize import brentq
 
 from .elongation import dogleg, dogleg_extra, dogleg_shape
 from .path import Path, Segment, segment_points
@@ -61,6 +61,35 @@ def _transition(beta: np.ndarray, radius: float, d: np.ndarray) -> tuple[np.ndar
     return foot, radius * (beta + 4.0 * phi) - 2.0 * foot, phi
 
 
+def _bracketed_root(f: Callable[[float], float], a: float, b: float, xtol: float) -> float:
+    """A root of ``f`` in the bracket ``[a, b]`` (``f(a)``, ``f(b)`` of opposite signs), to
+    ``xtol``, from ``a``'s side (where ``f`` has ``f(a)``'s sign): regula falsi with the
+    Illinois step (what ``scipy.optimize.brentq`` did here, without importing
+    ``scipy.optimize`` for planning)."""
+    fa, fb = f(a), f(b)
+    if fa == 0.0 or fb == 0.0:
+        return a if fa == 0.0 else b
+    side = 0  # which end the last step moved: +1 a's, -1 b's
+    for _ in range(200):
+        if abs(b - a) <= xtol + 4e-16 * max(abs(a), abs(b)):
+            break
+        x = min(max((a * fb - b * fa) / (fb - fa), min(a, b)), max(a, b))
+        fx = f(x)
+        if fx == 0.0:
+            return x
+        if (fx > 0.0) == (fa > 0.0):
+            a, fa = x, fx
+            if side == 1:
+                fb *= 0.5  # the same end moved twice: halve the other's value
+            side = 1
+        else:
+            b, fb = x, fx
+            if side == -1:
+                fa *= 0.5
+            side = -1
+    return a
+
+
 def _d_max(beta: float, radius: float) -> float:
     """Largest useful middle-centre distance: the inscribed circle's, ``R / sin α``."""
     sa = math.sin(0.5 * (math.pi - beta))
@@ -75,6 +104,8 @@ def _root_d(beta: float, radius: float) -> float:
 
     def excess(d: float) -> float:
         return float(_transition(np.float64(beta), radius, np.float64(d))[1])
+
+    from scipy.optimize import brentq  # here only: planning imports no scipy.optimize
 
     f_lo, f_hi = excess(radius), excess(hi)
     if f_hi >= 0.0:
@@ -240,7 +271,7 @@ def _fit(c: _Corners, i: int, cap: float, radius: float) -> tuple[float, float, 
             return float(_transition(beta, radius, np.float64(x))[0]) - cap
 
         if 0 <= nb < _GRID and not ok[nb] and over(d_grid[g]) <= 0.0 < over(d_grid[nb]):
-            d = brentq(over, d_grid[g], d_grid[nb], xtol=1e-12 * radius)
+            d = _bracketed_root(over, float(d_grid[g]), float(d_grid[nb]), 1e-12 * radius)
             if over(d) > 0:  # keep the feasible side of the bracket
                 d = float(d_grid[g])
     g = int(np.clip(np.searchsorted(d_grid, d), 0, _GRID - 1))
@@ -401,7 +432,7 @@ def _balance(corners: _Corners, fits: list[tuple[float, float, float]], radius: 
         return at(1.0).tolist()  # longest feasible swings; the rest by doglegs
     if total(-1.0) >= 0.0:
         return at(-1.0).tolist()  # shortest feasible swings: the path stays a bit long
-    lam = brentq(total, -1.0, 1.0, xtol=1e-15, rtol=1e-15, maxiter=200)
+    lam = _bracketed_root(total, -1.0, 1.0, 1e-15)
     return at(lam).tolist()
 
 

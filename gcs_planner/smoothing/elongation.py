@@ -13,7 +13,6 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.optimize import brentq
 
 from ..errors import ElongationError
 from .path import TWO_PI, Path, Segment
@@ -53,18 +52,34 @@ def dogleg_shape(extra: float, radius: float, gamma_max: float) -> tuple[float, 
     """``(γ, t, footprint)`` of a dogleg adding exactly ``extra`` metres (continuous from 0)."""
     g_extra = 4.0 * radius * (gamma_max - math.sin(gamma_max))
     if extra <= g_extra:
-        gamma = brentq(
-            lambda g: 4.0 * radius * (g - math.sin(g)) - extra,
-            0.0,
-            gamma_max,
-            xtol=1e-15,
-            rtol=1e-15,
-        )
+        gamma = _swing(extra / (4.0 * radius), gamma_max)
         t = 0.0
     else:
         gamma = gamma_max
         t = (extra - g_extra) / (2.0 * (1.0 - math.cos(gamma)))
     return gamma, t, 4.0 * radius * math.sin(gamma) + 2.0 * t * math.cos(gamma)
+
+
+def _swing(y: float, gamma_max: float) -> float:
+    """The γ in ``[0, gamma_max]`` with ``γ - sin γ = y`` (``0 <= y <= gamma_max - sin gamma_max``).
+
+    Newton's method: ``γ - sin γ`` is increasing and convex on ``[0, π]``, so from the
+    series' guess ``∛(6y)`` (never above the root) the first step lands above it and
+    the rest descend to it monotonically, to the last bits.
+    """
+    if y <= 0.0:
+        return 0.0
+    g = min(math.cbrt(6.0 * y), gamma_max)
+    for _ in range(100):
+        slope = 2.0 * math.sin(0.5 * g) ** 2  # 1 - cos γ, without its cancellation
+        if slope <= 0.0:
+            break
+        step = (g - math.sin(g) - y) / slope
+        g_next = min(max(g - step, 0.0), gamma_max)
+        if abs(g_next - g) <= 4e-16 * g:
+            return g_next
+        g = g_next
+    return g
 
 
 def dogleg_extra(gamma: float, t: float, radius: float) -> float:
