@@ -238,8 +238,8 @@ def reassign(
 
     With target j's TOT fixed at T_j each vehicle's best value there is known
     (``tots.value``), so the best assignment for those TOTs is a linear assignment of
-    vehicles to coalition slots (a linear assignment, :func:`.table.slot_assignment`): it makes any chain of exchanges at
-    once, which swaps and 3-cycles cannot. Starting from the TOTs of ``target``, each
+    vehicles to coalition slots (:func:`.table.slot_assignment`): it makes any chain of
+    exchanges at once, which swaps and 3-cycles cannot. Starting from the TOTs of ``target``, each
     target's TOT is then moved to each of its ``span`` neighbouring candidate times
     either way, keeping a move when the assignment improves. Returns the best
     ``(target, route, value)`` found, its routes chosen per coalition afterwards.
@@ -513,8 +513,8 @@ def lower_bound(table: CandidateTable) -> float:
     Target j's TOT is at least ``T_j``, the ``required[j]``-th earliest arrival any vehicle
     can make there (a coalition waits for its slowest member), so a member on route r
     pays at least ``cost + elongation_cost_per_m * max(0, T_j vmin - L)``; the cheapest
-    such price per (vehicle, target), assigned to the slots by a linear assignment (:func:`.table.slot_assignment`),
-    bounds every assignment from below. An assignment that reaches it is optimal.
+    such price per (vehicle, target), assigned to the slots by a linear assignment
+    (:func:`.table.slot_assignment`), bounds every assignment from below. An assignment that reaches it is optimal.
     """
     n_v, n_t, _ = table.shape
     req = np.asarray(table.required, dtype=int)
