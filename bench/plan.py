@@ -30,10 +30,10 @@ sys.path.insert(0, str(ROOT))
 
 #: Stages of ``Plan.timing_ms`` (``search`` is ``routes`` less ``graph``: Yen's k-best), and the total.
 STAGES = ("graph", "search", "assignment", "smoothing", "paths", "separation", "total")
-#: What ``gcs-plan plan --json`` cannot avoid importing (the routes and the DPSO's slot
-#: assignments need scipy.spatial and scipy.sparse.csgraph, the scenario pydantic; only the
-#: MILP of ``--solver exact`` needs scipy.optimize).
-IMPORT_FLOOR = "import click, numpy, pydantic, scipy.spatial, scipy.sparse.csgraph"
+#: What ``gcs-plan plan --json`` cannot avoid importing (the DPSO's slot assignments need
+#: scipy.optimize's linear_sum_assignment, the routes scipy.spatial and scipy.sparse.csgraph,
+#: the scenario pydantic; the smoothing no longer needs scipy.optimize).
+IMPORT_FLOOR = "import click, numpy, pydantic, scipy.optimize, scipy.spatial, scipy.sparse.csgraph"
 #: (threats, vehicles, targets, vehicles per target)
 THREAT_ROWS = [(22, 4, 2, 2), (100, 4, 2, 2), (400, 4, 2, 2), (1000, 4, 2, 2), (2000, 4, 2, 2), (4000, 4, 2, 2)]
 TEAM_ROWS = [(1000, 4, 2, 2), (1000, 8, 4, 2), (1000, 16, 8, 2), (1000, 32, 16, 2), (1000, 64, 16, 4)]

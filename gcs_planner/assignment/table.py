@@ -5,8 +5,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import maximum_bipartite_matching, min_weight_full_bipartite_matching
+from scipy.sparse.csgraph import maximum_bipartite_matching
 
 from ..errors import InfeasibleError
 from ..timing import elongated_tot
@@ -163,20 +164,14 @@ def check_feasible(table: CandidateTable) -> None:
 
 def slot_assignment(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The cheapest assignment of every row (a coalition slot) to its own column (a vehicle),
-    ``(rows, cols)`` as ``scipy.optimize.linear_sum_assignment`` gives them, for a finite
-    dense ``(S, V)`` cost with ``S <= V``.
+    ``(rows, cols)``, for a finite dense ``(S, V)`` cost with ``S <= V`` (the Hungarian
+    method: ``scipy.optimize.linear_sum_assignment``).
 
-    Solved with the sparse Jonker-Volgenant of ``scipy.sparse.csgraph`` (the graph search
-    already loaded, so planning does not import ``scipy.optimize``): its weights must be
-    non-zero, so every entry is shifted to at least 1 (each row is matched once, so the
-    shift adds the same to every assignment).
+    Not ``scipy.sparse.csgraph.min_weight_full_bipartite_matching``, which would spare
+    planning the import of ``scipy.optimize``: with the large finite stand-ins for missing
+    routes (``1e6`` times the largest cost) it can loop without end (scipy 1.17).
     """
-    c = np.asarray(cost, dtype=float)
-    if c.size == 0:
-        return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
-    shifted = c - c.min() + 1.0
-    rows, cols = min_weight_full_bipartite_matching(csr_matrix(shifted))
-    return rows.astype(np.intp), cols.astype(np.intp)
+    return linear_sum_assignment(np.asarray(cost, dtype=float))
 
 
 def greedy_assignment(table: CandidateTable) -> tuple[np.ndarray, np.ndarray]:
