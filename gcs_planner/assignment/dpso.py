@@ -41,6 +41,7 @@ from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from ..timing import elongated_tot
 from .table import (
@@ -50,7 +51,6 @@ from .table import (
     evaluate,
     evaluate_swarm,
     greedy_assignment,
-    slot_assignment,
 )
 
 
@@ -238,8 +238,8 @@ def reassign(
 
     With target j's TOT fixed at T_j each vehicle's best value there is known
     (``tots.value``), so the best assignment for those TOTs is a linear assignment of
-    vehicles to coalition slots (:func:`.table.slot_assignment`): it makes any chain of
-    exchanges at once, which swaps and 3-cycles cannot. Starting from the TOTs of ``target``, each
+    vehicles to coalition slots (Hungarian method): it makes any chain of exchanges at
+    once, which swaps and 3-cycles cannot. Starting from the TOTs of ``target``, each
     target's TOT is then moved to each of its ``span`` neighbouring candidate times
     either way, keeping a move when the assignment improves. Returns the best
     ``(target, route, value)`` found, its routes chosen per coalition afterwards.
@@ -260,7 +260,7 @@ def reassign(
 
     def solve(blocks: list[np.ndarray]) -> tuple[float, np.ndarray]:
         c = np.vstack([np.repeat(b[None], m, axis=0) for b, m in zip(blocks, req, strict=True)])
-        r, col = slot_assignment(c)
+        r, col = linear_sum_assignment(c)
         t = np.full(n_v, -1)
         t[col] = slots[r]
         return float(c[r, col].sum()), t
@@ -513,8 +513,8 @@ def lower_bound(table: CandidateTable) -> float:
     Target j's TOT is at least ``T_j``, the ``required[j]``-th earliest arrival any vehicle
     can make there (a coalition waits for its slowest member), so a member on route r
     pays at least ``cost + elongation_cost_per_m * max(0, T_j vmin - L)``; the cheapest
-    such price per (vehicle, target), assigned to the slots by a linear assignment
-    (:func:`.table.slot_assignment`), bounds every assignment from below. An assignment that reaches it is optimal.
+    such price per (vehicle, target), assigned to the slots with the Hungarian method,
+    bounds every assignment from below. An assignment that reaches it is optimal.
     """
     n_v, n_t, _ = table.shape
     req = np.asarray(table.required, dtype=int)
@@ -530,7 +530,7 @@ def lower_bound(table: CandidateTable) -> float:
         return 0.0
     big = 1e6 * (1.0 + float(np.nanmax(np.where(np.isfinite(price), np.abs(price), 0.0))))
     c = np.where(np.isfinite(price), price, big)[:, slots].T
-    rows, cols = slot_assignment(c)
+    rows, cols = linear_sum_assignment(c)
     value = float(c[rows, cols].sum())
     return value if value < big else -np.inf
 

@@ -162,18 +162,6 @@ def check_feasible(table: CandidateTable) -> None:
     )
 
 
-def slot_assignment(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The cheapest assignment of every row (a coalition slot) to its own column (a vehicle),
-    ``(rows, cols)``, for a finite dense ``(S, V)`` cost with ``S <= V`` (the Hungarian
-    method: ``scipy.optimize.linear_sum_assignment``).
-
-    Not ``scipy.sparse.csgraph.min_weight_full_bipartite_matching``, which would spare
-    planning the import of ``scipy.optimize``: with the large finite stand-ins for missing
-    routes (``1e6`` times the largest cost) it can loop without end (scipy 1.17).
-    """
-    return linear_sum_assignment(np.asarray(cost, dtype=float))
-
-
 def greedy_assignment(table: CandidateTable) -> tuple[np.ndarray, np.ndarray]:
     """A feasible assignment that ignores elongation: each slot gets a vehicle on its cheapest route.
 
@@ -189,7 +177,7 @@ def greedy_assignment(table: CandidateTable) -> tuple[np.ndarray, np.ndarray]:
     best_cost = cost.min(axis=2)  # (V, T), inf where unreachable
     big = 1e6 * (1.0 + np.nanmax(np.where(np.isfinite(best_cost), np.abs(best_cost), 0.0)))
     c = np.where(np.isfinite(best_cost), best_cost, big)[:, slots].T  # (S, V)
-    rows, cols = slot_assignment(c)
+    rows, cols = linear_sum_assignment(c)
     target = np.full(n_v, -1)
     route = np.full(n_v, -1)
     target[cols] = slots[rows]
