@@ -235,15 +235,25 @@ class Keepouts:
         sample = ~line & ((mid[:, 0] - half < x0) | (mid[:, 0] + half > x1) | (mid[:, 1] - half < y0)
                           | (mid[:, 1] + half > y1))
         if self.tree is not None:
-            c, r = self.discs[:, :2], self.discs[:, 2]
-            a, b = path.starts[line], ends[line]
-            ab = (b - a)[:, None, :]
-            t = np.clip(((c[None] - a[:, None]) * ab).sum(axis=2) / np.maximum((ab**2).sum(axis=2), 1e-300), 0, 1)
-            d = np.linalg.norm(a[:, None] + t[..., None] * ab - c[None], axis=2)
-            if (d < r[None]).any():
+            # (segment, disc) pairs that could touch: the disc's centre within half the
+            # segment's length plus the largest radius of its middle (all of them when few)
+            if len(half) * len(self.discs) <= 4096:
+                si, di = (g.ravel() for g in np.meshgrid(np.arange(len(half)), np.arange(len(self.discs)),
+                                                         indexing="ij"))
+            else:
+                hits = self.tree.query_ball_point(mid, half + float(self.discs[:, 2].max()))
+                si = np.repeat(np.arange(len(half)), [len(h) for h in hits])
+                di = np.fromiter((j for h in hits for j in h), dtype=np.intp, count=len(si))
+            c, r = self.discs[di, :2], self.discs[di, 2]
+            straight = line[si]
+            a, b = path.starts[si[straight]], ends[si[straight]]
+            ab = b - a
+            cs = c[straight]
+            t = np.clip(((cs - a) * ab).sum(axis=1) / np.maximum((ab**2).sum(axis=1), 1e-300), 0, 1)
+            if (np.linalg.norm(a + t[:, None] * ab - cs, axis=1) < r[straight]).any():
                 return False
-            near = np.linalg.norm(mid[:, None, :] - c[None], axis=2) < half[:, None] + r[None]
-            sample |= ~line & near.any(axis=1)
+            near = np.linalg.norm(mid[si] - c, axis=1) < half[si] + r
+            sample[si[near & ~straight]] = True
         if not sample.any():
             return True
         part = Path(path.starts[sample], path.headings[sample], path.lengths[sample], path.curvatures[sample])
