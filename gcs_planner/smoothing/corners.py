@@ -64,8 +64,8 @@ def _transition(beta: np.ndarray, radius: float, d: np.ndarray) -> tuple[np.ndar
 def _bracketed_root(f: Callable[[float], float], a: float, b: float, xtol: float) -> float:
     """A root of ``f`` in the bracket ``[a, b]`` (``f(a)``, ``f(b)`` of opposite signs), to
     ``xtol``, from ``a``'s side (where ``f`` has ``f(a)``'s sign): regula falsi with the
-    Illinois step (what ``scipy.optimize.brentq`` did here, without importing
-    ``scipy.optimize`` for planning)."""
+    Illinois step (what ``scipy.optimize.brentq`` did here: :func:`smooth` imports no
+    ``scipy.optimize``)."""
     fa, fb = f(a), f(b)
     if fa == 0.0 or fb == 0.0:
         return a if fa == 0.0 else b
@@ -105,7 +105,7 @@ def _root_d(beta: float, radius: float) -> float:
     def excess(d: float) -> float:
         return float(_transition(np.float64(beta), radius, np.float64(d))[1])
 
-    from scipy.optimize import brentq  # here only: planning imports no scipy.optimize
+    from scipy.optimize import brentq  # here only: smooth() needs no scipy.optimize
 
     f_lo, f_hi = excess(radius), excess(hi)
     if f_hi >= 0.0:
