@@ -438,10 +438,10 @@ def plan_mission(
     timed = evaluate(final, result.target, result.route, result.solver)
     result = replace(timed, stats=result.stats)
     t2 = time.perf_counter()
-    vehicles, coalitions = _build(scenario, candidates, result)
+    windows = {v.id: planning_window(v, reserve, float(np.hypot(*wind))) for v in scenario.vehicles}
+    vehicles, coalitions = _build(scenario, candidates, result, windows)
     t3 = time.perf_counter()
-    sep = separate(scenario, vehicles, coalitions,
-                   {v.id: planning_window(v, reserve, float(np.hypot(*wind))) for v in scenario.vehicles},
+    sep = separate(scenario, vehicles, coalitions, windows,
                    keepouts.clear_path,
                    route_cost=lambda w: float(graph.cost(w[:-1], w[1:]).sum()),
                    allow_conflicts=allow_conflicts)
@@ -521,6 +521,7 @@ def _build(
     scenario: Scenario,
     candidates: dict[tuple[int, int], tuple[Candidate, ...]],
     result: Assignment,
+    windows: dict[int, tuple[float, float]],
 ) -> tuple[tuple[VehiclePlan, ...], tuple[CoalitionPlan, ...]]:
     keepouts = [(t.x, t.y, t.radius_m) for t in scenario.threats if t.radius_m > 0]
     vehicles = []
@@ -544,7 +545,8 @@ def _build(
                 route_index=r,
                 route=cand.route,
                 path=path,
-                speed_mps=float(speeds(path.length_m, tot)),
+                # L / TOT is inside the window; the rounding of the two divisions is not always
+                speed_mps=float(np.clip(speeds(path.length_m, tot), *windows[v.id])),
                 arrival_s=tot,
                 elongation_m=extra,
             )
