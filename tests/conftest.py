@@ -52,7 +52,8 @@ def _group(item: pytest.Item) -> str | None:
 
 
 def _parallel(config: pytest.Config) -> bool:
-    return config.pluginmanager.hasplugin("xdist") and bool(getattr(config.option, "numprocesses", None))
+    """Whether this is an xdist worker: the workers collect and run, the controller schedules."""
+    return hasattr(config, "workerinput")
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
