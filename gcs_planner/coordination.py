@@ -28,6 +28,15 @@ class PathTrack:
 
     points: np.ndarray  # (N, 2) local metres east/north
     s: np.ndarray  # (N,) cumulative length, s[0] = 0
+    #: per segment: start east, north, direction east, north (unnormalised), squared length
+    _segments: tuple[np.ndarray, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        a, b = self.points[:-1], self.points[1:]
+        ab = b - a
+        denom = np.maximum((ab * ab).sum(axis=1), 1e-12)
+        cols = (a[:, 0], a[:, 1], ab[:, 0], ab[:, 1])
+        object.__setattr__(self, "_segments", (*(np.ascontiguousarray(c) for c in cols), denom))
 
     @classmethod
     def from_points(cls, points: np.ndarray) -> PathTrack:
@@ -46,17 +55,16 @@ class PathTrack:
         With ``near_s``, only segments within ``window_m`` of it are searched, so that a path
         that passes near itself (an orbit, a crossing) does not make the progress jump.
         """
-        a, b = self.points[:-1], self.points[1:]
-        lo, hi = 0, len(a)
+        ax, ay, abx, aby, denom = self._segments
+        lo, hi = 0, len(ax)
         if near_s is not None:
             lo = max(0, int(np.searchsorted(self.s, near_s - window_m)) - 1)
-            hi = min(len(a), int(np.searchsorted(self.s, near_s + window_m)) + 1)
-        a, b = a[lo:hi], b[lo:hi]
-        ab = b - a
-        denom = np.maximum((ab * ab).sum(axis=1), 1e-12)
-        t = np.clip(((pos - a) * ab).sum(axis=1) / denom, 0.0, 1.0)
-        foot = a + t[:, None] * ab
-        d = np.linalg.norm(pos - foot, axis=1)
+            hi = min(len(ax), int(np.searchsorted(self.s, near_s + window_m)) + 1)
+        ax, ay, abx, aby, denom = ax[lo:hi], ay[lo:hi], abx[lo:hi], aby[lo:hi], denom[lo:hi]
+        px, py = float(pos[0]), float(pos[1])
+        t = np.minimum(np.maximum(((px - ax) * abx + (py - ay) * aby) / denom, 0.0), 1.0)
+        dx, dy = px - (ax + t * abx), py - (ay + t * aby)  # from the foot of the perpendicular
+        d = np.sqrt(dx * dx + dy * dy)
         i = int(np.argmin(d))
         s = self.s[lo + i] + t[i] * np.sqrt(denom[i])
         return float(s), float(d[i])

@@ -573,11 +573,11 @@ class Flight:
 
     def _trim_hold(self, tr: VehicleTracker) -> Out:
         """Re-command one vehicle's hold airspeed from its latest fix (rate-limited)."""
-        progress, t_fix, state = tr.hold_progress, tr.clock.vehicle_s, tr.hold_state()
-        t_push = tr.push_s
-        if progress is None or state is None or t_fix is None or t_push is None:
+        progress, t_fix, t_push = tr.hold_progress, tr.clock.vehicle_s, tr.push_s
+        if progress is None or t_fix is None or t_push is None or not tr.hold_limiter.due(t_fix):
             return []
-        if not tr.hold_limiter.due(t_fix):
+        state = tr.hold_state()
+        if state is None:
             return []
         cmd = tr.airspeed_reach.command_for(hold_airspeed(state, progress.to_go, t_push - t_fix))
         if not tr.hold_limiter.should_send(t_fix, cmd):

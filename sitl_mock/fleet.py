@@ -79,8 +79,18 @@ class Codec:
         return out
 
     def decode(self, datagram: bytes) -> list[mavlink.MAVLink_message]:
-        """Every well-formed message in one datagram; anything else is dropped."""
+        """Every well-formed message in one datagram; anything else is dropped. A datagram
+        that is one whole MAVLink 2 frame (as ground stations send them) goes straight to
+        pymavlink's ``decode``, without its byte-stream parser."""
         d = self.decoder
+        n = len(datagram)
+        if (n >= 12 and datagram[0] == mavlink.PROTOCOL_MARKER_V2
+                and datagram[2] & ~mavlink.MAVLINK_IFLAG_SIGNED == 0
+                and n == 12 + datagram[1] + (mavlink.MAVLINK_SIGNATURE_BLOCK_LEN if datagram[2] else 0)):
+            try:
+                return [d.decode(bytearray(datagram))]
+            except Exception:  # noqa: BLE001 - a bad checksum or signature: dropped
+                return []
         msgs: list[mavlink.MAVLink_message] = []
         try:
             msgs = [m for m in (d.parse_buffer(datagram) or []) if m.get_type() != "BAD_DATA"]

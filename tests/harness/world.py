@@ -20,6 +20,14 @@ from sitl_mock.link import DelayLine, FaultModel  # noqa: E402
 STEP_S = 0.05
 
 
+def _whole_v2_frame(data: bytes) -> bool:
+    """Whether ``data`` is exactly one MAVLink 2 frame (signed or not), by its header."""
+    n = len(data)
+    return (n >= 12 and data[0] == mavlink.PROTOCOL_MARKER_V2
+            and data[2] & ~mavlink.MAVLINK_IFLAG_SIGNED == 0
+            and n == 12 + data[1] + (mavlink.MAVLINK_SIGNATURE_BLOCK_LEN if data[2] else 0))
+
+
 class _Error:
     """A frame pymavlink refused, kept in order with the messages."""
 
@@ -44,13 +52,24 @@ class MemoryConnection:
             self.outbox.append(bytes(buf))
 
     def deliver(self, datagram: bytes) -> None:
+        """One datagram in: a whole MAVLink 2 frame (as the mock sends every message) goes
+        straight to pymavlink's ``decode``, as :meth:`Link.read` does for UDP; anything else
+        through pymavlink's parser, a truncated remnant dropped with the datagram."""
+        d = self.mav
+        if _whole_v2_frame(datagram):
+            try:
+                msg = d.decode(bytearray(datagram))
+            except mavlink.MAVError as err:  # robust parsing: what the parser would return
+                msg = mavlink.MAVLink_bad_data(bytearray(datagram), err.message)
+            self.inbox.append(msg)
+            return
         try:
-            msgs = self.mav.parse_buffer(datagram) or []
+            msgs = d.parse_buffer(datagram) or []
         except mavlink.MAVError as err:
             self.inbox.append(_Error(err))
             msgs = []
         self.inbox.extend(msgs)
-        d = self.mav  # a datagram holds whole frames: never let a truncated one poison the next
+        # a datagram holds whole frames: never let a truncated one poison the next
         d.buf, d.buf_index, d.expected_length = bytearray(), 0, mavlink.HEADER_LEN_V1 + 2
 
     def recv_msg(self):
