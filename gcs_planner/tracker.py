@@ -14,6 +14,7 @@ from collections import deque
 
 import numpy as np
 import pymap3d
+from pymap3d.ellipsoid import Ellipsoid
 
 from .clock import VehicleClock
 from .coordination import AirspeedReach, ArrivalDetector, PathTrack, RateLimiter
@@ -34,6 +35,7 @@ WIND_SMOOTHING = 0.1
 
 #: How far from the hold's altitude (m) a vehicle still counts as holding.
 HOLD_ALT_TOL_M = 15.0
+_WGS84 = Ellipsoid.from_name("wgs84")
 
 
 class VehicleTracker:
@@ -46,6 +48,7 @@ class VehicleTracker:
         self.mission = mission
         self.identity = identity
         self.origin = plan.scenario.origin
+        self._origin_ecef = pymap3d.geodetic2ecef(self.origin.lat, self.origin.lon, 0.0, _WGS84)
         self.altitude_m = plan.scenario.altitude_m
         self.track = PathTrack.from_points(vp.path.sample(10.0))
         target = plan.scenario.target(mission.target_id)
@@ -115,8 +118,10 @@ class VehicleTracker:
             self._mission_current(msg.seq)
 
     def _position(self, msg: Message, now: float) -> None:
-        e, n, _ = pymap3d.geodetic2enu(msg.lat * 1e-7, msg.lon * 1e-7, 0.0,
-                                       self.origin.lat, self.origin.lon, 0.0)
+        # pymap3d.geodetic2enu at height 0, the origin's ECEF computed once (the same numbers)
+        x, y, z = pymap3d.geodetic2ecef(msg.lat * 1e-7, msg.lon * 1e-7, 0.0, _WGS84)
+        x0, y0, z0 = self._origin_ecef
+        e, n, _ = pymap3d.uvw2enu(x - x0, y - y0, z - z0, self.origin.lat, self.origin.lon)
         pos = np.array([float(e), float(n)])
         self.clock.update(msg.time_boot_ms, now)
         self.fixes += 1

@@ -465,13 +465,14 @@ class MockAutopilot:
                 self.next_due[name] = max(at + interval, t)
         if not due:
             return []
-        snap = self.telemetry_snapshot()
+        snap = self.telemetry_snapshot(positioned=not telemetry.POSITIONED.isdisjoint(due))
         return [telemetry.MESSAGES[name](snap) for name in due]
 
-    def telemetry_snapshot(self) -> telemetry.TelemetrySnapshot:
-        """What the telemetry shows now."""
+    def telemetry_snapshot(self, positioned: bool = True) -> telemetry.TelemetrySnapshot:
+        """What the telemetry shows now; latitude and longitude (the one costly conversion)
+        left NaN unless ``positioned`` (for messages that do not show them)."""
         s, nav = self.state, self.nav
-        lat, lon = self.frame.to_global(s.east, s.north)
+        lat, lon = self.frame.to_global(s.east, s.north) if positioned else (math.nan, math.nan)
         return telemetry.TelemetrySnapshot(
             system_id=self.sysid, identity=self.cfg.identity, time_s=self.time, booting=self.booting,
             armed=self.armed, mode=self.mode, lat=lat, lon=lon, alt=s.alt, ground_e=s.ground_e,

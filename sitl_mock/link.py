@@ -13,7 +13,7 @@ from __future__ import annotations
 import heapq
 import random
 import socket
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 MAX_PEERS = 8
 LOCALHOST = "127.0.0.1"
@@ -43,13 +43,6 @@ class FaultModel:
         return any((self.loss, self.latency_s, self.duplicate, self.reorder))
 
 
-@dataclass(order=True)
-class _Pending:
-    due: float
-    order: int
-    payload: object = field(compare=False)
-
-
 class DelayLine:
     """Datagrams in, the same datagrams out later, some lost, doubled or reordered."""
 
@@ -57,7 +50,7 @@ class DelayLine:
         self.faults = faults
         seed = None if faults.seed is None else faults.seed * 1000 + seed_salt
         self.rng = random.Random(seed)
-        self._heap: list[_Pending] = []
+        self._heap: list[tuple[float, int, object]] = []  # (due, order pushed, payload)
         self._order = 0
         self.dropped = 0
         self.duplicated = 0
@@ -78,16 +71,17 @@ class DelayLine:
                 delay += self.rng.uniform(0.0, f.reorder_delay_s) + 1e-6
                 self.reordered += 1
             self._order += 1
-            heapq.heappush(self._heap, _Pending(now + delay, self._order, payload))
+            heapq.heappush(self._heap, (now + delay, self._order, payload))
 
     def due(self, now: float) -> list[object]:
         out = []
-        while self._heap and self._heap[0].due <= now:
-            out.append(heapq.heappop(self._heap).payload)
+        heap = self._heap
+        while heap and heap[0][0] <= now:
+            out.append(heapq.heappop(heap)[2])
         return out
 
     def next_due(self) -> float | None:
-        return self._heap[0].due if self._heap else None
+        return self._heap[0][0] if self._heap else None
 
     def clear(self) -> None:
         self._heap.clear()

@@ -32,7 +32,7 @@ class TelemetrySnapshot(NamedTuple):
     armed: bool
     mode: Mode
     # the aircraft (local metres, m/s, radians as in vehicle.AircraftState)
-    lat: float
+    lat: float  # NaN in a snapshot taken only for messages not in POSITIONED
     lon: float
     alt: float  # above home
     ground_e: float
@@ -217,5 +217,7 @@ MESSAGES: dict[str, Callable[[TelemetrySnapshot], mavlink.MAVLink_message]] = {
 }
 #: Messages that can be streamed with MAV_CMD_SET_MESSAGE_INTERVAL (the others only on request).
 STREAMABLE = frozenset(MESSAGES) - {"AUTOPILOT_VERSION"}
+#: The messages that show latitude and longitude (a snapshot for the others leaves them NaN).
+POSITIONED = frozenset({"GLOBAL_POSITION_INT", "GPS_RAW_INT"})
 #: MAVLink message id -> name, for the interval and request commands.
 NAME_OF_ID = {getattr(mavlink, f"MAVLINK_MSG_ID_{name}"): name for name in MESSAGES}
