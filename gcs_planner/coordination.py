@@ -270,7 +270,7 @@ class ArrivalDetector:
             if dt > 0:
                 v = (pos - p0) / dt
                 vv = float(v @ v)
-                tau = 0.0 if vv == 0 else float(np.clip(-((p0 - self.target) @ v) / vv, 0.0, dt))
+                tau = 0.0 if vv == 0 else min(max(float(-((p0 - self.target) @ v) / vv), 0.0), dt)
                 d = float(np.linalg.norm(p0 + v * tau - self.target))
                 if d < self.best_d:
                     self.best_d, self.best_t = d, t0 + tau

@@ -43,7 +43,10 @@ def fly(
     loop = shared_loop(list(by_id.values()))
     gcs_ids = {link.system_id for link in by_id.values()}
     flight = Flight(plan, idents, missions, gcs_system_id=min(gcs_ids), **flight_options)  # type: ignore[arg-type]
-    emit = on_snapshot or (lambda snap: None)
+
+    def emit(now: float) -> None:  # the snapshot is built only for someone who looks
+        if on_snapshot is not None:
+            on_snapshot(flight.snapshot(now))
     due = [-float("inf")]
     shown = [flight.phase]
 
@@ -53,14 +56,14 @@ def fly(
                 raise FlightError(vid, f"link lost: {link.error or 'closed'}")
         if now >= due[0] or flight.phase is not shown[0]:
             due[0], shown[0] = now + snapshot_every_s, flight.phase
-            emit(flight.snapshot(now))
+            emit(now)
 
     try:
         loop.drive(flight, lambda: flight.done, on_step=on_step)
     except KeyboardInterrupt:
         now = loop.now()
         loop.send(flight.interrupt(now))
-        emit(flight.snapshot(now))
+        emit(now)
         with contextlib.suppress(KeyboardInterrupt):  # a second Ctrl-C: out at once
             # bounded: until every vehicle acknowledges
             loop.drive(flight, lambda: len(flight.loitering) == len(flight.trackers), LOITER_CONFIRM_S)
@@ -69,7 +72,7 @@ def fly(
         raise FlightInterrupted(f"interrupted: every vehicle was told to LOITER{note}") from None
     if flight.error is not None:
         raise flight.error
-    emit(flight.snapshot(loop.now()))
+    emit(loop.now())
     return flight.report()
 
 

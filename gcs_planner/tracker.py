@@ -82,6 +82,8 @@ class VehicleTracker:
         self.wind: np.ndarray | None = None  # running mean of :meth:`wind_estimate`
         self.distance_log: list[tuple[float, float]] = []
         self.fixes = 0  # position fixes seen
+        self._hold_offset_fix = -1  # the fix _hold_offset was computed for
+        self._hold_offset = 0.0
 
     @property
     def id(self) -> int:
@@ -182,8 +184,11 @@ class VehicleTracker:
         """Horizontal distance from the hold circle (m)."""
         if self.pos is None:
             return None
-        centre = np.array(self.mission.hold_centre_en)
-        return abs(float(np.linalg.norm(self.pos - centre)) - self.mission.hold_radius_m)
+        if self._hold_offset_fix != self.fixes:  # once per fix: the phases ask several times
+            self._hold_offset_fix = self.fixes
+            centre = np.array(self.mission.hold_centre_en)
+            self._hold_offset = abs(float(np.linalg.norm(self.pos - centre)) - self.mission.hold_radius_m)
+        return self._hold_offset
 
     def to_hold_m(self) -> tuple[float, float] | None:
         """What is left to reach the hold: (horizontal m to the circle, climb m)."""
