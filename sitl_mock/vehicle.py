@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 TWO_PI = 2.0 * math.pi
 
@@ -175,9 +176,8 @@ def groundspeed_on_course(course: float, airspeed: float, wind: tuple[float, flo
     return along + math.sqrt(max(0.0, airspeed * airspeed - cross2))
 
 
-@dataclass(frozen=True)
-class LegProgress:
-    """Where the aircraft is relative to a straight leg a -> b."""
+class LegProgress(NamedTuple):
+    """Where the aircraft is relative to a straight leg a -> b (a named tuple: made every step)."""
 
     along: float  # metres from a, measured along the leg
     cross: float  # metres left of the leg (positive to the left)
