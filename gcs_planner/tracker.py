@@ -10,6 +10,7 @@ origin ``t0`` (vehicle clock), its progress along the planned path and its arriv
 
 from __future__ import annotations
 
+import math
 from collections import deque
 
 import numpy as np
@@ -226,7 +227,6 @@ class VehicleTracker:
         """Wind = ground velocity - air velocity (VFR_HUD airspeed along the heading)."""
         if self.hud is None:
             return np.zeros(2)
-        h = np.radians(self.hud.heading)
-        air = self.hud.airspeed * np.array([np.sin(h), np.cos(h)])
-        w = self.ground_vel - air
-        return w if np.linalg.norm(w) < 40 else np.zeros(2)
+        h, a = math.radians(self.hud.heading), self.hud.airspeed
+        w = np.array([self.ground_vel[0] - a * math.sin(h), self.ground_vel[1] - a * math.cos(h)])
+        return w if math.hypot(w[0], w[1]) < 40 else np.zeros(2)
