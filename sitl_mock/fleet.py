@@ -19,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import select
+import struct
 import sys
 import threading
 import time
@@ -55,6 +56,14 @@ class LoopStats:
     lag_s: float
 
 
+_V2_HEADER = struct.Struct("<BBBBBBBHB")
+_CRC16 = struct.Struct("<H")
+_CRC_EXTRA = [bytes((b,)) for b in range(256)]
+_UNKNOWN = object()
+#: message class -> its fields in wire order (None: it has array fields, pymavlink packs it)
+_PLAIN_FIELDS: dict[type, tuple[str, ...] | None] = {}
+
+
 class Codec:
     """MAVLink 2 framing for one vehicle: an encoder with its sequence and a parser."""
 
@@ -71,12 +80,33 @@ class Codec:
 
     def encode(self, msgs: Iterable[mavlink.MAVLink_message]) -> list[bytes]:
         out = []
+        frame = self._frame if self.gate is None else None
         for m in msgs:
             try:
-                out.append(m.pack(self.encoder))
+                out.append(frame(m) if frame is not None else m.pack(self.encoder))
             except Exception:  # noqa: BLE001 - a bad field must not stop the vehicle
                 continue
         return out
+
+    def _frame(self, m: mavlink.MAVLink_message) -> bytes:
+        """``m.pack(encoder)``'s bytes (unsigned MAVLink 2), framed here for a message without
+        array fields (all the telemetry): its payload from pymavlink's own struct, the trailing
+        zeros cut, header and CRC (with pymavlink's CRC_EXTRA) around it; any other message
+        is packed by pymavlink. The same frames at a third of the cost, for the streams."""
+        cls = type(m)
+        fields = _PLAIN_FIELDS.get(cls, _UNKNOWN)
+        if fields is _UNKNOWN:
+            plain = all(n == 0 for n in cls.array_lengths)
+            fields = _PLAIN_FIELDS[cls] = tuple(cls.ordered_fieldnames) if plain else None
+        if fields is None:
+            return m.pack(self.encoder)
+        payload = cls.unpacker.pack(*[getattr(m, f) for f in fields]).rstrip(b"\0") or b"\0"
+        e, msg_id = self.encoder, cls.id
+        frame = _V2_HEADER.pack(mavlink.PROTOCOL_MARKER_V2, len(payload), 0, 0, e.seq, e.srcSystem,
+                                e.srcComponent, msg_id & 0xFFFF, msg_id >> 16) + payload
+        crc = mavlink.x25crc(frame[1:])
+        crc.accumulate(_CRC_EXTRA[cls.crc_extra])
+        return frame + _CRC16.pack(crc.crc)
 
     def decode(self, datagram: bytes) -> list[mavlink.MAVLink_message]:
         """Every well-formed message in one datagram; anything else is dropped. A datagram
