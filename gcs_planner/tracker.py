@@ -10,10 +10,12 @@ origin ``t0`` (vehicle clock), its progress along the planned path and its arriv
 
 from __future__ import annotations
 
+import math
 from collections import deque
 
 import numpy as np
 import pymap3d
+from pymap3d.ellipsoid import Ellipsoid
 
 from .clock import VehicleClock
 from .coordination import AirspeedReach, ArrivalDetector, PathTrack, RateLimiter
@@ -34,6 +36,7 @@ WIND_SMOOTHING = 0.1
 
 #: How far from the hold's altitude (m) a vehicle still counts as holding.
 HOLD_ALT_TOL_M = 15.0
+_WGS84 = Ellipsoid.from_name("wgs84")
 
 
 class VehicleTracker:
@@ -46,6 +49,7 @@ class VehicleTracker:
         self.mission = mission
         self.identity = identity
         self.origin = plan.scenario.origin
+        self._origin_ecef = pymap3d.geodetic2ecef(self.origin.lat, self.origin.lon, 0.0, _WGS84)
         self.altitude_m = plan.scenario.altitude_m
         self.track = PathTrack.from_points(vp.path.sample(10.0))
         target = plan.scenario.target(mission.target_id)
@@ -79,6 +83,8 @@ class VehicleTracker:
         self.wind: np.ndarray | None = None  # running mean of :meth:`wind_estimate`
         self.distance_log: list[tuple[float, float]] = []
         self.fixes = 0  # position fixes seen
+        self._hold_offset_fix = -1  # the fix _hold_offset was computed for
+        self._hold_offset = 0.0
 
     @property
     def id(self) -> int:
@@ -115,8 +121,10 @@ class VehicleTracker:
             self._mission_current(msg.seq)
 
     def _position(self, msg: Message, now: float) -> None:
-        e, n, _ = pymap3d.geodetic2enu(msg.lat * 1e-7, msg.lon * 1e-7, 0.0,
-                                       self.origin.lat, self.origin.lon, 0.0)
+        # pymap3d.geodetic2enu at height 0, the origin's ECEF computed once (the same numbers)
+        x, y, z = pymap3d.geodetic2ecef(msg.lat * 1e-7, msg.lon * 1e-7, 0.0, _WGS84)
+        x0, y0, z0 = self._origin_ecef
+        e, n, _ = pymap3d.uvw2enu(x - x0, y - y0, z - z0, self.origin.lat, self.origin.lon)
         pos = np.array([float(e), float(n)])
         self.clock.update(msg.time_boot_ms, now)
         self.fixes += 1
@@ -177,8 +185,11 @@ class VehicleTracker:
         """Horizontal distance from the hold circle (m)."""
         if self.pos is None:
             return None
-        centre = np.array(self.mission.hold_centre_en)
-        return abs(float(np.linalg.norm(self.pos - centre)) - self.mission.hold_radius_m)
+        if self._hold_offset_fix != self.fixes:  # once per fix: the phases ask several times
+            self._hold_offset_fix = self.fixes
+            centre = np.array(self.mission.hold_centre_en)
+            self._hold_offset = abs(float(np.linalg.norm(self.pos - centre)) - self.mission.hold_radius_m)
+        return self._hold_offset
 
     def to_hold_m(self) -> tuple[float, float] | None:
         """What is left to reach the hold: (horizontal m to the circle, climb m)."""
@@ -216,7 +227,6 @@ class VehicleTracker:
         """Wind = ground velocity - air velocity (VFR_HUD airspeed along the heading)."""
         if self.hud is None:
             return np.zeros(2)
-        h = np.radians(self.hud.heading)
-        air = self.hud.airspeed * np.array([np.sin(h), np.cos(h)])
-        w = self.ground_vel - air
-        return w if np.linalg.norm(w) < 40 else np.zeros(2)
+        h, a = math.radians(self.hud.heading), self.hud.airspeed
+        w = np.array([self.ground_vel[0] - a * math.sin(h), self.ground_vel[1] - a * math.cos(h)])
+        return w if math.hypot(w[0], w[1]) < 40 else np.zeros(2)
