@@ -69,21 +69,29 @@ def px4_start_script() -> str:
         pytest.skip(f"PX4 SITL not available: {err}")
 
 
+#: PX4 instances a test process picks from, by xdist worker (gw0, gw1, gw2, ...). PX4
+#: instance I sends its offboard stream to 24540 + I, our link for instance I - 10, and binds
+#: 24580 + I, our link for instance I + 30: fleets whose instances differ by 10, 30 or 40 hear
+#: each other (seen: a link for system 77 reached system 37). Apart by more than 40, two
+#: workers starting fleets at the same moment cannot clash.
+PX4_INSTANCE_RANGES = (range(20, 60), range(120, 160), range(200, 240))
+
+
 def px4_instance_range() -> range:
-    """Where this test process picks PX4 instances: 20-109 or 110-199 by xdist worker, so that
-    two workers starting fleets at the same moment cannot pick the same instances."""
+    """Where this test process picks PX4 instances (clear of a user's 0-3)."""
     worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")[2:]
-    low = 20 + 90 * (int(worker) % 2 if worker.isdigit() else 0)
-    return range(low, low + 90)
+    return PX4_INSTANCE_RANGES[int(worker) % len(PX4_INSTANCE_RANGES) if worker.isdigit() else 0]
 
 
 def px4_free_ids(n: int) -> list[int]:
-    """System ids of ``n`` consecutive free PX4 instances, clear of instances 0-3 (a user's
-    ``--px4-sitl``): PX4 instance I is system id I + 1."""
+    """System ids of ``n`` consecutive free PX4 instances in :func:`px4_instance_range`: PX4
+    instance I is system id I + 1. Free: no PX4 holds it or the instance 10 above (which would
+    send to its link), and none of its ports (nor 24540 + I, where it sends) is bound."""
     from gcs_planner.sitl import port_in_use, px4_ports, px4_running
 
     def free(i: int) -> bool:
-        return not px4_running(i) and not any(port_in_use(k, p) for k, p in px4_ports(i)[:-1])
+        ports = (*px4_ports(i), ("udp", 24540 + i))
+        return not px4_running(i) and not px4_running(i + 10) and not any(port_in_use(k, p) for k, p in ports)
 
     where = px4_instance_range()
     for _ in range(50):
@@ -98,7 +106,7 @@ def px4(px4_start_script: str) -> Iterator[Callable[..., SitlFleet]]:
     """``px4(scenario, gcs_ports=..., speedup=...)`` starts one PX4 SITL per scenario vehicle
     (instance = vehicle id - 1, own work folder, home at the vehicle's start, its stream sent
     to ``gcs_ports``, SIH at ``speedup``) and waits until each listens; every fleet started is stopped (and its lock
-    files removed) when the test ends. At most 4 at once: the machine is shared."""
+    files removed) when the test ends. At most 4 at once per test: the machine is shared."""
     from gcs_planner.sitl import start_px4
 
     fleets: list[SitlFleet] = []
