@@ -4,12 +4,12 @@
 pyproject.toml), on two cores. Most of a real-time test is waiting: for SITL processes that
 fly in real time, or for a mock fleet flying over UDP at a speedup. So
 
-- the SITL flights (:data:`FLIGHTS`) run one after another on one worker, the PX4 flight
-  first (three minutes at PX4's 2x): four ArduPlanes at 5x take more than a core, four PX4
-  at 2x most of one, and two such fleets at once starve each other (measured: spreads of
-  4.7 s where 1 s is asked, uploads cancelled);
-- the other real-time tests (ArduPlane and PX4 uploads, fences, launchers, the mock flights
-  over UDP and the terminal dashboard: :data:`REAL_TIME`) run one after another on a second;
+- the PX4 flight (three to four minutes at PX4's 2x, :data:`PX4_FLIGHT`) starts at once on
+  one worker;
+- the other real-time tests (the ArduPlane flights first, then the ArduPlane and PX4
+  uploads, fences and launchers, the mock flights over UDP and the terminal dashboard:
+  :data:`REAL_TIME`) run one after another on a second, so that at most two fleets fly at
+  once: four PX4 at 2x take most of a core, four ArduPlanes at 10x about half of one;
 - a third worker takes the CPU-bound rest (planning, property tests, in-process flights on
   the simulated clock) at a lower priority (``os.nice``), so that it takes only the CPU the
   real-time tests leave; the first two join it when their groups are done.
@@ -27,8 +27,10 @@ from hypothesis import settings
 
 TESTS = Path(__file__).resolve().parent
 SITL_TESTS = TESTS / "sitl"
-#: The SITL flights, in this order (the longest first).
-FLIGHTS = (SITL_TESTS / "test_px4_flight.py", SITL_TESTS / "test_arduplane_flight.py")
+#: The longest test, in a group of its own so that it starts at once.
+PX4_FLIGHT = SITL_TESTS / "test_px4_flight.py"
+#: The real-time group starts with these (the longest).
+FIRST = SITL_TESTS / "test_arduplane_flight.py"
 #: Tests outside tests/sitl whose bounds assume the real-time processes get the CPU they need.
 REAL_TIME = {TESTS / name for name in (
     "test_flight.py", "test_dashboard_tmux.py", "test_keepouts_mock.py", "sitl_mock/test_fleet.py",
@@ -44,8 +46,8 @@ if not os.environ.get("CI"):
 
 
 def _group(item: pytest.Item) -> str | None:
-    if item.path in FLIGHTS:
-        return "sitl-flights"
+    if item.path == PX4_FLIGHT:
+        return "px4-flight"
     if SITL_TESTS in item.path.parents or item.path in REAL_TIME:
         return "real-time"
     return None
@@ -63,9 +65,10 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         group = _group(item)
         if group is not None:
             item.add_marker(pytest.mark.xdist_group(group))
-    # xdist hands out the largest group first (the real-time tests), then the others in the
-    # order of the items: the flights go to the second worker at once, the PX4 flight first
-    items.sort(key=lambda item: (_group(item) is None, FLIGHTS.index(item.path) if item.path in FLIGHTS else 0))
+    # xdist hands out the largest group first (the real-time tests, in the order of their
+    # items: the ArduPlane flights first), then the others in order: the PX4 flight goes to the
+    # second worker at once
+    items.sort(key=lambda item: (_group(item) is None, item.path != FIRST))
 
 
 _niced = False

@@ -6,9 +6,8 @@ Bounds here are generous (a flight runs at a speedup that keeps CI short, on a l
 ``bench/flight.py --autopilot arduplane`` carries the figures. The suite flies the wind case
 (8 m/s from the west, the plan made for still air, so only the correction's wind estimate
 keeps them together). The still-air flight, a subset of what it checks, is the bench's
-(``python bench/flight.py --autopilot arduplane --seeds 1 --wind 0 --speedup 20``): four
-ArduPlanes at 20x take more than a core for 40 s, and the suite's two cores fly them after
-the PX4 flight (tests/conftest.py), where every minute counts.
+(``python bench/flight.py --autopilot arduplane --seeds 1 --wind 0``): the suite's two cores
+fly these beside the PX4 flight (tests/conftest.py), and every minute counts.
 """
 
 from __future__ import annotations
@@ -28,7 +27,7 @@ from gcs_planner.sitl import sim_wind_params
 
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
-SPEEDUP = 20.0
+SPEEDUP = 10.0  # four instances take about half a core: the suite flies PX4 beside them
 #: ArduPlane's LOITER custom mode
 LOITER = 12
 
