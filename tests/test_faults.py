@@ -92,9 +92,9 @@ def _concurrent(fleet, ids, items):
 
 @pytest.mark.timeout(60)
 def test_30_percent_loss_with_reordering_and_duplicates(scenario):
-    """Each lost request costs the vehicle's 1 s re-request timer (ArduPilot's): 6 items
-    each way take 5-10 s at 30 % loss (longer lossy uploads: test_faults_sim.py)."""
-    items = synthetic_items(6, scenario.origin)
+    """Each lost request costs the vehicle's 1 s re-request timer (ArduPilot's): 12 items
+    each way take 10-20 s at 30 % loss."""
+    items = synthetic_items(12, scenario.origin)
     faults = FaultModel(loss=0.3, reorder=0.3, duplicate=0.05, seed=11)
     with Fleet(vehicles=2, base_port=free_base_port(2), speedup=20, boot_s=0, faults=faults) as fleet:
         results = _concurrent(fleet, (1, 2), items)
