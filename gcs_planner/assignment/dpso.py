@@ -545,7 +545,9 @@ def solve_dpso(
     ``stats`` gives ``iterations``, ``evaluations`` (assignments valued by
     ``evaluate_swarm``), ``ls_runs`` and ``ls_moves`` (local searches and the moves they
     applied), ``ls_coalitions`` (coalitions valued by them), ``restarts``, ``stop``
-    (``stagnation`` or ``max_iter``), ``seed`` and ``particles``.
+    (``stagnation`` or ``max_iter``), ``seed``, ``particles``, ``proven_optimal`` (the best
+    reached :func:`lower_bound`) and ``best_at`` (the iteration that found the returned best;
+    0: the initial swarm and its local searches).
     """
     params = params or DPSOParams()
     if overrides:
@@ -633,7 +635,7 @@ def solve_dpso(
         memetic(np.argsort(best_v, kind="stable")[: max(1, params.ls_per_iter)])
     g = int(np.argmin(best_v))
     gx, gr, gv = best_x[g].copy(), best_r[g].copy(), float(best_v[g])
-    stall = iterations = restarts = 0
+    stall = iterations = restarts = best_at = 0
     stop = "max_iter"
     while iterations < params.max_iter:
         iterations += 1
@@ -659,6 +661,7 @@ def solve_dpso(
         if best_v[g] < gv - 1e-12 * max(1.0, abs(gv)):
             gx, gr, gv = best_x[g].copy(), best_r[g].copy(), float(best_v[g])
             stall = 0
+            best_at = iterations
         else:
             stall += 1
             if proven(gv) and stall >= min(params.stall_iter, params.proven_stall_iter):
@@ -691,5 +694,6 @@ def solve_dpso(
         "seed": seed,
         "particles": n_p,
         "proven_optimal": proven(gv),
+        "best_at": best_at,
     }
     return Assignment(result.target, result.route, result.objective, result.tot_s, result.elongation_m, "dpso", stats)

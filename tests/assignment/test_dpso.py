@@ -183,6 +183,9 @@ def test_stops_at_the_iteration_cap_or_on_stagnation():
     free = solve_dpso(table, seed=0, params=DPSOParams(stall_iter=5, restarts=0, max_iter=500))
     assert free.stats["stop"] == "stagnation" and free.stats["iterations"] < 500
     assert free.stats["evaluations"] >= free.stats["iterations"] * free.stats["particles"]
+    # the best was found before the last stall_iter iterations (at the bound: proven_stall_iter)
+    stall = 4 if free.stats["proven_optimal"] else 5
+    assert 0 <= free.stats["best_at"] <= free.stats["iterations"] - stall
 
 
 def test_swarm_alone_without_local_search_is_feasible_and_near():
