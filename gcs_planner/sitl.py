@@ -52,6 +52,11 @@ PX4_LOCAL_BASE_PORT = 18570
 PX4_GCS_BASE_PORT = 24550
 #: Where PX4 keeps an instance's lock file and command socket (fixed in the binary).
 PX4_RUN_FILES = ("/tmp/px4_lock-{i}", "/tmp/px4-sock-{i}")
+#: PX4 instances this far apart hear each other (the start script's port layout): instance I
+#: sends its offboard stream to 24540 + I, the ground-station port of instance I - 10, and
+#: binds 24580 + I, the ground-station port of instance I + 30 and where instance I + 40
+#: sends its offboard stream.
+PX4_CLASHING_OFFSETS = (10, 30, 40)
 
 
 class SitlError(RuntimeError):
@@ -330,6 +335,18 @@ def find_px4(explicit: str | None = None) -> Path:
                     "(looked for shared/px4/start.sh too)")
 
 
+def px4_clash(instances: Sequence[int], running: Callable[[int], bool]) -> tuple[int, int] | None:
+    """A pair ``(i, j)``: instance ``i`` of ``instances`` and an instance ``j`` of them, or one
+    ``running``, :data:`PX4_CLASHING_OFFSETS` apart; None when there is none."""
+    mine = set(instances)
+    for i in instances:
+        for d in PX4_CLASHING_OFFSETS:
+            for j in (i - d, i + d):
+                if j in mine or (j >= 0 and running(j)):
+                    return i, j
+    return None
+
+
 def px4_instance(vehicle_id: int) -> int:
     """The PX4 instance of a vehicle: PX4 makes instance I system id I + 1."""
     if not 1 <= vehicle_id <= 255:
@@ -413,6 +430,12 @@ def start_px4(
     ports = list(gcs_ports) if gcs_ports is not None else [PX4_GCS_BASE_PORT + i for i in inst]
     if len(ports) != len(ids):
         raise SitlError(f"{len(ids)} vehicles but {len(ports)} ground-station ports")
+    clash = px4_clash(inst, px4_running)
+    if clash is not None:
+        i, j = clash
+        raise SitlError(f"vehicle {i + 1}: PX4 instance {i} and instance {j} ({'in this fleet' if j in inst else 'running'}) "
+                        f"would hear each other (PX4's ports of instances {', '.join(map(str, PX4_CLASHING_OFFSETS))} "
+                        f"apart overlap): give the vehicles other ids")
     for vid, i in zip(ids, inst, strict=True):
         if px4_running(i):
             raise SitlError(f"vehicle {vid}: PX4 instance {i} is already running (its lock file "

@@ -85,18 +85,19 @@ def px4_instance_range() -> range:
 
 def px4_free_ids(n: int) -> list[int]:
     """System ids of ``n`` consecutive free PX4 instances in :func:`px4_instance_range`: PX4
-    instance I is system id I + 1. Free: no PX4 holds it or the instance 10 above (which would
-    send to its link), and none of its ports (nor 24540 + I, where it sends) is bound."""
-    from gcs_planner.sitl import port_in_use, px4_ports, px4_running
+    instance I is system id I + 1. Free: no PX4 holds it or one that would hear it
+    (``sitl.px4_clash``), and none of its ports (nor 24540 + I, where it sends) is bound."""
+    from gcs_planner.sitl import port_in_use, px4_clash, px4_ports, px4_running
 
     def free(i: int) -> bool:
         ports = (*px4_ports(i), ("udp", 24540 + i))
-        return not px4_running(i) and not px4_running(i + 10) and not any(port_in_use(k, p) for k, p in ports)
+        return not px4_running(i) and not any(port_in_use(k, p) for k, p in ports)
 
     where = px4_instance_range()
     for _ in range(50):
         first = random.randrange(where.start, where.stop - n + 1)
-        if all(free(i) for i in range(first, first + n)):
+        block = range(first, first + n)
+        if all(free(i) for i in block) and px4_clash(list(block), px4_running) is None:
             return [i + 1 for i in range(first, first + n)]
     raise SitlError(f"no {n} consecutive free PX4 instances")
 
