@@ -27,7 +27,7 @@ from gcs_planner.sitl import sim_wind_params
 
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
-SPEEDUP = 10.0  # four instances take about half a core: the suite flies PX4 beside them
+SPEEDUP = 20.0  # first in the suite's real-time group: done while PX4's flight boots and takes off
 #: ArduPlane's LOITER custom mode
 LOITER = 12
 
@@ -44,7 +44,8 @@ def test_four_arduplanes_take_off_far_from_their_starts_and_arrive_together(ardu
     fleet = arduplane(load_scenario("sitl-4v2t"), speedup=SPEEDUP, home="origin",
                       params=sim_wind_params(wind) if any(wind) else None)
     t0 = time.monotonic()
-    out = subprocess.run(fly_args(fleet.urls), cwd=ROOT, capture_output=True, text=True, timeout=560)
+    out = subprocess.run(fly_args(fleet.urls), cwd=ROOT, capture_output=True, text=True, timeout=560,
+                         start_new_session=True)  # its own scheduling group (test_px4_flight.py)
     assert out.returncode == 0, out.stderr[-3000:]
     report = json.loads(out.stdout)
     spreads = {t["id"]: t["spread_s"] for t in report["targets"]}

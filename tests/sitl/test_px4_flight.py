@@ -34,7 +34,10 @@ def test_four_px4_fly_the_plan_and_every_coalition_arrives_together(px4, tmp_pat
     plot = tmp_path / "arrivals.png"
     out = subprocess.run([sys.executable, "-m", "gcs_planner", "upload", str(sc_path), *connect(fleet.urls),
                           "--allow-no-landing", "--fly", "--reserve", "0.3", "--json", "--plot", str(plot)],
-                         cwd=ROOT, capture_output=True, text=True, timeout=840)
+                         cwd=ROOT, capture_output=True, text=True, timeout=840,
+                         # its own session: the kernel's autogroup scheduling then gives the ground
+                         # station its share beside the suite's other workers, as each PX4 has its own
+                         start_new_session=True)
     assert out.returncode == 0, out.stderr[-3000:]
     report = json.loads(out.stdout)
     assert report["correction"] and len(report["targets"]) == 2
