@@ -7,10 +7,10 @@ fly in real time, or for a mock fleet flying over UDP at a speedup. So
 - the PX4 flight (three to four minutes at PX4's 2x, :data:`PX4_FLIGHT`) starts at once on
   one worker;
 - the other real-time tests (:data:`REAL_TIME`) run one after another on a second, so that
-  at most two fleets fly at once: first the ArduPlane flights (four ArduPlanes at 20x take
-  more than a core, four PX4 at 2x most of one: they are done while the PX4 flight boots,
-  takes off and reaches its holds, before its timing counts), then the ArduPlane and PX4
-  uploads, fences and launchers, the mock flights over UDP and the terminal dashboard;
+  at most two fleets fly at once: first the ArduPlane flights at 10x (four ArduPlanes then
+  take about half a core, four PX4 at 2x most of one; at 20x, more than a core, beside the
+  PX4 flight a spread reached 4.5 s), then the ArduPlane and PX4 uploads, fences and
+  launchers, the mock flights over UDP and the terminal dashboard;
 - each flight's ground station runs in a session of its own, as each PX4 does, so that the
   kernel's autogroup scheduling gives it its share beside the other workers;
 - a third worker takes the CPU-bound rest (planning, property tests, in-process flights on

@@ -1,4 +1,4 @@
-"""Faults on the link (issue 7) over real UDP: 30 % loss with reordering and duplicates,
+"""Faults on the link (issue 7) over real UDP: 15 % loss with reordering and duplicates,
 applied by the mock fleet's own endpoints. The other faults (vanishing mid-upload and
 mid-flight, past the give-up, latency, long lossy uploads) run on the simulated clock in
 test_faults_sim.py and test_flight_sim.py, with this file's rule (check_upload_outcome).
@@ -91,11 +91,13 @@ def _concurrent(fleet, ids, items):
 
 
 @pytest.mark.timeout(60)
-def test_30_percent_loss_with_reordering_and_duplicates(scenario):
-    """Each lost request costs the vehicle's 1 s re-request timer (ArduPilot's): 12 items
-    each way take 10-20 s at 30 % loss."""
+def test_15_percent_loss_with_reordering_and_duplicates(scenario):
+    """Each lost request costs the vehicle's 1 s re-request timer (ArduPilot's). 30 % loss is
+    flown on the simulated clock (test_faults_sim.py), where it is the same on every run: over
+    UDP the datagrams lost depend on timing, and at 30 % each way one request in fifty went
+    unanswered six times running (the download's give-up) once in a few runs."""
     items = synthetic_items(12, scenario.origin)
-    faults = FaultModel(loss=0.3, reorder=0.3, duplicate=0.05, seed=11)
+    faults = FaultModel(loss=0.15, reorder=0.3, duplicate=0.05, seed=11)
     with Fleet(vehicles=2, base_port=free_base_port(2), speedup=20, boot_s=0, faults=faults) as fleet:
         results = _concurrent(fleet, (1, 2), items)
         stats = [fleet._endpoints[k].inbound for k in (1, 2)]

@@ -27,7 +27,7 @@ from gcs_planner.sitl import sim_wind_params
 
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
-SPEEDUP = 20.0  # first in the suite's real-time group: done while PX4's flight boots and takes off
+SPEEDUP = 10.0  # four instances take about half a core: the suite flies PX4 beside them (tests/conftest.py)
 #: ArduPlane's LOITER custom mode
 LOITER = 12
 
