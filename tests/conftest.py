@@ -37,7 +37,7 @@ FIRST = SITL_TESTS / "test_arduplane_flight.py"
 #: Tests outside tests/sitl whose bounds assume the real-time processes get the CPU they need.
 REAL_TIME = {TESTS / name for name in (
     "test_flight.py", "test_dashboard_tmux.py", "test_keepouts_mock.py", "sitl_mock/test_fleet.py",
-    "test_faults.py",  # 30 % loss over UDP: every lost datagram costs a wall-clock timer
+    "test_faults.py",  # a lossy upload over UDP: every lost datagram costs a wall-clock timer
 )}
 #: How much lower the priority of the CPU-bound tests is, run beside the real-time ones.
 BATCH_NICENESS = 10
