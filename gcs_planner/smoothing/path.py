@@ -166,14 +166,7 @@ class Path:
         """
         if not spacing_m > 0:
             raise ValueError(f"spacing_m must be positive, got {spacing_m}")
-        n = np.ceil(self.lengths / spacing_m).astype(int)
-        seg = np.repeat(np.arange(len(n)), n)
-        k = np.arange(seg.size) - np.repeat(np.cumsum(n) - n, n) + 1
-        t = self.lengths[seg] * k / n[seg]
-        pts = segment_points(self.starts[seg], self.headings[seg], self.curvatures[seg], t)
-        out = np.vstack([self.starts[:1], pts])
-        out[-1] = self.end
-        return out
+        return self._cut(np.ceil(self.lengths / spacing_m).astype(int))
 
     def sample_adaptive(self, max_error_m: float = 1.0) -> np.ndarray:
         """Few points whose polyline stays within ``max_error_m`` of the path (mission waypoints).
@@ -185,10 +178,13 @@ class Path:
             raise ValueError(f"max_error_m must be positive, got {max_error_m}")
         k = np.abs(self.curvatures)
         chord = np.where(k > 0, np.sqrt(8.0 * max_error_m / np.where(k > 0, k, 1.0)), np.inf)
-        n = np.where(self.lengths > 0, np.maximum(1, np.ceil(self.lengths / chord)), 0).astype(int)
+        return self._cut(np.where(self.lengths > 0, np.maximum(1, np.ceil(self.lengths / chord)), 0).astype(int))
+
+    def _cut(self, n: np.ndarray) -> np.ndarray:
+        """The start, then the ends of ``n[i]`` equal pieces of each segment ``i``; last = end."""
         seg = np.repeat(np.arange(len(n)), n)
-        j = np.arange(seg.size) - np.repeat(np.cumsum(n) - n, n) + 1
-        t = self.lengths[seg] * j / n[seg]
+        k = np.arange(seg.size) - np.repeat(np.cumsum(n) - n, n) + 1
+        t = self.lengths[seg] * k / n[seg]
         pts = segment_points(self.starts[seg], self.headings[seg], self.curvatures[seg], t)
         out = np.vstack([self.starts[:1], pts])
         out[-1] = self.end

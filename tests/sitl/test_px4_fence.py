@@ -4,9 +4,7 @@ PX4 stores them, GF_ACTION set in PX4's bytewise parameter encoding and checked 
 from __future__ import annotations
 
 import os
-import random
 import shutil
-import socket
 import subprocess
 import tempfile
 from pathlib import Path
@@ -20,41 +18,18 @@ from gcs_planner.mission import MISSION_TYPE_FENCE, MISSION_TYPE_RALLY, Autopilo
 from gcs_planner.plan import plan_mission
 from gcs_planner.scenario import load_scenario
 
-from .conftest import px4_instance_range
+from .conftest import px4_free_ids
 
-ROOT = Path(__file__).resolve().parents[2]
 pytestmark = [pytest.mark.sitl, pytest.mark.timeout(120)]
 
 
-def px4_start_script() -> Path:
-    given = os.environ.get("PX4_SITL")
-    candidates = [Path(given)] if given else []
-    candidates += [p / "shared" / "px4" for p in (ROOT.parent, ROOT.parent.parent)]
-    for c in candidates:
-        script = c / "start.sh" if c.is_dir() else c.parent / "start.sh"
-        if script.is_file():
-            return script
-    pytest.skip("PX4 SITL not available: set PX4_SITL or put shared/px4 beside the checkout")
-
-
-def free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
 @pytest.fixture
-def px4_vehicle_1():
+def px4_vehicle_1(px4_start_script: str):
     """One PX4 instance booted at sitl-4v2t's vehicle 1 start; yields its link URL."""
-    script = px4_start_script()
+    script = px4_start_script
     sc = load_scenario("sitl-4v2t")
     lat, lon = to_global(sc.origin, sc.vehicle(1).x, sc.vehicle(1).y)
-    where = px4_instance_range()
-    instance = next(i for i in random.sample(where, len(where))
-                    if all(free(p) for p in (18570 + i, 24550 + i, 24580 + i)))
+    instance = px4_free_ids(1)[0] - 1  # PX4 instance I is system id I + 1
     work = tempfile.mkdtemp(prefix="px4-fence-")
     env = dict(os.environ, PX4_HOME_LAT=f"{lat / 1e7:.7f}", PX4_HOME_LON=f"{lon / 1e7:.7f}",
                PX4_HOME_ALT=f"{sc.origin.alt_m}")
