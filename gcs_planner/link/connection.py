@@ -62,6 +62,8 @@ READ_CHUNK = 65535
 _CHUNKED = (mavutil.mavudp, mavutil.mavtcp)
 #: Bytes of a MAVLink 2 frame around its payload (10 header, 2 checksum).
 _V2_MIN_FRAME = 12
+#: Errors of a send on a TCP stream whose peer has gone.
+_STREAM_GONE = frozenset({errno.EPIPE, errno.ECONNRESET, errno.ENOTCONN, errno.ECONNABORTED})
 #: What pymavlink raises for a frame it cannot take, in either dialect a connection may use.
 _MAV_ERRORS = (mavlink.MAVError, ardupilotmega.MAVError)
 
@@ -121,6 +123,17 @@ def _check_port_free(kind: str, host: str, port: int, url: str) -> None:
         probe.close()
 
 
+class _StreamWriter:
+    """Where pymavlink writes a TCP link's frames: the whole frame or an error (``mavtcp.write``
+    swallows a reset after printing to stdout, and may send part of a frame)."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+
+    def write(self, buf: bytes) -> None:
+        self.sock.sendall(buf)
+
+
 class StatusTextJoiner:
     """STATUSTEXT chunks joined into whole texts (MAVLink 2: a text longer than 50 characters
     goes out as chunks sharing a non-zero ``id``, the last one shorter than 50; PX4 sends its
@@ -175,6 +188,8 @@ class Link:
                 raise LinkError(None, f"cannot open {url}: {err.strerror or err}", url) from None
             connection.robust_parsing = True
             connection.mav.robust_parsing = True
+            if isinstance(connection, mavutil.mavtcp):
+                connection.mav.file = _StreamWriter(connection.port)
         self._conn = connection
         self.url = url
         self.system_id = system_id
@@ -306,6 +321,8 @@ class Link:
             self._conn.mav.send(msg)
         except OSError as err:  # a closed TCP peer, an unreachable UDP port
             self.error = f"send failed: {err.strerror or err}"
+            if isinstance(self._conn, mavutil.mavtcp) and err.errno in _STREAM_GONE:
+                self.closed = True
 
     def begin(self, op: Operation, now: float) -> None:
         """Make ``op`` this link's running operation and send its first messages."""
@@ -394,12 +411,15 @@ class Link:
     def _read_chunk(self, conn: Any) -> list[Message] | None:
         """The frames of one datagram (UDP) or of what the stream holds (TCP); ``None`` when
         nothing is waiting or the link just closed."""
-        try:
-            data = conn.recv(READ_CHUNK)
-        except OSError as err:  # the peer closed a TCP link
-            self.error = f"receive failed: {err.strerror or err}"
-            self.closed = True
-            return None
+        if isinstance(conn, mavutil.mavtcp):
+            data = self._recv_stream(conn)
+        else:
+            try:
+                data = conn.recv(READ_CHUNK)
+            except OSError as err:
+                self.error = f"receive failed: {err.strerror or err}"
+                self.closed = True
+                return None
         if not data:
             return None
         if conn.first_byte:
@@ -436,6 +456,25 @@ class Link:
         if udp:  # a datagram holds whole frames: forget any remnant
             mav.buf, mav.buf_index, mav.expected_length = bytearray(), 0, mavlink.HEADER_LEN_V1 + 2
         return out
+
+    def _recv_stream(self, conn: Any) -> bytes | None:
+        """What a TCP stream holds, read from its socket here rather than by ``mavtcp.recv``:
+        that one takes the peer's end of the stream (EOF) for "nothing yet" and prints "EOF on
+        TCP socket" to stdout, so a SITL that exits would make the loop spin on a readable
+        socket and flood the output. Here the end, or a reset, closes the link with the reason."""
+        try:
+            data = conn.port.recv(READ_CHUNK)
+        except (BlockingIOError, InterruptedError):
+            return None
+        except OSError as err:
+            self.error = f"receive failed: {err.strerror or err}"
+            self.closed = True
+            return None
+        if not data:
+            self.error = "the vehicle closed the TCP connection"
+            self.closed = True
+            return None
+        return data
 
     def poll(self, now: float) -> None:
         """The ground station's heartbeat when due, and the running operation's re-sends."""

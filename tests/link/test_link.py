@@ -142,3 +142,54 @@ def test_a_datagram_is_read_whole_and_alone():
             assert [t for _, _, t in link.statustext][3:] == ["after"] and link.dropped == dropped + 1
     finally:
         sock.close()
+
+
+@pytest.mark.parametrize("how", ["end", "reset"])
+def test_a_tcp_vehicle_that_goes_away_closes_the_link_with_the_reason(how, capsys):
+    """A SITL that exits ends its TCP stream (or resets it): the link closes saying so, a
+    running upload ends with that reason, and nothing is printed (pymavlink's ``mavtcp`` would
+    print "EOF on TCP socket" on every read and leave the loop spinning on the socket)."""
+    import socket
+    import struct
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(1)
+    server.settimeout(5)
+    port = server.getsockname()[1]
+    mav = mavlink.MAVLink(None, srcSystem=7, srcComponent=1)
+    hb = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                           0, 0, mavlink.MAV_STATE_STANDBY, 3).pack(mav)
+    try:
+        with Link(f"tcp:127.0.0.1:{port}") as link:
+            peer, _ = server.accept()
+            with peer:
+                peer.sendall(hb)
+                link.wait_vehicle(5)
+                op = Upload(items(3), 7, 1)
+                link.begin(op, link.loop.now())
+                peer.settimeout(5)
+                assert peer.recv(4096)  # our MISSION_COUNT (and heartbeat)
+                if how == "reset":  # close with an RST, as a killed process with unread input
+                    peer.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+                else:
+                    peer.shutdown(socket.SHUT_WR)
+                steps = 0
+
+                def closed() -> bool:
+                    nonlocal steps
+                    steps += 1
+                    return link.closed
+
+                if how == "reset":
+                    peer.close()
+                assert link.loop.run_until(closed, 5)
+                assert steps < 50  # closed at once, not after a spin or a timeout
+                outcome = link.end(op)
+            expected = "closed the TCP connection" if how == "end" else "receive failed"
+            assert expected in (link.error or "")
+            assert not outcome.ok and expected in outcome.message
+    finally:
+        server.close()
+    out = capsys.readouterr()
+    assert out.out == "" and out.err == ""
