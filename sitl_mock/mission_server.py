@@ -360,6 +360,7 @@ class MissionServer:
         self.refuse_uploads_with: int | None = None
         self.outcomes: list[ServerOutcome] = []
         self._upload: _Upload | None = None
+        self._last_upload: tuple[tuple[int, int], int, int] | None = None  # peer, type, count
         self.statustexts: list[str] = []
 
     # ------------------------------------------------------------------ queries
@@ -478,16 +479,17 @@ class MissionServer:
     def _on_item(self, msg, peer, now):
         up = self._upload
         if up is None:
-            return []  # a late duplicate after completion: nothing to do
+            return self._on_item_without_upload(msg, peer)
         mt = up.mission_type
         if getattr(msg, "mission_type", MISSION) != mt:
             return []  # an item of another plan type: not part of this upload
         if peer != up.peer:
             return [self._ack(peer, mavlink.MAV_MISSION_DENIED, mt)]
-        if msg.seq < up.next_seq:
-            return []  # duplicate of an item already stored; the request stands
         if msg.seq != up.next_seq:
-            return [self._ack(peer, mavlink.MAV_MISSION_INVALID_SEQUENCE, mt)]
+            # ArduPilot NACKs any item but the one it asked for (MissionItemProtocol::
+            # handle_mission_item); PX4 ignores it (mavlink_mission.cpp). Neither re-asks at
+            # once: their request timer does.
+            return [self._ack(peer, mavlink.MAV_MISSION_INVALID_SEQUENCE, mt)] if self.ardupilot else []
         item = StoredItem.from_message(msg)
         if item.frame not in GLOBAL_FRAMES | LOCAL_FRAMES | {mavlink.MAV_FRAME_MISSION}:
             self._abandon(ServerOutcome.UPLOAD_REFUSED)
@@ -513,6 +515,7 @@ class MissionServer:
         up.last_progress = now
         if up.next_seq >= up.count:
             self._upload = None
+            self._last_upload = (peer, mt, up.count)
             if mt == FENCE and self.ardupilot and not _polygons_complete(up.received):
                 self.outcomes.append(ServerOutcome.UPLOAD_REFUSED)
                 self.statustexts.append("Fence validation failed")
@@ -525,6 +528,20 @@ class MissionServer:
             return [self._ack(peer, mavlink.MAV_MISSION_ACCEPTED, mt)]
         up.last_request = now
         return [self._request(up)]
+
+    def _on_item_without_upload(self, msg, peer):
+        """An item when no upload runs: most often the ground station re-sending the last one
+        because the final MISSION_ACK was lost. ArduPilot answers MAV_MISSION_ERROR (not
+        receiving: GCS_MAVLINK::handle_mission_item); PX4 repeats its ACCEPTED for the last
+        item of the upload it completed, and refuses any other with "IGN MISSION_ITEM: No
+        transfer" and MAV_MISSION_ERROR."""
+        mt = getattr(msg, "mission_type", MISSION)
+        if not self.ardupilot:
+            last = self._last_upload
+            if last is not None and last == (peer, mt, msg.seq + 1):
+                return [self._ack(peer, mavlink.MAV_MISSION_ACCEPTED, mt)]
+            self.statustexts.append("IGN MISSION_ITEM: No transfer")
+        return [self._ack(peer, mavlink.MAV_MISSION_ERROR, mt)]
 
     def _invalid_plan_item(self, item: StoredItem, mission_type: int) -> int | None:
         """The MAV_MISSION_RESULT for a fence or rally item this vehicle does not take, or None

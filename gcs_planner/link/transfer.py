@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import struct
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
@@ -109,6 +110,47 @@ class Timing:
     def give_up_s(self) -> float:
         """Silence after which an operation fails: (retries + 1) answer timeouts."""
         return (self.retries + 1) * self.answer_timeout_s
+
+
+class ItemTimer:
+    """How long a transfer waits for the answer to a mission item (or to its request) before
+    sending it again: the protocol's item timeout (250 ms), or twice the link's round trip
+    where that is longer, at most an answer timeout. On a fast link this is the mission
+    protocol's 250 ms; on a slow one (1 s round trip) it keeps early re-sends from piling up
+    duplicates that the vehicle answers late (ArduPilot answers an item re-sent after its
+    final ACCEPTED with an ERROR ACK, which would land on what follows).
+
+    A round trip is timed from the first send of a message to its answer, re-sent or not (on
+    a slow link every message is re-sent before its first answer can come), and the link's is
+    the least of the last :attr:`WINDOW`: a sample after a loss also holds the wait for the
+    re-send, and a mean of those would lengthen the wait after every loss, the next samples
+    with it. There is no back-off either: losses on a radio link are random, and a transfer
+    gives up after a silence, not a count."""
+
+    WINDOW = 16
+
+    def __init__(self, timing: Timing) -> None:
+        self.timing = timing
+        self.timeout_s = timing.item_timeout_s
+        self._samples: deque[float] = deque(maxlen=self.WINDOW)
+        self._out: tuple[int, float] | None = None  # what went out last, and when first
+
+    @property
+    def round_trip_s(self) -> float | None:
+        return min(self._samples) if self._samples else None
+
+    def sent(self, key: int, now: float) -> None:
+        if self._out is None or self._out[0] != key:
+            self._out = (key, now)
+
+    def answered(self, key: int, now: float) -> None:
+        out = self._out
+        if out is None or out[0] != key:
+            return
+        self._out = None
+        self._samples.append(now - out[1])
+        rtt = min(self._samples)
+        self.timeout_s = min(self.timing.answer_timeout_s, max(self.timing.item_timeout_s, 2.0 * rtt))
 
 
 def item_message(item: MissionItem, target_system: int, target_component: int) -> Message:
@@ -245,6 +287,8 @@ class Upload(Operation):
         self.items = tuple(items)
         self.highest_requested = -1
         self._messages: dict[int, Message] = {}
+        self._last_item_resent = False
+        self.timer = ItemTimer(self.timing)  # item k out, request k + 1 in (the count is item -1)
 
     @property
     def progress(self) -> tuple[int, int]:
@@ -261,26 +305,36 @@ class Upload(Operation):
     def poll(self, now: float) -> list[Message]:
         """As :meth:`Operation.poll`; and once every item is out, waiting for the ACK is
         bounded by two answer timeouts: a vehicle that stored everything and whose ACK was
-        lost does not answer a re-sent last item (ArduPilot, the mock), so the upload ends
+        lost may not answer a re-sent last item (PX4 repeats its ACCEPTED; ArduPilot, no longer
+        receiving, answers MAV_MISSION_ERROR, see :meth:`_on`), so the upload ends
         UNACKNOWLEDGED and the caller's download decides."""
         if (not self.done and self.items and self.all_sent
                 and now - self._last_answer >= 2 * self.timing.answer_timeout_s):
             self._finish(Result.UNACKNOWLEDGED, f"all {len(self.items)} items sent but no MISSION_ACK "
                          f"within {2 * self.timing.answer_timeout_s:g} s")
             return []
-        return super().poll(now)
+        out = super().poll(now)
+        if out:
+            self._last_item_resent = self.all_sent
+        return out
 
     def _first(self) -> list[Message]:
         return [mavlink.MAVLink_mission_count_message(
             self.target_system, self.target_component, len(self.items), self.mission_type)]
 
     def _resend_after(self) -> float:
-        """MISSION_COUNT waits an answer timeout; an item waits the item timeout for the next
-        request. Re-sending the last item recovers both losses: if the item was lost the
-        vehicle takes it now, if its request was lost the item is out of sequence and the
-        vehicle re-requests the one it expects (mission protocol), without waiting for its
-        own re-request timer (1 s on ArduPilot and the mock)."""
-        return self.timing.answer_timeout_s if self.highest_requested < 0 else self.timing.item_timeout_s
+        """MISSION_COUNT waits an answer timeout; an item waits the item timeout (250 ms) for
+        the next request, or twice the link's measured round trip where that is longer (at
+        most an answer timeout): on a slow link every early re-send is a duplicate the vehicle
+        answers late (ArduPilot with an INVALID_SEQUENCE or, after the last item, an ERROR
+        ACK). Re-sending the last item recovers a lost item at once; a lost request only the
+        vehicle's own re-request timer recovers (1 s on ArduPilot and the mock): both ignore
+        a duplicate item rather than ask again."""
+        return self.timing.answer_timeout_s if self.highest_requested < 0 else self.timer.timeout_s
+
+    def start(self, now: float) -> list[Message]:
+        self.timer.sent(-1, now)
+        return super().start(now)
 
     def _on(self, msg: Message, now: float) -> list[Message]:
         kind = msg.get_type()
@@ -289,11 +343,13 @@ class Upload(Operation):
             if not 0 <= seq < len(self.items):
                 return []  # a stale or corrupt request: the vehicle will re-request
             self._answered(now)
+            self.timer.answered(seq - 1, now)
             self.highest_requested = max(self.highest_requested, seq)
             msg = self._messages.get(seq)
             if msg is None:  # built once: a re-request is answered with the same message
                 msg = self._messages[seq] = item_message(self.items[seq], self.target_system,
                                                          self.target_component)
+            self.timer.sent(seq, now)
             return self._send([msg], now)
         if kind == "MISSION_ACK":
             if msg.type == mavlink.MAV_MISSION_ACCEPTED:
@@ -303,13 +359,19 @@ class Upload(Operation):
             if msg.type == mavlink.MAV_MISSION_INVALID_SEQUENCE and self.highest_requested >= 0:
                 return []  # ArduPilot NACKs an out-of-order item and carries on: so do we
             self._answered(now)
+            if msg.type == mavlink.MAV_MISSION_ERROR and self._last_item_resent:
+                # the answer to the last item sent again: ArduPilot says ERROR once it has
+                # finished the upload (its ACCEPTED was lost) as well as when it refused it
+                return self._finish(Result.UNACKNOWLEDGED, f"all {len(self.items)} items sent; the last one, "
+                                    f"sent again, was answered {ack_meaning(msg.type)}")
             return self._rejected(msg)
         return []
 
 
 class Download(Operation):
     """Download the mission: MISSION_REQUEST_LIST, MISSION_COUNT, then MISSION_REQUEST_INT
-    item by item (re-requested every 250 ms while missing), then MISSION_ACK."""
+    item by item (re-requested while missing, after :class:`ItemTimer`'s timeout), then
+    MISSION_ACK."""
 
     name = "mission download"
 
@@ -319,6 +381,8 @@ class Download(Operation):
         self.name = f"{TYPE_NAME.get(mission_type, f'mission type {mission_type}')} download"
         self.count: int | None = None
         self.items: list[MissionItem] = []
+        self._refusals = 0
+        self.timer = ItemTimer(self.timing)  # request k out, item k in
 
     @property
     def progress(self) -> tuple[int, int]:
@@ -329,7 +393,7 @@ class Download(Operation):
             self.target_system, self.target_component, self.mission_type)]
 
     def _resend_after(self) -> float:
-        return self.timing.answer_timeout_s if self.count is None else self.timing.item_timeout_s
+        return self.timing.answer_timeout_s if self.count is None else self.timer.timeout_s
 
     def _request(self, now: float) -> list[Message]:
         if self.count is not None and len(self.items) == self.count:
@@ -337,6 +401,7 @@ class Download(Operation):
                 self.target_system, self.target_component, mavlink.MAV_MISSION_ACCEPTED, self.mission_type)
             self._finish(Result.SUCCESS, f"{self.count} items downloaded")
             return [ack]
+        self.timer.sent(len(self.items), now)
         return self._send([mavlink.MAVLink_mission_request_int_message(
             self.target_system, self.target_component, len(self.items), self.mission_type)], now)
 
@@ -356,9 +421,18 @@ class Download(Operation):
             except ValueError:
                 return []  # a corrupt item (NaN degrees): dropped, re-requested like a lost one
             self._answered(now)
+            self.timer.answered(msg.seq, now)
             self.items.append(item)
             return self._request(now)
         if kind == "MISSION_ACK" and msg.type != mavlink.MAV_MISSION_ACCEPTED:
+            if msg.type == mavlink.MAV_MISSION_INVALID_SEQUENCE:
+                return []  # about an item a ground station sent: a download sends none (stale)
+            if not self._refusals:
+                # Asked again once: a late answer to the upload before looks the same (ArduPilot
+                # answers an item re-sent after its ACCEPTED with ERROR, a round trip later).
+                self._refusals += 1
+                self.resends += 1
+                return self._send(self._pending, now)
             return self._rejected(msg)
         return []
 

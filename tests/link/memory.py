@@ -23,7 +23,7 @@ class MemoryVehicle:
 
     def __init__(self, sysid: int = 1, *, legacy_requests: bool = False, params: dict | None = None,
                  refuse_count: int | None = None, refuse_times: int = 0, reject_at: tuple[int, int] | None = None,
-                 reack: bool = True):
+                 reack: bool = True, nack_late: bool = False):
         self.sysid = sysid
         self.legacy = legacy_requests
         self.mission: list = []
@@ -38,6 +38,7 @@ class MemoryVehicle:
         self.alive = True
         self.counts_seen = 0
         self.reack = reack
+        self.nack_late = nack_late  # an item when no upload runs: MAV_MISSION_ERROR (ArduPilot)
         self.count = 0
 
     def _req(self, seq: int):
@@ -76,6 +77,8 @@ class MemoryVehicle:
                 and self.mission and msg.seq == len(self.mission) - 1):
             # the last item again: the ACK was lost, acknowledge again (as PX4 does)
             return [mavlink.MAVLink_mission_ack_message(GCS, 0, mavlink.MAV_MISSION_ACCEPTED, 0)]
+        if kind == "MISSION_ITEM_INT" and self.incoming is None and self.nack_late:
+            return [mavlink.MAVLink_mission_ack_message(GCS, 0, mavlink.MAV_MISSION_ERROR, 0)]
         if kind == "MISSION_REQUEST_LIST":
             return [mavlink.MAVLink_mission_count_message(GCS, 0, len(self.mission), 0)]
         if kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST") and 0 <= msg.seq < len(self.mission):

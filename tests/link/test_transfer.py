@@ -202,6 +202,72 @@ def test_lost_final_ack_without_re_ack_times_out_with_every_item_sent():
     assert t == pytest.approx(3.0, abs=0.15)  # two answer timeouts after the last request
 
 
+def test_an_error_for_the_last_item_sent_again_ends_unacknowledged_at_once():
+    """ArduPilot, its final ACCEPTED lost, answers the re-sent last item with MAV_MISSION_ERROR
+    (it is no longer receiving): not a refusal of the upload, which the download then decides,
+    and no wait for the ACK timeout. An ERROR before any re-send stays a refusal."""
+    v = MemoryVehicle(reack=False, nack_late=True)
+    dropped = []
+
+    def drop(msg, direction):
+        if msg.get_type() == "MISSION_ACK" and msg.type == mavlink.MAV_MISSION_ACCEPTED and not dropped:
+            dropped.append(msg)
+            return True
+        return False
+
+    op, t = upload(v, items(5), Wire(drop=drop))
+    assert dropped and op.outcome.result is Result.UNACKNOWLEDGED, op.outcome
+    assert "sent again" in op.outcome.message and "MAV_MISSION_ERROR" in op.outcome.message
+    assert stored(v) == items(5)
+    assert t < 1.0  # one item timeout (0.25 s) and the answer, not two answer timeouts (3 s)
+
+    refusing = MemoryVehicle(reject_at=(2, mavlink.MAV_MISSION_ERROR))
+    op, _ = upload(refusing, items(5), Wire())
+    assert op.outcome.result is Result.REJECTED and op.outcome.ack == mavlink.MAV_MISSION_ERROR
+
+
+@pytest.mark.parametrize("latency_s", [0.005, 0.5])
+def test_items_wait_for_twice_the_round_trip_on_a_slow_link_and_250_ms_on_a_fast_one(latency_s):
+    """At 0.5 s each way a fixed 250 ms item timeout sends every item and request four times;
+    timed against the round trip, only the first item goes twice."""
+    v = MemoryVehicle()
+    op, _ = upload(v, items(10), Wire(latency_s=latency_s))
+    assert op.outcome.ok and stored(v) == items(10)
+    down = Download(1, 1)
+    run(down, v, Wire(latency_s=latency_s))
+    assert down.outcome.ok and down.items == items(10)
+    if latency_s < 0.1:
+        assert op.resends == down.resends == 0
+        assert op.timer.timeout_s == down.timer.timeout_s == Timing().item_timeout_s
+    else:
+        assert op.timer.round_trip_s == pytest.approx(1.0, abs=0.05)
+        assert op.timer.timeout_s == down.timer.timeout_s == Timing().answer_timeout_s  # 2 s, capped
+        assert op.resends <= 1 and down.resends <= 3  # was 9 x 3 and 10 x 3
+
+
+def test_the_item_timeout_does_not_grow_with_losses():
+    """A round trip timed across a lost message holds the wait for its re-send; the least of
+    the recent ones stays the link's (a mean would lengthen every wait after each loss)."""
+    v = MemoryVehicle()
+    op, _ = upload(v, items(300), Wire(loss=0.3, latency_s=0.01, jitter_s=0.02, seed=5))
+    assert op.outcome.ok or op.outcome.result is Result.UNACKNOWLEDGED
+    assert op.resends > 50 and op.timer.timeout_s == Timing().item_timeout_s
+
+
+def test_a_late_refusal_from_before_the_download_is_asked_again_and_a_second_is_final():
+    v = MemoryVehicle()
+    upload(v, items(4))
+    down = Download(1, 1)
+    down.start(0.0)
+    stale = mavlink.MAVLink_mission_ack_message(255, 190, mavlink.MAV_MISSION_ERROR, 0)
+    again = down.receive(stale, 0.1)
+    assert [m.get_type() for m in again] == ["MISSION_REQUEST_LIST"] and not down.done
+    assert down.receive(mavlink.MAVLink_mission_ack_message(255, 190, mavlink.MAV_MISSION_INVALID_SEQUENCE, 0),
+                        0.2) == [] and not down.done  # about items sent: never a download's
+    down.receive(stale, 0.3)
+    assert down.outcome.result is Result.REJECTED and down.outcome.ack == mavlink.MAV_MISSION_ERROR
+
+
 def _ack(cmd, result):
     return mavlink.MAVLink_command_ack_message(cmd, result)
 

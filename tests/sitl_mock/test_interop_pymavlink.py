@@ -37,7 +37,8 @@ def mission(fleet, legacy_items: bool) -> mavwp.MAVWPLoader:
 
 
 def upload(peer, wp: mavwp.MAVWPLoader, timeout: float = 15.0) -> int:
-    """Answer the vehicle's item requests until its MISSION_ACK; re-send the count if it goes quiet."""
+    """Answer the vehicle's item requests until its final MISSION_ACK; re-send the count if it
+    goes quiet."""
     peer.conn.waypoint_count_send(wp.count())
     deadline = time.monotonic() + timeout
     last = time.monotonic()
@@ -50,6 +51,8 @@ def upload(peer, wp: mavwp.MAVWPLoader, timeout: float = 15.0) -> int:
             continue
         last = time.monotonic()
         if m.get_type() == "MISSION_ACK":
+            if m.type == mavlink.MAV_MISSION_INVALID_SEQUENCE:
+                continue  # ArduPilot's NACK of a duplicated item: the upload goes on
             return m.type
         peer.mav.send(wp.wp(m.seq))
     raise AssertionError("upload did not finish")

@@ -109,16 +109,38 @@ def test_repeated_count_restarts_the_transfer_from_item_zero():
     assert len(s.items) == 2 and s.items[0].x == round(30.0 * 1e7)
 
 
-def test_out_of_sequence_item_is_refused_and_transfer_continues():
-    s = server()
+HOME = StoredItem(0, mavlink.MAV_FRAME_GLOBAL, 16, 0, 1, 0, 0, 0, 0, -353632620, 1491652370, 584.0)
+
+
+@pytest.mark.parametrize("ardupilot", [True, False])
+def test_an_item_out_of_sequence_is_nacked_by_ardupilot_ignored_by_px4_and_the_transfer_continues(ardupilot):
+    s = server(home=(lambda: HOME) if ardupilot else None)
     s.receive(count_msg(3), 0.0)
     s.receive(item_msg(0), 0.0)
-    out = s.receive(item_msg(2), 0.0)
-    assert kinds(out) == ["MISSION_ACK"] and out[0].type == mavlink.MAV_MISSION_INVALID_SEQUENCE
+    nack = [mavlink.MAV_MISSION_INVALID_SEQUENCE] if ardupilot else []
+    for seq in (2, 0):  # ahead, and a duplicate of a stored item
+        out = s.receive(item_msg(seq), 0.0)
+        assert [m.type for m in out if m.get_type() == "MISSION_ACK"] == nack and len(out) == len(nack)
     assert s.uploading
-    assert s.receive(item_msg(0), 0.0) == []  # a duplicate of a stored item is ignored
-    assert s.receive(item_msg(1), 0.0)[0].seq == 2
-    assert s.receive(item_msg(2), 0.0)[0].type == mavlink.MAV_MISSION_ACCEPTED
+    assert s.poll(0.5) == []  # the request stands until the vehicle's own timer re-asks
+    assert kinds(s.poll(1.0)) == ["MISSION_REQUEST_INT"] and s.poll(1.0) == []
+    assert s.receive(item_msg(1), 1.1)[0].seq == 2
+    assert s.receive(item_msg(2), 1.1)[0].type == mavlink.MAV_MISSION_ACCEPTED
+
+
+@pytest.mark.parametrize("ardupilot", [True, False])
+def test_an_item_after_the_upload_is_refused_but_px4_repeats_its_accept_for_the_last(ardupilot):
+    """The ground station re-sends the last item when the final ACK is lost: ArduPilot, no
+    longer receiving, answers MAV_MISSION_ERROR; PX4 repeats ACCEPTED for that item only."""
+    s = server(home=(lambda: HOME) if ardupilot else None)
+    upload(s, 3)
+    out = s.receive(item_msg(2), 1.0)
+    assert kinds(out) == ["MISSION_ACK"]
+    assert out[0].type == (mavlink.MAV_MISSION_ERROR if ardupilot else mavlink.MAV_MISSION_ACCEPTED)
+    out = s.receive(item_msg(1), 1.0)
+    assert kinds(out) == ["MISSION_ACK"] and out[0].type == mavlink.MAV_MISSION_ERROR
+    assert ("IGN MISSION_ITEM: No transfer" in s.statustexts) is not ardupilot
+    assert len(s.items) == 3 and not s.uploading
 
 
 def test_abandoned_upload_keeps_old_mission_in_atomic_mode():
