@@ -362,7 +362,7 @@ class Upload(Operation):
             if msg.type == mavlink.MAV_MISSION_ERROR and self._last_item_resent:
                 # the answer to the last item sent again: ArduPilot says ERROR once it has
                 # finished the upload (its ACCEPTED was lost) as well as when it refused it
-                return self._finish(Result.UNACKNOWLEDGED, f"all {len(self.items)} items sent; the last one, "
+                return self._finish(Result.UNACKNOWLEDGED, f"all {len(self.items)} items sent, and the last one, "
                                     f"sent again, was answered {ack_meaning(msg.type)}")
             return self._rejected(msg)
         return []
