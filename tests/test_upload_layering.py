@@ -194,3 +194,12 @@ def test_cycles_are_found(tmp_path):
 def test_the_mock_has_no_import_cycle():
     """Issue 13: the mock autopilot's parts import one way (telemetry no longer imports back)."""
     assert cycles(import_graph(MOCK)) == []
+
+
+def test_the_link_package_has_no_import_cycle():
+    """The loop drives links through a Protocol of what it asks of them, so the loop and the
+    connection do not import each other (not even for types)."""
+    graph = import_graph(PKG)
+    link = {m: {n for n in out if n.startswith("gcs_planner.link")} for m, out in graph.items()
+            if m.startswith("gcs_planner.link")}
+    assert cycles(link) == []

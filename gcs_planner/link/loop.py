@@ -26,15 +26,35 @@ import threading
 import time
 from collections.abc import Callable, Collection, Generator, Iterable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import Any, Protocol
 
 from .transfer import Message, Operation, Outcome
 
-if TYPE_CHECKING:
-    from .connection import Link
-
 #: Longest a step waits for input (loop seconds): the granularity of every timer.
 STEP_S = 0.01
+
+
+class Link(Protocol):
+    """What the loop asks of a link (:class:`~.connection.Link` is the one; the loop needs only
+    this, so the two modules do not import each other)."""
+
+    closed: bool
+    loop: Loop
+
+    @property
+    def vehicle_id(self) -> int | None: ...
+
+    def fileno(self) -> int | None: ...
+
+    def read(self, now: float) -> list[Message]: ...
+
+    def poll(self, now: float) -> None: ...
+
+    def begin(self, op: Operation, now: float) -> None: ...
+
+    def end(self, op: Operation, timed_out_s: float | None = None) -> Outcome: ...
+
+    def move_to(self, loop: Loop) -> None: ...
 
 
 class World(Protocol):
