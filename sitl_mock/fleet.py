@@ -79,13 +79,18 @@ class Codec:
         )
 
     def encode(self, msgs: Iterable[mavlink.MAVLink_message]) -> list[bytes]:
+        """The frames of ``msgs``, each with the next packet sequence number (as
+        ``MAVLink.send`` numbers them, and an autopilot: a ground station counts loss by
+        the gaps)."""
         out = []
         frame = self._frame if self.gate is None else None
+        e = self.encoder
         for m in msgs:
             try:
-                out.append(frame(m) if frame is not None else m.pack(self.encoder))
+                out.append(frame(m) if frame is not None else m.pack(e))
             except Exception:  # noqa: BLE001 - a bad field must not stop the vehicle
                 continue
+            e.seq = (e.seq + 1) % 256
         return out
 
     def _frame(self, m: mavlink.MAVLink_message) -> bytes:

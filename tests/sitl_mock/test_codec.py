@@ -23,11 +23,27 @@ def test_the_codec_frames_every_message_as_pymavlink_packs_it() -> None:
                                                  1491652370, 100.0, 0),
         mavlink.MAVLink_mission_count_message(255, 190, 0, 0),  # an all-zero payload
     ]
+    msgs *= 3  # past 255 frames: the sequence number wraps
     ours = Codec(1, 1, None)
-    theirs = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-    assert ours.encode(msgs) == [m.pack(theirs) for m in msgs]
-    assert [m.get_type() for m in (theirs.decode(bytearray(f)) for f in ours.encode(msgs))] == [
-        m.get_type() for m in msgs]
+    sent: list[bytes] = []
+    theirs = mavlink.MAVLink(Capture(sent), srcSystem=1, srcComponent=1)
+    for m in msgs:
+        theirs.send(m)
+    frames = ours.encode(msgs)
+    assert len(frames) > 256 and frames == sent  # byte for byte, sequence numbers included
+    decoded = [theirs.decode(bytearray(f)) for f in frames]
+    assert [m.get_type() for m in decoded] == [m.get_type() for m in msgs]
+    assert [m.get_seq() for m in decoded] == [k % 256 for k in range(len(msgs))]
+
+
+class Capture:
+    """Where pymavlink's ``MAVLink.send`` writes its frames."""
+
+    def __init__(self, into: list[bytes]) -> None:
+        self.into = into
+
+    def write(self, buf: bytes) -> None:
+        self.into.append(bytes(buf))
 
 
 def test_a_message_with_a_bad_field_is_dropped_not_raised() -> None:
