@@ -57,7 +57,6 @@ from .link.commands import (
     CommandSpec,
     arm,
     change_speed,
-    command_long,
     message_interval,
     mode_name,
     set_current_message,
@@ -107,6 +106,9 @@ START_CONFIRM_S = 10.0
 #: Telemetry rates are asked for patiently: on a lossy link, four lost answers in a row are
 #: not rare among a fleet's sixteen requests, and the flight cannot start without them.
 STREAM_TIMING = Timing(answer_timeout_s=1.0, retries=14)
+#: Airspeed commands: re-sent after this many ground seconds without their COMMAND_ACK, a few
+#: times (a newer command replaces one still unanswered).
+AIRSPEED_TIMING = Timing(answer_timeout_s=0.5, retries=8)
 #: Ground seconds between evaluations of the phase (holds, alignment, correction): the
 #: loop polls as often as input arrives, and a fast mock sends hundreds of messages a second.
 WORK_PERIOD_S = 0.05
@@ -195,6 +197,38 @@ class _Commands:
     @property
     def idle(self) -> bool:
         return self.op is None or self.op.done
+
+
+class _AirspeedCommand:
+    """One vehicle's latest airspeed command (hold trims, corrections): COMMAND_LONG re-sent
+    until its COMMAND_ACK, a newer command replacing it. A lost one would leave the vehicle
+    flying the old airspeed while the flight thinks it commanded the new, and the flight
+    would learn from that gap (``AirspeedReach``) that it cannot fly the new one. ArduPlane
+    and PX4 (its navigator) acknowledge DO_CHANGE_SPEED; one that never did would cost a
+    few re-sends per command, as a duplicate is harmless."""
+
+    def __init__(self, vid: int, ident: Identity) -> None:
+        self.vid = vid
+        self.ident = ident
+        self.op: Command | None = None
+
+    def send(self, airspeed_mps: float, now: float) -> Out:
+        self.op = change_speed(airspeed_mps).operation(self.ident.system_id, self.ident.component_id)
+        self.op.timing = AIRSPEED_TIMING
+        return [(self.vid, m) for m in self.op.start(now)]
+
+    def on_message(self, msg: Message, now: float) -> Out:
+        if self.op is None or self.op.done:
+            return []
+        return [(self.vid, m) for m in self.op.receive(msg, now)]
+
+    def poll(self, now: float) -> Out:
+        if self.op is None or self.op.done:
+            return []
+        return [(self.vid, m) for m in self.op.poll(now)]
+
+    def cancel(self) -> None:
+        self.op = None
 
 
 class _Arming:
@@ -303,6 +337,7 @@ class Flight:
         self.stream_hz = stream_hz
         self.trackers = {vid: VehicleTracker(plan, missions[vid], vehicles[vid]) for vid in missions}
         self.commands = {vid: _Commands(vid, vehicles[vid]) for vid in missions}
+        self.airspeeds = {vid: _AirspeedCommand(vid, vehicles[vid]) for vid in missions}
         self.phase = Phase.STREAMS
         self.message = ""
         self.error: FlightError | None = None
@@ -335,7 +370,7 @@ class Flight:
         tr.on_message(msg, now)
         if (msg.get_srcComponent() == tr.identity.component_id
                 and getattr(msg, "target_system", 0) in (0, self.gcs_system_id)):
-            return self.commands[vehicle_id].on_message(msg, now)
+            return self.commands[vehicle_id].on_message(msg, now) + self.airspeeds[vehicle_id].on_message(msg, now)
         return []
 
     def poll(self, now: float) -> Out:
@@ -353,7 +388,10 @@ class Flight:
                 return []
             self._worked_at = now
             self._check_silence(now)
-            return self._poll_phase(now)
+            out = self._poll_phase(now)
+            for airspeed in self.airspeeds.values():  # re-sends of unacknowledged airspeeds
+                out += airspeed.poll(now)
+            return out
         except FlightError as err:
             self.error = err
             self._enter(Phase.FAILED, now)
@@ -367,6 +405,7 @@ class Flight:
         self.message = "interrupted: vehicles told to LOITER"
         out: Out = []
         for vid, tr in self.trackers.items():
+            self.airspeeds[vid].cancel()
             out += self.commands[vid].start(set_mode(tr.identity.autopilot, "LOITER"), "mode LOITER", now)
         return out
 
@@ -537,7 +576,7 @@ class Flight:
         self.message = f"aligning the start loiters: push in {left:.0f} s"
         for tr in trackers:
             if tr.t0 is None:
-                out += self._trim_hold(tr)
+                out += self._trim_hold(tr, now)
         return out
 
     def _cannot_make_push(self, tr: VehicleTracker) -> bool:
@@ -566,12 +605,13 @@ class Flight:
         tr.t0 = tr.push_s
         tr.hold_progress = None
         tr.commanded = tr.mission.airspeeds_mps[0]
+        self.airspeeds[tr.id].cancel()  # a hold trim re-sent now would replace the mission's airspeed
         # learnt afresh en route: a bank-limited top speed on the hold circle is no limit on the path
         tr.airspeed_reach = AirspeedReach(tr.vehicle.v_min, tr.vehicle.v_max)
         return [(tr.id, set_current_message(tr.mission.speed_seq, tr.identity.system_id,
                                             tr.identity.component_id))]
 
-    def _trim_hold(self, tr: VehicleTracker) -> Out:
+    def _trim_hold(self, tr: VehicleTracker, now: float) -> Out:
         """Re-command one vehicle's hold airspeed from its latest fix (rate-limited)."""
         progress, t_fix, t_push = tr.hold_progress, tr.clock.vehicle_s, tr.push_s
         if progress is None or t_fix is None or t_push is None or not tr.hold_limiter.due(t_fix):
@@ -583,8 +623,7 @@ class Flight:
         if not tr.hold_limiter.should_send(t_fix, cmd):
             return []
         tr.commanded = cmd
-        ident = tr.identity
-        return [(tr.id, command_long(change_speed(cmd), ident.system_id, ident.component_id))]
+        return self.airspeeds[tr.id].send(cmd, now)
 
     def _start_now(self, now: float) -> Out:
         """The unaligned start: MISSION_SET_CURRENT(speed item) to all, in one burst."""
@@ -644,9 +683,9 @@ class Flight:
             limit = self.flight_timeout_s or 2.0 * tr.mission.tot_s + 60.0
             if t is not None and t > limit:
                 raise FlightError(vid, f"did not reach its target within {limit:.0f} s")
-        return self._correct() if self.correct else []
+        return self._correct(now) if self.correct else []
 
-    def _correct(self) -> Out:
+    def _correct(self, now: float) -> Out:
         """Re-command airspeeds from the coordination variables (coordination module).
 
         Each member is judged at its latest position fix and that fix's own time stamp, so a
@@ -679,8 +718,7 @@ class Flight:
             for m, (tm, d, _), tr, w in zip(live, fixes, tracks, winds, strict=True):
                 cmd = speed_command(tm, arrival, d, tr, w, m.vehicle.v_min, m.vehicle.v_max)
                 if m.limiter.should_send(tm, cmd):
-                    ident = m.identity
-                    out.append((m.id, command_long(change_speed(cmd), ident.system_id, ident.component_id)))
+                    out += self.airspeeds[m.id].send(cmd, now)
                     m.commanded = cmd
         return out
 
