@@ -7,8 +7,9 @@
 clock (``time_boot_ms``, simulated seconds on a mock at ``--speedup``) is mapped to it by
 its :class:`~.clock.VehicleClock`. The phases (:class:`Phase`) are states:
 
-1. ``streams``: ask for position, VFR_HUD, attitude and mission progress at
-   :data:`STREAM_HZ` (real ArduPlane sends about 1 Hz unasked);
+1. ``streams``: ask for position, VFR_HUD and mission progress at :data:`STREAM_HZ`
+   (real ArduPlane sends about 1 Hz unasked), and turn off what the flight does not read
+   (``FLIGHT_QUIET_STREAMS``: ATTITUDE);
 2. ``arming``: AUTO and arm a vehicle on the ground (its mission takes off), retrying while
    it reports prearm failures, whose STATUSTEXT is shown; AUTO for one already flying;
 3. ``holding``: until every vehicle loiters at its start (the mission's hold item). There
@@ -53,6 +54,7 @@ from .coordination import (
 )
 from .hold import FINAL_S, HoldProgress, arc_time, hold_airspeed, push_delay
 from .link.commands import (
+    FLIGHT_QUIET_STREAMS,
     FLIGHT_STREAMS,
     CommandSpec,
     arm,
@@ -76,7 +78,7 @@ Out = list[tuple[int, Message]]
 STREAM_HZ = 5.0
 #: How long to wait for a message whose stream request was refused (ground seconds).
 UNASKED_STREAM_WAIT_S = 3.0
-STREAM_NAMES = {msg_id: name for name, msg_id in FLIGHT_STREAMS.items()}
+STREAM_NAMES = {msg_id: name for name, msg_id in (FLIGHT_STREAMS | FLIGHT_QUIET_STREAMS).items()}
 #: Ground seconds without any message after which a vehicle's row is marked stale ...
 STALE_AFTER_S = 2.0
 #: ... and after which the flight gives it up (a vehicle clock that stops cannot time out).
@@ -343,7 +345,7 @@ class Flight:
         self.error: FlightError | None = None
         self.began: float | None = None  # ground time of the first poll
         self._phase_at = 0.0
-        self._streams: dict[int, list[int]] = {}
+        self._streams: dict[int, list[tuple[int, float]]] = {}  # per vehicle: (message id, Hz) to ask
         self._refused: dict[tuple[int, str], float] = {}  # (vehicle, stream) -> when refused
         self._arming: dict[int, _Arming] = {}
         self._reach = {vid: _Reach() for vid in missions}
@@ -458,17 +460,19 @@ class Flight:
     def _poll_streams(self, now: float) -> Out:
         out: Out = []
         if not self._streams:
-            self._streams = {vid: list(FLIGHT_STREAMS.values()) for vid in self.trackers}
+            asked = [(m, self.stream_hz) for m in FLIGHT_STREAMS.values()]
+            asked += [(m, 0.0) for m in FLIGHT_QUIET_STREAMS.values()]  # off
+            self._streams = {vid: list(asked) for vid in self.trackers}
         for vid, pending in self._streams.items():
             cmds = self.commands[vid]
             out += cmds.poll(now)
             if cmds.op is not None and cmds.op.done:
                 assert cmds.op.outcome is not None
-                if not cmds.op.outcome.ok:
+                if not cmds.op.outcome.ok and pending[0][1] > 0:  # one not turned off is no matter
                     # a refusal is fine for a message the vehicle sends unasked (PX4 answers
                     # FAILED for MISSION_CURRENT, which its mission manager sends on every change
                     # and about once a second): it is awaited, bounded
-                    name = STREAM_NAMES[pending[0]]
+                    name = STREAM_NAMES[pending[0][0]]
                     since = self._refused.setdefault((vid, name), now)
                     if name not in self.trackers[vid].seen:
                         if now - since > UNASKED_STREAM_WAIT_S:
@@ -477,8 +481,7 @@ class Flight:
                 cmds.op = None
                 pending.pop(0)
             if cmds.op is None and pending:
-                out += cmds.start(message_interval(pending[0], self.stream_hz), "telemetry rate", now,
-                                  STREAM_TIMING)
+                out += cmds.start(message_interval(*pending[0]), "telemetry rate", now, STREAM_TIMING)
         if all(not p for p in self._streams.values()):
             if self.attach:
                 self._enter(Phase.ENROUTE, now)

@@ -27,8 +27,13 @@ COMMAND_TIMING = Timing(answer_timeout_s=1.0, retries=4)
 FLIGHT_STREAMS = {
     "GLOBAL_POSITION_INT": mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
     "VFR_HUD": mavlink.MAVLINK_MSG_ID_VFR_HUD,
-    "ATTITUDE": mavlink.MAVLINK_MSG_ID_ATTITUDE,
     "MISSION_CURRENT": mavlink.MAVLINK_MSG_ID_MISSION_CURRENT,
+}
+#: Streams the flight reads nothing from that autopilots send fast unasked (ArduPilot's
+#: ATTITUDE, 4 Hz on SITL's link): turned off on the flight's link (the interval is per link
+#: on ArduPilot and PX4), a refusal accepted.
+FLIGHT_QUIET_STREAMS = {
+    "ATTITUDE": mavlink.MAVLINK_MSG_ID_ATTITUDE,
 }
 
 
@@ -81,8 +86,9 @@ def arm() -> CommandSpec:
 
 
 def message_interval(message_id: int, rate_hz: float) -> CommandSpec:
+    """MAV_CMD_SET_MESSAGE_INTERVAL: ``rate_hz`` a second, or none (interval -1) at 0."""
     return CommandSpec(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
-                       (message_id, 1e6 / rate_hz, 0, 0, 0, 0, 0))
+                       (message_id, 1e6 / rate_hz if rate_hz > 0 else -1, 0, 0, 0, 0, 0))
 
 
 def change_speed(airspeed_mps: float) -> CommandSpec:
