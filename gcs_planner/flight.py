@@ -150,6 +150,9 @@ class ArrivalReport:
     #: plan's own closest pair, so the plan's promise can be checked against the flight
     separation_flown: dict | None = None
     separation_planned: dict | None = None
+    #: each vehicle's time origin (its push) in its own clock (``time_boot_ms`` seconds): its
+    #: arrival there is ``origin_s + arrival_s``, comparable with the vehicle's own record
+    origin_s: dict[int, float | None] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return {
@@ -794,4 +797,5 @@ class Flight:
         return ArrivalReport(arrival, tuple(coalitions), self.correct,
                              {vid: list(t.distance_log) for vid, t in self.trackers.items()},
                              separation_flown=None if flown is None else flown.to_dict(),
-                             separation_planned=None if planned is None else planned.to_dict())
+                             separation_planned=None if planned is None else planned.to_dict(),
+                             origin_s={vid: t.t0 for vid, t in self.trackers.items()})

@@ -29,6 +29,8 @@ pytestmark = pytest.mark.slow  # whole flights: seconds each (the quick subset s
 
 #: With correction, every coalition of these flights arrives within (measured: < 0.01 s).
 SPREAD_BOUND_S = 0.1
+#: With correction, each coalition arrives this close to its planned TOT (measured: < 0.03 s).
+ON_TOT_S = 0.5
 #: Without correction (the aligned push and a plan made for the wind only).
 OPEN_LOOP_BOUND_S = 1.0
 
@@ -38,39 +40,54 @@ def plan():
     return plan_mission(load_scenario(), solver="exact")
 
 
-def sim_flight(plan, *, wind=(0.0, 0.0), loss=0.0, airborne=True, fleet_scenario=None, step_s=0.2,
-               on_snapshot=None, fleet_options=None, upload_options=None, **fly_options):
-    """Upload and fly ``plan`` on a fresh in-process fleet; (report, truth, missions, world)."""
+def sim_flight(plan, *, wind=(0.0, 0.0), loss=0.0, loss_seed=1, airborne=True, fleet_scenario=None,
+               step_s=0.2, fleet_step_s=None, on_snapshot=None, snapshot_every_s=1.0, fleet_options=None,
+               upload_options=None, **fly_options):
+    """Upload and fly ``plan`` on a fresh in-process fleet; (report, truth, missions, world).
+
+    ``step_s`` is the ground station's loop step (the harness's wait), ``fleet_step_s`` the
+    mock's physics step (default the same)."""
     fleet = Fleet(scenario=fleet_scenario or plan.scenario, realtime=False, boot_s=2.0, wind=wind,
-                  airborne=airborne, step_s=step_s, **(fleet_options or {}))
-    world = SimWorld(fleet, faults=FaultModel(loss=loss, seed=1), step_s=step_s)
+                  airborne=airborne, step_s=fleet_step_s or step_s, **(fleet_options or {}))
+    world = SimWorld(fleet, faults=FaultModel(loss=loss, seed=loss_seed), step_s=step_s)
     links = world.open_links()
     reports = upload_plan(plan, links, options=upload_options)
     assert all(r.verified for r in reports), [r.error for r in reports]
     by_id = {lk.vehicle_id: lk for lk in links}
     missions = {r.vehicle_id: r.mission for r in reports}
     fly_options.setdefault("stream_hz", 2.0)
-    report = fly(plan, by_id, missions, on_snapshot=on_snapshot, snapshot_every_s=1.0, **fly_options)
+    report = fly(plan, by_id, missions, on_snapshot=on_snapshot, snapshot_every_s=snapshot_every_s, **fly_options)
     return report, fleet.snapshots(), missions, world
 
 
-def check_against_truth(report, truth, missions, abs_s=1.5):
-    """The measured arrival agrees with the mock's own record of reaching the target."""
+def check_against_truth(report, truth, missions, abs_s=1.0):
+    """The measured arrival agrees with the mock's own record of reaching the target, both on
+    the vehicle's clock (the mock's is its acceptance radius, some tenths of a second before
+    the closest approach the ground station measures)."""
     for vid, a in report.arrival_s.items():
         s, m = truth[vid], missions[vid]
-        assert a == pytest.approx(s.reached_at[m.target_seq] - s.reached_at[m.speed_seq], abs=abs_s), vid
+        assert report.origin_s[vid] + a == pytest.approx(s.reached_at[m.target_seq], abs=abs_s), vid
+
+
+def paper_flight(plan, loss_seed: int = 1, on_snapshot=None):
+    """Issue 13's flight: 4 vehicles, the still-air plan, 8 m/s wind from the west the plan
+    was not told of, 20 % of datagrams lost each way (``loss_seed``), telemetry at 1 Hz, the
+    mock's physics in 0.5 s steps and the ground station's loop in 0.25 s steps (bench/flight.py
+    ``--loss-seeds`` flies it over many seeds)."""
+    return sim_flight(plan, wind=(8.0, 0.0), loss=0.2, loss_seed=loss_seed, step_s=0.25, fleet_step_s=0.5,
+                      stream_hz=1.0, on_snapshot=on_snapshot, snapshot_every_s=30.0)
 
 
 def test_the_paper_flight_in_8_mps_wind_with_20_percent_loss_arrives_together(plan) -> None:
-    """Issue 13's flight: 4 vehicles, the still-air plan, 8 m/s wind from the west the plan
-    was not told of, 20 % of datagrams lost each way: the correction (wind from telemetry)
-    keeps every coalition together."""
+    """The correction (wind from telemetry) keeps every coalition together, at its TOT."""
     snaps: list = []
-    report, truth, missions, world = sim_flight(plan, wind=(8.0, 0.0), loss=0.2, on_snapshot=snaps.append)
+    report, truth, missions, world = paper_flight(plan, on_snapshot=snaps.append)
     assert len(report.coalitions) == 2
-    for tid, ids, _tot, spread in report.coalitions:
+    for tid, ids, tot, spread in report.coalitions:
         assert len(ids) == 2
         assert spread is not None and spread <= SPREAD_BOUND_S, (tid, spread)
+        # at the planned TOT: no lost airspeed command made it learn a floor it does not have
+        assert all(report.arrival_s[v] == pytest.approx(tot, abs=ON_TOT_S) for v in ids), (tid, report.arrival_s)
     check_against_truth(report, truth, missions)
     assert {"streams", "arming", "holding", "aligning", "start", "enroute", "done"} <= {s.phase for s in snaps}
     assert world.t > 600  # simulated seconds flown (the TOTs are about 600 s)
