@@ -4,6 +4,13 @@
                            [--clock real|sim] [--loss 0.0]
     python bench/flight.py --autopilot px4 [--seeds 1] [--reserve 0.3] [--speedup 4]
     python bench/flight.py --autopilot arduplane [--seeds 3] [--wind 0,8] [--open-loop] ...
+    python bench/flight.py --loss-seeds 20
+
+``--loss-seeds N`` flies issue 13's paper flight exactly as
+``tests/test_flight_sim.py::test_the_paper_flight_in_8_mps_wind_with_20_percent_loss_arrives_together``
+does (simulated clock, 8 m/s from the west, still-air plan, 20 % loss each way), once per loss
+seed 0..N-1, and prints per seed each coalition's spread, its members' distance from its TOT
+and the CPU seconds of the flight; it exits 1 if any seed breaks the test's bounds.
 
 ``--autopilot arduplane`` runs ``bench/flight_arduplane.py`` (its options follow): the same
 missions on four ArduPlane SITL instances and on the mock, side by side, through the CLI.
@@ -62,6 +69,35 @@ def fly_sim(plan, wind: tuple[float, float], correct: bool, delay_s: float, alig
     report = fly(plan, by_id, missions, correct=correct, start_delay_s=delay_s, align=align,
                  snapshot_every_s=1.0)
     return [spread for _, _, _, spread in report.coalitions]
+
+
+def main_loss_seeds(seeds: int) -> int:
+    """The paper flight of tests/test_flight_sim.py, once per loss seed (see the docstring)."""
+    import time
+
+    from tests.test_flight_sim import ON_TOT_S, SPREAD_BOUND_S, check_against_truth, paper_flight
+
+    plan = plan_mission(load_scenario(), solver="exact")
+    failed, cpus = [], []
+    for seed in range(seeds):
+        cpu = time.process_time()
+        report, truth, missions, _ = paper_flight(plan, loss_seed=seed)
+        cpus.append(time.process_time() - cpu)
+        spreads = [s for *_, s in report.coalitions]
+        off = [max(abs(report.arrival_s[v] - tot) for v in ids) for _, ids, tot, _ in report.coalitions]
+        ok = all(s is not None and s <= SPREAD_BOUND_S for s in spreads) and max(off) <= ON_TOT_S
+        try:
+            check_against_truth(report, truth, missions)
+        except AssertionError:
+            ok = False
+        if not ok:
+            failed.append(seed)
+        print(f"loss seed {seed:2d}: spreads " + ", ".join(f"{s:.3f}" for s in spreads)
+              + " s; off the TOT " + ", ".join(f"{o:.3f}" for o in off)
+              + f" s; CPU {cpus[-1]:.2f} s; {'ok' if ok else 'FAILED'}", flush=True)
+    print(f"\n{seeds - len(failed)} of {seeds} seeds within the test's bounds; CPU median "
+          f"{statistics.median(cpus):.2f} s, max {max(cpus):.2f} s" + (f"; failed: {failed}" if failed else ""))
+    return 1 if failed else 0
 
 
 def fly_once(plan, wind: tuple[float, float], correct: bool, delay_s: float, speedup: float,
@@ -136,7 +172,11 @@ def main() -> None:
     ap.add_argument("--autopilot", choices=["mock", "px4", "arduplane"], default="mock",
                     help="arduplane: first on the command line, then bench/flight_arduplane.py's options")
     ap.add_argument("--reserve", type=float, default=0.3, help="with --autopilot px4: the plan's reserve")
+    ap.add_argument("--loss-seeds", type=int, default=None,
+                    help="fly the test suite's paper flight (20 %% loss) once per loss seed 0..N-1")
     args = ap.parse_args()
+    if args.loss_seeds is not None:
+        sys.exit(main_loss_seeds(args.loss_seeds))
     if args.autopilot == "px4":
         main_px4(args.seeds, args.reserve, args.speedup or 4.0)
         return
