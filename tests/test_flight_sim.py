@@ -42,14 +42,19 @@ def plan():
 
 def sim_flight(plan, *, wind=(0.0, 0.0), loss=0.0, loss_seed=1, airborne=True, fleet_scenario=None,
                step_s=0.2, fleet_step_s=None, on_snapshot=None, snapshot_every_s=1.0, fleet_options=None,
-               upload_options=None, **fly_options):
+               upload_options=None, loiter_until_flown=False, **fly_options):
     """Upload and fly ``plan`` on a fresh in-process fleet; (report, truth, missions, world).
 
     ``step_s`` is the ground station's loop step (the harness's wait), ``fleet_step_s`` the
-    mock's physics step (default the same)."""
-    fleet = Fleet(scenario=fleet_scenario or plan.scenario, realtime=False, boot_s=2.0, wind=wind,
+    mock's physics step (default the same). An airborne fleet flies straight on (CRUISE)
+    until the flight sets AUTO; with ``loiter_until_flown`` it circles where it is (LOITER,
+    once booted) instead, as an operator would leave it while the missions upload."""
+    boot_s = 2.0
+    fleet = Fleet(scenario=fleet_scenario or plan.scenario, realtime=False, boot_s=boot_s, wind=wind,
                   airborne=airborne, step_s=fleet_step_s or step_s, **(fleet_options or {}))
     world = SimWorld(fleet, faults=FaultModel(loss=loss, seed=loss_seed), step_s=step_s)
+    if loiter_until_flown:
+        world.at(boot_s + fleet.step_s, lambda: [ap.set_mode(Mode.LOITER) for ap in fleet.autopilots.values()])
     links = world.open_links()
     reports = upload_plan(plan, links, options=upload_options)
     assert all(r.verified for r in reports), [r.error for r in reports]
@@ -72,10 +77,11 @@ def check_against_truth(report, truth, missions, abs_s=1.0):
 def paper_flight(plan, loss_seed: int = 1, on_snapshot=None):
     """Issue 13's flight: 4 vehicles, the still-air plan, 8 m/s wind from the west the plan
     was not told of, 20 % of datagrams lost each way (``loss_seed``), telemetry at 1 Hz, the
-    mock's physics in 0.5 s steps and the ground station's loop in 0.25 s steps (bench/flight.py
-    ``--loss-seeds`` flies it over many seeds)."""
+    mock's physics in 0.5 s steps and the ground station's loop in 0.25 s steps, the vehicles
+    circling where they are while the missions upload (bench/flight.py ``--loss-seeds`` flies
+    it over many seeds)."""
     return sim_flight(plan, wind=(8.0, 0.0), loss=0.2, loss_seed=loss_seed, step_s=0.25, fleet_step_s=0.5,
-                      stream_hz=1.0, on_snapshot=on_snapshot, snapshot_every_s=30.0)
+                      stream_hz=1.0, on_snapshot=on_snapshot, snapshot_every_s=30.0, loiter_until_flown=True)
 
 
 def test_the_paper_flight_in_8_mps_wind_with_20_percent_loss_arrives_together(plan) -> None:
