@@ -15,6 +15,7 @@ estimate (the wind triangle), then clipped to the vehicle's airspeed window.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -71,9 +72,9 @@ class PathTrack:
 
     def tangent(self, s: float) -> np.ndarray:
         """Unit direction of travel at along-track distance ``s``."""
-        i = int(np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.points) - 2))
+        i = min(max(int(np.searchsorted(self.s, s, side="right")) - 1, 0), len(self.points) - 2)
         d = self.points[i + 1] - self.points[i]
-        return d / max(float(np.linalg.norm(d)), 1e-12)
+        return d / max(math.hypot(d[0], d[1]), 1e-12)
 
 
 def coalition_arrival(
@@ -98,19 +99,18 @@ def wind_triangle_airspeed(ground_speed: float, track: np.ndarray, wind: np.ndar
     """Airspeed that gives ``ground_speed`` along the unit ``track`` in ``wind`` (m/s, ENU).
 
     The wind triangle with the aircraft crabbing to hold its track: air velocity =
-    ground velocity - wind, so ``|g t - w|``.
+    ground velocity - wind, so ``|g t - w|`` (in scalars: it runs for every member each second).
     """
-    return float(np.linalg.norm(ground_speed * np.asarray(track) - np.asarray(wind)))
+    return math.hypot(ground_speed * float(track[0]) - float(wind[0]), ground_speed * float(track[1]) - float(wind[1]))
 
 
 def ground_speed_for(airspeed: float, track: np.ndarray, wind: np.ndarray) -> float:
     """Ground speed along the unit ``track`` when flying ``airspeed`` in ``wind``, crabbing to
     hold the track: ``w·t + sqrt(a² - (w×t)²)`` (the inverse of :func:`wind_triangle_airspeed`)."""
-    track = np.asarray(track, dtype=float)
-    wind = np.asarray(wind, dtype=float)
-    along = float(wind @ track)
-    cross = float(wind[0] * track[1] - wind[1] * track[0])
-    return along + float(np.sqrt(max(airspeed**2 - cross**2, 0.0)))
+    t0, t1, w0, w1 = float(track[0]), float(track[1]), float(wind[0]), float(wind[1])
+    along = w0 * t0 + w1 * t1
+    cross = w0 * t1 - w1 * t0
+    return along + math.sqrt(max(airspeed**2 - cross**2, 0.0))
 
 
 def speed_command(
@@ -120,7 +120,7 @@ def speed_command(
     """The airspeed to command now so that the vehicle reaches its target at ``arrival``."""
     remaining = max(arrival - t, 1e-3)
     ground = max(to_go, 0.0) / remaining
-    return float(np.clip(wind_triangle_airspeed(ground, track, wind), v_min, v_max))
+    return float(min(max(wind_triangle_airspeed(ground, track, wind), v_min), v_max))
 
 
 @dataclass

@@ -14,7 +14,6 @@ import math
 from collections import deque
 
 import numpy as np
-import pymap3d
 from pymap3d.ellipsoid import Ellipsoid
 
 from .clock import VehicleClock
@@ -39,6 +38,15 @@ HOLD_ALT_TOL_M = 15.0
 _WGS84 = Ellipsoid.from_name("wgs84")
 
 
+def _ecef(lat_deg: float, lon_deg: float) -> tuple[float, float, float]:
+    """``pymap3d.geodetic2ecef(lat, lon, 0, wgs84)`` in scalars (its formulas: a fix a second
+    per vehicle pays no numpy overhead)."""
+    lat, lon = math.radians(lat_deg), math.radians(lon_deg)
+    a, b = _WGS84.semimajor_axis, _WGS84.semiminor_axis
+    n = a**2 / math.hypot(a * math.cos(lat), b * math.sin(lat))
+    return n * math.cos(lat) * math.cos(lon), n * math.cos(lat) * math.sin(lon), n * (b / a) ** 2 * math.sin(lat)
+
+
 class VehicleTracker:
     """Telemetry of one vehicle as it arrives (see the module docstring)."""
 
@@ -49,7 +57,9 @@ class VehicleTracker:
         self.mission = mission
         self.identity = identity
         self.origin = plan.scenario.origin
-        self._origin_ecef = pymap3d.geodetic2ecef(self.origin.lat, self.origin.lon, 0.0, _WGS84)
+        self._origin_ecef = _ecef(self.origin.lat, self.origin.lon)
+        lat0, lon0 = math.radians(self.origin.lat), math.radians(self.origin.lon)
+        self._origin_trig = (math.sin(lat0), math.cos(lat0), math.sin(lon0), math.cos(lon0))
         self.altitude_m = plan.scenario.altitude_m
         self.track = PathTrack.from_points(vp.path.sample(10.0))
         target = plan.scenario.target(mission.target_id)
@@ -121,11 +131,15 @@ class VehicleTracker:
             self._mission_current(msg.seq)
 
     def _position(self, msg: Message, now: float) -> None:
-        # pymap3d.geodetic2enu at height 0, the origin's ECEF computed once (the same numbers)
-        x, y, z = pymap3d.geodetic2ecef(msg.lat * 1e-7, msg.lon * 1e-7, 0.0, _WGS84)
+        # pymap3d.geodetic2enu at height 0 (its formulas in scalars), the origin's ECEF and
+        # trigonometry computed once
+        x, y, z = _ecef(msg.lat * 1e-7, msg.lon * 1e-7)
         x0, y0, z0 = self._origin_ecef
-        e, n, _ = pymap3d.uvw2enu(x - x0, y - y0, z - z0, self.origin.lat, self.origin.lon)
-        pos = np.array([float(e), float(n)])
+        u, v, w = x - x0, y - y0, z - z0
+        slat, clat, slon, clon = self._origin_trig
+        e = -slon * u + clon * v
+        n = -slat * (clon * u + slon * v) + clat * w
+        pos = np.array([e, n])
         self.clock.update(msg.time_boot_ms, now)
         self.fixes += 1
         self.pos = pos
@@ -140,10 +154,11 @@ class VehicleTracker:
             t = msg.time_boot_ms / 1000.0 - self.t0
             self.progress_s, self.cross_track = self.track.project(pos, self.progress_s)
             self.detector.update(t, pos)
-            self.distance_log.append((t, float(np.linalg.norm(pos - self.detector.target))))
+            target = self.detector.target
+            self.distance_log.append((t, math.hypot(e - target[0], n - target[1])))
             # where it flew, on the ground's clock (one clock for every vehicle): east, north,
             # altitude above mean sea level, for the separation actually flown
-            self.flown.append((now, float(e), float(n), msg.alt / 1000.0))
+            self.flown.append((now, e, n, msg.alt / 1000.0))
 
     def _mission_current(self, seq: int) -> None:
         previous, self.current_seq = self.current_seq, seq
