@@ -61,6 +61,18 @@ def _transition(beta: np.ndarray, radius: float, d: np.ndarray) -> tuple[np.ndar
     return foot, radius * (beta + 4.0 * phi) - 2.0 * foot, phi
 
 
+def _transition1(beta: float, radius: float, d: float) -> tuple[float, float, float]:
+    """:func:`_transition` of one corner in scalar maths (a route has a few corners: numpy's
+    per-call overhead on such tiny arrays is most of their cost)."""
+    alpha = 0.5 * (math.pi - beta)
+    h = min(d * math.sin(alpha), radius)
+    hr = h + radius
+    s = math.sqrt(max(4.0 * radius * radius - hr * hr, 0.0))
+    phi = math.atan2(s, hr)
+    foot = d * math.cos(alpha) + s
+    return foot, radius * (beta + 4.0 * phi) - 2.0 * foot, phi
+
+
 def _bracketed_root(f: Callable[[float], float], a: float, b: float, xtol: float) -> float:
     """A root of ``f`` in the bracket ``[a, b]`` (``f(a)``, ``f(b)`` of opposite signs), to
     ``xtol``, from ``a``'s side (where ``f`` has ``f(a)``'s sign): regula falsi with the
@@ -218,7 +230,8 @@ def _corners(u: np.ndarray, radius: float) -> _Corners:
     """Every corner of a route at once (unit legs ``u``, ``(n, 2)``).
 
     Each root of the excess is bracketed within ``1e-6 R`` from :func:`_root_table` (or on
-    the whole ``[R, d_max]`` where that bracket misses it) and found by :func:`_illinois`.
+    the whole ``[R, d_max]`` where that bracket misses it) and found by regula falsi with
+    the Illinois step (:func:`_illinois1`, one corner at a time in scalar maths).
     """
     u1, u2 = u[:-1], u[1:]
     cross = u1[:, 0] * u2[:, 1] - u1[:, 1] * u2[:, 0]
@@ -226,25 +239,52 @@ def _corners(u: np.ndarray, radius: float) -> _Corners:
     beta = np.arctan2(np.abs(cross), dot)
     sign = np.where(cross >= 0.0, 1.0, -1.0)
     d_max = _d_max_of(beta, radius)
+    guess = (radius * np.interp(beta, *_root_table())).tolist()
+    root, foot_root = [], []
     # roots of the excess in [R, d_max] (decreasing in d), as _root_d
-    lo = np.full(len(beta), radius)
-    e_lo = _transition(beta, radius, lo)[1]
-    e_hi = _transition(beta, radius, d_max)[1]
-    root = np.where(beta < _TINY_TURN, d_max, np.where(e_hi >= 0.0, d_max, np.where(e_lo <= 0.0, radius, np.nan)))
-    todo = np.flatnonzero(np.isnan(root))
-    if len(todo):
-        b, a, c, fa, fc = beta[todo], lo[todo], d_max[todo], e_lo[todo], e_hi[todo]
-        guess = radius * np.interp(b, *_root_table())
-        near = np.isfinite(guess)
-        ga = np.clip(guess - _ROOT_BRACKET * radius, a, c)
-        gc = np.clip(guess + _ROOT_BRACKET * radius, a, c)
-        fga, fgc = _transition(b, radius, ga)[1], _transition(b, radius, gc)[1]
-        near &= (fga > 0.0) & (fgc < 0.0)  # the narrow bracket holds the root
-        a, c = np.where(near, ga, a), np.where(near, gc, c)
-        fa, fc = np.where(near, fga, fa), np.where(near, fgc, fc)
-        root[todo] = _illinois(b, radius, a, c, fa, fc)
-    foot_root = _transition(beta, radius, root)[0]
-    return _Corners(beta, sign, d_max, root, foot_root, radius)
+    for b, hi, g in zip(beta.tolist(), d_max.tolist(), guess, strict=True):
+        if b < _TINY_TURN:
+            d = hi
+        else:
+            e_hi = _transition1(b, radius, hi)[1]
+            e_lo = _transition1(b, radius, radius)[1]
+            if e_hi >= 0.0:
+                d = hi
+            elif e_lo <= 0.0:
+                d = radius
+            else:
+                a, c, fa, fc = radius, hi, e_lo, e_hi
+                if math.isfinite(g):  # the narrow bracket, where it holds the root
+                    ga = min(max(g - _ROOT_BRACKET * radius, a), c)
+                    gc = min(max(g + _ROOT_BRACKET * radius, a), c)
+                    fga, fgc = _transition1(b, radius, ga)[1], _transition1(b, radius, gc)[1]
+                    if fga > 0.0 and fgc < 0.0:
+                        a, c, fa, fc = ga, gc, fga, fgc
+                d = _illinois1(b, radius, a, c, fa, fc)
+        root.append(d)
+        foot_root.append(_transition1(b, radius, d)[0])
+    return _Corners(beta, sign, d_max, np.array(root), np.array(foot_root), radius)
+
+
+def _illinois1(beta: float, radius: float, a: float, c: float, fa: float, fc: float) -> float:
+    """:func:`_illinois` for one corner (scalar maths, the same steps and tolerances)."""
+    x = a
+    side = 0.0
+    for _ in range(100):
+        prev = x
+        x = min(max((a * fc - c * fa) / (fc - fa), a), c)
+        fx = _transition1(beta, radius, x)[1]
+        if fx > 0.0:  # the root lies above x: x becomes the lower end
+            if side == 1.0:
+                fc *= 0.5  # the same end moved twice: halve the other's value
+            a, fa, side = x, fx, 1.0
+        else:
+            if side == -1.0:
+                fa *= 0.5
+            c, fc, side = x, fx, -1.0
+        if c - a <= 1e-13 * radius or abs(x - prev) <= 1e-14 * max(x, radius):
+            break
+    return x
 
 
 def _fit(c: _Corners, i: int, cap: float, radius: float) -> tuple[float, float, float]:
@@ -267,8 +307,10 @@ def _fit(c: _Corners, i: int, cap: float, radius: float) -> tuple[float, float, 
         # refine towards the root, up to where the footprint reaches the cap
         nb = g + (1 if exc[g] > 0 else -1)
 
+        b = float(beta)
+
         def over(x: float) -> float:
-            return float(_transition(beta, radius, np.float64(x))[0]) - cap
+            return _transition1(b, radius, float(x))[0] - cap
 
         if 0 <= nb < _GRID and not ok[nb] and over(d_grid[g]) <= 0.0 < over(d_grid[nb]):
             d = _bracketed_root(over, float(d_grid[g]), float(d_grid[nb]), 1e-12 * radius)
