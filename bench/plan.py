@@ -6,7 +6,10 @@
 The first form prints a markdown table of medians over the repeats; its baselines, measured
 in the same run, are a bare ``python -c pass`` start, so the CLI column reads as "times an
 interpreter start", and the import floor (``IMPORT_FLOOR``: the libraries the command
-cannot do without), so that what the CLI adds of its own shows. ``--scaling`` plans seeded random scenarios (``bench/scenarios.py``:
+cannot do without), so that what the CLI adds of its own shows. The package's bytecode is
+compiled first (``python -m compileall gcs_planner``), as an install leaves it: the
+libraries of the floor run from their compiled bytecode, and with ``PYTHONDONTWRITEBYTECODE``
+set (as in some sandboxes) the CLI would otherwise compile its ~12k lines on every run. ``--scaling`` plans seeded random scenarios (``bench/scenarios.py``:
 vehicles west, targets east, threats between, some with keep-out discs) over threats
 22 ... 4000 (4 vehicles x 2 targets) and teams 4 x 2 ... 64 x 16 (1000 threats), each row
 in a fresh process so that its peak memory (``ru_maxrss``) is its own; it prints the time
@@ -30,10 +33,13 @@ sys.path.insert(0, str(ROOT))
 
 #: Stages of ``Plan.timing_ms`` (``search`` is ``routes`` less ``graph``: Yen's k-best), and the total.
 STAGES = ("graph", "search", "assignment", "smoothing", "paths", "separation", "total")
-#: What ``gcs-plan plan --json`` cannot avoid importing (the DPSO's slot assignments need
+#: What ``gcs-plan plan --json`` cannot avoid importing: the DPSO's slot assignments need
 #: scipy.optimize's linear_sum_assignment, the routes scipy.spatial and scipy.sparse.csgraph,
-#: the scenario pydantic; the smoothing no longer needs scipy.optimize).
-IMPORT_FLOOR = "import click, numpy, pydantic, scipy.optimize, scipy.spatial, scipy.sparse.csgraph"
+#: the scenario's validation pydantic's BaseModel (``import pydantic`` alone defers it), the
+#: plan JSON's geofence pymap3d (latitudes, longitudes) and the MAVLink ids of its items
+#: (pymavlink's common dialect). The smoothing needs no scipy.optimize, the JSON no rich.
+IMPORT_FLOOR = ("import click, numpy, pymap3d, scipy.optimize, scipy.spatial, scipy.sparse.csgraph; "
+                "from pydantic import BaseModel; from pymavlink.dialects.v20 import common")
 #: (threats, vehicles, targets, vehicles per target)
 THREAT_ROWS = [(22, 4, 2, 2), (100, 4, 2, 2), (400, 4, 2, 2), (1000, 4, 2, 2), (2000, 4, 2, 2), (4000, 4, 2, 2)]
 TEAM_ROWS = [(1000, 4, 2, 2), (1000, 8, 4, 2), (1000, 16, 8, 2), (1000, 32, 16, 2), (1000, 64, 16, 4)]
@@ -55,9 +61,10 @@ def bundled(args: argparse.Namespace) -> None:
     def run(*cmd: str) -> None:
         subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True)
 
+    run(sys.executable, "-m", "compileall", "-q", "gcs_planner")  # as an install leaves it
     bare = median_s(lambda: run(sys.executable, "-c", "pass"), args.repeats)
     floor = median_s(lambda: run(sys.executable, "-c", IMPORT_FLOOR), args.repeats)
-    print(f"solver {args.solver}, medians of {args.repeats} runs; "
+    print(f"solver {args.solver}, medians of {args.repeats} runs, the package's bytecode compiled; "
           f"baselines: bare interpreter start {bare * 1e3:.0f} ms, the import floor "
           f"(python -c '{IMPORT_FLOOR}') {floor * 1e3:.0f} ms\n")
     print("| scenario | threats | vehicles x targets | routes (ms) | assignment (ms) | core total (ms) "

@@ -55,7 +55,6 @@ import numpy as np
 import pymap3d
 from pymavlink.dialects.v20 import common as mavlink
 
-from .coordination import wind_triangle_airspeed
 from .plan import Plan, VehiclePlan
 from .scenario import Origin
 
@@ -366,6 +365,8 @@ def airspeed_for(ground_speed: float, direction: np.ndarray, wind_en: Sequence[f
     """
     if wind_en is None:
         return ground_speed
+    from .coordination import wind_triangle_airspeed  # the in-flight module: only for a wind
+
     d = np.asarray(direction, dtype=float)
     return wind_triangle_airspeed(ground_speed, d / np.hypot(*d), np.asarray(wind_en, dtype=float))
 

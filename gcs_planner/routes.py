@@ -109,13 +109,9 @@ class RouteGraph:
     @cached_property
     def _csr(self) -> csr_matrix:
         """The usable edges, both ways, as a CSR matrix over the graph nodes."""
-        n = len(self.nodes)
         u, v = self.edges[:, 0], self.edges[:, 1]
         w = np.maximum(self.edge_cost, 1e-12)  # csgraph reads an explicit 0 as no edge
-        m = csr_matrix((np.concatenate([w, w]), (np.concatenate([u, v]), np.concatenate([v, u]))),
-                       shape=(n, n))
-        m.sort_indices()
-        return m
+        return _csr(np.concatenate([u, v]), np.concatenate([v, u]), np.concatenate([w, w]), len(self.nodes))
 
     @cached_property
     def _adjacency(self) -> list[list[tuple[int, float]]]:
@@ -497,19 +493,16 @@ class _TargetTree:
         self.graph, self.goal, self.g = graph, goal, n
         corners, w = _joins(graph, goal, goal)
         base = graph._csr
-        m = csr_matrix(
-            (np.concatenate([base.data, np.maximum(w, 1e-12), np.maximum(w, 1e-12)]),
-             (np.concatenate([np.repeat(np.arange(n), np.diff(base.indptr)), np.full(len(w), n), corners]),
-              np.concatenate([base.indices, corners, np.full(len(w), n)]))),
-            shape=(n + 1, n + 1))
-        m.sort_indices()
+        m = _csr(np.concatenate([np.repeat(np.arange(n), np.diff(base.indptr)), np.full(len(w), n), corners]),
+                 np.concatenate([base.indices, corners, np.full(len(w), n)]),
+                 np.concatenate([base.data, np.maximum(w, 1e-12), np.maximum(w, 1e-12)]), n + 1)
         self.m = m
         self.keys = np.repeat(np.arange(n + 1), np.diff(m.indptr)) * (n + 2) + m.indices
         dist, pred = dijkstra(m, indices=n, return_predecessors=True)
         self.dist, self.parent = dist, pred
         # pre-order intervals of the tree
         reached = np.flatnonzero(pred >= 0)
-        tree = csr_matrix((np.ones(len(reached)), (pred[reached], reached)), shape=(n + 1, n + 1))
+        tree = _csr(pred[reached], reached, np.ones(len(reached)), n + 1)
         order = depth_first_order(tree, n, directed=True, return_predecessors=False)
         tin = np.full(n + 2, -1, dtype=np.int64)
         tin[order] = np.arange(len(order))
@@ -561,6 +554,16 @@ class _TargetTree:
     @cached_property
     def parent_list(self) -> list[int]:
         return self.parent.tolist()
+
+
+def _csr(rows: np.ndarray, cols: np.ndarray, data: np.ndarray, n: int) -> csr_matrix:
+    """The ``(n, n)`` CSR matrix of distinct entries ``(rows[i], cols[i]) = data[i]``, its
+    indices sorted, built from its three arrays (what ``csr_matrix((data, (rows, cols)))``
+    then ``sort_indices`` give, without scipy's COO conversion: most of a small graph's cost)."""
+    order = np.lexsort((cols, rows))
+    indptr = np.zeros(n + 1, dtype=np.int32)
+    np.cumsum(np.bincount(rows, minlength=n), out=indptr[1:])
+    return csr_matrix((data[order], cols[order].astype(np.int32), indptr), shape=(n, n))
 
 
 def _depths(pred: np.ndarray, root: int) -> np.ndarray:
