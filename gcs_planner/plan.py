@@ -223,37 +223,44 @@ class Keepouts:
         a disc or the edge lies within half its length of its middle."""
         x0, y0, x1, y1 = self.area
         eps = 1e-6
-        ends = path._ends
+        ends, starts = path._ends, path.starts
         line = path.curvatures == 0.0
         half = path.lengths / 2 + 1e-9
         mid = path.point_at(path._cum[:-1] + half)
-        out = ((ends[:, 0] < x0 - eps) | (ends[:, 0] > x1 + eps) | (ends[:, 1] < y0 - eps) | (ends[:, 1] > y1 + eps)
-               | (path.starts[:, 0] < x0 - eps) | (path.starts[:, 0] > x1 + eps)
-               | (path.starts[:, 1] < y0 - eps) | (path.starts[:, 1] > y1 + eps))
+        lo_area, hi_area = np.array([x0, y0]), np.array([x1, y1])
+        # a segment leaves the area where its start or its end does (exact for a line)
+        out = ((np.minimum(ends, starts) < lo_area - eps) | (np.maximum(ends, starts) > hi_area + eps)).any(axis=1)
         if (out & line).any():
             return False
-        sample = ~line & ((mid[:, 0] - half < x0) | (mid[:, 0] + half > x1) | (mid[:, 1] - half < y0)
-                          | (mid[:, 1] + half > y1))
+        sample = ~line & ((mid - half[:, None] < lo_area) | (mid + half[:, None] > hi_area)).any(axis=1)
         if self.tree is not None:
-            # (segment, disc) pairs that could touch: the disc's centre within half the
-            # segment's length plus the largest radius of its middle (all of them when few)
-            if len(half) * len(self.discs) <= 4096:
-                si, di = (g.ravel() for g in np.meshgrid(np.arange(len(half)), np.arange(len(self.discs)),
-                                                         indexing="ij"))
+            c, r = self.discs[:, :2], self.discs[:, 2]
+            if len(half) * len(self.discs) <= 4096:  # few pairs: every (segment, disc) at once
+                a, b = starts[line], ends[line]
+                ab = (b - a)[:, None, :]
+                rel = c[None] - a[:, None, :]
+                t = np.clip((rel * ab).sum(axis=2) / np.maximum((ab**2).sum(axis=2), 1e-300), 0, 1)
+                if (np.linalg.norm(a[:, None, :] + t[..., None] * ab - c[None], axis=2) < r).any():
+                    return False
+                arcs = ~line
+                near = np.linalg.norm(mid[arcs][:, None, :] - c[None], axis=2) < half[arcs][:, None] + r
+                sample[np.flatnonzero(arcs)[near.any(axis=1)]] = True
             else:
-                hits = self.tree.query_ball_point(mid, half + float(self.discs[:, 2].max()))
+                # (segment, disc) pairs that could touch: the disc's centre within half the
+                # segment's length plus the largest radius of its middle
+                hits = self.tree.query_ball_point(mid, half + float(r.max()))
                 si = np.repeat(np.arange(len(half)), [len(h) for h in hits])
                 di = np.fromiter((j for h in hits for j in h), dtype=np.intp, count=len(si))
-            c, r = self.discs[di, :2], self.discs[di, 2]
-            straight = line[si]
-            a, b = path.starts[si[straight]], ends[si[straight]]
-            ab = b - a
-            cs = c[straight]
-            t = np.clip(((cs - a) * ab).sum(axis=1) / np.maximum((ab**2).sum(axis=1), 1e-300), 0, 1)
-            if (np.linalg.norm(a + t[:, None] * ab - cs, axis=1) < r[straight]).any():
-                return False
-            near = np.linalg.norm(mid[si] - c, axis=1) < half[si] + r
-            sample[si[near & ~straight]] = True
+                cd, rd = c[di], r[di]
+                straight = line[si]
+                a, b = starts[si[straight]], ends[si[straight]]
+                ab = b - a
+                cs = cd[straight]
+                t = np.clip(((cs - a) * ab).sum(axis=1) / np.maximum((ab**2).sum(axis=1), 1e-300), 0, 1)
+                if (np.linalg.norm(a + t[:, None] * ab - cs, axis=1) < rd[straight]).any():
+                    return False
+                near = np.linalg.norm(mid[si] - cd, axis=1) < half[si] + rd
+                sample[si[near & ~straight]] = True
         if not sample.any():
             return True
         part = Path(path.starts[sample], path.headings[sample], path.lengths[sample], path.curvatures[sample])

@@ -139,9 +139,10 @@ class Path:
         return segment_points(self.starts, self.headings, self.curvatures, self.lengths)
 
     def _locate(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        s = np.clip(np.asarray(s, dtype=float), 0.0, self._cum[-1])
-        i = np.clip(np.searchsorted(self._cum, s, side="right") - 1, 0, len(self.lengths) - 1)
-        return i, np.minimum(s - self._cum[i], self.lengths[i])
+        cum = self._cum
+        s = np.minimum(np.maximum(np.asarray(s, dtype=float), 0.0), cum[-1])
+        i = np.minimum(np.maximum(np.searchsorted(cum, s, side="right") - 1, 0), len(self.lengths) - 1)
+        return i, np.minimum(s - cum[i], self.lengths[i])
 
     def point_at(self, s: np.ndarray | float) -> np.ndarray:
         """Points at arc lengths ``s`` from the start (``(..., 2)``; clipped to the path)."""
@@ -203,15 +204,17 @@ class Path:
 def segment_points(p0: np.ndarray, th0: np.ndarray, k: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Point at distance ``t`` along constant-curvature segments (Eq. 6 integrated exactly)."""
     p0 = np.asarray(p0, dtype=float)
-    th0, k, t = np.broadcast_arrays(
-        np.asarray(th0, float), np.asarray(k, float), np.asarray(t, float)
-    )
+    th0, k, t = np.asarray(th0, float), np.asarray(k, float), np.asarray(t, float)
+    if not th0.shape == k.shape == t.shape:
+        th0, k, t = np.broadcast_arrays(th0, k, t)
     straight = k == 0.0
     ks = np.where(straight, 1.0, k)
     th1 = th0 + k * t
-    dx = np.where(straight, t * np.cos(th0), (np.sin(th1) - np.sin(th0)) / ks)
-    dy = np.where(straight, t * np.sin(th0), (np.cos(th0) - np.cos(th1)) / ks)
-    return p0 + np.stack([dx, dy], axis=-1)
+    s0, c0 = np.sin(th0), np.cos(th0)
+    d = np.empty(th0.shape + (2,))
+    d[..., 0] = np.where(straight, t * c0, (np.sin(th1) - s0) / ks)
+    d[..., 1] = np.where(straight, t * s0, (c0 - np.cos(th1)) / ks)
+    return p0 + d
 
 
 def segment_end(p0: np.ndarray, th0: float, k: float, t: float) -> np.ndarray:
