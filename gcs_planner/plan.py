@@ -420,6 +420,7 @@ def plan_mission(
     graph = build_route_graph(scenario, clearance_m(scenario), exposure=exposure)
     t_graph = time.perf_counter()
     keepouts = Keepouts(scenario)
+    graph.locate(np.array([v.position for v in scenario.vehicles] + [t.position for t in scenario.targets]))
     pairs = {
         (v.id, t.id): _PairRoutes(RouteSearch(graph, v.position, t.position), v, t, k, keepouts)
         for v in scenario.vehicles

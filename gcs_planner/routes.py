@@ -150,6 +150,23 @@ class RouteGraph:
     def _cell_cache(self) -> dict[tuple[float, float], int]:
         return {}
 
+    def locate(self, points: np.ndarray) -> None:
+        """Find the cells of many points (and their keep-out discs) at once, for
+        :meth:`cell_index` and :meth:`discs_around` to look up: one k-d tree query instead
+        of one per start and target."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        keys = [(float(x), float(y)) for x, y in pts.tolist()]
+        if self._site_tree is not None:
+            x0, y0, x1, y1 = self.inner
+            q = np.column_stack([np.minimum(np.maximum(pts[:, 0], x0), x1), np.minimum(np.maximum(pts[:, 1], y0), y1)])
+            for key, cell in zip(keys, self._site_tree.query(q)[1].tolist(), strict=True):
+                self._cell_cache.setdefault(key, int(cell))
+        d = np.linalg.norm(self.keepouts[None, :, :2] - pts[:, None, :], axis=2)
+        for key, row in zip(keys, d, strict=True):
+            if key not in self._disc_cache:
+                idx = np.flatnonzero(row < self.keepouts[:, 2])
+                self._disc_cache[key] = (idx, row[idx])
+
     @cached_property
     def _join_cache(self) -> dict[tuple, tuple[np.ndarray, np.ndarray]]:
         return {}
@@ -234,11 +251,25 @@ def edge_costs(
 # ---------------------------------------------------------------------- voronoi
 
 
+def _unique_rows(a: np.ndarray, return_inverse: bool = False):
+    """The distinct rows of an ``(n, 2)`` array, sorted (``np.unique(a, axis=0)``, which
+    sorts a structured view: many times slower on the few hundred rows of a graph)."""
+    order = np.lexsort((a[:, 1], a[:, 0]))
+    rows = a[order]
+    first = np.ones(len(a), bool)
+    first[1:] = (rows[1:] != rows[:-1]).any(axis=1)
+    if not return_inverse:
+        return rows[first]
+    inverse = np.empty(len(a), dtype=np.intp)
+    inverse[order] = np.cumsum(first) - 1
+    return rows[first], inverse
+
+
 def _unique_sites(threats: tuple[Threat, ...]) -> np.ndarray:
     if not threats:
         return np.zeros((0, 2))
     xy = np.array([[t.x, t.y] for t in threats], dtype=float)
-    return np.unique(np.round(xy, 6), axis=0)
+    return _unique_rows(np.round(xy, 6))
 
 
 def voronoi_segments(sites: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
@@ -333,7 +364,7 @@ def _boundary_segments(points: np.ndarray, box: tuple[float, float, float, float
     x0, y0, x1, y1 = box
     w, h = x1 - x0, y1 - y0
     corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
-    p = np.unique(np.vstack([corners, points]), axis=0)  # snapped: exactly on the box
+    p = _unique_rows(np.vstack([corners, points]))  # snapped: exactly on the box
     s = np.where(p[:, 1] == y0, p[:, 0] - x0,
         np.where(p[:, 0] == x1, w + p[:, 1] - y0,
         np.where(p[:, 1] == y1, w + h + x1 - p[:, 0], 2 * w + h + y1 - p[:, 1])))
@@ -367,18 +398,18 @@ def build_route_graph(
         boundary_sites = np.zeros(len(boundary), int)
     segments = np.concatenate([ridges, boundary])
 
-    nodes, inverse = np.unique(np.round(segments.reshape(-1, 2), 6), axis=0, return_inverse=True)
+    nodes, inverse = _unique_rows(np.round(segments.reshape(-1, 2), 6), return_inverse=True)
     seg_nodes = inverse.reshape(-1, 2)
     # the corners of each site's cell: the ends of the segments on its boundary
     owner = np.concatenate([ridge_sites[:, 0], ridge_sites[:, 1], boundary_sites])
     ends_of = np.concatenate([seg_nodes[: len(ridges)], seg_nodes[: len(ridges)], seg_nodes[len(ridges):]])
     n_cells = max(len(sites), 1)
-    pairs = np.unique(np.column_stack([np.repeat(owner, 2), ends_of.ravel()]), axis=0)
+    pairs = _unique_rows(np.column_stack([np.repeat(owner, 2), ends_of.ravel()]))
     split = np.searchsorted(pairs[:, 0], np.arange(n_cells + 1))
     cell_nodes = tuple(pairs[split[i]: split[i + 1], 1] for i in range(n_cells))
 
     edges = seg_nodes[seg_nodes[:, 0] != seg_nodes[:, 1]]
-    edges = np.unique(np.sort(edges, axis=1), axis=0)
+    edges = _unique_rows(np.sort(edges, axis=1))
     all_segments = edges
     keepouts = np.array(
         [[t.x, t.y, t.radius_m + clearance_m] for t in scenario.threats if t.radius_m > 0]
