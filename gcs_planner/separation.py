@@ -543,7 +543,9 @@ def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radiu
             head = math.fsum(original.lengths[:i].tolist()) + half
             head_route = float(np.linalg.norm(np.diff(fanned[:k], axis=0), axis=1).sum()
                                + np.linalg.norm(pivot - fanned[k - 1]))
-            if (np.allclose(tail.start, pivot, atol=1e-6) and abs(tail.length_m - expect) <= 1e-6 * expect
+            # (np.allclose's test, without its overhead)
+            if ((np.abs(tail.starts[0] - pivot) <= 1e-6 + 1e-5 * np.abs(pivot)).all()
+                    and abs(tail.length_m - expect) <= 1e-6 * expect
                     and abs(head - head_route) <= 1e-6 * max(head_route, radius_m)
                     and abs(math.remainder(float(tail.headings[0]) - float(original.headings[i]), 2 * math.pi)) < 1e-9):
                 if not clear(tail):

@@ -245,6 +245,18 @@ def _corners(u: np.ndarray, radius: float) -> _Corners:
     for b, hi, g in zip(beta.tolist(), d_max.tolist(), guess, strict=True):
         if b < _TINY_TURN:
             d = hi
+            root.append(d)
+            foot_root.append(_transition1(b, radius, d)[0])
+            continue
+        bracket = None
+        if math.isfinite(g):  # the narrow bracket, where it holds the root
+            ga = min(max(g - _ROOT_BRACKET * radius, radius), hi)
+            gc = min(max(g + _ROOT_BRACKET * radius, radius), hi)
+            fga, fgc = _transition1(b, radius, ga)[1], _transition1(b, radius, gc)[1]
+            if fga > 0.0 and fgc < 0.0:  # then (decreasing) the excess is > 0 at R, < 0 at d_max
+                bracket = ga, gc, fga, fgc
+        if bracket is not None:
+            d = _illinois1(b, radius, *bracket)
         else:
             e_hi = _transition1(b, radius, hi)[1]
             e_lo = _transition1(b, radius, radius)[1]
@@ -253,14 +265,7 @@ def _corners(u: np.ndarray, radius: float) -> _Corners:
             elif e_lo <= 0.0:
                 d = radius
             else:
-                a, c, fa, fc = radius, hi, e_lo, e_hi
-                if math.isfinite(g):  # the narrow bracket, where it holds the root
-                    ga = min(max(g - _ROOT_BRACKET * radius, a), c)
-                    gc = min(max(g + _ROOT_BRACKET * radius, a), c)
-                    fga, fgc = _transition1(b, radius, ga)[1], _transition1(b, radius, gc)[1]
-                    if fga > 0.0 and fgc < 0.0:
-                        a, c, fa, fc = ga, gc, fga, fgc
-                d = _illinois1(b, radius, a, c, fa, fc)
+                d = _illinois1(b, radius, radius, hi, e_lo, e_hi)
         root.append(d)
         foot_root.append(_transition1(b, radius, d)[0])
     return _Corners(beta, sign, d_max, np.array(root), np.array(foot_root), radius)
