@@ -333,9 +333,10 @@ def _fit(c: _Corners, i: int, cap: float, radius: float) -> tuple[float, float, 
     return d, d_lo, d_hi
 
 
-def _clean(w: np.ndarray, scale: float) -> np.ndarray:
-    """Drop repeated waypoints (legs shorter than ``1e-9 * scale``)."""
-    if (np.linalg.norm(np.diff(w, axis=0), axis=1) > 1e-9 * scale).all():
+def _clean(w: np.ndarray, scale: float, lens: np.ndarray | None = None) -> np.ndarray:
+    """Drop repeated waypoints (legs shorter than ``1e-9 * scale``; ``lens``: the legs'
+    lengths, when known)."""
+    if ((np.linalg.norm(np.diff(w, axis=0), axis=1) if lens is None else lens) > 1e-9 * scale).all():
         return w  # none repeated
     keep = [0]
     for i in range(1, len(w)):
@@ -346,7 +347,8 @@ def _clean(w: np.ndarray, scale: float) -> np.ndarray:
     return w[keep]
 
 
-def _plan(w: np.ndarray, radius: float) -> tuple[_Corners, list[float], int | None]:
+def _plan(w: np.ndarray, radius: float,
+          legs: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[_Corners, list[float], int | None]:
     """Per-corner caps on the footprint from the leg lengths; or a leg too short for them.
 
     Each leg is shared by the transitions at its two ends. A leg long enough for both
@@ -354,11 +356,12 @@ def _plan(w: np.ndarray, radius: float) -> tuple[_Corners, list[float], int | No
     above their smallest possible footprints, in proportion to what each lacks. When
     even the smallest footprints do not fit, returns the index of that leg. (The smallest
     footprints are never above the roots', so a leg with room to spare for both roots
-    needs no look at them.)
+    needs no look at them.) ``legs``: the legs and their lengths, when known.
     """
-    legs = np.diff(w, axis=0)
-    lens = np.linalg.norm(legs, axis=1)
-    u = legs / lens[:, None]
+    d, lens = (np.diff(w, axis=0), None) if legs is None else legs
+    if lens is None:
+        lens = np.linalg.norm(d, axis=1)
+    u = d / lens[:, None]
     corners = _corners(u, radius)
     want = [0.0, *corners.foot_root.tolist(), 0.0]
     spare = 1e-9 * radius  # far above the rounding of the sums below
@@ -426,20 +429,25 @@ def smooth(waypoints: np.ndarray, turn_radius_m: float) -> Path:
         raise ValueError(f"turn_radius_m must be positive and finite, got {turn_radius_m}")
     if len(w) == 0 or not np.isfinite(w).all():
         raise ValueError("waypoints must be a non-empty (n, 2) array of finite numbers")
-    route_length = math.fsum(np.linalg.norm(np.diff(w, axis=0), axis=1).tolist())
+    legs = np.diff(w, axis=0)
+    lens = np.linalg.norm(legs, axis=1)
+    route_length = math.fsum(lens.tolist())
     scale = max(radius, float(np.abs(w).max()), route_length)
-    w = _clean(w, scale)
+    cleaned = _clean(w, scale, lens)
+    known = (legs, lens) if cleaned is w else None  # the legs, unless _clean dropped some
+    w = cleaned
     if len(w) == 1:
         return Path.from_segments([Segment(w[0], 0.0, 0.0, 0.0)])
     while True:
-        corners, caps, short_leg = _plan(w, radius)
+        corners, caps, short_leg = _plan(w, radius, known)
         if short_leg is None:
             break
         w = _collapse(w, short_leg, scale)
+        known = None
     if len(w) == 1:  # a route back to its start with legs shorter than any turn
         return Path.from_segments([Segment(w[0], 0.0, 0.0, 0.0)])
     d = _choose(corners, caps, radius)
-    path = _build(w, corners, d, radius)
+    path = _build(w, corners, d, radius, known)
     short = route_length - math.fsum(path.lengths.tolist())
     if short > 1e-9 * route_length:
         return Path.from_segments(_make_up(path.segments(), short, radius))
@@ -483,12 +491,14 @@ def _balance(corners: _Corners, fits: list[tuple[float, float, float]], radius: 
     return at(lam).tolist()
 
 
-def _build(w: np.ndarray, corners: _Corners, d: list[float], radius: float) -> Path:
+def _build(w: np.ndarray, corners: _Corners, d: list[float], radius: float,
+           legs: tuple[np.ndarray, np.ndarray] | None = None) -> Path:
     """The path: straight leg pieces and each corner's three arcs (Fig. 4), vectorised
-    over the corners (zero-length pieces kept)."""
-    legs = np.diff(w, axis=0)
-    lens = np.linalg.norm(legs, axis=1)
-    u = legs / lens[:, None]
+    over the corners (zero-length pieces kept). ``legs``: the legs and their lengths, when known."""
+    diff, lens = (np.diff(w, axis=0), None) if legs is None else legs
+    if lens is None:
+        lens = np.linalg.norm(diff, axis=1)
+    u = diff / lens[:, None]
     th = np.arctan2(u[:, 1], u[:, 0])
     foot, _, phi = _transition(corners.beta, radius, np.asarray(d, dtype=float))
     feet = np.concatenate([[0.0], foot, [0.0]])
