@@ -30,6 +30,7 @@ from .routes import (
 from .scenario import Scenario, Target, Vehicle
 from .separation import SeparationReport, separate
 from .smoothing import Path, elongate, smooth
+from .smoothing.path import segment_points
 from .timing import speeds
 
 #: Spacing of the sampled ``path`` in the plan JSON (docs/design.md: at most 50 m).
@@ -226,7 +227,7 @@ class Keepouts:
         ends, starts = path._ends, path.starts
         line = path.curvatures == 0.0
         half = path.lengths / 2 + 1e-9
-        mid = path.point_at(path._cum[:-1] + half)
+        mid = segment_points(starts, path.headings, path.curvatures, half)  # each segment's middle
         lo_area, hi_area = np.array([x0, y0]), np.array([x1, y1])
         # a segment leaves the area where its start or its end does (exact for a line)
         out = ((np.minimum(ends, starts) < lo_area - eps) | (np.maximum(ends, starts) > hi_area + eps)).any(axis=1)
