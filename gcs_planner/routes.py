@@ -151,9 +151,9 @@ class RouteGraph:
         return {}
 
     def locate(self, points: np.ndarray) -> None:
-        """Find the cells of many points (and their keep-out discs) at once, for
-        :meth:`cell_index` and :meth:`discs_around` to look up: one k-d tree query instead
-        of one per start and target."""
+        """Find the cells of many points, their keep-out discs and their joins at once, for
+        :meth:`cell_index`, :meth:`discs_around` and :func:`_joins` to look up: one k-d tree
+        query and one cost evaluation instead of one per start and target."""
         pts = np.asarray(points, dtype=float).reshape(-1, 2)
         keys = [(float(x), float(y)) for x, y in pts.tolist()]
         if self._site_tree is not None:
@@ -166,6 +166,24 @@ class RouteGraph:
             if key not in self._disc_cache:
                 idx = np.flatnonzero(row < self.keepouts[:, 2])
                 self._disc_cache[key] = (idx, row[idx])
+        # and their joins to their cells' corners (:func:`_joins`) where no disc is relaxed,
+        # measured and costed all together (the integrated exposure's sub-segments depend on
+        # the batch: those are costed per point, as _joins does)
+        plain = self.keepouts[:, 2].tobytes()
+        todo = [i for i, key in enumerate(keys) if (*key, plain) not in self._join_cache]
+        if not todo or self.exposure != "midpoint":
+            return
+        corners = [self.corners(self.cell_index(pts[i])) for i in todo]
+        owner = np.repeat(np.arange(len(todo)), [len(c) for c in corners])
+        ends = np.concatenate(corners)
+        a, b = pts[todo][owner], self.nodes[ends]
+        ok = _clear_of(a, b, self.keepouts)
+        cost = self.cost(a[ok], b[ok])
+        owner, ends = owner[ok], ends[ok]
+        split = np.searchsorted(owner, np.arange(len(todo) + 1))
+        for j, i in enumerate(todo):
+            self._join_cache.setdefault((*keys[i], plain), (ends[split[j]: split[j + 1]],
+                                                           cost[split[j]: split[j + 1]]))
 
     @cached_property
     def _join_cache(self) -> dict[tuple, tuple[np.ndarray, np.ndarray]]:
