@@ -766,7 +766,7 @@ class RouteSearch:
         ub = np.full(n_spur, np.inf)
         np.minimum.at(ub, row[valid], lb[valid])
         best = np.lexsort((lb, row))
-        best = best[np.r_[True, row[best][1:] != row[best][:-1]]]
+        best = best[np.concatenate(([True], row[best][1:] != row[best][:-1]))]
         row, u, lb, valid = row[best], u[best], lb[best], valid[best]
         for i, uu, c, ok in zip(row.tolist(), u.tolist(), lb.tolist(), valid.tolist(), strict=True):
             self._count += 1
@@ -948,7 +948,7 @@ def _batch_spurs(searches: list[RouteSearch]) -> None:
     ub = np.full(len(flat), np.inf)
     np.minimum.at(ub, spur_id[valid], lb[valid])
     best = np.lexsort((lb, spur_id))
-    best = best[np.r_[True, spur_id[best][1:] != spur_id[best][:-1]]]
+    best = best[np.concatenate(([True], spur_id[best][1:] != spur_id[best][:-1]))]
     # queue them as RouteSearch._spurs does, one search after another (``best`` is sorted
     # by search): the k-th entry of a search gets its counter plus k
     qb = eq[best]

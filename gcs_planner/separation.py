@@ -108,6 +108,13 @@ class Trajectory:
         return self.path.length_m / self.speed_mps
 
 
+def _upper_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every pair ``i < j`` of ``n`` indices, row by row (``np.triu_indices(n, 1)``, whose
+    general machinery costs more than the rest of a small plan's check)."""
+    k = np.arange(n)
+    return np.nonzero(k[:, None] < k[None, :])
+
+
 def time_step(trajectories: Sequence[Trajectory], chord_error_m: float = CHORD_ERROR_M) -> float:
     """The check's time step: a chord of the tightest arc flown in it strays ≤ ``chord_error_m``.
 
@@ -188,7 +195,7 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     false).
     """
     n = len(trajectories)
-    iu, ju = np.triu_indices(n, 1)
+    iu, ju = _upper_pairs(n)
     pairs = np.stack([iu, ju], axis=1)
     if n < 2:
         return ClosestApproaches(pairs, np.zeros(0), np.zeros(0), np.zeros((0, 2)), np.zeros(0, bool))
@@ -274,7 +281,7 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
         val = dist[srow, best]
         # per pair, the smallest over its selected blocks
         order = np.lexsort((val, p))
-        first = order[np.r_[True, p[order][1:] != p[order][:-1]]]
+        first = order[np.concatenate(([True], p[order][1:] != p[order][:-1]))]
         f = first[val[first] < h[p[first]]]
         q, bf, tq = p[f], best[f], tau[f, best[f]]
         h[q] = val[f]
@@ -488,7 +495,7 @@ def fan_courses(inbound_rad: np.ndarray) -> np.ndarray | None:
         return None
     step = math.radians(FAN_STEP_DEG)
     diff = np.abs(np.angle(np.exp(1j * (th[:, None] - th[None, :]))))
-    if diff[np.triu_indices(m, 1)].min() >= step * (1 - 1e-9):
+    if diff[_upper_pairs(m)].min() >= step * (1 - 1e-9):
         return None
     mean = float(np.angle(np.exp(1j * th).sum()))
     rel = np.angle(np.exp(1j * (th - mean)))
@@ -737,7 +744,7 @@ def current(positions_enu: Mapping[int, Sequence[float]], minimum: Separation) -
     if len(ids) < 2:
         return None
     p = np.array([positions_enu[i] for i in ids], dtype=float).reshape(len(ids), 3)
-    iu, ju = np.triu_indices(len(ids), 1)
+    iu, ju = _upper_pairs(len(ids))
     h = np.linalg.norm(p[iu, :2] - p[ju, :2], axis=1)
     v = np.abs(p[iu, 2] - p[ju, 2])
     mg = margin(h, v, minimum)
@@ -770,7 +777,7 @@ def flown_minimum(tracks: Mapping[int, tuple[Sequence[float], Sequence[Sequence[
         for c in range(3):
             xyz[n, inside, c] = np.interp(grid[inside], t, p[:, c])
     best: Closest | None = None
-    for a, b in zip(*np.triu_indices(len(ids), 1), strict=True):
+    for a, b in zip(*_upper_pairs(len(ids)), strict=True):
         both = ~(np.isnan(xyz[a, :, 0]) | np.isnan(xyz[b, :, 0]))
         if not both.any():
             continue
