@@ -550,6 +550,9 @@ class _TargetTree:
         dist, pred = dijkstra(m, indices=n, return_predecessors=True)
         self.dist, self.parent = dist, pred
         # pre-order intervals of the tree
+        if n < _SMALL_TREE:
+            self.tin, self.size = _intervals_small(pred, n)
+            return
         reached = np.flatnonzero(pred >= 0)
         tree = _csr(pred[reached], reached, np.ones(len(reached)), n + 1)
         order = depth_first_order(tree, n, directed=True, return_predecessors=False)
@@ -613,6 +616,33 @@ def _csr(rows: np.ndarray, cols: np.ndarray, data: np.ndarray, n: int) -> csr_ma
     indptr = np.zeros(n + 1, dtype=np.int32)
     np.cumsum(np.bincount(rows, minlength=n), out=indptr[1:])
     return csr_matrix((data[order], cols[order].astype(np.int32), indptr), shape=(n, n))
+
+
+#: Below this many nodes a shortest-path tree's pre-order intervals come from one walk in
+#: Python (the vectorised way's fixed cost, a CSR matrix and a pass per tree level, is more).
+_SMALL_TREE = 512
+
+
+def _intervals_small(pred: np.ndarray, root: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(tin, size)`` of :class:`_TargetTree` by a depth-first walk (children in increasing
+    order, as ``depth_first_order`` visits them): the same arrays, for small trees."""
+    parent = pred.tolist()
+    children: list[list[int]] = [[] for _ in parent]
+    for v, u in enumerate(parent):
+        if u >= 0:
+            children[u].append(v)
+    order: list[int] = []
+    stack = [root]
+    while stack:
+        v = stack.pop()
+        order.append(v)
+        stack.extend(reversed(children[v]))
+    size_l = [0] * (len(parent) + 1)
+    for v in reversed(order):
+        size_l[v] = 1 + sum(size_l[c] for c in children[v])
+    tin = np.full(len(parent) + 1, -1, dtype=np.int64)
+    tin[order] = np.arange(len(order))
+    return tin, np.array(size_l, dtype=np.int64)
 
 
 def _depths(pred: np.ndarray, root: int) -> np.ndarray:
