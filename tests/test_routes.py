@@ -222,3 +222,54 @@ def test_a_start_in_the_cell_of_a_nearly_collinear_site_is_reached() -> None:
     assert routes
     assert all(r.waypoints[1][1] in (pytest.approx(13562.5), pytest.approx(18312.5)) for r in routes)
     assert [r.cost for r in routes] == pytest.approx(_simple_path_costs(g, sc, 3), rel=1e-9)
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(scenarios(max_vehicles=4, max_targets=2))
+def test_located_joins_are_the_joins_found_one_by_one(sc) -> None:
+    """RouteGraph.locate finds, for all starts and targets at once, the cells, discs and
+    joins that each search would find on its own: the same routes come out."""
+    from gcs_planner.routes import RouteSearch
+
+    points = np.array([v.position for v in sc.vehicles] + [t.position for t in sc.targets])
+    lazy = build_route_graph(sc, clearance_m(sc))
+    eager = build_route_graph(sc, clearance_m(sc))
+    eager.locate(points)
+    assert len(eager._join_cache) >= 1
+    for p in points:
+        assert eager.cell_index(p) == lazy.cell_index(p)
+        (i, d), (j, e) = eager.discs_around(p), lazy.discs_around(p)
+        assert np.array_equal(i, j) and np.array_equal(d, e)
+    for v in sc.vehicles:
+        for t in sc.targets:
+            ra = RouteSearch(lazy, v.position, t.position).routes(3)
+            rb = RouteSearch(eager, v.position, t.position).routes(3)
+            assert [r.cost for r in ra] == [r.cost for r in rb]
+            assert all(np.array_equal(x.waypoints, y.waypoints) for x, y in zip(ra, rb, strict=True))
+
+
+def test_small_tree_intervals_are_the_vectorised_ones(monkeypatch) -> None:
+    """The pre-order intervals of a small shortest-path tree (one walk in Python) are the
+    arrays the vectorised way (depth_first_order, a pass per level) gives."""
+    import gcs_planner.routes as routes
+
+    sc = load_scenario(None)
+    g = build_route_graph(sc, clearance_m(sc))
+    for t in sc.targets:
+        small = routes._TargetTree(g, t.position)
+        monkeypatch.setattr(routes, "_SMALL_TREE", 0)
+        big = routes._TargetTree(g, t.position)
+        monkeypatch.setattr(routes, "_SMALL_TREE", 512)
+        assert np.array_equal(small.tin, big.tin) and np.array_equal(small.size, big.size)
+        assert (small.size[small.tin >= 0] >= 1).all()
+
+
+def test_unique_rows_is_numpys_unique_over_rows() -> None:
+    from gcs_planner.routes import _unique_rows
+
+    rng = np.random.default_rng(3)
+    for a in (np.round(rng.uniform(-2, 2, (60, 2)), 0), rng.integers(0, 5, (40, 2)), np.zeros((1, 2))):
+        rows, inverse = _unique_rows(a, return_inverse=True)
+        ref, ref_inverse = np.unique(a, axis=0, return_inverse=True)
+        assert np.array_equal(rows, ref) and np.array_equal(inverse, ref_inverse.ravel())
+        assert np.array_equal(rows[inverse], a)

@@ -439,3 +439,20 @@ def test_elongate_raises_when_nothing_fits():
     path = smooth(np.array([[0.0, 0.0], [10000.0, 0.0]]), radius)
     with pytest.raises(ElongationError, match="cannot elongate"):  # a PlanningError: exit 2 at the CLI
         elongate(path, 1000.0, radius, [], area=(-1.0, -100.0, 10001.0, 100.0))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(0.0, math.pi), st.floats(10.0, 2000.0))
+def test_a_corners_scalar_root_is_the_brentq_root(beta, radius):
+    """Each corner's length-matched d, found in scalar maths from the table's narrow bracket
+    (or the whole one), is brentq's root on the whole bracket (``_root_d``) to 1e-9 R, and
+    its footprint the vectorised transition's."""
+    from gcs_planner.smoothing.corners import _corners, _root_d, _transition, _transition1
+
+    u = np.array([[1.0, 0.0], [math.cos(beta), math.sin(beta)]])
+    c = _corners(u, radius)
+    assert c.d_root[0] == pytest.approx(_root_d(float(c.beta[0]), radius), abs=1e-9 * radius)
+    foot, excess, phi = _transition(c.beta, radius, c.d_root)
+    assert _transition1(float(c.beta[0]), radius, float(c.d_root[0])) == pytest.approx(
+        (foot[0], excess[0], phi[0]), abs=1e-9 * radius)
+    assert c.foot_root[0] == pytest.approx(foot[0], abs=1e-9 * radius)
