@@ -410,8 +410,9 @@ def build_route_graph(
     ends = ridges.reshape(-1, 2)
     on_box = (ends[:, 0] == x0) | (ends[:, 0] == x1) | (ends[:, 1] == y0) | (ends[:, 1] == y1)
     boundary = _boundary_segments(ends[on_box], inner)
-    if len(sites):  # each boundary piece lies in the cell of the site nearest its midpoint
-        boundary_sites = cKDTree(sites).query(boundary.mean(axis=1))[1]
+    site_tree = cKDTree(sites) if len(sites) else None
+    if site_tree is not None:  # each boundary piece lies in the cell of the site nearest its midpoint
+        boundary_sites = site_tree.query(boundary.mean(axis=1))[1]
     else:
         boundary_sites = np.zeros(len(boundary), int)
     segments = np.concatenate([ridges, boundary])
@@ -439,7 +440,7 @@ def build_route_graph(
     threat_power = np.array([t.power for t in scenario.threats])
     weights = (scenario.weights.exposure, scenario.weights.length)
     cost = edge_costs(nodes[edges[:, 0]], nodes[edges[:, 1]], threat_xy, threat_power, weights, exposure)
-    return RouteGraph(
+    graph = RouteGraph(
         nodes=nodes,
         edges=edges,
         edge_cost=cost,
@@ -455,6 +456,8 @@ def build_route_graph(
         cell_nodes=cell_nodes,
         all_segments=all_segments,
     )
+    graph.__dict__["_site_tree"] = site_tree  # its cached tree: the one built here
+    return graph
 
 
 def _clear_of(a: np.ndarray, b: np.ndarray, discs: np.ndarray) -> np.ndarray:
