@@ -9,7 +9,10 @@ interpreter start", and the import floor (``IMPORT_FLOOR``: the libraries the co
 cannot do without), so that what the CLI adds of its own shows. The package's bytecode is
 compiled first (``python -m compileall gcs_planner``), as an install leaves it: the
 libraries of the floor run from their compiled bytecode, and with ``PYTHONDONTWRITEBYTECODE``
-set (as in some sandboxes) the CLI would otherwise compile its ~12k lines on every run. ``--scaling`` plans seeded random scenarios (``bench/scenarios.py``:
+set (as in some sandboxes) the CLI would otherwise compile its ~12k lines on every run. The
+CLI and the floor are timed both on the wall and in CPU time (their processes' user + system
+time, which other jobs on the machine distort less). ``--scaling`` plans seeded random
+scenarios (``bench/scenarios.py``:
 vehicles west, targets east, threats between, some with keep-out discs) over threats
 22 ... 4000 (4 vehicles x 2 targets) and teams 4 x 2 ... 64 x 16 (1000 threats), each row
 in a fresh process so that its peak memory (``ru_maxrss``) is its own; it prints the time
@@ -54,6 +57,19 @@ def median_s(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
+def median_process_s(cmd: list[str], repeats: int) -> tuple[float, float]:
+    """Medians of a command's wall time and of its CPU time (user + system, from the
+    children's rusage: less sensitive than the wall to other jobs on the machine)."""
+    wall, cpu = [], []
+    for _ in range(repeats):
+        r0, t0 = resource.getrusage(resource.RUSAGE_CHILDREN), time.perf_counter()
+        subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True)
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(r1.ru_utime - r0.ru_utime + r1.ru_stime - r0.ru_stime)
+    return statistics.median(wall), statistics.median(cpu)
+
+
 def bundled(args: argparse.Namespace) -> None:
     from gcs_planner.plan import plan_mission
     from gcs_planner.scenario import bundled_scenarios, load_scenario
@@ -63,13 +79,14 @@ def bundled(args: argparse.Namespace) -> None:
 
     run(sys.executable, "-m", "compileall", "-q", "gcs_planner")  # as an install leaves it
     bare = median_s(lambda: run(sys.executable, "-c", "pass"), args.repeats)
-    floor = median_s(lambda: run(sys.executable, "-c", IMPORT_FLOOR), args.repeats)
+    floor, floor_cpu = median_process_s([sys.executable, "-c", IMPORT_FLOOR], args.repeats)
     print(f"solver {args.solver}, medians of {args.repeats} runs, the package's bytecode compiled; "
           f"baselines: bare interpreter start {bare * 1e3:.0f} ms, the import floor "
-          f"(python -c '{IMPORT_FLOOR}') {floor * 1e3:.0f} ms\n")
+          f"(python -c '{IMPORT_FLOOR}') {floor * 1e3:.0f} ms, {floor_cpu * 1e3:.0f} ms of CPU\n")
     print("| scenario | threats | vehicles x targets | routes (ms) | assignment (ms) | core total (ms) "
-          "| core CPU (ms) | CLI process (ms) | CLI / bare start | CLI less the import floor (ms) |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "| core CPU (ms) | CLI process (ms) | CLI CPU (ms) | CLI / bare start | CLI less the import floor (ms) "
+          "| CLI CPU less the floor's (ms) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for path in bundled_scenarios():
         sc = load_scenario(path)
         plan_mission(sc, solver=args.solver)  # warm: first-call costs are not planning
@@ -82,13 +99,14 @@ def bundled(args: argparse.Namespace) -> None:
             cpu.append(time.process_time() - c0)
 
         core = median_s(once, args.repeats)
-        cli = median_s(lambda p=path: run(sys.executable, "-m", "gcs_planner", "plan", str(p),
-                                          "--json", "--solver", args.solver), args.repeats)
+        cli, cli_cpu = median_process_s([sys.executable, "-m", "gcs_planner", "plan", str(path),
+                                         "--json", "--solver", args.solver], args.repeats)
         routes = statistics.median(s["routes"] for s in stages)
         assign = statistics.median(s["assignment"] for s in stages)
         print(f"| {sc.name} | {len(sc.threats)} | {len(sc.vehicles)} x {len(sc.targets)} | "
               f"{routes:.1f} | {assign:.1f} | {core * 1e3:.1f} | {statistics.median(cpu) * 1e3:.1f} "
-              f"| {cli * 1e3:.0f} | {cli / bare:.1f} | {(cli - floor) * 1e3:.0f} |")
+              f"| {cli * 1e3:.0f} | {cli_cpu * 1e3:.0f} | {cli / bare:.1f} | {(cli - floor) * 1e3:.0f} "
+              f"| {(cli_cpu - floor_cpu) * 1e3:.0f} |")
 
 
 def one_row(spec: str, repeats: int, solver: str) -> None:
