@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import functools
 import json
-import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -75,10 +74,6 @@ def check_output_file(path: Path) -> None:
 
 class _Group(click.Group):
     def main(self, *args: Any, **kwargs: Any) -> Any:  # one-line usage errors, exit 2
-        # the scenario's models use no pydantic plugin: spare the command the search of every
-        # installed package's entry points that pydantic makes for them (a user's own
-        # setting of the variable stands)
-        os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
         try:
             return super().main(*args, standalone_mode=False, **kwargs)
         except click.exceptions.Exit as e:
