@@ -716,7 +716,7 @@ class RouteSearch:
             w = np.empty((len(path), 2))
             w[0], w[1:-1], w[-1] = self.start, self.graph.nodes[path[1:-1]], self.tree.goal
             d = w[1:] - w[:-1]
-            length = float(np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]).sum())
+            length = float(np.sqrt((d * d).sum(axis=1)).sum())
             self._routes.append(Route(w, float(cost), length))
         return self._routes[:k]
 
