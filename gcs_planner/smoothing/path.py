@@ -111,7 +111,7 @@ class Path:
             for i in range(len(self.lengths))
         ]
 
-    @property
+    @cached_property
     def length_m(self) -> float:
         """Exact length of the path (the length used for timing)."""
         return math.fsum(self.lengths.tolist())
