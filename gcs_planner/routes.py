@@ -109,13 +109,9 @@ class RouteGraph:
     @cached_property
     def _csr(self) -> csr_matrix:
         """The usable edges, both ways, as a CSR matrix over the graph nodes."""
-        n = len(self.nodes)
         u, v = self.edges[:, 0], self.edges[:, 1]
         w = np.maximum(self.edge_cost, 1e-12)  # csgraph reads an explicit 0 as no edge
-        m = csr_matrix((np.concatenate([w, w]), (np.concatenate([u, v]), np.concatenate([v, u]))),
-                       shape=(n, n))
-        m.sort_indices()
-        return m
+        return _csr(np.concatenate([u, v]), np.concatenate([v, u]), np.concatenate([w, w]), len(self.nodes))
 
     @cached_property
     def _adjacency(self) -> list[list[tuple[int, float]]]:
@@ -153,6 +149,41 @@ class RouteGraph:
     @cached_property
     def _cell_cache(self) -> dict[tuple[float, float], int]:
         return {}
+
+    def locate(self, points: np.ndarray) -> None:
+        """Find the cells of many points, their keep-out discs and their joins at once, for
+        :meth:`cell_index`, :meth:`discs_around` and :func:`_joins` to look up: one k-d tree
+        query and one cost evaluation instead of one per start and target."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        keys = [(float(x), float(y)) for x, y in pts.tolist()]
+        if self._site_tree is not None:
+            x0, y0, x1, y1 = self.inner
+            q = np.column_stack([np.minimum(np.maximum(pts[:, 0], x0), x1), np.minimum(np.maximum(pts[:, 1], y0), y1)])
+            for key, cell in zip(keys, self._site_tree.query(q)[1].tolist(), strict=True):
+                self._cell_cache.setdefault(key, int(cell))
+        d = np.linalg.norm(self.keepouts[None, :, :2] - pts[:, None, :], axis=2)
+        for key, row in zip(keys, d, strict=True):
+            if key not in self._disc_cache:
+                idx = np.flatnonzero(row < self.keepouts[:, 2])
+                self._disc_cache[key] = (idx, row[idx])
+        # and their joins to their cells' corners (:func:`_joins`) where no disc is relaxed,
+        # measured and costed all together (the integrated exposure's sub-segments depend on
+        # the batch: those are costed per point, as _joins does)
+        plain = self.keepouts[:, 2].tobytes()
+        todo = [i for i, key in enumerate(keys) if (*key, plain) not in self._join_cache]
+        if not todo or self.exposure != "midpoint":
+            return
+        corners = [self.corners(self.cell_index(pts[i])) for i in todo]
+        owner = np.repeat(np.arange(len(todo)), [len(c) for c in corners])
+        ends = np.concatenate(corners)
+        a, b = pts[todo][owner], self.nodes[ends]
+        ok = _clear_of(a, b, self.keepouts)
+        cost = self.cost(a[ok], b[ok])
+        owner, ends = owner[ok], ends[ok]
+        split = np.searchsorted(owner, np.arange(len(todo) + 1))
+        for j, i in enumerate(todo):
+            self._join_cache.setdefault((*keys[i], plain), (ends[split[j]: split[j + 1]],
+                                                           cost[split[j]: split[j + 1]]))
 
     @cached_property
     def _join_cache(self) -> dict[tuple, tuple[np.ndarray, np.ndarray]]:
@@ -238,11 +269,25 @@ def edge_costs(
 # ---------------------------------------------------------------------- voronoi
 
 
+def _unique_rows(a: np.ndarray, return_inverse: bool = False):
+    """The distinct rows of an ``(n, 2)`` array, sorted (``np.unique(a, axis=0)``, which
+    sorts a structured view: many times slower on the few hundred rows of a graph)."""
+    order = np.lexsort((a[:, 1], a[:, 0]))
+    rows = a[order]
+    first = np.ones(len(a), bool)
+    first[1:] = (rows[1:] != rows[:-1]).any(axis=1)
+    if not return_inverse:
+        return rows[first]
+    inverse = np.empty(len(a), dtype=np.intp)
+    inverse[order] = np.cumsum(first) - 1
+    return rows[first], inverse
+
+
 def _unique_sites(threats: tuple[Threat, ...]) -> np.ndarray:
     if not threats:
         return np.zeros((0, 2))
     xy = np.array([[t.x, t.y] for t in threats], dtype=float)
-    return np.unique(np.round(xy, 6), axis=0)
+    return _unique_rows(np.round(xy, 6))
 
 
 def voronoi_segments(sites: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
@@ -337,7 +382,7 @@ def _boundary_segments(points: np.ndarray, box: tuple[float, float, float, float
     x0, y0, x1, y1 = box
     w, h = x1 - x0, y1 - y0
     corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
-    p = np.unique(np.vstack([corners, points]), axis=0)  # snapped: exactly on the box
+    p = _unique_rows(np.vstack([corners, points]))  # snapped: exactly on the box
     s = np.where(p[:, 1] == y0, p[:, 0] - x0,
         np.where(p[:, 0] == x1, w + p[:, 1] - y0,
         np.where(p[:, 1] == y1, w + h + x1 - p[:, 0], 2 * w + h + y1 - p[:, 1])))
@@ -365,24 +410,25 @@ def build_route_graph(
     ends = ridges.reshape(-1, 2)
     on_box = (ends[:, 0] == x0) | (ends[:, 0] == x1) | (ends[:, 1] == y0) | (ends[:, 1] == y1)
     boundary = _boundary_segments(ends[on_box], inner)
-    if len(sites):  # each boundary piece lies in the cell of the site nearest its midpoint
-        boundary_sites = cKDTree(sites).query(boundary.mean(axis=1))[1]
+    site_tree = cKDTree(sites) if len(sites) else None
+    if site_tree is not None:  # each boundary piece lies in the cell of the site nearest its midpoint
+        boundary_sites = site_tree.query(boundary.mean(axis=1))[1]
     else:
         boundary_sites = np.zeros(len(boundary), int)
     segments = np.concatenate([ridges, boundary])
 
-    nodes, inverse = np.unique(np.round(segments.reshape(-1, 2), 6), axis=0, return_inverse=True)
+    nodes, inverse = _unique_rows(np.round(segments.reshape(-1, 2), 6), return_inverse=True)
     seg_nodes = inverse.reshape(-1, 2)
     # the corners of each site's cell: the ends of the segments on its boundary
     owner = np.concatenate([ridge_sites[:, 0], ridge_sites[:, 1], boundary_sites])
     ends_of = np.concatenate([seg_nodes[: len(ridges)], seg_nodes[: len(ridges)], seg_nodes[len(ridges):]])
     n_cells = max(len(sites), 1)
-    pairs = np.unique(np.column_stack([np.repeat(owner, 2), ends_of.ravel()]), axis=0)
+    pairs = _unique_rows(np.column_stack([np.repeat(owner, 2), ends_of.ravel()]))
     split = np.searchsorted(pairs[:, 0], np.arange(n_cells + 1))
     cell_nodes = tuple(pairs[split[i]: split[i + 1], 1] for i in range(n_cells))
 
     edges = seg_nodes[seg_nodes[:, 0] != seg_nodes[:, 1]]
-    edges = np.unique(np.sort(edges, axis=1), axis=0)
+    edges = _unique_rows(np.sort(edges, axis=1))
     all_segments = edges
     keepouts = np.array(
         [[t.x, t.y, t.radius_m + clearance_m] for t in scenario.threats if t.radius_m > 0]
@@ -394,7 +440,7 @@ def build_route_graph(
     threat_power = np.array([t.power for t in scenario.threats])
     weights = (scenario.weights.exposure, scenario.weights.length)
     cost = edge_costs(nodes[edges[:, 0]], nodes[edges[:, 1]], threat_xy, threat_power, weights, exposure)
-    return RouteGraph(
+    graph = RouteGraph(
         nodes=nodes,
         edges=edges,
         edge_cost=cost,
@@ -410,6 +456,8 @@ def build_route_graph(
         cell_nodes=cell_nodes,
         all_segments=all_segments,
     )
+    graph.__dict__["_site_tree"] = site_tree  # its cached tree: the one built here
+    return graph
 
 
 def _clear_of(a: np.ndarray, b: np.ndarray, discs: np.ndarray) -> np.ndarray:
@@ -497,19 +545,19 @@ class _TargetTree:
         self.graph, self.goal, self.g = graph, goal, n
         corners, w = _joins(graph, goal, goal)
         base = graph._csr
-        m = csr_matrix(
-            (np.concatenate([base.data, np.maximum(w, 1e-12), np.maximum(w, 1e-12)]),
-             (np.concatenate([np.repeat(np.arange(n), np.diff(base.indptr)), np.full(len(w), n), corners]),
-              np.concatenate([base.indices, corners, np.full(len(w), n)]))),
-            shape=(n + 1, n + 1))
-        m.sort_indices()
+        m = _csr(np.concatenate([np.repeat(np.arange(n), np.diff(base.indptr)), np.full(len(w), n), corners]),
+                 np.concatenate([base.indices, corners, np.full(len(w), n)]),
+                 np.concatenate([base.data, np.maximum(w, 1e-12), np.maximum(w, 1e-12)]), n + 1)
         self.m = m
         self.keys = np.repeat(np.arange(n + 1), np.diff(m.indptr)) * (n + 2) + m.indices
         dist, pred = dijkstra(m, indices=n, return_predecessors=True)
         self.dist, self.parent = dist, pred
         # pre-order intervals of the tree
+        if n < _SMALL_TREE:
+            self.tin, self.size = _intervals_small(pred, n)
+            return
         reached = np.flatnonzero(pred >= 0)
-        tree = csr_matrix((np.ones(len(reached)), (pred[reached], reached)), shape=(n + 1, n + 1))
+        tree = _csr(pred[reached], reached, np.ones(len(reached)), n + 1)
         order = depth_first_order(tree, n, directed=True, return_predecessors=False)
         tin = np.full(n + 2, -1, dtype=np.int64)
         tin[order] = np.arange(len(order))
@@ -561,6 +609,43 @@ class _TargetTree:
     @cached_property
     def parent_list(self) -> list[int]:
         return self.parent.tolist()
+
+
+def _csr(rows: np.ndarray, cols: np.ndarray, data: np.ndarray, n: int) -> csr_matrix:
+    """The ``(n, n)`` CSR matrix of distinct entries ``(rows[i], cols[i]) = data[i]``, its
+    indices sorted, built from its three arrays (what ``csr_matrix((data, (rows, cols)))``
+    then ``sort_indices`` give, without scipy's COO conversion: most of a small graph's cost)."""
+    order = np.lexsort((cols, rows))
+    indptr = np.zeros(n + 1, dtype=np.int32)
+    np.cumsum(np.bincount(rows, minlength=n), out=indptr[1:])
+    return csr_matrix((data[order], cols[order].astype(np.int32), indptr), shape=(n, n))
+
+
+#: Below this many nodes a shortest-path tree's pre-order intervals come from one walk in
+#: Python (the vectorised way's fixed cost, a CSR matrix and a pass per tree level, is more).
+_SMALL_TREE = 512
+
+
+def _intervals_small(pred: np.ndarray, root: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(tin, size)`` of :class:`_TargetTree` by a depth-first walk (children in increasing
+    order, as ``depth_first_order`` visits them): the same arrays, for small trees."""
+    parent = pred.tolist()
+    children: list[list[int]] = [[] for _ in parent]
+    for v, u in enumerate(parent):
+        if u >= 0:
+            children[u].append(v)
+    order: list[int] = []
+    stack = [root]
+    while stack:
+        v = stack.pop()
+        order.append(v)
+        stack.extend(reversed(children[v]))
+    size_l = [0] * (len(parent) + 1)
+    for v in reversed(order):
+        size_l[v] = 1 + sum(size_l[c] for c in children[v])
+    tin = np.full(len(parent) + 1, -1, dtype=np.int64)
+    tin[order] = np.arange(len(order))
+    return tin, np.array(size_l, dtype=np.int64)
 
 
 def _depths(pred: np.ndarray, root: int) -> np.ndarray:
@@ -631,7 +716,7 @@ class RouteSearch:
             w = np.empty((len(path), 2))
             w[0], w[1:-1], w[-1] = self.start, self.graph.nodes[path[1:-1]], self.tree.goal
             d = w[1:] - w[:-1]
-            length = float(np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]).sum())
+            length = float(np.sqrt((d * d).sum(axis=1)).sum())
             self._routes.append(Route(w, float(cost), length))
         return self._routes[:k]
 
@@ -714,7 +799,7 @@ class RouteSearch:
         ub = np.full(n_spur, np.inf)
         np.minimum.at(ub, row[valid], lb[valid])
         best = np.lexsort((lb, row))
-        best = best[np.r_[True, row[best][1:] != row[best][:-1]]]
+        best = best[np.concatenate(([True], row[best][1:] != row[best][:-1]))]
         row, u, lb, valid = row[best], u[best], lb[best], valid[best]
         for i, uu, c, ok in zip(row.tolist(), u.tolist(), lb.tolist(), valid.tolist(), strict=True):
             self._count += 1
@@ -896,7 +981,7 @@ def _batch_spurs(searches: list[RouteSearch]) -> None:
     ub = np.full(len(flat), np.inf)
     np.minimum.at(ub, spur_id[valid], lb[valid])
     best = np.lexsort((lb, spur_id))
-    best = best[np.r_[True, spur_id[best][1:] != spur_id[best][:-1]]]
+    best = best[np.concatenate(([True], spur_id[best][1:] != spur_id[best][:-1]))]
     # queue them as RouteSearch._spurs does, one search after another (``best`` is sorted
     # by search): the k-th entry of a search gets its counter plus k
     qb = eq[best]

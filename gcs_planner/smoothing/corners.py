@@ -61,6 +61,18 @@ def _transition(beta: np.ndarray, radius: float, d: np.ndarray) -> tuple[np.ndar
     return foot, radius * (beta + 4.0 * phi) - 2.0 * foot, phi
 
 
+def _transition1(beta: float, radius: float, d: float) -> tuple[float, float, float]:
+    """:func:`_transition` of one corner in scalar maths (a route has a few corners: numpy's
+    per-call overhead on such tiny arrays is most of their cost)."""
+    alpha = 0.5 * (math.pi - beta)
+    h = min(d * math.sin(alpha), radius)
+    hr = h + radius
+    s = math.sqrt(max(4.0 * radius * radius - hr * hr, 0.0))
+    phi = math.atan2(s, hr)
+    foot = d * math.cos(alpha) + s
+    return foot, radius * (beta + 4.0 * phi) - 2.0 * foot, phi
+
+
 def _bracketed_root(f: Callable[[float], float], a: float, b: float, xtol: float) -> float:
     """A root of ``f`` in the bracket ``[a, b]`` (``f(a)``, ``f(b)`` of opposite signs), to
     ``xtol``, from ``a``'s side (where ``f`` has ``f(a)``'s sign): regula falsi with the
@@ -218,7 +230,8 @@ def _corners(u: np.ndarray, radius: float) -> _Corners:
     """Every corner of a route at once (unit legs ``u``, ``(n, 2)``).
 
     Each root of the excess is bracketed within ``1e-6 R`` from :func:`_root_table` (or on
-    the whole ``[R, d_max]`` where that bracket misses it) and found by :func:`_illinois`.
+    the whole ``[R, d_max]`` where that bracket misses it) and found by regula falsi with
+    the Illinois step (:func:`_illinois1`, one corner at a time in scalar maths).
     """
     u1, u2 = u[:-1], u[1:]
     cross = u1[:, 0] * u2[:, 1] - u1[:, 1] * u2[:, 0]
@@ -226,25 +239,57 @@ def _corners(u: np.ndarray, radius: float) -> _Corners:
     beta = np.arctan2(np.abs(cross), dot)
     sign = np.where(cross >= 0.0, 1.0, -1.0)
     d_max = _d_max_of(beta, radius)
+    guess = (radius * np.interp(beta, *_root_table())).tolist()
+    root, foot_root = [], []
     # roots of the excess in [R, d_max] (decreasing in d), as _root_d
-    lo = np.full(len(beta), radius)
-    e_lo = _transition(beta, radius, lo)[1]
-    e_hi = _transition(beta, radius, d_max)[1]
-    root = np.where(beta < _TINY_TURN, d_max, np.where(e_hi >= 0.0, d_max, np.where(e_lo <= 0.0, radius, np.nan)))
-    todo = np.flatnonzero(np.isnan(root))
-    if len(todo):
-        b, a, c, fa, fc = beta[todo], lo[todo], d_max[todo], e_lo[todo], e_hi[todo]
-        guess = radius * np.interp(b, *_root_table())
-        near = np.isfinite(guess)
-        ga = np.clip(guess - _ROOT_BRACKET * radius, a, c)
-        gc = np.clip(guess + _ROOT_BRACKET * radius, a, c)
-        fga, fgc = _transition(b, radius, ga)[1], _transition(b, radius, gc)[1]
-        near &= (fga > 0.0) & (fgc < 0.0)  # the narrow bracket holds the root
-        a, c = np.where(near, ga, a), np.where(near, gc, c)
-        fa, fc = np.where(near, fga, fa), np.where(near, fgc, fc)
-        root[todo] = _illinois(b, radius, a, c, fa, fc)
-    foot_root = _transition(beta, radius, root)[0]
-    return _Corners(beta, sign, d_max, root, foot_root, radius)
+    for b, hi, g in zip(beta.tolist(), d_max.tolist(), guess, strict=True):
+        if b < _TINY_TURN:
+            d = hi
+            root.append(d)
+            foot_root.append(_transition1(b, radius, d)[0])
+            continue
+        bracket = None
+        if math.isfinite(g):  # the narrow bracket, where it holds the root
+            ga = min(max(g - _ROOT_BRACKET * radius, radius), hi)
+            gc = min(max(g + _ROOT_BRACKET * radius, radius), hi)
+            fga, fgc = _transition1(b, radius, ga)[1], _transition1(b, radius, gc)[1]
+            if fga > 0.0 and fgc < 0.0:  # then (decreasing) the excess is > 0 at R, < 0 at d_max
+                bracket = ga, gc, fga, fgc
+        if bracket is not None:
+            d = _illinois1(b, radius, *bracket)
+        else:
+            e_hi = _transition1(b, radius, hi)[1]
+            e_lo = _transition1(b, radius, radius)[1]
+            if e_hi >= 0.0:
+                d = hi
+            elif e_lo <= 0.0:
+                d = radius
+            else:
+                d = _illinois1(b, radius, radius, hi, e_lo, e_hi)
+        root.append(d)
+        foot_root.append(_transition1(b, radius, d)[0])
+    return _Corners(beta, sign, d_max, np.array(root), np.array(foot_root), radius)
+
+
+def _illinois1(beta: float, radius: float, a: float, c: float, fa: float, fc: float) -> float:
+    """:func:`_illinois` for one corner (scalar maths, the same steps and tolerances)."""
+    x = a
+    side = 0.0
+    for _ in range(100):
+        prev = x
+        x = min(max((a * fc - c * fa) / (fc - fa), a), c)
+        fx = _transition1(beta, radius, x)[1]
+        if fx > 0.0:  # the root lies above x: x becomes the lower end
+            if side == 1.0:
+                fc *= 0.5  # the same end moved twice: halve the other's value
+            a, fa, side = x, fx, 1.0
+        else:
+            if side == -1.0:
+                fa *= 0.5
+            c, fc, side = x, fx, -1.0
+        if c - a <= 1e-13 * radius or abs(x - prev) <= 1e-14 * max(x, radius):
+            break
+    return x
 
 
 def _fit(c: _Corners, i: int, cap: float, radius: float) -> tuple[float, float, float]:
@@ -267,8 +312,10 @@ def _fit(c: _Corners, i: int, cap: float, radius: float) -> tuple[float, float, 
         # refine towards the root, up to where the footprint reaches the cap
         nb = g + (1 if exc[g] > 0 else -1)
 
+        b = float(beta)
+
         def over(x: float) -> float:
-            return float(_transition(beta, radius, np.float64(x))[0]) - cap
+            return _transition1(b, radius, float(x))[0] - cap
 
         if 0 <= nb < _GRID and not ok[nb] and over(d_grid[g]) <= 0.0 < over(d_grid[nb]):
             d = _bracketed_root(over, float(d_grid[g]), float(d_grid[nb]), 1e-12 * radius)
@@ -286,9 +333,10 @@ def _fit(c: _Corners, i: int, cap: float, radius: float) -> tuple[float, float, 
     return d, d_lo, d_hi
 
 
-def _clean(w: np.ndarray, scale: float) -> np.ndarray:
-    """Drop repeated waypoints (legs shorter than ``1e-9 * scale``)."""
-    if (np.linalg.norm(np.diff(w, axis=0), axis=1) > 1e-9 * scale).all():
+def _clean(w: np.ndarray, scale: float, lens: np.ndarray | None = None) -> np.ndarray:
+    """Drop repeated waypoints (legs shorter than ``1e-9 * scale``; ``lens``: the legs'
+    lengths, when known)."""
+    if ((np.linalg.norm(np.diff(w, axis=0), axis=1) if lens is None else lens) > 1e-9 * scale).all():
         return w  # none repeated
     keep = [0]
     for i in range(1, len(w)):
@@ -299,7 +347,8 @@ def _clean(w: np.ndarray, scale: float) -> np.ndarray:
     return w[keep]
 
 
-def _plan(w: np.ndarray, radius: float) -> tuple[_Corners, list[float], int | None]:
+def _plan(w: np.ndarray, radius: float,
+          legs: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[_Corners, list[float], int | None]:
     """Per-corner caps on the footprint from the leg lengths; or a leg too short for them.
 
     Each leg is shared by the transitions at its two ends. A leg long enough for both
@@ -307,11 +356,12 @@ def _plan(w: np.ndarray, radius: float) -> tuple[_Corners, list[float], int | No
     above their smallest possible footprints, in proportion to what each lacks. When
     even the smallest footprints do not fit, returns the index of that leg. (The smallest
     footprints are never above the roots', so a leg with room to spare for both roots
-    needs no look at them.)
+    needs no look at them.) ``legs``: the legs and their lengths, when known.
     """
-    legs = np.diff(w, axis=0)
-    lens = np.linalg.norm(legs, axis=1)
-    u = legs / lens[:, None]
+    d, lens = (np.diff(w, axis=0), None) if legs is None else legs
+    if lens is None:
+        lens = np.linalg.norm(d, axis=1)
+    u = d / lens[:, None]
     corners = _corners(u, radius)
     want = [0.0, *corners.foot_root.tolist(), 0.0]
     spare = 1e-9 * radius  # far above the rounding of the sums below
@@ -379,20 +429,25 @@ def smooth(waypoints: np.ndarray, turn_radius_m: float) -> Path:
         raise ValueError(f"turn_radius_m must be positive and finite, got {turn_radius_m}")
     if len(w) == 0 or not np.isfinite(w).all():
         raise ValueError("waypoints must be a non-empty (n, 2) array of finite numbers")
-    route_length = math.fsum(np.linalg.norm(np.diff(w, axis=0), axis=1).tolist())
+    legs = np.diff(w, axis=0)
+    lens = np.linalg.norm(legs, axis=1)
+    route_length = math.fsum(lens.tolist())
     scale = max(radius, float(np.abs(w).max()), route_length)
-    w = _clean(w, scale)
+    cleaned = _clean(w, scale, lens)
+    known = (legs, lens) if cleaned is w else None  # the legs, unless _clean dropped some
+    w = cleaned
     if len(w) == 1:
         return Path.from_segments([Segment(w[0], 0.0, 0.0, 0.0)])
     while True:
-        corners, caps, short_leg = _plan(w, radius)
+        corners, caps, short_leg = _plan(w, radius, known)
         if short_leg is None:
             break
         w = _collapse(w, short_leg, scale)
+        known = None
     if len(w) == 1:  # a route back to its start with legs shorter than any turn
         return Path.from_segments([Segment(w[0], 0.0, 0.0, 0.0)])
     d = _choose(corners, caps, radius)
-    path = _build(w, corners, d, radius)
+    path = _build(w, corners, d, radius, known)
     short = route_length - math.fsum(path.lengths.tolist())
     if short > 1e-9 * route_length:
         return Path.from_segments(_make_up(path.segments(), short, radius))
@@ -436,12 +491,14 @@ def _balance(corners: _Corners, fits: list[tuple[float, float, float]], radius: 
     return at(lam).tolist()
 
 
-def _build(w: np.ndarray, corners: _Corners, d: list[float], radius: float) -> Path:
+def _build(w: np.ndarray, corners: _Corners, d: list[float], radius: float,
+           legs: tuple[np.ndarray, np.ndarray] | None = None) -> Path:
     """The path: straight leg pieces and each corner's three arcs (Fig. 4), vectorised
-    over the corners (zero-length pieces kept)."""
-    legs = np.diff(w, axis=0)
-    lens = np.linalg.norm(legs, axis=1)
-    u = legs / lens[:, None]
+    over the corners (zero-length pieces kept). ``legs``: the legs and their lengths, when known."""
+    diff, lens = (np.diff(w, axis=0), None) if legs is None else legs
+    if lens is None:
+        lens = np.linalg.norm(diff, axis=1)
+    u = diff / lens[:, None]
     th = np.arctan2(u[:, 1], u[:, 0])
     foot, _, phi = _transition(corners.beta, radius, np.asarray(d, dtype=float))
     feet = np.concatenate([[0.0], foot, [0.0]])
