@@ -276,6 +276,7 @@ def verified_upload_task(
 
     yield from wait_ready()
     up, outcome = None, None
+    timed_out_once = False
     for attempt in range(opts.attempts):
         was_booting = link.booting
         up = Upload(items, vid, ident.component_id, opts.timing, mission_type)
@@ -291,6 +292,12 @@ def verified_upload_task(
             report("busy", 0, 1)
             yield WaitFor(lambda: link.closed, PX4_BUSY_WAIT_S)
             continue
+        if (outcome.result is Result.TIMEOUT and up.highest_requested < 0 and not timed_out_once
+                and _heard(link) and attempt + 1 < opts.attempts):
+            # every MISSION_COUNT, or every answer, lost while the vehicle is still heard:
+            # at 20 % loss each way six tries all fail once in 500 transfers. Once more.
+            timed_out_once = True
+            continue
         if (outcome.result is Result.REJECTED and outcome.ack == MAV_MISSION_OPERATION_CANCELLED
                 and up.highest_requested < 0 and attempt + 1 < opts.attempts):
             # a vehicle back from a dropout cancels the upload it abandoned, and that ACK can
@@ -304,6 +311,11 @@ def verified_upload_task(
     down = Download(vid, ident.component_id, opts.timing, mission_type)
     got = yield Run(link, down, on_progress=lambda d, t: report("verify", d, t))
     resends += down.resends
+    if got.result is Result.TIMEOUT and not down.items and _heard(link):
+        # the request list, or its every answer, lost on a live link (as above): once more
+        down = Download(vid, ident.component_id, opts.timing, mission_type)
+        got = yield Run(link, down, on_progress=lambda d, t: report("verify", d, t))
+        resends += down.resends
     if not got.ok:
         why = f"uploaded but not verified: {got.message}"
         if not outcome.ok:
@@ -330,6 +342,17 @@ def verified_upload_task(
         yield from _fail(link, vid, ident.autopilot, why, opts, mission_type)
     report("verified", len(items), len(items))
     return resends
+
+
+#: A vehicle whose HEARTBEAT came this recently is still there (seconds).
+HEARD_S = 3.0
+
+
+def _heard(link: Link) -> bool:
+    """The vehicle still talks on ``link``: a transfer that went silent met loss, not a
+    vehicle gone (which the retry would only make slower to report)."""
+    age = link.heartbeat_age_s
+    return not link.closed and age is not None and age < HEARD_S
 
 
 def _fail(link: Link, vid: int, autopilot: Autopilot, why: str, opts: UploadOptions,

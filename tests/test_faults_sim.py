@@ -12,6 +12,7 @@ exactly the plan (read from the mock's own storage), and a mixed mission is repo
 from __future__ import annotations
 
 import pytest
+from pymavlink.dialects.v20 import common as mavlink
 
 from gcs_planner.link import LinkError
 from gcs_planner.mission import Autopilot
@@ -258,3 +259,46 @@ def test_px4_busy_sending_its_list_to_another_ground_station_is_waited_out_not_f
     assert "busy" in phases and world.t - t0 >= PX4_BUSY_WAIT_S
     assert world.fleet.autopilots[1].server.outcomes.count(ServerOutcome.UPLOAD_REFUSED) == 1
     assert holds(world.fleet, 1, items, Autopilot.PX4)
+
+
+# ------------------------------------------------------------------ every first message lost
+
+def drop_up(world: SimWorld, vehicle_id: int, msg_id: int, count: int | None) -> list[float]:
+    """Lose the first ``count`` (None: every) datagram of MAVLink message ``msg_id`` sent up to
+    ``vehicle_id``; returns the times of those sent (lost or not)."""
+    line, sent = world._up[vehicle_id], []
+    push = line.push
+
+    def lossy(datagram, now):
+        if datagram[0] == 0xFD and int.from_bytes(datagram[7:10], "little") == msg_id:
+            sent.append(now)
+            if count is None or len(sent) <= count:
+                return
+        push(datagram, now)
+
+    line.push = lossy
+    return sent
+
+
+@pytest.mark.parametrize("what", ["MISSION_COUNT", "MISSION_REQUEST_LIST"])
+def test_a_transfer_whose_first_message_is_lost_six_times_is_tried_once_more_while_the_vehicle_is_heard(
+        scenario, what):
+    """Six tries over the 9 s give-up all fail once in 500 transfers at 20 % loss each way
+    (seen in the paper flight): with the vehicle's heartbeat still coming, the upload (or the
+    verifying download) starts again once, and verifies."""
+    items = synthetic_items(8, scenario.origin)
+    world, (link,) = world_of(1)
+    sent = drop_up(world, 1, getattr(mavlink, f"MAVLINK_MSG_ID_{what}"), 6)
+    result = upload(link, items)
+    assert check_upload_outcome(world.fleet, 1, items, [], result) == "verified", result
+    assert len(sent) >= 7  # the six lost, then the next try's
+
+
+def test_a_vehicle_that_never_answers_a_download_fails_after_the_second(scenario):
+    items = synthetic_items(8, scenario.origin)
+    world, (link,) = world_of(1)
+    sent = drop_up(world, 1, mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_LIST, None)
+    t0 = world.t
+    result = upload(link, items)
+    assert isinstance(result, LinkError) and "no answer to the mission download for 9 s" in result.reason
+    assert len(sent) == 12 and 18.0 <= world.t - t0 < 18.0 + 2.0  # two downloads of six tries
