@@ -50,13 +50,13 @@ import numpy as np
 import pymap3d
 
 from .errors import PlanningError
+from .hold import hold_centre, hold_radius
 from .mission import (
     CMD_FENCE_CIRCLE_EXCLUSION,
     CMD_FENCE_POLYGON_INCLUSION,
     CMD_RALLY_POINT,
     FRAME,
     FRAME_GLOBAL_INT,
-    HOLD_RADIUS_FACTOR,
     MISSION_TYPE_FENCE,
     MISSION_TYPE_RALLY,
     Autopilot,
@@ -158,10 +158,9 @@ def flown_parts(plan: Plan) -> list[tuple[int, str, np.ndarray, float]]:
     for vp in plan.assigned:
         assert vp.path is not None
         radius = vp.vehicle.turn_radius()
-        hold_r = loiter_radius(HOLD_RADIUS_FACTOR * radius)
+        hold_r = hold_radius(radius)
         path = vp.path.sample(waypoint_spacing(radius))
-        heading = float(vp.path.heading_at(0.0))
-        hold_c = path[0] + hold_r * np.array([math.sin(heading), -math.cos(heading)])
+        hold_c = hold_centre(path[0], float(vp.path.heading_at(0.0)), hold_r)
         out += [(vp.id, "start", vp.vehicle.position[None, :], 0.0),
                 (vp.id, "path", path, 0.0),
                 (vp.id, "hold loiter", hold_c[None, :], hold_r),

@@ -1,6 +1,6 @@
 """The synchronised start: every vehicle leaves its hold at its start point, at one instant.
 
-Each mission's hold loiter (:func:`.mission.hold_centre`) is a clockwise circle through the
+Each mission's hold loiter (:func:`hold_centre`) is a clockwise circle through the
 vehicle's start point along its start heading. A vehicle that leaves the circle there, its
 *exit*, is already on its planned path with the planned heading: leaving costs no turn,
 where leaving a loiter centred on the start costs up to half a lap, and a different amount
@@ -27,6 +27,36 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+#: Hold loiter radius in minimum turn radii: a circle flown at the full turn rate has no
+#: rate left to hold it in wind or in a gust, and drifts outward (so would the push timing).
+HOLD_RADIUS_FACTOR = 1.35
+
+
+def loiter_radius(turn_radius_m: float) -> float:
+    """Loiter radius no tighter than R, rounded up so ArduPilot stores it exactly.
+
+    ArduPilot keeps a loiter radius above 255 m in units of 10 m.
+    """
+    r = math.ceil(turn_radius_m)
+    return float(r if r <= 255 else 10 * math.ceil(r / 10))
+
+
+def hold_radius(turn_radius_m: float) -> float:
+    """The hold loiter's radius for a vehicle of minimum turn radius ``turn_radius_m``."""
+    return loiter_radius(HOLD_RADIUS_FACTOR * turn_radius_m)
+
+
+def hold_centre(start: np.ndarray, heading_rad: float, radius_m: float) -> np.ndarray:
+    """Centre of the clockwise hold loiter that passes through ``start`` along ``heading_rad``.
+
+    The centre lies one loiter radius to the right of the start heading, so a vehicle on the
+    circle crosses its start point once a lap flying exactly the planned path's first
+    heading: leaving the loiter there costs no turn at all (the synchronised start of
+    this module pushes every vehicle at that point).
+    """
+    right = np.array([math.sin(heading_rad), -math.cos(heading_rad)])
+    return np.asarray(start, dtype=float) + radius_m * right
 
 TWO_PI = 2.0 * math.pi
 #: Seconds before the push flown at the mission's first airspeed (the airspeed has settled).

@@ -55,6 +55,7 @@ import numpy as np
 import pymap3d
 from pymavlink.dialects.v20 import common as mavlink
 
+from .hold import HOLD_RADIUS_FACTOR, hold_centre, hold_radius, loiter_radius  # noqa: F401 - HOLD_RADIUS_FACTOR: mission.X as before
 from .plan import Plan, VehiclePlan
 from .scenario import Origin
 
@@ -93,9 +94,6 @@ TAKEOFF_PITCH_DEG = 15.0
 #: Altitude of the takeoff item (m above home; ArduPlane's TKOFF_ALT default): the vehicle
 #: climbs the rest towards its start and round its hold loiter there.
 TAKEOFF_ALT_M = 50.0
-#: Hold loiter radius in minimum turn radii: a circle flown at the full turn rate has no
-#: rate left to hold it in wind or in a gust, and drifts outward (so would the push timing).
-HOLD_RADIUS_FACTOR = 1.35
 #: Airspeeds of successive legs closer than this share one DO_CHANGE_SPEED (m/s).
 SPEED_STEP_MPS = 0.1
 
@@ -296,27 +294,6 @@ def exit_acceptance_radius(hold_radius_m: float) -> float:
     return float(min(255, max(1, round(hold_radius_m / 2.0))))
 
 
-def loiter_radius(turn_radius_m: float) -> float:
-    """Loiter radius no tighter than R, rounded up so ArduPilot stores it exactly.
-
-    ArduPilot keeps a loiter radius above 255 m in units of 10 m.
-    """
-    r = math.ceil(turn_radius_m)
-    return float(r if r <= 255 else 10 * math.ceil(r / 10))
-
-
-def hold_centre(start: np.ndarray, heading_rad: float, radius_m: float) -> np.ndarray:
-    """Centre of the clockwise hold loiter that passes through ``start`` along ``heading_rad``.
-
-    The centre lies one loiter radius to the right of the start heading, so a vehicle on the
-    circle crosses its start point once a lap flying exactly the planned path's first
-    heading: leaving the loiter there costs no turn at all (the synchronised start of
-    :mod:`.hold` pushes every vehicle at that point).
-    """
-    right = np.array([math.sin(heading_rad), -math.cos(heading_rad)])
-    return np.asarray(start, dtype=float) + radius_m * right
-
-
 def simplify_collinear(points: np.ndarray, tol_rad: float = 1e-4) -> np.ndarray:
     """Drop interior points where the polyline goes straight on (heading change < tol)."""
     pts = np.asarray(points, dtype=float)
@@ -426,9 +403,9 @@ def vehicle_mission(
         # kilometres (through a keep-out disc, and the fence, on a high mission)
         add(CMD_TAKEOFF, vp.vehicle.position, z=min(alt, f32(TAKEOFF_ALT_M)), param1=TAKEOFF_PITCH_DEG)
     add(CMD_WAYPOINT, start, param2=accept)
-    hold_radius = loiter_radius(HOLD_RADIUS_FACTOR * radius)
-    centre = hold_centre(start, float(vp.path.heading_at(0.0)), hold_radius)
-    hold = add(CMD_LOITER_UNLIM, centre, param3=hold_radius)
+    hold_r = hold_radius(radius)
+    centre = hold_centre(start, float(vp.path.heading_at(0.0)), hold_r)
+    hold = add(CMD_LOITER_UNLIM, centre, param3=hold_r)
 
     def speed_item(airspeed: float) -> int:
         return add(CMD_CHANGE_SPEED, param1=0.0, param2=airspeed, param3=-1.0, param4=0.0)
@@ -439,7 +416,7 @@ def vehicle_mission(
     # the next waypoint; that leg ends here, where the vehicle is at the push, and the first
     # leg of the path then runs from the start point itself. Its acceptance radius is wide,
     # so that a vehicle a little past its start point at the push does not turn back for it.
-    add(CMD_WAYPOINT, start, param2=exit_acceptance_radius(hold_radius))
+    add(CMD_WAYPOINT, start, param2=exit_acceptance_radius(hold_r))
     for i in range(1, len(wps) - 1):
         add(CMD_WAYPOINT, wps[i], param2=accept)
         if wind_en is not None:
@@ -460,7 +437,7 @@ def vehicle_mission(
         tot_s=float(vp.arrival_s),
         hold_seq=hold,
         hold_centre_en=(float(centre[0]), float(centre[1])),
-        hold_radius_m=hold_radius,
+        hold_radius_m=hold_r,
         speed_seq=speed_seq,
         target_seq=target_seq,
         path_length_m=vp.path.length_m,

@@ -111,7 +111,8 @@ def _mark_closest(ax, plan: Plan, km: float) -> None:
         ax.plot(p.at_en[0] * km, p.at_en[1] * km, "x" if p.separated else "X", color=colour, ms=11,
                 mew=2, zorder=6, label=label if n == 0 else None)
         a, b = p.vehicles
-        ax.annotate(f"{a}-{b}: {p.horizontal_m:.0f} m h, {p.vertical_m:.0f} m v, t {p.t_s:.0f} s",
+        when = "in the holds" if p.in_hold else f"t {p.t_s:.0f} s"
+        ax.annotate(f"{a}-{b}: {p.horizontal_m:.0f} m h, {p.vertical_m:.0f} m v, {when}",
                     (p.at_en[0] * km, p.at_en[1] * km), textcoords="offset points",
                     xytext=(-60, 10 + 11 * (n % 3)), fontsize=7, color=colour)
 

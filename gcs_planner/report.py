@@ -79,8 +79,9 @@ def separation_text(rep: SeparationReport) -> Text:
     if rep.worst is not None:
         w = rep.worst
         a, b = w.vehicles
+        when = "in their holds" if w.in_hold else f"at t = {w.t_s:.1f} s"
         out.append(f"\nclosest pair {a}-{b}: {w.horizontal_m:.0f} m horizontally, "
-                   f"{w.vertical_m:.0f} m vertically at t = {w.t_s:.1f} s "
+                   f"{w.vertical_m:.0f} m vertically {when} "
                    f"({'separated' if w.separated else 'CONFLICT'})")
     if rep.conflicts:
         out.append(f"\n{len(rep.conflicts)} CONFLICT{'S' if len(rep.conflicts) > 1 else ''} "

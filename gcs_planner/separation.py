@@ -55,6 +55,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .errors import SeparationError
+from .hold import hold_centre, hold_radius
 from .scenario import Scenario, Separation
 from .smoothing import Path, elongate, smooth
 from .timing import elongated_tot
@@ -296,6 +297,34 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
 # --------------------------------------------------------------------------- the report
 
 
+def hold_circles(trajectories: Sequence[Trajectory], turn_radii_m: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    """Each vehicle's hold loiter before the synchronised start, as its mission flies it
+    (:func:`.hold.hold_centre`): centres ``(n, 2)`` and radii ``(n,)``."""
+    radii = np.array([hold_radius(r) for r in turn_radii_m], dtype=float)
+    centres = np.array([hold_centre(tr.path.start, float(tr.path.heading_at(0.0)), r)
+                        for tr, r in zip(trajectories, radii.tolist(), strict=True)]).reshape(-1, 2)
+    return centres, radii
+
+
+def with_holds(ca: ClosestApproaches, centres: np.ndarray, radii: np.ndarray) -> ClosestApproaches:
+    """``ca`` with each pair's closest approach in the holds where that is closer: the
+    vehicles circle unsynchronised before the push, so a pair may be at the nearest points of
+    its two circles (``max(0, d - r_a - r_b)``, or the gap inside when one holds within the
+    other). Such a pair's time is NaN (before t = 0) and its place the midpoint of the centres."""
+    if not len(ca.pairs):
+        return ca
+    a, b = ca.pairs[:, 0], ca.pairs[:, 1]
+    d = np.hypot(*(centres[a] - centres[b]).T)
+    ra, rb = radii[a], radii[b]
+    gap = np.maximum(0.0, np.maximum(d - ra - rb, np.abs(ra - rb) - d))
+    closer = gap < ca.horizontal_m
+    if not closer.any():
+        return ca
+    mid = 0.5 * (centres[a] + centres[b])
+    return ClosestApproaches(ca.pairs, np.where(closer, gap, ca.horizontal_m), np.where(closer, np.nan, ca.t_s),
+                             np.where(closer[:, None], mid, ca.at_en), ca.exact | closer)
+
+
 def margin(horizontal_m: float | np.ndarray, vertical_m: float | np.ndarray,
            minimum: Separation) -> np.ndarray:
     """How well a pair is separated: ``max(h / horizontal_m, v / vertical_m)``; ≥ 1 is separated."""
@@ -319,15 +348,22 @@ class PairSeparation:
     def separated(self) -> bool:
         return self.margin >= 1.0 - 1e-9
 
+    @property
+    def in_hold(self) -> bool:
+        """Closest while both circle their holds, before the synchronised start."""
+        return math.isnan(self.t_s)
+
     def describe(self) -> str:
         a, b = self.vehicles
+        when = "in their hold loiters, before the start" if self.in_hold else f"at t = {self.t_s:.1f} s"
         return (f"vehicles {a} and {b} come {self.horizontal_m:.0f} m apart horizontally and "
-                f"{self.vertical_m:.0f} m vertically at t = {self.t_s:.1f} s near "
+                f"{self.vertical_m:.0f} m vertically {when} near "
                 f"({self.at_en[0]:.0f}, {self.at_en[1]:.0f}) m")
 
     def to_dict(self) -> dict:
         return {"vehicles": list(self.vehicles), "horizontal_m": round(self.horizontal_m, 1),
-                "vertical_m": round(self.vertical_m, 1), "t_s": round(self.t_s, 2),
+                "vertical_m": round(self.vertical_m, 1),
+                "t_s": None if self.in_hold else round(self.t_s, 2),
                 "at": [round(self.at_en[0], 1), round(self.at_en[1], 1)],
                 "margin": round(self.margin, 3), "exact": self.exact}
 
@@ -686,6 +722,7 @@ def separate(
     vehicles = tuple(by_id[vp.id] for vp in vehicles)
     trajs = trajectories_of(vehicles, default_altitude_m=scenario.altitude_m)
     ca = closest_approaches(trajs, exact_below_m=EXACT_WITHIN_MINIMA * sep.horizontal_m)
+    ca = with_holds(ca, *hold_circles(trajs, [by_id[tr.vehicle_id].vehicle.turn_radius() for tr in trajs]))
     close = ca.horizontal_m < sep.horizontal_m
     layer, failed = altitude_layers(len(trajs), ca.pairs[close], ca.horizontal_m[close],
                                     sep.max_layers, allow_conflicts)

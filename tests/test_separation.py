@@ -278,3 +278,35 @@ def test_upload_verifies_the_layered_missions_and_reports_the_separation() -> No
     d = json.loads(proc.stdout)
     assert d["verified"] and d["separation"]["separated"] and d["separation"]["layers"] == 2
     assert not d["separation"]["conflicts_accepted"] and d["separation"]["worst"]["margin"] >= 1.0
+
+
+def test_vehicles_whose_holds_come_closer_than_the_minimum_fly_on_different_layers() -> None:
+    """Before the synchronised start each vehicle circles its hold, at any phase: two holds
+    nearer than the minimum are a conflict even when the paths from the starts never are."""
+    from gcs_planner.hold import hold_centre, hold_radius
+
+    sc = load_scenario("sitl-4v2t")  # starts 1.5 km apart, holds of about 370 m
+    vehicles = tuple(dataclasses.replace(v, x=300.0, y=500.0 + 600.0 * k)
+                     for k, v in enumerate(sc.vehicles))  # starts 600 m apart: the holds overlap
+    plan = plan_mission(dataclasses.replace(sc, vehicles=vehicles), solver="exact")
+    holds = {}
+    for vp in plan.assigned:
+        r = hold_radius(vp.vehicle.turn_radius())
+        holds[vp.id] = (hold_centre(vp.path.start, float(vp.path.heading_at(0.0)), r), r)
+    minimum = sc.separation.horizontal_m
+    near = [(a, b) for a in holds for b in holds if a < b
+            and np.linalg.norm(holds[a][0] - holds[b][0]) - holds[a][1] - holds[b][1] < minimum]
+    assert len(near) >= 3
+    for a, b in near:
+        assert plan.vehicle(a).altitude_m != plan.vehicle(b).altitude_m, (a, b)
+    rep = plan.separation
+    assert rep.separated
+    by_pair = {p.vehicles: p for p in rep.pairs}
+    for a, b in near:  # reported at their holds' gap (or closer, in flight)
+        gap = max(0.0, np.linalg.norm(holds[a][0] - holds[b][0]) - holds[a][1] - holds[b][1])
+        assert by_pair[(a, b)].horizontal_m <= gap + 1e-6
+    in_hold = [p for p in rep.pairs if p.in_hold]
+    assert in_hold and all("in their hold loiters" in p.describe() for p in in_hold)
+    pairs = plan.to_dict()["separation"]["pairs"]
+    assert sum(p["t_s"] is None for p in pairs) == len(in_hold)
+    json.dumps(plan.to_dict(), allow_nan=False)  # valid JSON: no NaN for the time of a hold pair
