@@ -53,6 +53,10 @@ from .table import (
     greedy_assignment,
 )
 
+#: Relative gap within which a best that meets the lower bound counts as proven optimal
+#: (the MILP's ``mip_rel_gap``).
+PROOF_GAP = 1e-9
+
 
 @dataclass(frozen=True)
 class DPSOParams:
@@ -71,6 +75,8 @@ class DPSOParams:
     restarts: int = 2  # on stagnation, scatter the swarm again (keeping the global best)
     reassign: bool = True  # on a new best, re-solve the assignment at its TOTs (:func:`reassign`)
     proven_stall_iter: int = 4  # stall allowed once the best reaches the lower bound (an optimum)
+    lp_bound: bool = True  # after the first swarm, tighten the bound by the LP relaxation (:func:`lp_bound`)
+    lp_rounds: int = 60  # column-generation rounds allowed for it
 
 
 @lru_cache(maxsize=64)
@@ -105,6 +111,11 @@ class TotTable:
             self.times.append(t)
             self.route.append(np.argmin(f, axis=2))
             self.value.append(f.min(axis=2))
+        n_q = max((len(t) for t in self.times), default=0)
+        #: ``value`` of every target padded to one ``(T, Q, V)`` array (``inf`` past a target's TOTs)
+        self.stacked = np.full((table.shape[1], n_q, table.shape[0]), np.inf)
+        for j, val in enumerate(self.value):
+            self.stacked[j, : len(val)] = val
 
     def coalitions(self, j: int, members: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Values ``(N,)`` and routes ``(N, m)`` of the coalitions ``members`` ``(N, m)`` of target j."""
@@ -535,6 +546,126 @@ def lower_bound(table: CandidateTable) -> float:
     return value if value < big else -np.inf
 
 
+def _lagrangian(tots: TotTable, required: np.ndarray, price: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """The Lagrangian bound for vehicle prices ``price`` (>= 0) on "at most one target each".
+
+    With the one-target rows priced out, each target j takes, at each candidate TOT q, its
+    ``required[j]`` vehicles of least ``value + price`` (a coalition's value is additive at
+    a fixed TOT, see :class:`TotTable`); the bound is the sum over targets of the best such
+    choice less ``sum(price)``, below the optimum for every ``price >= 0``. Returns the
+    bound, ``best[j, q]`` (the chosen coalition's priced value, ``inf`` where none) and the
+    priced values ``(T, Q, V)``.
+    """
+    priced = tots.stacked + price
+    best = np.full(priced.shape[:2], np.inf)
+    for m in np.unique(required[required > 0]):
+        js = np.flatnonzero(required == m)
+        best[js] = np.partition(priced[js], m - 1, axis=2)[..., :m].sum(axis=2)
+    active = required > 0
+    return float(best[active].min(axis=1).sum() - price.sum()), best, priced
+
+
+def lp_bound(
+    table: CandidateTable,
+    tots: TotTable,
+    labels: np.ndarray,
+    upper: float = np.inf,
+    max_rounds: int = 60,
+    per_target: int = 32,
+    rel_tol: float = 1e-9,
+) -> tuple[float, dict]:
+    """A lower bound from the LP relaxation of the coalition formulation, by column generation.
+
+    Columns are coalitions (a target and its ``required`` members, valued at their best TOT
+    and routes); the master LP picks a convex combination per target with every vehicle used
+    at most once. Its vehicle duals are prices for :func:`_lagrangian`, whose bound is valid
+    whatever the LP's accuracy; the pricing step also gives, per target and candidate TOT,
+    the coalition of least reduced cost, and those with a negative one join the master. It
+    starts from the coalitions of ``labels`` (``(P, V)`` positions, label ``T`` = spare) and
+    stops once the bound reaches ``upper`` (within ``rel_tol``: the best is then optimal),
+    when no column prices out (the bound is the LP optimum) or after ``max_rounds``.
+    Returns the best bound and ``{"rounds", "columns", "stop"}``.
+    """
+    from scipy.optimize import linprog
+    from scipy.sparse import csc_matrix
+
+    n_v, n_t, _ = table.shape
+    req = np.asarray(table.required, dtype=int)
+    active = np.flatnonzero(req > 0)
+    col_t: list[np.ndarray] = []
+    col_m: list[np.ndarray] = []
+    col_c: list[np.ndarray] = []
+    seen: set[bytes] = set()
+
+    def add(j: int, members: np.ndarray, price: np.ndarray | None = None, mu: float = 0.0, tol: float = 0.0) -> int:
+        """Value the coalitions ``members`` ``(N, m)`` of target j; keep the new (and pricing-out) ones."""
+        members = np.unique(np.sort(members, axis=1), axis=0)
+        keys = [(j, row.tobytes()) for row in members]
+        new = np.array([k not in seen for k in keys], bool)
+        if not new.any():
+            return 0
+        members = members[new]
+        value, _ = tots.coalitions(j, members)
+        keep = np.isfinite(value)
+        if price is not None:
+            keep &= value + price[members].sum(axis=1) - mu < -tol
+        seen.update(k for k, ok in zip((k for k, n in zip(keys, new, strict=True) if n), keep, strict=True) if ok)
+        col_t.append(np.full(int(keep.sum()), j))
+        col_m.append(members[keep])
+        col_c.append(value[keep])
+        return int(keep.sum())
+
+    for j in active:
+        members = np.argsort(labels != j, axis=1, kind="stable")[:, : req[j]]
+        add(int(j), members[(labels[np.arange(len(labels))[:, None], members] == j).all(axis=1)])
+    # and, per target and candidate TOT, its cheapest coalition (each member as if alone)
+    _, best_q, priced = _lagrangian(tots, req, np.zeros(n_v))
+    for j in active:
+        qs = np.flatnonzero(np.isfinite(best_q[j]))
+        add(int(j), np.argpartition(priced[j, qs], req[j] - 1, axis=1)[:, : req[j]])
+    best = -np.inf
+    scale = max(1.0, abs(upper)) if np.isfinite(upper) else 1.0
+    stop = "rounds"
+    rounds = 0
+    while rounds < max_rounds:
+        rounds += 1
+        ct, cc = np.concatenate(col_t), np.concatenate(col_c)
+        n = len(cc)
+        veh_rows = np.concatenate([m.ravel() for m in col_m])
+        veh_cols = np.concatenate([np.repeat(np.arange(len(m)), m.shape[1]) for m in col_m])
+        offsets = np.cumsum([0, *(len(m) for m in col_m)])[:-1]
+        veh_cols = veh_cols + np.repeat(offsets, [m.size for m in col_m])
+        a_ub = csc_matrix((np.ones(len(veh_rows)), (veh_rows, veh_cols)), shape=(n_v, n))
+        row_of = np.full(n_t, -1)
+        row_of[active] = np.arange(len(active))
+        a_eq = csc_matrix((np.ones(n), (row_of[ct], np.arange(n))), shape=(len(active), n))
+        res = linprog(cc, A_ub=a_ub, b_ub=np.ones(n_v), A_eq=a_eq, b_eq=np.ones(len(active)),
+                      bounds=(0, None), method="highs", options={"presolve": False})
+        if res.status != 0:
+            stop = "lp_failed"
+            break
+        price = np.maximum(0.0, -np.asarray(res.ineqlin.marginals))
+        mu = np.zeros(n_t)
+        mu[active] = res.eqlin.marginals
+        bound, best_q, priced = _lagrangian(tots, req, price)
+        best = max(best, bound)
+        if best >= upper - rel_tol * scale:
+            stop = "proven"
+            break
+        reduced = best_q - mu[:, None]
+        added = 0
+        for j in active:
+            qs = np.argsort(reduced[j])[:per_target]
+            qs = qs[reduced[j, qs] < -rel_tol * scale]
+            if len(qs):
+                members = np.argpartition(priced[j, qs], req[j] - 1, axis=1)[:, : req[j]]
+                added += add(int(j), members, price, float(mu[j]), rel_tol * scale)
+        if added == 0:
+            stop = "lp_optimal"
+            break
+    return best, {"rounds": rounds, "columns": int(sum(len(c) for c in col_c)), "stop": stop}
+
+
 def solve_dpso(
     table: CandidateTable, seed: int | None = 0, params: DPSOParams | None = None, **overrides: object
 ) -> Assignment:
@@ -566,8 +697,8 @@ def solve_dpso(
     bound = lower_bound(table)
 
     def proven(v: float) -> bool:
-        """The value reaches the lower bound: nothing can beat it."""
-        return v <= bound + 1e-12 * max(1.0, abs(bound))
+        """The value reaches the lower bound (within a relative 1e-9, the MILP's gap): nothing can beat it."""
+        return v <= bound + PROOF_GAP * max(1.0, abs(bound))
 
     def scatter() -> tuple[np.ndarray, np.ndarray]:
         """Random permutations of the label multiset, repaired, routes at random."""
@@ -635,6 +766,11 @@ def solve_dpso(
         memetic(np.argsort(best_v, kind="stable")[: max(1, params.ls_per_iter)])
     g = int(np.argmin(best_v))
     gx, gr, gv = best_x[g].copy(), best_r[g].copy(), float(best_v[g])
+    lp_stats = {"rounds": 0, "columns": 0, "stop": "not_run"}
+    if params.lp_bound and not proven(gv):
+        polished_first = best_x[np.argsort(best_v, kind="stable")[: max(1, params.ls_per_iter)]]
+        lp, lp_stats = lp_bound(table, tots, polished_first, gv, max_rounds=params.lp_rounds, rel_tol=PROOF_GAP)
+        bound = max(bound, lp)
     stall = iterations = restarts = best_at = 0
     stop = "max_iter"
     while iterations < params.max_iter:
@@ -695,5 +831,8 @@ def solve_dpso(
         "particles": n_p,
         "proven_optimal": proven(gv),
         "best_at": best_at,
+        "bound": bound,
+        "lp_rounds": lp_stats["rounds"],
+        "lp_stop": lp_stats["stop"],
     }
     return Assignment(result.target, result.route, result.objective, result.tot_s, result.elongation_m, "dpso", stats)
