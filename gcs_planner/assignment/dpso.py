@@ -64,7 +64,7 @@ class DPSOParams:
 
     n_particles: int = 30
     max_iter: int = 200
-    stall_iter: int = 30  # stop after this many iterations without a better global best
+    stall_iter: int = 10  # stop after this many iterations without a better global best
     w: float = 0.5  # expected random transpositions per particle per iteration
     c1: float = 0.4  # keep-probability of each transposition towards the personal best
     c2: float = 0.4  # ... towards the global best
@@ -72,7 +72,7 @@ class DPSOParams:
     route_polish: bool = True  # best route choice per coalition for every particle
     local_search: bool = True  # swap local search on each new global best ...
     ls_per_iter: int = 4  # ... and on this many of the personal bests improved per iteration
-    restarts: int = 2  # on stagnation, scatter the swarm again (keeping the global best)
+    restarts: int = 5  # on stagnation, scatter the swarm again (keeping the global best)
     reassign: bool = True  # on a new best, re-solve the assignment at its TOTs (:func:`reassign`)
     proven_stall_iter: int = 4  # stall allowed once the best reaches the lower bound (an optimum)
     lp_bound: bool = True  # after the first swarm, tighten the bound by the LP relaxation (:func:`lp_bound`)
@@ -663,7 +663,21 @@ def lp_bound(
         if added == 0:
             stop = "lp_optimal"
             break
-    return best, {"rounds": rounds, "columns": int(sum(len(c) for c in col_c)), "stop": stop}
+    labels_lp = None
+    if stop == "lp_optimal" and np.abs(res.x - np.round(res.x)).max() <= 1e-9:
+        labels_lp = np.full(n_v, n_t)  # an integral LP optimum: an assignment at the bound
+        for k in np.flatnonzero(res.x > 0.5):
+            labels_lp[_column(col_m, int(k))] = ct[k]
+    return best, {"rounds": rounds, "columns": int(sum(len(c) for c in col_c)), "stop": stop, "labels": labels_lp}
+
+
+def _column(blocks: list[np.ndarray], k: int) -> np.ndarray:
+    """Row ``k`` of the concatenation of ``blocks`` (arrays of different widths)."""
+    for b in blocks:
+        if k < len(b):
+            return b[k]
+        k -= len(b)
+    raise IndexError(k)
 
 
 def solve_dpso(
@@ -762,15 +776,31 @@ def solve_dpso(
             x[p], r[p] = px, pr
             best_x[p], best_r[p], best_v[p] = px, pr, pv
 
+    # the best start is polished first; when the LP bound proves it optimal, the others need not be
+    first = np.argsort(best_v, kind="stable")[: max(1, params.ls_per_iter)]
     if params.local_search and not proven(float(best_v.min())):
-        memetic(np.argsort(best_v, kind="stable")[: max(1, params.ls_per_iter)])
+        memetic(first[:1] if params.lp_bound else first)
+    lp_stats: dict = {"rounds": 0, "columns": 0, "stop": "not_run"}
+    from_lp = False
+    if params.lp_bound and not proven(float(best_v.min())):
+        lp, lp_stats = lp_bound(table, tots, best_x[first], float(best_v.min()), max_rounds=params.lp_rounds,
+                                rel_tol=PROOF_GAP)
+        bound = max(bound, lp)
+        if lp_stats["labels"] is not None and not proven(float(best_v.min())):
+            # the LP's own optimum is integral: it joins the swarm in place of its worst particle
+            p = int(np.argmax(best_v))
+            lx, lr = lp_stats["labels"][None], np.zeros((1, n_v), dtype=int)
+            swarm.best_routes(lx, lr)
+            lv = float(evaluate_swarm(table, *swarm.to_assignment(lx, lr))[0])
+            evaluations += 1
+            if lv < best_v.min():
+                x[p], r[p] = best_x[p], best_r[p] = lx[0], lr[0]
+                best_v[p] = lv
+                from_lp = True
+        if params.local_search and not proven(float(best_v.min())):
+            memetic(first[1:])
     g = int(np.argmin(best_v))
     gx, gr, gv = best_x[g].copy(), best_r[g].copy(), float(best_v[g])
-    lp_stats = {"rounds": 0, "columns": 0, "stop": "not_run"}
-    if params.lp_bound and not proven(gv):
-        polished_first = best_x[np.argsort(best_v, kind="stable")[: max(1, params.ls_per_iter)]]
-        lp, lp_stats = lp_bound(table, tots, polished_first, gv, max_rounds=params.lp_rounds, rel_tol=PROOF_GAP)
-        bound = max(bound, lp)
     stall = iterations = restarts = best_at = 0
     stop = "max_iter"
     while iterations < params.max_iter:
@@ -834,5 +864,6 @@ def solve_dpso(
         "bound": bound,
         "lp_rounds": lp_stats["rounds"],
         "lp_stop": lp_stats["stop"],
+        "from_lp": from_lp and best_at == 0,
     }
     return Assignment(result.target, result.route, result.objective, result.tot_s, result.elongation_m, "dpso", stats)
