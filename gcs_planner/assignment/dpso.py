@@ -77,6 +77,7 @@ class DPSOParams:
     proven_stall_iter: int = 4  # stall allowed once the best reaches the lower bound (an optimum)
     lp_bound: bool = True  # after the first swarm, tighten the bound by the LP relaxation (:func:`lp_bound`)
     lp_rounds: int = 60  # column-generation rounds allowed for it
+    lagrangian_starts: int = 4  # if it proves nothing, particles from the TOTs its prices choose
 
 
 @lru_cache(maxsize=64)
@@ -595,6 +596,7 @@ def lp_bound(
     col_t: list[np.ndarray] = []
     col_m: list[np.ndarray] = []
     col_c: list[np.ndarray] = []
+    col_q: list[np.ndarray] = []  # the TOT (candidate index) each column is valued at
     seen: set[bytes] = set()
 
     def add(j: int, members: np.ndarray, price: np.ndarray | None = None, mu: float = 0.0, tol: float = 0.0) -> int:
@@ -605,11 +607,14 @@ def lp_bound(
         if not new.any():
             return 0
         members = members[new]
-        value, _ = tots.coalitions(j, members)
+        total = tots.value[j][:, members].sum(axis=2)  # (Q, N): the coalitions at every candidate TOT
+        col_q.append(np.argmin(total, axis=0))
+        value = total[col_q[-1], np.arange(len(members))]
         keep = np.isfinite(value)
         if price is not None:
             keep &= value + price[members].sum(axis=1) - mu < -tol
         seen.update(k for k, ok in zip((k for k, n in zip(keys, new, strict=True) if n), keep, strict=True) if ok)
+        col_q[-1] = col_q[-1][keep]
         col_t.append(np.full(int(keep.sum()), j))
         col_m.append(members[keep])
         col_c.append(value[keep])
@@ -625,6 +630,7 @@ def lp_bound(
         add(int(j), np.argpartition(priced[j, qs], req[j] - 1, axis=1)[:, : req[j]])
     best = -np.inf
     scale = max(1.0, abs(upper)) if np.isfinite(upper) else 1.0
+    tot_choices: dict[bytes, np.ndarray] = {}  # per round: each target's best candidate TOT at the prices
     stop = "rounds"
     rounds = 0
     while rounds < max_rounds:
@@ -649,6 +655,8 @@ def lp_bound(
         mu[active] = res.eqlin.marginals
         bound, best_q, priced = _lagrangian(tots, req, price)
         best = max(best, bound)
+        choice = np.where(req > 0, np.argmin(np.where(np.isfinite(best_q), best_q, np.inf), axis=1), 0)
+        tot_choices.setdefault(choice.tobytes(), choice)
         if best >= upper - rel_tol * scale:
             stop = "proven"
             break
@@ -663,12 +671,40 @@ def lp_bound(
         if added == 0:
             stop = "lp_optimal"
             break
+    support = None
+    if stop in ("lp_optimal", "rounds") and res.status == 0:
+        # per target, the TOTs of the columns the last LP uses
+        cq = np.concatenate(col_q)
+        used = res.x > 1e-9
+        support = [np.unique(cq[used & (ct == j)]) for j in range(n_t)]
     labels_lp = None
     if stop == "lp_optimal" and np.abs(res.x - np.round(res.x)).max() <= 1e-9:
         labels_lp = np.full(n_v, n_t)  # an integral LP optimum: an assignment at the bound
         for k in np.flatnonzero(res.x > 0.5):
             labels_lp[_column(col_m, int(k))] = ct[k]
-    return best, {"rounds": rounds, "columns": int(sum(len(c) for c in col_c)), "stop": stop, "labels": labels_lp}
+    return best, {"rounds": rounds, "columns": int(sum(len(c) for c in col_c)), "stop": stop, "labels": labels_lp,
+                  "tots": list(tot_choices.values()), "support": support}
+
+
+def assign_at_tots(table: CandidateTable, tots: TotTable, q: np.ndarray) -> tuple[float, np.ndarray]:
+    """The best assignment when target j's TOT is its candidate time ``q[j]``: a linear assignment.
+
+    Each vehicle's value at a fixed TOT is known (:class:`TotTable`), so who serves which
+    target is a Hungarian assignment of vehicles to coalition slots. Returns its value (an
+    upper bound of the assignment's objective: the coalitions may do better at other TOTs)
+    and the targets ``(V,)`` (-1: spare).
+    """
+    n_v, n_t, _ = table.shape
+    req = np.asarray(table.required, dtype=int)
+    slots = np.repeat(np.arange(n_t), req)
+    c = tots.stacked[slots, np.asarray(q)[slots]]  # (S, V)
+    big = 1e6 * (1.0 + float(np.abs(c[np.isfinite(c)]).max(initial=0.0)))
+    c = np.where(np.isfinite(c), c, big)
+    rows, cols = linear_sum_assignment(c)
+    target = np.full(n_v, -1)
+    target[cols] = slots[rows]
+    value = float(c[rows, cols].sum())
+    return (value if value < big else np.inf), target
 
 
 def _column(blocks: list[np.ndarray], k: int) -> np.ndarray:
@@ -799,6 +835,29 @@ def solve_dpso(
                 from_lp = True
         if params.local_search and not proven(float(best_v.min())):
             memetic(first[1:])
+        if params.lagrangian_starts and not proven(float(best_v.min())):
+            # the TOTs the LP's prices choose move many coalitions at once: their assignments join
+            # the swarm in place of its worst particles, and are polished
+            tot_sets = list(lp_stats["tots"])
+            if lp_stats["support"] is not None:  # every mix of the TOTs the fractional LP optimum uses
+                combos = itertools.islice(itertools.product(*(list(q) or [0] for q in lp_stats["support"])), 64)
+                tot_sets += [np.array(c) for c in combos]
+            starts = sorted((assign_at_tots(table, tots, q) for q in tot_sets), key=lambda s: s[0])
+            seen_starts: set[bytes] = set()
+            chosen = []
+            for value_q, t_q in starts:
+                if np.isfinite(value_q) and t_q.tobytes() not in seen_starts and len(chosen) < params.lagrangian_starts:
+                    seen_starts.add(t_q.tobytes())
+                    chosen.append(t_q)
+            if chosen:
+                sx = np.where(np.array(chosen) < 0, n_t, np.array(chosen))
+                sr = np.zeros_like(sx)
+                swarm.best_routes(sx, sr)
+                sv = evaluate_swarm(table, *swarm.to_assignment(sx, sr))
+                evaluations += len(sv)
+                worst = np.argsort(-best_v, kind="stable")[: len(sv)]
+                x[worst], r[worst], best_x[worst], best_r[worst], best_v[worst] = sx, sr, sx, sr, sv
+                memetic(worst)
     g = int(np.argmin(best_v))
     gx, gr, gv = best_x[g].copy(), best_r[g].copy(), float(best_v[g])
     stall = iterations = restarts = best_at = 0
