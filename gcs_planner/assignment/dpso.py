@@ -77,7 +77,7 @@ class DPSOParams:
     proven_stall_iter: int = 4  # stall allowed once the best reaches the lower bound (an optimum)
     lp_bound: bool = True  # after the first swarm, tighten the bound by the LP relaxation (:func:`lp_bound`)
     lp_rounds: int = 60  # column-generation rounds allowed for it
-    lagrangian_starts: int = 4  # if it proves nothing, particles from the TOTs its prices choose
+    lagrangian_starts: int = 12  # if it proves nothing, particles from the TOTs its prices choose
 
 
 @lru_cache(maxsize=64)
