@@ -585,7 +585,10 @@ def lp_bound(
     starts from the coalitions of ``labels`` (``(P, V)`` positions, label ``T`` = spare) and
     stops once the bound reaches ``upper`` (within ``rel_tol``: the best is then optimal),
     when no column prices out (the bound is the LP optimum) or after ``max_rounds``.
-    Returns the best bound and ``{"rounds", "columns", "stop"}``.
+    Returns the best bound and a dict: ``rounds``, ``columns``, ``stop`` (``proven``,
+    ``lp_optimal``, ``rounds`` or ``lp_failed``), ``labels`` (an integral LP optimum as a
+    position, else None), ``tots`` (per round, each target's candidate TOT of least priced
+    value) and ``support`` (per target, the candidate TOTs the last LP's columns use).
     """
     from scipy.optimize import linprog
     from scipy.sparse import csc_matrix
@@ -633,6 +636,7 @@ def lp_bound(
     tot_choices: dict[bytes, np.ndarray] = {}  # per round: each target's best candidate TOT at the prices
     stop = "rounds"
     rounds = 0
+    res = None
     while rounds < max_rounds:
         rounds += 1
         ct, cc = np.concatenate(col_t), np.concatenate(col_c)
@@ -672,13 +676,13 @@ def lp_bound(
             stop = "lp_optimal"
             break
     support = None
-    if stop in ("lp_optimal", "rounds") and res.status == 0:
+    if res is not None and res.status == 0:
         # per target, the TOTs of the columns the last LP uses
         cq = np.concatenate(col_q)
         used = res.x > 1e-9
         support = [np.unique(cq[used & (ct == j)]) for j in range(n_t)]
     labels_lp = None
-    if stop == "lp_optimal" and np.abs(res.x - np.round(res.x)).max() <= 1e-9:
+    if stop == "lp_optimal" and res is not None and np.abs(res.x - np.round(res.x)).max() <= 1e-9:
         labels_lp = np.full(n_v, n_t)  # an integral LP optimum: an assignment at the bound
         for k in np.flatnonzero(res.x > 0.5):
             labels_lp[_column(col_m, int(k))] = ct[k]
@@ -812,6 +816,18 @@ def solve_dpso(
             x[p], r[p] = px, pr
             best_x[p], best_r[p], best_v[p] = px, pr, pv
 
+    def join(labels: np.ndarray) -> np.ndarray:
+        """Positions ``(N, V)`` (label T = spare) take the places of the worst particles (never the best)."""
+        nonlocal evaluations
+        jx = labels[: n_p - 1]
+        jr = np.zeros_like(jx)
+        swarm.best_routes(jx, jr)
+        jv = evaluate_swarm(table, *swarm.to_assignment(jx, jr))
+        evaluations += len(jv)
+        worst = np.argsort(-best_v, kind="stable")[: len(jv)]
+        x[worst], r[worst], best_x[worst], best_r[worst], best_v[worst] = jx, jr, jx, jr, jv
+        return worst
+
     # the best start is polished first; when the LP bound proves it optimal, the others need not be
     first = np.argsort(best_v, kind="stable")[: max(1, params.ls_per_iter)]
     if params.local_search and not proven(float(best_v.min())):
@@ -823,41 +839,27 @@ def solve_dpso(
                                 rel_tol=PROOF_GAP)
         bound = max(bound, lp)
         if lp_stats["labels"] is not None and not proven(float(best_v.min())):
-            # the LP's own optimum is integral: it joins the swarm in place of its worst particle
-            p = int(np.argmax(best_v))
-            lx, lr = lp_stats["labels"][None], np.zeros((1, n_v), dtype=int)
-            swarm.best_routes(lx, lr)
-            lv = float(evaluate_swarm(table, *swarm.to_assignment(lx, lr))[0])
-            evaluations += 1
-            if lv < best_v.min():
-                x[p], r[p] = best_x[p], best_r[p] = lx[0], lr[0]
-                best_v[p] = lv
-                from_lp = True
+            # the LP's own optimum is integral, an assignment at the bound: it joins the swarm
+            join(lp_stats["labels"][None])
+            from_lp = proven(float(best_v.min()))
         if params.local_search and not proven(float(best_v.min())):
             memetic(first[1:])
         if params.lagrangian_starts and not proven(float(best_v.min())):
-            # the TOTs the LP's prices choose move many coalitions at once: their assignments join
-            # the swarm in place of its worst particles, and are polished
+            # the TOTs the LP's prices choose, and the mixes of those its fractional optimum uses,
+            # move many coalitions at once: the best assignments at them join the swarm, polished
             tot_sets = list(lp_stats["tots"])
-            if lp_stats["support"] is not None:  # every mix of the TOTs the fractional LP optimum uses
+            if lp_stats["support"] is not None:
                 combos = itertools.islice(itertools.product(*(list(q) or [0] for q in lp_stats["support"])), 64)
                 tot_sets += [np.array(c) for c in combos]
-            starts = sorted((assign_at_tots(table, tots, q) for q in tot_sets), key=lambda s: s[0])
-            seen_starts: set[bytes] = set()
-            chosen = []
-            for value_q, t_q in starts:
-                if np.isfinite(value_q) and t_q.tobytes() not in seen_starts and len(chosen) < params.lagrangian_starts:
-                    seen_starts.add(t_q.tobytes())
-                    chosen.append(t_q)
-            if chosen:
-                sx = np.where(np.array(chosen) < 0, n_t, np.array(chosen))
-                sr = np.zeros_like(sx)
-                swarm.best_routes(sx, sr)
-                sv = evaluate_swarm(table, *swarm.to_assignment(sx, sr))
-                evaluations += len(sv)
-                worst = np.argsort(-best_v, kind="stable")[: len(sv)]
-                x[worst], r[worst], best_x[worst], best_r[worst], best_v[worst] = sx, sr, sx, sr, sv
-                memetic(worst)
+            starts: dict[bytes, np.ndarray] = {}
+            for value_q, t_q in sorted((assign_at_tots(table, tots, q) for q in tot_sets), key=lambda s: s[0]):
+                if np.isfinite(value_q) and len(starts) < params.lagrangian_starts:
+                    starts.setdefault(t_q.tobytes(), t_q)
+            if starts:
+                targets = np.array(list(starts.values()))
+                joined = join(np.where(targets < 0, n_t, targets))
+                if params.local_search:
+                    memetic(joined)
     g = int(np.argmin(best_v))
     gx, gr, gv = best_x[g].copy(), best_r[g].copy(), float(best_v[g])
     stall = iterations = restarts = best_at = 0
