@@ -31,7 +31,13 @@ Two memetic (Lamarckian) steps write their results back into the swarm:
   an iteration.
 
 On stagnation the swarm is scattered again (keeping the global best) a set number of
-times, then the search stops; it also stops at an iteration cap.
+times, then the search stops; it also stops at an iteration cap. It stops early, by proof,
+once the global best meets a lower bound (within :data:`PROOF_GAP`): first a Hungarian
+one (:func:`lower_bound`), then, when the first polished best does not meet that, the LP
+relaxation of the coalition formulation by column generation (:func:`lp_bound`), whose
+vehicle prices give a Lagrangian bound valid for any prices. When the LP proves nothing,
+the Hungarian assignments at the TOTs its prices and its fractional optimum choose join
+the swarm as particles (:func:`assign_at_tots`): they change many coalitions' TOTs at once.
 """
 
 from __future__ import annotations
@@ -731,8 +737,11 @@ def solve_dpso(
     ``evaluate_swarm``), ``ls_runs`` and ``ls_moves`` (local searches and the moves they
     applied), ``ls_coalitions`` (coalitions valued by them), ``restarts``, ``stop``
     (``stagnation`` or ``max_iter``), ``seed``, ``particles``, ``proven_optimal`` (the best
-    reached :func:`lower_bound`) and ``best_at`` (the iteration that found the returned best;
-    0: the initial swarm and its local searches).
+    reached the lower bound), ``bound`` (the best lower bound: :func:`lower_bound` or
+    :func:`lp_bound`), ``lp_rounds`` and ``lp_stop`` (the column generation's rounds and why it
+    stopped, ``not_run`` when the first bound sufficed or ``lp_bound`` is off), ``from_lp``
+    (the best is the LP's integral optimum) and ``best_at`` (the iteration that found the
+    returned best; 0: the initial swarm, its local searches and the LP's particles).
     """
     params = params or DPSOParams()
     if overrides:
