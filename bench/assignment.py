@@ -62,7 +62,7 @@ def agreement(n: int) -> dict:
         exact = solve_enumeration(table)
         dpso, t = timed(solve_dpso, table, seed=seed)
         milp = solve_milp(table)
-        plain = solve_dpso(table, seed=seed, local_search=False, route_polish=False)
+        plain = solve_dpso(table, seed=seed, local_search=False, route_polish=False, lp_bound=False)
         plain_gaps.append((plain.objective - exact.objective) / exact.objective)
         dpso_t.append(t)
         gaps.append((dpso.objective - exact.objective) / exact.objective)
