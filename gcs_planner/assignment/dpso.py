@@ -83,7 +83,7 @@ class DPSOParams:
     proven_stall_iter: int = 4  # stall allowed once the best reaches the lower bound (an optimum)
     lp_bound: bool = True  # after the first swarm, tighten the bound by the LP relaxation (:func:`lp_bound`)
     lp_rounds: int = 60  # column-generation rounds allowed for it
-    lagrangian_starts: int = 12  # if it proves nothing, particles from the TOTs its prices choose
+    lagrangian_starts: int = 16  # if it proves nothing, particles from the TOTs its prices choose
 
 
 @lru_cache(maxsize=64)
@@ -587,7 +587,8 @@ def lp_bound(
     and routes); the master LP picks a convex combination per target with every vehicle used
     at most once. Its vehicle duals are prices for :func:`_lagrangian`, whose bound is valid
     whatever the LP's accuracy; the pricing step also gives, per target and candidate TOT,
-    the coalition of least reduced cost, and those with a negative one join the master. It
+    the coalition of least reduced cost (and its one-member neighbours), and those with a
+    negative one join the master. It
     starts from the coalitions of ``labels`` (``(P, V)`` positions, label ``T`` = spare) and
     stops once the bound reaches ``upper`` (within ``rel_tol``: the best is then optimal),
     when no column prices out (the bound is the LP optimum) or after ``max_rounds``.
@@ -676,8 +677,15 @@ def lp_bound(
             qs = np.argsort(reduced[j])[:per_target]
             qs = qs[reduced[j, qs] < -rel_tol * scale]
             if len(qs):
-                members = np.argpartition(priced[j, qs], req[j] - 1, axis=1)[:, : req[j]]
-                added += add(int(j), members, price, float(mu[j]), rel_tol * scale)
+                # the coalition of least priced value at each TOT, and its neighbours with one member
+                # replaced by the next-cheapest vehicle (more columns per round, fewer rounds)
+                m = int(req[j])
+                order = np.argsort(priced[j, qs], axis=1)[:, : m + 1]
+                members = [order[:, :m]]
+                if m < order.shape[1]:
+                    members += [np.concatenate([np.delete(order[:, :m], i, axis=1), order[:, m:]], axis=1)
+                                for i in range(m)]
+                added += add(int(j), np.concatenate(members), price, float(mu[j]), rel_tol * scale)
         if added == 0:
             stop = "lp_optimal"
             break
@@ -784,6 +792,7 @@ def solve_dpso(
     ls_moves = ls_coalitions = 0
 
     polished: dict[bytes, tuple[np.ndarray, np.ndarray, float]] = {}  # labels -> local optimum
+    deep = [params.reassign]  # reassign new bests (not yet for the first start when the LP bound follows)
     best_known = [np.inf]  # the best value any polish has reached
 
     def polish(px: np.ndarray, pr: np.ndarray, pv: float) -> tuple[np.ndarray, np.ndarray, float]:
@@ -800,7 +809,7 @@ def solve_dpso(
             ls_coalitions += valued
             v = float(evaluate_swarm(table, t[None], rt[None])[0])
             evaluations += 1
-            while params.reassign and np.isfinite(v) and v < best_known[0] and not proven(v):  # a new best: go deeper
+            while deep[0] and np.isfinite(v) and v < best_known[0] and not proven(v):  # a new best: go deeper
                 best_known[0] = v
                 t2, r2, _ = reassign(table, tots, t, rt)
                 t2, r2, moves, valued = local_search(table, t2, r2, tots=tots)
@@ -840,7 +849,9 @@ def solve_dpso(
     # the best start is polished first; when the LP bound proves it optimal, the others need not be
     first = np.argsort(best_v, kind="stable")[: max(1, params.ls_per_iter)]
     if params.local_search and not proven(float(best_v.min())):
+        deep[0] = params.reassign and not params.lp_bound
         memetic(first[:1] if params.lp_bound else first)
+        deep[0] = params.reassign
     lp_stats: dict = {"rounds": 0, "columns": 0, "stop": "not_run"}
     from_lp = False
     if params.lp_bound and not proven(float(best_v.min())):
