@@ -11,6 +11,7 @@ from gcs_planner.assignment.dpso import (
     TotTable,
     _lagrangian,
     _Swarm,
+    assign_at_tots,
     lp_bound,
     solve_dpso,
 )
@@ -86,3 +87,21 @@ def test_without_the_lp_the_bound_is_the_assignment_one_and_results_agree():
     assert without.stats["lp_stop"] == "not_run" and without.stats["lp_rounds"] == 0
     assert without.stats["bound"] <= with_lp.stats["bound"] + 1e-12
     assert with_lp.objective == pytest.approx(without.objective, rel=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_assignment_at_the_optimums_tots_is_the_optimum_and_no_tots_beat_it(seed):
+    """``min_q assign_at_tots(q)`` is the optimum: exact at the optimum's own TOTs, never below."""
+    table = random_instance(seed + 3000)
+    best = solve_enumeration(table)
+    tots = TotTable(table)
+    q = np.array([min(int(np.searchsorted(t, best.tot_s[j] * (1 - 1e-12))), max(len(t) - 1, 0))
+                  for j, t in enumerate(tots.times)])
+    value, target = assign_at_tots(table, tots, q)
+    assert value == pytest.approx(best.objective, rel=1e-9)
+    assert np.array_equal(np.bincount(target[target >= 0], minlength=len(table.required)), table.required)
+    rng = np.random.default_rng(seed)
+    for _ in range(10):
+        other = np.array([rng.integers(len(t)) if len(t) else 0 for t in tots.times])
+        value, _ = assign_at_tots(table, tots, other)
+        assert value >= best.objective - 1e-9 * best.objective
