@@ -31,7 +31,13 @@ Two memetic (Lamarckian) steps write their results back into the swarm:
   an iteration.
 
 On stagnation the swarm is scattered again (keeping the global best) a set number of
-times, then the search stops; it also stops at an iteration cap.
+times, then the search stops; it also stops at an iteration cap. It stops early, by proof,
+once the global best meets a lower bound (within :data:`PROOF_GAP`): first a Hungarian
+one (:func:`lower_bound`), then, when the first polished best does not meet that, the LP
+relaxation of the coalition formulation by column generation (:func:`lp_bound`), whose
+vehicle prices give a Lagrangian bound valid for any prices. When the LP proves nothing,
+the Hungarian assignments at the TOTs its prices and its fractional optimum choose join
+the swarm as particles (:func:`assign_at_tots`): they change many coalitions' TOTs at once.
 """
 
 from __future__ import annotations
@@ -53,6 +59,10 @@ from .table import (
     greedy_assignment,
 )
 
+#: Relative gap within which a best that meets the lower bound counts as proven optimal
+#: (the MILP's ``mip_rel_gap``).
+PROOF_GAP = 1e-9
+
 
 @dataclass(frozen=True)
 class DPSOParams:
@@ -60,7 +70,7 @@ class DPSOParams:
 
     n_particles: int = 30
     max_iter: int = 200
-    stall_iter: int = 30  # stop after this many iterations without a better global best
+    stall_iter: int = 10  # stop after this many iterations without a better global best
     w: float = 0.5  # expected random transpositions per particle per iteration
     c1: float = 0.4  # keep-probability of each transposition towards the personal best
     c2: float = 0.4  # ... towards the global best
@@ -68,9 +78,12 @@ class DPSOParams:
     route_polish: bool = True  # best route choice per coalition for every particle
     local_search: bool = True  # swap local search on each new global best ...
     ls_per_iter: int = 4  # ... and on this many of the personal bests improved per iteration
-    restarts: int = 2  # on stagnation, scatter the swarm again (keeping the global best)
+    restarts: int = 5  # on stagnation, scatter the swarm again (keeping the global best)
     reassign: bool = True  # on a new best, re-solve the assignment at its TOTs (:func:`reassign`)
     proven_stall_iter: int = 4  # stall allowed once the best reaches the lower bound (an optimum)
+    lp_bound: bool = True  # after the first swarm, tighten the bound by the LP relaxation (:func:`lp_bound`)
+    lp_rounds: int = 60  # column-generation rounds allowed for it
+    lagrangian_starts: int = 16  # if it proves nothing, particles from the TOTs its prices choose
 
 
 @lru_cache(maxsize=64)
@@ -105,6 +118,11 @@ class TotTable:
             self.times.append(t)
             self.route.append(np.argmin(f, axis=2))
             self.value.append(f.min(axis=2))
+        n_q = max((len(t) for t in self.times), default=0)
+        #: ``value`` of every target padded to one ``(T, Q, V)`` array (``inf`` past a target's TOTs)
+        self.stacked = np.full((table.shape[1], n_q, table.shape[0]), np.inf)
+        for j, val in enumerate(self.value):
+            self.stacked[j, : len(val)] = val
 
     def coalitions(self, j: int, members: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Values ``(N,)`` and routes ``(N, m)`` of the coalitions ``members`` ``(N, m)`` of target j."""
@@ -535,6 +553,187 @@ def lower_bound(table: CandidateTable) -> float:
     return value if value < big else -np.inf
 
 
+def _lagrangian(tots: TotTable, required: np.ndarray, price: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """The Lagrangian bound for vehicle prices ``price`` (>= 0) on "at most one target each".
+
+    With the one-target rows priced out, each target j takes, at each candidate TOT q, its
+    ``required[j]`` vehicles of least ``value + price`` (a coalition's value is additive at
+    a fixed TOT, see :class:`TotTable`); the bound is the sum over targets of the best such
+    choice less ``sum(price)``, below the optimum for every ``price >= 0``. Returns the
+    bound, ``best[j, q]`` (the chosen coalition's priced value, ``inf`` where none) and the
+    priced values ``(T, Q, V)``.
+    """
+    priced = tots.stacked + price
+    best = np.full(priced.shape[:2], np.inf)
+    for m in np.unique(required[required > 0]):
+        js = np.flatnonzero(required == m)
+        best[js] = np.partition(priced[js], m - 1, axis=2)[..., :m].sum(axis=2)
+    active = required > 0
+    return float(best[active].min(axis=1).sum() - price.sum()), best, priced
+
+
+def lp_bound(
+    table: CandidateTable,
+    tots: TotTable,
+    labels: np.ndarray,
+    upper: float = np.inf,
+    max_rounds: int = 60,
+    per_target: int = 32,
+    rel_tol: float = 1e-9,
+) -> tuple[float, dict]:
+    """A lower bound from the LP relaxation of the coalition formulation, by column generation.
+
+    Columns are coalitions (a target and its ``required`` members, valued at their best TOT
+    and routes); the master LP picks a convex combination per target with every vehicle used
+    at most once. Its vehicle duals are prices for :func:`_lagrangian`, whose bound is valid
+    whatever the LP's accuracy; the pricing step also gives, per target and candidate TOT,
+    the coalition of least reduced cost (and its one-member neighbours), and those with a
+    negative one join the master. It
+    starts from the coalitions of ``labels`` (``(P, V)`` positions, label ``T`` = spare) and
+    stops once the bound reaches ``upper`` (within ``rel_tol``: the best is then optimal),
+    when no column prices out (the bound is the LP optimum) or after ``max_rounds``.
+    Returns the best bound and a dict: ``rounds``, ``columns``, ``stop`` (``proven``,
+    ``lp_optimal``, ``rounds`` or ``lp_failed``), ``labels`` (an integral LP optimum as a
+    position, else None), ``tots`` (per round, each target's candidate TOT of least priced
+    value) and ``support`` (per target, the candidate TOTs the last LP's columns use).
+    """
+    from scipy.optimize import linprog
+    from scipy.sparse import csc_matrix
+
+    n_v, n_t, _ = table.shape
+    req = np.asarray(table.required, dtype=int)
+    active = np.flatnonzero(req > 0)
+    col_t: list[np.ndarray] = []
+    col_m: list[np.ndarray] = []
+    col_c: list[np.ndarray] = []
+    col_q: list[np.ndarray] = []  # the TOT (candidate index) each column is valued at
+    seen: set[bytes] = set()
+
+    def add(j: int, members: np.ndarray, price: np.ndarray | None = None, mu: float = 0.0, tol: float = 0.0) -> int:
+        """Value the coalitions ``members`` ``(N, m)`` of target j; keep the new (and pricing-out) ones."""
+        members = np.unique(np.sort(members, axis=1), axis=0)
+        keys = [(j, row.tobytes()) for row in members]
+        new = np.array([k not in seen for k in keys], bool)
+        if not new.any():
+            return 0
+        members = members[new]
+        total = tots.value[j][:, members].sum(axis=2)  # (Q, N): the coalitions at every candidate TOT
+        col_q.append(np.argmin(total, axis=0))
+        value = total[col_q[-1], np.arange(len(members))]
+        keep = np.isfinite(value)
+        if price is not None:
+            keep &= value + price[members].sum(axis=1) - mu < -tol
+        seen.update(k for k, ok in zip((k for k, n in zip(keys, new, strict=True) if n), keep, strict=True) if ok)
+        col_q[-1] = col_q[-1][keep]
+        col_t.append(np.full(int(keep.sum()), j))
+        col_m.append(members[keep])
+        col_c.append(value[keep])
+        return int(keep.sum())
+
+    for j in active:
+        members = np.argsort(labels != j, axis=1, kind="stable")[:, : req[j]]
+        add(int(j), members[(labels[np.arange(len(labels))[:, None], members] == j).all(axis=1)])
+    # and, per target and candidate TOT, its cheapest coalition (each member as if alone)
+    _, best_q, priced = _lagrangian(tots, req, np.zeros(n_v))
+    for j in active:
+        qs = np.flatnonzero(np.isfinite(best_q[j]))
+        add(int(j), np.argpartition(priced[j, qs], req[j] - 1, axis=1)[:, : req[j]])
+    best = -np.inf
+    scale = max(1.0, abs(upper)) if np.isfinite(upper) else 1.0
+    tot_choices: dict[bytes, np.ndarray] = {}  # per round: each target's best candidate TOT at the prices
+    stop = "rounds"
+    rounds = 0
+    res = None
+    while rounds < max_rounds:
+        rounds += 1
+        ct, cc = np.concatenate(col_t), np.concatenate(col_c)
+        n = len(cc)
+        veh_rows = np.concatenate([m.ravel() for m in col_m])
+        veh_cols = np.concatenate([np.repeat(np.arange(len(m)), m.shape[1]) for m in col_m])
+        offsets = np.cumsum([0, *(len(m) for m in col_m)])[:-1]
+        veh_cols = veh_cols + np.repeat(offsets, [m.size for m in col_m])
+        a_ub = csc_matrix((np.ones(len(veh_rows)), (veh_rows, veh_cols)), shape=(n_v, n))
+        row_of = np.full(n_t, -1)
+        row_of[active] = np.arange(len(active))
+        a_eq = csc_matrix((np.ones(n), (row_of[ct], np.arange(n))), shape=(len(active), n))
+        res = linprog(cc, A_ub=a_ub, b_ub=np.ones(n_v), A_eq=a_eq, b_eq=np.ones(len(active)),
+                      bounds=(0, None), method="highs", options={"presolve": False})
+        if res.status != 0:
+            stop = "lp_failed"
+            break
+        price = np.maximum(0.0, -np.asarray(res.ineqlin.marginals))
+        mu = np.zeros(n_t)
+        mu[active] = res.eqlin.marginals
+        bound, best_q, priced = _lagrangian(tots, req, price)
+        best = max(best, bound)
+        choice = np.where(req > 0, np.argmin(np.where(np.isfinite(best_q), best_q, np.inf), axis=1), 0)
+        tot_choices.setdefault(choice.tobytes(), choice)
+        if best >= upper - rel_tol * scale:
+            stop = "proven"
+            break
+        reduced = best_q - mu[:, None]
+        added = 0
+        for j in active:
+            qs = np.argsort(reduced[j])[:per_target]
+            qs = qs[reduced[j, qs] < -rel_tol * scale]
+            if len(qs):
+                # the coalition of least priced value at each TOT, and its neighbours with one member
+                # replaced by the next-cheapest vehicle (more columns per round, fewer rounds)
+                m = int(req[j])
+                order = np.argsort(priced[j, qs], axis=1)[:, : m + 1]
+                members = [order[:, :m]]
+                if m < order.shape[1]:
+                    members += [np.concatenate([np.delete(order[:, :m], i, axis=1), order[:, m:]], axis=1)
+                                for i in range(m)]
+                added += add(int(j), np.concatenate(members), price, float(mu[j]), rel_tol * scale)
+        if added == 0:
+            stop = "lp_optimal"
+            break
+    support = None
+    if res is not None and res.status == 0:
+        # per target, the TOTs of the columns the last LP uses
+        cq = np.concatenate(col_q)
+        used = res.x > 1e-9
+        support = [np.unique(cq[used & (ct == j)]) for j in range(n_t)]
+    labels_lp = None
+    if stop == "lp_optimal" and res is not None and np.abs(res.x - np.round(res.x)).max() <= 1e-9:
+        labels_lp = np.full(n_v, n_t)  # an integral LP optimum: an assignment at the bound
+        for k in np.flatnonzero(res.x > 0.5):
+            labels_lp[_column(col_m, int(k))] = ct[k]
+    return best, {"rounds": rounds, "columns": int(sum(len(c) for c in col_c)), "stop": stop, "labels": labels_lp,
+                  "tots": list(tot_choices.values()), "support": support}
+
+
+def assign_at_tots(table: CandidateTable, tots: TotTable, q: np.ndarray) -> tuple[float, np.ndarray]:
+    """The best assignment when target j's TOT is its candidate time ``q[j]``: a linear assignment.
+
+    Each vehicle's value at a fixed TOT is known (:class:`TotTable`), so who serves which
+    target is a Hungarian assignment of vehicles to coalition slots. Returns its value (an
+    upper bound of the assignment's objective: the coalitions may do better at other TOTs)
+    and the targets ``(V,)`` (-1: spare).
+    """
+    n_v, n_t, _ = table.shape
+    req = np.asarray(table.required, dtype=int)
+    slots = np.repeat(np.arange(n_t), req)
+    c = tots.stacked[slots, np.asarray(q)[slots]]  # (S, V)
+    big = 1e6 * (1.0 + float(np.abs(c[np.isfinite(c)]).max(initial=0.0)))
+    c = np.where(np.isfinite(c), c, big)
+    rows, cols = linear_sum_assignment(c)
+    target = np.full(n_v, -1)
+    target[cols] = slots[rows]
+    value = float(c[rows, cols].sum())
+    return (value if value < big else np.inf), target
+
+
+def _column(blocks: list[np.ndarray], k: int) -> np.ndarray:
+    """Row ``k`` of the concatenation of ``blocks`` (arrays of different widths)."""
+    for b in blocks:
+        if k < len(b):
+            return b[k]
+        k -= len(b)
+    raise IndexError(k)
+
+
 def solve_dpso(
     table: CandidateTable, seed: int | None = 0, params: DPSOParams | None = None, **overrides: object
 ) -> Assignment:
@@ -546,8 +745,11 @@ def solve_dpso(
     ``evaluate_swarm``), ``ls_runs`` and ``ls_moves`` (local searches and the moves they
     applied), ``ls_coalitions`` (coalitions valued by them), ``restarts``, ``stop``
     (``stagnation`` or ``max_iter``), ``seed``, ``particles``, ``proven_optimal`` (the best
-    reached :func:`lower_bound`) and ``best_at`` (the iteration that found the returned best;
-    0: the initial swarm and its local searches).
+    reached the lower bound), ``bound`` (the best lower bound: :func:`lower_bound` or
+    :func:`lp_bound`), ``lp_rounds`` and ``lp_stop`` (the column generation's rounds and why it
+    stopped, ``not_run`` when the first bound sufficed or ``lp_bound`` is off), ``from_lp``
+    (the best is the LP's integral optimum) and ``best_at`` (the iteration that found the
+    returned best; 0: the initial swarm, its local searches and the LP's particles).
     """
     params = params or DPSOParams()
     if overrides:
@@ -566,8 +768,8 @@ def solve_dpso(
     bound = lower_bound(table)
 
     def proven(v: float) -> bool:
-        """The value reaches the lower bound: nothing can beat it."""
-        return v <= bound + 1e-12 * max(1.0, abs(bound))
+        """The value reaches the lower bound (within a relative 1e-9, the MILP's gap): nothing can beat it."""
+        return v <= bound + PROOF_GAP * max(1.0, abs(bound))
 
     def scatter() -> tuple[np.ndarray, np.ndarray]:
         """Random permutations of the label multiset, repaired, routes at random."""
@@ -590,6 +792,7 @@ def solve_dpso(
     ls_moves = ls_coalitions = 0
 
     polished: dict[bytes, tuple[np.ndarray, np.ndarray, float]] = {}  # labels -> local optimum
+    deep = [params.reassign]  # reassign new bests (not yet for the first start when the LP bound follows)
     best_known = [np.inf]  # the best value any polish has reached
 
     def polish(px: np.ndarray, pr: np.ndarray, pv: float) -> tuple[np.ndarray, np.ndarray, float]:
@@ -606,7 +809,7 @@ def solve_dpso(
             ls_coalitions += valued
             v = float(evaluate_swarm(table, t[None], rt[None])[0])
             evaluations += 1
-            while params.reassign and np.isfinite(v) and v < best_known[0] and not proven(v):  # a new best: go deeper
+            while deep[0] and np.isfinite(v) and v < best_known[0] and not proven(v):  # a new best: go deeper
                 best_known[0] = v
                 t2, r2, _ = reassign(table, tots, t, rt)
                 t2, r2, moves, valued = local_search(table, t2, r2, tots=tots)
@@ -631,8 +834,52 @@ def solve_dpso(
             x[p], r[p] = px, pr
             best_x[p], best_r[p], best_v[p] = px, pr, pv
 
+    def join(labels: np.ndarray) -> np.ndarray:
+        """Positions ``(N, V)`` (label T = spare) take the places of the worst particles (never the best)."""
+        nonlocal evaluations
+        jx = labels[: n_p - 1]
+        jr = np.zeros_like(jx)
+        swarm.best_routes(jx, jr)
+        jv = evaluate_swarm(table, *swarm.to_assignment(jx, jr))
+        evaluations += len(jv)
+        worst = np.argsort(-best_v, kind="stable")[: len(jv)]
+        x[worst], r[worst], best_x[worst], best_r[worst], best_v[worst] = jx, jr, jx, jr, jv
+        return worst
+
+    # the best start is polished first; when the LP bound proves it optimal, the others need not be
+    first = np.argsort(best_v, kind="stable")[: max(1, params.ls_per_iter)]
     if params.local_search and not proven(float(best_v.min())):
-        memetic(np.argsort(best_v, kind="stable")[: max(1, params.ls_per_iter)])
+        deep[0] = params.reassign and not params.lp_bound
+        memetic(first[:1] if params.lp_bound else first)
+        deep[0] = params.reassign
+    lp_stats: dict = {"rounds": 0, "columns": 0, "stop": "not_run"}
+    from_lp = False
+    if params.lp_bound and not proven(float(best_v.min())):
+        lp, lp_stats = lp_bound(table, tots, best_x[first], float(best_v.min()), max_rounds=params.lp_rounds,
+                                rel_tol=PROOF_GAP)
+        bound = max(bound, lp)
+        if lp_stats["labels"] is not None and not proven(float(best_v.min())):
+            # the LP's own optimum is integral, an assignment at the bound: it joins the swarm
+            join(lp_stats["labels"][None])
+            from_lp = proven(float(best_v.min()))
+        if params.local_search and not proven(float(best_v.min())):
+            memetic(first[1:])
+        if params.lagrangian_starts and not proven(float(best_v.min())):
+            # the TOTs the LP's prices choose, and the mixes of those its fractional optimum uses,
+            # move many coalitions at once: the best assignments at them join the swarm, polished
+            tot_sets = list(lp_stats["tots"])
+            if lp_stats["support"] is not None:
+                combos = itertools.islice(itertools.product(*(list(q) or [0] for q in lp_stats["support"])), 64)
+                tot_sets += [np.array(c) for c in combos]
+            starts: dict[bytes, np.ndarray] = {}
+            for value_q, t_q in sorted((assign_at_tots(table, tots, q) for q in tot_sets), key=lambda s: s[0]):
+                if np.isfinite(value_q) and len(starts) < params.lagrangian_starts:
+                    starts.setdefault(t_q.tobytes(), t_q)
+            if starts:
+                targets = np.array(list(starts.values()))
+                joined = join(np.where(targets < 0, n_t, targets))
+                if params.local_search:
+                    memetic(joined)
     g = int(np.argmin(best_v))
     gx, gr, gv = best_x[g].copy(), best_r[g].copy(), float(best_v[g])
     stall = iterations = restarts = best_at = 0
@@ -695,5 +942,9 @@ def solve_dpso(
         "particles": n_p,
         "proven_optimal": proven(gv),
         "best_at": best_at,
+        "bound": bound,
+        "lp_rounds": lp_stats["rounds"],
+        "lp_stop": lp_stats["stop"],
+        "from_lp": from_lp and best_at == 0,
     }
     return Assignment(result.target, result.route, result.objective, result.tot_s, result.elongation_m, "dpso", stats)
