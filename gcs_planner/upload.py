@@ -349,10 +349,11 @@ HEARD_S = 3.0
 
 
 def _heard(link: Link) -> bool:
-    """The vehicle still talks on ``link``: a transfer that went silent met loss, not a
-    vehicle gone (which the retry would only make slower to report)."""
+    """The vehicle still talks on ``link`` and nothing says it ignores us (a signing
+    mismatch): a transfer that went silent met loss, not a vehicle gone or deaf to us,
+    which another try would only make slower to report."""
     age = link.heartbeat_age_s
-    return not link.closed and age is not None and age < HEARD_S
+    return not link.closed and age is not None and age < HEARD_S and link.signing_hint() is None
 
 
 def _fail(link: Link, vid: int, autopilot: Autopilot, why: str, opts: UploadOptions,
