@@ -204,7 +204,7 @@ class _Commands:
         return self.op is None or self.op.done
 
 
-class _AirspeedCommand:
+class _AirspeedCommand(_Commands):
     """One vehicle's latest airspeed command (hold trims, corrections): COMMAND_LONG re-sent
     until its COMMAND_ACK, a newer command replacing it. A lost one would leave the vehicle
     flying the old airspeed while the flight thinks it commanded the new, and the flight
@@ -212,25 +212,8 @@ class _AirspeedCommand:
     and PX4 (its navigator) acknowledge DO_CHANGE_SPEED; one that never did would cost a
     few re-sends per command, as a duplicate is harmless."""
 
-    def __init__(self, vid: int, ident: Identity) -> None:
-        self.vid = vid
-        self.ident = ident
-        self.op: Command | None = None
-
     def send(self, airspeed_mps: float, now: float) -> Out:
-        self.op = change_speed(airspeed_mps).operation(self.ident.system_id, self.ident.component_id)
-        self.op.timing = AIRSPEED_TIMING
-        return [(self.vid, m) for m in self.op.start(now)]
-
-    def on_message(self, msg: Message, now: float) -> Out:
-        if self.op is None or self.op.done:
-            return []
-        return [(self.vid, m) for m in self.op.receive(msg, now)]
-
-    def poll(self, now: float) -> Out:
-        if self.op is None or self.op.done:
-            return []
-        return [(self.vid, m) for m in self.op.poll(now)]
+        return self.start(change_speed(airspeed_mps), "airspeed", now, AIRSPEED_TIMING)
 
     def cancel(self) -> None:
         self.op = None
