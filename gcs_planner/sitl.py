@@ -52,11 +52,18 @@ PX4_LOCAL_BASE_PORT = 18570
 PX4_GCS_BASE_PORT = 24550
 #: Where PX4 keeps an instance's lock file and command socket (fixed in the binary).
 PX4_RUN_FILES = ("/tmp/px4_lock-{i}", "/tmp/px4-sock-{i}")
-#: PX4 instances this far apart hear each other (the start script's port layout): instance I
-#: sends its offboard stream to 24540 + I, the ground-station port of instance I - 10, and
-#: binds 24580 + I, the ground-station port of instance I + 30 and where instance I + 40
-#: sends its offboard stream.
-PX4_CLASHING_OFFSETS = (10, 30, 40)
+#: PX4 instance I's offboard link (the start script's layout): it binds UDP 24580 + I and
+#: sends to UDP 24540 + I.
+PX4_OFFBOARD_BIND_BASE_PORT = 24580
+PX4_OFFBOARD_SEND_BASE_PORT = 24540
+#: PX4 instances this far apart hear each other: instance I sends its offboard stream to the
+#: ground-station port of instance I - 10, and binds the ground-station port of instance
+#: I + 30, where instance I + 40 sends its offboard stream.
+PX4_CLASHING_OFFSETS = tuple(sorted({
+    PX4_GCS_BASE_PORT - PX4_OFFBOARD_SEND_BASE_PORT,
+    PX4_OFFBOARD_BIND_BASE_PORT - PX4_GCS_BASE_PORT,
+    PX4_OFFBOARD_BIND_BASE_PORT - PX4_OFFBOARD_SEND_BASE_PORT,
+}))
 
 
 class SitlError(RuntimeError):
@@ -364,8 +371,13 @@ def px4_ports(instance: int) -> tuple[tuple[str, int], ...]:
     one that shows it is up; then offboard, payload, gimbal and SIH display links), and the
     ground station's own port for it."""
     i = instance
-    return (("udp", PX4_LOCAL_BASE_PORT + i), ("udp", 24580 + i), ("udp", 14280 + i),
+    return (("udp", PX4_LOCAL_BASE_PORT + i), ("udp", PX4_OFFBOARD_BIND_BASE_PORT + i), ("udp", 14280 + i),
             ("udp", 13030 + i), ("udp", 19450 + i), ("udp", PX4_GCS_BASE_PORT + i))
+
+
+def px4_sends_to(instance: int) -> tuple[str, int]:
+    """Where PX4 instance ``instance`` sends its offboard stream (a port nobody else may hold)."""
+    return ("udp", PX4_OFFBOARD_SEND_BASE_PORT + instance)
 
 
 def px4_running(instance: int) -> bool:

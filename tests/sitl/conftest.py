@@ -86,11 +86,11 @@ def px4_instance_range() -> range:
 def px4_free_ids(n: int) -> list[int]:
     """System ids of ``n`` consecutive free PX4 instances in :func:`px4_instance_range`: PX4
     instance I is system id I + 1. Free: no PX4 holds it or one that would hear it
-    (``sitl.px4_clash``), and none of its ports (nor 24540 + I, where it sends) is bound."""
-    from gcs_planner.sitl import port_in_use, px4_clash, px4_ports, px4_running
+    (``sitl.px4_clash``), and none of its ports (nor where it sends, ``sitl.px4_sends_to``) is bound."""
+    from gcs_planner.sitl import port_in_use, px4_clash, px4_ports, px4_running, px4_sends_to
 
     def free(i: int) -> bool:
-        ports = (*px4_ports(i), ("udp", 24540 + i))
+        ports = (*px4_ports(i), px4_sends_to(i))
         return not px4_running(i) and not any(port_in_use(k, p) for k, p in ports)
 
     where = px4_instance_range()
