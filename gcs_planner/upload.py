@@ -307,15 +307,19 @@ def verified_upload_task(
     assert up is not None and outcome is not None
     if not outcome.ok and not up.all_sent:
         yield from _fail(link, vid, ident.autopilot, outcome.message, opts, mission_type, interrupted=True)
-    # verify (also when the final ACK was lost after every item went out)
-    down = Download(vid, ident.component_id, opts.timing, mission_type)
-    got = yield Run(link, down, on_progress=lambda d, t: report("verify", d, t))
-    resends += down.resends
-    if got.result is Result.TIMEOUT and not down.items and _heard(link):
-        # the request list, or its every answer, lost on a live link (as above): once more
+    def download() -> Task:
+        """The verifying download: (the operation, its outcome)."""
+        nonlocal resends
         down = Download(vid, ident.component_id, opts.timing, mission_type)
         got = yield Run(link, down, on_progress=lambda d, t: report("verify", d, t))
         resends += down.resends
+        return down, got
+
+    # verify (also when the final ACK was lost after every item went out)
+    down, got = yield from download()
+    if got.result is Result.TIMEOUT and not down.items and _heard(link):
+        # the request list, or its every answer, lost on a live link (as above): once more
+        down, got = yield from download()
     if not got.ok:
         why = f"uploaded but not verified: {got.message}"
         if not outcome.ok:
@@ -327,9 +331,7 @@ def verified_upload_task(
         # a download asked for at once once still showed the old one (0 items after a clear,
         # in CI on a loaded machine). Look again, once, a moment later.
         yield WaitFor(lambda: False, ATOMIC_SETTLE_S)
-        down = Download(vid, ident.component_id, opts.timing, mission_type)
-        got = yield Run(link, down, on_progress=lambda d, t: report("verify", d, t))
-        resends += down.resends
+        down, got = yield from download()
         if not got.ok:
             yield from _fail(link, vid, ident.autopilot, f"uploaded but not verified: {got.message}",
                              opts, mission_type)

@@ -381,7 +381,7 @@ class Download(Operation):
         self.name = f"{TYPE_NAME.get(mission_type, f'mission type {mission_type}')} download"
         self.count: int | None = None
         self.items: list[MissionItem] = []
-        self._refusals = 0
+        self._asked_again = False  # after a refusal (see _on)
         self.timer = ItemTimer(self.timing)  # request k out, item k in
 
     @property
@@ -427,10 +427,10 @@ class Download(Operation):
         if kind == "MISSION_ACK" and msg.type != mavlink.MAV_MISSION_ACCEPTED:
             if msg.type == mavlink.MAV_MISSION_INVALID_SEQUENCE:
                 return []  # about an item a ground station sent: a download sends none (stale)
-            if not self._refusals:
+            if not self._asked_again:
                 # Asked again once: a late answer to the upload before looks the same (ArduPilot
                 # answers an item re-sent after its ACCEPTED with ERROR, a round trip later).
-                self._refusals += 1
+                self._asked_again = True
                 self.resends += 1
                 return self._send(self._pending, now)
             return self._rejected(msg)
