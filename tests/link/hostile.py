@@ -137,12 +137,17 @@ class HostilePeer:
         return self
 
     def _run(self) -> None:
+        # about 10 ms of datagrams at a time: the thread then wakes 100 times a second, not
+        # rate_hz times (each wake-up waits for the GIL, and at 1 kHz on a loaded machine the
+        # flood took many times its planned 3 s)
+        burst = max(1, round(0.01 / self.period))
         while self.sent < self.count and not self._stop.is_set():
-            data = random_datagram(self.rng, self.sysids, self.target)
-            with contextlib.suppress(OSError):
-                self.sock.sendto(data, self.addr)
-            self.sent += 1
-            self._stop.wait(self.period)
+            for _ in range(min(burst, self.count - self.sent)):
+                data = random_datagram(self.rng, self.sysids, self.target)
+                with contextlib.suppress(OSError):
+                    self.sock.sendto(data, self.addr)
+                self.sent += 1
+            self._stop.wait(self.period * burst)
 
     def wait(self, timeout: float) -> bool:
         self.thread.join(timeout)
