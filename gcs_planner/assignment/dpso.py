@@ -80,7 +80,7 @@ class DPSOParams:
     ls_per_iter: int = 4  # ... and on this many of the personal bests improved per iteration
     restarts: int = 5  # on stagnation, scatter the swarm again (keeping the global best)
     reassign: bool = True  # on a new best, re-solve the assignment at its TOTs (:func:`reassign`)
-    proven_stall_iter: int = 4  # stall allowed once the best reaches the lower bound (an optimum)
+    proven_stall_iter: int = 0  # quiet iterations still run once the best reaches the lower bound (an optimum)
     lp_bound: bool = True  # after the first swarm, tighten the bound by the LP relaxation (:func:`lp_bound`)
     lp_rounds: int = 60  # column-generation rounds allowed for it
     lagrangian_starts: int = 16  # if it proves nothing, particles from the TOTs its prices choose
@@ -744,7 +744,7 @@ def solve_dpso(
     ``stats`` gives ``iterations``, ``evaluations`` (assignments valued by
     ``evaluate_swarm``), ``ls_runs`` and ``ls_moves`` (local searches and the moves they
     applied), ``ls_coalitions`` (coalitions valued by them), ``restarts``, ``stop``
-    (``stagnation`` or ``max_iter``), ``seed``, ``particles``, ``proven_optimal`` (the best
+    (``proven``, ``stagnation`` or ``max_iter``), ``seed``, ``particles``, ``proven_optimal`` (the best
     reached the lower bound), ``bound`` (the best lower bound: :func:`lower_bound` or
     :func:`lp_bound`), ``lp_rounds`` and ``lp_stop`` (the column generation's rounds and why it
     stopped, ``not_run`` when the first bound sufficed or ``lp_bound`` is off), ``from_lp``
@@ -885,6 +885,9 @@ def solve_dpso(
     stall = iterations = restarts = best_at = 0
     stop = "max_iter"
     while iterations < params.max_iter:
+        if proven(gv) and stall >= min(params.stall_iter, params.proven_stall_iter):
+            stop = "proven"  # at the lower bound: an optimum, proven; nothing can beat it
+            break
         iterations += 1
         swarm.approach(x, r, best_x, best_r, params.c1)
         swarm.approach(x, r, np.broadcast_to(gx, x.shape), np.broadcast_to(gr, r.shape), params.c2)
@@ -911,10 +914,7 @@ def solve_dpso(
             best_at = iterations
         else:
             stall += 1
-            if proven(gv) and stall >= min(params.stall_iter, params.proven_stall_iter):
-                stop = "stagnation"  # at the lower bound: an optimum, proven
-                break
-            if stall >= params.stall_iter:
+            if stall >= params.stall_iter and not proven(gv):
                 if restarts == params.restarts:
                     stop = "stagnation"
                     break

@@ -17,6 +17,7 @@ from gcs_planner.assignment.dpso import (
     solve_dpso,
 )
 from gcs_planner.assignment.exact import best_coalitions
+from gcs_planner.assignment.milp import solve_milp
 from gcs_planner.assignment.synthetic import random_instance, random_table
 from gcs_planner.assignment.table import greedy_assignment
 
@@ -178,14 +179,26 @@ def test_seed_determines_the_result():
 
 def test_stops_at_the_iteration_cap_or_on_stagnation():
     table = random_table(np.random.default_rng(2), 16, 5, 3)
-    capped = solve_dpso(table, seed=0, max_iter=3)
+    # quiet iterations allowed at the bound, so that the cap and the stall rule are what stop it
+    capped = solve_dpso(table, seed=0, max_iter=3, proven_stall_iter=10)
     assert capped.stats["iterations"] == 3 and capped.stats["stop"] == "max_iter"
-    free = solve_dpso(table, seed=0, params=DPSOParams(stall_iter=5, restarts=0, max_iter=500))
-    assert free.stats["stop"] == "stagnation" and free.stats["iterations"] < 500
+    free = solve_dpso(table, seed=0, params=DPSOParams(stall_iter=5, restarts=0, max_iter=500, proven_stall_iter=10))
+    assert free.stats["stop"] in {"stagnation", "proven"} and free.stats["iterations"] < 500
     assert free.stats["evaluations"] >= free.stats["iterations"] * free.stats["particles"]
-    # the best was found before the last stall_iter iterations (at the bound: proven_stall_iter)
-    stall = 4 if free.stats["proven_optimal"] else 5
-    assert 0 <= free.stats["best_at"] <= free.stats["iterations"] - stall
+    # the best was found before the last stall_iter iterations
+    assert 0 <= free.stats["best_at"] <= free.stats["iterations"] - 5
+
+
+def test_a_best_at_the_lower_bound_ends_the_search_at_once():
+    """A best that meets the bound is optimal: no iteration runs after it (the default)."""
+    table = random_table(np.random.default_rng(2), 16, 5, 3)
+    res = solve_dpso(table, seed=0)
+    assert res.stats["proven_optimal"] and res.stats["stop"] == "proven"
+    assert res.stats["iterations"] == res.stats["best_at"] == 0
+    assert res.objective == pytest.approx(solve_milp(table).objective, rel=1e-9)
+    longer = solve_dpso(table, seed=0, proven_stall_iter=4)
+    assert longer.stats["iterations"] == 4 and longer.stats["stop"] == "proven"
+    assert longer.objective == res.objective
 
 
 def test_swarm_alone_without_local_search_is_feasible_and_near():
