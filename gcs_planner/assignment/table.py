@@ -124,8 +124,8 @@ def check_feasible(table: CandidateTable) -> None:
     n_v = len(table.vehicle_ids)
     reach = table.reach
     slots = _slots(table)
-    if len(slots) == 0:
-        return
+    if len(slots) == 0 or (len(slots) <= n_v and reach.all()):
+        return  # nothing required, or every vehicle reaches every target: any vehicles do
     adj = csr_matrix(reach[:, slots].T.astype(np.int8))  # (S, V)
     match = maximum_bipartite_matching(adj, perm_type="column")  # per slot: its vehicle or -1
     unmatched = np.flatnonzero(match < 0)
