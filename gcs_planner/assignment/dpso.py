@@ -792,8 +792,8 @@ def solve_dpso(
     ls_moves = ls_coalitions = 0
 
     polished: dict[bytes, tuple[np.ndarray, np.ndarray, float]] = {}  # labels -> local optimum
-    deep = [params.reassign]  # reassign new bests (not yet for the first start when the LP bound follows)
-    best_known = [np.inf]  # the best value any polish has reached
+    deep = params.reassign  # reassign new bests (not yet for the first start when the LP bound follows)
+    best_known = np.inf  # the best value any polish has reached
 
     def polish(px: np.ndarray, pr: np.ndarray, pv: float) -> tuple[np.ndarray, np.ndarray, float]:
         """Local search from one position; the better of the two is returned.
@@ -801,7 +801,7 @@ def solve_dpso(
         The search depends on the labels only (it re-chooses every route), so its results
         are memoised by labels: a swarm that keeps revisiting a basin pays for it once.
         """
-        nonlocal ls_moves, ls_coalitions, evaluations
+        nonlocal ls_moves, ls_coalitions, evaluations, best_known
         key = px.tobytes()
         if key not in polished:
             t, rt, moves, valued = local_search(table, *swarm.to_assignment(px, pr), tots=tots)
@@ -809,8 +809,8 @@ def solve_dpso(
             ls_coalitions += valued
             v = float(evaluate_swarm(table, t[None], rt[None])[0])
             evaluations += 1
-            while deep[0] and np.isfinite(v) and v < best_known[0] and not proven(v):  # a new best: go deeper
-                best_known[0] = v
+            while deep and np.isfinite(v) and v < best_known and not proven(v):  # a new best: go deeper
+                best_known = v
                 t2, r2, _ = reassign(table, tots, t, rt)
                 t2, r2, moves, valued = local_search(table, t2, r2, tots=tots)
                 ls_moves += moves
@@ -849,9 +849,9 @@ def solve_dpso(
     # the best start is polished first; when the LP bound proves it optimal, the others need not be
     first = np.argsort(best_v, kind="stable")[: max(1, params.ls_per_iter)]
     if params.local_search and not proven(float(best_v.min())):
-        deep[0] = params.reassign and not params.lp_bound
+        deep = params.reassign and not params.lp_bound
         memetic(first[:1] if params.lp_bound else first)
-        deep[0] = params.reassign
+        deep = params.reassign
     lp_stats: dict = {"rounds": 0, "columns": 0, "stop": "not_run"}
     from_lp = False
     if params.lp_bound and not proven(float(best_v.min())):
