@@ -1,9 +1,10 @@
 """Planning time: per bundled scenario (core in-process and the whole CLI), and at scale.
 
-    python bench/plan.py [--repeats 7] [--solver dpso]
+    python bench/plan.py [--repeats 7] [--core-repeats 30] [--solver dpso]
     python bench/plan.py --scaling [--repeats 3] [--plot docs/img/plan-scaling.png]
 
-The first form prints a markdown table of medians over the repeats; its baselines, measured
+The first form prints a markdown table of medians over the repeats (the in-process core,
+which takes milliseconds, over ``--core-repeats`` plans); its baselines, measured
 in the same run, are a bare ``python -c pass`` start, so the CLI column reads as "times an
 interpreter start", and the import floor (``IMPORT_FLOOR``: the libraries the command
 cannot do without), so that what the CLI adds of its own shows. The package's bytecode is
@@ -80,7 +81,8 @@ def bundled(args: argparse.Namespace) -> None:
     run(sys.executable, "-m", "compileall", "-q", "gcs_planner")  # as an install leaves it
     bare = median_s(lambda: run(sys.executable, "-c", "pass"), args.repeats)
     floor, floor_cpu = median_process_s([sys.executable, "-c", IMPORT_FLOOR], args.repeats)
-    print(f"solver {args.solver}, medians of {args.repeats} runs, the package's bytecode compiled; "
+    print(f"solver {args.solver}, medians of {args.repeats} runs ({args.core_repeats} of the in-process core), "
+          "the package's bytecode compiled; "
           f"baselines: bare interpreter start {bare * 1e3:.0f} ms, the import floor "
           f"(python -c '{IMPORT_FLOOR}') {floor * 1e3:.0f} ms, {floor_cpu * 1e3:.0f} ms of CPU\n")
     print("| scenario | threats | vehicles x targets | routes (ms) | assignment (ms) | core total (ms) "
@@ -98,7 +100,7 @@ def bundled(args: argparse.Namespace) -> None:
             stages.append(plan_mission(sc, solver=args.solver).timing_ms)
             cpu.append(time.process_time() - c0)
 
-        core = median_s(once, args.repeats)
+        core = median_s(once, args.core_repeats)
         cli, cli_cpu = median_process_s([sys.executable, "-m", "gcs_planner", "plan", str(path),
                                          "--json", "--solver", args.solver], args.repeats)
         routes = statistics.median(s["routes"] for s in stages)
@@ -207,6 +209,7 @@ def draw(results: dict, out: Path, p_threats: float, p_teams: float) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=None, help="runs per row (default 7, or 3 with --scaling)")
+    ap.add_argument("--core-repeats", type=int, default=30, help="in-process plans per scenario (default 30)")
     ap.add_argument("--solver", default="dpso")
     ap.add_argument("--scaling", action="store_true", help="random scenarios of growing size")
     ap.add_argument("--plot", default=str(ROOT / "docs" / "img" / "plan-scaling.png"),
