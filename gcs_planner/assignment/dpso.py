@@ -108,16 +108,17 @@ class TotTable:
         self.value: list[np.ndarray] = []
         self.route: list[np.ndarray] = []
         for j in range(table.shape[1]):
-            fast = (table.length_m[:, j] / table.v_max[:, None]).ravel()
+            length = table.length_m[:, j]  # (V, K), not finite where no route
+            fast = length / table.v_max[:, None]
             t = np.unique(fast[np.isfinite(fast)])
-            length = table.length_m[:, j]
-            ok = np.isfinite(length)[None] & (length[None] / table.v_max[None, :, None] <= t[:, None, None])
             with np.errstate(invalid="ignore"):
                 elong = np.maximum(0.0, t[:, None, None] * table.v_min[None, :, None] - length[None])
-                f = np.where(ok, table.cost[:, j][None] + table.elongation_cost_per_m * elong, np.inf)
+                f = table.cost[:, j][None] + table.elongation_cost_per_m * elong  # (Q, V, K)
+            f[~(fast[None] <= t[:, None, None])] = np.inf  # no route, or it cannot arrive by then
+            best = np.argmin(f, axis=2)
             self.times.append(t)
-            self.route.append(np.argmin(f, axis=2))
-            self.value.append(f.min(axis=2))
+            self.route.append(best)
+            self.value.append(np.take_along_axis(f, best[..., None], axis=2)[..., 0])
         n_q = max((len(t) for t in self.times), default=0)
         #: ``value`` of every target padded to one ``(T, Q, V)`` array (``inf`` past a target's TOTs)
         self.stacked = np.full((table.shape[1], n_q, table.shape[0]), np.inf)
