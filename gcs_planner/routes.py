@@ -729,6 +729,12 @@ class RouteSearch:
             self._spurs(len(self.found) - 1)
         while self._heap:
             cost, _, fid, i, kind, data = heapq.heappop(self._heap)
+            if kind == "block":  # the head of a batch's rows: queue the next one, take this
+                block, j, hi = data
+                if j + 1 < hi:
+                    heapq.heappush(self._heap, (block.cost[j + 1], block.count[j + 1], fid, block.spur[j + 1],
+                                                "block", (block, j + 1, hi)))
+                kind, data = ("tree", block.node[j]) if block.valid[j] else ("bound", (fid + 1, block.limit[j]))
             root = self._root(fid, i)
             if kind == "bound":  # search the spur for real, and queue the result
                 spur = self._spur(root, self._bans(fid, i, data[0]), data[1])
@@ -983,22 +989,35 @@ def _batch_spurs(searches: list[RouteSearch]) -> None:
     best = np.lexsort((lb, spur_id))
     best = best[np.concatenate(([True], spur_id[best][1:] != spur_id[best][:-1]))]
     # queue them as RouteSearch._spurs does, one search after another (``best`` is sorted
-    # by search): the k-th entry of a search gets its counter plus k
+    # by search): the k-th entry of a search gets its counter plus k. Most are never popped,
+    # so they stay numpy rows, sorted by (cost, counter) per search: each search's heap holds
+    # only its rows' head (:class:`_Block`), and pops them in the order a heap of all would
     qb = eq[best]
     group = np.searchsorted(qb, np.arange(len(searches) + 1))
     sizes = np.diff(group)
     counts = np.repeat(np.array([q._count for q in searches]) - group[:-1], sizes) + np.arange(1, len(best) + 1)
-    heaps = [q._heap for q in searches]
-    fids = [len(q.found) - 1 for q in searches]
-    found = [len(q.found) for q in searches]
-    for qi, i, uu, c, ok, b, n in zip(qb.tolist(), ei[best].tolist(), u[best].tolist(), lb[best].tolist(),
-                                      valid[best].tolist(), (ub[spur_id[best]] - cum[spur_id[best]]).tolist(),
-                                      counts.tolist(), strict=True):
-        heaps[qi].append((c, n, fids[qi], i, "tree", uu) if ok else (c, n, fids[qi], i, "bound", (found[qi], b)))
+    lb_best = lb[best]
+    order = np.lexsort((counts, lb_best, qb))
+    sid = spur_id[best][order]
+    block = _Block(lb_best[order].tolist(), counts[order].tolist(), ei[best][order].tolist(),
+                   u[best][order].tolist(), valid[best][order].tolist(), (ub[sid] - cum[sid]).tolist())
     for qi, q in enumerate(searches):
+        lo, hi = int(group[qi]), int(group[qi + 1])
+        if hi > lo:
+            heapq.heappush(q._heap, (block.cost[lo], block.count[lo], len(q.found) - 1, block.spur[lo],
+                                     "block", (block, lo, hi)))
         q._count += int(sizes[qi])
-        heapq.heapify(q._heap)
         q._pending = False
+
+
+class _Block:
+    """Queued spur candidates of a batch (:func:`_batch_spurs`), one list per field, each
+    search's rows together and sorted by (cost, counter)."""
+
+    __slots__ = ("cost", "count", "spur", "node", "valid", "limit")
+
+    def __init__(self, cost: list, count: list, spur: list, node: list, valid: list, limit: list) -> None:
+        self.cost, self.count, self.spur, self.node, self.valid, self.limit = cost, count, spur, node, valid, limit
 
 
 def _query_matrix(
