@@ -692,6 +692,7 @@ class RouteSearch:
         self._pending = False  # the spurs of the last found path are still to be queued
         self._routes: list[Route] = []
         self._done = False
+        self._weights: dict[int, np.ndarray] = {}  # found path -> its edge weights
         total = self.s_w + tree.dist[self.s_nodes]
         if len(total) and np.isfinite(total.min()):
             self._heap.append((float(total.min()), 0, -1, 0, "tree", int(self.s_nodes[np.argmin(total)])))
@@ -720,6 +721,12 @@ class RouteSearch:
             self._routes.append(Route(w, float(cost), length))
         return self._routes[:k]
 
+    def _found_weights(self, fid: int) -> np.ndarray:
+        """The edge weights of found path ``fid`` (kept from :func:`_batch_spurs`, or looked up)."""
+        if fid not in self._weights:
+            self._weights[fid] = self._edge_weights(self.found[fid][1])
+        return self._weights[fid]
+
     def _root(self, fid: int, i: int) -> list[int]:
         return [self.s] if fid < 0 else self.found[fid][1][: i + 1]
 
@@ -734,12 +741,12 @@ class RouteSearch:
                 if j + 1 < hi:
                     heapq.heappush(self._heap, (block.cost[j + 1], block.count[j + 1], fid, block.spur[j + 1],
                                                 "block", (block, j + 1, hi)))
-                kind, data = ("tree", block.node[j]) if block.valid[j] else ("bound", (fid + 1, block.limit[j]))
+                kind, data = ("tree", block.node[j]) if block.valid[j] else ("bound", (fid + 1, np.inf))
             root = self._root(fid, i)
             if kind == "bound":  # search the spur for real, and queue the result
                 spur = self._spur(root, self._bans(fid, i, data[0]), data[1])
                 if spur is not None:
-                    rc = float(self._edge_weights(root).sum()) if len(root) > 1 else 0.0
+                    rc = float(self._found_weights(fid)[:i].sum()) if i > 0 else 0.0
                     self._count += 1
                     heapq.heappush(self._heap, (rc + spur[0], self._count, fid, i, "tail", spur[1]))
                 continue
@@ -850,34 +857,43 @@ class RouteSearch:
                 starts.append(lo)
                 ends.append(hi)
         bound = limit * (1 + 1e-9) + 1e-9
-        best = {a: 0.0}
+        if bound < 0.0:
+            return None
+        inf = np.inf
+        # the root's other nodes are never entered: they start at a cost nothing is below
+        best = dict.fromkeys(blocked, -inf)
+        best[a] = 0.0
         parent: dict[int, int] = {}
-        heap = [(0.0, 0.0, a)]
+        heap: list[tuple[float, float, int]] = []
+        push, pop, get = heapq.heappush, heapq.heappop, best.get
+        # the spur node itself, popped first (it cannot be reached again at a cost above 0)
+        for u, w in (self._start_adjacency if a == self.s else adj[a]):
+            if u not in first_banned and w < get(u, inf) and h[u] != inf:
+                best[u] = w
+                parent[u] = a
+                push(heap, (w + h[u], w, u))
         while heap:
-            f, g, v = heapq.heappop(heap)
+            f, g, v = pop(heap)
             if g > best[v]:
                 continue
             if f > bound:
                 return None
-            if v != a:
-                at = bisect_right(starts, tin[v]) - 1
-                if at < 0 or tin[v] >= ends[at]:  # the tree path from v avoids the root
-                    tail = [v]
-                    while tail[-1] != a:
-                        tail.append(parent[tail[-1]])
-                    return f, (*tail[-2::-1], *tree.tree_path(v)[1:])
-            edges = self._start_adjacency if v == self.s else adj[v]
-            for u, w in edges:
-                if u in blocked or (v == a and u in first_banned):
-                    continue
+            tv = tin[v]
+            at = bisect_right(starts, tv) - 1
+            if at < 0 or tv >= ends[at]:  # the tree path from v avoids the root
+                tail = [v]
+                while tail[-1] != a:
+                    tail.append(parent[tail[-1]])
+                return f, (*tail[-2::-1], *tree.tree_path(v)[1:])
+            for u, w in adj[v]:
                 ng = g + w
-                if ng < best.get(u, np.inf):
+                if ng < get(u, inf):
                     hu = h[u]
-                    if hu == np.inf:
+                    if hu == inf:
                         continue
                     best[u] = ng
                     parent[u] = v
-                    heapq.heappush(heap, (ng + hu, ng, u))
+                    push(heap, (ng + hu, ng, u))
         return None
 
     @cached_property
@@ -886,77 +902,134 @@ class RouteSearch:
 
 
 def prefetch_routes(searches: list[RouteSearch], k: int) -> None:
-    """Find the first ``k`` routes of many searches, the spur sets of the searches towards
-    one target computed together (:func:`_batch_spurs`): the same routes as asking each
-    search on its own, with one numpy pass per target and round instead of one per pair."""
+    """Find the first ``k`` routes of many searches, the spur sets of all of them computed
+    together, round by round (:func:`_batch_spurs`): the same routes as asking each search
+    on its own, with one numpy pass per round instead of one per pair."""
     groups: dict[int, list[RouteSearch]] = {}
     for search in searches:
         groups.setdefault(id(search.tree), []).append(search)
+    ordered = [q for group in groups.values() for q in group]  # the searches of a target together
+    if not ordered:
+        return
+    stack = _SearchStack(ordered)
     for r in range(1, k + 1):
-        for group in groups.values():
-            _batch_spurs([q for q in group if q._pending and len(q._routes) < r and not q._done])
-            for q in group:
-                q.routes(r)
+        _batch_spurs([q for q in ordered if q._pending and len(q._routes) < r and not q._done], stack)
+        for q in ordered:
+            q.routes(r)
 
 
-def _batch_spurs(searches: list[RouteSearch]) -> None:
-    """:meth:`RouteSearch._spurs` of the last found path of every search, all sharing one
-    target tree, vectorised over the searches."""
+class _SearchStack:
+    """The target trees and start joins of many searches of one graph as flat arrays, for
+    :func:`_batch_spurs`: tree ``t``'s node ``v`` is row ``t * B + v`` (``B = N + 2``: the
+    graph, the goal and the start), its CSR rows, distances and pre-order intervals stacked."""
+
+    def __init__(self, searches: list[RouteSearch]) -> None:
+        trees = list({id(q.tree): q.tree for q in searches}.values())
+        index = {id(t): i for i, t in enumerate(trees)}
+        self.stride = b = trees[0].g + 2
+        self.position = {id(q): i for i, q in enumerate(searches)}
+        self.tree_of = np.array([index[id(q.tree)] for q in searches], dtype=np.intp)
+        nnz = np.cumsum([0] + [len(t.m.indices) for t in trees])
+        self.indptr = np.concatenate([np.append(t.m.indptr, t.m.indptr[-1])[:-1] + nnz[i]
+                                      for i, t in enumerate(trees)] + [nnz[-1:]])
+        self.indices = np.concatenate([t.m.indices for t in trees])
+        self.data = np.concatenate([t.m.data for t in trees])
+        self.keys = np.concatenate([t.keys + i * b * b for i, t in enumerate(trees)])
+        self.dist = np.concatenate([np.append(t.dist, np.inf) for t in trees])
+        self.tin = np.concatenate([t.tin for t in trees])
+        self.size = np.concatenate([t.size for t in trees])
+        self.parent = np.concatenate([np.append(t.parent, -9999) for t in trees])
+        lens = [len(q.s_nodes) for q in searches]
+        self.s_ptr = np.cumsum([0] + lens)
+        self.s_nodes = np.concatenate([q.s_nodes for q in searches])
+        self.s_w = np.concatenate([q.s_w for q in searches])
+        self.s_keys = np.repeat(np.arange(len(searches)), lens) * b + self.s_nodes
+
+    def weight(self, tree: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Edge weights ``a[i] -> b[i]`` in trees ``tree[i]`` (:meth:`_TargetTree.weight`)."""
+        s = self.stride
+        return self.data[np.searchsorted(self.keys, (tree * s + a) * s + b)]
+
+
+def _ranges(lo: np.ndarray, cnt: np.ndarray) -> np.ndarray:
+    """The indices ``lo[i], ..., lo[i] + cnt[i] - 1``, all ranges one after another."""
+    return np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))
+
+
+def _batch_spurs(searches: list[RouteSearch], stack: _SearchStack) -> None:
+    """:meth:`RouteSearch._spurs` of the last found path of every search, vectorised over
+    the searches (of any targets: their trees are ``stack``'s; those of one target come
+    together, in the order of their own batch)."""
     if not searches:
         return
-    tree, m = searches[0].tree, searches[0].tree.m
-    big = len(tree.tin) + 1
-    paths = [np.asarray(q.found[-1][1]) for q in searches]
-    devs = np.array([q.found[-1][2] for q in searches])
-    lens = np.array([len(p) for p in paths])
+    b = stack.stride
+    big = b + 1
+    n_q = len(searches)
+    qs = np.fromiter((stack.position[id(q)] for q in searches), np.intp, n_q)
+    base = stack.tree_of[qs] * b  # the row of node 0 of each search's tree
+    paths = [q.found[-1][1] for q in searches]
+    lens = np.fromiter(map(len, paths), np.intp, n_q)
+    devs = np.fromiter((q.found[-1][2] for q in searches), np.intp, n_q)
     off = np.concatenate([[0], np.cumsum(lens)])
-    flat = np.concatenate(paths)
+    flat = np.fromiter((v for p in paths for v in p), np.intp, int(off[-1]))
     # prefix costs along every path: the first edge leaves the start, the others are graph edges
+    q_of = np.repeat(np.arange(n_q), lens)
     w_flat = np.zeros(len(flat))
-    first_w = np.array([q.s_w[np.searchsorted(q.s_nodes, p[1])] for q, p in zip(searches, paths, strict=True)])
     inner = np.ones(len(flat), bool)
     inner[off[1:] - 1] = False  # the last node has no next edge
     inner[off[:-1]] = False  # the start's edge is looked up per search
     idx = np.flatnonzero(inner)
-    w_flat[idx + 1] = tree.weight(flat[idx], flat[idx + 1])
-    w_flat[off[:-1] + 1] = first_w
-    w_flat[off[:-1]] = 0.0
-    cum = np.cumsum(w_flat)
+    w_flat[idx + 1] = stack.weight(stack.tree_of[qs[q_of[idx]]], flat[idx], flat[idx + 1])
+    w_flat[off[:-1] + 1] = stack.s_w[np.searchsorted(stack.s_keys, qs * b + flat[off[:-1] + 1])]
+    # the cost from the start, as one cumulative sum per target (as each target's own batch)
+    cum = np.empty(len(flat))
+    cuts = off[np.concatenate([[0], np.flatnonzero(np.diff(base)) + 1, [n_q]])]
+    for lo, hi in zip(cuts[:-1].tolist(), cuts[1:].tolist(), strict=True):
+        np.cumsum(w_flat[lo:hi], out=cum[lo:hi])
     cum -= np.repeat(cum[off[:-1]], lens)  # per path, cost from its start
     # spur nodes: graph nodes from max(dev, 1) to the second last; the start when dev == 0
-    q_of = np.repeat(np.arange(len(searches)), lens)
     pos_in = np.arange(len(flat)) - off[q_of]
-    is_spur = (pos_in >= np.maximum(devs[q_of], 1)) & (pos_in < lens[q_of] - 1)
-    sp = np.flatnonzero(is_spur)
-    a = flat[sp]
-    lo, cnt = m.indptr[a], m.indptr[a + 1] - m.indptr[a]
-    offs = np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))
+    sp = np.flatnonzero((pos_in >= np.maximum(devs[q_of], 1)) & (pos_in < lens[q_of] - 1))
+    rows = base[q_of[sp]] + flat[sp]
+    cnt = stack.indptr[rows + 1] - stack.indptr[rows]
+    offs = _ranges(stack.indptr[rows], cnt)
     eq, ei = np.repeat(q_of[sp], cnt), np.repeat(pos_in[sp], cnt)
-    u, w = m.indices[offs], m.data[offs]
-    starts = [qi for qi in range(len(searches)) if devs[qi] == 0]
-    if starts:
-        eq = np.concatenate([eq] + [np.full(len(searches[qi].s_nodes), qi) for qi in starts])
-        ei = np.concatenate([ei] + [np.zeros(len(searches[qi].s_nodes), int) for qi in starts])
-        u = np.concatenate([u] + [searches[qi].s_nodes for qi in starts])
-        w = np.concatenate([w] + [searches[qi].s_w for qi in starts])
+    u, w = stack.indices[offs], stack.data[offs]
+    starts = np.flatnonzero(devs == 0)
+    if len(starts):
+        lo = stack.s_ptr[qs[starts]]
+        scnt = stack.s_ptr[qs[starts] + 1] - lo
+        soffs = _ranges(lo, scnt)
+        eq = np.concatenate([eq, np.repeat(starts, scnt)])
+        ei = np.concatenate([ei, np.zeros(len(soffs), int)])
+        u = np.concatenate([u, stack.s_nodes[soffs]])
+        w = np.concatenate([w, stack.s_w[soffs]])
     order = np.lexsort((ei, eq))
     eq, ei, u, w = eq[order], ei[order], u[order], w[order]
     # banned first edges: the next node of every found path sharing the root
     banned = u == flat[off[eq] + ei + 1]
-    bounds = np.searchsorted(eq, np.arange(len(searches) + 1))
-    for qi, q in enumerate(searches):
-        if len(q.found) < 2:
-            continue
-        p, dev = paths[qi], devs[qi]
-        sl = slice(bounds[qi], bounds[qi + 1])
-        row, uu = ei[sl], u[sl]
-        for _, other, _ in q.found[:-1]:
-            o = np.asarray(other)
-            k = min(len(o) - 1, len(p) - 1)
-            diff = np.flatnonzero(o[:k] != p[:k])
-            lcp = int(diff[0]) if len(diff) else k
-            if lcp > dev:
-                banned[sl] |= (row < lcp) & (uu == o[np.minimum(row + 1, len(o) - 1)])
+    others = [(qi, other) for qi, q in enumerate(searches) for _, other, _ in q.found[:-1]]
+    if others:
+        o_q = np.fromiter((qi for qi, _ in others), np.intp, len(others))
+        o_len = np.fromiter((len(o) for _, o in others), np.intp, len(others))
+        o_off = np.concatenate([[0], np.cumsum(o_len)])
+        o_flat = np.fromiter((v for _, o in others for v in o), np.intp, int(o_off[-1]))
+        # their longest common prefix with their search's path, within min(len) - 1 nodes
+        k = np.minimum(o_len, lens[o_q]) - 1
+        o_of = np.repeat(np.arange(len(others)), k)
+        at = _ranges(np.zeros(len(others), np.intp), k)
+        differ = o_flat[o_off[o_of] + at] != flat[off[o_q[o_of]] + at]
+        lcp = k.copy()
+        first = np.flatnonzero(differ)
+        np.minimum.at(lcp, o_of[first], at[first])
+        keep = np.flatnonzero(lcp > devs[o_q])
+        bounds = np.searchsorted(eq, np.arange(n_q + 1))
+        lo = bounds[o_q[keep]]
+        ent = _ranges(lo, bounds[o_q[keep] + 1] - lo)
+        oj = np.repeat(keep, bounds[o_q[keep] + 1] - lo)
+        row = ei[ent]
+        hit = (row < lcp[oj]) & (u[ent] == o_flat[o_off[oj] + np.minimum(row + 1, o_len[oj] - 1)])
+        banned[ent[hit]] = True
     # not a root node of its own path
     keys = q_of.astype(np.int64) * big + flat
     key_order = np.argsort(keys, kind="stable")
@@ -965,59 +1038,69 @@ def _batch_spurs(searches: list[RouteSearch]) -> None:
     at = np.minimum(np.searchsorted(sorted_keys, ek), len(sorted_keys) - 1)
     in_path = sorted_keys[at] == ek
     root_node = in_path & (pos_in[key_order[at]] <= ei)
-    lb = cum[off[eq] + ei] + w + tree.dist[u]
+    lb = cum[off[eq] + ei] + w + stack.dist[base[eq] + u]
     allowed = ~banned & ~root_node & np.isfinite(lb)
     eq, ei, u, lb = eq[allowed], ei[allowed], u[allowed], lb[allowed]
     if len(eq) == 0:
         for q in searches:
             q._pending = False
         return
-    # the tree path from u avoids its root iff u lies in no root node's subtree
-    width = int(lens.max()) - 1
-    pad_tin = np.full((len(searches), width), -1, dtype=np.int64)
-    pad_size = np.zeros((len(searches), width), dtype=np.int64)
-    for qi, p in enumerate(paths):
-        pad_tin[qi, : len(p) - 1] = tree.tin[p[:-1]]
-        pad_size[qi, : len(p) - 1] = tree.size[p[:-1]]
-    tin_u = tree.tin[u][:, None]
-    rt, rs = pad_tin[eq], pad_size[eq]
-    inside = (rt <= tin_u) & (tin_u < rt + rs) & (np.arange(width)[None] <= ei[:, None])
-    valid = ~inside.any(axis=1)
+    # per spur, its cheapest first edge
     spur_id = off[eq] + ei
-    ub = np.full(len(flat), np.inf)
-    np.minimum.at(ub, spur_id[valid], lb[valid])
     best = np.lexsort((lb, spur_id))
     best = best[np.concatenate(([True], spur_id[best][1:] != spur_id[best][:-1]))]
+    qb, ib, ub, lbb = eq[best], ei[best], u[best], lb[best]
+    # the tree path from u avoids its root p[:i+1] iff u lies in no root node's subtree. Along
+    # a run of tree edges (p[j+1] the parent of p[j]) the subtrees grow, so the root's are
+    # those of p[i] and of the last node of every run that ends before i
+    root = np.flatnonzero(pos_in < lens[q_of] - 1)
+    run_end = root[stack.parent[base[q_of[root]] + flat[root]] != flat[root + 1]]
+    n_end = np.bincount(q_of[run_end], minlength=n_q)
+    width = int(n_end.max())
+    pad_tin = np.full((n_q, width), -1, dtype=np.int64)
+    pad_size = np.zeros((n_q, width), dtype=np.int64)
+    pad_pos = np.zeros((n_q, width), dtype=np.intp)
+    col = np.arange(len(run_end)) - np.repeat(np.cumsum(n_end) - n_end, n_end)
+    pad_tin[q_of[run_end], col] = stack.tin[base[q_of[run_end]] + flat[run_end]]
+    pad_size[q_of[run_end], col] = stack.size[base[q_of[run_end]] + flat[run_end]]
+    pad_pos[q_of[run_end], col] = pos_in[run_end]
+    tin_u = stack.tin[base[qb] + ub]
+    node_i = base[qb] + flat[off[qb] + ib]
+    tin_i = stack.tin[node_i]
+    inside = (tin_i <= tin_u) & (tin_u < tin_i + stack.size[node_i])
+    rt, rs = pad_tin[qb], pad_size[qb]
+    inside |= ((rt <= tin_u[:, None]) & (tin_u[:, None] < rt + rs) & (pad_pos[qb] < ib[:, None])).any(axis=1)
+    valid = ~inside
     # queue them as RouteSearch._spurs does, one search after another (``best`` is sorted
     # by search): the k-th entry of a search gets its counter plus k. Most are never popped,
-    # so they stay numpy rows, sorted by (cost, counter) per search: each search's heap holds
-    # only its rows' head (:class:`_Block`), and pops them in the order a heap of all would
-    qb = eq[best]
-    group = np.searchsorted(qb, np.arange(len(searches) + 1))
+    # so they stay in lists, sorted by (cost, counter) per search: each search's heap holds
+    # only their head (:class:`_Block`), and pops them in the order a heap of all would
+    group = np.searchsorted(qb, np.arange(n_q + 1))
     sizes = np.diff(group)
-    counts = np.repeat(np.array([q._count for q in searches]) - group[:-1], sizes) + np.arange(1, len(best) + 1)
-    lb_best = lb[best]
-    order = np.lexsort((counts, lb_best, qb))
-    sid = spur_id[best][order]
-    block = _Block(lb_best[order].tolist(), counts[order].tolist(), ei[best][order].tolist(),
-                   u[best][order].tolist(), valid[best][order].tolist(), (ub[sid] - cum[sid]).tolist())
-    for qi, q in enumerate(searches):
-        lo, hi = int(group[qi]), int(group[qi + 1])
+    counts = np.repeat(np.fromiter((q._count for q in searches), np.int64, n_q) - group[:-1], sizes) \
+        + np.arange(1, len(best) + 1)
+    order = np.lexsort((counts, lbb, qb))
+    block = _Block(lbb[order].tolist(), counts[order].tolist(), ib[order].tolist(), ub[order].tolist(),
+                   valid[order].tolist())
+    for qi, q, lo, hi, size in zip(range(n_q), searches, group[:-1].tolist(), group[1:].tolist(),
+                                   sizes.tolist(), strict=True):
+        q._weights[len(q.found) - 1] = w_flat[off[qi] + 1: off[qi + 1]]  # the spur searches' root costs
         if hi > lo:
             heapq.heappush(q._heap, (block.cost[lo], block.count[lo], len(q.found) - 1, block.spur[lo],
                                      "block", (block, lo, hi)))
-        q._count += int(sizes[qi])
+        q._count += size
         q._pending = False
 
 
 class _Block:
     """Queued spur candidates of a batch (:func:`_batch_spurs`), one list per field, each
-    search's rows together and sorted by (cost, counter)."""
+    search's rows together and sorted by (cost, counter): ``node`` continues along the
+    tree when ``valid``, else the spur is to be searched (its cost a lower bound)."""
 
-    __slots__ = ("cost", "count", "spur", "node", "valid", "limit")
+    __slots__ = ("cost", "count", "spur", "node", "valid")
 
-    def __init__(self, cost: list, count: list, spur: list, node: list, valid: list, limit: list) -> None:
-        self.cost, self.count, self.spur, self.node, self.valid, self.limit = cost, count, spur, node, valid, limit
+    def __init__(self, cost: list, count: list, spur: list, node: list, valid: list) -> None:
+        self.cost, self.count, self.spur, self.node, self.valid = cost, count, spur, node, valid
 
 
 def _query_matrix(
