@@ -52,8 +52,9 @@ KM = 1000.0
 INTEGRATION_STEP_M = 500.0
 #: Distances to a threat below this are clamped, so that the cost stays finite (metres).
 MIN_DISTANCE_M = 1.0
-#: Pairs (segment, threat) per block of the dense exposure sum: bounds its memory (~8 MB).
-_BLOCK = 1 << 20
+#: Pairs (segment, threat) per block of the dense exposure sum: bounds its memory (256 kB, so
+#: that a block's passes run in the cache: a fifth faster than 8 MB blocks at 1000 threats).
+_BLOCK = 1 << 15
 
 
 @dataclass(frozen=True)
@@ -117,9 +118,8 @@ class RouteGraph:
     def _adjacency(self) -> list[list[tuple[int, float]]]:
         """Per node, its ``(neighbour, weight)`` pairs of :attr:`_csr` (sorted by neighbour)."""
         m = self._csr
-        ind, w, ptr = m.indices.tolist(), m.data.tolist(), m.indptr.tolist()
-        return [list(zip(ind[ptr[i]: ptr[i + 1]], w[ptr[i]: ptr[i + 1]], strict=True))
-                for i in range(len(ptr) - 1)]
+        pairs, ptr = list(zip(m.indices.tolist(), m.data.tolist(), strict=True)), m.indptr.tolist()
+        return [pairs[lo:hi] for lo, hi in zip(ptr[:-1], ptr[1:], strict=True)]
 
     def discs_around(self, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The keep-out discs (indices) whose ``radius + clearance`` holds ``point``, and its
@@ -544,10 +544,19 @@ class _TargetTree:
         n = len(graph.nodes)
         self.graph, self.goal, self.g = graph, goal, n
         corners, w = _joins(graph, goal, goal)
+        # the graph's CSR matrix with the goal's joins: each corner's row ends with the goal
+        # (the last node), and the goal's row follows
         base = graph._csr
-        m = _csr(np.concatenate([np.repeat(np.arange(n), np.diff(base.indptr)), np.full(len(w), n), corners]),
-                 np.concatenate([base.indices, corners, np.full(len(w), n)]),
-                 np.concatenate([base.data, np.maximum(w, 1e-12), np.maximum(w, 1e-12)]), n + 1)
+        order = np.argsort(corners, kind="stable")
+        c, wc = corners[order], np.maximum(w[order], 1e-12)
+        indptr = np.empty(n + 2, dtype=np.int32)
+        indptr[: n + 1] = base.indptr
+        indptr[1: n + 1] += np.cumsum(np.bincount(c, minlength=n)).astype(np.int32)
+        indptr[n + 1] = indptr[n] + len(c)
+        at = base.indptr[c + 1]
+        m = csr_matrix((np.concatenate([np.insert(base.data, at, wc), wc]),
+                        np.concatenate([np.insert(base.indices, at, n), c]).astype(np.int32), indptr),
+                       shape=(n + 1, n + 1))
         self.m = m
         self.keys = np.repeat(np.arange(n + 1), np.diff(m.indptr)) * (n + 2) + m.indices
         dist, pred = dijkstra(m, indices=n, return_predecessors=True)
@@ -694,8 +703,10 @@ class RouteSearch:
         self._done = False
         self._weights: dict[int, np.ndarray] = {}  # found path -> its edge weights
         total = self.s_w + tree.dist[self.s_nodes]
-        if len(total) and np.isfinite(total.min()):
-            self._heap.append((float(total.min()), 0, -1, 0, "tree", int(self.s_nodes[np.argmin(total)])))
+        if len(total):
+            first = int(total.argmin())
+            if np.isfinite(total[first]):
+                self._heap.append((float(total[first]), 0, -1, 0, "tree", int(self.s_nodes[first])))
 
     def _edge_weights(self, path: list[int] | np.ndarray) -> np.ndarray:
         p = np.asarray(path)
@@ -846,8 +857,13 @@ class RouteSearch:
         a = root[-1]
         blocked = set(root[:-1])
         first_banned = set(banned)
-        # the root's subtrees as merged pre-order intervals: a node inside one leads back to the root
-        spans = sorted((tin[r], tin[r] + tree.size_list[r]) for r in root if tin[r] >= 0)
+        # the root's subtrees as merged pre-order intervals: a node inside one leads back to the
+        # root. Along a run of tree edges (r' the parent of r) the subtrees grow: only the last
+        # node of each run counts (the start, root[0], is in no tree)
+        par, size = tree.parent_list, tree.size_list
+        last = [r for r, nxt in zip(root[1:-1], root[2:], strict=True) if par[r] != nxt]
+        last.append(a)
+        spans = sorted((tin[r], tin[r] + size[r]) for r in last if tin[r] >= 0)
         starts: list[int] = []
         ends: list[int] = []
         for lo, hi in spans:
