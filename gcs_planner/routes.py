@@ -699,7 +699,8 @@ class RouteSearch:
         self._seen: set[tuple[int, ...]] = set()
         self._count = 0
         self._pending = False  # the spurs of the last found path are still to be queued
-        self._routes: list[Route] = []
+        self._paths: list[tuple[float, list[int]]] = []  # the routes found: cost, nodes
+        self._routes: list[Route] = []  # those made routes
         self._done = False
         self._weights: dict[int, np.ndarray] = {}  # found path -> its edge weights
         total = self.s_w + tree.dist[self.s_nodes]
@@ -719,18 +720,19 @@ class RouteSearch:
 
     def routes(self, k: int) -> list[Route]:
         """The ``k`` cheapest routes found so far or now (fewer when fewer exist)."""
-        while len(self._routes) < k and not self._done:
+        self._advance(k)
+        if len(self._routes) < len(self._paths):
+            _make_routes([self])
+        return self._routes[:k]
+
+    def _advance(self, k: int) -> None:
+        """Find the ``k`` cheapest paths (the queue's key is a path's cost: they come sorted)."""
+        while len(self._paths) < k and not self._done:
             nxt = self._next()
             if nxt is None:
                 self._done = True
                 break
-            cost, path = nxt  # the queue's key is the route's cost: the routes come sorted
-            w = np.empty((len(path), 2))
-            w[0], w[1:-1], w[-1] = self.start, self.graph.nodes[path[1:-1]], self.tree.goal
-            d = w[1:] - w[:-1]
-            length = float(np.sqrt((d * d).sum(axis=1)).sum())
-            self._routes.append(Route(w, float(cost), length))
-        return self._routes[:k]
+            self._paths.append(nxt)
 
     def _found_weights(self, fid: int) -> np.ndarray:
         """The edge weights of found path ``fid`` (kept from :func:`_batch_spurs`, or looked up)."""
@@ -929,9 +931,31 @@ def prefetch_routes(searches: list[RouteSearch], k: int) -> None:
         return
     stack = _SearchStack(ordered)
     for r in range(1, k + 1):
-        _batch_spurs([q for q in ordered if q._pending and len(q._routes) < r and not q._done], stack)
+        _batch_spurs([q for q in ordered if q._pending and len(q._paths) < r and not q._done], stack)
         for q in ordered:
-            q.routes(r)
+            q._advance(r)
+    _make_routes(ordered)
+
+
+def _make_routes(searches: list[RouteSearch]) -> None:
+    """Make :class:`Route` s of the paths the searches found since they last did, with their
+    waypoints and lengths computed for all of them at once."""
+    todo = [(q, cost, path) for q in searches for cost, path in q._paths[len(q._routes):]]
+    if not todo:
+        return
+    lens = np.fromiter((len(p) for _, _, p in todo), np.intp, len(todo))
+    off = np.concatenate([[0], np.cumsum(lens)])
+    flat = np.fromiter((v for _, _, p in todo for v in p), np.intp, int(off[-1]))
+    inner = np.ones(len(flat), bool)
+    inner[off[:-1]] = inner[off[1:] - 1] = False
+    xy = np.empty((len(flat), 2))
+    xy[inner] = todo[0][0].graph.nodes[flat[inner]]
+    xy[off[:-1]] = [q.start for q, _, _ in todo]
+    xy[off[1:] - 1] = [q.tree.goal for q, _, _ in todo]
+    d = xy[1:] - xy[:-1]
+    leg = np.sqrt((d * d).sum(axis=1))  # a path's legs, then one across to the next path
+    for (q, cost, _), lo, hi in zip(todo, off[:-1].tolist(), off[1:].tolist(), strict=True):
+        q._routes.append(Route(xy[lo:hi], float(cost), float(leg[lo: hi - 1].sum())))
 
 
 class _SearchStack:
