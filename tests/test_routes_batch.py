@@ -1,0 +1,32 @@
+"""The batched k-best search (``prefetch_routes``): every target's searches in one numpy
+pass per round find the routes each search finds on its own."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bench.scenarios import random_scenario
+from gcs_planner.plan import clearance_m
+from gcs_planner.routes import RouteSearch, build_route_graph, prefetch_routes
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_routes_prefetched_over_many_targets_are_each_searchs_own(seed: int) -> None:
+    """Six vehicles, three targets, keep-out discs: the spur sets of all 18 searches computed
+    together, their trees stacked, give the routes (nodes, costs) of each search alone, and
+    asking a prefetched search for more continues it as it would alone."""
+    sc = random_scenario(seed, 150, 6, 3, 2)
+    assert any(t.radius_m > 0 for t in sc.threats)
+    g = build_route_graph(sc, clearance_m(sc))
+    pairs = [(v.position, t.position) for v in sc.vehicles for t in sc.targets]
+    alone = [RouteSearch(g, a, b) for a, b in pairs]
+    together = [RouteSearch(g, a, b) for a, b in pairs]
+    prefetch_routes(together, 3)
+    assert all(len(q._routes) == min(3, len(q._paths)) for q in together)  # made before being asked
+    for a, b in zip(alone, together, strict=True):
+        ra, rb = a.routes(5), b.routes(5)
+        assert len(ra) == len(rb) == 5
+        assert [r.cost for r in rb] == pytest.approx([r.cost for r in ra], rel=1e-12)
+        assert [r.length_m for r in rb] == [r.length_m for r in ra]
+        assert all(np.array_equal(x.waypoints, y.waypoints) for x, y in zip(ra, rb, strict=True))
