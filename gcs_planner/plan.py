@@ -304,7 +304,11 @@ class _PairRoutes:
         if not usable:  # clear but longer than their routes: the best of those
             usable = sorted(i for i, st in self.status.items() if st == "long")
         self.indices = tuple(usable[: self.k])
-        return tuple(self._candidate(i) for i in self.indices)
+        cands = self._cands
+        for i in self.indices:
+            if i not in cands:
+                cands[i] = Candidate(routes[i], self.radius, routes[i].length_m)
+        return tuple(cands[i] for i in self.indices)
 
     def _candidate(self, i: int) -> Candidate:
         if i not in self._cands:

@@ -514,8 +514,8 @@ def _relaxed(graph: RouteGraph, *points: np.ndarray) -> np.ndarray:
     turn); the graph's own array (not to be written to) when no point is near a disc."""
     discs = graph.keepouts
     for p in points:
-        idx, dist = graph.discs_around(p)
-        near = idx[dist < discs[idx, 2]]
+        idx, dist = graph.discs_around(p)  # those whose radius + clearance holds p
+        near = idx if discs is graph.keepouts else idx[dist < discs[idx, 2]]
         if len(near):
             if discs is graph.keepouts:
                 discs = discs.copy()
@@ -609,11 +609,20 @@ class _TargetTree:
         return self.m.data[np.searchsorted(self.keys, a * (self.g + 2) + b)]
 
     def tree_path(self, v: int) -> list[int]:
-        out = [v]
-        parent = self.parent_list
-        while out[-1] != self.g:
-            out.append(parent[out[-1]])
-        return out
+        """The nodes from ``v`` to the goal along the tree (kept: the searches of one target
+        share them; not to be changed)."""
+        path = self._paths.get(v)
+        if path is None:
+            out = [v]
+            parent, g = self.parent_list, self.g
+            while out[-1] != g:
+                out.append(parent[out[-1]])
+            path = self._paths[v] = out
+        return path
+
+    @cached_property
+    def _paths(self) -> dict[int, list[int]]:
+        return {}
 
     @cached_property
     def parent_list(self) -> list[int]:
@@ -1044,7 +1053,8 @@ def _batch_spurs(searches: list[RouteSearch], stack: _SearchStack) -> None:
         ei = np.concatenate([ei, np.zeros(len(soffs), int)])
         u = np.concatenate([u, stack.s_nodes[soffs]])
         w = np.concatenate([w, stack.s_w[soffs]])
-    order = np.lexsort((ei, eq))
+    # by search and spur (the graph nodes' entries are, the starts' follow them: two sorted runs)
+    order = np.argsort(eq.astype(np.int64) * big + ei, kind="stable")
     eq, ei, u, w = eq[order], ei[order], u[order], w[order]
     # banned first edges: the next node of every found path sharing the root
     banned = u == flat[off[eq] + ei + 1]
@@ -1086,8 +1096,10 @@ def _batch_spurs(searches: list[RouteSearch], stack: _SearchStack) -> None:
             q._pending = False
         return
     # per spur, its cheapest first edge
-    spur_id = off[eq] + ei
-    best = np.lexsort((lb, spur_id))
+    spur_id = off[eq] + ei  # sorted: the entries are by search and spur
+    first = np.flatnonzero(np.concatenate(([True], spur_id[1:] != spur_id[:-1])))
+    least = np.repeat(np.minimum.reduceat(lb, first), np.diff(np.append(first, len(lb))))
+    best = np.flatnonzero(lb == least)  # the first of each spur's cheapest
     best = best[np.concatenate(([True], spur_id[best][1:] != spur_id[best][:-1]))]
     qb, ib, ub, lbb = eq[best], ei[best], u[best], lb[best]
     # the tree path from u avoids its root p[:i+1] iff u lies in no root node's subtree. Along
@@ -1119,7 +1131,7 @@ def _batch_spurs(searches: list[RouteSearch], stack: _SearchStack) -> None:
     sizes = np.diff(group)
     counts = np.repeat(np.fromiter((q._count for q in searches), np.int64, n_q) - group[:-1], sizes) \
         + np.arange(1, len(best) + 1)
-    order = np.lexsort((counts, lbb, qb))
+    order = np.lexsort((lbb, qb))  # stable: by counter among equal costs
     block = _Block(lbb[order].tolist(), counts[order].tolist(), ib[order].tolist(), ub[order].tolist(),
                    valid[order].tolist())
     for qi, q, lo, hi, size in zip(range(n_q), searches, group[:-1].tolist(), group[1:].tolist(),
