@@ -688,7 +688,8 @@ class RouteSearch:
     path index, spur index, kind, data)``, its root being that found path up to the spur:
     kind ``"tree"`` continues from node ``data`` along the target's tree, ``"tail"`` by
     the explicit nodes ``data``, and ``"bound"`` is a lower bound whose spur (``data``:
-    the banned next nodes) is searched only when it comes to the top.
+    the banned next nodes) is searched only when it comes to the top; ``"block"`` is the
+    head of a batch's rows (:func:`_batch_spurs`), which stand for one of the others.
     """
 
     def __init__(self, graph: RouteGraph, start: np.ndarray, goal: np.ndarray) -> None:
@@ -1008,7 +1009,12 @@ def _ranges(lo: np.ndarray, cnt: np.ndarray) -> np.ndarray:
 def _batch_spurs(searches: list[RouteSearch], stack: _SearchStack) -> None:
     """:meth:`RouteSearch._spurs` of the last found path of every search, vectorised over
     the searches (of any targets: their trees are ``stack``'s; those of one target come
-    together, in the order of their own batch)."""
+    together, in the order of their own batch).
+
+    Only each spur's cheapest first edge is tested for a tree path that avoids the root; a
+    spur whose cheapest is not is queued as a bound without a limit (``_spur``'s limit
+    never cuts a search that a valid continuation bounds: the search reaches that one
+    first, and the routes are the same)."""
     if not searches:
         return
     b = stack.stride
