@@ -571,12 +571,7 @@ class _TargetTree:
         tin = np.full(n + 2, -1, dtype=np.int64)
         tin[order] = np.arange(len(order))
         size = np.zeros(n + 2, dtype=np.int64)
-        size[order] = 1
-        depth = _depths(pred, n)
-        below = order[order != n]  # every reached node but the root, deepest level first
-        below = below[np.argsort(-depth[below], kind="stable")]
-        for at in np.split(below, np.flatnonzero(np.diff(depth[below])) + 1):
-            np.add.at(size, pred[at], size[at])
+        size[order] = _subtree_ends(_depths(pred, n)[order]) - np.arange(len(order))
         self.tin, self.size = tin, size
 
     @cached_property
@@ -664,6 +659,24 @@ def _intervals_small(pred: np.ndarray, root: int) -> tuple[np.ndarray, np.ndarra
     tin = np.full(len(parent) + 1, -1, dtype=np.int64)
     tin[order] = np.arange(len(order))
     return tin, np.array(size_l, dtype=np.int64)
+
+
+def _subtree_ends(depth: np.ndarray) -> np.ndarray:
+    """Per position ``i`` of a tree's pre-order (``depth`` of its nodes in that order), where
+    its subtree ends: the first later position at a depth no greater (or the end), found by
+    binary lifting over a sparse table of the depths' running minima."""
+    n = len(depth)
+    tables = [depth]
+    while 2 << (len(tables) - 1) <= n:  # tables[k][j] = min(depth[j : j + 2^k])
+        half, prev = 1 << (len(tables) - 1), tables[-1]
+        tables.append(np.minimum(prev[:-half], prev[half:]))
+    pos = np.arange(1, n + 1)
+    for k in range(len(tables) - 1, -1, -1):
+        table = tables[k]
+        ok = np.flatnonzero(pos <= n - (1 << k))
+        ok = ok[table[pos[ok]] > depth[ok]]
+        pos[ok] += 1 << k
+    return pos
 
 
 def _depths(pred: np.ndarray, root: int) -> np.ndarray:

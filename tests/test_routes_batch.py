@@ -30,3 +30,22 @@ def test_routes_prefetched_over_many_targets_are_each_searchs_own(seed: int) -> 
         assert [r.cost for r in rb] == pytest.approx([r.cost for r in ra], rel=1e-12)
         assert [r.length_m for r in rb] == [r.length_m for r in ra]
         assert all(np.array_equal(x.waypoints, y.waypoints) for x, y in zip(ra, rb, strict=True))
+
+
+def test_a_large_trees_intervals_are_those_of_a_depth_first_walk() -> None:
+    """Above ``_SMALL_TREE`` nodes the pre-order intervals are vectorised (subtree ends by
+    binary lifting): they are those of the plain walk, and each subtree holds exactly the
+    nodes whose tree path passes its root."""
+    from gcs_planner.routes import _SMALL_TREE, _intervals_small, _TargetTree
+
+    sc = random_scenario(3, 400, 4, 2, 2)
+    g = build_route_graph(sc, clearance_m(sc))
+    assert len(g.nodes) >= _SMALL_TREE
+    tree = _TargetTree(g, np.asarray(sc.targets[0].position, dtype=float))
+    tin, size = _intervals_small(tree.parent, tree.g)
+    assert np.array_equal(tree.tin, tin) and np.array_equal(tree.size, size)
+    reached = [u for u in range(len(g.nodes)) if tree.tin[u] >= 0]
+    assert len(reached) > len(g.nodes) // 2
+    for v in reached[::97]:  # v's subtree: the nodes whose tree path passes v
+        lo, hi = tree.tin[v], tree.tin[v] + tree.size[v]
+        assert {u for u in reached if v in tree.tree_path(u)} == {u for u in reached if lo <= tree.tin[u] < hi}
