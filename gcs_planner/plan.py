@@ -236,30 +236,24 @@ class Keepouts:
         sample = ~line & ((mid - half[:, None] < lo_area) | (mid + half[:, None] > hi_area)).any(axis=1)
         if self.tree is not None:
             c, r = self.discs[:, :2], self.discs[:, 2]
-            if len(half) * len(self.discs) <= 4096:  # few pairs: every (segment, disc), as matrices
-                a = starts[line][:, None]
-                ab = ends[line][:, None] - a
-                t = np.clip(((c - a) * ab).sum(axis=2) / np.maximum((ab**2).sum(axis=2), 1e-300), 0, 1)
-                if (np.linalg.norm(a + t[..., None] * ab - c, axis=2) < r).any():
-                    return False
-                arcs = np.flatnonzero(~line)
-                near = np.linalg.norm(mid[arcs][:, None] - c, axis=2) < half[arcs][:, None] + r
-                sample[arcs[near.any(axis=1)]] = True
+            if len(half) * len(self.discs) <= 4096:  # few pairs: every (segment, disc)
+                si = np.repeat(np.arange(len(half)), len(c))
+                di = np.tile(np.arange(len(c)), len(half))
             else:  # the pairs that could touch: the disc's centre within half the segment's
                 # length plus the largest radius of its middle
                 hits = self.tree.query_ball_point(mid, half + float(r.max()))
                 si = np.repeat(np.arange(len(half)), [len(h) for h in hits])
                 di = np.fromiter((j for h in hits for j in h), dtype=np.intp, count=len(si))
-                cd, rd = c[di], r[di]
-                straight = line[si]
-                a, b = starts[si[straight]], ends[si[straight]]
-                ab = b - a
-                cs = cd[straight]
-                t = np.clip(((cs - a) * ab).sum(axis=1) / np.maximum((ab**2).sum(axis=1), 1e-300), 0, 1)
-                if (np.linalg.norm(a + t[:, None] * ab - cs, axis=1) < rd[straight]).any():
-                    return False
-                near = np.linalg.norm(mid[si] - cd, axis=1) < half[si] + rd
-                sample[si[near & ~straight]] = True
+            cd, rd = c[di], r[di]
+            straight = line[si]
+            a, b = starts[si[straight]], ends[si[straight]]
+            ab = b - a
+            cs = cd[straight]
+            t = np.clip(((cs - a) * ab).sum(axis=1) / np.maximum((ab**2).sum(axis=1), 1e-300), 0, 1)
+            if (np.linalg.norm(a + t[:, None] * ab - cs, axis=1) < rd[straight]).any():
+                return False
+            near = np.linalg.norm(mid[si] - cd, axis=1) < half[si] + rd
+            sample[si[near & ~straight]] = True
         if not sample.any():
             return True
         part = Path(path.starts[sample], path.headings[sample], path.lengths[sample], path.curvatures[sample])
