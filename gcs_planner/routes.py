@@ -349,25 +349,21 @@ def _clip_segments(seg: np.ndarray, box: tuple[float, float, float, float]) -> t
     """Liang-Barsky clipping of segments ``(S, 2, 2)`` to a box; returns the clipped and which remain."""
     x0, y0, x1, y1 = box
     a, d = seg[:, 0], seg[:, 1] - seg[:, 0]
-    lo = np.zeros(len(seg))
-    hi = np.ones(len(seg))
-    keep = np.ones(len(seg), bool)
-    for p, q in ((-d[:, 0], a[:, 0] - x0), (d[:, 0], x1 - a[:, 0]),
-                 (-d[:, 1], a[:, 1] - y0), (d[:, 1], y1 - a[:, 1])):
-        par = p == 0
-        keep &= ~(par & (q < 0))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            r = q / p
-        lo = np.where(~par & (p < 0), np.maximum(lo, r), lo)
-        hi = np.where(~par & (p > 0), np.minimum(hi, r), hi)
-    keep &= lo < hi
+    # the four sides at once: p * t <= q keeps a point a + t d on the inner side of each
+    p = np.concatenate([-d, d], axis=1)
+    q = np.concatenate([a - (x0, y0), (x1, y1) - a], axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = q / p
+    lo = np.where(p < 0, r, 0.0).max(axis=1)  # entering, leaving
+    hi = np.where(p > 0, r, 1.0).min(axis=1)
+    keep = ~((p == 0) & (q < 0)).any(axis=1) & (lo < hi)
     out = np.stack([a + lo[:, None] * d, a + hi[:, None] * d], axis=1)
-    out[..., 0] = np.clip(out[..., 0], x0, x1)
-    out[..., 1] = np.clip(out[..., 1], y0, y1)
+    np.clip(out, (x0, y0), (x1, y1), out=out)
     # snap to the box what clipping put on it
+    tol = 1e-9 * max(abs(x1 - x0), abs(y1 - y0), 1.0)
     for axis, edge in ((0, x0), (0, x1), (1, y0), (1, y1)):
-        near = np.abs(out[..., axis] - edge) <= 1e-9 * max(abs(x1 - x0), abs(y1 - y0), 1.0)
-        out[..., axis][near] = edge
+        v = out[..., axis]
+        v[np.abs(v - edge) <= tol] = edge
     return out[keep], keep
 
 
