@@ -32,6 +32,7 @@ import heapq
 from bisect import bisect_right
 from dataclasses import dataclass, field
 from functools import cached_property
+from itertools import chain
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
@@ -1029,13 +1030,14 @@ def _batch_spurs(searches: list[RouteSearch], stack: _SearchStack) -> None:
     b = stack.stride
     big = b + 1
     n_q = len(searches)
-    qs = np.fromiter((stack.position[id(q)] for q in searches), np.intp, n_q)
+    qs = np.fromiter(map(stack.position.__getitem__, map(id, searches)), np.intp, n_q)
     base = stack.tree_of[qs] * b  # the row of node 0 of each search's tree
     paths = [q.found[-1][1] for q in searches]
     lens = np.fromiter(map(len, paths), np.intp, n_q)
     devs = np.fromiter((q.found[-1][2] for q in searches), np.intp, n_q)
-    off = np.concatenate([[0], np.cumsum(lens)])
-    flat = np.fromiter((v for p in paths for v in p), np.intp, int(off[-1]))
+    off = np.zeros(n_q + 1, np.intp)
+    np.cumsum(lens, out=off[1:])
+    flat = np.fromiter(chain.from_iterable(paths), np.intp, int(off[-1]))
     # prefix costs along every path: the first edge leaves the start, the others are graph edges
     q_of = np.repeat(np.arange(n_q), lens)
     w_flat = np.zeros(len(flat))
@@ -1047,7 +1049,9 @@ def _batch_spurs(searches: list[RouteSearch], stack: _SearchStack) -> None:
     w_flat[off[:-1] + 1] = stack.s_w[np.searchsorted(stack.s_keys, qs * b + flat[off[:-1] + 1])]
     # the cost from the start, as one cumulative sum per target (as each target's own batch)
     cum = np.empty(len(flat))
-    cuts = off[np.concatenate([[0], np.flatnonzero(np.diff(base)) + 1, [n_q]])]
+    new_tree = np.ones(n_q + 1, bool)
+    new_tree[1:-1] = base[1:] != base[:-1]
+    cuts = off[new_tree]
     for lo, hi in zip(cuts[:-1].tolist(), cuts[1:].tolist(), strict=True):
         np.cumsum(w_flat[lo:hi], out=cum[lo:hi])
     cum -= np.repeat(cum[off[:-1]], lens)  # per path, cost from its start
@@ -1077,8 +1081,9 @@ def _batch_spurs(searches: list[RouteSearch], stack: _SearchStack) -> None:
     if others:
         o_q = np.fromiter((qi for qi, _ in others), np.intp, len(others))
         o_len = np.fromiter((len(o) for _, o in others), np.intp, len(others))
-        o_off = np.concatenate([[0], np.cumsum(o_len)])
-        o_flat = np.fromiter((v for _, o in others for v in o), np.intp, int(o_off[-1]))
+        o_off = np.zeros(len(others) + 1, np.intp)
+        np.cumsum(o_len, out=o_off[1:])
+        o_flat = np.fromiter(chain.from_iterable(o for _, o in others), np.intp, int(o_off[-1]))
         # their longest common prefix with their search's path, within min(len) - 1 nodes
         k = np.minimum(o_len, lens[o_q]) - 1
         o_of = np.repeat(np.arange(len(others)), k)
@@ -1112,8 +1117,9 @@ def _batch_spurs(searches: list[RouteSearch], stack: _SearchStack) -> None:
         return
     # per spur, its cheapest first edge
     spur_id = off[eq] + ei  # sorted: the entries are by search and spur
-    first = np.flatnonzero(np.concatenate(([True], spur_id[1:] != spur_id[:-1])))
-    least = np.repeat(np.minimum.reduceat(lb, first), np.diff(np.append(first, len(lb))))
+    new_spur = np.ones(len(spur_id), bool)
+    new_spur[1:] = spur_id[1:] != spur_id[:-1]
+    least = np.minimum.reduceat(lb, np.flatnonzero(new_spur))[np.cumsum(new_spur) - 1]
     best = np.flatnonzero(lb == least)  # the first of each spur's cheapest
     best = best[np.concatenate(([True], spur_id[best][1:] != spur_id[best][:-1]))]
     qb, ib, ub, lbb = eq[best], ei[best], u[best], lb[best]
