@@ -651,8 +651,11 @@ def _intervals_small(pred: np.ndarray, root: int) -> tuple[np.ndarray, np.ndarra
         order.append(v)
         stack.extend(reversed(children[v]))
     size_l = [0] * (len(parent) + 1)
-    for v in reversed(order):
-        size_l[v] = 1 + sum(size_l[c] for c in children[v])
+    for v in order:
+        size_l[v] = 1
+    for v in reversed(order):  # children before their parent
+        if parent[v] >= 0:
+            size_l[parent[v]] += size_l[v]
     tin = np.full(len(parent) + 1, -1, dtype=np.int64)
     tin[order] = np.arange(len(order))
     return tin, np.array(size_l, dtype=np.int64)
