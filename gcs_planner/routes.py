@@ -490,7 +490,8 @@ def _clear_of(a: np.ndarray, b: np.ndarray, discs: np.ndarray) -> np.ndarray:
 
 
 def _joins(graph: RouteGraph, point: np.ndarray, other: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Nodes that ``point`` is joined to (the corners of its cell) and the joins' Eq. 2 costs.
+    """Nodes that ``point`` is joined to (the corners of its cell, ascending) and the joins'
+    Eq. 2 costs.
 
     A join may start inside the clearance band of a disc that ``point`` (or ``other``,
     the far end of the query) is near: there, it only has to stay out of the disc itself.
@@ -715,8 +716,8 @@ class RouteSearch:
         direct = _direct(graph, self.start, tree.goal)
         if np.isfinite(direct):
             corners, w = np.append(corners, n), np.append(w, direct)
-        order = np.argsort(corners)
-        self.s_nodes, self.s_w = corners[order], np.maximum(w[order], 1e-12)
+        # ascending: a cell's corners are, and the goal is the last node
+        self.s_nodes, self.s_w = corners, np.maximum(w, 1e-12)
         self.found: list[tuple[float, list[int], int]] = []  # cost, nodes, deviation index
         self._heap: list[tuple] = []
         self._seen: set[tuple[int, ...]] = set()

@@ -49,3 +49,18 @@ def test_a_large_trees_intervals_are_those_of_a_depth_first_walk() -> None:
     for v in reached[::97]:  # v's subtree: the nodes whose tree path passes v
         lo, hi = tree.tin[v], tree.tin[v] + tree.size[v]
         assert {u for u in reached if v in tree.tree_path(u)} == {u for u in reached if lo <= tree.tin[u] < hi}
+
+
+@pytest.mark.parametrize("seed", [4, 5])
+def test_a_searchs_start_joins_are_ascending(seed: int) -> None:
+    """The start's joins (cell corners, then the goal when it shares the cell) come in
+    ascending node order: its edge weights are looked up by bisection."""
+    sc = random_scenario(seed, 60, 8, 4, 2)
+    g = build_route_graph(sc, clearance_m(sc))
+    points = [v.position for v in sc.vehicles] + [t.position for t in sc.targets]
+    for a in points:
+        for b in [t.position for t in sc.targets]:
+            if a is b:
+                continue
+            q = RouteSearch(g, a, b)
+            assert (np.diff(q.s_nodes) > 0).all()
