@@ -187,6 +187,12 @@ LENGTH_MATCH_REL = 1e-3
 _RESOLVE_REL = 1e-12
 
 
+#: Up to this many (segment, disc) pairs :meth:`Keepouts.clear_path` measures them all;
+#: beyond, only those its k-d tree finds close enough to touch (the same answer; at 4096 a
+#: path of 1000 threats' 45 discs took twice as long).
+_DENSE_PAIRS = 256
+
+
 class Keepouts:
     """The scenario's area and keep-out discs, with a k-d tree over the discs' centres."""
 
@@ -236,7 +242,7 @@ class Keepouts:
         sample = ~line & ((mid - half[:, None] < lo_area) | (mid + half[:, None] > hi_area)).any(axis=1)
         if self.tree is not None:
             c, r = self.discs[:, :2], self.discs[:, 2]
-            if len(half) * len(self.discs) <= 4096:  # few pairs: every (segment, disc)
+            if len(half) * len(self.discs) <= _DENSE_PAIRS:  # few pairs: every (segment, disc)
                 si = np.repeat(np.arange(len(half)), len(c))
                 di = np.tile(np.arange(len(c)), len(half))
             else:  # the pairs that could touch: the disc's centre within half the segment's

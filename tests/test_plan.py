@@ -208,3 +208,29 @@ def test_objective_is_the_optimum_over_the_reported_candidates(name: str) -> Non
         chosen = plan.candidates[(vp.id, vp.target_id)][vp.route_index]
         if vp.elongation_m == 0 and vp.id not in fanned:
             assert chosen.length_m == vp.path.length_m
+
+
+def test_clear_path_finds_the_same_with_every_pair_or_the_k_d_trees(monkeypatch) -> None:
+    """Whether ``clear_path`` measures every (segment, disc) pair or only those its k-d tree
+    finds close enough to touch, a path is found clear or not alike (moved about, some of
+    the candidates' paths enter a disc or leave the area)."""
+    import gcs_planner.plan as plan_module
+    from gcs_planner.plan import Keepouts
+    from gcs_planner.smoothing import Path
+
+    sc = load_scenario("missions/dense-220.json")
+    keepouts = Keepouts(sc)
+    rng = np.random.default_rng(7)
+    paths = []
+    for cands in plan_mission(sc, solver="exact").candidates.values():
+        for c in cands:
+            p = c.path
+            for _ in range(4):
+                shift = rng.normal(0.0, 400.0, 2)
+                paths.append(Path(p.starts + shift, p.headings, p.lengths, p.curvatures))
+    found = {}
+    for pairs in (0, 1 << 30):
+        monkeypatch.setattr(plan_module, "_DENSE_PAIRS", pairs)
+        found[pairs] = [keepouts.clear_path(p) for p in paths]
+    assert found[0] == found[1 << 30]
+    assert 0 < sum(found[0]) < len(paths)
