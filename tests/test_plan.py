@@ -212,8 +212,8 @@ def test_objective_is_the_optimum_over_the_reported_candidates(name: str) -> Non
 
 def test_clear_path_finds_the_same_with_every_pair_or_the_k_d_trees(monkeypatch) -> None:
     """Whether ``clear_path`` measures every (segment, disc) pair or only those its k-d tree
-    finds close enough to touch, a path is found clear or not alike (moved about, some of
-    the candidates' paths enter a disc or leave the area)."""
+    finds close enough to touch, a path is found clear or not alike: the candidates' paths
+    moved about, and long straight legs that cross discs anywhere along them."""
     import gcs_planner.plan as plan_module
     from gcs_planner.plan import Keepouts
     from gcs_planner.smoothing import Path
@@ -228,6 +228,11 @@ def test_clear_path_finds_the_same_with_every_pair_or_the_k_d_trees(monkeypatch)
             for _ in range(4):
                 shift = rng.normal(0.0, 400.0, 2)
                 paths.append(Path(p.starts + shift, p.headings, p.lengths, p.curvatures))
+    (x0, y0, x1, y1), n = sc.area_m, 3
+    for _ in range(300):
+        pts = rng.uniform((x0, y0), (x1, y1), (n + 1, 2))
+        d = np.diff(pts, axis=0)
+        paths.append(Path(pts[:-1], np.arctan2(d[:, 1], d[:, 0]), np.hypot(d[:, 0], d[:, 1]), np.zeros(n)))
     found = {}
     for pairs in (0, 1 << 30):
         monkeypatch.setattr(plan_module, "_DENSE_PAIRS", pairs)
