@@ -944,9 +944,10 @@ class RouteSearch:
 
 
 def prefetch_routes(searches: list[RouteSearch], k: int) -> None:
-    """Find the first ``k`` routes of many searches, the spur sets of all of them computed
-    together, round by round (:func:`_batch_spurs`): the same routes as asking each search
-    on its own, with one numpy pass per round instead of one per pair."""
+    """Find the first ``k`` routes of many searches of one graph, the spur sets of all of
+    them computed together, round by round (:func:`_batch_spurs`), and their routes made
+    together (:func:`_make_routes`): the same routes as asking each search on its own, with
+    one numpy pass per round instead of one per pair."""
     groups: dict[int, list[RouteSearch]] = {}
     for search in searches:
         groups.setdefault(id(search.tree), []).append(search)
@@ -962,8 +963,9 @@ def prefetch_routes(searches: list[RouteSearch], k: int) -> None:
 
 
 def _make_routes(searches: list[RouteSearch]) -> None:
-    """Make :class:`Route` s of the paths the searches found since they last did, with their
-    waypoints and lengths computed for all of them at once."""
+    """Make :class:`Route` s of the paths the searches (of one graph) found since they last
+    did, with their waypoints and lengths computed for all of them at once (each length
+    summed on its own, as one route's legs are)."""
     todo = [(q, cost, path) for q in searches for cost, path in q._paths[len(q._routes):]]
     if not todo:
         return
