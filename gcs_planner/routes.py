@@ -32,6 +32,7 @@ import heapq
 from bisect import bisect_right
 from dataclasses import dataclass, field
 from functools import cached_property
+from itertools import chain
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
@@ -52,8 +53,9 @@ KM = 1000.0
 INTEGRATION_STEP_M = 500.0
 #: Distances to a threat below this are clamped, so that the cost stays finite (metres).
 MIN_DISTANCE_M = 1.0
-#: Pairs (segment, threat) per block of the dense exposure sum: bounds its memory (~8 MB).
-_BLOCK = 1 << 20
+#: Pairs (segment, threat) per block of the dense exposure sum: bounds its memory (256 kB, so
+#: that a block's passes run in the cache: a fifth faster than 8 MB blocks at 1000 threats).
+_BLOCK = 1 << 15
 
 
 @dataclass(frozen=True)
@@ -117,9 +119,8 @@ class RouteGraph:
     def _adjacency(self) -> list[list[tuple[int, float]]]:
         """Per node, its ``(neighbour, weight)`` pairs of :attr:`_csr` (sorted by neighbour)."""
         m = self._csr
-        ind, w, ptr = m.indices.tolist(), m.data.tolist(), m.indptr.tolist()
-        return [list(zip(ind[ptr[i]: ptr[i + 1]], w[ptr[i]: ptr[i + 1]], strict=True))
-                for i in range(len(ptr) - 1)]
+        pairs, ptr = list(zip(m.indices.tolist(), m.data.tolist(), strict=True)), m.indptr.tolist()
+        return [pairs[lo:hi] for lo, hi in zip(ptr[:-1], ptr[1:], strict=True)]
 
     def discs_around(self, point: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The keep-out discs (indices) whose ``radius + clearance`` holds ``point``, and its
@@ -349,25 +350,21 @@ def _clip_segments(seg: np.ndarray, box: tuple[float, float, float, float]) -> t
     """Liang-Barsky clipping of segments ``(S, 2, 2)`` to a box; returns the clipped and which remain."""
     x0, y0, x1, y1 = box
     a, d = seg[:, 0], seg[:, 1] - seg[:, 0]
-    lo = np.zeros(len(seg))
-    hi = np.ones(len(seg))
-    keep = np.ones(len(seg), bool)
-    for p, q in ((-d[:, 0], a[:, 0] - x0), (d[:, 0], x1 - a[:, 0]),
-                 (-d[:, 1], a[:, 1] - y0), (d[:, 1], y1 - a[:, 1])):
-        par = p == 0
-        keep &= ~(par & (q < 0))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            r = q / p
-        lo = np.where(~par & (p < 0), np.maximum(lo, r), lo)
-        hi = np.where(~par & (p > 0), np.minimum(hi, r), hi)
-    keep &= lo < hi
+    # the four sides at once: p * t <= q keeps a point a + t d on the inner side of each
+    p = np.concatenate([-d, d], axis=1)
+    q = np.concatenate([a - (x0, y0), (x1, y1) - a], axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = q / p
+    lo = np.where(p < 0, r, 0.0).max(axis=1)  # entering, leaving
+    hi = np.where(p > 0, r, 1.0).min(axis=1)
+    keep = ~((p == 0) & (q < 0)).any(axis=1) & (lo < hi)
     out = np.stack([a + lo[:, None] * d, a + hi[:, None] * d], axis=1)
-    out[..., 0] = np.clip(out[..., 0], x0, x1)
-    out[..., 1] = np.clip(out[..., 1], y0, y1)
+    np.clip(out, (x0, y0), (x1, y1), out=out)
     # snap to the box what clipping put on it
+    tol = 1e-9 * max(abs(x1 - x0), abs(y1 - y0), 1.0)
     for axis, edge in ((0, x0), (0, x1), (1, y0), (1, y1)):
-        near = np.abs(out[..., axis] - edge) <= 1e-9 * max(abs(x1 - x0), abs(y1 - y0), 1.0)
-        out[..., axis][near] = edge
+        v = out[..., axis]
+        v[np.abs(v - edge) <= tol] = edge
     return out[keep], keep
 
 
@@ -493,7 +490,8 @@ def _clear_of(a: np.ndarray, b: np.ndarray, discs: np.ndarray) -> np.ndarray:
 
 
 def _joins(graph: RouteGraph, point: np.ndarray, other: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Nodes that ``point`` is joined to (the corners of its cell) and the joins' Eq. 2 costs.
+    """Nodes that ``point`` is joined to (the corners of its cell, ascending) and the joins'
+    Eq. 2 costs.
 
     A join may start inside the clearance band of a disc that ``point`` (or ``other``,
     the far end of the query) is near: there, it only has to stay out of the disc itself.
@@ -514,8 +512,8 @@ def _relaxed(graph: RouteGraph, *points: np.ndarray) -> np.ndarray:
     turn); the graph's own array (not to be written to) when no point is near a disc."""
     discs = graph.keepouts
     for p in points:
-        idx, dist = graph.discs_around(p)
-        near = idx[dist < discs[idx, 2]]
+        idx, dist = graph.discs_around(p)  # those whose radius + clearance holds p
+        near = idx if discs is graph.keepouts else idx[dist < discs[idx, 2]]
         if len(near):
             if discs is graph.keepouts:
                 discs = discs.copy()
@@ -544,10 +542,19 @@ class _TargetTree:
         n = len(graph.nodes)
         self.graph, self.goal, self.g = graph, goal, n
         corners, w = _joins(graph, goal, goal)
+        # the graph's CSR matrix with the goal's joins: each corner's row ends with the goal
+        # (the last node), and the goal's row follows
         base = graph._csr
-        m = _csr(np.concatenate([np.repeat(np.arange(n), np.diff(base.indptr)), np.full(len(w), n), corners]),
-                 np.concatenate([base.indices, corners, np.full(len(w), n)]),
-                 np.concatenate([base.data, np.maximum(w, 1e-12), np.maximum(w, 1e-12)]), n + 1)
+        order = np.argsort(corners, kind="stable")
+        c, wc = corners[order], np.maximum(w[order], 1e-12)
+        indptr = np.empty(n + 2, dtype=np.int32)
+        indptr[: n + 1] = base.indptr
+        indptr[1: n + 1] += np.cumsum(np.bincount(c, minlength=n)).astype(np.int32)
+        indptr[n + 1] = indptr[n] + len(c)
+        at = base.indptr[c + 1]
+        m = csr_matrix((np.concatenate([np.insert(base.data, at, wc), wc]),
+                        np.concatenate([np.insert(base.indices, at, n), c]).astype(np.int32), indptr),
+                       shape=(n + 1, n + 1))
         self.m = m
         self.keys = np.repeat(np.arange(n + 1), np.diff(m.indptr)) * (n + 2) + m.indices
         dist, pred = dijkstra(m, indices=n, return_predecessors=True)
@@ -562,12 +569,7 @@ class _TargetTree:
         tin = np.full(n + 2, -1, dtype=np.int64)
         tin[order] = np.arange(len(order))
         size = np.zeros(n + 2, dtype=np.int64)
-        size[order] = 1
-        depth = _depths(pred, n)
-        below = order[order != n]  # every reached node but the root, deepest level first
-        below = below[np.argsort(-depth[below], kind="stable")]
-        for at in np.split(below, np.flatnonzero(np.diff(depth[below])) + 1):
-            np.add.at(size, pred[at], size[at])
+        size[order] = _subtree_ends(_depths(pred, n)[order]) - np.arange(len(order))
         self.tin, self.size = tin, size
 
     @cached_property
@@ -600,11 +602,20 @@ class _TargetTree:
         return self.m.data[np.searchsorted(self.keys, a * (self.g + 2) + b)]
 
     def tree_path(self, v: int) -> list[int]:
-        out = [v]
-        parent = self.parent_list
-        while out[-1] != self.g:
-            out.append(parent[out[-1]])
-        return out
+        """The nodes from ``v`` to the goal along the tree (kept: the searches of one target
+        share them; not to be changed)."""
+        path = self._paths.get(v)
+        if path is None:
+            out = [v]
+            parent, g = self.parent_list, self.g
+            while out[-1] != g:
+                out.append(parent[out[-1]])
+            path = self._paths[v] = out
+        return path
+
+    @cached_property
+    def _paths(self) -> dict[int, list[int]]:
+        return {}
 
     @cached_property
     def parent_list(self) -> list[int]:
@@ -641,11 +652,32 @@ def _intervals_small(pred: np.ndarray, root: int) -> tuple[np.ndarray, np.ndarra
         order.append(v)
         stack.extend(reversed(children[v]))
     size_l = [0] * (len(parent) + 1)
-    for v in reversed(order):
-        size_l[v] = 1 + sum(size_l[c] for c in children[v])
+    for v in order:
+        size_l[v] = 1
+    for v in reversed(order):  # children before their parent
+        if parent[v] >= 0:
+            size_l[parent[v]] += size_l[v]
     tin = np.full(len(parent) + 1, -1, dtype=np.int64)
     tin[order] = np.arange(len(order))
     return tin, np.array(size_l, dtype=np.int64)
+
+
+def _subtree_ends(depth: np.ndarray) -> np.ndarray:
+    """Per position ``i`` of a tree's pre-order (``depth`` of its nodes in that order), where
+    its subtree ends: the first later position at a depth no greater (or the end), found by
+    binary lifting over a sparse table of the depths' running minima."""
+    n = len(depth)
+    tables = [depth]
+    while 2 << (len(tables) - 1) <= n:  # tables[k][j] = min(depth[j : j + 2^k])
+        half, prev = 1 << (len(tables) - 1), tables[-1]
+        tables.append(np.minimum(prev[:-half], prev[half:]))
+    pos = np.arange(1, n + 1)
+    for k in range(len(tables) - 1, -1, -1):
+        table = tables[k]
+        ok = np.flatnonzero(pos <= n - (1 << k))
+        ok = ok[table[pos[ok]] > depth[ok]]
+        pos[ok] += 1 << k
+    return pos
 
 
 def _depths(pred: np.ndarray, root: int) -> np.ndarray:
@@ -670,7 +702,8 @@ class RouteSearch:
     path index, spur index, kind, data)``, its root being that found path up to the spur:
     kind ``"tree"`` continues from node ``data`` along the target's tree, ``"tail"`` by
     the explicit nodes ``data``, and ``"bound"`` is a lower bound whose spur (``data``:
-    the banned next nodes) is searched only when it comes to the top.
+    the banned next nodes) is searched only when it comes to the top; ``"block"`` is the
+    head of a batch's rows (:func:`_batch_spurs`), which stand for one of the others.
     """
 
     def __init__(self, graph: RouteGraph, start: np.ndarray, goal: np.ndarray) -> None:
@@ -683,18 +716,22 @@ class RouteSearch:
         direct = _direct(graph, self.start, tree.goal)
         if np.isfinite(direct):
             corners, w = np.append(corners, n), np.append(w, direct)
-        order = np.argsort(corners)
-        self.s_nodes, self.s_w = corners[order], np.maximum(w[order], 1e-12)
+        # ascending: a cell's corners are, and the goal is the last node
+        self.s_nodes, self.s_w = corners, np.maximum(w, 1e-12)
         self.found: list[tuple[float, list[int], int]] = []  # cost, nodes, deviation index
         self._heap: list[tuple] = []
         self._seen: set[tuple[int, ...]] = set()
         self._count = 0
         self._pending = False  # the spurs of the last found path are still to be queued
-        self._routes: list[Route] = []
+        self._paths: list[tuple[float, list[int]]] = []  # the routes found: cost, nodes
+        self._routes: list[Route] = []  # those made routes
         self._done = False
+        self._weights: dict[int, np.ndarray] = {}  # found path -> its edge weights
         total = self.s_w + tree.dist[self.s_nodes]
-        if len(total) and np.isfinite(total.min()):
-            self._heap.append((float(total.min()), 0, -1, 0, "tree", int(self.s_nodes[np.argmin(total)])))
+        if len(total):
+            first = int(total.argmin())
+            if np.isfinite(total[first]):
+                self._heap.append((float(total[first]), 0, -1, 0, "tree", int(self.s_nodes[first])))
 
     def _edge_weights(self, path: list[int] | np.ndarray) -> np.ndarray:
         p = np.asarray(path)
@@ -707,18 +744,25 @@ class RouteSearch:
 
     def routes(self, k: int) -> list[Route]:
         """The ``k`` cheapest routes found so far or now (fewer when fewer exist)."""
-        while len(self._routes) < k and not self._done:
+        self._advance(k)
+        if len(self._routes) < len(self._paths):
+            _make_routes([self])
+        return self._routes[:k]
+
+    def _advance(self, k: int) -> None:
+        """Find the ``k`` cheapest paths (the queue's key is a path's cost: they come sorted)."""
+        while len(self._paths) < k and not self._done:
             nxt = self._next()
             if nxt is None:
                 self._done = True
                 break
-            cost, path = nxt  # the queue's key is the route's cost: the routes come sorted
-            w = np.empty((len(path), 2))
-            w[0], w[1:-1], w[-1] = self.start, self.graph.nodes[path[1:-1]], self.tree.goal
-            d = w[1:] - w[:-1]
-            length = float(np.sqrt((d * d).sum(axis=1)).sum())
-            self._routes.append(Route(w, float(cost), length))
-        return self._routes[:k]
+            self._paths.append(nxt)
+
+    def _found_weights(self, fid: int) -> np.ndarray:
+        """The edge weights of found path ``fid`` (kept from :func:`_batch_spurs`, or looked up)."""
+        if fid not in self._weights:
+            self._weights[fid] = self._edge_weights(self.found[fid][1])
+        return self._weights[fid]
 
     def _root(self, fid: int, i: int) -> list[int]:
         return [self.s] if fid < 0 else self.found[fid][1][: i + 1]
@@ -729,11 +773,17 @@ class RouteSearch:
             self._spurs(len(self.found) - 1)
         while self._heap:
             cost, _, fid, i, kind, data = heapq.heappop(self._heap)
+            if kind == "block":  # the head of a batch's rows: queue the next one, take this
+                block, j, hi = data
+                if j + 1 < hi:
+                    heapq.heappush(self._heap, (block.cost[j + 1], block.count[j + 1], fid, block.spur[j + 1],
+                                                "block", (block, j + 1, hi)))
+                kind, data = ("tree", block.node[j]) if block.valid[j] else ("bound", (fid + 1, np.inf))
             root = self._root(fid, i)
             if kind == "bound":  # search the spur for real, and queue the result
                 spur = self._spur(root, self._bans(fid, i, data[0]), data[1])
                 if spur is not None:
-                    rc = float(self._edge_weights(root).sum()) if len(root) > 1 else 0.0
+                    rc = float(self._found_weights(fid)[:i].sum()) if i > 0 else 0.0
                     self._count += 1
                     heapq.heappush(self._heap, (rc + spur[0], self._count, fid, i, "tail", spur[1]))
                 continue
@@ -833,8 +883,13 @@ class RouteSearch:
         a = root[-1]
         blocked = set(root[:-1])
         first_banned = set(banned)
-        # the root's subtrees as merged pre-order intervals: a node inside one leads back to the root
-        spans = sorted((tin[r], tin[r] + tree.size_list[r]) for r in root if tin[r] >= 0)
+        # the root's subtrees as merged pre-order intervals: a node inside one leads back to the
+        # root. Along a run of tree edges (r' the parent of r) the subtrees grow: only the last
+        # node of each run counts (the start, root[0], is in no tree)
+        par, size = tree.parent_list, tree.size_list
+        last = [r for r, nxt in zip(root[1:-1], root[2:], strict=True) if par[r] != nxt]
+        last.append(a)
+        spans = sorted((tin[r], tin[r] + size[r]) for r in last if tin[r] >= 0)
         starts: list[int] = []
         ends: list[int] = []
         for lo, hi in spans:
@@ -844,34 +899,43 @@ class RouteSearch:
                 starts.append(lo)
                 ends.append(hi)
         bound = limit * (1 + 1e-9) + 1e-9
-        best = {a: 0.0}
+        if bound < 0.0:
+            return None
+        inf = np.inf
+        # the root's other nodes are never entered: they start at a cost nothing is below
+        best = dict.fromkeys(blocked, -inf)
+        best[a] = 0.0
         parent: dict[int, int] = {}
-        heap = [(0.0, 0.0, a)]
+        heap: list[tuple[float, float, int]] = []
+        push, pop, get = heapq.heappush, heapq.heappop, best.get
+        # the spur node itself, popped first (it cannot be reached again at a cost above 0)
+        for u, w in (self._start_adjacency if a == self.s else adj[a]):
+            if u not in first_banned and w < get(u, inf) and h[u] != inf:
+                best[u] = w
+                parent[u] = a
+                push(heap, (w + h[u], w, u))
         while heap:
-            f, g, v = heapq.heappop(heap)
+            f, g, v = pop(heap)
             if g > best[v]:
                 continue
             if f > bound:
                 return None
-            if v != a:
-                at = bisect_right(starts, tin[v]) - 1
-                if at < 0 or tin[v] >= ends[at]:  # the tree path from v avoids the root
-                    tail = [v]
-                    while tail[-1] != a:
-                        tail.append(parent[tail[-1]])
-                    return f, (*tail[-2::-1], *tree.tree_path(v)[1:])
-            edges = self._start_adjacency if v == self.s else adj[v]
-            for u, w in edges:
-                if u in blocked or (v == a and u in first_banned):
-                    continue
+            tv = tin[v]
+            at = bisect_right(starts, tv) - 1
+            if at < 0 or tv >= ends[at]:  # the tree path from v avoids the root
+                tail = [v]
+                while tail[-1] != a:
+                    tail.append(parent[tail[-1]])
+                return f, (*tail[-2::-1], *tree.tree_path(v)[1:])
+            for u, w in adj[v]:
                 ng = g + w
-                if ng < best.get(u, np.inf):
+                if ng < get(u, inf):
                     hu = h[u]
-                    if hu == np.inf:
+                    if hu == inf:
                         continue
                     best[u] = ng
                     parent[u] = v
-                    heapq.heappush(heap, (ng + hu, ng, u))
+                    push(heap, (ng + hu, ng, u))
         return None
 
     @cached_property
@@ -880,77 +944,168 @@ class RouteSearch:
 
 
 def prefetch_routes(searches: list[RouteSearch], k: int) -> None:
-    """Find the first ``k`` routes of many searches, the spur sets of the searches towards
-    one target computed together (:func:`_batch_spurs`): the same routes as asking each
-    search on its own, with one numpy pass per target and round instead of one per pair."""
+    """Find the first ``k`` routes of many searches of one graph, the spur sets of all of
+    them computed together, round by round (:func:`_batch_spurs`), and their routes made
+    together (:func:`_make_routes`): the same routes as asking each search on its own, with
+    one numpy pass per round instead of one per pair."""
     groups: dict[int, list[RouteSearch]] = {}
     for search in searches:
         groups.setdefault(id(search.tree), []).append(search)
+    ordered = [q for group in groups.values() for q in group]  # the searches of a target together
+    if not ordered:
+        return
+    stack = _SearchStack(ordered)
     for r in range(1, k + 1):
-        for group in groups.values():
-            _batch_spurs([q for q in group if q._pending and len(q._routes) < r and not q._done])
-            for q in group:
-                q.routes(r)
+        _batch_spurs([q for q in ordered if q._pending and len(q._paths) < r and not q._done], stack)
+        for q in ordered:
+            q._advance(r)
+    _make_routes(ordered)
 
 
-def _batch_spurs(searches: list[RouteSearch]) -> None:
-    """:meth:`RouteSearch._spurs` of the last found path of every search, all sharing one
-    target tree, vectorised over the searches."""
+def _make_routes(searches: list[RouteSearch]) -> None:
+    """Make :class:`Route` s of the paths the searches (of one graph) found since they last
+    did, with their waypoints and lengths computed for all of them at once (each length
+    summed on its own, as one route's legs are)."""
+    todo = [(q, cost, path) for q in searches for cost, path in q._paths[len(q._routes):]]
+    if not todo:
+        return
+    lens = np.fromiter((len(p) for _, _, p in todo), np.intp, len(todo))
+    off = np.concatenate([[0], np.cumsum(lens)])
+    flat = np.fromiter((v for _, _, p in todo for v in p), np.intp, int(off[-1]))
+    inner = np.ones(len(flat), bool)
+    inner[off[:-1]] = inner[off[1:] - 1] = False
+    xy = np.empty((len(flat), 2))
+    xy[inner] = todo[0][0].graph.nodes[flat[inner]]
+    xy[off[:-1]] = [q.start for q, _, _ in todo]
+    xy[off[1:] - 1] = [q.tree.goal for q, _, _ in todo]
+    d = xy[1:] - xy[:-1]
+    leg = np.sqrt((d * d).sum(axis=1))  # a path's legs, then one across to the next path
+    for (q, cost, _), lo, hi in zip(todo, off[:-1].tolist(), off[1:].tolist(), strict=True):
+        q._routes.append(Route(xy[lo:hi], float(cost), float(leg[lo: hi - 1].sum())))
+
+
+class _SearchStack:
+    """The target trees and start joins of many searches of one graph as flat arrays, for
+    :func:`_batch_spurs`: tree ``t``'s node ``v`` is row ``t * B + v`` (``B = N + 2``: the
+    graph, the goal and the start), its CSR rows, distances and pre-order intervals stacked."""
+
+    def __init__(self, searches: list[RouteSearch]) -> None:
+        trees = list({id(q.tree): q.tree for q in searches}.values())
+        index = {id(t): i for i, t in enumerate(trees)}
+        self.stride = b = trees[0].g + 2
+        self.position = {id(q): i for i, q in enumerate(searches)}
+        self.tree_of = np.array([index[id(q.tree)] for q in searches], dtype=np.intp)
+        nnz = np.cumsum([0] + [len(t.m.indices) for t in trees])
+        self.indptr = np.concatenate([np.append(t.m.indptr, t.m.indptr[-1])[:-1] + nnz[i]
+                                      for i, t in enumerate(trees)] + [nnz[-1:]])
+        self.indices = np.concatenate([t.m.indices for t in trees])
+        self.data = np.concatenate([t.m.data for t in trees])
+        self.keys = np.concatenate([t.keys + i * b * b for i, t in enumerate(trees)])
+        self.dist = np.concatenate([np.append(t.dist, np.inf) for t in trees])
+        self.tin = np.concatenate([t.tin for t in trees])
+        self.size = np.concatenate([t.size for t in trees])
+        self.parent = np.concatenate([np.append(t.parent, -9999) for t in trees])
+        lens = [len(q.s_nodes) for q in searches]
+        self.s_ptr = np.cumsum([0] + lens)
+        self.s_nodes = np.concatenate([q.s_nodes for q in searches])
+        self.s_w = np.concatenate([q.s_w for q in searches])
+        self.s_keys = np.repeat(np.arange(len(searches)), lens) * b + self.s_nodes
+
+    def weight(self, tree: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Edge weights ``a[i] -> b[i]`` in trees ``tree[i]`` (:meth:`_TargetTree.weight`)."""
+        s = self.stride
+        return self.data[np.searchsorted(self.keys, (tree * s + a) * s + b)]
+
+
+def _ranges(lo: np.ndarray, cnt: np.ndarray) -> np.ndarray:
+    """The indices ``lo[i], ..., lo[i] + cnt[i] - 1``, all ranges one after another."""
+    return np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))
+
+
+def _batch_spurs(searches: list[RouteSearch], stack: _SearchStack) -> None:
+    """:meth:`RouteSearch._spurs` of the last found path of every search, vectorised over
+    the searches (of any targets: their trees are ``stack``'s; those of one target come
+    together, in the order of their own batch).
+
+    Only each spur's cheapest first edge is tested for a tree path that avoids the root; a
+    spur whose cheapest is not is queued as a bound without a limit (``_spur``'s limit
+    never cuts a search that a valid continuation bounds: the search reaches that one
+    first, and the routes are the same)."""
     if not searches:
         return
-    tree, m = searches[0].tree, searches[0].tree.m
-    big = len(tree.tin) + 1
-    paths = [np.asarray(q.found[-1][1]) for q in searches]
-    devs = np.array([q.found[-1][2] for q in searches])
-    lens = np.array([len(p) for p in paths])
-    off = np.concatenate([[0], np.cumsum(lens)])
-    flat = np.concatenate(paths)
+    b = stack.stride
+    big = b + 1
+    n_q = len(searches)
+    qs = np.fromiter(map(stack.position.__getitem__, map(id, searches)), np.intp, n_q)
+    base = stack.tree_of[qs] * b  # the row of node 0 of each search's tree
+    paths = [q.found[-1][1] for q in searches]
+    lens = np.fromiter(map(len, paths), np.intp, n_q)
+    devs = np.fromiter((q.found[-1][2] for q in searches), np.intp, n_q)
+    off = np.zeros(n_q + 1, np.intp)
+    np.cumsum(lens, out=off[1:])
+    flat = np.fromiter(chain.from_iterable(paths), np.intp, int(off[-1]))
     # prefix costs along every path: the first edge leaves the start, the others are graph edges
+    q_of = np.repeat(np.arange(n_q), lens)
     w_flat = np.zeros(len(flat))
-    first_w = np.array([q.s_w[np.searchsorted(q.s_nodes, p[1])] for q, p in zip(searches, paths, strict=True)])
     inner = np.ones(len(flat), bool)
     inner[off[1:] - 1] = False  # the last node has no next edge
     inner[off[:-1]] = False  # the start's edge is looked up per search
     idx = np.flatnonzero(inner)
-    w_flat[idx + 1] = tree.weight(flat[idx], flat[idx + 1])
-    w_flat[off[:-1] + 1] = first_w
-    w_flat[off[:-1]] = 0.0
-    cum = np.cumsum(w_flat)
+    w_flat[idx + 1] = stack.weight(stack.tree_of[qs[q_of[idx]]], flat[idx], flat[idx + 1])
+    w_flat[off[:-1] + 1] = stack.s_w[np.searchsorted(stack.s_keys, qs * b + flat[off[:-1] + 1])]
+    # the cost from the start, as one cumulative sum per target (as each target's own batch)
+    cum = np.empty(len(flat))
+    new_tree = np.ones(n_q + 1, bool)
+    new_tree[1:-1] = base[1:] != base[:-1]
+    cuts = off[new_tree]
+    for lo, hi in zip(cuts[:-1].tolist(), cuts[1:].tolist(), strict=True):
+        np.cumsum(w_flat[lo:hi], out=cum[lo:hi])
     cum -= np.repeat(cum[off[:-1]], lens)  # per path, cost from its start
     # spur nodes: graph nodes from max(dev, 1) to the second last; the start when dev == 0
-    q_of = np.repeat(np.arange(len(searches)), lens)
     pos_in = np.arange(len(flat)) - off[q_of]
-    is_spur = (pos_in >= np.maximum(devs[q_of], 1)) & (pos_in < lens[q_of] - 1)
-    sp = np.flatnonzero(is_spur)
-    a = flat[sp]
-    lo, cnt = m.indptr[a], m.indptr[a + 1] - m.indptr[a]
-    offs = np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))
+    sp = np.flatnonzero((pos_in >= np.maximum(devs[q_of], 1)) & (pos_in < lens[q_of] - 1))
+    rows = base[q_of[sp]] + flat[sp]
+    cnt = stack.indptr[rows + 1] - stack.indptr[rows]
+    offs = _ranges(stack.indptr[rows], cnt)
     eq, ei = np.repeat(q_of[sp], cnt), np.repeat(pos_in[sp], cnt)
-    u, w = m.indices[offs], m.data[offs]
-    starts = [qi for qi in range(len(searches)) if devs[qi] == 0]
-    if starts:
-        eq = np.concatenate([eq] + [np.full(len(searches[qi].s_nodes), qi) for qi in starts])
-        ei = np.concatenate([ei] + [np.zeros(len(searches[qi].s_nodes), int) for qi in starts])
-        u = np.concatenate([u] + [searches[qi].s_nodes for qi in starts])
-        w = np.concatenate([w] + [searches[qi].s_w for qi in starts])
-    order = np.lexsort((ei, eq))
+    u, w = stack.indices[offs], stack.data[offs]
+    starts = np.flatnonzero(devs == 0)
+    if len(starts):
+        lo = stack.s_ptr[qs[starts]]
+        scnt = stack.s_ptr[qs[starts] + 1] - lo
+        soffs = _ranges(lo, scnt)
+        eq = np.concatenate([eq, np.repeat(starts, scnt)])
+        ei = np.concatenate([ei, np.zeros(len(soffs), int)])
+        u = np.concatenate([u, stack.s_nodes[soffs]])
+        w = np.concatenate([w, stack.s_w[soffs]])
+    # by search and spur (the graph nodes' entries are, the starts' follow them: two sorted runs)
+    order = np.argsort(eq.astype(np.int64) * big + ei, kind="stable")
     eq, ei, u, w = eq[order], ei[order], u[order], w[order]
     # banned first edges: the next node of every found path sharing the root
     banned = u == flat[off[eq] + ei + 1]
-    bounds = np.searchsorted(eq, np.arange(len(searches) + 1))
-    for qi, q in enumerate(searches):
-        if len(q.found) < 2:
-            continue
-        p, dev = paths[qi], devs[qi]
-        sl = slice(bounds[qi], bounds[qi + 1])
-        row, uu = ei[sl], u[sl]
-        for _, other, _ in q.found[:-1]:
-            o = np.asarray(other)
-            k = min(len(o) - 1, len(p) - 1)
-            diff = np.flatnonzero(o[:k] != p[:k])
-            lcp = int(diff[0]) if len(diff) else k
-            if lcp > dev:
-                banned[sl] |= (row < lcp) & (uu == o[np.minimum(row + 1, len(o) - 1)])
+    others = [(qi, other) for qi, q in enumerate(searches) for _, other, _ in q.found[:-1]]
+    if others:
+        o_q = np.fromiter((qi for qi, _ in others), np.intp, len(others))
+        o_len = np.fromiter((len(o) for _, o in others), np.intp, len(others))
+        o_off = np.zeros(len(others) + 1, np.intp)
+        np.cumsum(o_len, out=o_off[1:])
+        o_flat = np.fromiter(chain.from_iterable(o for _, o in others), np.intp, int(o_off[-1]))
+        # their longest common prefix with their search's path, within min(len) - 1 nodes
+        k = np.minimum(o_len, lens[o_q]) - 1
+        o_of = np.repeat(np.arange(len(others)), k)
+        at = _ranges(np.zeros(len(others), np.intp), k)
+        differ = o_flat[o_off[o_of] + at] != flat[off[o_q[o_of]] + at]
+        lcp = k.copy()
+        first = np.flatnonzero(differ)
+        np.minimum.at(lcp, o_of[first], at[first])
+        keep = np.flatnonzero(lcp > devs[o_q])
+        bounds = np.searchsorted(eq, np.arange(n_q + 1))
+        lo = bounds[o_q[keep]]
+        ent = _ranges(lo, bounds[o_q[keep] + 1] - lo)
+        oj = np.repeat(keep, bounds[o_q[keep] + 1] - lo)
+        row = ei[ent]
+        hit = (row < lcp[oj]) & (u[ent] == o_flat[o_off[oj] + np.minimum(row + 1, o_len[oj] - 1)])
+        banned[ent[hit]] = True
     # not a root node of its own path
     keys = q_of.astype(np.int64) * big + flat
     key_order = np.argsort(keys, kind="stable")
@@ -959,46 +1114,72 @@ def _batch_spurs(searches: list[RouteSearch]) -> None:
     at = np.minimum(np.searchsorted(sorted_keys, ek), len(sorted_keys) - 1)
     in_path = sorted_keys[at] == ek
     root_node = in_path & (pos_in[key_order[at]] <= ei)
-    lb = cum[off[eq] + ei] + w + tree.dist[u]
+    lb = cum[off[eq] + ei] + w + stack.dist[base[eq] + u]
     allowed = ~banned & ~root_node & np.isfinite(lb)
     eq, ei, u, lb = eq[allowed], ei[allowed], u[allowed], lb[allowed]
     if len(eq) == 0:
         for q in searches:
             q._pending = False
         return
-    # the tree path from u avoids its root iff u lies in no root node's subtree
-    width = int(lens.max()) - 1
-    pad_tin = np.full((len(searches), width), -1, dtype=np.int64)
-    pad_size = np.zeros((len(searches), width), dtype=np.int64)
-    for qi, p in enumerate(paths):
-        pad_tin[qi, : len(p) - 1] = tree.tin[p[:-1]]
-        pad_size[qi, : len(p) - 1] = tree.size[p[:-1]]
-    tin_u = tree.tin[u][:, None]
-    rt, rs = pad_tin[eq], pad_size[eq]
-    inside = (rt <= tin_u) & (tin_u < rt + rs) & (np.arange(width)[None] <= ei[:, None])
-    valid = ~inside.any(axis=1)
-    spur_id = off[eq] + ei
-    ub = np.full(len(flat), np.inf)
-    np.minimum.at(ub, spur_id[valid], lb[valid])
-    best = np.lexsort((lb, spur_id))
+    # per spur, its cheapest first edge
+    spur_id = off[eq] + ei  # sorted: the entries are by search and spur
+    new_spur = np.ones(len(spur_id), bool)
+    new_spur[1:] = spur_id[1:] != spur_id[:-1]
+    least = np.minimum.reduceat(lb, np.flatnonzero(new_spur))[np.cumsum(new_spur) - 1]
+    best = np.flatnonzero(lb == least)  # the first of each spur's cheapest
     best = best[np.concatenate(([True], spur_id[best][1:] != spur_id[best][:-1]))]
+    qb, ib, ub, lbb = eq[best], ei[best], u[best], lb[best]
+    # the tree path from u avoids its root p[:i+1] iff u lies in no root node's subtree. Along
+    # a run of tree edges (p[j+1] the parent of p[j]) the subtrees grow, so the root's are
+    # those of p[i] and of the last node of every run that ends before i
+    root = np.flatnonzero(pos_in < lens[q_of] - 1)
+    run_end = root[stack.parent[base[q_of[root]] + flat[root]] != flat[root + 1]]
+    n_end = np.bincount(q_of[run_end], minlength=n_q)
+    width = int(n_end.max())
+    pad_tin = np.full((n_q, width), -1, dtype=np.int64)
+    pad_size = np.zeros((n_q, width), dtype=np.int64)
+    pad_pos = np.zeros((n_q, width), dtype=np.intp)
+    col = np.arange(len(run_end)) - np.repeat(np.cumsum(n_end) - n_end, n_end)
+    pad_tin[q_of[run_end], col] = stack.tin[base[q_of[run_end]] + flat[run_end]]
+    pad_size[q_of[run_end], col] = stack.size[base[q_of[run_end]] + flat[run_end]]
+    pad_pos[q_of[run_end], col] = pos_in[run_end]
+    tin_u = stack.tin[base[qb] + ub]
+    node_i = base[qb] + flat[off[qb] + ib]
+    tin_i = stack.tin[node_i]
+    inside = (tin_i <= tin_u) & (tin_u < tin_i + stack.size[node_i])
+    rt, rs = pad_tin[qb], pad_size[qb]
+    inside |= ((rt <= tin_u[:, None]) & (tin_u[:, None] < rt + rs) & (pad_pos[qb] < ib[:, None])).any(axis=1)
+    valid = ~inside
     # queue them as RouteSearch._spurs does, one search after another (``best`` is sorted
-    # by search): the k-th entry of a search gets its counter plus k
-    qb = eq[best]
-    group = np.searchsorted(qb, np.arange(len(searches) + 1))
+    # by search): the k-th entry of a search gets its counter plus k. Most are never popped,
+    # so they stay in lists, sorted by (cost, counter) per search: each search's heap holds
+    # only their head (:class:`_Block`), and pops them in the order a heap of all would
+    group = np.searchsorted(qb, np.arange(n_q + 1))
     sizes = np.diff(group)
-    counts = np.repeat(np.array([q._count for q in searches]) - group[:-1], sizes) + np.arange(1, len(best) + 1)
-    heaps = [q._heap for q in searches]
-    fids = [len(q.found) - 1 for q in searches]
-    found = [len(q.found) for q in searches]
-    for qi, i, uu, c, ok, b, n in zip(qb.tolist(), ei[best].tolist(), u[best].tolist(), lb[best].tolist(),
-                                      valid[best].tolist(), (ub[spur_id[best]] - cum[spur_id[best]]).tolist(),
-                                      counts.tolist(), strict=True):
-        heaps[qi].append((c, n, fids[qi], i, "tree", uu) if ok else (c, n, fids[qi], i, "bound", (found[qi], b)))
-    for qi, q in enumerate(searches):
-        q._count += int(sizes[qi])
-        heapq.heapify(q._heap)
+    counts = np.repeat(np.fromiter((q._count for q in searches), np.int64, n_q) - group[:-1], sizes) \
+        + np.arange(1, len(best) + 1)
+    order = np.lexsort((lbb, qb))  # stable: by counter among equal costs
+    block = _Block(lbb[order].tolist(), counts[order].tolist(), ib[order].tolist(), ub[order].tolist(),
+                   valid[order].tolist())
+    for qi, q, lo, hi, size in zip(range(n_q), searches, group[:-1].tolist(), group[1:].tolist(),
+                                   sizes.tolist(), strict=True):
+        q._weights[len(q.found) - 1] = w_flat[off[qi] + 1: off[qi + 1]]  # the spur searches' root costs
+        if hi > lo:
+            heapq.heappush(q._heap, (block.cost[lo], block.count[lo], len(q.found) - 1, block.spur[lo],
+                                     "block", (block, lo, hi)))
+        q._count += size
         q._pending = False
+
+
+class _Block:
+    """Queued spur candidates of a batch (:func:`_batch_spurs`), one list per field, each
+    search's rows together and sorted by (cost, counter): ``node`` continues along the
+    tree when ``valid``, else the spur is to be searched (its cost a lower bound)."""
+
+    __slots__ = ("cost", "count", "spur", "node", "valid")
+
+    def __init__(self, cost: list, count: list, spur: list, node: list, valid: list) -> None:
+        self.cost, self.count, self.spur, self.node, self.valid = cost, count, spur, node, valid
 
 
 def _query_matrix(
