@@ -1,8 +1,10 @@
 """Readable renderings of a plan for the terminal (rich tables built from data).
 
 Numbers are never cut short: every column is as wide as its widest cell (``no_wrap``,
-``min_width``), and :func:`print_plan` widens the console to the tables' natural width
-when the terminal (or, for a file or pipe, rich's default of 80 columns) is narrower.
+``min_width``). In a terminal narrower than the boxed tables, :func:`print_plan` draws them
+compact (no vertical rules, one space between columns: 64 vehicles' rows fit 80 columns);
+where even that is too wide, and for a file or pipe (rich's default of 80 columns), it
+widens the console to the tables' natural width.
 Columns that say nothing for a plan are left out (elongation when nobody is elongated,
 the speed window when every vehicle has the same one: it goes in the title), so a large
 team still fits; vehicles are listed by id, one row each.
@@ -13,6 +15,7 @@ from __future__ import annotations
 import sys
 from typing import IO
 
+from rich import box
 from rich.console import Console, Group
 from rich.measure import Measurement
 from rich.table import Table
@@ -22,8 +25,14 @@ from .plan import Plan
 from .separation import SeparationReport
 
 
-def _table(headers: list[str], rows: list[list[str]], title: str | None = None) -> Table:
-    t = Table(title=title, title_justify="left")
+def _table(headers: list[str], rows: list[list[str]], title: str | None = None, compact: bool = False) -> Table:
+    """Right-aligned columns as wide as their widest cell; ``compact``: no vertical rules, one
+    space between columns (what a narrow terminal can take without wrapping a row)."""
+    if compact:
+        t = Table(title=title, title_justify="left", box=box.SIMPLE_HEAD, show_edge=False, pad_edge=False,
+                  padding=0)  # the box's blank rule is the one space between columns
+    else:
+        t = Table(title=title, title_justify="left")
     for i, h in enumerate(headers):
         widest = max([len(h)] + [len(r[i]) for r in rows])
         t.add_column(h, justify="right", no_wrap=True, min_width=widest)
@@ -32,8 +41,9 @@ def _table(headers: list[str], rows: list[list[str]], title: str | None = None) 
     return t
 
 
-def plan_table(plan: Plan) -> Group:
-    """Per coalition: target, vehicles, TOT; per vehicle: route, length, cost, speed, arrival."""
+def plan_table(plan: Plan, compact: bool = False) -> Group:
+    """Per coalition: target, vehicles, TOT; per vehicle: route, length, cost, speed, arrival
+    (``compact``: see :func:`_table`)."""
     sc = plan.scenario
     wind = f"; wind {plan.wind_en[0]:g},{plan.wind_en[1]:g} m/s E,N" if any(plan.wind_en) else ""
     windows = {f"{v.v_min:g}-{v.v_max:g}" for v in sc.vehicles}
@@ -43,7 +53,7 @@ def plan_table(plan: Plan) -> Group:
                  + (f"; speed window {next(iter(windows))} m/s" if same_window else ""))
     head = _table(["target", "vehicles", "TOT (s)"],
                   [[str(c.target.id), ", ".join(map(str, c.vehicle_ids)), f"{c.tot_s:.1f}"]
-                   for c in plan.coalitions])
+                   for c in plan.coalitions], compact=compact)
     elongated = any(vp.elongation_m > 0 for vp in plan.vehicles)
     speed = "ground speed (m/s)" if any(plan.wind_en) else "speed (m/s)"
     headers = ["vehicle", "target", "route", "length (m)"] + (["elongation (m)"] if elongated else [])
@@ -62,9 +72,10 @@ def plan_table(plan: Plan) -> Group:
                     + ([f"{vp.elongation_m:.1f}"] if elongated else [])
                     + [f"{vp.route.cost:.3f}", f"{vp.speed_mps:.2f}"] + window
                     + [f"{vp.arrival_s:.1f}", f"{alt:.0f}"])
+    table = _table(headers, rows, compact=compact)
     if plan.separation is None:
-        return Group(title, head, _table(headers, rows))
-    return Group(title, head, _table(headers, rows), separation_text(plan.separation))
+        return Group(title, head, table)
+    return Group(title, head, table, separation_text(plan.separation))
 
 
 def separation_text(rep: SeparationReport) -> Text:
@@ -94,9 +105,14 @@ def print_plan(plan: Plan, file: IO[str] | None = None) -> None:
     """Print :func:`plan_table` without cutting a number short, however narrow the output."""
     out = file or sys.stdout
     console = Console(file=out)
-    tables = plan_table(plan)
     wide = console.options.update(max_width=1 << 16)  # a measurement is capped at the width it is given
-    need = max(Measurement.get(console, wide, r).maximum for r in tables.renderables[1:])
-    if need > console.width:
-        console = Console(file=out, width=need)
+
+    def need(tables: Group) -> int:
+        return max(Measurement.get(console, wide, r).maximum for r in tables.renderables[1:])
+
+    tables = plan_table(plan)
+    if need(tables) > console.width and console.is_terminal:
+        tables = plan_table(plan, compact=True)
+    if need(tables) > console.width:
+        console = Console(file=out, width=need(tables))
     console.print(tables)

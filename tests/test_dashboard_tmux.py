@@ -2,12 +2,7 @@
 
 from __future__ import annotations
 
-import shutil
-import subprocess
 import sys
-import time
-import uuid
-from pathlib import Path
 
 import pytest
 
@@ -15,25 +10,9 @@ from gcs_planner.scenario import load_scenario
 from sitl_mock.fleet import Fleet
 
 from .ports import free_base_port
+from .terminal import needs_tmux, terminal, wait_screen
 
-pytestmark = [pytest.mark.slow,
-              pytest.mark.skipif(shutil.which("tmux") is None, reason="tmux is not installed")]
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def screen(session: str) -> str:
-    return subprocess.run(["tmux", "capture-pane", "-p", "-t", session], capture_output=True,
-                          text=True, timeout=10).stdout
-
-
-def wait_screen(session: str, cond, timeout_s: float, what: str) -> str:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        text = screen(session)
-        if cond(text):
-            return text
-        time.sleep(0.3)
-    raise AssertionError(f"{what} not on screen within {timeout_s} s:\n{screen(session)}")
+pytestmark = [pytest.mark.slow, needs_tmux]
 
 
 def row(text: str, vid: int) -> str:
@@ -47,18 +26,10 @@ def row(text: str, vid: int) -> str:
 def test_dashboard_rows_update_and_mark_a_silent_vehicle_stale() -> None:
     sc = load_scenario()
     base = free_base_port(4)
-    session = f"gcs-{uuid.uuid4().hex[:8]}"
     with Fleet(scenario=sc, base_port=base, speedup=30, boot_s=1.0) as fleet:
         urls = " ".join(f"--connect udpout:127.0.0.1:{base + v.id}" for v in sc.vehicles)
         cmd = f"env -u COLUMNS -u LINES {sys.executable} -m gcs_planner upload {urls} --fly --solver exact; sleep 30"
-        subprocess.run(["tmux", "new-session", "-d", "-s", session, "-x", "160", "-y", "45",
-                        "-c", str(ROOT), cmd], check=True, timeout=10)
-        try:
-            # a detached session can come up at the server's default size: make it 160 x 45
-            subprocess.run(["tmux", "set-option", "-t", session, "window-size", "manual"],
-                           capture_output=True, timeout=10)
-            subprocess.run(["tmux", "resize-window", "-t", session, "-x", "160", "-y", "45"],
-                           capture_output=True, timeout=10)
+        with terminal(cmd, 160, 45) as session:
             first = wait_screen(session, lambda t: "enroute" in t and all(row(t, v) for v in range(1, 5)),
                                 150, "the enroute dashboard with four rows")  # climb, hold, align
             for v in range(1, 5):
@@ -70,5 +41,3 @@ def test_dashboard_rows_update_and_mark_a_silent_vehicle_stale() -> None:
             assert "STALE" not in row(stale, 1)
             fleet.resume(3)
             wait_screen(session, lambda t: "STALE" not in row(t, 3), 20, "vehicle 3 fresh again")
-        finally:
-            subprocess.run(["tmux", "kill-session", "-t", session], capture_output=True, timeout=10)
