@@ -148,13 +148,18 @@ class ClosestApproaches:
     exact: np.ndarray  # (P,) bool: the exact minimum (see closest_approaches)
 
 
-def _straight_blocks(trajectories: Sequence[Trajectory], edges_s: np.ndarray) -> np.ndarray:
-    """``(N, B)``: vehicle k moves on one straight segment at constant speed (or stays over its
-    target) through the whole block between ``edges_s[b]`` and ``edges_s[b + 1]``."""
+def _straight_blocks(trajectories: Sequence[Trajectory], edges_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(N, B)`` twice: vehicle k moves on one straight segment at constant speed (or stays
+    over its target) through the whole block between ``edges_s[b]`` and ``edges_s[b + 1]``;
+    and how much it turns in the block (rad, ``∫|κ| ds``; at least its range of headings
+    there)."""
     out = np.zeros((len(trajectories), len(edges_s) - 1), bool)
+    turn = np.zeros(out.shape)
     for k, tr in enumerate(trajectories):
         cum = np.cumsum(tr.path.lengths)
         s = np.minimum(tr.speed_mps * edges_s, tr.path.length_m)
+        turned = np.concatenate([[0.0], np.cumsum(np.abs(tr.path.curvatures) * tr.path.lengths)])
+        turn[k] = np.diff(np.interp(s, tr.path._cum, turned))
         first = np.searchsorted(cum, s[:-1], side="right")  # segment holding each block's start
         last = np.searchsorted(cum, s[1:], side="left")  # ... and its end
         first = np.minimum(first, len(cum) - 1)
@@ -162,7 +167,22 @@ def _straight_blocks(trajectories: Sequence[Trajectory], edges_s: np.ndarray) ->
         over = edges_s[:-1] >= tr.arrival_s - 1e-9  # already over the target
         inside = (edges_s[:-1] < tr.arrival_s - 1e-9) & (edges_s[1:] > tr.arrival_s + 1e-9)
         out[k] = over | ((first == last) & (tr.path.curvatures[first] == 0.0) & ~inside)
-    return out
+        turn[k, inside] = math.inf  # it stops in the block: the bound below does not hold
+    return out, turn
+
+
+def _stray_share(turn_rad: np.ndarray) -> np.ndarray:
+    """How far (in ``v D``) a vehicle flying at speed v for D in a block may stray from the
+    time-linear interpolation of its two end positions, having turned ``turn_rad`` there.
+
+    With every heading within ``W / 2`` of a mid course (W ≤ turn < π), the deviation at
+    time t has components at most ``t (D - t) / D`` times the spread of the velocity's: ``v
+    (1 - cos W/2)`` along the course and ``2 v sin W/2`` across it, so at most ``v D / 4 *
+    sqrt((1 - cos W/2)^2 + 4 sin^2 W/2)``; never more than ``v D / 2`` (``|p(t) - p(0)| ≤
+    v t``). The bound holds as well for the chords between samples (a convex combination).
+    """
+    w = np.minimum(np.asarray(turn_rad, dtype=float), math.pi) / 2.0
+    return np.minimum(0.25 * np.sqrt((1.0 - np.cos(w)) ** 2 + 4.0 * np.sin(w) ** 2), 0.5)
 
 
 def _segment_closest(r0: np.ndarray, r1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -187,13 +207,14 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     Branch and bound over blocks of ``BLOCK_STEPS`` steps. In a block where both vehicles
     fly one straight segment at constant speed (or stay over their targets) the relative
     motion is linear and the block's minimum is exact from its two end samples alone. In
-    any other block each vehicle strays at most ``v D / 2`` from the time-linear
-    interpolation of its end samples (D the block's duration), which bounds the pair's
-    distance there from below; only blocks whose bound reaches below the pair's best known
-    value (and below ``exact_below_m``) are sampled and evaluated step by step. The result
-    is the exact minimum of the sampled motion for every pair that comes closer than
-    ``exact_below_m``; a pair that never does may get a value above its minimum (``exact``
-    false).
+    any other block each vehicle strays from the time-linear interpolation of its end
+    samples by at most ``v D / 2`` (D the block's duration), less where it turns little
+    (:func:`_stray_share`), which bounds the pair's distance there from below; only blocks
+    whose bound reaches below the pair's best known value (and below ``exact_below_m``) are
+    sampled and evaluated step by step. The result is the exact minimum of the sampled
+    motion for every pair that comes closer than ``exact_below_m``; a pair that never does
+    may get a value above its minimum (``exact`` false: some block the coarse bound
+    ``v D / 2`` could not rule out was not evaluated).
     """
     n = len(trajectories)
     iu, ju = _upper_pairs(n)
@@ -221,7 +242,7 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
         return (np.asarray(t)[None] >= arr.reshape(shape) - 1e-9) * r.reshape(shape)
 
     xy_e = positions(trajectories, edges)  # (N, B+1, 2)
-    straight = _straight_blocks(trajectories, edges)  # (N, B)
+    straight, turn = _straight_blocks(trajectories, edges)  # (N, B)
     s_start = slack_at(edges[:-1])  # (N, B): loitering through the whole block
     s_end = slack_at(edges[1:])  # (N, B): loitering by its end (the bound's side)
     r0 = xy_e[iu, :-1] - xy_e[ju, :-1]  # (P, B, 2)
@@ -238,11 +259,17 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     best_b = np.argmin(np.minimum(exact_val, start_val), axis=1)
     rows = np.arange(len(pairs))
     upper = np.minimum(exact_val, start_val)[rows, best_b]
-    half = 0.5 * np.diff(edges)  # (B,)
-    dev = np.where(straight, 0.0, speed[:, None] * half[None, :])  # (N, B)
+    # two lower bounds: the coarse one (v D / 2) picks the blocks evaluated below
+    # ``exact_below_m`` (so which pairs are exact, and the values of those that are not, are
+    # the coarse bound's), the finer one (:func:`_stray_share`) drops among them the blocks
+    # that cannot beat the pair's best sample
+    flown = speed[:, None] * np.diff(edges)[None, :]  # (N, B): v D
+    dev = np.where(straight, 0.0, 0.5 * flown)
+    fine_dev = np.where(straight, 0.0, flown * _stray_share(turn))
     lower = d_lin - dev[iu] - dev[ju] - s_end[iu] - s_end[ju]
     curved = ~both & (lower <= upper[:, None] + 1e-9)
-    sel_p, sel_b = np.nonzero(curved & (lower <= exact_below_m + 1e-9))
+    beatable = d_lin - fine_dev[iu] - fine_dev[ju] - s_end[iu] - s_end[ju] <= upper[:, None] + 1e-9
+    sel_p, sel_b = np.nonzero(curved & beatable & (lower <= exact_below_m + 1e-9))
     exact = ~np.any(curved & (lower > exact_below_m + 1e-9), axis=1)
     # the best value so far: exact straight blocks, else a block start sample
     h = upper.copy()

@@ -18,6 +18,8 @@ from gcs_planner.scenario import Separation, load_scenario
 from gcs_planner.separation import (
     FAN_STEP_DEG,
     Trajectory,
+    _straight_blocks,
+    _stray_share,
     altitude_layers,
     closest_approaches,
     current,
@@ -113,6 +115,30 @@ def test_closest_approaches_match_brute_force(seed: int, n: int) -> None:
     capped = closest_approaches(trajs, exact_below_m=500.0)
     assert (capped.horizontal_m >= ca.horizontal_m - 1e-6).all()
     assert np.allclose(capped.horizontal_m[ca.horizontal_m < 400], ca.horizontal_m[ca.horizontal_m < 400])
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_a_block_bounds_how_far_a_vehicle_strays_from_its_chord(seed: int) -> None:
+    """The branch and bound's finer bound: in a block of duration D a vehicle at speed v
+    strays from the time-linear interpolation of its end positions by at most
+    ``v D _stray_share(turn)`` (``turn``: how much it turns there), never more than v D / 2."""
+    rng = np.random.default_rng(seed)
+    w = rng.uniform(0, 6000, (int(rng.integers(2, 7)), 2))
+    tr = Trajectory(1, smooth(w, float(rng.uniform(80, 400))), float(rng.uniform(20, 50)), 100.0)
+    edges = np.sort(rng.uniform(0.0, tr.arrival_s * 1.2, 12))
+    _, turn = _straight_blocks([tr], edges)
+    share = _stray_share(turn[0])
+    assert (share <= 0.5).all() and (share >= 0.0).all()
+    for b in range(len(edges) - 1):
+        t = np.linspace(edges[b], edges[b + 1], 400)
+        pts = tr.path.point_at(np.minimum(tr.speed_mps * t, tr.path.length_m))
+        f = np.linspace(0.0, 1.0, t.size)[:, None]
+        chord = pts[0] + f * (pts[-1] - pts[0])
+        stray = float(np.linalg.norm(pts - chord, axis=1).max())
+        assert stray <= tr.speed_mps * (edges[b + 1] - edges[b]) * share[b] + 1e-6
+    # a straight flight does not stray, a U-turn may by v D / 2 at most
+    assert _stray_share(np.array([0.0]))[0] == 0.0 and _stray_share(np.array([math.pi]))[0] == 0.5
 
 
 # --------------------------------------------------------------------------- layers
