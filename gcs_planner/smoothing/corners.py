@@ -28,7 +28,7 @@ from functools import cache, cached_property
 import numpy as np
 
 from .elongation import dogleg, dogleg_extra, dogleg_shape
-from .path import Path, Segment, segment_points
+from .path import Path, Segment
 
 #: Turn angles below this (rad) get the inscribed arc: its length differs from the
 #: corner's by ``R β³ / 12``, far below a nanometre.
@@ -157,9 +157,9 @@ class _Corners:
         return len(self.beta)
 
     @cached_property
-    def grid(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(d_grid, foot_grid)``, ``(n, _GRID)`` each: ``d`` from 0 to ``d_max`` (a quarter
-        of the points below R) and the footprint at each."""
+    def grid(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(d_grid, foot_grid, excess_grid)``, ``(n, _GRID)`` each: ``d`` from 0 to
+        ``d_max`` (a quarter of the points below R), the footprint and the excess at each."""
         radius, d_max = self.radius, self.d_max
         # d < R (κ < 0: the middle circle encloses the waypoint) is longer still but reaches
         # only √3 R along the legs at d = 0: the room-saving turn for sharp corners
@@ -169,7 +169,8 @@ class _Corners:
         d_grid = np.concatenate([np.broadcast_to(radius * f_lo, (len(self.beta), n_lo)),
                                  radius + (d_max - radius)[:, None] * f_hi[None]], axis=1)
         d_grid[:, n_lo:][:, -1] = d_max  # exact end points, as linspace gives them
-        return d_grid, _transition(self.beta[:, None], radius, d_grid)[0]
+        foot, excess, _ = _transition(self.beta[:, None], radius, d_grid)
+        return d_grid, foot, excess
 
     @cached_property
     def least(self) -> list[float]:
@@ -298,21 +299,19 @@ def _fit(c: _Corners, i: int, cap: float, radius: float) -> tuple[float, float, 
     Returns ``(d, d_lo, d_hi)``: the choice and the feasible interval around it (used to
     move this corner off its root to make up another corner's mismatch).
     """
-    beta = np.float64(c.beta[i])
-    d_grid, foot_grid = c.grid[0][i], c.grid[1][i]
+    d_grid, foot_grid, exc = c.grid[0][i], c.grid[1][i], c.grid[2][i]
     ok = foot_grid <= cap * (1.0 + 1e-12) + 1e-12 * radius
     if not ok.any():  # the cap is the smallest footprint, up to rounding
         ok = foot_grid <= foot_grid.min()
     if c.foot_root[i] <= cap:
         d = float(c.d_root[i])
     else:
-        exc = _transition(beta, radius, d_grid)[1]
         g = int(np.argmin(np.where(ok, np.abs(exc), np.inf)))
         d = float(d_grid[g])
         # refine towards the root, up to where the footprint reaches the cap
         nb = g + (1 if exc[g] > 0 else -1)
 
-        b = float(beta)
+        b = float(c.beta[i])
 
         def over(x: float) -> float:
             return _transition1(b, radius, float(x))[0] - cap
@@ -446,26 +445,28 @@ def smooth(waypoints: np.ndarray, turn_radius_m: float) -> Path:
         known = None
     if len(w) == 1:  # a route back to its start with legs shorter than any turn
         return Path.from_segments([Segment(w[0], 0.0, 0.0, 0.0)])
-    d = _choose(corners, caps, radius)
-    path = _build(w, corners, d, radius, known)
+    d, shape = _choose(corners, caps, radius)
+    path = _build(w, corners, d, radius, known, shape)
     short = route_length - math.fsum(path.lengths.tolist())
     if short > 1e-9 * route_length:
         return Path.from_segments(_make_up(path.segments(), short, radius))
-    return Path.from_segments(path.segments()) if (path.lengths == 0.0).any() else path
+    return path.without_empty()
 
 
-def _choose(corners: _Corners, caps: list[float], radius: float) -> list[float]:
+def _choose(corners: _Corners, caps: list[float], radius: float) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
     """Each corner's ``d``: its root where the cap allows, else the closest feasible, all
-    then moved off together (:func:`_balance`) where the excesses do not sum to zero."""
+    then moved off together (:func:`_balance`) where the excesses do not sum to zero; and
+    the transitions at those ``d`` (:func:`_transition`) when they were computed here."""
     if not len(corners):
-        return []
+        return np.zeros(0), None
     at_root = corners.foot_root <= np.array(caps)
     if at_root.all():  # the common case: no grid, no search
         d0 = corners.d_root
-        if abs(math.fsum(_transition(corners.beta, radius, d0)[1].tolist())) <= 1e-12 * radius * len(corners):
-            return d0.tolist()
+        shape = _transition(corners.beta, radius, d0)
+        if abs(math.fsum(shape[1].tolist())) <= 1e-12 * radius * len(corners):
+            return d0, shape
     fits = [_fit(corners, i, cap, radius) for i, cap in enumerate(caps)]
-    return _balance(corners, fits, radius)
+    return np.array(_balance(corners, fits, radius), dtype=float), None
 
 
 def _balance(corners: _Corners, fits: list[tuple[float, float, float]], radius: float) -> list[float]:
@@ -491,16 +492,18 @@ def _balance(corners: _Corners, fits: list[tuple[float, float, float]], radius: 
     return at(lam).tolist()
 
 
-def _build(w: np.ndarray, corners: _Corners, d: list[float], radius: float,
-           legs: tuple[np.ndarray, np.ndarray] | None = None) -> Path:
+def _build(w: np.ndarray, corners: _Corners, d: np.ndarray, radius: float,
+           legs: tuple[np.ndarray, np.ndarray] | None = None,
+           shape: tuple[np.ndarray, ...] | None = None) -> Path:
     """The path: straight leg pieces and each corner's three arcs (Fig. 4), vectorised
-    over the corners (zero-length pieces kept). ``legs``: the legs and their lengths, when known."""
+    over the corners (zero-length pieces kept). ``legs``: the legs and their lengths, when
+    known; ``shape``: the transitions at ``d`` (:func:`_transition`), when known."""
     diff, lens = (np.diff(w, axis=0), None) if legs is None else legs
     if lens is None:
         lens = np.linalg.norm(diff, axis=1)
     u = diff / lens[:, None]
     th = np.arctan2(u[:, 1], u[:, 0])
-    foot, _, phi = _transition(corners.beta, radius, np.asarray(d, dtype=float))
+    foot, _, phi = _transition(corners.beta, radius, d) if shape is None else shape
     feet = np.concatenate([[0.0], foot, [0.0]])
     n = len(lens)
     starts = np.empty((4 * n - 3, 2))
@@ -520,8 +523,9 @@ def _build(w: np.ndarray, corners: _Corners, d: list[float], radius: float,
                                               (th1 - sg * phi, radius * (beta + 2.0 * phi), sg / radius),
                                               (th1 + sg * (beta + phi), radius * phi, -sg / radius))):
             starts[1 + m::4], headings[1 + m::4], lengths[1 + m::4], curvatures[1 + m::4] = q, h0, arc_len, k
-            if m < 2:
-                q = segment_points(q, h0, k, arc_len)
+            if m < 2:  # the arc's end (segment_points' arithmetic, for arcs only)
+                th_end = h0 + k * arc_len
+                q = q + np.stack([(np.sin(th_end) - np.sin(h0)) / k, (np.cos(h0) - np.cos(th_end)) / k], axis=-1)
     return Path(starts, headings, lengths, curvatures)
 
 

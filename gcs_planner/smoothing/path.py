@@ -104,6 +104,17 @@ class Path:
             curvatures=np.array([s.curvature for s in segs], dtype=float),
         )
 
+    def without_empty(self) -> Path:
+        """The path without its zero-length segments (all but the first when every one is):
+        :meth:`from_segments` of :meth:`segments`, on the arrays."""
+        if not (self.lengths == 0.0).any():
+            return self
+        keep = self.lengths > 0.0
+        if not keep.any():
+            keep[1:] = False
+            keep[0] = True
+        return Path(self.starts[keep], self.headings[keep], self.lengths[keep], self.curvatures[keep])
+
     def segments(self) -> list[Segment]:
         """The path's segments, in order."""
         return [
