@@ -61,6 +61,13 @@ def _transition(beta: np.ndarray, radius: float, d: np.ndarray) -> tuple[np.ndar
     return foot, radius * (beta + 4.0 * phi) - 2.0 * foot, phi
 
 
+def _footprint(beta: np.ndarray, radius: float, d: np.ndarray) -> np.ndarray:
+    """:func:`_transition`'s footprint alone (the same arithmetic, without the arc angle)."""
+    alpha = 0.5 * (math.pi - beta)
+    h = np.minimum(d * np.sin(alpha), radius)
+    return d * np.cos(alpha) + np.sqrt(np.maximum(4.0 * radius**2 - (h + radius) ** 2, 0.0))
+
+
 def _transition1(beta: float, radius: float, d: float) -> tuple[float, float, float]:
     """:func:`_transition` of one corner in scalar maths (a route has a few corners: numpy's
     per-call overhead on such tiny arrays is most of their cost)."""
@@ -157,9 +164,9 @@ class _Corners:
         return len(self.beta)
 
     @cached_property
-    def grid(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(d_grid, foot_grid, excess_grid)``, ``(n, _GRID)`` each: ``d`` from 0 to
-        ``d_max`` (a quarter of the points below R), the footprint and the excess at each."""
+    def grid(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(d_grid, foot_grid)``, ``(n, _GRID)`` each: ``d`` from 0 to ``d_max`` (a quarter
+        of the points below R) and the footprint at each."""
         radius, d_max = self.radius, self.d_max
         # d < R (κ < 0: the middle circle encloses the waypoint) is longer still but reaches
         # only √3 R along the legs at d = 0: the room-saving turn for sharp corners
@@ -169,8 +176,7 @@ class _Corners:
         d_grid = np.concatenate([np.broadcast_to(radius * f_lo, (len(self.beta), n_lo)),
                                  radius + (d_max - radius)[:, None] * f_hi[None]], axis=1)
         d_grid[:, n_lo:][:, -1] = d_max  # exact end points, as linspace gives them
-        foot, excess, _ = _transition(self.beta[:, None], radius, d_grid)
-        return d_grid, foot, excess
+        return d_grid, _footprint(self.beta[:, None], radius, d_grid)
 
     @cached_property
     def least(self) -> list[float]:
@@ -299,13 +305,14 @@ def _fit(c: _Corners, i: int, cap: float, radius: float) -> tuple[float, float, 
     Returns ``(d, d_lo, d_hi)``: the choice and the feasible interval around it (used to
     move this corner off its root to make up another corner's mismatch).
     """
-    d_grid, foot_grid, exc = c.grid[0][i], c.grid[1][i], c.grid[2][i]
+    d_grid, foot_grid = c.grid[0][i], c.grid[1][i]
     ok = foot_grid <= cap * (1.0 + 1e-12) + 1e-12 * radius
     if not ok.any():  # the cap is the smallest footprint, up to rounding
         ok = foot_grid <= foot_grid.min()
     if c.foot_root[i] <= cap:
         d = float(c.d_root[i])
     else:
+        exc = _transition(np.float64(c.beta[i]), radius, d_grid)[1]
         g = int(np.argmin(np.where(ok, np.abs(exc), np.inf)))
         d = float(d_grid[g])
         # refine towards the root, up to where the footprint reaches the cap
@@ -320,7 +327,7 @@ def _fit(c: _Corners, i: int, cap: float, radius: float) -> tuple[float, float, 
             d = _bracketed_root(over, float(d_grid[g]), float(d_grid[nb]), 1e-12 * radius)
             if over(d) > 0:  # keep the feasible side of the bracket
                 d = float(d_grid[g])
-    g = int(np.clip(np.searchsorted(d_grid, d), 0, _GRID - 1))
+    g = min(max(int(np.searchsorted(d_grid, d)), 0), _GRID - 1)
     # the run of feasible grid points around g
     below = np.flatnonzero(~ok[:g])
     lo_i = int(below[-1]) + 1 if len(below) else 0
@@ -525,7 +532,10 @@ def _build(w: np.ndarray, corners: _Corners, d: np.ndarray, radius: float,
             starts[1 + m::4], headings[1 + m::4], lengths[1 + m::4], curvatures[1 + m::4] = q, h0, arc_len, k
             if m < 2:  # the arc's end (segment_points' arithmetic, for arcs only)
                 th_end = h0 + k * arc_len
-                q = q + np.stack([(np.sin(th_end) - np.sin(h0)) / k, (np.cos(h0) - np.cos(th_end)) / k], axis=-1)
+                end = np.empty_like(q)
+                end[:, 0] = q[:, 0] + (np.sin(th_end) - np.sin(h0)) / k
+                end[:, 1] = q[:, 1] + (np.cos(h0) - np.cos(th_end)) / k
+                q = end
     return Path(starts, headings, lengths, curvatures)
 
 
