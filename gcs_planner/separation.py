@@ -588,8 +588,8 @@ def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radiu
     The fanned route keeps a head ``waypoints[:k+1]``: where ``original`` (the smoothed
     ``waypoints``) has a straight piece on the head's last leg, the path is that original
     up to the piece's middle, then the smoothing of the rest of the fanned route from
-    there; so only the new tail is smoothed and checked. Otherwise the whole fanned route
-    is smoothed and checked.
+    there; so only the new tail is smoothed and checked (the head's length is checked
+    first: it needs no smoothing). Otherwise the whole fanned route is smoothed and checked.
     """
     k = len(fanned) - 3  # index of the last head waypoint
     if k >= 1:
@@ -602,21 +602,23 @@ def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radiu
         heading = np.abs(np.angle(np.exp(1j * (original.headings - math.atan2(u[1], u[0])))))
         ok = ((original.curvatures == 0) & (original.lengths > 0) & on_line & (heading < 1e-9)
               & (along >= -1e-6) & (along + original.lengths <= np.linalg.norm(leg) + 1e-6))
-        if ok.any():
-            i = int(np.argmax(np.where(ok, original.lengths, -1.0)))
+        i = int(np.argmax(np.where(ok, original.lengths, -1.0)))
+        if ok[i]:
             half = 0.5 * float(original.lengths[i])
             pivot = original.starts[i] + half * u
-            tail = smooth(np.vstack([pivot, fanned[k:]]), radius_m)
-            expect = float(np.linalg.norm(fanned[k] - pivot) + np.linalg.norm(np.diff(fanned[k:], axis=0), axis=1).sum())
             # the head is the original only if it is as long as the route up to the pivot
-            # (not so where the original made up a length mismatch before the pivot)
+            # (not so where the original made up a length mismatch before the pivot): known
+            # before the tail is smoothed
             head = math.fsum(original.lengths[:i].tolist()) + half
             head_route = float(np.linalg.norm(np.diff(fanned[:k], axis=0), axis=1).sum()
                                + np.linalg.norm(pivot - fanned[k - 1]))
+            ok_head = abs(head - head_route) <= 1e-6 * max(head_route, radius_m)
+        if ok[i] and ok_head:
+            tail = smooth(np.vstack([pivot, fanned[k:]]), radius_m)
+            expect = float(np.linalg.norm(fanned[k] - pivot) + np.linalg.norm(np.diff(fanned[k:], axis=0), axis=1).sum())
             # (np.allclose's test, without its overhead)
             if ((np.abs(tail.starts[0] - pivot) <= 1e-6 + 1e-5 * np.abs(pivot)).all()
                     and abs(tail.length_m - expect) <= 1e-6 * expect
-                    and abs(head - head_route) <= 1e-6 * max(head_route, radius_m)
                     and abs(math.remainder(float(tail.headings[0]) - float(original.headings[i]), 2 * math.pi)) < 1e-9):
                 if not clear(tail):
                     return None
@@ -666,10 +668,12 @@ def _fan_coalition(
     hi = np.array([windows[vp.id][1] for vp in members])
     tot, elongation = elongated_tot(lengths, lo, hi)
     tot = float(tot)
-    keepouts = [(t.x, t.y, t.radius_m) for t in scenario.threats if t.radius_m > 0]
+    keepouts = None
     out = []
     for vp, route, path, e in zip(members, new_routes, base_paths, elongation.tolist(), strict=True):
         if e > 1e-6:
+            if keepouts is None:
+                keepouts = [(t.x, t.y, t.radius_m) for t in scenario.threats if t.radius_m > 0]
             try:
                 path = elongate(path, e, vp.vehicle.turn_radius(), keepouts, scenario.area_m)
             except ValueError:
