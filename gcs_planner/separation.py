@@ -58,6 +58,7 @@ from .errors import SeparationError
 from .hold import hold_centre, hold_radius
 from .scenario import Scenario, Separation
 from .smoothing import Path, elongate, smooth
+from .smoothing.path import segment_points
 from .timing import elongated_tot
 
 if TYPE_CHECKING:  # the plan's types; plan.py calls this module, not the other way round
@@ -132,8 +133,26 @@ def time_step(trajectories: Sequence[Trajectory], chord_error_m: float = CHORD_E
 def positions(trajectories: Sequence[Trajectory], times_s: np.ndarray) -> np.ndarray:
     """Planned positions ``(N, K, 2)`` at ``times_s`` (at the target after each arrival)."""
     t = np.asarray(times_s, dtype=float)
-    return np.stack([tr.path.point_at(np.minimum(tr.speed_mps * t, tr.path.length_m))
-                     for tr in trajectories]) if trajectories else np.zeros((0, t.size, 2))
+    if not trajectories:
+        return np.zeros((0, t.size, 2))
+    return _fleet_points(trajectories, [t.ravel()] * len(trajectories)).reshape(len(trajectories), *t.shape, 2)
+
+
+def _fleet_points(trajectories: Sequence[Trajectory], times_s: Sequence[np.ndarray]) -> np.ndarray:
+    """Planned positions of each vehicle k at its own ``times_s[k]`` (1-D; at the target
+    after its arrival), in order, ``(Σ, 2)``: each path located on its own, Eq. 6
+    evaluated once for all (what ``Path.point_at`` gives, vehicle by vehicle)."""
+    seg, dist, off = [], [], 0
+    for tr, t in zip(trajectories, times_s, strict=True):
+        i, d = tr.path.locate(np.minimum(tr.speed_mps * t, tr.path.length_m))
+        seg.append(i + off)
+        dist.append(d)
+        off += len(tr.path.lengths)
+    i = np.concatenate(seg)
+    return segment_points(np.concatenate([tr.path.starts for tr in trajectories])[i],
+                          np.concatenate([tr.path.headings for tr in trajectories])[i],
+                          np.concatenate([tr.path.curvatures for tr in trajectories])[i],
+                          np.concatenate(dist))
 
 
 @dataclass(frozen=True, eq=False)
@@ -153,21 +172,27 @@ def _straight_blocks(trajectories: Sequence[Trajectory], edges_s: np.ndarray) ->
     over its target) through the whole block between ``edges_s[b]`` and ``edges_s[b + 1]``;
     and how much it turns in the block (rad, ``∫|κ| ds``; at least its range of headings
     there)."""
-    out = np.zeros((len(trajectories), len(edges_s) - 1), bool)
-    turn = np.zeros(out.shape)
+    n = len(trajectories)
+    speed = np.array([tr.speed_mps for tr in trajectories])
+    length = np.array([tr.path.length_m for tr in trajectories])
+    arrival = np.array([tr.arrival_s for tr in trajectories])[:, None]
+    s = np.minimum(speed[:, None] * edges_s[None, :], length[:, None])  # (N, B+1) flown
+    first = np.empty((n, len(edges_s) - 1), dtype=np.intp)  # segment holding each block's start
+    last = np.empty_like(first)  # ... and its end
+    turned = np.empty_like(s)
+    off = 0
     for k, tr in enumerate(trajectories):
-        cum = np.cumsum(tr.path.lengths)
-        s = np.minimum(tr.speed_mps * edges_s, tr.path.length_m)
-        turned = np.concatenate([[0.0], np.cumsum(np.abs(tr.path.curvatures) * tr.path.lengths)])
-        turn[k] = np.diff(np.interp(s, tr.path._cum, turned))
-        first = np.searchsorted(cum, s[:-1], side="right")  # segment holding each block's start
-        last = np.searchsorted(cum, s[1:], side="left")  # ... and its end
-        first = np.minimum(first, len(cum) - 1)
-        last = np.minimum(last, len(cum) - 1)
-        over = edges_s[:-1] >= tr.arrival_s - 1e-9  # already over the target
-        inside = (edges_s[:-1] < tr.arrival_s - 1e-9) & (edges_s[1:] > tr.arrival_s + 1e-9)
-        out[k] = over | ((first == last) & (tr.path.curvatures[first] == 0.0) & ~inside)
-        turn[k, inside] = math.inf  # it stops in the block: the bound below does not hold
+        cum = tr.path.arc_lengths
+        first[k] = np.minimum(np.searchsorted(cum[1:], s[k, :-1], side="right"), len(cum) - 2) + off
+        last[k] = np.minimum(np.searchsorted(cum[1:], s[k, 1:], side="left"), len(cum) - 2) + off
+        turned[k] = np.interp(s[k], cum, tr.path.turned)
+        off += len(cum) - 1
+    curvature = np.concatenate([tr.path.curvatures for tr in trajectories])
+    over = edges_s[None, :-1] >= arrival - 1e-9  # already over the target
+    inside = (edges_s[None, :-1] < arrival - 1e-9) & (edges_s[None, 1:] > arrival + 1e-9)
+    out = over | ((first == last) & (curvature[first] == 0.0) & ~inside)
+    # it stops in the block: the bound of _stray_share does not hold
+    turn = np.where(inside, math.inf, np.diff(turned, axis=1))
     return out, turn
 
 
@@ -287,12 +312,11 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     need[ju[sel_p], sel_b] = True
     fine = np.zeros((n, n_blocks, m + 1, 2))
     ks = np.arange(m + 1)
-    for v in range(n):
-        blocks = np.flatnonzero(need[v])
-        if blocks.size:
-            t = grid[blocks[:, None] * m + ks[None, :]]
-            tr = trajectories[v]
-            fine[v, blocks] = tr.path.point_at(np.minimum(tr.speed_mps * t, tr.path.length_m))
+    flying = [v for v in range(n) if need[v].any()]
+    blocks = [np.flatnonzero(need[v]) for v in flying]
+    pts = _fleet_points([trajectories[v] for v in flying],
+                        [grid[b[:, None] * m + ks[None, :]].ravel() for b in blocks])
+    fine[np.repeat(flying, [len(b) for b in blocks]), np.concatenate(blocks)] = pts.reshape(-1, m + 1, 2)
     per = max(1, _PAIR_BLOCK_ELEMENTS // m)
     for c in range(0, len(sel_p), per):
         p, bk = sel_p[c:c + per], sel_b[c:c + per]

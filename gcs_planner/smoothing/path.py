@@ -145,11 +145,22 @@ class Path:
     def _cum(self) -> np.ndarray:
         return np.concatenate([[0.0], np.cumsum(self.lengths)])
 
+    @property
+    def arc_lengths(self) -> np.ndarray:
+        """Arc length (m) at each segment's start, then at the end: ``(M + 1,)``."""
+        return self._cum
+
+    @cached_property
+    def turned(self) -> np.ndarray:
+        """How much the path has turned (rad, ``∫|κ| ds``) at each of :attr:`arc_lengths`."""
+        return np.concatenate([[0.0], np.cumsum(np.abs(self.curvatures) * self.lengths)])
+
     @cached_property
     def _ends(self) -> np.ndarray:
         return segment_points(self.starts, self.headings, self.curvatures, self.lengths)
 
-    def _locate(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def locate(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The segment holding each arc length ``s`` (clipped to the path) and how far into it."""
         cum = self._cum
         s = np.minimum(np.maximum(np.asarray(s, dtype=float), 0.0), cum[-1])
         i = np.minimum(np.maximum(np.searchsorted(cum, s, side="right") - 1, 0), len(self.lengths) - 1)
@@ -157,17 +168,17 @@ class Path:
 
     def point_at(self, s: np.ndarray | float) -> np.ndarray:
         """Points at arc lengths ``s`` from the start (``(..., 2)``; clipped to the path)."""
-        i, t = self._locate(s)
+        i, t = self.locate(s)
         return segment_points(self.starts[i], self.headings[i], self.curvatures[i], t)
 
     def heading_at(self, s: np.ndarray | float) -> np.ndarray:
         """Headings (rad, 0 = east, counter-clockwise, unwrapped) at arc lengths ``s``."""
-        i, t = self._locate(s)
+        i, t = self.locate(s)
         return self.headings[i] + self.curvatures[i] * t
 
     def curvature_at(self, s: np.ndarray | float) -> np.ndarray:
         """Signed curvature (1/m) at arc lengths ``s``; its magnitude is at most 1/R."""
-        i, _ = self._locate(s)
+        i, _ = self.locate(s)
         return self.curvatures[i]
 
     def sample(self, spacing_m: float = 50.0) -> np.ndarray:
