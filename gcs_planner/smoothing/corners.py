@@ -164,6 +164,26 @@ class _Corners:
         return len(self.beta)
 
     @cached_property
+    def at_root(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:func:`_transition` at the roots: ``(footprint, excess, phi)``. Each corner in
+        scalar maths (a route has a few), with the arithmetic of the vectorised one (its
+        ``4 R**2``, numpy's ``arctan2``; :func:`_transition1`'s footprints may differ from
+        it in the last digits)."""
+        radius = self.radius
+        r4 = 4.0 * radius**2
+        foot, excess, phi = [], [], []
+        for b, d in zip(self.beta.tolist(), self.d_root.tolist(), strict=True):
+            alpha = 0.5 * (math.pi - b)
+            hr = min(d * math.sin(alpha), radius) + radius
+            s = math.sqrt(max(r4 - hr * hr, 0.0))
+            p = float(np.arctan2(s, hr))
+            f = d * math.cos(alpha) + s
+            foot.append(f)
+            phi.append(p)
+            excess.append(radius * (b + 4.0 * p) - 2.0 * f)
+        return np.array(foot), np.array(excess), np.array(phi)
+
+    @cached_property
     def grid(self) -> tuple[np.ndarray, np.ndarray]:
         """``(d_grid, foot_grid)``, ``(n, _GRID)`` each: ``d`` from 0 to ``d_max`` (a quarter
         of the points below R) and the footprint at each."""
@@ -242,7 +262,7 @@ def _corners(u: np.ndarray, radius: float) -> _Corners:
     """
     u1, u2 = u[:-1], u[1:]
     cross = u1[:, 0] * u2[:, 1] - u1[:, 1] * u2[:, 0]
-    dot = np.clip((u1 * u2).sum(axis=1), -1.0, 1.0)
+    dot = np.minimum(np.maximum((u1 * u2).sum(axis=1), -1.0), 1.0)  # (np.clip's overhead)
     beta = np.arctan2(np.abs(cross), dot)
     sign = np.where(cross >= 0.0, 1.0, -1.0)
     d_max = _d_max_of(beta, radius)
@@ -469,7 +489,7 @@ def _choose(corners: _Corners, caps: list[float], radius: float) -> tuple[np.nda
     at_root = corners.foot_root <= np.array(caps)
     if at_root.all():  # the common case: no grid, no search
         d0 = corners.d_root
-        shape = _transition(corners.beta, radius, d0)
+        shape = corners.at_root
         if abs(math.fsum(shape[1].tolist())) <= 1e-12 * radius * len(corners):
             return d0, shape
     fits = [_fit(corners, i, cap, radius) for i, cap in enumerate(caps)]
