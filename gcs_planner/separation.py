@@ -210,13 +210,22 @@ def _stray_share(turn_rad: np.ndarray) -> np.ndarray:
     return np.minimum(0.25 * np.sqrt((1.0 - np.cos(w)) ** 2 + 4.0 * np.sin(w) ** 2), 0.5)
 
 
+def _norm(v: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(v, axis=-1)`` of planar vectors (last axis xy), the same sum of
+    squares without its general machinery (several times faster on large arrays)."""
+    x, y = v[..., 0], v[..., 1]
+    return np.sqrt(x * x + y * y)
+
+
 def _segment_closest(r0: np.ndarray, r1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Smallest ``|r0 + τ (r1 - r0)|`` over ``τ ∈ [0, 1]`` and its τ (vectorised, last axis xy)."""
-    d = r1 - r0
-    dd = np.einsum("...c,...c->...", d, d)
-    rd = np.einsum("...c,...c->...", r0, d)
+    dx, dy = r1[..., 0] - r0[..., 0], r1[..., 1] - r0[..., 1]
+    x0, y0 = r0[..., 0], r0[..., 1]
+    dd = dx * dx + dy * dy
+    rd = x0 * dx + y0 * dy
     tau = np.clip(np.divide(-rd, dd, out=np.zeros_like(dd), where=dd > 0), 0.0, 1.0)
-    return np.linalg.norm(r0 + tau[..., None] * d, axis=-1), tau
+    x, y = x0 + tau * dx, y0 + tau * dy
+    return np.sqrt(x * x + y * y), tau
 
 
 def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = None,
@@ -275,12 +284,12 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     d_lin, tau_lin = _segment_closest(r0, r1)  # (P, B)
     both = straight[iu] & straight[ju]
     # (and the end sample, where one may just have arrived: the next step's start)
-    end_val = np.maximum(np.linalg.norm(r1, axis=-1) - s_end[iu] - s_end[ju], 0.0)
+    end_val = np.maximum(_norm(r1) - s_end[iu] - s_end[ju], 0.0)
     lin_val = np.maximum(d_lin - s_start[iu] - s_start[ju], 0.0)
     tau_lin = np.where(end_val < lin_val, 1.0, tau_lin)
     exact_val = np.where(both, np.minimum(lin_val, end_val), np.inf)
     # true values at every block's start sample, for the pairs' upper bounds
-    start_val = np.maximum(np.linalg.norm(r0, axis=-1) - s_start[iu] - s_start[ju], 0.0)
+    start_val = np.maximum(_norm(r0) - s_start[iu] - s_start[ju], 0.0)
     best_b = np.argmin(np.minimum(exact_val, start_val), axis=1)
     rows = np.arange(len(pairs))
     upper = np.minimum(exact_val, start_val)[rows, best_b]
