@@ -33,6 +33,9 @@ from .path import Path, Segment
 #: Turn angles below this (rad) get the inscribed arc: its length differs from the
 #: corner's by ``R β³ / 12``, far below a nanometre.
 _TINY_TURN = 1e-6
+#: Up to this many corners, per-corner work is done in scalar maths (numpy's per-call
+#: overhead on tiny arrays is most of their cost).
+_SCALAR_CORNERS = 8
 #: Points of the ``d`` grid on which each corner's feasible transitions are looked up.
 _GRID = 401
 #: The ``d`` grid stops at this many R (only a nearly reversed corner reaches it).
@@ -180,12 +183,14 @@ class _Corners:
         return len(self.beta)
 
     @cached_property
-    def at_root(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:func:`_transition` at the roots: ``(footprint, excess, phi)``. Each corner in
-        scalar maths (a route has a few), with the arithmetic of the vectorised one (its
-        ``4 R**2``, numpy's ``arctan2``; :func:`_transition1`'s footprints may differ from
-        it in the last digits)."""
+    def root_shape(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:func:`_transition` at the roots: ``(footprint, excess, phi)``. For a few corners
+        each in scalar maths, with the arithmetic of the vectorised one (its ``4 R**2``,
+        numpy's ``arctan2``; :func:`_transition1`'s footprints may differ from it in the
+        last digits)."""
         radius = self.radius
+        if len(self.beta) > _SCALAR_CORNERS:
+            return _transition(self.beta, radius, self.d_root)
         r4 = 4.0 * radius**2
         foot, excess, phi = [], [], []
         for b, d in zip(self.beta.tolist(), self.d_root.tolist(), strict=True):
@@ -508,7 +513,7 @@ def _choose(corners: _Corners, caps: list[float], radius: float) -> tuple[np.nda
     at_root = corners.foot_root <= np.array(caps)
     if at_root.all():  # the common case: no grid, no search
         d0 = corners.d_root
-        shape = corners.at_root
+        shape = corners.root_shape
         if abs(math.fsum(shape[1].tolist())) <= 1e-12 * radius * len(corners):
             return d0, shape
     fits = [_fit(corners, i, cap, radius) for i, cap in enumerate(caps)]
