@@ -614,15 +614,15 @@ def fanned_waypoints(waypoints: np.ndarray, course_rad: float, radius_m: float) 
     return np.vstack([head, fix, target])
 
 
-def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radius_m: float,
-                clear: Callable[[Path], bool]) -> Path | None:
-    """The smoothed ``fanned`` route (``waypoints`` with a new tail), or ``None`` if not clear.
+def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radius_m: float) -> tuple[Path, Path]:
+    """The smoothed ``fanned`` route (``waypoints`` with a new tail), and the part of it
+    whose clearance is to be checked.
 
     The fanned route keeps a head ``waypoints[:k+1]``: where ``original`` (the smoothed
     ``waypoints``) has a straight piece on the head's last leg, the path is that original
     up to the piece's middle, then the smoothing of the rest of the fanned route from
-    there; so only the new tail is smoothed and checked (the head's length is checked
-    first: it needs no smoothing). Otherwise the whole fanned route is smoothed and checked.
+    there; so only the new tail is smoothed and to be checked (the head's length is checked
+    first: it needs no smoothing). Otherwise the whole fanned route is smoothed and to be checked.
     """
     k = len(fanned) - 3  # index of the last head waypoint
     if k >= 1:
@@ -653,16 +653,29 @@ def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radiu
             if ((np.abs(tail.starts[0] - pivot) <= 1e-6 + 1e-5 * np.abs(pivot)).all()
                     and abs(tail.length_m - expect) <= 1e-6 * expect
                     and abs(math.remainder(float(tail.headings[0]) - float(original.headings[i]), 2 * math.pi)) < 1e-9):
-                if not clear(tail):
-                    return None
                 return Path(
                     starts=np.vstack([original.starts[:i + 1], tail.starts]),
                     headings=np.concatenate([original.headings[:i + 1], tail.headings]),
                     lengths=np.concatenate([original.lengths[:i], [half], tail.lengths]),
                     curvatures=np.concatenate([original.curvatures[:i + 1], tail.curvatures]),
-                )
+                ), tail
     path = smooth(fanned, radius_m)
-    return path if clear(path) else None
+    return path, path
+
+
+def _segments_of(paths: Sequence[Path]) -> Path:
+    """The segments of several paths as one (not a flyable chain: for a clearance check,
+    which looks at each segment on its own)."""
+    return Path(np.concatenate([p.starts for p in paths]), np.concatenate([p.headings for p in paths]),
+                np.concatenate([p.lengths for p in paths]), np.concatenate([p.curvatures for p in paths]))
+
+
+def _clear_each(parts: Sequence[Path], clear: Callable[[Path], bool]) -> list[bool]:
+    """``clear`` of each path: of all at once first (one check instead of several when, as
+    most often, all are clear), one by one only when that fails."""
+    if len(parts) > 1 and clear(_segments_of(parts)):
+        return [True] * len(parts)
+    return [clear(p) for p in parts]
 
 
 def _fan_coalition(
@@ -679,12 +692,17 @@ def _fan_coalition(
         return None
     base_paths, new_routes, extra = [], [], {}
     last_leg = min(float(np.linalg.norm(r.waypoints[-1] - r.waypoints[-2])) for r in routes)
+    fanned, owns = [], []
     for vp, route, c in zip(members, routes, courses, strict=True):
         radius = vp.vehicle.turn_radius()
         w = fanned_waypoints(route.waypoints, float(c),
                              fan_radius_m(scenario.separation, radius, last_leg))
         own = vp.path if vp.elongation_m == 0 else smooth(route.waypoints, radius)
-        path = None if w is None else fanned_path(own, route.waypoints, w, radius, clear)
+        owns.append(own)
+        fanned.append(None if w is None else (w, *fanned_path(own, route.waypoints, w, radius)))
+    ok = iter(_clear_each([f[2] for f in fanned if f is not None], clear))
+    for vp, route, own, f in zip(members, routes, owns, fanned, strict=True):
+        w, path = (None, None) if f is None or not next(ok) else f[:2]
         if path is None:  # this member keeps its own last leg
             base_paths.append(own)
             new_routes.append(route)
