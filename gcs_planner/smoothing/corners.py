@@ -555,6 +555,8 @@ def _build(w: np.ndarray, corners: _Corners, d: np.ndarray, radius: float,
     u = diff / lens[:, None]
     th = np.arctan2(u[:, 1], u[:, 0])
     foot, _, phi = _transition(corners.beta, radius, d) if shape is None else shape
+    if len(foot) <= _SCALAR_CORNERS:
+        return _build1(w, corners, radius, u, lens, th, foot, phi)
     feet = np.concatenate([[0.0], foot, [0.0]])
     n = len(lens)
     starts = np.empty((4 * n - 3, 2))
@@ -581,6 +583,39 @@ def _build(w: np.ndarray, corners: _Corners, d: np.ndarray, radius: float,
                 end[:, 1] = q[:, 1] + (np.cos(h0) - np.cos(th_end)) / k
                 q = end
     return Path(starts, headings, lengths, curvatures)
+
+
+def _build1(w: np.ndarray, corners: _Corners, radius: float, u: np.ndarray, lens: np.ndarray,
+            th: np.ndarray, foot: np.ndarray, phi: np.ndarray) -> Path:
+    """:func:`_build` for a few corners, in scalar maths with the same arithmetic (numpy's
+    per-call overhead is most of the cost of so few)."""
+    sin, cos = math.sin, math.cos
+    wl, ul, lens, th = w.tolist(), u.tolist(), lens.tolist(), th.tolist()
+    feet = [0.0, *foot.tolist(), 0.0]
+    starts, headings, lengths, curvatures = [], [], [], []
+    for j, ((x, y), (ux, uy), length, heading) in enumerate(zip(wl[:-1], ul, lens, th, strict=True)):
+        f = feet[j]
+        starts.append((x + f * ux, y + f * uy))
+        headings.append(heading)
+        lengths.append(max(0.0, length - f - feet[j + 1]))
+        curvatures.append(0.0)
+        if j == len(lens) - 1:
+            break
+        sg, beta, p = float(corners.sign[j]), float(corners.beta[j]), phi[j]
+        f = feet[j + 1]
+        qx, qy = wl[j + 1][0] - f * ux, wl[j + 1][1] - f * uy
+        arcs = ((heading, radius * p, -sg / radius),
+                (heading - sg * p, radius * (beta + 2.0 * p), sg / radius),
+                (heading + sg * (beta + p), radius * p, -sg / radius))
+        for m, (h0, arc_len, k) in enumerate(arcs):
+            starts.append((qx, qy))
+            headings.append(h0)
+            lengths.append(arc_len)
+            curvatures.append(k)
+            if m < 2:  # the arc's end (segment_points' arithmetic)
+                th_end = h0 + k * arc_len
+                qx, qy = qx + (sin(th_end) - sin(h0)) / k, qy + (cos(h0) - cos(th_end)) / k
+    return Path(np.array(starts), np.array(headings), np.array(lengths), np.array(curvatures))
 
 
 def _make_up(segs: list[Segment], short: float, radius: float) -> list[Segment]:
