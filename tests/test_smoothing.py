@@ -456,3 +456,50 @@ def test_a_corners_scalar_root_is_the_brentq_root(beta, radius):
     assert _transition1(float(c.beta[0]), radius, float(c.d_root[0])) == pytest.approx(
         (foot[0], excess[0], phi[0]), abs=1e-9 * radius)
     assert c.foot_root[0] == pytest.approx(foot[0], abs=1e-9 * radius)
+
+
+@SETTINGS
+@given(routes())
+def test_few_corners_build_in_scalar_maths_as_the_vectorised_builder(case):
+    """Up to ``_SCALAR_CORNERS`` corners the path and its root transitions are computed in
+    scalar maths: bit for bit what the vectorised code gives."""
+    from gcs_planner.smoothing import corners as cm
+
+    w, radius = case
+    legs = np.diff(w, axis=0)
+    lens = np.linalg.norm(legs, axis=1)
+    assume((lens > 1e-6 * radius).all())
+    c, caps, short = cm._plan(w, radius, (legs, lens))
+    assume(short is None and 0 < len(c) <= cm._SCALAR_CORNERS)
+    for a, b in zip(c.root_shape, cm._transition(c.beta, radius, c.d_root), strict=True):
+        assert np.array_equal(a, b)
+    d, _ = cm._choose(c, caps, radius)
+    shape = cm._transition(c.beta, radius, d)
+    one = cm._build(w, c, d, radius, (legs, lens), shape)
+    old, cm._SCALAR_CORNERS = cm._SCALAR_CORNERS, -1
+    try:
+        many = cm._build(w, c, d, radius, (legs, lens), shape)
+    finally:
+        cm._SCALAR_CORNERS = old
+    for a, b in ((one.starts, many.starts), (one.headings, many.headings),
+                 (one.lengths, many.lengths), (one.curvatures, many.curvatures)):
+        assert np.array_equal(a, b)
+
+
+def test_path_accessors_arc_lengths_turned_locate_and_without_empty():
+    p = Path(starts=np.array([[0.0, 0.0], [0.0, 0.0], [100.0, 0.0], [100.0, 0.0]]),
+             headings=np.array([0.0, 0.0, 0.0, 0.0]), lengths=np.array([0.0, 100.0, 50.0, 0.0]),
+             curvatures=np.array([0.0, 0.0, 0.01, -0.02]))
+    assert np.array_equal(p.arc_lengths, [0.0, 0.0, 100.0, 150.0, 150.0])
+    assert np.allclose(p.turned, [0.0, 0.0, 0.0, 0.5, 0.5])  # ∫|κ| ds
+    i, t = p.locate(np.array([-5.0, 0.0, 40.0, 120.0, 150.0, 999.0]))
+    assert i.tolist() == [1, 1, 1, 2, 3, 3] and np.allclose(t, [0.0, 0.0, 40.0, 20.0, 0.0, 0.0])
+    q = p.without_empty()
+    r = Path.from_segments(p.segments())
+    assert q.lengths.tolist() == [100.0, 50.0]
+    for a, b in ((q.starts, r.starts), (q.headings, r.headings), (q.lengths, r.lengths), (q.curvatures, r.curvatures)):
+        assert np.array_equal(a, b)
+    full = Path(np.zeros((1, 2)), np.zeros(1), np.ones(1), np.zeros(1))
+    assert full.without_empty() is full
+    empty = Path(np.zeros((2, 2)), np.zeros(2), np.zeros(2), np.zeros(2)).without_empty()
+    assert len(empty.lengths) == 1
