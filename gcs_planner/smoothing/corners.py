@@ -83,22 +83,6 @@ def _transition1(beta: float, radius: float, d: float) -> tuple[float, float, fl
     return foot, radius * (beta + 4.0 * phi) - 2.0 * foot, phi
 
 
-def _excess1(beta: float, radius: float) -> Callable[[float], float]:
-    """:func:`_transition1`'s excess as a function of ``d`` for one corner, with what does
-    not depend on ``d`` computed once (the same arithmetic: the root search is hot)."""
-    alpha = 0.5 * (math.pi - beta)
-    sa, ca = math.sin(alpha), math.cos(alpha)
-    r4 = 4.0 * radius * radius
-    sqrt, atan2 = math.sqrt, math.atan2
-
-    def excess(d: float) -> float:
-        hr = min(d * sa, radius) + radius
-        s = sqrt(max(r4 - hr * hr, 0.0))
-        return radius * (beta + 4.0 * atan2(s, hr)) - 2.0 * (d * ca + s)
-
-    return excess
-
-
 def _bracketed_root(f: Callable[[float], float], a: float, b: float, xtol: float) -> float:
     """A root of ``f`` in the bracket ``[a, b]`` (``f(a)``, ``f(b)`` of opposite signs), to
     ``xtol``, from ``a``'s side (where ``f`` has ``f(a)``'s sign): regula falsi with the
@@ -291,39 +275,53 @@ def _corners(u: np.ndarray, radius: float) -> _Corners:
     root, foot_root = [], []
     # roots of the excess in [R, d_max] (decreasing in d), as _root_d
     for b, hi, g in zip(beta.tolist(), d_max.tolist(), guess, strict=True):
-        if b < _TINY_TURN:
-            d = hi
-            root.append(d)
-            foot_root.append(_transition1(b, radius, d)[0])
-            continue
-        bracket = None
-        excess = _excess1(b, radius)
-        if math.isfinite(g):  # the narrow bracket, where it holds the root
-            ga = min(max(g - _ROOT_BRACKET * radius, radius), hi)
-            gc = min(max(g + _ROOT_BRACKET * radius, radius), hi)
-            fga, fgc = excess(ga), excess(gc)
-            if fga > 0.0 and fgc < 0.0:  # then (decreasing) the excess is > 0 at R, < 0 at d_max
-                bracket = ga, gc, fga, fgc
-        if bracket is not None:
-            d = _illinois1(excess, radius, *bracket)
-        else:
-            e_hi = excess(hi)
-            e_lo = excess(radius)
-            if e_hi >= 0.0:
-                d = hi
-            elif e_lo <= 0.0:
-                d = radius
-            else:
-                d = _illinois1(excess, radius, radius, hi, e_lo, e_hi)
+        d, foot = _root1(b, radius, hi, g)
         root.append(d)
-        foot_root.append(_transition1(b, radius, d)[0])
+        foot_root.append(foot)
     return _Corners(beta, sign, d_max, np.array(root), np.array(foot_root), radius)
+
+
+def _root1(b: float, radius: float, hi: float, g: float) -> tuple[float, float]:
+    """One corner's length-matched ``d`` in ``[R, hi]`` and its footprint (scalar maths,
+    :func:`_transition1`'s arithmetic), from the table's guess ``g`` (NaN: none)."""
+    if b < _TINY_TURN:
+        return hi, _transition1(b, radius, hi)[0]
+    alpha = 0.5 * (math.pi - b)
+    sa, ca = math.sin(alpha), math.cos(alpha)
+    r4 = 4.0 * radius * radius
+    sqrt, atan2 = math.sqrt, math.atan2
+
+    def excess(d: float) -> float:
+        hr = min(d * sa, radius) + radius
+        s = sqrt(max(r4 - hr * hr, 0.0))
+        return radius * (b + 4.0 * atan2(s, hr)) - 2.0 * (d * ca + s)
+
+    bracket = None
+    if math.isfinite(g):  # the narrow bracket, where it holds the root
+        ga = min(max(g - _ROOT_BRACKET * radius, radius), hi)
+        gc = min(max(g + _ROOT_BRACKET * radius, radius), hi)
+        fga, fgc = excess(ga), excess(gc)
+        if fga > 0.0 and fgc < 0.0:  # then (decreasing) the excess is > 0 at R, < 0 at d_max
+            bracket = ga, gc, fga, fgc
+    if bracket is not None:
+        d = _illinois1(excess, radius, *bracket)
+    else:
+        e_hi = excess(hi)
+        e_lo = excess(radius)
+        if e_hi >= 0.0:
+            d = hi
+        elif e_lo <= 0.0:
+            d = radius
+        else:
+            d = _illinois1(excess, radius, radius, hi, e_lo, e_hi)
+    hr = min(d * sa, radius) + radius
+    return d, d * ca + sqrt(max(r4 - hr * hr, 0.0))
 
 
 def _illinois1(excess: Callable[[float], float], radius: float, a: float, c: float, fa: float,
                fc: float) -> float:
     """:func:`_illinois` for one corner (scalar maths, the same steps and tolerances):
-    ``excess`` is its :func:`_excess1`."""
+    ``excess`` is its excess in ``d`` (:func:`_root1`)."""
     x = a
     side = 0.0
     for _ in range(100):
