@@ -176,17 +176,15 @@ class _Corners:
         if len(self.beta) > _SCALAR_CORNERS:
             return _transition(self.beta, radius, self.d_root)
         r4 = 4.0 * radius**2
-        foot, excess, phi = [], [], []
+        foot, s, hr = [], [], []
         for b, d in zip(self.beta.tolist(), self.d_root.tolist(), strict=True):
             alpha = 0.5 * (math.pi - b)
-            hr = min(d * math.sin(alpha), radius) + radius
-            s = math.sqrt(max(r4 - hr * hr, 0.0))
-            p = float(np.arctan2(s, hr))
-            f = d * math.cos(alpha) + s
-            foot.append(f)
-            phi.append(p)
-            excess.append(radius * (b + 4.0 * p) - 2.0 * f)
-        return np.array(foot), np.array(excess), np.array(phi)
+            hr.append(min(d * math.sin(alpha), radius) + radius)
+            s.append(math.sqrt(max(r4 - hr[-1] * hr[-1], 0.0)))
+            foot.append(d * math.cos(alpha) + s[-1])
+        phi = np.arctan2(np.array(s), np.array(hr))
+        foot = np.array(foot)
+        return foot, radius * (self.beta + 4.0 * phi) - 2.0 * foot, phi
 
     @cached_property
     def grid(self) -> tuple[np.ndarray, np.ndarray]:
