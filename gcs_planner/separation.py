@@ -606,7 +606,7 @@ def fanned_waypoints(waypoints: np.ndarray, course_rad: float, radius_m: float) 
     (``None`` if the start itself is that close)."""
     w = np.asarray(waypoints, dtype=float)
     target = w[-1]
-    keep = np.linalg.norm(w[:-1] - target, axis=1) > 2.0 * radius_m
+    keep = _norm(w[:-1] - target) > 2.0 * radius_m
     if not keep[0]:
         return None
     head = w[:-1][: int(np.argmin(keep)) if not keep.all() else len(keep)]
@@ -628,13 +628,14 @@ def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radiu
     if k >= 1:
         a, b = fanned[k - 1], fanned[k]
         leg = b - a
-        u = leg / np.linalg.norm(leg)
+        leg_m = np.linalg.norm(leg)
+        u = leg / leg_m
         rel = original.starts - a
-        on_line = (np.abs(rel[:, 0] * u[1] - rel[:, 1] * u[0]) < 1e-6 * max(1.0, np.linalg.norm(leg)))
+        on_line = (np.abs(rel[:, 0] * u[1] - rel[:, 1] * u[0]) < 1e-6 * max(1.0, leg_m))
         along = rel @ u
         heading = np.abs(np.angle(np.exp(1j * (original.headings - math.atan2(u[1], u[0])))))
         ok = ((original.curvatures == 0) & (original.lengths > 0) & on_line & (heading < 1e-9)
-              & (along >= -1e-6) & (along + original.lengths <= np.linalg.norm(leg) + 1e-6))
+              & (along >= -1e-6) & (along + original.lengths <= leg_m + 1e-6))
         i = int(np.argmax(np.where(ok, original.lengths, -1.0)))
         if ok[i]:
             half = 0.5 * float(original.lengths[i])
@@ -643,12 +644,11 @@ def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radiu
             # (not so where the original made up a length mismatch before the pivot): known
             # before the tail is smoothed
             head = math.fsum(original.lengths[:i].tolist()) + half
-            head_route = float(np.linalg.norm(np.diff(fanned[:k], axis=0), axis=1).sum()
-                               + np.linalg.norm(pivot - fanned[k - 1]))
+            head_route = float(_norm(fanned[1:k] - fanned[:k - 1]).sum() + np.linalg.norm(pivot - fanned[k - 1]))
             ok_head = abs(head - head_route) <= 1e-6 * max(head_route, radius_m)
         if ok[i] and ok_head:
             tail = smooth(np.vstack([pivot, fanned[k:]]), radius_m)
-            expect = float(np.linalg.norm(fanned[k] - pivot) + np.linalg.norm(np.diff(fanned[k:], axis=0), axis=1).sum())
+            expect = float(np.linalg.norm(fanned[k] - pivot) + _norm(fanned[k + 1:] - fanned[k:-1]).sum())
             # (np.allclose's test, without its overhead)
             if ((np.abs(tail.starts[0] - pivot) <= 1e-6 + 1e-5 * np.abs(pivot)).all()
                     and abs(tail.length_m - expect) <= 1e-6 * expect
@@ -707,7 +707,7 @@ def _fan_coalition(
             base_paths.append(own)
             new_routes.append(route)
             continue
-        length = float(np.linalg.norm(np.diff(w, axis=0), axis=1).sum())
+        length = float(_norm(w[1:] - w[:-1]).sum())
         cost = route.cost if route_cost is None else float(route_cost(w))
         new_routes.append(replace(route, waypoints=w, length_m=length, cost=cost))
         base_paths.append(path)
