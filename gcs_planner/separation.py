@@ -58,7 +58,7 @@ from .errors import SeparationError
 from .hold import hold_centre, hold_radius
 from .scenario import Scenario, Separation
 from .smoothing import Path, elongate, smooth
-from .smoothing.path import segment_points
+from .smoothing.path import planar_norm, segment_points
 from .timing import elongated_tot
 
 if TYPE_CHECKING:  # the plan's types; plan.py calls this module, not the other way round
@@ -210,13 +210,6 @@ def _stray_share(turn_rad: np.ndarray) -> np.ndarray:
     return np.minimum(0.25 * np.sqrt((1.0 - np.cos(w)) ** 2 + 4.0 * np.sin(w) ** 2), 0.5)
 
 
-def _norm(v: np.ndarray) -> np.ndarray:
-    """``np.linalg.norm(v, axis=-1)`` of planar vectors (last axis xy), the same sum of
-    squares without its general machinery (several times faster on large arrays)."""
-    x, y = v[..., 0], v[..., 1]
-    return np.sqrt(x * x + y * y)
-
-
 def _segment_closest(r0: np.ndarray, r1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Smallest ``|r0 + τ (r1 - r0)|`` over ``τ ∈ [0, 1]`` and its τ (vectorised, last axis xy)."""
     dx, dy = r1[..., 0] - r0[..., 0], r1[..., 1] - r0[..., 1]
@@ -284,12 +277,12 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     d_lin, tau_lin = _segment_closest(r0, r1)  # (P, B)
     both = straight[iu] & straight[ju]
     # (and the end sample, where one may just have arrived: the next step's start)
-    end_val = np.maximum(_norm(r1) - s_end[iu] - s_end[ju], 0.0)
+    end_val = np.maximum(planar_norm(r1) - s_end[iu] - s_end[ju], 0.0)
     lin_val = np.maximum(d_lin - s_start[iu] - s_start[ju], 0.0)
     tau_lin = np.where(end_val < lin_val, 1.0, tau_lin)
     exact_val = np.where(both, np.minimum(lin_val, end_val), np.inf)
     # true values at every block's start sample, for the pairs' upper bounds
-    start_val = np.maximum(_norm(r0) - s_start[iu] - s_start[ju], 0.0)
+    start_val = np.maximum(planar_norm(r0) - s_start[iu] - s_start[ju], 0.0)
     best_b = np.argmin(np.minimum(exact_val, start_val), axis=1)
     rows = np.arange(len(pairs))
     upper = np.minimum(exact_val, start_val)[rows, best_b]
@@ -606,7 +599,7 @@ def fanned_waypoints(waypoints: np.ndarray, course_rad: float, radius_m: float) 
     (``None`` if the start itself is that close)."""
     w = np.asarray(waypoints, dtype=float)
     target = w[-1]
-    keep = _norm(w[:-1] - target) > 2.0 * radius_m
+    keep = planar_norm(w[:-1] - target) > 2.0 * radius_m
     if not keep[0]:
         return None
     head = w[:-1][: int(np.argmin(keep)) if not keep.all() else len(keep)]
@@ -644,11 +637,11 @@ def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radiu
             # (not so where the original made up a length mismatch before the pivot): known
             # before the tail is smoothed
             head = math.fsum(original.lengths[:i].tolist()) + half
-            head_route = float(_norm(fanned[1:k] - fanned[:k - 1]).sum() + np.linalg.norm(pivot - fanned[k - 1]))
+            head_route = float(planar_norm(fanned[1:k] - fanned[:k - 1]).sum() + np.linalg.norm(pivot - fanned[k - 1]))
             ok_head = abs(head - head_route) <= 1e-6 * max(head_route, radius_m)
         if ok[i] and ok_head:
             tail = smooth(np.vstack([pivot, fanned[k:]]), radius_m)
-            expect = float(np.linalg.norm(fanned[k] - pivot) + _norm(fanned[k + 1:] - fanned[k:-1]).sum())
+            expect = float(np.linalg.norm(fanned[k] - pivot) + planar_norm(fanned[k + 1:] - fanned[k:-1]).sum())
             # (np.allclose's test, without its overhead)
             if ((np.abs(tail.starts[0] - pivot) <= 1e-6 + 1e-5 * np.abs(pivot)).all()
                     and abs(tail.length_m - expect) <= 1e-6 * expect
@@ -707,7 +700,7 @@ def _fan_coalition(
             base_paths.append(own)
             new_routes.append(route)
             continue
-        length = float(_norm(w[1:] - w[:-1]).sum())
+        length = float(planar_norm(w[1:] - w[:-1]).sum())
         cost = route.cost if route_cost is None else float(route_cost(w))
         new_routes.append(replace(route, waypoints=w, length_m=length, cost=cost))
         base_paths.append(path)

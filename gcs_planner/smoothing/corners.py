@@ -28,7 +28,7 @@ from functools import cache, cached_property
 import numpy as np
 
 from .elongation import dogleg, dogleg_extra, dogleg_shape
-from .path import Path, Segment
+from .path import Path, Segment, planar_norm
 
 #: Turn angles below this (rad) get the inscribed arc: its length differs from the
 #: corner's by ``R β³ / 12``, far below a nanometre.
@@ -475,8 +475,8 @@ def smooth(waypoints: np.ndarray, turn_radius_m: float) -> Path:
         raise ValueError(f"turn_radius_m must be positive and finite, got {turn_radius_m}")
     if len(w) == 0 or not np.isfinite(w).all():
         raise ValueError("waypoints must be a non-empty (n, 2) array of finite numbers")
-    legs = np.diff(w, axis=0)
-    lens = np.linalg.norm(legs, axis=1)
+    legs = w[1:] - w[:-1]
+    lens = planar_norm(legs)
     route_length = math.fsum(lens.tolist())
     scale = max(radius, float(np.abs(w).max()), route_length)
     cleaned = _clean(w, scale, lens)

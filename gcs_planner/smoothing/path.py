@@ -223,6 +223,13 @@ class Path:
         return float(gap.max()), float(np.abs(jump).max())
 
 
+def planar_norm(v: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(v, axis=-1)`` of planar vectors (last axis east, north): the same
+    sum of squares, without its general machinery (several times faster)."""
+    x, y = v[..., 0], v[..., 1]
+    return np.sqrt(x * x + y * y)
+
+
 def segment_points(p0: np.ndarray, th0: np.ndarray, k: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Point at distance ``t`` along constant-curvature segments (Eq. 6 integrated exactly)."""
     p0 = np.asarray(p0, dtype=float)
