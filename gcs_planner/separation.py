@@ -663,27 +663,42 @@ def _segments_of(paths: Sequence[Path]) -> Path:
                 np.concatenate([p.lengths for p in paths]), np.concatenate([p.curvatures for p in paths]))
 
 
-def _clear_each(parts: Sequence[Path], clear: Callable[[Path], bool]) -> list[bool]:
-    """``clear`` of each path: of all at once first (one check instead of several when, as
-    most often, all are clear), one by one only when that fails."""
-    if len(parts) > 1 and clear(_segments_of(parts)):
-        return [True] * len(parts)
-    return [clear(p) for p in parts]
+def _clear_each(groups: Sequence[Sequence[Path]], clear: Callable[[Path], bool]) -> list[list[bool]]:
+    """``clear`` of each path of each group, checking many at once: all together first (one
+    check instead of many when, as most often, all are clear), then each group of a set
+    that is not, then each path of a group that is not."""
+    def each(parts: Sequence[Path]) -> list[bool]:
+        if len(parts) > 1 and clear(_segments_of(parts)):
+            return [True] * len(parts)
+        return [clear(p) for p in parts]
+
+    full = [g for g in groups if g]
+    if len(full) > 1 and clear(_segments_of([p for g in full for p in g])):
+        return [[True] * len(g) for g in groups]
+    return [each(g) for g in groups]
 
 
-def _fan_coalition(
-    scenario: Scenario, members: list[VehiclePlan], windows: Mapping[int, tuple[float, float]],
-    clear: Callable[[Path], bool], route_cost: Callable[[np.ndarray], float] | None,
-) -> tuple[list[VehiclePlan], float, Fan] | None:
-    """The coalition with its approach fanned and re-timed, or ``None`` if it needs no fan
-    or none fits (keep-outs, area, elongation). A fanned route's Eq. 2 cost is
-    ``route_cost(waypoints)`` (unchanged without it)."""
+@dataclass(frozen=True, eq=False)
+class _FanDraft:
+    """A coalition's fan before its clearance check: the courses, each member's own path,
+    and per member ``None`` (no fanned route) or ``(waypoints, path, part to check)``."""
+
+    courses: np.ndarray
+    owns: list[Path]
+    fanned: list[tuple[np.ndarray, Path, Path] | None]
+
+    @property
+    def parts(self) -> list[Path]:
+        return [f[2] for f in self.fanned if f is not None]
+
+
+def _fan_draft(scenario: Scenario, members: list[VehiclePlan]) -> _FanDraft | None:
+    """The coalition's fanned routes and paths, not yet checked; ``None`` if it needs no fan."""
     routes = [vp.route for vp in members]
     inbound = np.array([math.atan2(*(r.waypoints[-1] - r.waypoints[-2])[::-1]) for r in routes])
     courses = fan_courses(inbound)
     if courses is None:
         return None
-    base_paths, new_routes, extra = [], [], {}
     last_leg = min(float(np.linalg.norm(r.waypoints[-1] - r.waypoints[-2])) for r in routes)
     fanned, owns = [], []
     for vp, route, c in zip(members, routes, courses, strict=True):
@@ -693,7 +708,20 @@ def _fan_coalition(
         own = vp.path if vp.elongation_m == 0 else smooth(route.waypoints, radius)
         owns.append(own)
         fanned.append(None if w is None else (w, *fanned_path(own, route.waypoints, w, radius)))
-    ok = iter(_clear_each([f[2] for f in fanned if f is not None], clear))
+    return _FanDraft(courses, owns, fanned)
+
+
+def _fan_coalition(
+    scenario: Scenario, members: list[VehiclePlan], windows: Mapping[int, tuple[float, float]],
+    draft: _FanDraft, clear: Sequence[bool], route_cost: Callable[[np.ndarray], float] | None,
+) -> tuple[list[VehiclePlan], float, Fan] | None:
+    """The coalition with its approach fanned (``draft``, whose parts to check are
+    ``clear`` or not) and re-timed, or ``None`` if none fits (keep-outs, area, elongation).
+    A fanned route's Eq. 2 cost is ``route_cost(waypoints)`` (unchanged without it)."""
+    routes = [vp.route for vp in members]
+    courses, owns, fanned = draft.courses, draft.owns, draft.fanned
+    base_paths, new_routes, extra = [], [], {}
+    ok = iter(clear)
     for vp, route, own, f in zip(members, routes, owns, fanned, strict=True):
         w, path = (None, None) if f is None or not next(ok) else f[:2]
         if path is None:  # this member keeps its own last leg
@@ -782,9 +810,16 @@ def separate(
     by_id = {vp.id: vp for vp in vehicles}
     coalitions = tuple(coalitions)
     fans = []
+    # every coalition's fanned routes first, so that their clearance is checked at once
+    drafts = []
     for ci, c in enumerate(coalitions):
         members = [by_id[v] for v in c.vehicle_ids]
-        fanned = _fan_coalition(scenario, members, windows, clear, route_cost)
+        draft = _fan_draft(scenario, members)
+        if draft is not None:
+            drafts.append((ci, c, members, draft))
+    cleared = _clear_each([d[3].parts for d in drafts], clear)
+    for (ci, c, members, draft), ok in zip(drafts, cleared, strict=True):
+        fanned = _fan_coalition(scenario, members, windows, draft, ok, route_cost)
         if fanned is None:
             continue
         new, tot, fan = fanned

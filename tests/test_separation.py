@@ -141,11 +141,11 @@ def test_a_block_bounds_how_far_a_vehicle_strays_from_its_chord(seed: int) -> No
     assert _stray_share(np.array([0.0]))[0] == 0.0 and _stray_share(np.array([math.pi]))[0] == 0.5
 
 
-def test_fanned_tails_are_checked_at_once_and_one_by_one_only_when_that_fails() -> None:
+def test_fanned_tails_are_checked_at_once_then_by_coalition_then_one_by_one() -> None:
     from gcs_planner.separation import _clear_each
 
     tails = [smooth(np.array([[0.0, 0.0], [1000.0, 0.0], [1000.0, 1000.0]]) + [0.0, 3000.0 * k], 100.0)
-             for k in range(3)]
+             for k in range(4)]
     calls = []
 
     def clear_below(y: float):
@@ -154,12 +154,16 @@ def test_fanned_tails_are_checked_at_once_and_one_by_one_only_when_that_fails() 
             return bool((p.starts[:, 1] <= y).all())
         return clear
 
-    assert _clear_each(tails, clear_below(1e9)) == [True, True, True]
+    groups = [tails[:2], [], tails[2:]]
+    assert _clear_each(groups, clear_below(1e9)) == [[True, True], [], [True, True]]
     assert calls == [sum(len(t.lengths) for t in tails)]  # one call for all
     calls.clear()
-    assert _clear_each(tails, clear_below(5000.0)) == [True, True, False]
-    assert len(calls) == 4  # all at once, then each
-    assert _clear_each(tails[:1], clear_below(1e9)) == [True]
+    assert _clear_each(groups, clear_below(7000.0)) == [[True, True], [], [True, False]]
+    assert len(calls) == 5  # all, each coalition, then each of the one that failed
+    calls.clear()
+    assert _clear_each([tails[2:]], clear_below(7000.0)) == [[True, False]]
+    assert len(calls) == 3  # one coalition: no check of all first
+    assert _clear_each([], clear_below(1e9)) == []
 
 
 # --------------------------------------------------------------------------- layers
