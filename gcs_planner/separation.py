@@ -167,33 +167,39 @@ class ClosestApproaches:
     exact: np.ndarray  # (P,) bool: the exact minimum (see closest_approaches)
 
 
-def _straight_blocks(trajectories: Sequence[Trajectory], edges_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(N, B)`` twice: vehicle k moves on one straight segment at constant speed (or stays
-    over its target) through the whole block between ``edges_s[b]`` and ``edges_s[b + 1]``;
-    and how much it turns in the block (rad, ``∫|κ| ds``; at least its range of headings
-    there)."""
+def _block_ends(trajectories: Sequence[Trajectory], edges_s: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Each vehicle at the blocks' edges ``edges_s`` (:func:`positions`, ``(N, B+1, 2)``),
+    whether it moves on one straight segment at constant speed (or stays over its target)
+    through the whole block between ``edges_s[b]`` and ``edges_s[b + 1]`` (``(N, B)``), and
+    how much it turns in the block (rad, ``∫|κ| ds``, at least its range of headings there;
+    ``(N, B)``). Each path located once for all three."""
     n = len(trajectories)
     speed = np.array([tr.speed_mps for tr in trajectories])
     length = np.array([tr.path.length_m for tr in trajectories])
     arrival = np.array([tr.arrival_s for tr in trajectories])[:, None]
     s = np.minimum(speed[:, None] * edges_s[None, :], length[:, None])  # (N, B+1) flown
-    first = np.empty((n, len(edges_s) - 1), dtype=np.intp)  # segment holding each block's start
-    last = np.empty_like(first)  # ... and its end
+    seg = np.empty(s.shape, dtype=np.intp)  # the segment holding each edge (fleet-wide index)
+    into = np.empty_like(s)
+    last = np.empty((n, len(edges_s) - 1), dtype=np.intp)  # ... and holding each block's end
     turned = np.empty_like(s)
     off = 0
     for k, tr in enumerate(trajectories):
         cum = tr.path.arc_lengths
-        first[k] = np.minimum(np.searchsorted(cum[1:], s[k, :-1], side="right"), len(cum) - 2) + off
+        i, into[k] = tr.path.locate(s[k])
+        seg[k] = i + off
         last[k] = np.minimum(np.searchsorted(cum[1:], s[k, 1:], side="left"), len(cum) - 2) + off
         turned[k] = np.interp(s[k], cum, tr.path.turned)
         off += len(cum) - 1
     curvature = np.concatenate([tr.path.curvatures for tr in trajectories])
+    xy = segment_points(np.concatenate([tr.path.starts for tr in trajectories])[seg],
+                        np.concatenate([tr.path.headings for tr in trajectories])[seg], curvature[seg], into)
+    first = seg[:, :-1]  # the segment holding each block's start
     over = edges_s[None, :-1] >= arrival - 1e-9  # already over the target
     inside = (edges_s[None, :-1] < arrival - 1e-9) & (edges_s[None, 1:] > arrival + 1e-9)
-    out = over | ((first == last) & (curvature[first] == 0.0) & ~inside)
+    straight = over | ((first == last) & (curvature[first] == 0.0) & ~inside)
     # it stops in the block: the bound of _stray_share does not hold
     turn = np.where(inside, math.inf, np.diff(turned, axis=1))
-    return out, turn
+    return xy, straight, turn
 
 
 def _stray_share(turn_rad: np.ndarray) -> np.ndarray:
@@ -256,7 +262,8 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     speed = np.array([tr.speed_mps for tr in trajectories])
     # the grid, with every arrival a sample of its own (the circle counts from there on),
     # and a last step that starts with everyone over the target; padded to whole blocks
-    grid = np.unique(np.concatenate([np.linspace(0.0, end, max(1, int(math.ceil(end / dt))) + 1), arrival]))
+    grid = np.sort(np.concatenate([np.linspace(0.0, end, max(1, int(math.ceil(end / dt))) + 1), arrival]))
+    grid = grid[np.concatenate(([True], grid[1:] != grid[:-1]))]  # (np.unique's steps, without its overhead)
     grid = np.append(grid, end)
     n_blocks = int(math.ceil((grid.size - 1) / m))
     grid = np.concatenate([grid, np.full(n_blocks * m + 1 - grid.size, end)])
@@ -268,8 +275,7 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
         shape = arr.shape + (1,) * np.ndim(t)
         return (np.asarray(t)[None] >= arr.reshape(shape) - 1e-9) * r.reshape(shape)
 
-    xy_e = positions(trajectories, edges)  # (N, B+1, 2)
-    straight, turn = _straight_blocks(trajectories, edges)  # (N, B)
+    xy_e, straight, turn = _block_ends(trajectories, edges)  # (N, B+1, 2), (N, B), (N, B)
     s_start = slack_at(edges[:-1])  # (N, B): loitering through the whole block
     s_end = slack_at(edges[1:])  # (N, B): loitering by its end (the bound's side)
     r0 = xy_e[iu, :-1] - xy_e[ju, :-1]  # (P, B, 2)

@@ -18,7 +18,7 @@ from gcs_planner.scenario import Separation, load_scenario
 from gcs_planner.separation import (
     FAN_STEP_DEG,
     Trajectory,
-    _straight_blocks,
+    _block_ends,
     _stray_share,
     altitude_layers,
     closest_approaches,
@@ -127,7 +127,7 @@ def test_a_block_bounds_how_far_a_vehicle_strays_from_its_chord(seed: int) -> No
     w = rng.uniform(0, 6000, (int(rng.integers(2, 7)), 2))
     tr = Trajectory(1, smooth(w, float(rng.uniform(80, 400))), float(rng.uniform(20, 50)), 100.0)
     edges = np.sort(rng.uniform(0.0, tr.arrival_s * 1.2, 12))
-    _, turn = _straight_blocks([tr], edges)
+    _, _, turn = _block_ends([tr], edges)
     share = _stray_share(turn[0])
     assert (share <= 0.5).all() and (share >= 0.0).all()
     for b in range(len(edges) - 1):
