@@ -237,10 +237,16 @@ def segment_points(p0: np.ndarray, th0: np.ndarray, k: np.ndarray, t: np.ndarray
     if not th0.shape == k.shape == t.shape:
         th0, k, t = np.broadcast_arrays(th0, k, t)
     straight = k == 0.0
-    ks = np.where(straight, 1.0, k)
-    th1 = th0 + k * t
     s0, c0 = np.sin(th0), np.cos(th0)
     d = np.empty(th0.shape + (2,))
+    if straight.all():  # lines only (the same values, without the arcs' trigonometry)
+        d[..., 0], d[..., 1] = t * c0, t * s0
+        return p0 + d
+    th1 = th0 + k * t
+    if not straight.any():  # arcs only
+        d[..., 0], d[..., 1] = (np.sin(th1) - s0) / k, (c0 - np.cos(th1)) / k
+        return p0 + d
+    ks = np.where(straight, 1.0, k)
     d[..., 0] = np.where(straight, t * c0, (np.sin(th1) - s0) / ks)
     d[..., 1] = np.where(straight, t * s0, (c0 - np.cos(th1)) / ks)
     return p0 + d
