@@ -58,6 +58,7 @@ from .errors import SeparationError
 from .hold import hold_centre, hold_radius
 from .scenario import Scenario, Separation
 from .smoothing import Path, elongate, smooth
+from .smoothing.path import planar_norm, segment_points
 from .timing import elongated_tot
 
 if TYPE_CHECKING:  # the plan's types; plan.py calls this module, not the other way round
@@ -132,8 +133,26 @@ def time_step(trajectories: Sequence[Trajectory], chord_error_m: float = CHORD_E
 def positions(trajectories: Sequence[Trajectory], times_s: np.ndarray) -> np.ndarray:
     """Planned positions ``(N, K, 2)`` at ``times_s`` (at the target after each arrival)."""
     t = np.asarray(times_s, dtype=float)
-    return np.stack([tr.path.point_at(np.minimum(tr.speed_mps * t, tr.path.length_m))
-                     for tr in trajectories]) if trajectories else np.zeros((0, t.size, 2))
+    if not trajectories:
+        return np.zeros((0, t.size, 2))
+    return _fleet_points(trajectories, [t.ravel()] * len(trajectories)).reshape(len(trajectories), *t.shape, 2)
+
+
+def _fleet_points(trajectories: Sequence[Trajectory], times_s: Sequence[np.ndarray]) -> np.ndarray:
+    """Planned positions of each vehicle k at its own ``times_s[k]`` (1-D; at the target
+    after its arrival), in order, ``(Σ, 2)``: each path located on its own, Eq. 6
+    evaluated once for all (what ``Path.point_at`` gives, vehicle by vehicle)."""
+    seg, dist, off = [], [], 0
+    for tr, t in zip(trajectories, times_s, strict=True):
+        i, d = tr.path.locate(np.minimum(tr.speed_mps * t, tr.path.length_m))
+        seg.append(i + off)
+        dist.append(d)
+        off += len(tr.path.lengths)
+    i = np.concatenate(seg)
+    return segment_points(np.concatenate([tr.path.starts for tr in trajectories])[i],
+                          np.concatenate([tr.path.headings for tr in trajectories])[i],
+                          np.concatenate([tr.path.curvatures for tr in trajectories])[i],
+                          np.concatenate(dist))
 
 
 @dataclass(frozen=True, eq=False)
@@ -148,30 +167,64 @@ class ClosestApproaches:
     exact: np.ndarray  # (P,) bool: the exact minimum (see closest_approaches)
 
 
-def _straight_blocks(trajectories: Sequence[Trajectory], edges_s: np.ndarray) -> np.ndarray:
-    """``(N, B)``: vehicle k moves on one straight segment at constant speed (or stays over its
-    target) through the whole block between ``edges_s[b]`` and ``edges_s[b + 1]``."""
-    out = np.zeros((len(trajectories), len(edges_s) - 1), bool)
+def _block_ends(trajectories: Sequence[Trajectory], edges_s: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Each vehicle at the blocks' edges ``edges_s`` (:func:`positions`, ``(N, B+1, 2)``),
+    whether it moves on one straight segment at constant speed (or stays over its target)
+    through the whole block between ``edges_s[b]`` and ``edges_s[b + 1]`` (``(N, B)``), and
+    how much it turns in the block (rad, ``∫|κ| ds``, at least its range of headings there;
+    ``(N, B)``). Each path located once for all three."""
+    n = len(trajectories)
+    speed = np.array([tr.speed_mps for tr in trajectories])
+    length = np.array([tr.path.length_m for tr in trajectories])
+    arrival = np.array([tr.arrival_s for tr in trajectories])[:, None]
+    s = np.minimum(speed[:, None] * edges_s[None, :], length[:, None])  # (N, B+1) flown
+    seg = np.empty(s.shape, dtype=np.intp)  # the segment holding each edge (fleet-wide index)
+    into = np.empty_like(s)
+    last = np.empty((n, len(edges_s) - 1), dtype=np.intp)  # ... and holding each block's end
+    turned = np.empty_like(s)
+    off = 0
     for k, tr in enumerate(trajectories):
-        cum = np.cumsum(tr.path.lengths)
-        s = np.minimum(tr.speed_mps * edges_s, tr.path.length_m)
-        first = np.searchsorted(cum, s[:-1], side="right")  # segment holding each block's start
-        last = np.searchsorted(cum, s[1:], side="left")  # ... and its end
-        first = np.minimum(first, len(cum) - 1)
-        last = np.minimum(last, len(cum) - 1)
-        over = edges_s[:-1] >= tr.arrival_s - 1e-9  # already over the target
-        inside = (edges_s[:-1] < tr.arrival_s - 1e-9) & (edges_s[1:] > tr.arrival_s + 1e-9)
-        out[k] = over | ((first == last) & (tr.path.curvatures[first] == 0.0) & ~inside)
-    return out
+        cum = tr.path.arc_lengths
+        i, into[k] = tr.path.locate(s[k])
+        seg[k] = i + off
+        last[k] = np.minimum(np.searchsorted(cum[1:], s[k, 1:], side="left"), len(cum) - 2) + off
+        turned[k] = np.interp(s[k], cum, tr.path.turned)
+        off += len(cum) - 1
+    curvature = np.concatenate([tr.path.curvatures for tr in trajectories])
+    xy = segment_points(np.concatenate([tr.path.starts for tr in trajectories])[seg],
+                        np.concatenate([tr.path.headings for tr in trajectories])[seg], curvature[seg], into)
+    first = seg[:, :-1]  # the segment holding each block's start
+    over = edges_s[None, :-1] >= arrival - 1e-9  # already over the target
+    inside = (edges_s[None, :-1] < arrival - 1e-9) & (edges_s[None, 1:] > arrival + 1e-9)
+    straight = over | ((first == last) & (curvature[first] == 0.0) & ~inside)
+    # it stops in the block: the bound of _stray_share does not hold
+    turn = np.where(inside, math.inf, np.diff(turned, axis=1))
+    return xy, straight, turn
+
+
+def _stray_share(turn_rad: np.ndarray) -> np.ndarray:
+    """How far (in ``v D``) a vehicle flying at speed v for D in a block may stray from the
+    time-linear interpolation of its two end positions, having turned ``turn_rad`` there.
+
+    With every heading within ``W / 2`` of a mid course (W ≤ turn < π), the deviation at
+    time t has components at most ``t (D - t) / D`` times the spread of the velocity's: ``v
+    (1 - cos W/2)`` along the course and ``2 v sin W/2`` across it, so at most ``v D / 4 *
+    sqrt((1 - cos W/2)^2 + 4 sin^2 W/2)``; never more than ``v D / 2`` (``|p(t) - p(0)| ≤
+    v t``). The bound holds as well for the chords between samples (a convex combination).
+    """
+    w = np.minimum(np.asarray(turn_rad, dtype=float), math.pi) / 2.0
+    return np.minimum(0.25 * np.sqrt((1.0 - np.cos(w)) ** 2 + 4.0 * np.sin(w) ** 2), 0.5)
 
 
 def _segment_closest(r0: np.ndarray, r1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Smallest ``|r0 + τ (r1 - r0)|`` over ``τ ∈ [0, 1]`` and its τ (vectorised, last axis xy)."""
-    d = r1 - r0
-    dd = np.einsum("...c,...c->...", d, d)
-    rd = np.einsum("...c,...c->...", r0, d)
+    dx, dy = r1[..., 0] - r0[..., 0], r1[..., 1] - r0[..., 1]
+    x0, y0 = r0[..., 0], r0[..., 1]
+    dd = dx * dx + dy * dy
+    rd = x0 * dx + y0 * dy
     tau = np.clip(np.divide(-rd, dd, out=np.zeros_like(dd), where=dd > 0), 0.0, 1.0)
-    return np.linalg.norm(r0 + tau[..., None] * d, axis=-1), tau
+    x, y = x0 + tau * dx, y0 + tau * dy
+    return np.sqrt(x * x + y * y), tau
 
 
 def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = None,
@@ -187,13 +240,14 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     Branch and bound over blocks of ``BLOCK_STEPS`` steps. In a block where both vehicles
     fly one straight segment at constant speed (or stay over their targets) the relative
     motion is linear and the block's minimum is exact from its two end samples alone. In
-    any other block each vehicle strays at most ``v D / 2`` from the time-linear
-    interpolation of its end samples (D the block's duration), which bounds the pair's
-    distance there from below; only blocks whose bound reaches below the pair's best known
-    value (and below ``exact_below_m``) are sampled and evaluated step by step. The result
-    is the exact minimum of the sampled motion for every pair that comes closer than
-    ``exact_below_m``; a pair that never does may get a value above its minimum (``exact``
-    false).
+    any other block each vehicle strays from the time-linear interpolation of its end
+    samples by at most ``v D / 2`` (D the block's duration), less where it turns little
+    (:func:`_stray_share`), which bounds the pair's distance there from below; only blocks
+    whose bound reaches below the pair's best known value (and below ``exact_below_m``) are
+    sampled and evaluated step by step. The result is the exact minimum of the sampled
+    motion for every pair that comes closer than ``exact_below_m``; a pair that never does
+    may get a value above its minimum (``exact`` false: some block the coarse bound
+    ``v D / 2`` could not rule out was not evaluated).
     """
     n = len(trajectories)
     iu, ju = _upper_pairs(n)
@@ -208,7 +262,8 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     speed = np.array([tr.speed_mps for tr in trajectories])
     # the grid, with every arrival a sample of its own (the circle counts from there on),
     # and a last step that starts with everyone over the target; padded to whole blocks
-    grid = np.unique(np.concatenate([np.linspace(0.0, end, max(1, int(math.ceil(end / dt))) + 1), arrival]))
+    grid = np.sort(np.concatenate([np.linspace(0.0, end, max(1, int(math.ceil(end / dt))) + 1), arrival]))
+    grid = grid[np.concatenate(([True], grid[1:] != grid[:-1]))]  # (np.unique's steps, without its overhead)
     grid = np.append(grid, end)
     n_blocks = int(math.ceil((grid.size - 1) / m))
     grid = np.concatenate([grid, np.full(n_blocks * m + 1 - grid.size, end)])
@@ -220,8 +275,7 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
         shape = arr.shape + (1,) * np.ndim(t)
         return (np.asarray(t)[None] >= arr.reshape(shape) - 1e-9) * r.reshape(shape)
 
-    xy_e = positions(trajectories, edges)  # (N, B+1, 2)
-    straight = _straight_blocks(trajectories, edges)  # (N, B)
+    xy_e, straight, turn = _block_ends(trajectories, edges)  # (N, B+1, 2), (N, B), (N, B)
     s_start = slack_at(edges[:-1])  # (N, B): loitering through the whole block
     s_end = slack_at(edges[1:])  # (N, B): loitering by its end (the bound's side)
     r0 = xy_e[iu, :-1] - xy_e[ju, :-1]  # (P, B, 2)
@@ -229,20 +283,26 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     d_lin, tau_lin = _segment_closest(r0, r1)  # (P, B)
     both = straight[iu] & straight[ju]
     # (and the end sample, where one may just have arrived: the next step's start)
-    end_val = np.maximum(np.linalg.norm(r1, axis=-1) - s_end[iu] - s_end[ju], 0.0)
+    end_val = np.maximum(planar_norm(r1) - s_end[iu] - s_end[ju], 0.0)
     lin_val = np.maximum(d_lin - s_start[iu] - s_start[ju], 0.0)
     tau_lin = np.where(end_val < lin_val, 1.0, tau_lin)
     exact_val = np.where(both, np.minimum(lin_val, end_val), np.inf)
     # true values at every block's start sample, for the pairs' upper bounds
-    start_val = np.maximum(np.linalg.norm(r0, axis=-1) - s_start[iu] - s_start[ju], 0.0)
+    start_val = np.maximum(planar_norm(r0) - s_start[iu] - s_start[ju], 0.0)
     best_b = np.argmin(np.minimum(exact_val, start_val), axis=1)
     rows = np.arange(len(pairs))
     upper = np.minimum(exact_val, start_val)[rows, best_b]
-    half = 0.5 * np.diff(edges)  # (B,)
-    dev = np.where(straight, 0.0, speed[:, None] * half[None, :])  # (N, B)
+    # two lower bounds: the coarse one (v D / 2) picks the blocks evaluated below
+    # ``exact_below_m`` (so which pairs are exact, and the values of those that are not, are
+    # the coarse bound's), the finer one (:func:`_stray_share`) drops among them the blocks
+    # that cannot beat the pair's best sample
+    flown = speed[:, None] * np.diff(edges)[None, :]  # (N, B): v D
+    dev = np.where(straight, 0.0, 0.5 * flown)
+    fine_dev = np.where(straight, 0.0, flown * _stray_share(turn))
     lower = d_lin - dev[iu] - dev[ju] - s_end[iu] - s_end[ju]
     curved = ~both & (lower <= upper[:, None] + 1e-9)
-    sel_p, sel_b = np.nonzero(curved & (lower <= exact_below_m + 1e-9))
+    beatable = d_lin - fine_dev[iu] - fine_dev[ju] - s_end[iu] - s_end[ju] <= upper[:, None] + 1e-9
+    sel_p, sel_b = np.nonzero(curved & beatable & (lower <= exact_below_m + 1e-9))
     exact = ~np.any(curved & (lower > exact_below_m + 1e-9), axis=1)
     # the best value so far: exact straight blocks, else a block start sample
     h = upper.copy()
@@ -260,12 +320,11 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     need[ju[sel_p], sel_b] = True
     fine = np.zeros((n, n_blocks, m + 1, 2))
     ks = np.arange(m + 1)
-    for v in range(n):
-        blocks = np.flatnonzero(need[v])
-        if blocks.size:
-            t = grid[blocks[:, None] * m + ks[None, :]]
-            tr = trajectories[v]
-            fine[v, blocks] = tr.path.point_at(np.minimum(tr.speed_mps * t, tr.path.length_m))
+    flying = [v for v in range(n) if need[v].any()]
+    blocks = [np.flatnonzero(need[v]) for v in flying]
+    pts = _fleet_points([trajectories[v] for v in flying],
+                        [grid[b[:, None] * m + ks[None, :]].ravel() for b in blocks])
+    fine[np.repeat(flying, [len(b) for b in blocks]), np.concatenate(blocks)] = pts.reshape(-1, m + 1, 2)
     per = max(1, _PAIR_BLOCK_ELEMENTS // m)
     for c in range(0, len(sel_p), per):
         p, bk = sel_p[c:c + per], sel_b[c:c + per]
@@ -546,7 +605,7 @@ def fanned_waypoints(waypoints: np.ndarray, course_rad: float, radius_m: float) 
     (``None`` if the start itself is that close)."""
     w = np.asarray(waypoints, dtype=float)
     target = w[-1]
-    keep = np.linalg.norm(w[:-1] - target, axis=1) > 2.0 * radius_m
+    keep = planar_norm(w[:-1] - target) > 2.0 * radius_m
     if not keep[0]:
         return None
     head = w[:-1][: int(np.argmin(keep)) if not keep.all() else len(keep)]
@@ -554,80 +613,128 @@ def fanned_waypoints(waypoints: np.ndarray, course_rad: float, radius_m: float) 
     return np.vstack([head, fix, target])
 
 
-def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radius_m: float,
-                clear: Callable[[Path], bool]) -> Path | None:
-    """The smoothed ``fanned`` route (``waypoints`` with a new tail), or ``None`` if not clear.
+def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radius_m: float) -> tuple[Path, Path]:
+    """The smoothed ``fanned`` route (``waypoints`` with a new tail), and the part of it
+    whose clearance is to be checked.
 
     The fanned route keeps a head ``waypoints[:k+1]``: where ``original`` (the smoothed
     ``waypoints``) has a straight piece on the head's last leg, the path is that original
     up to the piece's middle, then the smoothing of the rest of the fanned route from
-    there; so only the new tail is smoothed and checked. Otherwise the whole fanned route
-    is smoothed and checked.
+    there; so only the new tail is smoothed and to be checked (the head's length is checked
+    first: it needs no smoothing). Otherwise the whole fanned route is smoothed and to be checked.
     """
     k = len(fanned) - 3  # index of the last head waypoint
     if k >= 1:
         a, b = fanned[k - 1], fanned[k]
         leg = b - a
-        u = leg / np.linalg.norm(leg)
+        leg_m = np.linalg.norm(leg)
+        u = leg / leg_m
         rel = original.starts - a
-        on_line = (np.abs(rel[:, 0] * u[1] - rel[:, 1] * u[0]) < 1e-6 * max(1.0, np.linalg.norm(leg)))
+        on_line = (np.abs(rel[:, 0] * u[1] - rel[:, 1] * u[0]) < 1e-6 * max(1.0, leg_m))
         along = rel @ u
         heading = np.abs(np.angle(np.exp(1j * (original.headings - math.atan2(u[1], u[0])))))
         ok = ((original.curvatures == 0) & (original.lengths > 0) & on_line & (heading < 1e-9)
-              & (along >= -1e-6) & (along + original.lengths <= np.linalg.norm(leg) + 1e-6))
-        if ok.any():
-            i = int(np.argmax(np.where(ok, original.lengths, -1.0)))
+              & (along >= -1e-6) & (along + original.lengths <= leg_m + 1e-6))
+        i = int(np.argmax(np.where(ok, original.lengths, -1.0)))
+        if ok[i]:
             half = 0.5 * float(original.lengths[i])
             pivot = original.starts[i] + half * u
-            tail = smooth(np.vstack([pivot, fanned[k:]]), radius_m)
-            expect = float(np.linalg.norm(fanned[k] - pivot) + np.linalg.norm(np.diff(fanned[k:], axis=0), axis=1).sum())
             # the head is the original only if it is as long as the route up to the pivot
-            # (not so where the original made up a length mismatch before the pivot)
+            # (not so where the original made up a length mismatch before the pivot): known
+            # before the tail is smoothed
             head = math.fsum(original.lengths[:i].tolist()) + half
-            head_route = float(np.linalg.norm(np.diff(fanned[:k], axis=0), axis=1).sum()
-                               + np.linalg.norm(pivot - fanned[k - 1]))
+            head_route = float(planar_norm(fanned[1:k] - fanned[:k - 1]).sum() + np.linalg.norm(pivot - fanned[k - 1]))
+            ok_head = abs(head - head_route) <= 1e-6 * max(head_route, radius_m)
+        if ok[i] and ok_head:
+            tail = smooth(np.vstack([pivot, fanned[k:]]), radius_m)
+            expect = float(np.linalg.norm(fanned[k] - pivot) + planar_norm(fanned[k + 1:] - fanned[k:-1]).sum())
             # (np.allclose's test, without its overhead)
             if ((np.abs(tail.starts[0] - pivot) <= 1e-6 + 1e-5 * np.abs(pivot)).all()
                     and abs(tail.length_m - expect) <= 1e-6 * expect
-                    and abs(head - head_route) <= 1e-6 * max(head_route, radius_m)
                     and abs(math.remainder(float(tail.headings[0]) - float(original.headings[i]), 2 * math.pi)) < 1e-9):
-                if not clear(tail):
-                    return None
                 return Path(
                     starts=np.vstack([original.starts[:i + 1], tail.starts]),
                     headings=np.concatenate([original.headings[:i + 1], tail.headings]),
                     lengths=np.concatenate([original.lengths[:i], [half], tail.lengths]),
                     curvatures=np.concatenate([original.curvatures[:i + 1], tail.curvatures]),
-                )
+                ), tail
     path = smooth(fanned, radius_m)
-    return path if clear(path) else None
+    return path, path
 
 
-def _fan_coalition(
-    scenario: Scenario, members: list[VehiclePlan], windows: Mapping[int, tuple[float, float]],
-    clear: Callable[[Path], bool], route_cost: Callable[[np.ndarray], float] | None,
-) -> tuple[list[VehiclePlan], float, Fan] | None:
-    """The coalition with its approach fanned and re-timed, or ``None`` if it needs no fan
-    or none fits (keep-outs, area, elongation). A fanned route's Eq. 2 cost is
-    ``route_cost(waypoints)`` (unchanged without it)."""
+def _segments_of(paths: Sequence[Path]) -> Path:
+    """The segments of several paths as one (not a flyable chain: for a clearance check,
+    which looks at each segment on its own)."""
+    return Path(np.concatenate([p.starts for p in paths]), np.concatenate([p.headings for p in paths]),
+                np.concatenate([p.lengths for p in paths]), np.concatenate([p.curvatures for p in paths]))
+
+
+def _clear_each(groups: Sequence[Sequence[Path]], clear: Callable[[Path], bool]) -> list[list[bool]]:
+    """``clear`` of each path of each group, checking many at once: all together first (one
+    check instead of many when, as most often, all are clear), then each group of a set
+    that is not, then each path of a group that is not."""
+    def each(parts: Sequence[Path]) -> list[bool]:
+        if len(parts) > 1 and clear(_segments_of(parts)):
+            return [True] * len(parts)
+        return [clear(p) for p in parts]
+
+    full = [g for g in groups if g]
+    if len(full) > 1 and clear(_segments_of([p for g in full for p in g])):
+        return [[True] * len(g) for g in groups]
+    return [each(g) for g in groups]
+
+
+@dataclass(frozen=True, eq=False)
+class _FanDraft:
+    """A coalition's fan before its clearance check: the courses, each member's own path,
+    and per member ``None`` (no fanned route) or ``(waypoints, path, part to check)``."""
+
+    courses: np.ndarray
+    owns: list[Path]
+    fanned: list[tuple[np.ndarray, Path, Path] | None]
+
+    @property
+    def parts(self) -> list[Path]:
+        return [f[2] for f in self.fanned if f is not None]
+
+
+def _fan_draft(scenario: Scenario, members: list[VehiclePlan]) -> _FanDraft | None:
+    """The coalition's fanned routes and paths, not yet checked; ``None`` if it needs no fan."""
     routes = [vp.route for vp in members]
     inbound = np.array([math.atan2(*(r.waypoints[-1] - r.waypoints[-2])[::-1]) for r in routes])
     courses = fan_courses(inbound)
     if courses is None:
         return None
-    base_paths, new_routes, extra = [], [], {}
     last_leg = min(float(np.linalg.norm(r.waypoints[-1] - r.waypoints[-2])) for r in routes)
+    fanned, owns = [], []
     for vp, route, c in zip(members, routes, courses, strict=True):
         radius = vp.vehicle.turn_radius()
         w = fanned_waypoints(route.waypoints, float(c),
                              fan_radius_m(scenario.separation, radius, last_leg))
         own = vp.path if vp.elongation_m == 0 else smooth(route.waypoints, radius)
-        path = None if w is None else fanned_path(own, route.waypoints, w, radius, clear)
+        owns.append(own)
+        fanned.append(None if w is None else (w, *fanned_path(own, route.waypoints, w, radius)))
+    return _FanDraft(courses, owns, fanned)
+
+
+def _fan_coalition(
+    scenario: Scenario, members: list[VehiclePlan], windows: Mapping[int, tuple[float, float]],
+    draft: _FanDraft, clear: Sequence[bool], route_cost: Callable[[np.ndarray], float] | None,
+) -> tuple[list[VehiclePlan], float, Fan] | None:
+    """The coalition with its approach fanned (``draft``, whose parts to check are
+    ``clear`` or not) and re-timed, or ``None`` if none fits (keep-outs, area, elongation).
+    A fanned route's Eq. 2 cost is ``route_cost(waypoints)`` (unchanged without it)."""
+    routes = [vp.route for vp in members]
+    courses, owns, fanned = draft.courses, draft.owns, draft.fanned
+    base_paths, new_routes, extra = [], [], {}
+    ok = iter(clear)
+    for vp, route, own, f in zip(members, routes, owns, fanned, strict=True):
+        w, path = (None, None) if f is None or not next(ok) else f[:2]
         if path is None:  # this member keeps its own last leg
             base_paths.append(own)
             new_routes.append(route)
             continue
-        length = float(np.linalg.norm(np.diff(w, axis=0), axis=1).sum())
+        length = float(planar_norm(w[1:] - w[:-1]).sum())
         cost = route.cost if route_cost is None else float(route_cost(w))
         new_routes.append(replace(route, waypoints=w, length_m=length, cost=cost))
         base_paths.append(path)
@@ -639,10 +746,12 @@ def _fan_coalition(
     hi = np.array([windows[vp.id][1] for vp in members])
     tot, elongation = elongated_tot(lengths, lo, hi)
     tot = float(tot)
-    keepouts = [(t.x, t.y, t.radius_m) for t in scenario.threats if t.radius_m > 0]
+    keepouts = None
     out = []
     for vp, route, path, e in zip(members, new_routes, base_paths, elongation.tolist(), strict=True):
         if e > 1e-6:
+            if keepouts is None:
+                keepouts = [(t.x, t.y, t.radius_m) for t in scenario.threats if t.radius_m > 0]
             try:
                 path = elongate(path, e, vp.vehicle.turn_radius(), keepouts, scenario.area_m)
             except ValueError:
@@ -707,9 +816,16 @@ def separate(
     by_id = {vp.id: vp for vp in vehicles}
     coalitions = tuple(coalitions)
     fans = []
+    # every coalition's fanned routes first, so that their clearance is checked at once
+    drafts = []
     for ci, c in enumerate(coalitions):
         members = [by_id[v] for v in c.vehicle_ids]
-        fanned = _fan_coalition(scenario, members, windows, clear, route_cost)
+        draft = _fan_draft(scenario, members)
+        if draft is not None:
+            drafts.append((ci, c, members, draft))
+    cleared = _clear_each([d[3].parts for d in drafts], clear)
+    for (ci, c, members, draft), ok in zip(drafts, cleared, strict=True):
+        fanned = _fan_coalition(scenario, members, windows, draft, ok, route_cost)
         if fanned is None:
             continue
         new, tot, fan = fanned

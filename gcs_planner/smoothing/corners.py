@@ -28,11 +28,14 @@ from functools import cache, cached_property
 import numpy as np
 
 from .elongation import dogleg, dogleg_extra, dogleg_shape
-from .path import Path, Segment, segment_points
+from .path import Path, Segment, planar_norm
 
 #: Turn angles below this (rad) get the inscribed arc: its length differs from the
 #: corner's by ``R β³ / 12``, far below a nanometre.
 _TINY_TURN = 1e-6
+#: Up to this many corners, per-corner work is done in scalar maths (numpy's per-call
+#: overhead on tiny arrays is most of their cost).
+_SCALAR_CORNERS = 8
 #: Points of the ``d`` grid on which each corner's feasible transitions are looked up.
 _GRID = 401
 #: The ``d`` grid stops at this many R (only a nearly reversed corner reaches it).
@@ -59,6 +62,13 @@ def _transition(beta: np.ndarray, radius: float, d: np.ndarray) -> tuple[np.ndar
     phi = np.arctan2(s, h + radius)
     foot = d * np.cos(alpha) + s
     return foot, radius * (beta + 4.0 * phi) - 2.0 * foot, phi
+
+
+def _footprint(beta: np.ndarray, radius: float, d: np.ndarray) -> np.ndarray:
+    """:func:`_transition`'s footprint alone (the same arithmetic, without the arc angle)."""
+    alpha = 0.5 * (math.pi - beta)
+    h = np.minimum(d * np.sin(alpha), radius)
+    return d * np.cos(alpha) + np.sqrt(np.maximum(4.0 * radius**2 - (h + radius) ** 2, 0.0))
 
 
 def _transition1(beta: float, radius: float, d: float) -> tuple[float, float, float]:
@@ -157,6 +167,26 @@ class _Corners:
         return len(self.beta)
 
     @cached_property
+    def root_shape(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:func:`_transition` at the roots: ``(footprint, excess, phi)``. For a few corners
+        each in scalar maths, with the arithmetic of the vectorised one (its ``4 R**2``,
+        numpy's ``arctan2``; :func:`_transition1`'s footprints may differ from it in the
+        last digits)."""
+        radius = self.radius
+        if len(self.beta) > _SCALAR_CORNERS:
+            return _transition(self.beta, radius, self.d_root)
+        r4 = 4.0 * radius**2
+        foot, s, hr = [], [], []
+        for b, d in zip(self.beta.tolist(), self.d_root.tolist(), strict=True):
+            alpha = 0.5 * (math.pi - b)
+            hr.append(min(d * math.sin(alpha), radius) + radius)
+            s.append(math.sqrt(max(r4 - hr[-1] * hr[-1], 0.0)))
+            foot.append(d * math.cos(alpha) + s[-1])
+        phi = np.arctan2(np.array(s), np.array(hr))
+        foot = np.array(foot)
+        return foot, radius * (self.beta + 4.0 * phi) - 2.0 * foot, phi
+
+    @cached_property
     def grid(self) -> tuple[np.ndarray, np.ndarray]:
         """``(d_grid, foot_grid)``, ``(n, _GRID)`` each: ``d`` from 0 to ``d_max`` (a quarter
         of the points below R) and the footprint at each."""
@@ -169,7 +199,7 @@ class _Corners:
         d_grid = np.concatenate([np.broadcast_to(radius * f_lo, (len(self.beta), n_lo)),
                                  radius + (d_max - radius)[:, None] * f_hi[None]], axis=1)
         d_grid[:, n_lo:][:, -1] = d_max  # exact end points, as linspace gives them
-        return d_grid, _transition(self.beta[:, None], radius, d_grid)[0]
+        return d_grid, _footprint(self.beta[:, None], radius, d_grid)
 
     @cached_property
     def least(self) -> list[float]:
@@ -235,7 +265,7 @@ def _corners(u: np.ndarray, radius: float) -> _Corners:
     """
     u1, u2 = u[:-1], u[1:]
     cross = u1[:, 0] * u2[:, 1] - u1[:, 1] * u2[:, 0]
-    dot = np.clip((u1 * u2).sum(axis=1), -1.0, 1.0)
+    dot = np.minimum(np.maximum((u1 * u2).sum(axis=1), -1.0), 1.0)  # (np.clip's overhead)
     beta = np.arctan2(np.abs(cross), dot)
     sign = np.where(cross >= 0.0, 1.0, -1.0)
     d_max = _d_max_of(beta, radius)
@@ -243,42 +273,59 @@ def _corners(u: np.ndarray, radius: float) -> _Corners:
     root, foot_root = [], []
     # roots of the excess in [R, d_max] (decreasing in d), as _root_d
     for b, hi, g in zip(beta.tolist(), d_max.tolist(), guess, strict=True):
-        if b < _TINY_TURN:
-            d = hi
-            root.append(d)
-            foot_root.append(_transition1(b, radius, d)[0])
-            continue
-        bracket = None
-        if math.isfinite(g):  # the narrow bracket, where it holds the root
-            ga = min(max(g - _ROOT_BRACKET * radius, radius), hi)
-            gc = min(max(g + _ROOT_BRACKET * radius, radius), hi)
-            fga, fgc = _transition1(b, radius, ga)[1], _transition1(b, radius, gc)[1]
-            if fga > 0.0 and fgc < 0.0:  # then (decreasing) the excess is > 0 at R, < 0 at d_max
-                bracket = ga, gc, fga, fgc
-        if bracket is not None:
-            d = _illinois1(b, radius, *bracket)
-        else:
-            e_hi = _transition1(b, radius, hi)[1]
-            e_lo = _transition1(b, radius, radius)[1]
-            if e_hi >= 0.0:
-                d = hi
-            elif e_lo <= 0.0:
-                d = radius
-            else:
-                d = _illinois1(b, radius, radius, hi, e_lo, e_hi)
+        d, foot = _root1(b, radius, hi, g)
         root.append(d)
-        foot_root.append(_transition1(b, radius, d)[0])
+        foot_root.append(foot)
     return _Corners(beta, sign, d_max, np.array(root), np.array(foot_root), radius)
 
 
-def _illinois1(beta: float, radius: float, a: float, c: float, fa: float, fc: float) -> float:
-    """:func:`_illinois` for one corner (scalar maths, the same steps and tolerances)."""
+def _root1(b: float, radius: float, hi: float, g: float) -> tuple[float, float]:
+    """One corner's length-matched ``d`` in ``[R, hi]`` and its footprint (scalar maths,
+    :func:`_transition1`'s arithmetic), from the table's guess ``g`` (NaN: none)."""
+    if b < _TINY_TURN:
+        return hi, _transition1(b, radius, hi)[0]
+    alpha = 0.5 * (math.pi - b)
+    sa, ca = math.sin(alpha), math.cos(alpha)
+    r4 = 4.0 * radius * radius
+    sqrt, atan2 = math.sqrt, math.atan2
+
+    def excess(d: float) -> float:
+        hr = min(d * sa, radius) + radius
+        s = sqrt(max(r4 - hr * hr, 0.0))
+        return radius * (b + 4.0 * atan2(s, hr)) - 2.0 * (d * ca + s)
+
+    bracket = None
+    if math.isfinite(g):  # the narrow bracket, where it holds the root
+        ga = min(max(g - _ROOT_BRACKET * radius, radius), hi)
+        gc = min(max(g + _ROOT_BRACKET * radius, radius), hi)
+        fga, fgc = excess(ga), excess(gc)
+        if fga > 0.0 and fgc < 0.0:  # then (decreasing) the excess is > 0 at R, < 0 at d_max
+            bracket = ga, gc, fga, fgc
+    if bracket is not None:
+        d = _illinois1(excess, radius, *bracket)
+    else:
+        e_hi = excess(hi)
+        e_lo = excess(radius)
+        if e_hi >= 0.0:
+            d = hi
+        elif e_lo <= 0.0:
+            d = radius
+        else:
+            d = _illinois1(excess, radius, radius, hi, e_lo, e_hi)
+    hr = min(d * sa, radius) + radius
+    return d, d * ca + sqrt(max(r4 - hr * hr, 0.0))
+
+
+def _illinois1(excess: Callable[[float], float], radius: float, a: float, c: float, fa: float,
+               fc: float) -> float:
+    """:func:`_illinois` for one corner (scalar maths, the same steps and tolerances):
+    ``excess`` is its excess in ``d`` (:func:`_root1`)."""
     x = a
     side = 0.0
     for _ in range(100):
         prev = x
         x = min(max((a * fc - c * fa) / (fc - fa), a), c)
-        fx = _transition1(beta, radius, x)[1]
+        fx = excess(x)
         if fx > 0.0:  # the root lies above x: x becomes the lower end
             if side == 1.0:
                 fc *= 0.5  # the same end moved twice: halve the other's value
@@ -298,7 +345,6 @@ def _fit(c: _Corners, i: int, cap: float, radius: float) -> tuple[float, float, 
     Returns ``(d, d_lo, d_hi)``: the choice and the feasible interval around it (used to
     move this corner off its root to make up another corner's mismatch).
     """
-    beta = np.float64(c.beta[i])
     d_grid, foot_grid = c.grid[0][i], c.grid[1][i]
     ok = foot_grid <= cap * (1.0 + 1e-12) + 1e-12 * radius
     if not ok.any():  # the cap is the smallest footprint, up to rounding
@@ -306,13 +352,13 @@ def _fit(c: _Corners, i: int, cap: float, radius: float) -> tuple[float, float, 
     if c.foot_root[i] <= cap:
         d = float(c.d_root[i])
     else:
-        exc = _transition(beta, radius, d_grid)[1]
+        exc = _transition(np.float64(c.beta[i]), radius, d_grid)[1]
         g = int(np.argmin(np.where(ok, np.abs(exc), np.inf)))
         d = float(d_grid[g])
         # refine towards the root, up to where the footprint reaches the cap
         nb = g + (1 if exc[g] > 0 else -1)
 
-        b = float(beta)
+        b = float(c.beta[i])
 
         def over(x: float) -> float:
             return _transition1(b, radius, float(x))[0] - cap
@@ -321,7 +367,7 @@ def _fit(c: _Corners, i: int, cap: float, radius: float) -> tuple[float, float, 
             d = _bracketed_root(over, float(d_grid[g]), float(d_grid[nb]), 1e-12 * radius)
             if over(d) > 0:  # keep the feasible side of the bracket
                 d = float(d_grid[g])
-    g = int(np.clip(np.searchsorted(d_grid, d), 0, _GRID - 1))
+    g = min(max(int(np.searchsorted(d_grid, d)), 0), _GRID - 1)
     # the run of feasible grid points around g
     below = np.flatnonzero(~ok[:g])
     lo_i = int(below[-1]) + 1 if len(below) else 0
@@ -429,8 +475,8 @@ def smooth(waypoints: np.ndarray, turn_radius_m: float) -> Path:
         raise ValueError(f"turn_radius_m must be positive and finite, got {turn_radius_m}")
     if len(w) == 0 or not np.isfinite(w).all():
         raise ValueError("waypoints must be a non-empty (n, 2) array of finite numbers")
-    legs = np.diff(w, axis=0)
-    lens = np.linalg.norm(legs, axis=1)
+    legs = w[1:] - w[:-1]
+    lens = planar_norm(legs)
     route_length = math.fsum(lens.tolist())
     scale = max(radius, float(np.abs(w).max()), route_length)
     cleaned = _clean(w, scale, lens)
@@ -446,26 +492,28 @@ def smooth(waypoints: np.ndarray, turn_radius_m: float) -> Path:
         known = None
     if len(w) == 1:  # a route back to its start with legs shorter than any turn
         return Path.from_segments([Segment(w[0], 0.0, 0.0, 0.0)])
-    d = _choose(corners, caps, radius)
-    path = _build(w, corners, d, radius, known)
+    d, shape = _choose(corners, caps, radius)
+    path = _build(w, corners, d, radius, known, shape)
     short = route_length - math.fsum(path.lengths.tolist())
     if short > 1e-9 * route_length:
         return Path.from_segments(_make_up(path.segments(), short, radius))
-    return Path.from_segments(path.segments()) if (path.lengths == 0.0).any() else path
+    return path.without_empty()
 
 
-def _choose(corners: _Corners, caps: list[float], radius: float) -> list[float]:
+def _choose(corners: _Corners, caps: list[float], radius: float) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
     """Each corner's ``d``: its root where the cap allows, else the closest feasible, all
-    then moved off together (:func:`_balance`) where the excesses do not sum to zero."""
+    then moved off together (:func:`_balance`) where the excesses do not sum to zero; and
+    the transitions at those ``d`` (:func:`_transition`) when they were computed here."""
     if not len(corners):
-        return []
+        return np.zeros(0), None
     at_root = corners.foot_root <= np.array(caps)
     if at_root.all():  # the common case: no grid, no search
         d0 = corners.d_root
-        if abs(math.fsum(_transition(corners.beta, radius, d0)[1].tolist())) <= 1e-12 * radius * len(corners):
-            return d0.tolist()
+        shape = corners.root_shape
+        if abs(math.fsum(shape[1].tolist())) <= 1e-12 * radius * len(corners):
+            return d0, shape
     fits = [_fit(corners, i, cap, radius) for i, cap in enumerate(caps)]
-    return _balance(corners, fits, radius)
+    return np.array(_balance(corners, fits, radius), dtype=float), None
 
 
 def _balance(corners: _Corners, fits: list[tuple[float, float, float]], radius: float) -> list[float]:
@@ -491,16 +539,20 @@ def _balance(corners: _Corners, fits: list[tuple[float, float, float]], radius: 
     return at(lam).tolist()
 
 
-def _build(w: np.ndarray, corners: _Corners, d: list[float], radius: float,
-           legs: tuple[np.ndarray, np.ndarray] | None = None) -> Path:
+def _build(w: np.ndarray, corners: _Corners, d: np.ndarray, radius: float,
+           legs: tuple[np.ndarray, np.ndarray] | None = None,
+           shape: tuple[np.ndarray, ...] | None = None) -> Path:
     """The path: straight leg pieces and each corner's three arcs (Fig. 4), vectorised
-    over the corners (zero-length pieces kept). ``legs``: the legs and their lengths, when known."""
+    over the corners (zero-length pieces kept). ``legs``: the legs and their lengths, when
+    known; ``shape``: the transitions at ``d`` (:func:`_transition`), when known."""
     diff, lens = (np.diff(w, axis=0), None) if legs is None else legs
     if lens is None:
         lens = np.linalg.norm(diff, axis=1)
     u = diff / lens[:, None]
     th = np.arctan2(u[:, 1], u[:, 0])
-    foot, _, phi = _transition(corners.beta, radius, np.asarray(d, dtype=float))
+    foot, _, phi = _transition(corners.beta, radius, d) if shape is None else shape
+    if len(foot) <= _SCALAR_CORNERS:
+        return _build1(w, corners, radius, u, lens, th, foot, phi)
     feet = np.concatenate([[0.0], foot, [0.0]])
     n = len(lens)
     starts = np.empty((4 * n - 3, 2))
@@ -520,9 +572,46 @@ def _build(w: np.ndarray, corners: _Corners, d: list[float], radius: float,
                                               (th1 - sg * phi, radius * (beta + 2.0 * phi), sg / radius),
                                               (th1 + sg * (beta + phi), radius * phi, -sg / radius))):
             starts[1 + m::4], headings[1 + m::4], lengths[1 + m::4], curvatures[1 + m::4] = q, h0, arc_len, k
-            if m < 2:
-                q = segment_points(q, h0, k, arc_len)
+            if m < 2:  # the arc's end (segment_points' arithmetic, for arcs only)
+                th_end = h0 + k * arc_len
+                end = np.empty_like(q)
+                end[:, 0] = q[:, 0] + (np.sin(th_end) - np.sin(h0)) / k
+                end[:, 1] = q[:, 1] + (np.cos(h0) - np.cos(th_end)) / k
+                q = end
     return Path(starts, headings, lengths, curvatures)
+
+
+def _build1(w: np.ndarray, corners: _Corners, radius: float, u: np.ndarray, lens: np.ndarray,
+            th: np.ndarray, foot: np.ndarray, phi: np.ndarray) -> Path:
+    """:func:`_build` for a few corners, in scalar maths with the same arithmetic (numpy's
+    per-call overhead is most of the cost of so few)."""
+    sin, cos = math.sin, math.cos
+    wl, ul, lens, th = w.tolist(), u.tolist(), lens.tolist(), th.tolist()
+    feet = [0.0, *foot.tolist(), 0.0]
+    starts, headings, lengths, curvatures = [], [], [], []
+    for j, ((x, y), (ux, uy), length, heading) in enumerate(zip(wl[:-1], ul, lens, th, strict=True)):
+        f = feet[j]
+        starts.append((x + f * ux, y + f * uy))
+        headings.append(heading)
+        lengths.append(max(0.0, length - f - feet[j + 1]))
+        curvatures.append(0.0)
+        if j == len(lens) - 1:
+            break
+        sg, beta, p = float(corners.sign[j]), float(corners.beta[j]), phi[j]
+        f = feet[j + 1]
+        qx, qy = wl[j + 1][0] - f * ux, wl[j + 1][1] - f * uy
+        arcs = ((heading, radius * p, -sg / radius),
+                (heading - sg * p, radius * (beta + 2.0 * p), sg / radius),
+                (heading + sg * (beta + p), radius * p, -sg / radius))
+        for m, (h0, arc_len, k) in enumerate(arcs):
+            starts.append((qx, qy))
+            headings.append(h0)
+            lengths.append(arc_len)
+            curvatures.append(k)
+            if m < 2:  # the arc's end (segment_points' arithmetic)
+                th_end = h0 + k * arc_len
+                qx, qy = qx + (sin(th_end) - sin(h0)) / k, qy + (cos(h0) - cos(th_end)) / k
+    return Path(np.array(starts), np.array(headings), np.array(lengths), np.array(curvatures))
 
 
 def _make_up(segs: list[Segment], short: float, radius: float) -> list[Segment]:

@@ -104,6 +104,17 @@ class Path:
             curvatures=np.array([s.curvature for s in segs], dtype=float),
         )
 
+    def without_empty(self) -> Path:
+        """The path without its zero-length segments (all but the first when every one is):
+        :meth:`from_segments` of :meth:`segments`, on the arrays."""
+        if not (self.lengths == 0.0).any():
+            return self
+        keep = self.lengths > 0.0
+        if not keep.any():
+            keep[1:] = False
+            keep[0] = True
+        return Path(self.starts[keep], self.headings[keep], self.lengths[keep], self.curvatures[keep])
+
     def segments(self) -> list[Segment]:
         """The path's segments, in order."""
         return [
@@ -134,11 +145,22 @@ class Path:
     def _cum(self) -> np.ndarray:
         return np.concatenate([[0.0], np.cumsum(self.lengths)])
 
+    @property
+    def arc_lengths(self) -> np.ndarray:
+        """Arc length (m) at each segment's start, then at the end: ``(M + 1,)``."""
+        return self._cum
+
+    @cached_property
+    def turned(self) -> np.ndarray:
+        """How much the path has turned (rad, ``∫|κ| ds``) at each of :attr:`arc_lengths`."""
+        return np.concatenate([[0.0], np.cumsum(np.abs(self.curvatures) * self.lengths)])
+
     @cached_property
     def _ends(self) -> np.ndarray:
         return segment_points(self.starts, self.headings, self.curvatures, self.lengths)
 
-    def _locate(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def locate(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The segment holding each arc length ``s`` (clipped to the path) and how far into it."""
         cum = self._cum
         s = np.minimum(np.maximum(np.asarray(s, dtype=float), 0.0), cum[-1])
         i = np.minimum(np.maximum(np.searchsorted(cum, s, side="right") - 1, 0), len(self.lengths) - 1)
@@ -146,17 +168,17 @@ class Path:
 
     def point_at(self, s: np.ndarray | float) -> np.ndarray:
         """Points at arc lengths ``s`` from the start (``(..., 2)``; clipped to the path)."""
-        i, t = self._locate(s)
+        i, t = self.locate(s)
         return segment_points(self.starts[i], self.headings[i], self.curvatures[i], t)
 
     def heading_at(self, s: np.ndarray | float) -> np.ndarray:
         """Headings (rad, 0 = east, counter-clockwise, unwrapped) at arc lengths ``s``."""
-        i, t = self._locate(s)
+        i, t = self.locate(s)
         return self.headings[i] + self.curvatures[i] * t
 
     def curvature_at(self, s: np.ndarray | float) -> np.ndarray:
         """Signed curvature (1/m) at arc lengths ``s``; its magnitude is at most 1/R."""
-        i, _ = self._locate(s)
+        i, _ = self.locate(s)
         return self.curvatures[i]
 
     def sample(self, spacing_m: float = 50.0) -> np.ndarray:
@@ -201,6 +223,13 @@ class Path:
         return float(gap.max()), float(np.abs(jump).max())
 
 
+def planar_norm(v: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(v, axis=-1)`` of planar vectors (last axis east, north): the same
+    sum of squares, without its general machinery (several times faster)."""
+    x, y = v[..., 0], v[..., 1]
+    return np.sqrt(x * x + y * y)
+
+
 def segment_points(p0: np.ndarray, th0: np.ndarray, k: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Point at distance ``t`` along constant-curvature segments (Eq. 6 integrated exactly)."""
     p0 = np.asarray(p0, dtype=float)
@@ -208,10 +237,16 @@ def segment_points(p0: np.ndarray, th0: np.ndarray, k: np.ndarray, t: np.ndarray
     if not th0.shape == k.shape == t.shape:
         th0, k, t = np.broadcast_arrays(th0, k, t)
     straight = k == 0.0
-    ks = np.where(straight, 1.0, k)
-    th1 = th0 + k * t
     s0, c0 = np.sin(th0), np.cos(th0)
     d = np.empty(th0.shape + (2,))
+    if straight.all():  # lines only (the same values, without the arcs' trigonometry)
+        d[..., 0], d[..., 1] = t * c0, t * s0
+        return p0 + d
+    th1 = th0 + k * t
+    if not straight.any():  # arcs only
+        d[..., 0], d[..., 1] = (np.sin(th1) - s0) / k, (c0 - np.cos(th1)) / k
+        return p0 + d
+    ks = np.where(straight, 1.0, k)
     d[..., 0] = np.where(straight, t * c0, (np.sin(th1) - s0) / ks)
     d[..., 1] = np.where(straight, t * s0, (c0 - np.cos(th1)) / ks)
     return p0 + d
