@@ -9,7 +9,8 @@ edge in coalitions of 4 (as the planner's routes run, 25-35 min of flight), and 
 N routes of 5 legs between random points all over the area (a stress case: every pair
 crosses several times, flights of up to 1.6 h). The planning rows time ``separation.separate`` on the planner's own
 output (before separation) for each bundled scenario, and with ``--plan-64`` for a
-64-vehicle, 16-target scenario. Medians over the repeats.
+64-vehicle, 16-target scenario: the stage's own time in ``plan_mission``'s ``timing_ms``
+against the rest of the same plans. Medians over the repeats.
 """
 
 from __future__ import annotations
@@ -25,11 +26,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from gcs_planner import plan as planner  # noqa: E402
-from gcs_planner.assignment import get_solver  # noqa: E402
-from gcs_planner.routes import build_route_graph  # noqa: E402
+from gcs_planner.plan import plan_mission  # noqa: E402
 from gcs_planner.scenario import bundled_scenarios, load_scenario, parse_scenario  # noqa: E402
-from gcs_planner.separation import Trajectory, altitude_layers, closest_approaches, separate  # noqa: E402
+from gcs_planner.separation import Trajectory, altitude_layers, closest_approaches  # noqa: E402
 from gcs_planner.smoothing import smooth  # noqa: E402
 
 
@@ -86,17 +85,6 @@ def big_scenario(n_v: int = 64, n_t: int = 16, seed: int = 0):
     })
 
 
-def planned_stages(sc, solver: str):
-    """The planner's stages up to (not including) separation, as plan_mission runs them."""
-    t0 = time.perf_counter()
-    graph = build_route_graph(sc, planner.clearance_m(sc))
-    cands = {(v.id, t.id): planner.flyable_candidates(sc, graph, v, t, 3) for v in sc.vehicles for t in sc.targets}
-    table = planner.candidate_table(sc, cands, 3, planner.DEFAULT_RESERVE)
-    result = get_solver(solver)(table)
-    vehicles, coalitions = planner._build(sc, cands, result)
-    return graph, vehicles, coalitions, (time.perf_counter() - t0) * 1e3
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
@@ -119,22 +107,16 @@ def main() -> None:
     scenarios = [load_scenario(p) for p in bundled_scenarios()]
     if args.plan_64:
         scenarios.append(big_scenario())
-    print("\n| scenario | vehicles | planning before separation (ms) | separation (ms) | separation / before "
+    print("\n| scenario | vehicles | the rest of planning (ms) | separation (ms) | separation / the rest "
           "| fans | layers |")
     print("|---|---:|---:|---:|---:|---:|---:|")
     for sc in scenarios:
-        graph, vehicles, coalitions, before = planned_stages(sc, "exact")
-        windows = {v.id: planner.planning_window(v, planner.DEFAULT_RESERVE) for v in sc.vehicles}
-
-        def run(sc=sc, graph=graph, vehicles=vehicles, coalitions=coalitions, windows=windows):
-            return separate(sc, vehicles, coalitions, windows, lambda p: planner.path_is_clear(sc, p),
-                            route_cost=lambda w: float(graph.cost(w[:-1], w[1:]).sum()),
-                            allow_conflicts=True)
-
-        out = run()
-        ms = median_ms(run, args.repeats)
-        print(f"| {sc.name} | {len(sc.vehicles)} | {before:.0f} | {ms:.1f} | {ms / before:.3f} | "
-              f"{len(out.report.fans)} | {out.report.layers} |")
+        plans = [plan_mission(sc, solver="exact", allow_conflicts=True) for _ in range(args.repeats)]
+        ms = statistics.median(p.timing_ms["separation"] for p in plans)
+        before = statistics.median(p.timing_ms["total"] - p.timing_ms["separation"] for p in plans)
+        rep = plans[-1].separation
+        print(f"| {sc.name} | {len(sc.vehicles)} | {before:.1f} | {ms:.1f} | {ms / before:.3f} | "
+              f"{len(rep.fans)} | {rep.layers} |")
 
 
 if __name__ == "__main__":
