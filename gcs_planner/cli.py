@@ -119,9 +119,10 @@ def plan(scenario: Path | None, as_json: bool, plot: Path | None, solver: str, s
 
     result = plan_mission(sc, solver=solver, k=k, seed=seed, exposure=exposure,  # type: ignore[arg-type]
                           reserve=reserve, wind_en=wind or (0.0, 0.0), allow_conflicts=allow_conflicts)
-    from .fence import geofence, plan_json
+    if plot is not None or as_json:  # the geofence is drawn and listed; the table shows none
+        from .fence import geofence, plan_json
 
-    keepouts = geofence(result)
+        keepouts = geofence(result)
     if plot is not None:
         from .plots import plot_plan
 
