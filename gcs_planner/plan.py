@@ -201,6 +201,7 @@ class Keepouts:
         self.discs = np.array([[t.x, t.y, t.radius_m] for t in scenario.threats
                                if t.radius_m > 0]).reshape(-1, 3)
         self.tree = cKDTree(self.discs[:, :2]) if len(self.discs) else None
+        self._lo, self._hi = np.array(self.area[:2], dtype=float), np.array(self.area[2:], dtype=float)
 
     def clear(self, pts: np.ndarray) -> bool:
         """The points lie inside the area and out of every keep-out disc."""
@@ -228,38 +229,44 @@ class Keepouts:
         reach a disc or the area's edge: a straight segment is measured exactly (inside the
         area iff its ends are, distance to each disc centre), an arc is sampled only when
         a disc or the edge lies within half its length of its middle."""
-        x0, y0, x1, y1 = self.area
         eps = 1e-6
         ends, starts = path._ends, path.starts
         line = path.curvatures == 0.0
         half = path.lengths / 2 + 1e-9
         mid = segment_points(starts, path.headings, path.curvatures, half)  # each segment's middle
-        lo_area, hi_area = np.array([x0, y0]), np.array([x1, y1])
+        lo_area, hi_area = self._lo, self._hi
         # a segment leaves the area where its start or its end does (exact for a line)
         out = ((np.minimum(ends, starts) < lo_area - eps) | (np.maximum(ends, starts) > hi_area + eps)).any(axis=1)
         if (out & line).any():
             return False
-        sample = ~line & ((mid - half[:, None] < lo_area) | (mid + half[:, None] > hi_area)).any(axis=1)
+        arc = ~line
+        sample = arc & ((mid - half[:, None] < lo_area) | (mid + half[:, None] > hi_area)).any(axis=1)
         if self.tree is not None:
             c, r = self.discs[:, :2], self.discs[:, 2]
-            if len(half) * len(self.discs) <= _DENSE_PAIRS:  # few pairs: every (segment, disc)
-                si = np.repeat(np.arange(len(half)), len(c))
-                di = np.tile(np.arange(len(c)), len(half))
+            if len(half) * len(c) <= _DENSE_PAIRS:  # few pairs: every (segment, disc), broadcast
+                a = starts[line][:, None, :]
+                ab = ends[line][:, None, :] - a
+                t = np.clip(((c - a) * ab).sum(axis=2) / np.maximum((ab**2).sum(axis=2), 1e-300), 0, 1)
+                d = a + t[..., None] * ab - c  # np.linalg.norm's sums, without its overhead
+                if (np.sqrt((d * d).sum(axis=2)) < r).any():
+                    return False
+                d = mid[arc][:, None, :] - c
+                sample[arc] |= (np.sqrt((d * d).sum(axis=2)) < half[arc][:, None] + r).any(axis=1)
             else:  # the pairs that could touch: the disc's centre within half the segment's
                 # length plus the largest radius of its middle
                 hits = self.tree.query_ball_point(mid, half + float(r.max()))
                 si = np.repeat(np.arange(len(half)), [len(h) for h in hits])
                 di = np.fromiter((j for h in hits for j in h), dtype=np.intp, count=len(si))
-            cd, rd = c[di], r[di]
-            straight = line[si]
-            a, b = starts[si[straight]], ends[si[straight]]
-            ab = b - a
-            cs = cd[straight]
-            t = np.clip(((cs - a) * ab).sum(axis=1) / np.maximum((ab**2).sum(axis=1), 1e-300), 0, 1)
-            if (np.linalg.norm(a + t[:, None] * ab - cs, axis=1) < rd[straight]).any():
-                return False
-            near = np.linalg.norm(mid[si] - cd, axis=1) < half[si] + rd
-            sample[si[near & ~straight]] = True
+                cd, rd = c[di], r[di]
+                straight = line[si]
+                a, b = starts[si[straight]], ends[si[straight]]
+                ab = b - a
+                cs = cd[straight]
+                t = np.clip(((cs - a) * ab).sum(axis=1) / np.maximum((ab**2).sum(axis=1), 1e-300), 0, 1)
+                if (np.linalg.norm(a + t[:, None] * ab - cs, axis=1) < rd[straight]).any():
+                    return False
+                near = np.linalg.norm(mid[si] - cd, axis=1) < half[si] + rd
+                sample[si[near & ~straight]] = True
         if not sample.any():
             return True
         part = Path(path.starts[sample], path.headings[sample], path.lengths[sample], path.curvatures[sample])
