@@ -302,10 +302,11 @@ def voronoi_segments(sites: np.ndarray, reach: float) -> tuple[np.ndarray, np.nd
     n = len(sites)
     if n < 2:
         return np.zeros((0, 2, 2)), np.zeros((0, 2), int)
-    centred = sites - sites.mean(axis=0)
-    _, sv, vt = np.linalg.svd(centred, full_matrices=False)
+    mean = sites.mean(axis=0)
+    centred = sites - mean
+    sv = np.linalg.svd(centred, compute_uv=False)
     if n < 3 or sv[-1] <= 1e-9 * max(sv[0], 1.0):
-        axis = vt[0]
+        axis = np.linalg.svd(centred, full_matrices=False)[2][0]
         normal = np.array([-axis[1], axis[0]])
         order = np.argsort(centred @ axis)
         mids = (sites[order[:-1]] + sites[order[1:]]) / 2
@@ -328,7 +329,7 @@ def voronoi_segments(sites: np.ndarray, reach: float) -> tuple[np.ndarray, np.nd
         normal = np.column_stack([-tangent[:, 1], tangent[:, 0]])
         normal /= np.linalg.norm(normal, axis=1, keepdims=True)
         midpoint = (sites[p0] + sites[p1]) / 2
-        side = np.sign(((midpoint - sites.mean(axis=0)) * normal).sum(axis=1))
+        side = np.sign(((midpoint - mean) * normal).sum(axis=1))
         side[side == 0] = 1.0
         direction = side[:, None] * normal
         # the ray leaves its finite vertex, which can lie far outside the area (nearly
@@ -384,7 +385,7 @@ def _boundary_segments(points: np.ndarray, box: tuple[float, float, float, float
         np.where(p[:, 0] == x1, w + p[:, 1] - y0,
         np.where(p[:, 1] == y1, w + h + x1 - p[:, 0], 2 * w + h + y1 - p[:, 1])))
     p = p[np.argsort(s, kind="stable")]
-    return np.stack([p, np.roll(p, -1, axis=0)], axis=1)
+    return np.stack([p, np.concatenate([p[1:], p[:1]])], axis=1)
 
 
 def build_route_graph(
