@@ -469,8 +469,8 @@ def _clear_of(a: np.ndarray, b: np.ndarray, discs: np.ndarray) -> np.ndarray:
         c = discs[None, :, :2]
         ab = (b - a)[:, None, :]
         t = ((c - a[:, None, :]) * ab).sum(axis=2) / np.maximum((ab * ab).sum(axis=2), 1e-12)
-        d = np.linalg.norm(a[:, None, :] + np.clip(t, 0, 1)[..., None] * ab - c, axis=-1)
-        return (d >= discs[None, :, 2]).all(axis=1)
+        d = a[:, None, :] + np.clip(t, 0, 1)[..., None] * ab - c
+        return (np.sqrt((d * d).sum(axis=2)) >= discs[:, 2]).all(axis=1)  # np.linalg.norm's sums
     mid = (a + b) / 2
     half = np.linalg.norm(b - a, axis=1) / 2
     reach = float(half.max() + discs[:, 2].max())
@@ -552,10 +552,15 @@ class _TargetTree:
         indptr[: n + 1] = base.indptr
         indptr[1: n + 1] += np.cumsum(np.bincount(c, minlength=n)).astype(np.int32)
         indptr[n + 1] = indptr[n] + len(c)
-        at = base.indptr[c + 1]
-        m = csr_matrix((np.concatenate([np.insert(base.data, at, wc), wc]),
-                        np.concatenate([np.insert(base.indices, at, n), c]).astype(np.int32), indptr),
-                       shape=(n + 1, n + 1))
+        # (what np.insert at the rows' ends gives, and the goal's row after them)
+        nnz, k = len(base.data), len(c)
+        at = base.indptr[c + 1] + np.arange(k)
+        old = np.ones(nnz + k, bool)
+        old[at] = False
+        data, indices = np.empty(nnz + 2 * k), np.empty(nnz + 2 * k, dtype=np.int32)
+        data[: nnz + k][old], data[at], data[nnz + k:] = base.data, wc, wc
+        indices[: nnz + k][old], indices[at], indices[nnz + k:] = base.indices, n, c
+        m = csr_matrix((data, indices, indptr), shape=(n + 1, n + 1))
         self.m = m
         self.keys = np.repeat(np.arange(n + 1), np.diff(m.indptr)) * (n + 2) + m.indices
         dist, pred = dijkstra(m, indices=n, return_predecessors=True)
@@ -971,18 +976,20 @@ def _make_routes(searches: list[RouteSearch]) -> None:
     if not todo:
         return
     lens = np.fromiter((len(p) for _, _, p in todo), np.intp, len(todo))
-    off = np.concatenate([[0], np.cumsum(lens)])
-    flat = np.fromiter((v for _, _, p in todo for v in p), np.intp, int(off[-1]))
+    off = np.zeros(len(todo) + 1, np.intp)
+    np.cumsum(lens, out=off[1:])
+    flat = np.fromiter(chain.from_iterable(p for _, _, p in todo), np.intp, int(off[-1]))
     inner = np.ones(len(flat), bool)
     inner[off[:-1]] = inner[off[1:] - 1] = False
     xy = np.empty((len(flat), 2))
     xy[inner] = todo[0][0].graph.nodes[flat[inner]]
-    xy[off[:-1]] = [q.start for q, _, _ in todo]
-    xy[off[1:] - 1] = [q.tree.goal for q, _, _ in todo]
+    xy[off[:-1]] = np.array([q.start for q, _, _ in todo])
+    xy[off[1:] - 1] = np.array([q.tree.goal for q, _, _ in todo])
     d = xy[1:] - xy[:-1]
     leg = np.sqrt((d * d).sum(axis=1))  # a path's legs, then one across to the next path
+    total = np.add.reduce  # what ndarray.sum calls
     for (q, cost, _), lo, hi in zip(todo, off[:-1].tolist(), off[1:].tolist(), strict=True):
-        q._routes.append(Route(xy[lo:hi], float(cost), float(leg[lo: hi - 1].sum())))
+        q._routes.append(Route(xy[lo:hi], float(cost), float(total(leg[lo: hi - 1]))))
 
 
 class _SearchStack:
