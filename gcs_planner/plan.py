@@ -255,7 +255,8 @@ class Keepouts:
             if len(half) * len(c) <= _DENSE_PAIRS:  # few pairs: every (segment, disc), broadcast
                 a = starts[line][:, None, :]
                 ab = ends[line][:, None, :] - a
-                t = np.clip(((c - a) * ab).sum(axis=2) / np.maximum((ab**2).sum(axis=2), 1e-300), 0, 1)
+                t = ((c - a) * ab).sum(axis=2) / np.maximum((ab**2).sum(axis=2), 1e-300)
+                t = np.minimum(np.maximum(t, 0.0), 1.0)  # np.clip(t, 0, 1), less its overhead
                 d = a + t[..., None] * ab - c  # np.linalg.norm's sums, without its overhead
                 if (np.sqrt((d * d).sum(axis=2)) < r).any():
                     return False
@@ -271,7 +272,8 @@ class Keepouts:
                 a, b = starts[si[straight]], ends[si[straight]]
                 ab = b - a
                 cs = cd[straight]
-                t = np.clip(((cs - a) * ab).sum(axis=1) / np.maximum((ab**2).sum(axis=1), 1e-300), 0, 1)
+                t = ((cs - a) * ab).sum(axis=1) / np.maximum((ab**2).sum(axis=1), 1e-300)
+                t = np.minimum(np.maximum(t, 0.0), 1.0)
                 if (np.linalg.norm(a + t[:, None] * ab - cs, axis=1) < rd[straight]).any():
                     return False
                 near = np.linalg.norm(mid[si] - cd, axis=1) < half[si] + rd

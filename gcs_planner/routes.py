@@ -469,7 +469,7 @@ def _clear_of(a: np.ndarray, b: np.ndarray, discs: np.ndarray) -> np.ndarray:
         c = discs[None, :, :2]
         ab = (b - a)[:, None, :]
         t = ((c - a[:, None, :]) * ab).sum(axis=2) / np.maximum((ab * ab).sum(axis=2), 1e-12)
-        d = a[:, None, :] + np.clip(t, 0, 1)[..., None] * ab - c
+        d = a[:, None, :] + np.minimum(np.maximum(t, 0.0), 1.0)[..., None] * ab - c  # np.clip, less its overhead
         return (np.sqrt((d * d).sum(axis=2)) >= discs[:, 2]).all(axis=1)  # np.linalg.norm's sums
     mid = (a + b) / 2
     half = np.linalg.norm(b - a, axis=1) / 2
@@ -480,7 +480,8 @@ def _clear_of(a: np.ndarray, b: np.ndarray, discs: np.ndarray) -> np.ndarray:
     i, j = i[near], j[near]
     c = discs[j, :2]
     ab = b[i] - a[i]
-    t = np.clip(((c - a[i]) * ab).sum(axis=1) / np.maximum((ab * ab).sum(axis=1), 1e-12), 0, 1)
+    t = ((c - a[i]) * ab).sum(axis=1) / np.maximum((ab * ab).sum(axis=1), 1e-12)
+    t = np.minimum(np.maximum(t, 0.0), 1.0)  # np.clip(t, 0, 1), less its overhead
     d = np.linalg.norm(a[i] + t[:, None] * ab - c, axis=1)
     clear = np.ones(len(a), dtype=bool)
     clear[i[d < discs[j, 2]]] = False
