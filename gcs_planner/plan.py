@@ -239,10 +239,13 @@ class Keepouts:
 
     def _clear_path(self, path: Path, spacing_m: float) -> bool:
         eps = 1e-6
-        ends, starts = path._ends, path.starts
-        line = path.curvatures == 0.0
+        starts, headings, curvatures, n = path.starts, path.headings, path.curvatures, len(path.lengths)
+        line = curvatures == 0.0
         half = path.lengths / 2 + 1e-9
-        mid = segment_points(starts, path.headings, path.curvatures, half)  # each segment's middle
+        # each segment's middle and its end, in one call (its ends are ``path._ends``)
+        pts = segment_points(np.concatenate([starts, starts]), np.concatenate([headings, headings]),
+                             np.concatenate([curvatures, curvatures]), np.concatenate([half, path.lengths]))
+        mid, ends = pts[:n], pts[n:]
         lo_area, hi_area = self._lo, self._hi
         # a segment leaves the area where its start or its end does (exact for a line)
         out = ((np.minimum(ends, starts) < lo_area - eps) | (np.maximum(ends, starts) > hi_area + eps)).any(axis=1)
