@@ -29,6 +29,7 @@ only the rare spur whose cheapest continuation would loop back is searched afres
 from __future__ import annotations
 
 import heapq
+import math
 from bisect import bisect_right
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -159,14 +160,15 @@ class RouteGraph:
         keys = [(float(x), float(y)) for x, y in pts.tolist()]
         if self._site_tree is not None:
             x0, y0, x1, y1 = self.inner
-            q = np.column_stack([np.minimum(np.maximum(pts[:, 0], x0), x1), np.minimum(np.maximum(pts[:, 1], y0), y1)])
+            q = np.minimum(np.maximum(pts, (x0, y0)), (x1, y1))
             for key, cell in zip(keys, self._site_tree.query(q)[1].tolist(), strict=True):
-                self._cell_cache.setdefault(key, int(cell))
-        d = np.linalg.norm(self.keepouts[None, :, :2] - pts[:, None, :], axis=2)
-        for key, row in zip(keys, d, strict=True):
-            if key not in self._disc_cache:
-                idx = np.flatnonzero(row < self.keepouts[:, 2])
-                self._disc_cache[key] = (idx, row[idx])
+                self._cell_cache.setdefault(key, cell)
+        d = self.keepouts[None, :, :2] - pts[:, None, :]
+        d = np.sqrt((d * d).sum(axis=2))  # np.linalg.norm's sums
+        rows, cols = np.nonzero(d < self.keepouts[:, 2])
+        near, split = d[rows, cols], np.searchsorted(rows, np.arange(len(keys) + 1)).tolist()
+        for key, lo, hi in zip(keys, split[:-1], split[1:], strict=True):
+            self._disc_cache.setdefault(key, (cols[lo:hi], near[lo:hi]))
         # and their joins to their cells' corners (:func:`_joins`) where no disc is relaxed,
         # measured and costed all together (the integrated exposure's sub-segments depend on
         # the batch: those are costed per point, as _joins does)
@@ -721,7 +723,7 @@ class RouteSearch:
         self.start = np.asarray(start, dtype=float)
         corners, w = _joins(graph, self.start, tree.goal)
         direct = _direct(graph, self.start, tree.goal)
-        if np.isfinite(direct):
+        if math.isfinite(direct):
             corners, w = np.append(corners, n), np.append(w, direct)
         # ascending: a cell's corners are, and the goal is the last node
         self.s_nodes, self.s_w = corners, np.maximum(w, 1e-12)
@@ -737,8 +739,9 @@ class RouteSearch:
         total = self.s_w + tree.dist[self.s_nodes]
         if len(total):
             first = int(total.argmin())
-            if np.isfinite(total[first]):
-                self._heap.append((float(total[first]), 0, -1, 0, "tree", int(self.s_nodes[first])))
+            best = float(total[first])
+            if math.isfinite(best):
+                self._heap.append((best, 0, -1, 0, "tree", int(self.s_nodes[first])))
 
     def _edge_weights(self, path: list[int] | np.ndarray) -> np.ndarray:
         p = np.asarray(path)
@@ -1005,15 +1008,20 @@ class _SearchStack:
         self.position = {id(q): i for i, q in enumerate(searches)}
         self.tree_of = np.array([index[id(q.tree)] for q in searches], dtype=np.intp)
         nnz = np.cumsum([0] + [len(t.m.indices) for t in trees])
-        self.indptr = np.concatenate([np.append(t.m.indptr, t.m.indptr[-1])[:-1] + nnz[i]
-                                      for i, t in enumerate(trees)] + [nnz[-1:]])
+        # a tree's N + 2 row starts: its N + 1 rows, then the start's (empty) row
+        self.indptr = np.concatenate([t.m.indptr + nnz[i] for i, t in enumerate(trees)] + [nnz[-1:]])
         self.indices = np.concatenate([t.m.indices for t in trees])
         self.data = np.concatenate([t.m.data for t in trees])
         self.keys = np.concatenate([t.keys + i * b * b for i, t in enumerate(trees)])
-        self.dist = np.concatenate([np.append(t.dist, np.inf) for t in trees])
+        # the start's row: unreached, no parent
+        self.dist = np.full((len(trees), b), np.inf)
+        self.dist[:, :-1] = [t.dist for t in trees]
+        self.dist = self.dist.ravel()
         self.tin = np.concatenate([t.tin for t in trees])
         self.size = np.concatenate([t.size for t in trees])
-        self.parent = np.concatenate([np.append(t.parent, -9999) for t in trees])
+        self.parent = np.full((len(trees), b), -9999, dtype=np.int64)
+        self.parent[:, :-1] = [t.parent for t in trees]
+        self.parent = self.parent.ravel()
         lens = [len(q.s_nodes) for q in searches]
         self.s_ptr = np.cumsum([0] + lens)
         self.s_nodes = np.concatenate([q.s_nodes for q in searches])
@@ -1164,7 +1172,7 @@ def _batch_spurs(searches: list[RouteSearch], stack: _SearchStack) -> None:
     # so they stay in lists, sorted by (cost, counter) per search: each search's heap holds
     # only their head (:class:`_Block`), and pops them in the order a heap of all would
     group = np.searchsorted(qb, np.arange(n_q + 1))
-    sizes = np.diff(group)
+    sizes = group[1:] - group[:-1]
     counts = np.repeat(np.fromiter((q._count for q in searches), np.int64, n_q) - group[:-1], sizes) \
         + np.arange(1, len(best) + 1)
     order = np.lexsort((lbb, qb))  # stable: by counter among equal costs
