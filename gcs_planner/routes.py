@@ -286,6 +286,17 @@ def _unique_rows(a: np.ndarray, return_inverse: bool = False):
     return rows[first], inverse
 
 
+def _unique_pairs(a: np.ndarray) -> np.ndarray:
+    """:func:`_unique_rows` of non-negative integer pairs, sorted by one key per pair."""
+    if len(a) == 0:
+        return a.reshape(0, 2)
+    m = int(a[:, 1].max()) + 1
+    key = a[:, 0].astype(np.int64) * m + a[:, 1]
+    key.sort()
+    key = key[np.concatenate(([True], key[1:] != key[:-1]))]
+    return np.column_stack([key // m, key % m])
+
+
 def _unique_sites(threats: tuple[Threat, ...]) -> np.ndarray:
     if not threats:
         return np.zeros((0, 2))
@@ -423,12 +434,12 @@ def build_route_graph(
     owner = np.concatenate([ridge_sites[:, 0], ridge_sites[:, 1], boundary_sites])
     ends_of = np.concatenate([seg_nodes[: len(ridges)], seg_nodes[: len(ridges)], seg_nodes[len(ridges):]])
     n_cells = max(len(sites), 1)
-    pairs = _unique_rows(np.column_stack([np.repeat(owner, 2), ends_of.ravel()]))
+    pairs = _unique_pairs(np.column_stack([np.repeat(owner, 2), ends_of.ravel()]))
     split = np.searchsorted(pairs[:, 0], np.arange(n_cells + 1))
     cell_nodes = tuple(pairs[split[i]: split[i + 1], 1] for i in range(n_cells))
 
     edges = seg_nodes[seg_nodes[:, 0] != seg_nodes[:, 1]]
-    edges = _unique_rows(np.sort(edges, axis=1))
+    edges = _unique_pairs(np.sort(edges, axis=1))
     all_segments = edges
     keepouts = np.array(
         [[t.x, t.y, t.radius_m + clearance_m] for t in scenario.threats if t.radius_m > 0]
