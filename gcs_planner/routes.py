@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import heapq
 import math
+import weakref
 from bisect import bisect_right
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -555,7 +556,9 @@ class _TargetTree:
 
     def __init__(self, graph: RouteGraph, goal: np.ndarray) -> None:
         n = len(graph.nodes)
-        self.graph, self.goal, self.g = graph, goal, n
+        # the graph keeps its trees (:meth:`RouteGraph.target_tree`): a weak reference back,
+        # so that a dropped graph is freed at once rather than by the cycle collector
+        self._graph, self.goal, self.g = weakref.ref(graph), goal, n
         corners, w = _joins(graph, goal, goal)
         # the graph's CSR matrix with the goal's joins: each corner's row ends with the goal
         # (the last node), and the goal's row follows
@@ -597,7 +600,7 @@ class _TargetTree:
         """Per node, its ``(neighbour, weight)`` pairs (for the spur searches): the graph's
         lists, shared by every target, with the goal's joins appended (the goal is the last
         node, so each list stays sorted as the CSR rows are)."""
-        adj = list(self.graph._adjacency)
+        adj = list(self._graph()._adjacency)
         row = self.m.indptr[self.g], self.m.indptr[self.g + 1]
         corners, w = self.m.indices[row[0]: row[1]].tolist(), self.m.data[row[0]: row[1]].tolist()
         for c, wc in zip(corners, w, strict=True):
