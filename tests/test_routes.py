@@ -273,3 +273,29 @@ def test_unique_rows_is_numpys_unique_over_rows() -> None:
         ref, ref_inverse = np.unique(a, axis=0, return_inverse=True)
         assert np.array_equal(rows, ref) and np.array_equal(inverse, ref_inverse.ravel())
         assert np.array_equal(rows[inverse], a)
+
+
+def test_a_dropped_graph_and_its_trees_are_freed_without_the_cycle_collector() -> None:
+    """The graph keeps its targets' trees and a tree refers back to it only weakly: nothing
+    of the graph is left for the cycle collector once its last user drops it."""
+    import gc
+
+    from gcs_planner.routes import RouteGraph, RouteSearch, _TargetTree, prefetch_routes
+
+    sc = load_scenario()
+    graph = build_route_graph(sc, clearance_m(sc))
+    searches = [RouteSearch(graph, v.position, t.position) for v in sc.vehicles for t in sc.targets]
+    prefetch_routes(searches, 3)
+    assert searches[0].routes(6)  # spur searches too: the trees' adjacency lists
+    gc.collect()
+    gc.disable()
+    try:
+        gc.set_debug(gc.DEBUG_SAVEALL)
+        del graph, searches
+        gc.collect()
+        left = [o for o in gc.garbage if isinstance(o, RouteGraph | _TargetTree)]
+    finally:
+        gc.set_debug(0)
+        gc.garbage.clear()
+        gc.enable()
+    assert left == []
