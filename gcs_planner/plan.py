@@ -393,11 +393,18 @@ def candidate_table(
     n_v, n_t = len(scenario.vehicles), len(scenario.targets)
     cost = np.full((n_v, n_t, k), np.inf)
     length = np.full((n_v, n_t, k), np.inf)
+    at: list[int] = []  # flat indices of the (vehicle, target, route) cells, filled at once
+    costs: list[float] = []
+    lengths: list[float] = []
     for i, v in enumerate(scenario.vehicles):
         for j, t in enumerate(scenario.targets):
+            first = (i * n_t + j) * k
             for r, c in enumerate(candidates[(v.id, t.id)]):
-                cost[i, j, r] = c.route.cost
-                length[i, j, r] = c.length_m
+                at.append(first + r)
+                costs.append(c.route.cost)
+                lengths.append(c.length_m)
+    cost.ravel()[at] = costs
+    length.ravel()[at] = lengths
     return CandidateTable(
         vehicle_ids=tuple(v.id for v in scenario.vehicles),
         target_ids=tuple(t.id for t in scenario.targets),
