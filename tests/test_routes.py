@@ -317,3 +317,23 @@ def test_target_trees_built_together_are_those_built_one_by_one(name: str) -> No
             assert x.dtype == y.dtype and np.array_equal(x, y), name_
         assert np.array_equal(a.m.indptr, b.m.indptr) and np.array_equal(a.m.data, b.m.data)
         assert np.isfinite(b.dist).sum() > len(b.dist) // 2  # most of the graph is reached
+
+
+def test_clear_of_finds_the_same_with_every_pair_or_the_k_d_trees(monkeypatch) -> None:
+    """Whether ``_clear_of`` measures every (segment, disc) pair or only those its k-d trees
+    find close enough to touch, the same segments are clear: the graph's own segments and
+    random ones across the discs, some of them touching one."""
+    from gcs_planner import routes
+
+    sc = load_scenario("missions/dense-220.json")
+    graph = build_route_graph(sc, clearance_m(sc))
+    rng = np.random.default_rng(3)
+    (x0, y0, x1, y1) = sc.area_m
+    a = np.vstack([graph.nodes[graph.all_segments[:, 0]], rng.uniform((x0, y0), (x1, y1), (400, 2))])
+    b = np.vstack([graph.nodes[graph.all_segments[:, 1]], a[-400:] + rng.normal(0.0, 2000.0, (400, 2))])
+    found = {}
+    for pairs in (0, 1 << 30):
+        monkeypatch.setattr(routes, "_DENSE_PAIRS", pairs)
+        found[pairs] = routes._clear_of(a, b, graph.keepouts)
+    assert np.array_equal(found[0], found[1 << 30])
+    assert 0 < found[0].sum() < len(a)
