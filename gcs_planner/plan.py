@@ -452,7 +452,6 @@ def plan_mission(
     t_graph = time.perf_counter()
     keepouts = Keepouts(scenario)
     graph.locate(np.array([v.position for v in scenario.vehicles] + [t.position for t in scenario.targets]))
-    graph.target_trees(np.array([t.position for t in scenario.targets]))  # one Dijkstra for all
     pairs = {
         (v.id, t.id): _PairRoutes(RouteSearch(graph, v.position, t.position), v, t, k, keepouts)
         for v in scenario.vehicles

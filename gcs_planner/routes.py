@@ -212,32 +212,6 @@ class RouteGraph:
             self._trees[key] = _TargetTree(self, np.asarray(goal, dtype=float))
         return self._trees[key]
 
-    def target_trees(self, goals: np.ndarray) -> None:
-        """Build the trees of many goals (:meth:`target_tree`) with one Dijkstra from all of
-        them: each goal a node of its own, joined to its cell's corners by edges that leave
-        it only (no path passes through another goal), so each goal's distances and
-        predecessors are those of its own tree's graph."""
-        pts = np.asarray(goals, dtype=float).reshape(-1, 2)
-        new: dict[tuple[float, float], np.ndarray] = {}
-        for key, p in zip(map(tuple, pts.tolist()), pts, strict=True):
-            if key not in self._trees:
-                new.setdefault(key, p)
-        if len(new) < 2:
-            return
-        n, t, base = len(self.nodes), len(new), self._csr
-        rows = [_goal_row(self, p) for p in new.values()]
-        ptr = np.cumsum([len(c) for c, _ in rows]) + base.indptr[-1]
-        m = csr_matrix((np.concatenate([base.data, *(w for _, w in rows)]),
-                        np.concatenate([base.indices, *(c for c, _ in rows)]).astype(np.int32),
-                        np.concatenate([base.indptr, ptr]).astype(np.int32)), shape=(n + t, n + t))
-        dist, pred = dijkstra(m, indices=np.arange(n, n + t), return_predecessors=True)
-        for j, (key, p) in enumerate(new.items()):
-            d, parent = np.empty(n + 1), np.empty(n + 1, dtype=pred.dtype)
-            d[:n], d[n] = dist[j, :n], 0.0
-            parent[:n], parent[n] = pred[j, :n], -9999
-            parent[:n][parent[:n] == n + j] = n  # the goal is node N of its tree
-            self._trees[key] = _TargetTree(self, p, (d, parent))
-
 
 # --------------------------------------------------------------------- exposure
 
@@ -584,16 +558,17 @@ class _TargetTree:
     subtree of ``x`` (its tree path passes ``x``) iff ``tin[x] <= tin[v] < tin[x] + size[x]``.
     """
 
-    def __init__(self, graph: RouteGraph, goal: np.ndarray,
-                 shortest: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+    def __init__(self, graph: RouteGraph, goal: np.ndarray) -> None:
         n = len(graph.nodes)
         # the graph keeps its trees (:meth:`RouteGraph.target_tree`): a weak reference back,
         # so that a dropped graph is freed at once rather than by the cycle collector
         self._graph, self.goal, self.g = weakref.ref(graph), goal, n
+        corners, w = _joins(graph, goal, goal)
         # the graph's CSR matrix with the goal's joins: each corner's row ends with the goal
         # (the last node), and the goal's row follows
         base = graph._csr
-        c, wc = _goal_row(graph, goal)
+        order = np.argsort(corners, kind="stable")
+        c, wc = corners[order], np.maximum(w[order], 1e-12)
         indptr = np.empty(n + 2, dtype=np.int32)
         indptr[: n + 1] = base.indptr
         indptr[1: n + 1] += np.cumsum(np.bincount(c, minlength=n)).astype(np.int32)
@@ -609,8 +584,7 @@ class _TargetTree:
         m = csr_matrix((data, indices, indptr), shape=(n + 1, n + 1))
         self.m = m
         self.keys = np.repeat(np.arange(n + 1), np.diff(m.indptr)) * (n + 2) + m.indices
-        # ``shortest``: its distances and predecessors, found with other goals'
-        dist, pred = dijkstra(m, indices=n, return_predecessors=True) if shortest is None else shortest
+        dist, pred = dijkstra(m, indices=n, return_predecessors=True)
         self.dist, self.parent = dist, pred
         # pre-order intervals of the tree
         if n < _SMALL_TREE:
@@ -673,13 +647,6 @@ class _TargetTree:
     @cached_property
     def parent_list(self) -> list[int]:
         return self.parent.tolist()
-
-
-def _goal_row(graph: RouteGraph, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The goal's joins (:func:`_joins`) by corner, as its CSR row: corners and weights."""
-    corners, w = _joins(graph, goal, goal)
-    order = np.argsort(corners, kind="stable")
-    return corners[order], np.maximum(w[order], 1e-12)
 
 
 def _csr(rows: np.ndarray, cols: np.ndarray, data: np.ndarray, n: int) -> csr_matrix:

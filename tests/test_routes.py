@@ -301,24 +301,6 @@ def test_a_dropped_graph_and_its_trees_are_freed_without_the_cycle_collector() -
     assert left == []
 
 
-@pytest.mark.parametrize("name", ["team-8v4t", "dense-220"])
-def test_target_trees_built_together_are_those_built_one_by_one(name: str) -> None:
-    """One Dijkstra from every goal (each joined by edges leaving it only) gives each tree
-    exactly the distances, predecessors and pre-order intervals of its own search."""
-    sc = load_scenario(name)
-    alone, together = (build_route_graph(sc, clearance_m(sc)) for _ in range(2))
-    goals = np.array([t.position for t in sc.targets])
-    together.target_trees(goals)
-    assert len(together._trees) == len(goals)
-    for goal in goals:
-        a, b = alone.target_tree(goal), together.target_tree(goal)
-        for name_ in ("dist", "parent", "tin", "size", "keys"):
-            x, y = getattr(a, name_), getattr(b, name_)
-            assert x.dtype == y.dtype and np.array_equal(x, y), name_
-        assert np.array_equal(a.m.indptr, b.m.indptr) and np.array_equal(a.m.data, b.m.data)
-        assert np.isfinite(b.dist).sum() > len(b.dist) // 2  # most of the graph is reached
-
-
 def test_clear_of_finds_the_same_with_every_pair_or_the_k_d_trees(monkeypatch) -> None:
     """Whether ``_clear_of`` measures every (segment, disc) pair or only those its k-d trees
     find close enough to touch, the same segments are clear: the graph's own segments and
