@@ -202,7 +202,6 @@ class Keepouts:
                                if t.radius_m > 0]).reshape(-1, 3)
         self.tree = cKDTree(self.discs[:, :2]) if len(self.discs) else None
         self._lo, self._hi = np.array(self.area[:2], dtype=float), np.array(self.area[2:], dtype=float)
-        self._checked: dict[tuple[Path, float], bool] = {}  # clear_path's answers (a path is immutable)
 
     def clear(self, pts: np.ndarray) -> bool:
         """The points lie inside the area and out of every keep-out disc."""
@@ -229,15 +228,7 @@ class Keepouts:
         """:meth:`clear` for a path sampled ``spacing_m`` apart, sampling only what could
         reach a disc or the area's edge: a straight segment is measured exactly (inside the
         area iff its ends are, distance to each disc centre), an arc is sampled only when
-        a disc or the edge lies within half its length of its middle. Each path is measured
-        once (the separation asks again about paths it keeps)."""
-        key = (path, spacing_m)  # a Path hashes by identity
-        found = self._checked.get(key)
-        if found is None:
-            found = self._checked[key] = self._clear_path(path, spacing_m)
-        return found
-
-    def _clear_path(self, path: Path, spacing_m: float) -> bool:
+        a disc or the edge lies within half its length of its middle."""
         eps = 1e-6
         starts, headings, curvatures, n = path.starts, path.headings, path.curvatures, len(path.lengths)
         line = curvatures == 0.0

@@ -219,6 +219,7 @@ def test_clear_path_finds_the_same_with_every_pair_or_the_k_d_trees(monkeypatch)
     from gcs_planner.smoothing import Path
 
     sc = load_scenario("missions/dense-220.json")
+    keepouts = Keepouts(sc)
     rng = np.random.default_rng(7)
     paths = []
     for cands in plan_mission(sc, solver="exact").candidates.values():
@@ -235,34 +236,6 @@ def test_clear_path_finds_the_same_with_every_pair_or_the_k_d_trees(monkeypatch)
     found = {}
     for pairs in (0, 1 << 30):
         monkeypatch.setattr(plan_module, "_DENSE_PAIRS", pairs)
-        keepouts = Keepouts(sc)  # a fresh one: each keeps its answers
         found[pairs] = [keepouts.clear_path(p) for p in paths]
     assert found[0] == found[1 << 30]
     assert 0 < sum(found[0]) < len(paths)
-
-
-def test_clear_path_measures_a_path_once_and_answers_alike(monkeypatch) -> None:
-    """A path asked about again (the separation re-checks the paths it keeps) is not measured
-    again; an equal but distinct path is, and gets the same answer."""
-    from gcs_planner.plan import Keepouts
-    from gcs_planner.smoothing import Path
-
-    sc = load_scenario()
-    paths = [vp.path for vp in plan_mission(sc, solver="exact").assigned]
-    keepouts, measured = Keepouts(sc), []
-    measure = Keepouts._clear_path
-
-    def counting(self, path, spacing_m):
-        measured.append(path)
-        return measure(self, path, spacing_m)
-
-    monkeypatch.setattr(Keepouts, "_clear_path", counting)
-    first = [keepouts.clear_path(p) for p in paths]
-    again = [keepouts.clear_path(p) for p in paths]
-    copies = [keepouts.clear_path(Path(p.starts.copy(), p.headings, p.lengths, p.curvatures)) for p in paths]
-    assert first == again == copies
-    assert len(measured) == 2 * len(paths)
-    disc = next(t for t in sc.threats if t.radius_m > 0)  # a straight leg across a keep-out disc
-    across = Path(np.array([[disc.x - 2000.0, disc.y]]), np.zeros(1), np.array([4000.0]), np.zeros(1))
-    assert [keepouts.clear_path(across), keepouts.clear_path(across)] == [False, False]
-    assert len(measured) == 2 * len(paths) + 1
