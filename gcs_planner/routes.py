@@ -29,6 +29,8 @@ only the rare spur whose cheapest continuation would loop back is searched afres
 from __future__ import annotations
 
 import heapq
+import math
+import weakref
 from bisect import bisect_right
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -56,6 +58,10 @@ MIN_DISTANCE_M = 1.0
 #: Pairs (segment, threat) per block of the dense exposure sum: bounds its memory (256 kB, so
 #: that a block's passes run in the cache: a fifth faster than 8 MB blocks at 1000 threats).
 _BLOCK = 1 << 15
+#: Up to this many (segment, disc) pairs :func:`_clear_of` measures them all; beyond, only
+#: those its k-d trees find close enough to touch (the same answer; the two take as long at
+#: about 800 pairs, and at 4096 the k-d trees took half the time).
+_DENSE_PAIRS = 1 << 10
 
 
 @dataclass(frozen=True)
@@ -159,14 +165,15 @@ class RouteGraph:
         keys = [(float(x), float(y)) for x, y in pts.tolist()]
         if self._site_tree is not None:
             x0, y0, x1, y1 = self.inner
-            q = np.column_stack([np.minimum(np.maximum(pts[:, 0], x0), x1), np.minimum(np.maximum(pts[:, 1], y0), y1)])
+            q = np.minimum(np.maximum(pts, (x0, y0)), (x1, y1))
             for key, cell in zip(keys, self._site_tree.query(q)[1].tolist(), strict=True):
-                self._cell_cache.setdefault(key, int(cell))
-        d = np.linalg.norm(self.keepouts[None, :, :2] - pts[:, None, :], axis=2)
-        for key, row in zip(keys, d, strict=True):
-            if key not in self._disc_cache:
-                idx = np.flatnonzero(row < self.keepouts[:, 2])
-                self._disc_cache[key] = (idx, row[idx])
+                self._cell_cache.setdefault(key, cell)
+        d = self.keepouts[None, :, :2] - pts[:, None, :]
+        d = np.sqrt((d * d).sum(axis=2))  # np.linalg.norm's sums
+        rows, cols = np.nonzero(d < self.keepouts[:, 2])
+        near, split = d[rows, cols], np.searchsorted(rows, np.arange(len(keys) + 1)).tolist()
+        for key, lo, hi in zip(keys, split[:-1], split[1:], strict=True):
+            self._disc_cache.setdefault(key, (cols[lo:hi], near[lo:hi]))
         # and their joins to their cells' corners (:func:`_joins`) where no disc is relaxed,
         # measured and costed all together (the integrated exposure's sub-segments depend on
         # the batch: those are costed per point, as _joins does)
@@ -284,6 +291,17 @@ def _unique_rows(a: np.ndarray, return_inverse: bool = False):
     return rows[first], inverse
 
 
+def _unique_pairs(a: np.ndarray) -> np.ndarray:
+    """:func:`_unique_rows` of non-negative integer pairs, sorted by one key per pair."""
+    if len(a) == 0:
+        return a.reshape(0, 2)
+    m = int(a[:, 1].max()) + 1
+    key = a[:, 0].astype(np.int64) * m + a[:, 1]
+    key.sort()
+    key = key[np.concatenate(([True], key[1:] != key[:-1]))]
+    return np.column_stack([key // m, key % m])
+
+
 def _unique_sites(threats: tuple[Threat, ...]) -> np.ndarray:
     if not threats:
         return np.zeros((0, 2))
@@ -302,10 +320,11 @@ def voronoi_segments(sites: np.ndarray, reach: float) -> tuple[np.ndarray, np.nd
     n = len(sites)
     if n < 2:
         return np.zeros((0, 2, 2)), np.zeros((0, 2), int)
-    centred = sites - sites.mean(axis=0)
-    _, sv, vt = np.linalg.svd(centred, full_matrices=False)
+    mean = sites.mean(axis=0)
+    centred = sites - mean
+    sv = np.linalg.svd(centred, compute_uv=False)
     if n < 3 or sv[-1] <= 1e-9 * max(sv[0], 1.0):
-        axis = vt[0]
+        axis = np.linalg.svd(centred, full_matrices=False)[2][0]
         normal = np.array([-axis[1], axis[0]])
         order = np.argsort(centred @ axis)
         mids = (sites[order[:-1]] + sites[order[1:]]) / 2
@@ -328,7 +347,7 @@ def voronoi_segments(sites: np.ndarray, reach: float) -> tuple[np.ndarray, np.nd
         normal = np.column_stack([-tangent[:, 1], tangent[:, 0]])
         normal /= np.linalg.norm(normal, axis=1, keepdims=True)
         midpoint = (sites[p0] + sites[p1]) / 2
-        side = np.sign(((midpoint - sites.mean(axis=0)) * normal).sum(axis=1))
+        side = np.sign(((midpoint - mean) * normal).sum(axis=1))
         side[side == 0] = 1.0
         direction = side[:, None] * normal
         # the ray leaves its finite vertex, which can lie far outside the area (nearly
@@ -384,7 +403,7 @@ def _boundary_segments(points: np.ndarray, box: tuple[float, float, float, float
         np.where(p[:, 0] == x1, w + p[:, 1] - y0,
         np.where(p[:, 1] == y1, w + h + x1 - p[:, 0], 2 * w + h + y1 - p[:, 1])))
     p = p[np.argsort(s, kind="stable")]
-    return np.stack([p, np.roll(p, -1, axis=0)], axis=1)
+    return np.stack([p, np.concatenate([p[1:], p[:1]])], axis=1)
 
 
 def build_route_graph(
@@ -420,12 +439,12 @@ def build_route_graph(
     owner = np.concatenate([ridge_sites[:, 0], ridge_sites[:, 1], boundary_sites])
     ends_of = np.concatenate([seg_nodes[: len(ridges)], seg_nodes[: len(ridges)], seg_nodes[len(ridges):]])
     n_cells = max(len(sites), 1)
-    pairs = _unique_rows(np.column_stack([np.repeat(owner, 2), ends_of.ravel()]))
+    pairs = _unique_pairs(np.column_stack([np.repeat(owner, 2), ends_of.ravel()]))
     split = np.searchsorted(pairs[:, 0], np.arange(n_cells + 1))
     cell_nodes = tuple(pairs[split[i]: split[i + 1], 1] for i in range(n_cells))
 
     edges = seg_nodes[seg_nodes[:, 0] != seg_nodes[:, 1]]
-    edges = _unique_rows(np.sort(edges, axis=1))
+    edges = _unique_pairs(np.sort(edges, axis=1))
     all_segments = edges
     keepouts = np.array(
         [[t.x, t.y, t.radius_m + clearance_m] for t in scenario.threats if t.radius_m > 0]
@@ -464,12 +483,12 @@ def _clear_of(a: np.ndarray, b: np.ndarray, discs: np.ndarray) -> np.ndarray:
     """
     if len(discs) == 0 or len(a) == 0:
         return np.ones(len(a), dtype=bool)
-    if len(a) * len(discs) <= 4096:  # few pairs: measure them all
+    if len(a) * len(discs) <= _DENSE_PAIRS:  # few pairs: measure them all
         c = discs[None, :, :2]
         ab = (b - a)[:, None, :]
         t = ((c - a[:, None, :]) * ab).sum(axis=2) / np.maximum((ab * ab).sum(axis=2), 1e-12)
-        d = np.linalg.norm(a[:, None, :] + np.clip(t, 0, 1)[..., None] * ab - c, axis=-1)
-        return (d >= discs[None, :, 2]).all(axis=1)
+        d = a[:, None, :] + np.minimum(np.maximum(t, 0.0), 1.0)[..., None] * ab - c  # np.clip, less its overhead
+        return (np.sqrt((d * d).sum(axis=2)) >= discs[:, 2]).all(axis=1)  # np.linalg.norm's sums
     mid = (a + b) / 2
     half = np.linalg.norm(b - a, axis=1) / 2
     reach = float(half.max() + discs[:, 2].max())
@@ -479,7 +498,8 @@ def _clear_of(a: np.ndarray, b: np.ndarray, discs: np.ndarray) -> np.ndarray:
     i, j = i[near], j[near]
     c = discs[j, :2]
     ab = b[i] - a[i]
-    t = np.clip(((c - a[i]) * ab).sum(axis=1) / np.maximum((ab * ab).sum(axis=1), 1e-12), 0, 1)
+    t = ((c - a[i]) * ab).sum(axis=1) / np.maximum((ab * ab).sum(axis=1), 1e-12)
+    t = np.minimum(np.maximum(t, 0.0), 1.0)  # np.clip(t, 0, 1), less its overhead
     d = np.linalg.norm(a[i] + t[:, None] * ab - c, axis=1)
     clear = np.ones(len(a), dtype=bool)
     clear[i[d < discs[j, 2]]] = False
@@ -540,7 +560,9 @@ class _TargetTree:
 
     def __init__(self, graph: RouteGraph, goal: np.ndarray) -> None:
         n = len(graph.nodes)
-        self.graph, self.goal, self.g = graph, goal, n
+        # the graph keeps its trees (:meth:`RouteGraph.target_tree`): a weak reference back,
+        # so that a dropped graph is freed at once rather than by the cycle collector
+        self._graph, self.goal, self.g = weakref.ref(graph), goal, n
         corners, w = _joins(graph, goal, goal)
         # the graph's CSR matrix with the goal's joins: each corner's row ends with the goal
         # (the last node), and the goal's row follows
@@ -551,10 +573,15 @@ class _TargetTree:
         indptr[: n + 1] = base.indptr
         indptr[1: n + 1] += np.cumsum(np.bincount(c, minlength=n)).astype(np.int32)
         indptr[n + 1] = indptr[n] + len(c)
-        at = base.indptr[c + 1]
-        m = csr_matrix((np.concatenate([np.insert(base.data, at, wc), wc]),
-                        np.concatenate([np.insert(base.indices, at, n), c]).astype(np.int32), indptr),
-                       shape=(n + 1, n + 1))
+        # (what np.insert at the rows' ends gives, and the goal's row after them)
+        nnz, k = len(base.data), len(c)
+        at = base.indptr[c + 1] + np.arange(k)
+        old = np.ones(nnz + k, bool)
+        old[at] = False
+        data, indices = np.empty(nnz + 2 * k), np.empty(nnz + 2 * k, dtype=np.int32)
+        data[: nnz + k][old], data[at], data[nnz + k:] = base.data, wc, wc
+        indices[: nnz + k][old], indices[at], indices[nnz + k:] = base.indices, n, c
+        m = csr_matrix((data, indices, indptr), shape=(n + 1, n + 1))
         self.m = m
         self.keys = np.repeat(np.arange(n + 1), np.diff(m.indptr)) * (n + 2) + m.indices
         dist, pred = dijkstra(m, indices=n, return_predecessors=True)
@@ -577,7 +604,7 @@ class _TargetTree:
         """Per node, its ``(neighbour, weight)`` pairs (for the spur searches): the graph's
         lists, shared by every target, with the goal's joins appended (the goal is the last
         node, so each list stays sorted as the CSR rows are)."""
-        adj = list(self.graph._adjacency)
+        adj = list(self._graph()._adjacency)
         row = self.m.indptr[self.g], self.m.indptr[self.g + 1]
         corners, w = self.m.indices[row[0]: row[1]].tolist(), self.m.data[row[0]: row[1]].tolist()
         for c, wc in zip(corners, w, strict=True):
@@ -714,7 +741,7 @@ class RouteSearch:
         self.start = np.asarray(start, dtype=float)
         corners, w = _joins(graph, self.start, tree.goal)
         direct = _direct(graph, self.start, tree.goal)
-        if np.isfinite(direct):
+        if math.isfinite(direct):
             corners, w = np.append(corners, n), np.append(w, direct)
         # ascending: a cell's corners are, and the goal is the last node
         self.s_nodes, self.s_w = corners, np.maximum(w, 1e-12)
@@ -730,8 +757,9 @@ class RouteSearch:
         total = self.s_w + tree.dist[self.s_nodes]
         if len(total):
             first = int(total.argmin())
-            if np.isfinite(total[first]):
-                self._heap.append((float(total[first]), 0, -1, 0, "tree", int(self.s_nodes[first])))
+            best = float(total[first])
+            if math.isfinite(best):
+                self._heap.append((best, 0, -1, 0, "tree", int(self.s_nodes[first])))
 
     def _edge_weights(self, path: list[int] | np.ndarray) -> np.ndarray:
         p = np.asarray(path)
@@ -970,18 +998,20 @@ def _make_routes(searches: list[RouteSearch]) -> None:
     if not todo:
         return
     lens = np.fromiter((len(p) for _, _, p in todo), np.intp, len(todo))
-    off = np.concatenate([[0], np.cumsum(lens)])
-    flat = np.fromiter((v for _, _, p in todo for v in p), np.intp, int(off[-1]))
+    off = np.zeros(len(todo) + 1, np.intp)
+    np.cumsum(lens, out=off[1:])
+    flat = np.fromiter(chain.from_iterable(p for _, _, p in todo), np.intp, int(off[-1]))
     inner = np.ones(len(flat), bool)
     inner[off[:-1]] = inner[off[1:] - 1] = False
     xy = np.empty((len(flat), 2))
     xy[inner] = todo[0][0].graph.nodes[flat[inner]]
-    xy[off[:-1]] = [q.start for q, _, _ in todo]
-    xy[off[1:] - 1] = [q.tree.goal for q, _, _ in todo]
+    xy[off[:-1]] = np.array([q.start for q, _, _ in todo])
+    xy[off[1:] - 1] = np.array([q.tree.goal for q, _, _ in todo])
     d = xy[1:] - xy[:-1]
     leg = np.sqrt((d * d).sum(axis=1))  # a path's legs, then one across to the next path
+    total = np.add.reduce  # what ndarray.sum calls
     for (q, cost, _), lo, hi in zip(todo, off[:-1].tolist(), off[1:].tolist(), strict=True):
-        q._routes.append(Route(xy[lo:hi], float(cost), float(leg[lo: hi - 1].sum())))
+        q._routes.append(Route(xy[lo:hi], float(cost), float(total(leg[lo: hi - 1]))))
 
 
 class _SearchStack:
@@ -996,15 +1026,20 @@ class _SearchStack:
         self.position = {id(q): i for i, q in enumerate(searches)}
         self.tree_of = np.array([index[id(q.tree)] for q in searches], dtype=np.intp)
         nnz = np.cumsum([0] + [len(t.m.indices) for t in trees])
-        self.indptr = np.concatenate([np.append(t.m.indptr, t.m.indptr[-1])[:-1] + nnz[i]
-                                      for i, t in enumerate(trees)] + [nnz[-1:]])
+        # a tree's N + 2 row starts: its N + 1 rows, then the start's (empty) row
+        self.indptr = np.concatenate([t.m.indptr + nnz[i] for i, t in enumerate(trees)] + [nnz[-1:]])
         self.indices = np.concatenate([t.m.indices for t in trees])
         self.data = np.concatenate([t.m.data for t in trees])
         self.keys = np.concatenate([t.keys + i * b * b for i, t in enumerate(trees)])
-        self.dist = np.concatenate([np.append(t.dist, np.inf) for t in trees])
+        # the start's row: unreached, no parent
+        self.dist = np.full((len(trees), b), np.inf)
+        self.dist[:, :-1] = [t.dist for t in trees]
+        self.dist = self.dist.ravel()
         self.tin = np.concatenate([t.tin for t in trees])
         self.size = np.concatenate([t.size for t in trees])
-        self.parent = np.concatenate([np.append(t.parent, -9999) for t in trees])
+        self.parent = np.full((len(trees), b), -9999, dtype=np.int64)
+        self.parent[:, :-1] = [t.parent for t in trees]
+        self.parent = self.parent.ravel()
         lens = [len(q.s_nodes) for q in searches]
         self.s_ptr = np.cumsum([0] + lens)
         self.s_nodes = np.concatenate([q.s_nodes for q in searches])
@@ -1155,7 +1190,7 @@ def _batch_spurs(searches: list[RouteSearch], stack: _SearchStack) -> None:
     # so they stay in lists, sorted by (cost, counter) per search: each search's heap holds
     # only their head (:class:`_Block`), and pops them in the order a heap of all would
     group = np.searchsorted(qb, np.arange(n_q + 1))
-    sizes = np.diff(group)
+    sizes = group[1:] - group[:-1]
     counts = np.repeat(np.fromiter((q._count for q in searches), np.int64, n_q) - group[:-1], sizes) \
         + np.arange(1, len(best) + 1)
     order = np.lexsort((lbb, qb))  # stable: by counter among equal costs

@@ -273,3 +273,49 @@ def test_unique_rows_is_numpys_unique_over_rows() -> None:
         ref, ref_inverse = np.unique(a, axis=0, return_inverse=True)
         assert np.array_equal(rows, ref) and np.array_equal(inverse, ref_inverse.ravel())
         assert np.array_equal(rows[inverse], a)
+
+
+def test_a_dropped_graph_and_its_trees_are_freed_without_the_cycle_collector() -> None:
+    """The graph keeps its targets' trees and a tree refers back to it only weakly: nothing
+    of the graph is left for the cycle collector once its last user drops it."""
+    import gc
+
+    from gcs_planner.routes import RouteGraph, RouteSearch, _TargetTree, prefetch_routes
+
+    sc = load_scenario()
+    graph = build_route_graph(sc, clearance_m(sc))
+    searches = [RouteSearch(graph, v.position, t.position) for v in sc.vehicles for t in sc.targets]
+    prefetch_routes(searches, 3)
+    assert searches[0].routes(6)  # spur searches too: the trees' adjacency lists
+    gc.collect()
+    gc.disable()
+    try:
+        gc.set_debug(gc.DEBUG_SAVEALL)
+        del graph, searches
+        gc.collect()
+        left = [o for o in gc.garbage if isinstance(o, RouteGraph | _TargetTree)]
+    finally:
+        gc.set_debug(0)
+        gc.garbage.clear()
+        gc.enable()
+    assert left == []
+
+
+def test_clear_of_finds_the_same_with_every_pair_or_the_k_d_trees(monkeypatch) -> None:
+    """Whether ``_clear_of`` measures every (segment, disc) pair or only those its k-d trees
+    find close enough to touch, the same segments are clear: the graph's own segments and
+    random ones across the discs, some of them touching one."""
+    from gcs_planner import routes
+
+    sc = load_scenario("missions/dense-220.json")
+    graph = build_route_graph(sc, clearance_m(sc))
+    rng = np.random.default_rng(3)
+    (x0, y0, x1, y1) = sc.area_m
+    a = np.vstack([graph.nodes[graph.all_segments[:, 0]], rng.uniform((x0, y0), (x1, y1), (400, 2))])
+    b = np.vstack([graph.nodes[graph.all_segments[:, 1]], a[-400:] + rng.normal(0.0, 2000.0, (400, 2))])
+    found = {}
+    for pairs in (0, 1 << 30):
+        monkeypatch.setattr(routes, "_DENSE_PAIRS", pairs)
+        found[pairs] = routes._clear_of(a, b, graph.keepouts)
+    assert np.array_equal(found[0], found[1 << 30])
+    assert 0 < found[0].sum() < len(a)
