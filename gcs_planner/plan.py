@@ -190,7 +190,7 @@ _RESOLVE_REL = 1e-12
 #: Up to this many (segment, disc) pairs :meth:`Keepouts.clear_path` measures them all;
 #: beyond, only those its k-d tree finds close enough to touch (the same answer; at 4096 a
 #: path of 1000 threats' 45 discs took twice as long).
-_DENSE_PAIRS = 256
+_DENSE_PATH_PAIRS = 256
 
 
 class Keepouts:
@@ -246,7 +246,7 @@ class Keepouts:
         sample = arc & ((mid - half[:, None] < lo_area) | (mid + half[:, None] > hi_area)).any(axis=1)
         if self.tree is not None:
             c, r = self.discs[:, :2], self.discs[:, 2]
-            if len(half) * len(c) <= _DENSE_PAIRS:  # few pairs: every (segment, disc), broadcast
+            if len(half) * len(c) <= _DENSE_PATH_PAIRS:  # few pairs: every (segment, disc), broadcast
                 a = starts[line][:, None, :]
                 ab = ends[line][:, None, :] - a
                 t = ((c - a) * ab).sum(axis=2) / np.maximum((ab**2).sum(axis=2), 1e-300)

@@ -61,7 +61,7 @@ _BLOCK = 1 << 15
 #: Up to this many (segment, disc) pairs :func:`_clear_of` measures them all; beyond, only
 #: those its k-d trees find close enough to touch (the same answer; the two take as long at
 #: about 800 pairs, and at 4096 the k-d trees took half the time).
-_DENSE_PAIRS = 1 << 10
+_DENSE_EDGE_PAIRS = 1 << 10
 
 
 @dataclass(frozen=True)
@@ -483,7 +483,7 @@ def _clear_of(a: np.ndarray, b: np.ndarray, discs: np.ndarray) -> np.ndarray:
     """
     if len(discs) == 0 or len(a) == 0:
         return np.ones(len(a), dtype=bool)
-    if len(a) * len(discs) <= _DENSE_PAIRS:  # few pairs: measure them all
+    if len(a) * len(discs) <= _DENSE_EDGE_PAIRS:  # few pairs: measure them all
         c = discs[None, :, :2]
         ab = (b - a)[:, None, :]
         t = ((c - a[:, None, :]) * ab).sum(axis=2) / np.maximum((ab * ab).sum(axis=2), 1e-12)

@@ -235,7 +235,7 @@ def test_clear_path_finds_the_same_with_every_pair_or_the_k_d_trees(monkeypatch)
         paths.append(Path(pts[:-1], np.arctan2(d[:, 1], d[:, 0]), np.hypot(d[:, 0], d[:, 1]), np.zeros(n)))
     found = {}
     for pairs in (0, 1 << 30):
-        monkeypatch.setattr(plan_module, "_DENSE_PAIRS", pairs)
+        monkeypatch.setattr(plan_module, "_DENSE_PATH_PAIRS", pairs)
         found[pairs] = [keepouts.clear_path(p) for p in paths]
     assert found[0] == found[1 << 30]
     assert 0 < sum(found[0]) < len(paths)

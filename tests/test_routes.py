@@ -315,7 +315,7 @@ def test_clear_of_finds_the_same_with_every_pair_or_the_k_d_trees(monkeypatch) -
     b = np.vstack([graph.nodes[graph.all_segments[:, 1]], a[-400:] + rng.normal(0.0, 2000.0, (400, 2))])
     found = {}
     for pairs in (0, 1 << 30):
-        monkeypatch.setattr(routes, "_DENSE_PAIRS", pairs)
+        monkeypatch.setattr(routes, "_DENSE_EDGE_PAIRS", pairs)
         found[pairs] = routes._clear_of(a, b, graph.keepouts)
     assert np.array_equal(found[0], found[1 << 30])
     assert 0 < found[0].sum() < len(a)
