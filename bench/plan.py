@@ -49,6 +49,22 @@ THREAT_ROWS = [(22, 4, 2, 2), (100, 4, 2, 2), (400, 4, 2, 2), (1000, 4, 2, 2), (
 TEAM_ROWS = [(1000, 4, 2, 2), (1000, 8, 4, 2), (1000, 16, 8, 2), (1000, 32, 16, 2), (1000, 64, 16, 4)]
 
 
+def machine_speed_s() -> float:
+    """CPU time of a 10M-step pure-Python loop, median of 3: how fast the machine is now (on
+    this shared development machine it ranged 0.83-1.6 s over a day, with nothing else running)."""
+    def loop() -> None:
+        i = 0
+        while i < 10_000_000:
+            i += 1
+
+    times = []
+    for _ in range(3):
+        c0 = time.process_time()
+        loop()
+        times.append(time.process_time() - c0)
+    return statistics.median(times)
+
+
 def median_s(fn, repeats: int) -> float:
     times = []
     for _ in range(repeats):
@@ -84,7 +100,8 @@ def bundled(args: argparse.Namespace) -> None:
     print(f"solver {args.solver}, medians of {args.repeats} runs ({args.core_repeats} of the in-process core), "
           "the package's bytecode compiled; "
           f"baselines: bare interpreter start {bare * 1e3:.0f} ms, the import floor "
-          f"(python -c '{IMPORT_FLOOR}') {floor * 1e3:.0f} ms, {floor_cpu * 1e3:.0f} ms of CPU\n")
+          f"(python -c '{IMPORT_FLOOR}') {floor * 1e3:.0f} ms, {floor_cpu * 1e3:.0f} ms of CPU; "
+          f"a 10M-step Python loop {machine_speed_s():.2f} s of CPU\n")
     print("| scenario | threats | vehicles x targets | routes (ms) | assignment (ms) | core total (ms) "
           "| core CPU (ms) | CLI process (ms) | CLI CPU (ms) | CLI / bare start | CLI less the import floor (ms) "
           "| CLI CPU less the floor's (ms) |")
@@ -147,7 +164,8 @@ def scaling(args: argparse.Namespace) -> None:
     bare = median_s(lambda: subprocess.run([sys.executable, "-c", "import numpy, scipy.sparse"],
                                            check=True, capture_output=True), 3)
     print(f"solver {args.solver}; medians over {args.repeats} seeded scenarios per row; every row in "
-          f"a fresh process (a bare interpreter with numpy and scipy.sparse starts in {bare * 1e3:.0f} ms)\n")
+          f"a fresh process (a bare interpreter with numpy and scipy.sparse starts in {bare * 1e3:.0f} ms; "
+          f"a 10M-step Python loop takes {machine_speed_s():.2f} s of CPU)\n")
     head = ("| threats | vehicles x targets (per target) | " + " | ".join(f"{s} (ms)" for s in STAGES)
             + " | core CPU (ms) | peak memory (MB) |")
     print(head)
