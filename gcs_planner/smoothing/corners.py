@@ -289,9 +289,11 @@ def _root1(b: float, radius: float, hi: float, g: float) -> tuple[float, float]:
     r4 = 4.0 * radius * radius
     sqrt, atan2 = math.sqrt, math.atan2
 
-    def excess(d: float) -> float:
-        hr = min(d * sa, radius) + radius
-        s = sqrt(max(r4 - hr * hr, 0.0))
+    def excess(d: float) -> float:  # (min and max spelt out: the builtins' calls cost more)
+        h = d * sa
+        hr = (radius if radius < h else h) + radius
+        q = r4 - hr * hr
+        s = sqrt(0.0 if q < 0.0 else q)
         return radius * (b + 4.0 * atan2(s, hr)) - 2.0 * (d * ca + s)
 
     bracket = None
@@ -322,9 +324,12 @@ def _illinois1(excess: Callable[[float], float], radius: float, a: float, c: flo
     ``excess`` is its excess in ``d`` (:func:`_root1`)."""
     x = a
     side = 0.0
+    tol = 1e-13 * radius
     for _ in range(100):
         prev = x
-        x = min(max((a * fc - c * fa) / (fc - fa), a), c)
+        x = (a * fc - c * fa) / (fc - fa)
+        x = a if a > x else x  # min(max(x, a), c), spelt out
+        x = c if c < x else x
         fx = excess(x)
         if fx > 0.0:  # the root lies above x: x becomes the lower end
             if side == 1.0:
@@ -334,7 +339,7 @@ def _illinois1(excess: Callable[[float], float], radius: float, a: float, c: flo
             if side == -1.0:
                 fa *= 0.5
             c, fc, side = x, fx, -1.0
-        if c - a <= 1e-13 * radius or abs(x - prev) <= 1e-14 * max(x, radius):
+        if c - a <= tol or abs(x - prev) <= 1e-14 * (radius if radius > x else x):
             break
     return x
 
