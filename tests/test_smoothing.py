@@ -486,6 +486,29 @@ def test_few_corners_build_in_scalar_maths_as_the_vectorised_builder(case):
         assert np.array_equal(a, b)
 
 
+@SETTINGS
+@given(routes())
+def test_few_corners_found_in_scalar_maths_as_the_vectorised_corners(case):
+    """Up to ``_SCALAR_CORNERS`` corners, their turn angles, sides, largest ``d`` and roots
+    are found in scalar maths: bit for bit what the vectorised code gives."""
+    from gcs_planner.smoothing import corners as cm
+
+    w, radius = case
+    legs = np.diff(w, axis=0)
+    lens = np.linalg.norm(legs, axis=1)
+    assume((lens > 1e-6 * radius).all())
+    u = legs / lens[:, None]
+    assume(0 < len(u) - 1 <= cm._SCALAR_CORNERS)
+    one = cm._corners(u, radius)
+    old, cm._SCALAR_CORNERS = cm._SCALAR_CORNERS, -1
+    try:
+        many = cm._corners(u, radius)
+    finally:
+        cm._SCALAR_CORNERS = old
+    for name in ("beta", "sign", "d_max", "d_root", "foot_root"):
+        assert np.array_equal(getattr(one, name), getattr(many, name)), name
+
+
 def test_path_accessors_arc_lengths_turned_locate_and_without_empty():
     p = Path(starts=np.array([[0.0, 0.0], [0.0, 0.0], [100.0, 0.0], [100.0, 0.0]]),
              headings=np.array([0.0, 0.0, 0.0, 0.0]), lengths=np.array([0.0, 100.0, 50.0, 0.0]),

@@ -115,7 +115,7 @@ def _bracketed_root(f: Callable[[float], float], a: float, b: float, xtol: float
 def _d_max(beta: float, radius: float) -> float:
     """Largest useful middle-centre distance: the inscribed circle's, ``R / sin α``."""
     sa = math.sin(0.5 * (math.pi - beta))
-    return radius / sa if sa > radius / (_D_GRID_MAX * radius) else _D_GRID_MAX * radius
+    return radius / sa if sa > 1.0 / _D_GRID_MAX else _D_GRID_MAX * radius
 
 
 def _root_d(beta: float, radius: float) -> float:
@@ -263,16 +263,28 @@ def _corners(u: np.ndarray, radius: float) -> _Corners:
     the whole ``[R, d_max]`` where that bracket misses it) and found by regula falsi with
     the Illinois step (:func:`_illinois1`, one corner at a time in scalar maths).
     """
-    u1, u2 = u[:-1], u[1:]
-    cross = u1[:, 0] * u2[:, 1] - u1[:, 1] * u2[:, 0]
-    dot = np.minimum(np.maximum((u1 * u2).sum(axis=1), -1.0), 1.0)  # (np.clip's overhead)
-    beta = np.arctan2(np.abs(cross), dot)
-    sign = np.where(cross >= 0.0, 1.0, -1.0)
-    d_max = _d_max_of(beta, radius)
+    if len(u) - 1 > _SCALAR_CORNERS:
+        u1, u2 = u[:-1], u[1:]
+        cross = u1[:, 0] * u2[:, 1] - u1[:, 1] * u2[:, 0]
+        dot = np.minimum(np.maximum((u1 * u2).sum(axis=1), -1.0), 1.0)  # (np.clip's overhead)
+        beta = np.arctan2(np.abs(cross), dot)
+        sign = np.where(cross >= 0.0, 1.0, -1.0)
+        d_max = _d_max_of(beta, radius)
+        betas, d_maxs = beta.tolist(), d_max.tolist()
+    else:  # the same arithmetic in scalar maths (numpy's arctan2, which math's differs from)
+        ul = u.tolist()
+        pairs = list(zip(ul[:-1], ul[1:], strict=True))
+        cross = [x1 * y2 - y1 * x2 for (x1, y1), (x2, y2) in pairs]
+        dot = [min(max(x1 * x2 + y1 * y2, -1.0), 1.0) for (x1, y1), (x2, y2) in pairs]
+        beta = np.arctan2(np.abs(cross), dot)
+        sign = np.array([1.0 if c >= 0.0 else -1.0 for c in cross])
+        betas = beta.tolist()
+        d_maxs = [_d_max(b, radius) for b in betas]
+        d_max = np.array(d_maxs)
     guess = (radius * np.interp(beta, *_root_table())).tolist()
     root, foot_root = [], []
     # roots of the excess in [R, d_max] (decreasing in d), as _root_d
-    for b, hi, g in zip(beta.tolist(), d_max.tolist(), guess, strict=True):
+    for b, hi, g in zip(betas, d_maxs, guess, strict=True):
         d, foot = _root1(b, radius, hi, g)
         root.append(d)
         foot_root.append(foot)
@@ -593,29 +605,32 @@ def _build1(w: np.ndarray, corners: _Corners, radius: float, u: np.ndarray, lens
     sin, cos = math.sin, math.cos
     wl, ul, lens, th = w.tolist(), u.tolist(), lens.tolist(), th.tolist()
     feet = [0.0, *foot.tolist(), 0.0]
+    signs, betas, phis = corners.sign.tolist(), corners.beta.tolist(), phi.tolist()
+    last = len(lens) - 1
     starts, headings, lengths, curvatures = [], [], [], []
     for j, ((x, y), (ux, uy), length, heading) in enumerate(zip(wl[:-1], ul, lens, th, strict=True)):
-        f = feet[j]
-        starts.append((x + f * ux, y + f * uy))
-        headings.append(heading)
-        lengths.append(max(0.0, length - f - feet[j + 1]))
-        curvatures.append(0.0)
-        if j == len(lens) - 1:
+        f, f_next = feet[j], feet[j + 1]
+        lengths.append(max(0.0, length - f - f_next))
+        if j == last:
+            starts.append((x + f * ux, y + f * uy))
+            headings.append(heading)
+            curvatures.append(0.0)
             break
-        sg, beta, p = float(corners.sign[j]), float(corners.beta[j]), phi[j]
-        f = feet[j + 1]
-        qx, qy = wl[j + 1][0] - f * ux, wl[j + 1][1] - f * uy
-        arcs = ((heading, radius * p, -sg / radius),
-                (heading - sg * p, radius * (beta + 2.0 * p), sg / radius),
-                (heading + sg * (beta + p), radius * p, -sg / radius))
-        for m, (h0, arc_len, k) in enumerate(arcs):
-            starts.append((qx, qy))
-            headings.append(h0)
-            lengths.append(arc_len)
-            curvatures.append(k)
-            if m < 2:  # the arc's end (segment_points' arithmetic)
-                th_end = h0 + k * arc_len
-                qx, qy = qx + (sin(th_end) - sin(h0)) / k, qy + (cos(h0) - cos(th_end)) / k
+        # the leg's straight piece, then the corner's three arcs (out, middle, out), each
+        # starting where the one before ends (segment_points' arithmetic)
+        sg, beta, p = signs[j], betas[j], phis[j]
+        k_out, k_mid = -sg / radius, sg / radius
+        h2, h3 = heading - sg * p, heading + sg * (beta + p)
+        len_out, len_mid = radius * p, radius * (beta + 2.0 * p)
+        qx, qy = wl[j + 1][0] - f_next * ux, wl[j + 1][1] - f_next * uy
+        th_end = heading + k_out * len_out
+        q2x, q2y = qx + (sin(th_end) - sin(heading)) / k_out, qy + (cos(heading) - cos(th_end)) / k_out
+        th_end = h2 + k_mid * len_mid
+        q3x, q3y = q2x + (sin(th_end) - sin(h2)) / k_mid, q2y + (cos(h2) - cos(th_end)) / k_mid
+        starts.extend(((x + f * ux, y + f * uy), (qx, qy), (q2x, q2y), (q3x, q3y)))
+        headings.extend((heading, heading, h2, h3))
+        lengths.extend((len_out, len_mid, len_out))
+        curvatures.extend((0.0, k_out, k_mid, k_out))
     return Path(np.array(starts), np.array(headings), np.array(lengths), np.array(curvatures))
 
 
