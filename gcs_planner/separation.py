@@ -589,8 +589,8 @@ def fan_courses(inbound_rad: np.ndarray) -> np.ndarray | None:
     if m < 2:
         return None
     step = math.radians(FAN_STEP_DEG)
-    diff = np.abs(np.angle(np.exp(1j * (th[:, None] - th[None, :]))))
-    if diff[_upper_pairs(m)].min() >= step * (1 - 1e-9):
+    ths = th.tolist()  # (a few members: the pairs' angles in scalar maths)
+    if min(abs(math.remainder(a - b, 2.0 * math.pi)) for i, a in enumerate(ths) for b in ths[i + 1:]) >= step * (1 - 1e-9):
         return None
     mean = float(np.angle(np.exp(1j * th).sum()))
     rel = np.angle(np.exp(1j * (th - mean)))
@@ -603,14 +603,38 @@ def fanned_waypoints(waypoints: np.ndarray, course_rad: float, radius_m: float) 
     """The route with its last leg entering the target on ``course_rad`` from a fix
     ``radius_m`` out; waypoints within ``2 radius_m`` of the target give way to the fix
     (``None`` if the start itself is that close)."""
-    w = np.asarray(waypoints, dtype=float)
-    target = w[-1]
-    keep = planar_norm(w[:-1] - target) > 2.0 * radius_m
-    if not keep[0]:
+    *route, (tx, ty) = np.asarray(waypoints, dtype=float).tolist()  # (a few: scalar maths)
+    head = []
+    for x, y in route:
+        dx, dy = x - tx, y - ty
+        if not math.sqrt(dx * dx + dy * dy) > 2.0 * radius_m:
+            break
+        head.append((x, y))
+    if not head:
         return None
-    head = w[:-1][: int(np.argmin(keep)) if not keep.all() else len(keep)]
-    fix = target - radius_m * np.array([math.cos(course_rad), math.sin(course_rad)])
-    return np.vstack([head, fix, target])
+    return np.array([*head, (tx - radius_m * math.cos(course_rad), ty - radius_m * math.sin(course_rad)),
+                     (tx, ty)])
+
+
+def _longest_piece_on(path: Path, a: Sequence[float], u: Sequence[float], leg_m: float) -> int | None:
+    """The longest straight piece of ``path`` (the first of those as long) that lies on the
+    leg from ``a`` along the unit ``u`` for ``leg_m`` and runs its way; ``None`` if none
+    does. (In scalar maths: a path has a few dozen segments, a few of them straight.)"""
+    ux, uy = u
+    ax, ay = a
+    course = math.atan2(uy, ux)
+    off_line = 1e-6 * max(1.0, leg_m)
+    best, best_len = None, -1.0
+    for i, ((x, y), h, length, c) in enumerate(zip(path.starts.tolist(), path.headings.tolist(),
+                                                   path.lengths.tolist(), path.curvatures.tolist(), strict=True)):
+        if c != 0.0 or not length > 0.0 or length <= best_len:
+            continue
+        rx, ry = x - ax, y - ay
+        along = rx * ux + ry * uy
+        if (abs(rx * uy - ry * ux) < off_line and abs(math.remainder(h - course, 2.0 * math.pi)) < 1e-9
+                and along >= -1e-6 and along + length <= leg_m + 1e-6):
+            best, best_len = i, length
+    return best
 
 
 def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radius_m: float) -> tuple[Path, Path]:
@@ -627,16 +651,10 @@ def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radiu
     if k >= 1:
         a, b = fanned[k - 1], fanned[k]
         leg = b - a
-        leg_m = np.linalg.norm(leg)
+        leg_m = float(np.linalg.norm(leg))
         u = leg / leg_m
-        rel = original.starts - a
-        on_line = (np.abs(rel[:, 0] * u[1] - rel[:, 1] * u[0]) < 1e-6 * max(1.0, leg_m))
-        along = rel @ u
-        heading = np.abs(np.angle(np.exp(1j * (original.headings - math.atan2(u[1], u[0])))))
-        ok = ((original.curvatures == 0) & (original.lengths > 0) & on_line & (heading < 1e-9)
-              & (along >= -1e-6) & (along + original.lengths <= leg_m + 1e-6))
-        i = int(np.argmax(np.where(ok, original.lengths, -1.0)))
-        if ok[i]:
+        i = _longest_piece_on(original, a.tolist(), u.tolist(), leg_m)
+        if i is not None:
             half = 0.5 * float(original.lengths[i])
             pivot = original.starts[i] + half * u
             # the head is the original only if it is as long as the route up to the pivot
@@ -645,7 +663,7 @@ def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radiu
             head = math.fsum(original.lengths[:i].tolist()) + half
             head_route = float(planar_norm(fanned[1:k] - fanned[:k - 1]).sum() + np.linalg.norm(pivot - fanned[k - 1]))
             ok_head = abs(head - head_route) <= 1e-6 * max(head_route, radius_m)
-        if ok[i] and ok_head:
+        if i is not None and ok_head:
             tail = smooth(np.vstack([pivot, fanned[k:]]), radius_m)
             expect = float(np.linalg.norm(fanned[k] - pivot) + planar_norm(fanned[k + 1:] - fanned[k:-1]).sum())
             # (np.allclose's test, without its overhead)
