@@ -862,7 +862,8 @@ def separate(
                                     sep.max_layers, allow_conflicts)
     altitudes = {tr.vehicle_id: scenario.altitude_m + int(lay) * sep.layer_step_m
                  for tr, lay in zip(trajs, layer.tolist(), strict=True)}
-    trajs = [replace(tr, altitude_m=altitudes[tr.vehicle_id]) for tr in trajs]
+    trajs = [Trajectory(tr.vehicle_id, tr.path, tr.speed_mps, altitudes[tr.vehicle_id], tr.loiter_radius_m)
+             for tr in trajs]
     rep = report(trajs, sep, ca, fans=tuple(fans))
     if failed is not None and not allow_conflicts:
         a, b = trajs[failed[0]].vehicle_id, trajs[failed[1]].vehicle_id

@@ -139,7 +139,8 @@ class Path:
     def min_turn_radius_m(self) -> float:
         """Smallest turn radius of any segment of non-zero length (inf for a straight path)."""
         k = np.abs(self.curvatures[self.lengths > 0])
-        return float(1.0 / k.max()) if k.size and k.max() > 0 else math.inf
+        k_max = float(k.max()) if k.size else 0.0
+        return 1.0 / k_max if k_max > 0 else math.inf
 
     @cached_property
     def _cum(self) -> np.ndarray:
@@ -163,7 +164,8 @@ class Path:
         """The segment holding each arc length ``s`` (clipped to the path) and how far into it."""
         cum = self._cum
         s = np.minimum(np.maximum(np.asarray(s, dtype=float), 0.0), cum[-1])
-        i = np.minimum(np.maximum(np.searchsorted(cum, s, side="right") - 1, 0), len(self.lengths) - 1)
+        # the last segment starting at or before s (cum[0] = 0 <= s; s = cum[-1] is in the last)
+        i = cum[1:-1].searchsorted(s, side="right")
         return i, np.minimum(s - cum[i], self.lengths[i])
 
     def point_at(self, s: np.ndarray | float) -> np.ndarray:
