@@ -648,34 +648,35 @@ def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radiu
     first: it needs no smoothing). Otherwise the whole fanned route is smoothed and to be checked.
     """
     k = len(fanned) - 3  # index of the last head waypoint
-    if k >= 1:
+    if k >= 1:  # (a few points: in scalar maths, numpy's arithmetic where it makes the path)
         a, b = fanned[k - 1], fanned[k]
         leg = b - a
         leg_m = float(np.linalg.norm(leg))
-        u = leg / leg_m
-        i = _longest_piece_on(original, a.tolist(), u.tolist(), leg_m)
+        ux, uy = (leg / leg_m).tolist()
+        i = _longest_piece_on(original, a.tolist(), (ux, uy), leg_m)
         if i is not None:
             half = 0.5 * float(original.lengths[i])
-            pivot = original.starts[i] + half * u
+            sx, sy = original.starts[i].tolist()
+            pivot = (sx + half * ux, sy + half * uy)
             # the head is the original only if it is as long as the route up to the pivot
             # (not so where the original made up a length mismatch before the pivot): known
             # before the tail is smoothed
             head = math.fsum(original.lengths[:i].tolist()) + half
-            head_route = float(planar_norm(fanned[1:k] - fanned[:k - 1]).sum() + np.linalg.norm(pivot - fanned[k - 1]))
-            ok_head = abs(head - head_route) <= 1e-6 * max(head_route, radius_m)
-        if i is not None and ok_head:
-            tail = smooth(np.vstack([pivot, fanned[k:]]), radius_m)
-            expect = float(np.linalg.norm(fanned[k] - pivot) + planar_norm(fanned[k + 1:] - fanned[k:-1]).sum())
-            # (np.allclose's test, without its overhead)
-            if ((np.abs(tail.starts[0] - pivot) <= 1e-6 + 1e-5 * np.abs(pivot)).all()
-                    and abs(tail.length_m - expect) <= 1e-6 * expect
-                    and abs(math.remainder(float(tail.headings[0]) - float(original.headings[i]), 2 * math.pi)) < 1e-9):
-                return Path(
-                    starts=np.vstack([original.starts[:i + 1], tail.starts]),
-                    headings=np.concatenate([original.headings[:i + 1], tail.headings]),
-                    lengths=np.concatenate([original.lengths[:i], [half], tail.lengths]),
-                    curvatures=np.concatenate([original.curvatures[:i + 1], tail.curvatures]),
-                ), tail
+            head_route = float(planar_norm(fanned[1:k] - fanned[:k - 1]).sum()) + math.dist(pivot, a.tolist())
+            if abs(head - head_route) <= 1e-6 * max(head_route, radius_m):
+                tail = smooth(np.array([pivot, *fanned[k:].tolist()]), radius_m)
+                expect = math.dist(b.tolist(), pivot) + float(planar_norm(fanned[k + 1:] - fanned[k:-1]).sum())
+                (tx, ty), (px, py) = tail.starts[0].tolist(), pivot
+                # (np.allclose's test)
+                if (abs(tx - px) <= 1e-6 + 1e-5 * abs(px) and abs(ty - py) <= 1e-6 + 1e-5 * abs(py)
+                        and abs(tail.length_m - expect) <= 1e-6 * expect
+                        and abs(math.remainder(float(tail.headings[0]) - float(original.headings[i]), 2 * math.pi)) < 1e-9):
+                    return Path(
+                        starts=np.concatenate([original.starts[:i + 1], tail.starts]),
+                        headings=np.concatenate([original.headings[:i + 1], tail.headings]),
+                        lengths=np.concatenate([original.lengths[:i], [half], tail.lengths]),
+                        curvatures=np.concatenate([original.curvatures[:i + 1], tail.curvatures]),
+                    ), tail
     path = smooth(fanned, radius_m)
     return path, path
 
