@@ -198,7 +198,7 @@ def _block_ends(trajectories: Sequence[Trajectory], edges_s: np.ndarray) -> tupl
     inside = (edges_s[None, :-1] < arrival - 1e-9) & (edges_s[None, 1:] > arrival + 1e-9)
     straight = over | ((first == last) & (curvature[first] == 0.0) & ~inside)
     # it stops in the block: the bound of _stray_share does not hold
-    turn = np.where(inside, math.inf, np.diff(turned, axis=1))
+    turn = np.where(inside, math.inf, turned[:, 1:] - turned[:, :-1])
     return xy, straight, turn
 
 
@@ -289,21 +289,22 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     exact_val = np.where(both, np.minimum(lin_val, end_val), np.inf)
     # true values at every block's start sample, for the pairs' upper bounds
     start_val = np.maximum(planar_norm(r0) - s_start[iu] - s_start[ju], 0.0)
-    best_b = np.argmin(np.minimum(exact_val, start_val), axis=1)
+    known = np.minimum(exact_val, start_val)
+    best_b = known.argmin(axis=1)
     rows = np.arange(len(pairs))
-    upper = np.minimum(exact_val, start_val)[rows, best_b]
+    upper = known[rows, best_b]
     # two lower bounds: the coarse one (v D / 2) picks the blocks evaluated below
     # ``exact_below_m`` (so which pairs are exact, and the values of those that are not, are
     # the coarse bound's), the finer one (:func:`_stray_share`) drops among them the blocks
     # that cannot beat the pair's best sample
-    flown = speed[:, None] * np.diff(edges)[None, :]  # (N, B): v D
+    flown = speed[:, None] * (edges[1:] - edges[:-1])[None, :]  # (N, B): v D
     dev = np.where(straight, 0.0, 0.5 * flown)
     fine_dev = np.where(straight, 0.0, flown * _stray_share(turn))
     lower = d_lin - dev[iu] - dev[ju] - s_end[iu] - s_end[ju]
     curved = ~both & (lower <= upper[:, None] + 1e-9)
     beatable = d_lin - fine_dev[iu] - fine_dev[ju] - s_end[iu] - s_end[ju] <= upper[:, None] + 1e-9
     sel_p, sel_b = np.nonzero(curved & beatable & (lower <= exact_below_m + 1e-9))
-    exact = ~np.any(curved & (lower > exact_below_m + 1e-9), axis=1)
+    exact = ~(curved & (lower > exact_below_m + 1e-9)).any(axis=1)
     # the best value so far: exact straight blocks, else a block start sample
     h = upper.copy()
     bt = np.where(np.isfinite(exact_val[rows, best_b]) & (exact_val[rows, best_b] <= start_val[rows, best_b]),
@@ -336,7 +337,7 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
         loiter = ((t0 >= arrival[i, None] - 1e-9) * rho[i, None]
                   + (t0 >= arrival[j, None] - 1e-9) * rho[j, None])
         dist = np.maximum(dist - loiter, 0.0)
-        best = np.argmin(dist, axis=1)
+        best = dist.argmin(axis=1)
         srow = np.arange(len(p))
         val = dist[srow, best]
         # per pair, the smallest over its selected blocks
