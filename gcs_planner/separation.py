@@ -278,17 +278,19 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     xy_e, straight, turn = _block_ends(trajectories, edges)  # (N, B+1, 2), (N, B), (N, B)
     s_start = slack_at(edges[:-1])  # (N, B): loitering through the whole block
     s_end = slack_at(edges[1:])  # (N, B): loitering by its end (the bound's side)
-    r0 = xy_e[iu, :-1] - xy_e[ju, :-1]  # (P, B, 2)
-    r1 = xy_e[iu, 1:] - xy_e[ju, 1:]
+    r = xy_e[iu] - xy_e[ju]  # (P, B+1, 2) at the edges
+    r0, r1 = r[:, :-1], r[:, 1:]  # at each block's start and end
     d_lin, tau_lin = _segment_closest(r0, r1)  # (P, B)
     both = straight[iu] & straight[ju]
+    gap = planar_norm(r)
+    s_start_i, s_start_j, s_end_i, s_end_j = s_start[iu], s_start[ju], s_end[iu], s_end[ju]
     # (and the end sample, where one may just have arrived: the next step's start)
-    end_val = np.maximum(planar_norm(r1) - s_end[iu] - s_end[ju], 0.0)
-    lin_val = np.maximum(d_lin - s_start[iu] - s_start[ju], 0.0)
+    end_val = np.maximum(gap[:, 1:] - s_end_i - s_end_j, 0.0)
+    lin_val = np.maximum(d_lin - s_start_i - s_start_j, 0.0)
     tau_lin = np.where(end_val < lin_val, 1.0, tau_lin)
     exact_val = np.where(both, np.minimum(lin_val, end_val), np.inf)
     # true values at every block's start sample, for the pairs' upper bounds
-    start_val = np.maximum(planar_norm(r0) - s_start[iu] - s_start[ju], 0.0)
+    start_val = np.maximum(gap[:, :-1] - s_start_i - s_start_j, 0.0)
     known = np.minimum(exact_val, start_val)
     best_b = known.argmin(axis=1)
     rows = np.arange(len(pairs))
@@ -300,9 +302,9 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     flown = speed[:, None] * (edges[1:] - edges[:-1])[None, :]  # (N, B): v D
     dev = np.where(straight, 0.0, 0.5 * flown)
     fine_dev = np.where(straight, 0.0, flown * _stray_share(turn))
-    lower = d_lin - dev[iu] - dev[ju] - s_end[iu] - s_end[ju]
+    lower = d_lin - dev[iu] - dev[ju] - s_end_i - s_end_j
     curved = ~both & (lower <= upper[:, None] + 1e-9)
-    beatable = d_lin - fine_dev[iu] - fine_dev[ju] - s_end[iu] - s_end[ju] <= upper[:, None] + 1e-9
+    beatable = d_lin - fine_dev[iu] - fine_dev[ju] - s_end_i - s_end_j <= upper[:, None] + 1e-9
     sel_p, sel_b = np.nonzero(curved & beatable & (lower <= exact_below_m + 1e-9))
     exact = ~(curved & (lower > exact_below_m + 1e-9)).any(axis=1)
     # the best value so far: exact straight blocks, else a block start sample
