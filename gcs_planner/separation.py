@@ -198,7 +198,7 @@ def _block_ends(trajectories: Sequence[Trajectory], edges_s: np.ndarray) -> tupl
     inside = (edges_s[None, :-1] < arrival - 1e-9) & (edges_s[None, 1:] > arrival + 1e-9)
     straight = over | ((first == last) & (curvature[first] == 0.0) & ~inside)
     # it stops in the block: the bound of _stray_share does not hold
-    turn = np.where(inside, math.inf, np.diff(turned, axis=1))
+    turn = np.where(inside, math.inf, turned[:, 1:] - turned[:, :-1])
     return xy, straight, turn
 
 
@@ -278,32 +278,35 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     xy_e, straight, turn = _block_ends(trajectories, edges)  # (N, B+1, 2), (N, B), (N, B)
     s_start = slack_at(edges[:-1])  # (N, B): loitering through the whole block
     s_end = slack_at(edges[1:])  # (N, B): loitering by its end (the bound's side)
-    r0 = xy_e[iu, :-1] - xy_e[ju, :-1]  # (P, B, 2)
-    r1 = xy_e[iu, 1:] - xy_e[ju, 1:]
+    r = xy_e[iu] - xy_e[ju]  # (P, B+1, 2) at the edges
+    r0, r1 = r[:, :-1], r[:, 1:]  # at each block's start and end
     d_lin, tau_lin = _segment_closest(r0, r1)  # (P, B)
     both = straight[iu] & straight[ju]
+    gap = planar_norm(r)
+    s_start_i, s_start_j, s_end_i, s_end_j = s_start[iu], s_start[ju], s_end[iu], s_end[ju]
     # (and the end sample, where one may just have arrived: the next step's start)
-    end_val = np.maximum(planar_norm(r1) - s_end[iu] - s_end[ju], 0.0)
-    lin_val = np.maximum(d_lin - s_start[iu] - s_start[ju], 0.0)
+    end_val = np.maximum(gap[:, 1:] - s_end_i - s_end_j, 0.0)
+    lin_val = np.maximum(d_lin - s_start_i - s_start_j, 0.0)
     tau_lin = np.where(end_val < lin_val, 1.0, tau_lin)
     exact_val = np.where(both, np.minimum(lin_val, end_val), np.inf)
     # true values at every block's start sample, for the pairs' upper bounds
-    start_val = np.maximum(planar_norm(r0) - s_start[iu] - s_start[ju], 0.0)
-    best_b = np.argmin(np.minimum(exact_val, start_val), axis=1)
+    start_val = np.maximum(gap[:, :-1] - s_start_i - s_start_j, 0.0)
+    known = np.minimum(exact_val, start_val)
+    best_b = known.argmin(axis=1)
     rows = np.arange(len(pairs))
-    upper = np.minimum(exact_val, start_val)[rows, best_b]
+    upper = known[rows, best_b]
     # two lower bounds: the coarse one (v D / 2) picks the blocks evaluated below
     # ``exact_below_m`` (so which pairs are exact, and the values of those that are not, are
     # the coarse bound's), the finer one (:func:`_stray_share`) drops among them the blocks
     # that cannot beat the pair's best sample
-    flown = speed[:, None] * np.diff(edges)[None, :]  # (N, B): v D
+    flown = speed[:, None] * (edges[1:] - edges[:-1])[None, :]  # (N, B): v D
     dev = np.where(straight, 0.0, 0.5 * flown)
     fine_dev = np.where(straight, 0.0, flown * _stray_share(turn))
-    lower = d_lin - dev[iu] - dev[ju] - s_end[iu] - s_end[ju]
+    lower = d_lin - dev[iu] - dev[ju] - s_end_i - s_end_j
     curved = ~both & (lower <= upper[:, None] + 1e-9)
-    beatable = d_lin - fine_dev[iu] - fine_dev[ju] - s_end[iu] - s_end[ju] <= upper[:, None] + 1e-9
+    beatable = d_lin - fine_dev[iu] - fine_dev[ju] - s_end_i - s_end_j <= upper[:, None] + 1e-9
     sel_p, sel_b = np.nonzero(curved & beatable & (lower <= exact_below_m + 1e-9))
-    exact = ~np.any(curved & (lower > exact_below_m + 1e-9), axis=1)
+    exact = ~(curved & (lower > exact_below_m + 1e-9)).any(axis=1)
     # the best value so far: exact straight blocks, else a block start sample
     h = upper.copy()
     bt = np.where(np.isfinite(exact_val[rows, best_b]) & (exact_val[rows, best_b] <= start_val[rows, best_b]),
@@ -336,7 +339,7 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
         loiter = ((t0 >= arrival[i, None] - 1e-9) * rho[i, None]
                   + (t0 >= arrival[j, None] - 1e-9) * rho[j, None])
         dist = np.maximum(dist - loiter, 0.0)
-        best = np.argmin(dist, axis=1)
+        best = dist.argmin(axis=1)
         srow = np.arange(len(p))
         val = dist[srow, best]
         # per pair, the smallest over its selected blocks
@@ -589,8 +592,8 @@ def fan_courses(inbound_rad: np.ndarray) -> np.ndarray | None:
     if m < 2:
         return None
     step = math.radians(FAN_STEP_DEG)
-    diff = np.abs(np.angle(np.exp(1j * (th[:, None] - th[None, :]))))
-    if diff[_upper_pairs(m)].min() >= step * (1 - 1e-9):
+    ths = th.tolist()  # (a few members: the pairs' angles in scalar maths)
+    if min(abs(math.remainder(a - b, 2.0 * math.pi)) for i, a in enumerate(ths) for b in ths[i + 1:]) >= step * (1 - 1e-9):
         return None
     mean = float(np.angle(np.exp(1j * th).sum()))
     rel = np.angle(np.exp(1j * (th - mean)))
@@ -603,14 +606,38 @@ def fanned_waypoints(waypoints: np.ndarray, course_rad: float, radius_m: float) 
     """The route with its last leg entering the target on ``course_rad`` from a fix
     ``radius_m`` out; waypoints within ``2 radius_m`` of the target give way to the fix
     (``None`` if the start itself is that close)."""
-    w = np.asarray(waypoints, dtype=float)
-    target = w[-1]
-    keep = planar_norm(w[:-1] - target) > 2.0 * radius_m
-    if not keep[0]:
+    *route, (tx, ty) = np.asarray(waypoints, dtype=float).tolist()  # (a few: scalar maths)
+    head = []
+    for x, y in route:
+        dx, dy = x - tx, y - ty
+        if not math.sqrt(dx * dx + dy * dy) > 2.0 * radius_m:
+            break
+        head.append((x, y))
+    if not head:
         return None
-    head = w[:-1][: int(np.argmin(keep)) if not keep.all() else len(keep)]
-    fix = target - radius_m * np.array([math.cos(course_rad), math.sin(course_rad)])
-    return np.vstack([head, fix, target])
+    return np.array([*head, (tx - radius_m * math.cos(course_rad), ty - radius_m * math.sin(course_rad)),
+                     (tx, ty)])
+
+
+def _longest_piece_on(path: Path, a: Sequence[float], u: Sequence[float], leg_m: float) -> int | None:
+    """The longest straight piece of ``path`` (the first of those as long) that lies on the
+    leg from ``a`` along the unit ``u`` for ``leg_m`` and runs its way; ``None`` if none
+    does. (In scalar maths: a path has a few dozen segments, a few of them straight.)"""
+    ux, uy = u
+    ax, ay = a
+    course = math.atan2(uy, ux)
+    off_line = 1e-6 * max(1.0, leg_m)
+    best, best_len = None, -1.0
+    for i, ((x, y), h, length, c) in enumerate(zip(path.starts.tolist(), path.headings.tolist(),
+                                                   path.lengths.tolist(), path.curvatures.tolist(), strict=True)):
+        if c != 0.0 or not length > 0.0 or length <= best_len:
+            continue
+        rx, ry = x - ax, y - ay
+        along = rx * ux + ry * uy
+        if (abs(rx * uy - ry * ux) < off_line and abs(math.remainder(h - course, 2.0 * math.pi)) < 1e-9
+                and along >= -1e-6 and along + length <= leg_m + 1e-6):
+            best, best_len = i, length
+    return best
 
 
 def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radius_m: float) -> tuple[Path, Path]:
@@ -624,40 +651,35 @@ def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radiu
     first: it needs no smoothing). Otherwise the whole fanned route is smoothed and to be checked.
     """
     k = len(fanned) - 3  # index of the last head waypoint
-    if k >= 1:
+    if k >= 1:  # (a few points: in scalar maths, numpy's arithmetic where it makes the path)
         a, b = fanned[k - 1], fanned[k]
         leg = b - a
-        leg_m = np.linalg.norm(leg)
-        u = leg / leg_m
-        rel = original.starts - a
-        on_line = (np.abs(rel[:, 0] * u[1] - rel[:, 1] * u[0]) < 1e-6 * max(1.0, leg_m))
-        along = rel @ u
-        heading = np.abs(np.angle(np.exp(1j * (original.headings - math.atan2(u[1], u[0])))))
-        ok = ((original.curvatures == 0) & (original.lengths > 0) & on_line & (heading < 1e-9)
-              & (along >= -1e-6) & (along + original.lengths <= leg_m + 1e-6))
-        i = int(np.argmax(np.where(ok, original.lengths, -1.0)))
-        if ok[i]:
+        leg_m = float(np.linalg.norm(leg))
+        ux, uy = (leg / leg_m).tolist()
+        i = _longest_piece_on(original, a.tolist(), (ux, uy), leg_m)
+        if i is not None:
             half = 0.5 * float(original.lengths[i])
-            pivot = original.starts[i] + half * u
+            sx, sy = original.starts[i].tolist()
+            pivot = (sx + half * ux, sy + half * uy)
             # the head is the original only if it is as long as the route up to the pivot
             # (not so where the original made up a length mismatch before the pivot): known
             # before the tail is smoothed
             head = math.fsum(original.lengths[:i].tolist()) + half
-            head_route = float(planar_norm(fanned[1:k] - fanned[:k - 1]).sum() + np.linalg.norm(pivot - fanned[k - 1]))
-            ok_head = abs(head - head_route) <= 1e-6 * max(head_route, radius_m)
-        if ok[i] and ok_head:
-            tail = smooth(np.vstack([pivot, fanned[k:]]), radius_m)
-            expect = float(np.linalg.norm(fanned[k] - pivot) + planar_norm(fanned[k + 1:] - fanned[k:-1]).sum())
-            # (np.allclose's test, without its overhead)
-            if ((np.abs(tail.starts[0] - pivot) <= 1e-6 + 1e-5 * np.abs(pivot)).all()
-                    and abs(tail.length_m - expect) <= 1e-6 * expect
-                    and abs(math.remainder(float(tail.headings[0]) - float(original.headings[i]), 2 * math.pi)) < 1e-9):
-                return Path(
-                    starts=np.vstack([original.starts[:i + 1], tail.starts]),
-                    headings=np.concatenate([original.headings[:i + 1], tail.headings]),
-                    lengths=np.concatenate([original.lengths[:i], [half], tail.lengths]),
-                    curvatures=np.concatenate([original.curvatures[:i + 1], tail.curvatures]),
-                ), tail
+            head_route = float(planar_norm(fanned[1:k] - fanned[:k - 1]).sum()) + math.dist(pivot, a.tolist())
+            if abs(head - head_route) <= 1e-6 * max(head_route, radius_m):
+                tail = smooth(np.array([pivot, *fanned[k:].tolist()]), radius_m)
+                expect = math.dist(b.tolist(), pivot) + float(planar_norm(fanned[k + 1:] - fanned[k:-1]).sum())
+                (tx, ty), (px, py) = tail.starts[0].tolist(), pivot
+                # (np.allclose's test)
+                if (abs(tx - px) <= 1e-6 + 1e-5 * abs(px) and abs(ty - py) <= 1e-6 + 1e-5 * abs(py)
+                        and abs(tail.length_m - expect) <= 1e-6 * expect
+                        and abs(math.remainder(float(tail.headings[0]) - float(original.headings[i]), 2 * math.pi)) < 1e-9):
+                    return Path(
+                        starts=np.concatenate([original.starts[:i + 1], tail.starts]),
+                        headings=np.concatenate([original.headings[:i + 1], tail.headings]),
+                        lengths=np.concatenate([original.lengths[:i], [half], tail.lengths]),
+                        curvatures=np.concatenate([original.curvatures[:i + 1], tail.curvatures]),
+                    ), tail
     path = smooth(fanned, radius_m)
     return path, path
 
@@ -844,7 +866,8 @@ def separate(
                                     sep.max_layers, allow_conflicts)
     altitudes = {tr.vehicle_id: scenario.altitude_m + int(lay) * sep.layer_step_m
                  for tr, lay in zip(trajs, layer.tolist(), strict=True)}
-    trajs = [replace(tr, altitude_m=altitudes[tr.vehicle_id]) for tr in trajs]
+    trajs = [Trajectory(tr.vehicle_id, tr.path, tr.speed_mps, altitudes[tr.vehicle_id], tr.loiter_radius_m)
+             for tr in trajs]
     rep = report(trajs, sep, ca, fans=tuple(fans))
     if failed is not None and not allow_conflicts:
         a, b = trajs[failed[0]].vehicle_id, trajs[failed[1]].vehicle_id
