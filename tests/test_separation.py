@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from gcs_planner.errors import SeparationError
@@ -35,13 +35,18 @@ from .test_plan import check_plan
 ROOT = Path(__file__).resolve().parents[1]
 #: The check samples so that a chord strays at most 1 m from its arc: 2 m per pair.
 SAMPLING_TOLERANCE_M = 2.0
+#: The brute force's time step, and how far its grid can miss a minimum between two of its
+#: samples: what the fastest of the random vehicles (50 m/s) flies in one step (a loiter starts
+#: just after a sample, and the other vehicle flies on until the next).
+BRUTE_DT_S = 0.05
+BRUTE_MISS_M = 50.0 * BRUTE_DT_S
 
 
 def straight(a, b, speed, vid, alt=100.0, loiter=0.0) -> Trajectory:
     return Trajectory(vid, smooth(np.array([a, b], dtype=float), 100.0), speed, alt, loiter)
 
 
-def brute_force(trajs: list[Trajectory], dt: float = 0.05) -> dict[tuple[int, int], tuple[float, float]]:
+def brute_force(trajs: list[Trajectory], dt: float = BRUTE_DT_S) -> dict[tuple[int, int], tuple[float, float]]:
     """Per pair, the smallest horizontal distance (loiterers anywhere on their circle) and when,
     on a grid 20x finer than the check's, straight from ``Path.point_at``."""
     end = max(t.arrival_s for t in trajs)
@@ -96,6 +101,7 @@ def test_a_vehicle_over_its_target_counts_anywhere_on_its_loiter_circle() -> Non
 
 @settings(max_examples=15, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.integers(2, 7))
+@example(574, 2)  # a loiter starting between two of the brute force's samples: 2.08 m missed
 def test_closest_approaches_match_brute_force(seed: int, n: int) -> None:
     rng = np.random.default_rng(seed)
     trajs = []
@@ -108,8 +114,9 @@ def test_closest_approaches_match_brute_force(seed: int, n: int) -> None:
     for (i, j), h in zip(ca.pairs.tolist(), ca.horizontal_m.tolist(), strict=True):
         bh, _ = brute[(trajs[i].vehicle_id, trajs[j].vehicle_id)]
         # the check's minimum is a true minimum of the sampled motion: never above the
-        # brute force's (it looks between samples too), never far below
-        assert bh - SAMPLING_TOLERANCE_M <= h <= bh + 0.05 * 100.0
+        # brute force's (it looks between samples too), never further below than its chords
+        # and the brute force's grid can miss
+        assert bh - SAMPLING_TOLERANCE_M - BRUTE_MISS_M <= h <= bh + 0.05 * 100.0
     assert ca.exact.all()
     # a cap on exactness only ever reports a distance at or above the exact one
     capped = closest_approaches(trajs, exact_below_m=500.0)
