@@ -189,27 +189,6 @@ def _start_embedded_fleet(sc: Any, speedup: float, wind: tuple[float, float] = (
     raise AssertionError  # unreachable
 
 
-def _report_table(reports: list, sc: Any, keepouts: dict | None = None) -> Any:
-    from rich.table import Table
-
-    t = Table(title=f"{sc.name}: missions")
-    cols = ["vehicle", "target", "items", "speed m/s", "TOT s", "status"]
-    if keepouts is not None:
-        cols += ["fence / rally", "on breach"]
-    for col in cols:
-        t.add_column(col, justify="right" if col not in ("status", "fence / rally", "on breach") else "left")
-    for r in reports:
-        status = "verified" if r.verified else f"FAILED: {r.error}"
-        row = [str(r.vehicle_id), str(r.target_id if r.target_id is not None else "-"), str(r.items),
-               f"{r.speed_mps:.2f}" if r.speed_mps is not None else "-",
-               f"{r.tot_s:.1f}" if r.tot_s is not None else "-", status]
-        if keepouts is not None:
-            k = keepouts.get(r.vehicle_id)
-            row += [k.status(), k.on_breach()] if k is not None else ["not sent (mission not verified)", "-"]
-        t.add_row(*row)
-    return t
-
-
 @main.command()
 @SCENARIO_ARG
 @click.option("--vehicles", "n_vehicles", type=click.IntRange(1, 255),
@@ -326,9 +305,9 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
         fence_failed = [k for k in (fence_reports or {}).values() if not k.ok]
         if fly and not failed and not fence_failed:
             if not as_json:
-                from rich.console import Console
+                from .report import print_missions
 
-                Console().print(_report_table(reports, sc, fence_reports))
+                print_missions(sc.name, reports, fence_reports)
             flight = _fly(result, links, reports, correct=not no_correct, quiet=as_json)
             if plot is not None:
                 from .plots import plot_arrivals
@@ -353,9 +332,9 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
             "vehicles": vehicles,
         }, indent=1))
     else:
-        from rich.console import Console
+        from .report import print_missions
 
-        Console().print(_report_table(reports, sc, fence_reports))
+        print_missions(sc.name, reports, fence_reports)
         if keepouts is not None and keepouts.turn_back_short_m > 0:
             click.echo(f"note: the inclusion fence lies {keepouts.inset_m:.0f} m inside the area, "
                        f"{keepouts.turn_back_short_m:.0f} m less than a U-turn needs (the plan flies "

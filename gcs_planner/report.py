@@ -1,10 +1,11 @@
-"""Readable renderings of a plan for the terminal (rich tables built from data).
+"""Readable renderings of a plan and of an upload for the terminal (rich tables built from data).
 
-Numbers are never cut short: every column is as wide as its widest cell (``no_wrap``,
-``min_width``). In a terminal narrower than the boxed tables, :func:`print_plan` draws them
-compact (no vertical rules, one space between columns: 64 vehicles' rows fit 80 columns);
-where even that is too wide, and for a file or pipe (rich's default of 80 columns), it
-widens the console to the tables' natural width.
+Numbers are never cut short: every number column is as wide as its widest cell
+(``no_wrap``, ``min_width``); text columns (a status, a reason) fold instead, never ending
+in an ellipsis. In a terminal narrower than the boxed tables, :func:`print_plan` and
+:func:`print_missions` draw them compact (no vertical rules, one space between columns: 64
+vehicles' rows fit 80 columns); where even that is too wide, and for a file or pipe
+(rich's default of 80 columns), they widen the console to what the tables need.
 Columns that say nothing for a plan are left out (elongation when nobody is elongated,
 the speed window when every vehicle has the same one: it goes in the title), so a large
 team still fits; vehicles are listed by id, one row each.
@@ -13,10 +14,11 @@ team still fits; vehicles are listed by id, one row each.
 from __future__ import annotations
 
 import sys
-from typing import IO
+from collections.abc import Callable, Collection, Mapping, Sequence
+from typing import IO, Any
 
 from rich import box
-from rich.console import Console, Group
+from rich.console import Console, Group, RenderableType
 from rich.measure import Measurement
 from rich.table import Table
 from rich.text import Text
@@ -25,17 +27,23 @@ from .plan import Plan
 from .separation import SeparationReport
 
 
-def _table(headers: list[str], rows: list[list[str]], title: str | None = None, compact: bool = False) -> Table:
-    """Right-aligned columns as wide as their widest cell; ``compact``: no vertical rules, one
-    space between columns (what a narrow terminal can take without wrapping a row)."""
+def _table(headers: list[str], rows: list[list[str]], title: str | None = None, compact: bool = False,
+           text: Collection[str] = ()) -> Table:
+    """Right-aligned columns as wide as their widest cell, but the ``text`` ones: those are
+    left-aligned and fold where the table needs the room (a word too long breaks, it never
+    ends in an ellipsis). ``compact``: no vertical rules, one space between columns (what a
+    narrow terminal can take without wrapping a row)."""
     if compact:
         t = Table(title=title, title_justify="left", box=box.SIMPLE_HEAD, show_edge=False, pad_edge=False,
                   padding=0)  # the box's blank rule is the one space between columns
     else:
         t = Table(title=title, title_justify="left")
     for i, h in enumerate(headers):
-        widest = max([len(h)] + [len(r[i]) for r in rows])
-        t.add_column(h, justify="right", no_wrap=True, min_width=widest)
+        if h in text:
+            t.add_column(h, justify="left", overflow="fold")
+        else:
+            widest = max([len(h)] + [len(r[i]) for r in rows])
+            t.add_column(h, justify="right", no_wrap=True, min_width=widest)
     for r in rows:
         t.add_row(*r)
     return t
@@ -101,18 +109,58 @@ def separation_text(rep: SeparationReport) -> Text:
     return out
 
 
-def print_plan(plan: Plan, file: IO[str] | None = None) -> None:
-    """Print :func:`plan_table` without cutting a number short, however narrow the output."""
+def mission_table(name: str, reports: Sequence[Any], keepouts: Mapping[int, Any] | None = None,
+                  compact: bool = False) -> Table:
+    """The upload's report, a row per vehicle: target, items, speed, TOT, whether its mission
+    verified (or why not) and, with ``keepouts`` (``upload.UploadReport`` s and
+    ``keepouts.KeepoutReport`` s by vehicle id), its fence and rally and what a breach does."""
+    headers = ["vehicle", "target", "items", "speed m/s", "TOT s", "status"]
+    if keepouts is not None:
+        headers += ["fence / rally", "on breach"]
+    rows = []
+    for r in reports:
+        row = [str(r.vehicle_id), str(r.target_id if r.target_id is not None else "-"), str(r.items),
+               f"{r.speed_mps:.2f}" if r.speed_mps is not None else "-",
+               f"{r.tot_s:.1f}" if r.tot_s is not None else "-",
+               "verified" if r.verified else f"FAILED: {r.error}"]
+        if keepouts is not None:
+            k = keepouts.get(r.vehicle_id)
+            row += [k.status(), k.on_breach()] if k is not None else ["not sent (mission not verified)", "-"]
+        rows.append(row)
+    return _table(headers, rows, title=f"{name}: missions", compact=compact,
+                  text=("status", "fence / rally", "on breach"))
+
+
+def _print(build: Callable[[bool], RenderableType], file: IO[str] | None) -> None:
+    """Print ``build(compact)`` without cutting a number short, however narrow the output: in a
+    terminal too narrow for the boxed tables, compact; where even that is too narrow (and in
+    a file or pipe whenever rich's default 80 columns are), on a console as wide as they need."""
     out = file or sys.stdout
     console = Console(file=out)
     wide = console.options.update(max_width=1 << 16)  # a measurement is capped at the width it is given
 
-    def need(tables: Group) -> int:
-        return max(Measurement.get(console, wide, r).maximum for r in tables.renderables[1:])
+    def need(r: RenderableType) -> Measurement:
+        parts = r.renderables[1:] if isinstance(r, Group) else [r]  # (a plan's title is text: it wraps)
+        sizes = [Measurement.get(console, wide, p) for p in parts]
+        return Measurement(max(m.minimum for m in sizes), max(m.maximum for m in sizes))
 
-    tables = plan_table(plan)
-    if need(tables) > console.width and console.is_terminal:
-        tables = plan_table(plan, compact=True)
-    if need(tables) > console.width:
-        console = Console(file=out, width=need(tables))
+    tables = build(False)
+    if console.is_terminal:
+        if need(tables).minimum > console.width:
+            tables = build(True)
+        if need(tables).minimum > console.width:
+            console = Console(file=out, width=need(tables).minimum)
+    elif need(tables).maximum > console.width:
+        console = Console(file=out, width=need(tables).maximum)
     console.print(tables)
+
+
+def print_plan(plan: Plan, file: IO[str] | None = None) -> None:
+    """Print :func:`plan_table` without cutting a number short, however narrow the output."""
+    _print(lambda compact: plan_table(plan, compact), file)
+
+
+def print_missions(name: str, reports: Sequence[Any], keepouts: Mapping[int, Any] | None = None,
+                   file: IO[str] | None = None) -> None:
+    """Print :func:`mission_table` without cutting a number short, however narrow the output."""
+    _print(lambda compact: mission_table(name, reports, keepouts, compact), file)
