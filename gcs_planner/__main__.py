@@ -1,3 +1,3 @@
-from gcs_planner.cli import main
+from gcs_planner.cli import run
 
-main()
+run()

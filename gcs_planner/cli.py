@@ -9,6 +9,7 @@ one place they become a single line on stderr and an exit status: 2 for bad inpu
 from __future__ import annotations
 
 import functools
+import gc
 import json
 import sys
 from collections.abc import Callable
@@ -88,6 +89,22 @@ class _Group(click.Group):
 @click.version_option(package_name="gcs-planner")
 def main() -> None:
     """Plan and fly cooperative simultaneous-arrival missions for fixed-wing UAV teams."""
+
+
+def run() -> None:
+    """The ``gcs-plan`` process (``python -m gcs_planner``): :func:`main`, then the exit.
+
+    Before the interpreter shuts down, ``gc.freeze()`` moves every object left to the
+    collector's permanent generation: the shutdown's last collection would otherwise walk all
+    that numpy, scipy and pydantic made, about 0.1-0.15 s of a 0.8-1 s ``plan``, for memory the
+    exit frees anyway. Everything else of a normal exit stays (atexit handlers, the streams
+    flushed, objects freed by their reference counts). Only the process does this: tests call
+    :func:`main` in-process.
+    """
+    try:
+        main()
+    finally:
+        gc.freeze()
 
 
 # ------------------------------------------------------------------------- plan
