@@ -316,15 +316,12 @@ class _PairRoutes:
         if not usable:  # clear but longer than their routes: the best of those
             usable = sorted(i for i, st in self.status.items() if st == "long")
         self.indices = tuple(usable[: self.k])
-        cands = self._cands
-        for i in self.indices:
-            if i not in cands:
-                cands[i] = Candidate(routes[i], self.radius, routes[i].length_m)
-        return tuple(cands[i] for i in self.indices)
+        return tuple(self._candidate(i, routes) for i in self.indices)
 
-    def _candidate(self, i: int) -> Candidate:
+    def _candidate(self, i: int, routes: list[Route] | None = None) -> Candidate:
+        """Route ``i``'s candidate, made once (from ``routes``, the search's, when at hand)."""
         if i not in self._cands:
-            r = self.search.routes(i + 1)[i]
+            r = (routes if routes is not None else self.search.routes(i + 1))[i]
             self._cands[i] = Candidate(r, self.radius, r.length_m)
         return self._cands[i]
 
