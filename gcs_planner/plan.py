@@ -30,7 +30,7 @@ from .routes import (
 from .scenario import Scenario, Target, Vehicle
 from .separation import SeparationReport, separate
 from .smoothing import Path, elongate, smooth
-from .smoothing.path import segment_points
+from .smoothing.path import planar_norm, segment_distance, segment_points
 from .timing import speeds
 
 #: Spacing of the sampled ``path`` in the plan JSON (docs/design.md: at most 50 m).
@@ -248,14 +248,9 @@ class Keepouts:
             c, r = self.discs[:, :2], self.discs[:, 2]
             if len(half) * len(c) <= _DENSE_PATH_PAIRS:  # few pairs: every (segment, disc), broadcast
                 a = starts[line][:, None, :]
-                ab = ends[line][:, None, :] - a
-                t = ((c - a) * ab).sum(axis=2) / np.maximum((ab**2).sum(axis=2), 1e-300)
-                t = np.minimum(np.maximum(t, 0.0), 1.0)  # np.clip(t, 0, 1), less its overhead
-                d = a + t[..., None] * ab - c  # np.linalg.norm's sums, without its overhead
-                if (np.sqrt((d * d).sum(axis=2)) < r).any():
+                if (segment_distance(a, ends[line][:, None, :] - a, c) < r).any():
                     return False
-                d = mid[arc][:, None, :] - c
-                sample[arc] |= (np.sqrt((d * d).sum(axis=2)) < half[arc][:, None] + r).any(axis=1)
+                sample[arc] |= (planar_norm(mid[arc][:, None, :] - c) < half[arc][:, None] + r).any(axis=1)
             else:  # the pairs that could touch: the disc's centre within half the segment's
                 # length plus the largest radius of its middle
                 hits = self.tree.query_ball_point(mid, half + float(r.max()))
@@ -263,14 +258,10 @@ class Keepouts:
                 di = np.fromiter((j for h in hits for j in h), dtype=np.intp, count=len(si))
                 cd, rd = c[di], r[di]
                 straight = line[si]
-                a, b = starts[si[straight]], ends[si[straight]]
-                ab = b - a
-                cs = cd[straight]
-                t = ((cs - a) * ab).sum(axis=1) / np.maximum((ab**2).sum(axis=1), 1e-300)
-                t = np.minimum(np.maximum(t, 0.0), 1.0)
-                if (np.linalg.norm(a + t[:, None] * ab - cs, axis=1) < rd[straight]).any():
+                a = starts[si[straight]]
+                if (segment_distance(a, ends[si[straight]] - a, cd[straight]) < rd[straight]).any():
                     return False
-                near = np.linalg.norm(mid[si] - cd, axis=1) < half[si] + rd
+                near = planar_norm(mid[si] - cd) < half[si] + rd
                 sample[si[near & ~straight]] = True
         if not sample.any():
             return True

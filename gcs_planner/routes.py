@@ -44,6 +44,7 @@ from scipy.spatial import QhullError, Voronoi, cKDTree
 
 from .errors import UnreachableError
 from .scenario import Scenario, Target, Threat, Vehicle
+from .smoothing.path import segment_distance
 
 if TYPE_CHECKING:
     import shapely
@@ -484,11 +485,7 @@ def _clear_of(a: np.ndarray, b: np.ndarray, discs: np.ndarray) -> np.ndarray:
     if len(discs) == 0 or len(a) == 0:
         return np.ones(len(a), dtype=bool)
     if len(a) * len(discs) <= _DENSE_EDGE_PAIRS:  # few pairs: measure them all
-        c = discs[None, :, :2]
-        ab = (b - a)[:, None, :]
-        t = ((c - a[:, None, :]) * ab).sum(axis=2) / np.maximum((ab * ab).sum(axis=2), 1e-12)
-        d = a[:, None, :] + np.minimum(np.maximum(t, 0.0), 1.0)[..., None] * ab - c  # np.clip, less its overhead
-        return (np.sqrt((d * d).sum(axis=2)) >= discs[:, 2]).all(axis=1)  # np.linalg.norm's sums
+        return (segment_distance(a[:, None, :], (b - a)[:, None, :], discs[:, :2]) >= discs[:, 2]).all(axis=1)
     mid = (a + b) / 2
     half = np.linalg.norm(b - a, axis=1) / 2
     reach = float(half.max() + discs[:, 2].max())
@@ -496,11 +493,7 @@ def _clear_of(a: np.ndarray, b: np.ndarray, discs: np.ndarray) -> np.ndarray:
     i, j = pairs["i"], pairs["j"]
     near = pairs["v"] < half[i] + discs[j, 2]
     i, j = i[near], j[near]
-    c = discs[j, :2]
-    ab = b[i] - a[i]
-    t = ((c - a[i]) * ab).sum(axis=1) / np.maximum((ab * ab).sum(axis=1), 1e-12)
-    t = np.minimum(np.maximum(t, 0.0), 1.0)  # np.clip(t, 0, 1), less its overhead
-    d = np.linalg.norm(a[i] + t[:, None] * ab - c, axis=1)
+    d = segment_distance(a[i], b[i] - a[i], discs[j, :2])
     clear = np.ones(len(a), dtype=bool)
     clear[i[d < discs[j, 2]]] = False
     return clear

@@ -17,6 +17,7 @@ from gcs_planner.smoothing import (
     smooth,
     transition_footprint,
 )
+from gcs_planner.smoothing.path import segment_distance
 
 SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -526,3 +527,21 @@ def test_path_accessors_arc_lengths_turned_locate_and_without_empty():
     assert full.without_empty() is full
     empty = Path(np.zeros((2, 2)), np.zeros(2), np.zeros(2), np.zeros(2)).without_empty()
     assert len(empty.lengths) == 1
+
+
+@SETTINGS
+@given(st.lists(st.floats(-1e4, 1e4), min_size=6, max_size=6), st.booleans())
+def test_segment_distance_is_shapely_distance_to_the_segment(xy: list[float], degenerate: bool) -> None:
+    """The keep-out checks' point-to-segment distance (clamped to the segment; a segment of
+    no length is its point), against shapely's."""
+    import shapely
+
+    a, b, c = np.array(xy[:2]), np.array(xy[2:4]), np.array(xy[4:])
+    if degenerate:
+        b = a.copy()
+    want = shapely.Point(c).distance(shapely.LineString([a, b]) if not degenerate else shapely.Point(a))
+    assert segment_distance(a, b - a, c) == pytest.approx(want, rel=1e-9, abs=1e-9)
+    # broadcast: every segment against every point at once
+    got = segment_distance(np.array([a, b])[:, None, :], np.array([b - a, a - b])[:, None, :], np.array([c, a]))
+    assert got.shape == (2, 2) and got[0, 0] == pytest.approx(want, rel=1e-9, abs=1e-9)
+    assert got[0, 1] == pytest.approx(0.0, abs=1e-9)

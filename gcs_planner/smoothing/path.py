@@ -232,6 +232,15 @@ def planar_norm(v: np.ndarray) -> np.ndarray:
     return np.sqrt(x * x + y * y)
 
 
+def segment_distance(a: np.ndarray, ab: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Distance from points ``c`` to the straight segments ``a -> a + ab`` (last axis east,
+    north; the three broadcast against one another): to the foot of the perpendicular,
+    clamped to the segment (a segment of no length: its point)."""
+    t = ((c - a) * ab).sum(axis=-1) / np.maximum((ab * ab).sum(axis=-1), 1e-300)
+    t = np.minimum(np.maximum(t, 0.0), 1.0)  # np.clip(t, 0, 1), without its overhead
+    return planar_norm(a + t[..., None] * ab - c)
+
+
 def segment_points(p0: np.ndarray, th0: np.ndarray, k: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Point at distance ``t`` along constant-curvature segments (Eq. 6 integrated exactly)."""
     p0 = np.asarray(p0, dtype=float)
