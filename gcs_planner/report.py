@@ -145,13 +145,13 @@ def _print(build: Callable[[bool], RenderableType], file: IO[str] | None) -> Non
         return Measurement(max(m.minimum for m in sizes), max(m.maximum for m in sizes))
 
     tables = build(False)
-    if console.is_terminal:
-        if need(tables).minimum > console.width:
-            tables = build(True)
-        if need(tables).minimum > console.width:
-            console = Console(file=out, width=need(tables).minimum)
-    elif need(tables).maximum > console.width:
-        console = Console(file=out, width=need(tables).maximum)
+    size = need(tables)
+    if console.is_terminal and size.minimum > console.width:
+        tables = build(True)
+        size = need(tables)
+    width = size.minimum if console.is_terminal else size.maximum
+    if width > console.width:
+        console = Console(file=out, width=width)
     console.print(tables)
 
 
