@@ -136,8 +136,9 @@ def plan(scenario: Path | None, as_json: bool, plot: Path | None, solver: str, s
 
     result = plan_mission(sc, solver=solver, k=k, seed=seed, exposure=exposure,  # type: ignore[arg-type]
                           reserve=reserve, wind_en=wind or (0.0, 0.0), allow_conflicts=allow_conflicts)
-    if plot is not None or as_json:  # the geofence is drawn and listed; the table shows none
-        from .fence import geofence, plan_json
+    keepouts = None  # the geofence: drawn and listed, the table shows none
+    if plot is not None or as_json:
+        from .fence import geofence
 
         keepouts = geofence(result)
     if plot is not None:
@@ -145,6 +146,8 @@ def plan(scenario: Path | None, as_json: bool, plot: Path | None, solver: str, s
 
         plot_plan(result, plot, keepouts)
     if as_json:
+        from .fence import plan_json
+
         click.echo(json.dumps(plan_json(result, keepouts), indent=1))
     else:
         from .report import print_plan

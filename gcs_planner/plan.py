@@ -269,12 +269,6 @@ class Keepouts:
         return self.clear(part.sample(spacing_m))
 
 
-def path_is_clear(scenario: Scenario, path: Path, spacing_m: float = 10.0,
-                  keepouts: Keepouts | None = None) -> bool:
-    """The sampled path stays inside the area and out of every keep-out disc."""
-    return (keepouts or Keepouts(scenario)).clear_path(path, spacing_m)
-
-
 class _PairRoutes:
     """The candidates of one (vehicle, target): the k cheapest routes not yet found unflyable.
 
