@@ -265,8 +265,7 @@ class Keepouts:
                 sample[si[near & ~straight]] = True
         if not sample.any():
             return True
-        part = Path(path.starts[sample], path.headings[sample], path.lengths[sample], path.curvatures[sample])
-        return self.clear(part.sample(spacing_m))
+        return self.clear(path.select(sample).sample(spacing_m))
 
 
 class _PairRoutes:

@@ -104,6 +104,11 @@ class Path:
             curvatures=np.array([s.curvature for s in segs], dtype=float),
         )
 
+    def select(self, keep: np.ndarray) -> Path:
+        """The segments ``keep`` (a mask or indices) picks, in order (a chain only where they
+        follow one another)."""
+        return Path(self.starts[keep], self.headings[keep], self.lengths[keep], self.curvatures[keep])
+
     def without_empty(self) -> Path:
         """The path without its zero-length segments (all but the first when every one is):
         :meth:`from_segments` of :meth:`segments`, on the arrays."""
@@ -113,7 +118,7 @@ class Path:
         if not keep.any():
             keep[1:] = False
             keep[0] = True
-        return Path(self.starts[keep], self.headings[keep], self.lengths[keep], self.curvatures[keep])
+        return self.select(keep)
 
     def segments(self) -> list[Segment]:
         """The path's segments, in order."""
