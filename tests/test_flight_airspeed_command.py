@@ -8,15 +8,11 @@ seeds of the paper flight in tests/test_flight_sim.py, 5-24 s early).
 
 from __future__ import annotations
 
-import os
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-os.environ.setdefault("MAVLINK20", "1")
-
-from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
-
-from gcs_planner.flight import AIRSPEED_TIMING, _AirspeedCommand  # noqa: E402
-from gcs_planner.link.connection import Identity  # noqa: E402
-from gcs_planner.mission import Autopilot  # noqa: E402
+from gcs_planner.flight import AIRSPEED_TIMING, _AirspeedCommand
+from gcs_planner.link.connection import Identity
+from gcs_planner.mission import Autopilot
 
 IDENT = Identity(7, 1, Autopilot.ARDUPILOT, mavlink.MAV_TYPE_FIXED_WING)
 

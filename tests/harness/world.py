@@ -2,19 +2,16 @@
 
 from __future__ import annotations
 
-import os
 from collections import deque
 from collections.abc import Callable, Sequence
 
-os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
-
-from gcs_planner.link import GCS_SYSTEM_ID, Link, Loop  # noqa: E402
-from gcs_planner.link.connection import GCS_COMPONENT_ID  # noqa: E402
-from gcs_planner.link.signing import SigningKey  # noqa: E402
-from sitl_mock.fleet import Fleet  # noqa: E402
-from sitl_mock.link import DelayLine, FaultModel  # noqa: E402
+from gcs_planner.link import GCS_SYSTEM_ID, Link, Loop
+from gcs_planner.link.connection import GCS_COMPONENT_ID
+from gcs_planner.link.signing import SigningKey
+from sitl_mock.fleet import Fleet
+from sitl_mock.link import DelayLine, FaultModel
 
 #: Simulated seconds per wait of the loop (the granularity of every timer in a harness run).
 STEP_S = 0.05

@@ -2,17 +2,14 @@
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable, Iterator
 
-os.environ.setdefault("MAVLINK20", "1")  # pymavlink's mavutil speaks MAVLink 2 like the mock
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-import pytest  # noqa: E402
-from pymavlink import mavutil  # noqa: E402
-from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
-
-from sitl_mock.fleet import Fleet  # noqa: E402
+from sitl_mock.fleet import Fleet
 
 from ..ports import free_base_port  # noqa: E402,F401 (re-exported for the mock's tests)
 
