@@ -556,6 +556,7 @@ class _TargetTree:
         # the graph keeps its trees (:meth:`RouteGraph.target_tree`): a weak reference back,
         # so that a dropped graph is freed at once rather than by the cycle collector
         self._graph, self.goal, self.g = weakref.ref(graph), goal, n
+        self._paths: dict[int, list[int]] = {}  # tree_path's answers, by node
         corners, w = _joins(graph, goal, goal)
         # the graph's CSR matrix with the goal's joins: each corner's row ends with the goal
         # (the last node), and the goal's row follows
@@ -632,10 +633,6 @@ class _TargetTree:
                 out.append(parent[out[-1]])
             path = self._paths[v] = out
         return path
-
-    @cached_property
-    def _paths(self) -> dict[int, list[int]]:
-        return {}
 
     @cached_property
     def parent_list(self) -> list[int]:
