@@ -2,7 +2,8 @@
 
     python bench/flight.py [--seeds 3] [--wind 0,8] [--speedup 50] [--still-air-plan] [--no-align]
                            [--clock real|sim] [--loss 0.0]
-    python bench/flight.py --autopilot px4 [--seeds 1] [--reserve 0.3] [--speedup 4]
+    python bench/flight.py --autopilot px4 [--seeds 1] [--reserve 0.3] [--speedup 4] [--log-dir DIR]
+                           [--corrected-only]
     python bench/flight.py --autopilot arduplane [--seeds 3] [--wind 0,8] [--open-loop] ...
     python bench/flight.py --loss-seeds 20
 
@@ -117,8 +118,11 @@ def fly_once(plan, wind: tuple[float, float], correct: bool, delay_s: float, spe
     return [spread for _, _, _, spread in report.coalitions]
 
 
-def fly_px4_once(plan, correct: bool, reserve: float, speedup: float = 1.0) -> list[float]:
-    """One flight of ``plan`` on fresh PX4 SITL instances (one per vehicle), stopped afterwards."""
+def fly_px4_once(plan, correct: bool, reserve: float, speedup: float = 1.0,
+                 log: Path | None = None) -> list[float]:
+    """One flight of ``plan`` on fresh PX4 SITL instances (one per vehicle), stopped afterwards
+    (with ``log``, its flight log written there, as ``gcs-plan upload --fly --log`` does)."""
+    from gcs_planner.flightlog import FlightLog
     from gcs_planner.sitl import start_px4
     from gcs_planner.upload import UploadOptions
 
@@ -130,19 +134,27 @@ def fly_px4_once(plan, correct: bool, reserve: float, speedup: float = 1.0) -> l
             reports = upload_plan(plan, links, options=UploadOptions(allow_no_landing=True))
             assert all(r.verified for r in reports), [r.error for r in reports]
             by_id = {link.vehicle_id: link for link in links}
-            report = fly(plan, by_id, {r.vehicle_id: r.mission for r in reports}, correct=correct)
+            flight_log = None if log is None else FlightLog.open(log)
+            try:
+                report = fly(plan, by_id, {r.vehicle_id: r.mission for r in reports}, correct=correct,
+                             on_snapshot=None if flight_log is None else flight_log.write)
+            finally:
+                if flight_log is not None:
+                    flight_log.close()
         finally:
             for link in links:
                 link.close()
     return [spread for _, _, _, spread in report.coalitions]
 
 
-def main_px4(seeds: int, reserve: float, speedup: float) -> None:
+def main_px4(seeds: int, reserve: float, speedup: float, log_dir: Path | None = None,
+             corrected_only: bool = False) -> None:
     plan = plan_mission(load_scenario("px4-sih-4v2t"), solver="exact", reserve=reserve)
     rows: dict[bool, list[float]] = {}
     for seed in range(seeds):
-        for correct in (False, True):
-            spreads = fly_px4_once(plan, correct, reserve, speedup)
+        for correct in (True,) if corrected_only else (False, True):
+            log = None if log_dir is None else log_dir / f"px4-run{seed}-{'on' if correct else 'off'}.jsonl"
+            spreads = fly_px4_once(plan, correct, reserve, speedup, log)
             rows.setdefault(correct, []).extend(spreads)
             print(f"px4 run {seed} speedup {speedup:g} reserve {reserve:g} correction {'on ' if correct else 'off'}: spreads "
                   + ", ".join(f"{s:.2f}" for s in spreads) + " s", flush=True)
@@ -174,11 +186,15 @@ def main() -> None:
     ap.add_argument("--reserve", type=float, default=0.3, help="with --autopilot px4: the plan's reserve")
     ap.add_argument("--loss-seeds", type=int, default=None,
                     help="fly the test suite's paper flight (20 %% loss) once per loss seed 0..N-1")
+    ap.add_argument("--log-dir", type=Path, default=None,
+                    help="with --autopilot px4: write each flight's log (--log) into this folder")
+    ap.add_argument("--corrected-only", action="store_true",
+                    help="with --autopilot px4: only the flights with correction")
     args = ap.parse_args()
     if args.loss_seeds is not None:
         sys.exit(main_loss_seeds(args.loss_seeds))
     if args.autopilot == "px4":
-        main_px4(args.seeds, args.reserve, args.speedup or 4.0)
+        main_px4(args.seeds, args.reserve, args.speedup or 4.0, args.log_dir, args.corrected_only)
         return
     args.speedup = args.speedup or 50.0
     scenario = load_scenario()

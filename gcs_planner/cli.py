@@ -38,6 +38,10 @@ SIGNING_KEY_OPTION = click.option(
 PX4_SITL_OPTION = click.option(
     "--px4-sitl", is_flag=True,
     help="PX4 SITL instances: instance i (system id i+1) listened for on udpin:127.0.0.1:(24550+i).")
+LOG_OPTION = click.option(
+    "--log", "log", type=click.Path(dir_okay=False, path_type=Path), default=None, metavar="FILE",
+    help="With the flight: write its log to FILE (JSON Lines, replaced): what the dashboard shows, "
+         "once a second and at each change of phase, flushed line by line.")
 ALLOW_CONFLICTS_OPTION = click.option(
     "--allow-conflicts", is_flag=True,
     help="Accept a plan in which some pair of vehicles cannot be separated (the report lists "
@@ -231,6 +235,7 @@ def _start_embedded_fleet(sc: Any, speedup: float, wind: tuple[float, float] = (
 @click.option("--no-correct", is_flag=True, help="With --fly: no in-flight speed correction (for comparison).")
 @click.option("--plot", type=click.Path(dir_okay=False, path_type=Path),
               help="With --fly: write the distance-to-target figure (the paper's Fig. 6).")
+@LOG_OPTION
 @click.option("--mock-wind", type=str, default=None, metavar="E,N",
               help="Wind of the embedded mock fleet, m/s east,north (also the default --wind).")
 @WIND_OPTION
@@ -248,7 +253,7 @@ def _start_embedded_fleet(sc: Any, speedup: float, wind: tuple[float, float] = (
 def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...], sitl: bool, px4_sitl: bool,
            allow_no_landing: bool, as_json: bool,
            solver: str, seed: int, speedup: float, gcs_sysid: int, fly: bool, no_correct: bool,
-           plot: Path | None, mock_wind: str | None, wind: tuple[float, float] | None,
+           plot: Path | None, log: Path | None, mock_wind: str | None, wind: tuple[float, float] | None,
            signing_key: str | None, reserve: float, allow_conflicts: bool, with_fence: bool,
            with_rally: bool, fence_action: str) -> None:
     """Plan SCENARIO and upload verified missions to every vehicle, all at once.
@@ -278,8 +283,11 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
             check_url(u)
     except ConnectionSpecError as err:
         fail(str(err), EXIT_INPUT)
-    if plot is not None:
-        check_output_file(plot)
+    for out in (plot, log):
+        if out is not None:
+            check_output_file(out)
+    if log is not None and not fly:
+        raise click.UsageError("--log needs --fly: it is the flight's log")
     mock_wind_en = _parse_pair(mock_wind, "--mock-wind") if mock_wind else (0.0, 0.0)
     # the embedded fleet's wind is known: plan for it unless told otherwise
     wind_en = wind or (mock_wind_en if mock_wind and not (sitl or urls) else (0.0, 0.0))
@@ -328,7 +336,7 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
                 from .report import print_missions
 
                 print_missions(sc.name, reports, fence_reports)
-            flight = _fly(result, links, reports, correct=not no_correct, quiet=as_json)
+            flight = _fly(result, links, reports, correct=not no_correct, quiet=as_json, log=log)
             if plot is not None:
                 from .plots import plot_arrivals
 
@@ -503,10 +511,14 @@ def _upload_with_progress(plan_result: Any, links: list, upload_plan: Callable[.
 
 
 def _fly(plan_result: Any, links: list, reports: list, *, correct: bool, quiet: bool,
-         attach: bool = False) -> Any:
-    """Fly (or, with ``attach``, follow) the verified vehicles with the live dashboard."""
+         attach: bool = False, log: Path | None = None) -> Any:
+    """Fly (or, with ``attach``, follow) the verified vehicles with the live dashboard (and,
+    with ``log``, the flight log)."""
+    from contextlib import ExitStack
+
     from .dashboard import Dashboard
     from .flight import FlightError, FlightInterrupted
+    from .flightlog import FlightLog
     from .mission import Autopilot, vehicle_mission
     from .runner import fly
 
@@ -518,10 +530,22 @@ def _fly(plan_result: Any, links: list, reports: list, *, correct: bool, quiet: 
             m = vehicle_mission(plan_result, r.vehicle_id, Autopilot(r.autopilot),
                                 on_ground=by_id[r.vehicle_id].on_ground)
         missions[r.vehicle_id] = m
-    with Dashboard(force_terminal=None) as dash:
+    with ExitStack() as stack:
+        dash = stack.enter_context(Dashboard(force_terminal=None))
+        on_snapshot = dash.show
+        if log is not None:
+            try:
+                flight_log = FlightLog.open(log)
+            except OSError as err:
+                fail(f"{log}: cannot write the flight log: {err.strerror or err}", EXIT_INPUT)
+            stack.callback(flight_log.close)
+
+            def on_snapshot(snap: Any) -> None:
+                dash.show(snap)
+                flight_log.write(snap)
         try:
             return fly(plan_result, {vid: by_id[vid] for vid in missions}, missions, correct=correct,
-                       on_snapshot=dash.show, attach=attach)
+                       on_snapshot=on_snapshot, attach=attach)
         except FlightInterrupted as err:
             fail(str(err), 130)
         except FlightError as err:
@@ -563,13 +587,14 @@ def _print_arrivals(plan_result: Any, report: Any, as_json: bool) -> None:
 @click.option("--solver", type=click.Choice(["dpso", "exact"]), default="dpso", show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--correct", is_flag=True, help="Also correct speeds (default: watch only).")
+@LOG_OPTION
 @SIGNING_KEY_OPTION
 @RESERVE_OPTION
 @WIND_OPTION
 @ALLOW_CONFLICTS_OPTION
 @user_errors
 def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, px4_sitl: bool, as_json: bool, solver: str,
-            seed: int, correct: bool, signing_key: str | None, reserve: float,
+            seed: int, correct: bool, log: Path | None, signing_key: str | None, reserve: float,
             wind: tuple[float, float] | None, allow_conflicts: bool) -> None:
     """Attach to vehicles already flying SCENARIO's plan and follow them to arrival."""
     from contextlib import ExitStack
@@ -590,6 +615,8 @@ def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, px4_sitl: 
             check_url(u)
     except ConnectionSpecError as err:
         fail(str(err), EXIT_INPUT)
+    if log is not None:
+        check_output_file(log)
     key = _signing_key(signing_key)
     result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind or (0.0, 0.0),
                           allow_conflicts=allow_conflicts)
@@ -601,7 +628,7 @@ def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, px4_sitl: 
         reports = [VehicleReport(vehicle_id=link.vehicle_id, url=link.url,
                                  autopilot=link.identity.autopilot.value)
                    for link in links if link.vehicle_id in assigned]
-        flight = _fly(result, links, reports, correct=correct, quiet=as_json, attach=True)
+        flight = _fly(result, links, reports, correct=correct, quiet=as_json, attach=True, log=log)
         _print_arrivals(result, flight, as_json)
 
 

@@ -161,6 +161,15 @@ REACH_WINDOW_S = 5.0
 BIAS_SETTLE_S = 6.0
 BIAS_TAU_S = 20.0
 BIAS_CHANGE_MPS = 0.3  # a command moved by this much is a new command
+#: En route the correction re-commands every second or so, by a few tenths on a noisy
+#: autopilot (PX4's SIH), so a command rarely stands BIAS_SETTLE_S: there the bias is flown
+#: minus the command as the vehicle's airspeed follows it (a first-order lag of this time
+#: constant, seconds: a few for the SIH airplane and the mock), learnt from every reading.
+EN_ROUTE_RESPONSE_TAU_S = 3.0
+#: ... from every reading within this of what the lagged command and the bias predict: wider
+#: than REACH_GAP_MPS, so that a bias near or past that gap is learnt (it would otherwise read
+#: as a ceiling at what was flown, and the coalition's timing would stop there).
+EN_ROUTE_BIAS_GAP_MPS = 1.0
 
 
 @dataclass
@@ -176,7 +185,11 @@ class AirspeedReach:
       (above) its command for :data:`REACH_SETTLE_S` reaches only the most (least) it flew over
       the last :data:`REACH_WINDOW_S`; flying past that later moves it back;
     - a ``bias``: the mean of flown minus commanded airspeed, inside the gap, once a command
-      has stood :data:`BIAS_SETTLE_S`.
+      has stood :data:`BIAS_SETTLE_S`; or, with ``response_tau_s`` (en route, where the
+      command moves every second), of flown minus the command passed through a first-order
+      lag of that time constant (what a vehicle without bias would fly by now), from
+      :data:`BIAS_SETTLE_S` after the first command on, within :data:`EN_ROUTE_BIAS_GAP_MPS`;
+      en route the ceiling and floor are then what it stays short of beyond its bias.
 
     :attr:`window` is what the timing (the push, the coalition's arrival) may plan on, and
     :meth:`command_for` the command that flies a wanted airspeed. Pure.
@@ -187,12 +200,15 @@ class AirspeedReach:
     lo: float = np.nan
     hi: float = np.nan
     bias: float = 0.0
+    response_tau_s: float | None = None
     _side: int = 0  # the current stretch: +1 short of the command, -1 above it, 0 on it
     _since: float = 0.0
     _recent: deque = field(default_factory=deque)  # (t, airspeed) of the stretch's last seconds
     _cmd: float = np.nan  # the standing command and since when
     _cmd_since: float = 0.0
     _last_t: float | None = None
+    _lagged: float = np.nan  # the command through the response lag (with response_tau_s)
+    _first_cmd_t: float | None = None
 
     def __post_init__(self) -> None:
         self.lo = self.v_min if np.isnan(self.lo) else self.lo
@@ -220,7 +236,10 @@ class AirspeedReach:
             self.hi = min(airspeed, self.v_max)
         if airspeed < self.lo:
             self.lo = max(airspeed, self.v_min)
-        side = 1 if airspeed < commanded - REACH_GAP_MPS else (-1 if airspeed > commanded + REACH_GAP_MPS else 0)
+        # what it would fly now if it flew its commands: the command itself, or en route (where
+        # the bias is learnt against a moving command) the lagged command and the bias
+        expected = commanded if self.response_tau_s is None else self._follow(t, dt, commanded, airspeed)
+        side = 1 if airspeed < expected - REACH_GAP_MPS else (-1 if airspeed > expected + REACH_GAP_MPS else 0)
         if side != self._side:
             self._side, self._since = side, t
             self._recent.clear()
@@ -233,11 +252,24 @@ class AirspeedReach:
                 self.hi = float(np.clip(max(flown), self.lo, self.hi))
             else:
                 self.lo = float(np.clip(min(flown), self.lo, self.hi))
-        if not abs(commanded - self._cmd) < BIAS_CHANGE_MPS:
+        if self.response_tau_s is not None:
+            assert self._first_cmd_t is not None
+            if abs(airspeed - expected) < EN_ROUTE_BIAS_GAP_MPS and t - self._first_cmd_t >= BIAS_SETTLE_S:
+                self.bias += min(dt / BIAS_TAU_S, 1.0) * ((airspeed - self._lagged) - self.bias)
+        elif not abs(commanded - self._cmd) < BIAS_CHANGE_MPS:
             self._cmd, self._cmd_since = commanded, t
         elif side == 0 and t - self._cmd_since >= BIAS_SETTLE_S:
             self.bias += min(dt / BIAS_TAU_S, 1.0) * ((airspeed - commanded) - self.bias)
         return self.window != before
+
+    def _follow(self, t: float, dt: float, commanded: float, airspeed: float) -> float:
+        """The command through the response lag (``response_tau_s``), plus the bias: what the
+        vehicle flies now if it flies its commands, biased."""
+        assert self.response_tau_s is not None
+        if self._first_cmd_t is None:  # it flies whatever it flew before: the lag starts there
+            self._first_cmd_t, self._lagged = t, airspeed - self.bias
+        self._lagged += (1.0 - math.exp(-dt / self.response_tau_s)) * (commanded - self._lagged)
+        return self._lagged + self.bias
 
 
 @dataclass
@@ -306,6 +338,10 @@ class VehicleStatus:
     stale: bool = False
     arrival_s: float | None = None
     status_text: str = ""
+    #: what the flight has learnt it flies (AirspeedReach): the airspeed window and the bias
+    #: between flown and commanded airspeed
+    reach_mps: tuple[float, float] | None = None
+    bias_mps: float | None = None
 
 
 @dataclass(frozen=True)

@@ -44,6 +44,7 @@ from enum import Enum
 import numpy as np
 
 from .coordination import (
+    EN_ROUTE_RESPONSE_TAU_S,
     AirspeedReach,
     CoalitionStatus,
     FlightSnapshot,
@@ -595,8 +596,10 @@ class Flight:
         tr.hold_progress = None
         tr.commanded = tr.mission.airspeeds_mps[0]
         self.airspeeds[tr.id].cancel()  # a hold trim re-sent now would replace the mission's airspeed
-        # learnt afresh en route: a bank-limited top speed on the hold circle is no limit on the path
-        tr.airspeed_reach = AirspeedReach(tr.vehicle.v_min, tr.vehicle.v_max)
+        # learnt afresh en route: a bank-limited top speed on the hold circle is no limit on the
+        # path; the bias against commands that move every second (coordination.EN_ROUTE_RESPONSE_TAU_S)
+        tr.airspeed_reach = AirspeedReach(tr.vehicle.v_min, tr.vehicle.v_max,
+                                          response_tau_s=EN_ROUTE_RESPONSE_TAU_S)
         return [(tr.id, set_current_message(tr.mission.speed_seq, tr.identity.system_id,
                                             tr.identity.component_id))]
 
@@ -705,7 +708,9 @@ class Flight:
                               for a, tr, w in zip(seen, tracks, winds, strict=True)])
             arrival = coalition_arrival(t, c.tot_s, to_go, g_min, g_max)
             for m, (tm, d, _), tr, w in zip(live, fixes, tracks, winds, strict=True):
-                cmd = speed_command(tm, arrival, d, tr, w, m.vehicle.v_min, m.vehicle.v_max)
+                # the airspeed to fly, commanded with its bias off (inside its window: past a
+                # ceiling it was thought to have, so that flying faster can raise it again)
+                cmd = m.airspeed_reach.command_for(speed_command(tm, arrival, d, tr, w, 0.0, math.inf))
                 if m.limiter.should_send(tm, cmd):
                     out += self.airspeeds[m.id].send(cmd, now)
                     m.commanded = cmd
@@ -741,6 +746,7 @@ class Flight:
                 stale=link_age is None or link_age > STALE_AFTER_S,
                 arrival_s=tr.detector.best_t if tr.detector.arrived else None,
                 status_text=texts[-1][2] if texts and now - texts[-1][0] < 10 else "",
+                reach_mps=tr.airspeed_reach.window, bias_mps=tr.airspeed_reach.bias,
             ))
         coalitions = []
         for c in self.plan.coalitions:

@@ -71,6 +71,7 @@ def fly(
         note = f" (not confirmed by vehicle {', '.join(map(str, late))})" if late else ""
         raise FlightInterrupted(f"interrupted: every vehicle was told to LOITER{note}") from None
     if flight.error is not None:
+        emit(loop.now())  # the failed phase, for the dashboard and the flight log
         raise flight.error
     emit(loop.now())
     return flight.report()

@@ -74,12 +74,17 @@ class Airframe:
     #: / 12.4 (docs/px4.md): gain 0.7 about 11.3. ``None``: it flies the command.
     orbit_airspeed_centre: float | None = None
     orbit_airspeed_gain: float = 1.0
+    #: Off a loiter circle it flies ``commanded + airspeed_bias``: PX4's SIH airplane en route
+    #: flew 0.2-0.4 m/s short of its commands (docs/px4.md).
+    airspeed_bias: float = 0.0
 
     def flown_airspeed(self, commanded: float, orbiting: bool) -> float:
         """The airspeed it settles at when commanded ``commanded``."""
         if orbiting and self.orbit_airspeed_centre is not None:
             c = self.orbit_airspeed_centre
             commanded = c + self.orbit_airspeed_gain * (commanded - c)
+        elif not orbiting:
+            commanded += self.airspeed_bias
         top = self.v_max if self.top_airspeed is None else min(self.v_max, self.top_airspeed)
         return max(self.v_min, min(top, commanded))
 

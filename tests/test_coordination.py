@@ -10,6 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from gcs_planner.coordination import (
+    EN_ROUTE_RESPONSE_TAU_S,
     REACH_SETTLE_S,
     AirspeedReach,
     ArrivalDetector,
@@ -206,3 +207,42 @@ def test_airspeed_reach_learns_a_bias_and_commands_it_away() -> None:
     reach.update(t + 0.5, 12.5, 10.9)
     reach.update(t + 1.0, 12.5, 11.5)
     assert reach.bias == before
+
+
+def _en_route(reach: AirspeedReach, bias: float, ceiling: float, seconds: float = 120.0, seed: int = 0,
+              jitter: float = 0.3, tau: float = 3.0, dt: float = 0.2) -> None:
+    """Feed ``reach`` a vehicle en route: re-commanded every second about 12.3 m/s, by up to
+    ``jitter`` (the correction on PX4's noisy SIH airplane), flying each command ``bias`` off
+    with a first-order lag ``tau``, up to ``ceiling``."""
+    rng = np.random.default_rng(seed)
+    a, cmd, t = 12.3 + bias, 12.3, 0.0
+    while t < seconds:
+        if abs(t - round(t)) < 1e-9:
+            cmd = 12.3 + float(rng.uniform(-jitter, jitter))
+        a += (min(cmd + bias, ceiling) - a) * (1 - math.exp(-dt / tau))
+        t = round(t + dt, 6)
+        reach.update(t, cmd, a)
+
+
+@pytest.mark.parametrize("bias", [-0.8, -0.5, -0.3, 0.2])
+def test_airspeed_reach_en_route_learns_a_bias_under_commands_that_move_every_second(bias: float) -> None:
+    """En route no command stands BIAS_SETTLE_S, so the hold's rule learns nothing; against the
+    lagged command the bias is learnt, and a vehicle 0.5 m/s short of every command is not
+    mistaken for one with a ceiling (which would stop the coalition's timing at what it flew)."""
+    en_route = AirspeedReach(10.5, 13.0, response_tau_s=EN_ROUTE_RESPONSE_TAU_S)
+    _en_route(en_route, bias, ceiling=13.7)
+    assert en_route.bias == pytest.approx(bias, abs=0.08)
+    lo, hi = en_route.window
+    assert hi == pytest.approx(min(13.0, 13.0 + bias), abs=0.08)  # what a command of 13 flies
+    assert en_route.command_for(12.3) == pytest.approx(min(12.3 - bias, 13.0), abs=0.08)
+    hold_rule = AirspeedReach(10.5, 13.0)
+    _en_route(hold_rule, bias, ceiling=13.7)
+    assert abs(hold_rule.bias) < 0.6 * abs(bias)  # why en route learns against the lagged command
+
+
+def test_airspeed_reach_en_route_still_learns_a_ceiling_beyond_its_bias() -> None:
+    """Short of every command by its bias (0.3) and, above 12.2, held there: a ceiling."""
+    reach = AirspeedReach(10.5, 13.0, response_tau_s=EN_ROUTE_RESPONSE_TAU_S)
+    _en_route(reach, -0.3, ceiling=12.3 - 0.3 - 0.1, jitter=0.05, seconds=60.0)  # learns the bias first
+    _lagged(reach, [(40.0, 13.0)], ceiling=11.6, floor=10.5, tau=3.0, a0=11.9, t0=60.0, dt=0.2)
+    assert reach.hi == pytest.approx(11.6, abs=0.05)

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+from gcs_planner.flightlog import read_log
 from gcs_planner.scenario import load_scenario
 from sitl_mock.fleet import Fleet
 
@@ -28,10 +29,10 @@ SPREAD_BOUND_S = 1.5  # tests/test_flight_sim.py and bench/flight.py measure < 0
 
 
 def test_upload_fly_json_from_the_cli(tmp_path: Path) -> None:
-    fig = tmp_path / "arrivals.png"
+    fig, log = tmp_path / "arrivals.png", tmp_path / "flight.jsonl"
     proc = subprocess.run(
         [sys.executable, "-m", "gcs_planner", "upload", "sitl-4v2t", "--vehicles", "4", "--fly", "--speedup", "40",
-         "--json", "--solver", "exact", "--plot", str(fig)],
+         "--json", "--solver", "exact", "--plot", str(fig), "--log", str(log)],
         capture_output=True, text=True, cwd=ROOT, timeout=240)
     assert proc.returncode == 0, proc.stderr[-2000:]
     d = json.loads(proc.stdout)
@@ -45,9 +46,22 @@ def test_upload_fly_json_from_the_cli(tmp_path: Path) -> None:
         assert f"phase={phase}" in proc.stderr, phase
     for vid in range(1, 5):
         assert f"uav {vid} tgt" in proc.stderr
+    # the flight log: every phase, the vehicles' figures, and it ends on the report's arrivals
+    records = read_log(log)
+    assert [r["phase"] for r in records if r["phase"] != records[0]["phase"]][0] == "arming"
+    assert {"holding", "aligning", "enroute"} <= {r["phase"] for r in records} and records[-1]["phase"] == "done"
+    elapsed = [r["elapsed_s"] for r in records]
+    assert elapsed == sorted(elapsed) and len(records) >= elapsed[-1] * 0.5  # about one a second
+    enroute = [r for r in records if r["phase"] == "enroute"]
+    assert all(v["eta_error_s"] is not None and v["commanded_mps"] > 0 for v in enroute[5]["vehicles"])
+    last = {c["target_id"]: c for c in records[-1]["coalitions"]}
+    for t in d["targets"]:
+        assert last[t["id"]]["measured_spread_s"] == pytest.approx(t["spread_s"], abs=1e-3)
+    arrivals = {v["id"]: v["arrival_s"] for v in records[-1]["vehicles"]}
+    assert arrivals == {v["id"]: pytest.approx(v["arrival_s"], abs=1e-3) for v in d["vehicles"]}
 
 
-def test_ctrl_c_leaves_every_vehicle_loitering() -> None:
+def test_ctrl_c_leaves_every_vehicle_loitering(tmp_path: Path) -> None:
     import signal
 
     from sitl_mock import Mode
@@ -56,8 +70,9 @@ def test_ctrl_c_leaves_every_vehicle_loitering() -> None:
     base = free_base_port(4)
     with Fleet(scenario=sc, base_port=base, speedup=30, boot_s=0.5) as fleet:
         urls = [a for v in sc.vehicles for a in ("--connect", f"udpout:127.0.0.1:{base + v.id}")]
+        log = tmp_path / "flight.jsonl"
         proc = subprocess.Popen([sys.executable, "-m", "gcs_planner", "upload", "sitl-4v2t", *urls, "--fly",
-                                 "--solver", "exact"], cwd=ROOT, stdout=subprocess.PIPE,
+                                 "--solver", "exact", "--log", str(log)], cwd=ROOT, stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
         try:
             assert fleet.wait_for(lambda f: all(f.vehicle(v.id).reached for v in sc.vehicles)
@@ -73,3 +88,6 @@ def test_ctrl_c_leaves_every_vehicle_loitering() -> None:
         assert "LOITER" in err.strip().splitlines()[-1] and "Traceback" not in err
         assert fleet.wait_for(lambda f: all(f.vehicle(v.id).mode is Mode.LOITER for v in sc.vehicles),
                               timeout=10)
+        # the log keeps what was flown, up to the interruption, every line whole
+        records = read_log(log)
+        assert "enroute" in {r["phase"] for r in records} and records[-1]["phase"] == "interrupted"

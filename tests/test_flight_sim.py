@@ -154,6 +154,27 @@ def test_vehicles_that_do_not_fly_their_commanded_hold_airspeed_still_arrive_tog
     check_against_truth(report, truth, missions)
 
 
+@pytest.mark.parametrize(("top", "bias", "late_s"), [(12.5, -0.5, ON_TOT_S), (12.2, -0.8, 4.0)])
+def test_vehicles_that_fly_short_of_every_command_still_arrive_together_on_time(top, bias, late_s) -> None:
+    """PX4's SIH airplane en route flew 0.2-0.4 m/s short of its commands, and its top speed
+    is short of the window's: here 0.5 short and 12.5 at most, where the coalition's faster
+    member is planned at 12.25. The flight learns the bias en route (against the moving
+    command, coordination.EN_ROUTE_RESPONSE_TAU_S) and commands it away; without that the
+    faster member's timing stopped at what it flew (11.9, a ceiling that was a bias) and it
+    was commanded only that: spreads 0.56 and 1.62 s, 9-12 s late. At 12.2 m/s at most the
+    faster member cannot make its TOT (12.25): the coalition's arrival moves, together."""
+    from gcs_planner.upload import UploadOptions
+
+    sih = plan_mission(load_scenario("px4-sih-4v2t"), solver="exact", reserve=0.3)
+    short = {**SIH_LIKE, "top_airspeed": top, "airspeed_bias": bias}
+    report, truth, missions, _ = sim_flight(sih, fleet_options={"identity": "px4", "airframe": short},
+                                            upload_options=UploadOptions(allow_no_landing=True))
+    for tid, _ids, tot, spread in report.coalitions:
+        assert spread is not None and spread <= SPREAD_BOUND_S, (tid, spread)
+        assert all(abs(report.arrival_s[v] - tot) <= late_s for v in _ids), (tid, report.arrival_s)
+    check_against_truth(report, truth, missions)
+
+
 def test_a_vehicle_that_vanishes_mid_flight_is_shown_stale_and_followed_again(plan) -> None:
     fleet_ref: list = []
     snaps: list = []

@@ -16,6 +16,8 @@ from .cli_runs import gcs_plan  # in-process; `python -m gcs_planner` is smoke-t
     (["--sitl", "--connect", "udpout:127.0.0.1:14541"], "--sitl and --connect exclude each other"),
     (["--vehicles", "4", "--connect", "udpout:127.0.0.1:14541"], "--vehicles 4 but 1 --connect URLs"),
     (["no-such-scenario.json"], "no such scenario file"),
+    (["--log", "flight.jsonl"], "--log needs --fly"),
+    (["--fly", "--log", "no/such/folder/flight.jsonl"], "folder no/such/folder does not exist"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args, message):
     out = gcs_plan("upload", "--solver", "exact", *args)

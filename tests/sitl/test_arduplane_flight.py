@@ -25,6 +25,8 @@ from pymavlink import mavutil
 from gcs_planner.scenario import load_scenario
 from gcs_planner.sitl import sim_wind_params
 
+from ..flight_story import flight_story
+
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 SPEEDUP = 10.0  # four instances take about half a core: the suite flies PX4 beside them (tests/conftest.py)
@@ -40,11 +42,13 @@ def fly_args(urls: list[str], *extra: str) -> list[str]:
 
 @pytest.mark.timeout(600)
 @pytest.mark.parametrize("wind", [(8.0, 0.0)], ids=["8mps-from-west"])
-def test_four_arduplanes_take_off_far_from_their_starts_and_arrive_together(arduplane, wind):
+def test_four_arduplanes_take_off_far_from_their_starts_and_arrive_together(arduplane, wind, tmp_path):
     fleet = arduplane(load_scenario("sitl-4v2t"), speedup=SPEEDUP, home="origin",
                       params=sim_wind_params(wind) if any(wind) else None)
     t0 = time.monotonic()
-    out = subprocess.run(fly_args(fleet.urls), cwd=ROOT, capture_output=True, text=True, timeout=560,
+    log = tmp_path / "flight.jsonl"
+    out = subprocess.run(fly_args(fleet.urls, "--log", str(log)), cwd=ROOT, capture_output=True, text=True,
+                         timeout=560,
                          start_new_session=True)  # its own scheduling group (test_px4_flight.py)
     assert out.returncode == 0, out.stderr[-3000:]
     report = json.loads(out.stdout)
@@ -52,7 +56,7 @@ def test_four_arduplanes_take_off_far_from_their_starts_and_arrive_together(ardu
     assert set(spreads) == {1, 2}
     # generous: a loaded machine slows SITL unevenly (1.9 s seen once with eight instances and a
     # suite beside it; 0.05 s alone); the bench carries the figure
-    assert all(s <= 3.0 for s in spreads.values()), (spreads, time.monotonic() - t0)
+    assert all(s <= 3.0 for s in spreads.values()), (spreads, time.monotonic() - t0, flight_story(log, range(1, 5)))
     arrivals = {v["id"]: v["arrival_s"] for v in report["vehicles"]}
     for t in report["targets"]:  # together, and near the time planned for them
         for vid in t["vehicles"]:

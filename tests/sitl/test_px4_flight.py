@@ -22,6 +22,7 @@ import pytest
 
 from gcs_planner.scenario import load_scenario
 
+from ..flight_story import flight_story
 from .test_px4_upload import connect, px4_scenario
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -31,9 +32,10 @@ pytestmark = [pytest.mark.sitl, pytest.mark.slow, pytest.mark.timeout(900)]
 def test_four_px4_fly_the_plan_and_every_coalition_arrives_together(px4, tmp_path):
     sc_path = px4_scenario(tmp_path, 4)
     fleet = px4(load_scenario(sc_path), speedup=2.0)
-    plot = tmp_path / "arrivals.png"
+    plot, log = tmp_path / "arrivals.png", tmp_path / "flight.jsonl"
     out = subprocess.run([sys.executable, "-m", "gcs_planner", "upload", str(sc_path), *connect(fleet.urls),
-                          "--allow-no-landing", "--fly", "--reserve", "0.3", "--json", "--plot", str(plot)],
+                          "--allow-no-landing", "--fly", "--reserve", "0.3", "--json", "--plot", str(plot),
+                          "--log", str(log)],
                          cwd=ROOT, capture_output=True, text=True, timeout=840,
                          # its own session: the kernel's autogroup scheduling then gives the ground
                          # station its share beside the suite's other workers, as each PX4 has its own
@@ -43,7 +45,9 @@ def test_four_px4_fly_the_plan_and_every_coalition_arrives_together(px4, tmp_pat
     assert report["correction"] and len(report["targets"]) == 2
     assert all(v["arrival_s"] is not None for v in report["vehicles"])
     for t in report["targets"]:
-        assert t["spread_s"] <= 1.0, report
+        arrivals = {v["id"]: v["arrival_s"] for v in report["vehicles"] if v["id"] in t["vehicles"]}
+        why = f"target {t}: arrivals {arrivals}\n{flight_story(log, t['vehicles'])}"
+        assert t["spread_s"] <= 1.0, why
         # on its planned TOT, within what the correction could not make up of the start
-        assert all(abs(v["arrival_s"] - t["tot_s"]) < 15.0 for v in report["vehicles"] if v["id"] in t["vehicles"])
+        assert all(abs(a - t["tot_s"]) < 15.0 for a in arrivals.values()), why
     assert plot.stat().st_size > 10_000  # Fig. 6 drawn

@@ -114,6 +114,10 @@ def test_an_airframe_that_does_not_fly_its_command_settles_where_it_says():
             integrate(s, sih, 0.0, cmd, 0.0, (0.0, 0.0), 0.05, turn_ff=0.1 if orbiting else 0.0)
         assert s.airspeed == pytest.approx(flown, abs=1e-3), (cmd, orbiting)
     assert Airframe(v_min=10.0, v_max=20.0).flown_airspeed(17.0, orbiting=True) == 17.0  # by default: the command
+    # en route (not on a loiter) short of every command by its bias, inside its window
+    biased = Airframe(v_min=10.5, v_max=13.0, top_airspeed=12.5, airspeed_bias=-0.4)
+    assert [biased.flown_airspeed(c, orbiting=False) for c in (12.0, 13.0, 10.6)] == pytest.approx([11.6, 12.5, 10.5])
+    assert biased.flown_airspeed(12.0, orbiting=True) == 12.0
 
 
 def test_line_following_converges_onto_the_segment():
