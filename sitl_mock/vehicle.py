@@ -75,7 +75,7 @@ class Airframe:
     orbit_airspeed_centre: float | None = None
     orbit_airspeed_gain: float = 1.0
     #: Off a loiter circle it flies ``commanded + airspeed_bias``: PX4's SIH airplane en route
-    #: flew 0.2-0.4 m/s short of its commands (docs/px4.md).
+    #: flew 0.2-0.5 m/s short of its commands (docs/px4.md).
     airspeed_bias: float = 0.0
 
     def flown_airspeed(self, commanded: float, orbiting: bool) -> float:
