@@ -288,6 +288,8 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
             check_output_file(out)
     if log is not None and not fly:
         raise click.UsageError("--log needs --fly: it is the flight's log")
+    if log is not None and plot is not None and log.resolve() == plot.resolve():
+        raise click.UsageError(f"--log and --plot are both {log}: the figure would replace the log")
     mock_wind_en = _parse_pair(mock_wind, "--mock-wind") if mock_wind else (0.0, 0.0)
     # the embedded fleet's wind is known: plan for it unless told otherwise
     wind_en = wind or (mock_wind_en if mock_wind and not (sitl or urls) else (0.0, 0.0))
