@@ -16,7 +16,8 @@ DO_CHANGE_SPEED       the planned speed as airspeed (param1 = 0); the synchronis
 path waypoints        the smoothed path from its start point, see :func:`path_waypoints`
 (DO_CHANGE_SPEED)     with a wind estimate: one per leg, right after the waypoint that starts it
 target waypoint       the coalition's target
-loiter (unlimited)    after the target
+over the target       a waypoint one loiter radius on along the path's final heading
+loiter (unlimited)    at the target
 ====================  =====================================================================
 
 Exactly one item (the first) has ``current = 1``. Float fields are rounded to float32
@@ -425,6 +426,11 @@ def vehicle_mission(
                 airspeeds.append(a)
                 speed_item(a)
     target_seq = add(CMD_WAYPOINT, target, param2=accept)
+    # straight on over the target, to its loiter circle along the path's final heading: an
+    # autopilot that switches legs before a waypoint (PX4 turned for a loiter centred on the
+    # target some 0.4-0.9 s early) still passes over the target on its planned track
+    h = float(vp.path.heading_at(vp.path.length_m))
+    add(CMD_WAYPOINT, target + loiter * np.array([math.cos(h), math.sin(h)]), param2=accept)
     add(CMD_LOITER_UNLIM, target, param3=loiter)
     items[0] = replace(items[0], current=1)
     return VehicleMission(

@@ -59,8 +59,12 @@ class ArcPath:
         self.end = self.point(self.length_m)
 
     def heading_at(self, s):
-        assert s == 0.0  # the mission needs only the start heading
-        return self.pieces[0][2]
+        for kind, length, h, sign in self.pieces:  # the mission needs the start and end headings
+            if s <= length:
+                return h + (sign * s / self.radius if kind == "arc" else 0.0)
+            s -= length
+        kind, length, h, sign = self.pieces[-1]
+        return h + (sign * length / self.radius if kind == "arc" else 0.0)
 
     def point(self, s):
         p = self.start.copy()
@@ -104,14 +108,14 @@ def test_layout_follows_the_mission_contract(plan, autopilot):
     cmds = [it.command for it in m.items]
     head = [CMD_WAYPOINT] if autopilot is Autopilot.ARDUPILOT else []
     assert cmds[: len(head) + 4] == head + [CMD_TAKEOFF, CMD_WAYPOINT, CMD_LOITER_UNLIM, CMD_CHANGE_SPEED]
-    assert cmds[-2:] == [CMD_WAYPOINT, CMD_LOITER_UNLIM]
+    assert cmds[-3:] == [CMD_WAYPOINT, CMD_WAYPOINT, CMD_LOITER_UNLIM]  # target, over it, loiter
     assert [it.seq for it in m.items] == list(range(m.count))
     assert sum(it.current for it in m.items) == 1 and m.items[0].current == 1
     assert all(it.frame == (FRAME if it.command in POSITIONAL else FRAME_NONE) for it in m.items)
     assert all(it.mission_type == 0 and it.autocontinue == 1 for it in m.items)
     assert m.items[m.hold_seq].command == CMD_LOITER_UNLIM
     assert m.items[m.speed_seq].command == CMD_CHANGE_SPEED and m.speed_seq == m.hold_seq + 1
-    assert m.items[m.target_seq].command == CMD_WAYPOINT and m.target_seq == m.count - 2
+    assert m.items[m.target_seq].command == CMD_WAYPOINT and m.target_seq == m.count - 3
 
 
 def test_speed_item_is_the_planned_airspeed(plan):
@@ -132,6 +136,12 @@ def test_positions_go_through_the_scenario_origin(plan):
     assert np.allclose(local(plan, m.items[m.target_seq]), vp.path.end, atol=0.02)
     target = plan.scenario.target(vp.target_id)
     assert np.allclose(local(plan, m.items[m.target_seq]), target.position, atol=0.02)
+    # then straight on over the target to its loiter circle, along the path's final heading
+    h = float(vp.path.heading_at(vp.path.length_m))
+    over, loiter = m.items[m.target_seq + 1], m.items[m.target_seq + 2]
+    assert np.allclose(local(plan, over), target.position + loiter.param3 * np.array([np.cos(h), np.sin(h)]),
+                       atol=0.05)
+    assert np.allclose(local(plan, loiter), target.position, atol=0.02)
     assert all(it.z == vp.altitude_m for it in m.items if it.command not in (CMD_CHANGE_SPEED, CMD_TAKEOFF))
     # the takeoff climbs out to 50 m only: the rest is climbed on the way and round the hold
     assert [it.z for it in m.items if it.command == CMD_TAKEOFF] == [min(vp.altitude_m, TAKEOFF_ALT_M)]
