@@ -36,16 +36,16 @@ def mission(fleet, legacy_items: bool) -> mavwp.MAVWPLoader:
     return wp
 
 
-def upload(peer, wp: mavwp.MAVWPLoader, timeout: float = 15.0) -> int:
+def upload(peer, wp: mavwp.MAVWPLoader, timeout: float = 15.0, quiet_s: float = 3.0) -> int:
     """Answer the vehicle's item requests until its final MISSION_ACK; re-send the count if it
-    goes quiet."""
+    goes quiet for ``quiet_s`` (its final ACK lost, say)."""
     peer.conn.waypoint_count_send(wp.count())
     deadline = time.monotonic() + timeout
     last = time.monotonic()
     while time.monotonic() < deadline:
         m = peer.expect(["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"], timeout=0.5)
         if m is None:
-            if time.monotonic() - last > 3.0:
+            if time.monotonic() - last > quiet_s:
                 peer.conn.waypoint_count_send(wp.count())
                 last = time.monotonic()
             continue
@@ -169,7 +169,11 @@ def test_upload_over_a_lossy_link_completes_with_rerequests(make_fleet, make_pee
     peer = make_peer(fleet.port(1))
     peer.hello(timeout=10)
     wp = mission(fleet, legacy_items=False)
-    assert upload(peer, wp, timeout=25.0) == mavlink.MAV_MISSION_ACCEPTED
+    # at speedup 5 the mock re-requests a lost item within 0.2 s: a second of quiet means the
+    # final ACK (or the count) was lost. Seeded loss, but which messages it hits depends on
+    # timing: the test took 6-25 s with 3 s of quiet and a 25 s bound (once past it in CI),
+    # 2-10 s over 12 runs with 1 s
+    assert upload(peer, wp, timeout=60.0, quiet_s=1.0) == mavlink.MAV_MISSION_ACCEPTED
     assert len(fleet.vehicle(1).mission) == wp.count()
     assert fleet.vehicle(1).mission[3].x == wp.wp(3).x
 
