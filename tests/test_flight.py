@@ -53,7 +53,7 @@ def test_upload_fly_json_from_the_cli(tmp_path: Path) -> None:
     elapsed = [r["elapsed_s"] for r in records]
     assert elapsed == sorted(elapsed) and len(records) >= elapsed[-1] * 0.5  # about one a second
     enroute = [r for r in records if r["phase"] == "enroute"]
-    assert all(v["eta_error_s"] is not None and v["commanded_mps"] > 0 for v in enroute[5]["vehicles"])
+    assert all(v["eta_error_s"] is not None and v["commanded_mps"] > 0 for v in enroute[len(enroute) // 2]["vehicles"])
     last = {c["target_id"]: c for c in records[-1]["coalitions"]}
     for t in d["targets"]:
         assert last[t["id"]]["measured_spread_s"] == pytest.approx(t["spread_s"], abs=1e-3)
