@@ -37,6 +37,7 @@ the vehicles' clock) and a median / max table of the spreads.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import statistics
 import sys
 from pathlib import Path
@@ -134,13 +135,9 @@ def fly_px4_once(plan, correct: bool, reserve: float, speedup: float = 1.0,
             reports = upload_plan(plan, links, options=UploadOptions(allow_no_landing=True))
             assert all(r.verified for r in reports), [r.error for r in reports]
             by_id = {link.vehicle_id: link for link in links}
-            flight_log = None if log is None else FlightLog.open(log)
-            try:
+            with FlightLog.open(log) if log is not None else contextlib.nullcontext() as flight_log:
                 report = fly(plan, by_id, {r.vehicle_id: r.mission for r in reports}, correct=correct,
                              on_snapshot=None if flight_log is None else flight_log.write)
-            finally:
-                if flight_log is not None:
-                    flight_log.close()
         finally:
             for link in links:
                 link.close()

@@ -537,10 +537,9 @@ def _fly(plan_result: Any, links: list, reports: list, *, correct: bool, quiet: 
         on_snapshot = dash.show
         if log is not None:
             try:
-                flight_log = FlightLog.open(log)
+                flight_log = stack.enter_context(FlightLog.open(log))
             except OSError as err:
                 fail(f"{log}: cannot write the flight log: {err.strerror or err}", EXIT_INPUT)
-            stack.callback(flight_log.close)
 
             def on_snapshot(snap: Any) -> None:
                 dash.show(snap)

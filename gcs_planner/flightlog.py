@@ -32,11 +32,9 @@ def _rounded(value: object) -> object:
 
 
 def snapshot_record(snap: FlightSnapshot) -> dict:
-    """One log line: the snapshot as plain JSON values (floats to the millisecond / mm)."""
-    d = {f.name: getattr(snap, f.name) for f in dataclasses.fields(snap) if f.name not in ("vehicles", "coalitions",
-                                                                                        "closest")}
-    d["vehicles"] = [dataclasses.asdict(v) for v in snap.vehicles]
-    d["coalitions"] = [dataclasses.asdict(c) for c in snap.coalitions]
+    """One log line: the snapshot as plain JSON values (floats to the millisecond / mm; the
+    closest pair as the arrival report gives it)."""
+    d = dataclasses.asdict(snap)
     d["closest"] = None if snap.closest is None else snap.closest.to_dict()
     return _rounded(d)  # type: ignore[return-value]
 
@@ -65,6 +63,12 @@ class FlightLog:
 
     def close(self) -> None:
         self._stream.close()
+
+    def __enter__(self) -> FlightLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def read_log(path: Path) -> list[dict]:
