@@ -238,17 +238,22 @@ class Keepouts:
                              np.concatenate([curvatures, curvatures]), np.concatenate([half, path.lengths]))
         mid, ends = pts[:n], pts[n:]
         lo_area, hi_area = self._lo, self._hi
-        # a segment leaves the area where its start or its end does (exact for a line)
-        out = ((np.minimum(ends, starts) < lo_area - eps) | (np.maximum(ends, starts) > hi_area + eps)).any(axis=1)
-        if (out & line).any():
-            return False
-        arc = ~line
-        sample = arc & ((mid - half[:, None] < lo_area) | (mid + half[:, None] > hi_area)).any(axis=1)
+        reach_lo, reach_hi = mid - half[:, None], mid + half[:, None]  # every segment lies within
+        if (reach_lo.min(axis=0) >= lo_area).all() and (reach_hi.max(axis=0) <= hi_area).all():
+            sample = np.zeros(n, bool)  # well inside the area (the common case: one test)
+        else:
+            # a segment leaves the area where its start or its end does (exact for a line)
+            out = (np.minimum(ends, starts) < lo_area - eps) | (np.maximum(ends, starts) > hi_area + eps)
+            if np.count_nonzero((out[:, 0] | out[:, 1]) & line):
+                return False
+            near_edge = (reach_lo < lo_area) | (reach_hi > hi_area)
+            sample = ~line & (near_edge[:, 0] | near_edge[:, 1])
         if self.tree is not None:
             c, r = self.discs[:, :2], self.discs[:, 2]
             if len(half) * len(c) <= _DENSE_PATH_PAIRS:  # few pairs: every (segment, disc), broadcast
+                arc = ~line
                 a = starts[line][:, None, :]
-                if (segment_distance(a, ends[line][:, None, :] - a, c) < r).any():
+                if np.count_nonzero(segment_distance(a, ends[line][:, None, :] - a, c) < r):
                     return False
                 sample[arc] |= (planar_norm(mid[arc][:, None, :] - c) < half[arc][:, None] + r).any(axis=1)
             else:  # the pairs that could touch: the disc's centre within half the segment's
@@ -263,7 +268,7 @@ class Keepouts:
                     return False
                 near = planar_norm(mid[si] - cd) < half[si] + rd
                 sample[si[near & ~straight]] = True
-        if not sample.any():
+        if not np.count_nonzero(sample):  # (np.count_nonzero: any() costs several times more)
             return True
         return self.clear(path.select(sample).sample(spacing_m))
 

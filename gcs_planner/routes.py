@@ -44,7 +44,7 @@ from scipy.spatial import QhullError, Voronoi, cKDTree
 
 from .errors import UnreachableError
 from .scenario import Scenario, Target, Threat, Vehicle
-from .smoothing.path import segment_distance
+from .smoothing.path import planar_norm, segment_distance
 
 if TYPE_CHECKING:
     import shapely
@@ -134,8 +134,8 @@ class RouteGraph:
         distances to their centres (cached per point)."""
         key = (float(point[0]), float(point[1]))
         if key not in self._disc_cache:
-            d = np.linalg.norm(self.keepouts[:, :2] - np.asarray(point, dtype=float), axis=1)
-            idx = np.flatnonzero(d < self.keepouts[:, 2])
+            d = planar_norm(self.keepouts[:, :2] - np.asarray(point, dtype=float))
+            idx = (d < self.keepouts[:, 2]).nonzero()[0]
             self._disc_cache[key] = (idx, d[idx])
         return self._disc_cache[key]
 
@@ -172,7 +172,7 @@ class RouteGraph:
         d = self.keepouts[None, :, :2] - pts[:, None, :]
         d = np.sqrt((d * d).sum(axis=2))  # np.linalg.norm's sums
         rows, cols = np.nonzero(d < self.keepouts[:, 2])
-        near, split = d[rows, cols], np.searchsorted(rows, np.arange(len(keys) + 1)).tolist()
+        near, split = d[rows, cols], rows.searchsorted(np.arange(len(keys) + 1)).tolist()
         for key, lo, hi in zip(keys, split[:-1], split[1:], strict=True):
             self._disc_cache.setdefault(key, (cols[lo:hi], near[lo:hi]))
         # and their joins to their cells' corners (:func:`_joins`) where no disc is relaxed,
@@ -183,13 +183,13 @@ class RouteGraph:
         if not todo or self.exposure != "midpoint":
             return
         corners = [self.corners(self.cell_index(pts[i])) for i in todo]
-        owner = np.repeat(np.arange(len(todo)), [len(c) for c in corners])
+        owner = np.arange(len(todo)).repeat([len(c) for c in corners])
         ends = np.concatenate(corners)
         a, b = pts[todo][owner], self.nodes[ends]
         ok = _clear_of(a, b, self.keepouts)
         cost = self.cost(a[ok], b[ok])
         owner, ends = owner[ok], ends[ok]
-        split = np.searchsorted(owner, np.arange(len(todo) + 1))
+        split = owner.searchsorted(np.arange(len(todo) + 1))
         for j, i in enumerate(todo):
             self._join_cache.setdefault((*keys[i], plain), (ends[split[j]: split[j + 1]],
                                                            cost[split[j]: split[j + 1]]))
@@ -238,7 +238,7 @@ def exposure_cost(
     power = np.asarray(threat_power, dtype=float)
     if model == "midpoint":
         return _inverse_fourth_sums((a + b) / 2, p, power)
-    length = np.linalg.norm(b - a, axis=1)
+    length = planar_norm(b - a)
     n = int(np.maximum(1, np.ceil(length * KM / INTEGRATION_STEP_M).astype(int)).max())
     t = (np.arange(n) + 0.5) / n  # the same n for all keeps it vectorised; n >= ceil(L/step)
     pts = a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]  # (E, n, 2)
@@ -271,7 +271,8 @@ def edge_costs(
     model: ExposureModel = "midpoint",
 ) -> np.ndarray:
     """Eq. 2 for segments ``a[i] -> b[i]``: ``lambda_1 * exposure + lambda_2 * length`` (km)."""
-    length = np.linalg.norm(np.atleast_2d(b) - np.atleast_2d(a), axis=1) / KM
+    a, b = np.atleast_2d(a, b)
+    length = planar_norm(b - a) / KM
     return weights[0] * exposure_cost(a, b, threat_xy, threat_power, model) + weights[1] * length
 
 
@@ -288,7 +289,7 @@ def _unique_rows(a: np.ndarray, return_inverse: bool = False):
     if not return_inverse:
         return rows[first]
     inverse = np.empty(len(a), dtype=np.intp)
-    inverse[order] = np.cumsum(first) - 1
+    inverse[order] = first.cumsum() - 1
     return rows[first], inverse
 
 
@@ -323,11 +324,10 @@ def voronoi_segments(sites: np.ndarray, reach: float) -> tuple[np.ndarray, np.nd
         return np.zeros((0, 2, 2)), np.zeros((0, 2), int)
     mean = sites.mean(axis=0)
     centred = sites - mean
-    sv = np.linalg.svd(centred, compute_uv=False)
-    if n < 3 or sv[-1] <= 1e-9 * max(sv[0], 1.0):
+    if n < 3 or _nearly_flat(centred):
         axis = np.linalg.svd(centred, full_matrices=False)[2][0]
         normal = np.array([-axis[1], axis[0]])
-        order = np.argsort(centred @ axis)
+        order = (centred @ axis).argsort()
         mids = (sites[order[:-1]] + sites[order[1:]]) / 2
         segs = np.stack([mids - reach * normal, mids + reach * normal], axis=1)
         return segs, np.column_stack([order[:-1], order[1:]])
@@ -346,7 +346,7 @@ def voronoi_segments(sites: np.ndarray, reach: float) -> tuple[np.ndarray, np.nd
         start = vor.vertices[rv[inf].max(axis=1)]
         tangent = sites[p1] - sites[p0]
         normal = np.column_stack([-tangent[:, 1], tangent[:, 0]])
-        normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+        normal /= planar_norm(normal)[:, None]
         midpoint = (sites[p0] + sites[p1]) / 2
         side = np.sign(((midpoint - mean) * normal).sum(axis=1))
         side[side == 0] = 1.0
@@ -357,6 +357,20 @@ def voronoi_segments(sites: np.ndarray, reach: float) -> tuple[np.ndarray, np.nd
         segs[inf, 0] = start
         segs[inf, 1] = start + direction * (ahead + reach)[:, None]
     return segs, rp
+
+
+def _nearly_flat(centred: np.ndarray) -> bool:
+    """Whether centred sites lie on a line, to Qhull's taste: the smaller singular value at
+    most ``1e-9`` of the larger (or of 1). The singular values' squares are the eigenvalues
+    of the 2 x 2 Gram matrix, in closed form; only where that puts the ratio near the
+    threshold (its rounding is ~1e-8 of the larger value) is the SVD taken."""
+    (a, b), (_, c) = (centred.T @ centred).tolist()
+    mid, rad = 0.5 * (a + c), math.hypot(0.5 * (a - c), b)
+    big, small = math.sqrt(mid + rad), math.sqrt(max(mid - rad, 0.0))
+    if small > 1e-4 * max(big, 1.0):
+        return False
+    sv = np.linalg.svd(centred, compute_uv=False)
+    return bool(sv[-1] <= 1e-9 * max(sv[0], 1.0))
 
 
 def voronoi_ridges(sites: np.ndarray, reach: float) -> list[shapely.LineString]:
@@ -379,7 +393,7 @@ def _clip_segments(seg: np.ndarray, box: tuple[float, float, float, float]) -> t
     hi = np.where(p > 0, r, 1.0).min(axis=1)
     keep = ~((p == 0) & (q < 0)).any(axis=1) & (lo < hi)
     out = np.stack([a + lo[:, None] * d, a + hi[:, None] * d], axis=1)
-    np.clip(out, (x0, y0), (x1, y1), out=out)
+    np.minimum(np.maximum(out, (x0, y0), out=out), (x1, y1), out=out)  # np.clip's, without its overhead
     # snap to the box what clipping put on it
     tol = 1e-9 * max(abs(x1 - x0), abs(y1 - y0), 1.0)
     for axis, edge in ((0, x0), (0, x1), (1, y0), (1, y1)):
@@ -403,7 +417,7 @@ def _boundary_segments(points: np.ndarray, box: tuple[float, float, float, float
     s = np.where(p[:, 1] == y0, p[:, 0] - x0,
         np.where(p[:, 0] == x1, w + p[:, 1] - y0,
         np.where(p[:, 1] == y1, w + h + x1 - p[:, 0], 2 * w + h + y1 - p[:, 1])))
-    p = p[np.argsort(s, kind="stable")]
+    p = p[s.argsort(kind="stable")]
     return np.stack([p, np.concatenate([p[1:], p[:1]])], axis=1)
 
 
@@ -421,7 +435,7 @@ def build_route_graph(
     reach = 4.0 * float(np.hypot(xmax - xmin, ymax - ymin)) + 1.0
     raw, ridge_sites = voronoi_segments(sites, reach)
     ridges, kept = _clip_segments(raw, inner)
-    long_enough = np.linalg.norm(ridges[:, 1] - ridges[:, 0], axis=1) > 0
+    long_enough = planar_norm(ridges[:, 1] - ridges[:, 0]) > 0
     ridges, ridge_sites = ridges[long_enough], ridge_sites[kept][long_enough]
     x0, y0, x1, y1 = inner
     ends = ridges.reshape(-1, 2)
@@ -440,8 +454,8 @@ def build_route_graph(
     owner = np.concatenate([ridge_sites[:, 0], ridge_sites[:, 1], boundary_sites])
     ends_of = np.concatenate([seg_nodes[: len(ridges)], seg_nodes[: len(ridges)], seg_nodes[len(ridges):]])
     n_cells = max(len(sites), 1)
-    pairs = _unique_pairs(np.column_stack([np.repeat(owner, 2), ends_of.ravel()]))
-    split = np.searchsorted(pairs[:, 0], np.arange(n_cells + 1))
+    pairs = _unique_pairs(np.column_stack([owner.repeat(2), ends_of.ravel()]))
+    split = pairs[:, 0].searchsorted(np.arange(n_cells + 1))
     cell_nodes = tuple(pairs[split[i]: split[i + 1], 1] for i in range(n_cells))
 
     edges = seg_nodes[seg_nodes[:, 0] != seg_nodes[:, 1]]
@@ -487,7 +501,7 @@ def _clear_of(a: np.ndarray, b: np.ndarray, discs: np.ndarray) -> np.ndarray:
     if len(a) * len(discs) <= _DENSE_EDGE_PAIRS:  # few pairs: measure them all
         return (segment_distance(a[:, None, :], (b - a)[:, None, :], discs[:, :2]) >= discs[:, 2]).all(axis=1)
     mid = (a + b) / 2
-    half = np.linalg.norm(b - a, axis=1) / 2
+    half = planar_norm(b - a) / 2
     reach = float(half.max() + discs[:, 2].max())
     pairs = cKDTree(mid).sparse_distance_matrix(cKDTree(discs[:, :2]), reach, output_type="ndarray")
     i, j = pairs["i"], pairs["j"]
@@ -561,11 +575,11 @@ class _TargetTree:
         # the graph's CSR matrix with the goal's joins: each corner's row ends with the goal
         # (the last node), and the goal's row follows
         base = graph._csr
-        order = np.argsort(corners, kind="stable")
+        order = corners.argsort(kind="stable")
         c, wc = corners[order], np.maximum(w[order], 1e-12)
         indptr = np.empty(n + 2, dtype=np.int32)
         indptr[: n + 1] = base.indptr
-        indptr[1: n + 1] += np.cumsum(np.bincount(c, minlength=n)).astype(np.int32)
+        indptr[1: n + 1] += np.bincount(c, minlength=n).cumsum().astype(np.int32)
         indptr[n + 1] = indptr[n] + len(c)
         # (what np.insert at the rows' ends gives, and the goal's row after them)
         nnz, k = len(base.data), len(c)
@@ -577,14 +591,14 @@ class _TargetTree:
         indices[: nnz + k][old], indices[at], indices[nnz + k:] = base.indices, n, c
         m = csr_matrix((data, indices, indptr), shape=(n + 1, n + 1))
         self.m = m
-        self.keys = np.repeat(np.arange(n + 1), np.diff(m.indptr)) * (n + 2) + m.indices
+        self.keys = np.arange(n + 1).repeat(np.diff(m.indptr)) * (n + 2) + m.indices
         dist, pred = dijkstra(m, indices=n, return_predecessors=True)
         self.dist, self.parent = dist, pred
         # pre-order intervals of the tree
         if n < _SMALL_TREE:
             self.tin, self.size = _intervals_small(pred, n)
             return
-        reached = np.flatnonzero(pred >= 0)
+        reached = (pred >= 0).nonzero()[0]
         tree = _csr(pred[reached], reached, np.ones(len(reached)), n + 1)
         order = depth_first_order(tree, n, directed=True, return_predecessors=False)
         tin = np.full(n + 2, -1, dtype=np.int64)
@@ -620,7 +634,7 @@ class _TargetTree:
 
     def weight(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Edge weights ``a[i] -> b[i]`` (edges of this graph)."""
-        return self.m.data[np.searchsorted(self.keys, a * (self.g + 2) + b)]
+        return self.m.data[self.keys.searchsorted(a * (self.g + 2) + b)]
 
     def tree_path(self, v: int) -> list[int]:
         """The nodes from ``v`` to the goal along the tree (kept: the searches of one target
@@ -645,7 +659,7 @@ def _csr(rows: np.ndarray, cols: np.ndarray, data: np.ndarray, n: int) -> csr_ma
     then ``sort_indices`` give, without scipy's COO conversion: most of a small graph's cost)."""
     order = np.lexsort((cols, rows))
     indptr = np.zeros(n + 1, dtype=np.int32)
-    np.cumsum(np.bincount(rows, minlength=n), out=indptr[1:])
+    np.bincount(rows, minlength=n).cumsum(out=indptr[1:])
     return csr_matrix((data[order], cols[order].astype(np.int32), indptr), shape=(n, n))
 
 
@@ -691,7 +705,7 @@ def _subtree_ends(depth: np.ndarray) -> np.ndarray:
     pos = np.arange(1, n + 1)
     for k in range(len(tables) - 1, -1, -1):
         table = tables[k]
-        ok = np.flatnonzero(pos <= n - (1 << k))
+        ok = (pos <= n - (1 << k)).nonzero()[0]
         ok = ok[table[pos[ok]] > depth[ok]]
         pos[ok] += 1 << k
     return pos
@@ -756,7 +770,7 @@ class RouteSearch:
         w = np.empty(len(p) - 1)
         first = int(p[0] == self.s)
         if first:
-            w[0] = self.s_w[np.searchsorted(self.s_nodes, p[1])]
+            w[0] = self.s_w[self.s_nodes.searchsorted(p[1])]
         w[first:] = self.tree.weight(p[first:-1], p[first + 1:])
         return w
 
@@ -825,14 +839,14 @@ class RouteSearch:
         n_spur = len(p) - 1
         if dev >= n_spur:
             return
-        cum = np.concatenate([[0.0], np.cumsum(self._edge_weights(p))])
+        cum = np.concatenate([[0.0], self._edge_weights(p).cumsum()])
         # neighbours of every spur node, gathered from the CSR rows (the start has its own)
         spur_idx = np.arange(dev, n_spur)
         graph_spurs = spur_idx[p[spur_idx] != self.s]
         a = p[graph_spurs]
         lo, cnt = m.indptr[a], m.indptr[a + 1] - m.indptr[a]
-        offs = np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))
-        row, u, w = np.repeat(graph_spurs, cnt), m.indices[offs], m.data[offs]
+        offs = _ranges(lo, cnt)
+        row, u, w = graph_spurs.repeat(cnt), m.indices[offs], m.data[offs]
         if dev == 0:
             row = np.concatenate([np.zeros(len(self.s_nodes), int), row])
             u = np.concatenate([self.s_nodes, u])
@@ -844,13 +858,13 @@ class RouteSearch:
                 continue
             o = np.asarray(other)
             k = min(len(o) - 1, n_spur)
-            diff = np.flatnonzero(o[:k] != p[:k])
+            diff = (o[:k] != p[:k]).nonzero()[0]
             lcp = int(diff[0]) if len(diff) else k  # they share p[:lcp]
             if lcp > dev:
                 banned |= (row < lcp) & (u == o[np.minimum(row + 1, len(o) - 1)])
         # not a root node
-        order = np.argsort(p)
-        at = np.minimum(np.searchsorted(p[order], u), len(p) - 1)
+        order = p.argsort()
+        at = np.minimum(p[order].searchsorted(u), len(p) - 1)
         in_path = p[order][at] == u
         allowed = ~banned & ~(in_path & (order[at] <= row))
         lb = cum[row] + w + tree.dist[u]
@@ -989,7 +1003,7 @@ def _make_routes(searches: list[RouteSearch]) -> None:
         return
     lens = np.fromiter((len(p) for _, _, p in todo), np.intp, len(todo))
     off = np.zeros(len(todo) + 1, np.intp)
-    np.cumsum(lens, out=off[1:])
+    lens.cumsum(out=off[1:])
     flat = np.fromiter(chain.from_iterable(p for _, _, p in todo), np.intp, int(off[-1]))
     inner = np.ones(len(flat), bool)
     inner[off[:-1]] = inner[off[1:] - 1] = False
@@ -1034,17 +1048,17 @@ class _SearchStack:
         self.s_ptr = np.cumsum([0] + lens)
         self.s_nodes = np.concatenate([q.s_nodes for q in searches])
         self.s_w = np.concatenate([q.s_w for q in searches])
-        self.s_keys = np.repeat(np.arange(len(searches)), lens) * b + self.s_nodes
+        self.s_keys = np.arange(len(searches)).repeat(lens) * b + self.s_nodes
 
     def weight(self, tree: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Edge weights ``a[i] -> b[i]`` in trees ``tree[i]`` (:meth:`_TargetTree.weight`)."""
         s = self.stride
-        return self.data[np.searchsorted(self.keys, (tree * s + a) * s + b)]
+        return self.data[self.keys.searchsorted((tree * s + a) * s + b)]
 
 
 def _ranges(lo: np.ndarray, cnt: np.ndarray) -> np.ndarray:
     """The indices ``lo[i], ..., lo[i] + cnt[i] - 1``, all ranges one after another."""
-    return np.repeat(lo - np.cumsum(cnt) + cnt, cnt) + np.arange(int(cnt.sum()))
+    return (lo - cnt.cumsum() + cnt).repeat(cnt) + np.arange(int(cnt.sum()))
 
 
 def _batch_spurs(searches: list[RouteSearch], stack: _SearchStack) -> None:
@@ -1067,44 +1081,44 @@ def _batch_spurs(searches: list[RouteSearch], stack: _SearchStack) -> None:
     lens = np.fromiter(map(len, paths), np.intp, n_q)
     devs = np.fromiter((q.found[-1][2] for q in searches), np.intp, n_q)
     off = np.zeros(n_q + 1, np.intp)
-    np.cumsum(lens, out=off[1:])
+    lens.cumsum(out=off[1:])
     flat = np.fromiter(chain.from_iterable(paths), np.intp, int(off[-1]))
     # prefix costs along every path: the first edge leaves the start, the others are graph edges
-    q_of = np.repeat(np.arange(n_q), lens)
+    q_of = np.arange(n_q).repeat(lens)
     w_flat = np.zeros(len(flat))
     inner = np.ones(len(flat), bool)
     inner[off[1:] - 1] = False  # the last node has no next edge
     inner[off[:-1]] = False  # the start's edge is looked up per search
-    idx = np.flatnonzero(inner)
+    idx = inner.nonzero()[0]
     w_flat[idx + 1] = stack.weight(stack.tree_of[qs[q_of[idx]]], flat[idx], flat[idx + 1])
-    w_flat[off[:-1] + 1] = stack.s_w[np.searchsorted(stack.s_keys, qs * b + flat[off[:-1] + 1])]
+    w_flat[off[:-1] + 1] = stack.s_w[stack.s_keys.searchsorted(qs * b + flat[off[:-1] + 1])]
     # the cost from the start, as one cumulative sum per target (as each target's own batch)
     cum = np.empty(len(flat))
     new_tree = np.ones(n_q + 1, bool)
     new_tree[1:-1] = base[1:] != base[:-1]
     cuts = off[new_tree]
     for lo, hi in zip(cuts[:-1].tolist(), cuts[1:].tolist(), strict=True):
-        np.cumsum(w_flat[lo:hi], out=cum[lo:hi])
-    cum -= np.repeat(cum[off[:-1]], lens)  # per path, cost from its start
+        w_flat[lo:hi].cumsum(out=cum[lo:hi])
+    cum -= cum[off[:-1]].repeat(lens)  # per path, cost from its start
     # spur nodes: graph nodes from max(dev, 1) to the second last; the start when dev == 0
     pos_in = np.arange(len(flat)) - off[q_of]
-    sp = np.flatnonzero((pos_in >= np.maximum(devs[q_of], 1)) & (pos_in < lens[q_of] - 1))
+    sp = ((pos_in >= np.maximum(devs[q_of], 1)) & (pos_in < lens[q_of] - 1)).nonzero()[0]
     rows = base[q_of[sp]] + flat[sp]
     cnt = stack.indptr[rows + 1] - stack.indptr[rows]
     offs = _ranges(stack.indptr[rows], cnt)
-    eq, ei = np.repeat(q_of[sp], cnt), np.repeat(pos_in[sp], cnt)
+    eq, ei = q_of[sp].repeat(cnt), pos_in[sp].repeat(cnt)
     u, w = stack.indices[offs], stack.data[offs]
-    starts = np.flatnonzero(devs == 0)
+    starts = (devs == 0).nonzero()[0]
     if len(starts):
         lo = stack.s_ptr[qs[starts]]
         scnt = stack.s_ptr[qs[starts] + 1] - lo
         soffs = _ranges(lo, scnt)
-        eq = np.concatenate([eq, np.repeat(starts, scnt)])
+        eq = np.concatenate([eq, starts.repeat(scnt)])
         ei = np.concatenate([ei, np.zeros(len(soffs), int)])
         u = np.concatenate([u, stack.s_nodes[soffs]])
         w = np.concatenate([w, stack.s_w[soffs]])
     # by search and spur (the graph nodes' entries are, the starts' follow them: two sorted runs)
-    order = np.argsort(eq.astype(np.int64) * big + ei, kind="stable")
+    order = (eq.astype(np.int64) * big + ei).argsort(kind="stable")
     eq, ei, u, w = eq[order], ei[order], u[order], w[order]
     # banned first edges: the next node of every found path sharing the root
     banned = u == flat[off[eq] + ei + 1]
@@ -1113,30 +1127,30 @@ def _batch_spurs(searches: list[RouteSearch], stack: _SearchStack) -> None:
         o_q = np.fromiter((qi for qi, _ in others), np.intp, len(others))
         o_len = np.fromiter((len(o) for _, o in others), np.intp, len(others))
         o_off = np.zeros(len(others) + 1, np.intp)
-        np.cumsum(o_len, out=o_off[1:])
+        o_len.cumsum(out=o_off[1:])
         o_flat = np.fromiter(chain.from_iterable(o for _, o in others), np.intp, int(o_off[-1]))
         # their longest common prefix with their search's path, within min(len) - 1 nodes
         k = np.minimum(o_len, lens[o_q]) - 1
-        o_of = np.repeat(np.arange(len(others)), k)
+        o_of = np.arange(len(others)).repeat(k)
         at = _ranges(np.zeros(len(others), np.intp), k)
         differ = o_flat[o_off[o_of] + at] != flat[off[o_q[o_of]] + at]
         lcp = k.copy()
-        first = np.flatnonzero(differ)
+        first = differ.nonzero()[0]
         np.minimum.at(lcp, o_of[first], at[first])
-        keep = np.flatnonzero(lcp > devs[o_q])
-        bounds = np.searchsorted(eq, np.arange(n_q + 1))
+        keep = (lcp > devs[o_q]).nonzero()[0]
+        bounds = eq.searchsorted(np.arange(n_q + 1))
         lo = bounds[o_q[keep]]
         ent = _ranges(lo, bounds[o_q[keep] + 1] - lo)
-        oj = np.repeat(keep, bounds[o_q[keep] + 1] - lo)
+        oj = keep.repeat(bounds[o_q[keep] + 1] - lo)
         row = ei[ent]
         hit = (row < lcp[oj]) & (u[ent] == o_flat[o_off[oj] + np.minimum(row + 1, o_len[oj] - 1)])
         banned[ent[hit]] = True
     # not a root node of its own path
     keys = q_of.astype(np.int64) * big + flat
-    key_order = np.argsort(keys, kind="stable")
+    key_order = keys.argsort(kind="stable")
     sorted_keys = keys[key_order]
     ek = eq.astype(np.int64) * big + u
-    at = np.minimum(np.searchsorted(sorted_keys, ek), len(sorted_keys) - 1)
+    at = np.minimum(sorted_keys.searchsorted(ek), len(sorted_keys) - 1)
     in_path = sorted_keys[at] == ek
     root_node = in_path & (pos_in[key_order[at]] <= ei)
     lb = cum[off[eq] + ei] + w + stack.dist[base[eq] + u]
@@ -1150,21 +1164,21 @@ def _batch_spurs(searches: list[RouteSearch], stack: _SearchStack) -> None:
     spur_id = off[eq] + ei  # sorted: the entries are by search and spur
     new_spur = np.ones(len(spur_id), bool)
     new_spur[1:] = spur_id[1:] != spur_id[:-1]
-    least = np.minimum.reduceat(lb, np.flatnonzero(new_spur))[np.cumsum(new_spur) - 1]
-    best = np.flatnonzero(lb == least)  # the first of each spur's cheapest
+    least = np.minimum.reduceat(lb, new_spur.nonzero()[0])[new_spur.cumsum() - 1]
+    best = (lb == least).nonzero()[0]  # the first of each spur's cheapest
     best = best[np.concatenate(([True], spur_id[best][1:] != spur_id[best][:-1]))]
     qb, ib, ub, lbb = eq[best], ei[best], u[best], lb[best]
     # the tree path from u avoids its root p[:i+1] iff u lies in no root node's subtree. Along
     # a run of tree edges (p[j+1] the parent of p[j]) the subtrees grow, so the root's are
     # those of p[i] and of the last node of every run that ends before i
-    root = np.flatnonzero(pos_in < lens[q_of] - 1)
+    root = (pos_in < lens[q_of] - 1).nonzero()[0]
     run_end = root[stack.parent[base[q_of[root]] + flat[root]] != flat[root + 1]]
     n_end = np.bincount(q_of[run_end], minlength=n_q)
     width = int(n_end.max())
     pad_tin = np.full((n_q, width), -1, dtype=np.int64)
     pad_size = np.zeros((n_q, width), dtype=np.int64)
     pad_pos = np.zeros((n_q, width), dtype=np.intp)
-    col = np.arange(len(run_end)) - np.repeat(np.cumsum(n_end) - n_end, n_end)
+    col = np.arange(len(run_end)) - (n_end.cumsum() - n_end).repeat(n_end)
     pad_tin[q_of[run_end], col] = stack.tin[base[q_of[run_end]] + flat[run_end]]
     pad_size[q_of[run_end], col] = stack.size[base[q_of[run_end]] + flat[run_end]]
     pad_pos[q_of[run_end], col] = pos_in[run_end]
@@ -1179,9 +1193,9 @@ def _batch_spurs(searches: list[RouteSearch], stack: _SearchStack) -> None:
     # by search): the k-th entry of a search gets its counter plus k. Most are never popped,
     # so they stay in lists, sorted by (cost, counter) per search: each search's heap holds
     # only their head (:class:`_Block`), and pops them in the order a heap of all would
-    group = np.searchsorted(qb, np.arange(n_q + 1))
+    group = qb.searchsorted(np.arange(n_q + 1))
     sizes = group[1:] - group[:-1]
-    counts = np.repeat(np.fromiter((q._count for q in searches), np.int64, n_q) - group[:-1], sizes) \
+    counts = (np.fromiter((q._count for q in searches), np.int64, n_q) - group[:-1]).repeat(sizes) \
         + np.arange(1, len(best) + 1)
     order = np.lexsort((lbb, qb))  # stable: by counter among equal costs
     block = _Block(lbb[order].tolist(), counts[order].tolist(), ib[order].tolist(), ub[order].tolist(),
@@ -1215,7 +1229,7 @@ def _query_matrix(
     search = RouteSearch(graph, start, goal)
     t = search.tree.m
     n1 = t.shape[0]
-    rows = np.concatenate([np.repeat(np.arange(n1), np.diff(t.indptr)),
+    rows = np.concatenate([np.arange(n1).repeat(np.diff(t.indptr)),
                            np.full(len(search.s_nodes), search.s), search.s_nodes])
     cols = np.concatenate([t.indices, search.s_nodes, np.full(len(search.s_nodes), search.s)])
     data = np.concatenate([t.data, search.s_w, search.s_w])

@@ -239,3 +239,31 @@ def test_clear_path_finds_the_same_with_every_pair_or_the_k_d_trees(monkeypatch)
         found[pairs] = [keepouts.clear_path(p) for p in paths]
     assert found[0] == found[1 << 30]
     assert 0 < sum(found[0]) < len(paths)
+
+
+def test_clear_path_agrees_with_a_dense_sampling_of_the_path() -> None:
+    """``clear_path`` (lines measured exactly, arcs sampled only near a disc or the edge)
+    finds a path clear exactly when a 2 m sampling of it keeps out of every disc and inside
+    the area: smoothed random routes over the dense scenario, some crossing its edge, some
+    grazing discs (those within 3 m of touching are left out: the sampling cannot tell)."""
+    from gcs_planner.plan import Keepouts
+    from gcs_planner.smoothing import smooth
+
+    sc = load_scenario("missions/dense-220.json")
+    keepouts = Keepouts(sc)
+    (x0, y0, x1, y1), discs = sc.area_m, keepouts.discs
+    rng = np.random.default_rng(11)
+    verdicts = []
+    for _ in range(200):
+        centre = rng.uniform((x0 - 2000, y0 - 2000), (x1 + 2000, y1 + 2000))
+        w = centre + rng.uniform(-6000.0, 6000.0, (int(rng.integers(2, 6)), 2))
+        path = smooth(w, float(rng.uniform(60.0, 400.0)))
+        pts = path.sample(2.0)
+        gap = np.sqrt(((pts[:, None, :] - discs[None, :, :2]) ** 2).sum(axis=2)) - discs[:, 2]
+        edge = np.minimum(np.minimum(pts[:, 0] - x0, x1 - pts[:, 0]), np.minimum(pts[:, 1] - y0, y1 - pts[:, 1]))
+        margin = min(float(gap.min()), float(edge.min()))
+        if abs(margin) < 3.0:
+            continue
+        assert keepouts.clear_path(path) == (margin > 0), margin
+        verdicts.append(margin > 0)
+    assert 10 < sum(verdicts) < len(verdicts) - 10  # both kinds, many of each

@@ -7,11 +7,12 @@ import math
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from scipy.spatial.distance import cdist
 
 from gcs_planner.errors import UnreachableError
 from gcs_planner.plan import clearance_m
-from gcs_planner.routes import build_route_graph, edge_costs, exposure_cost, k_best_routes
+from gcs_planner.routes import _nearly_flat, build_route_graph, edge_costs, exposure_cost, k_best_routes
 from gcs_planner.scenario import load_scenario, parse_scenario
 
 from .strategies import scenarios
@@ -26,6 +27,22 @@ def scenario_with(threats: list[dict], vehicles: int = 1, area: float = 20000.0)
                       "max_turn_rate_deg_s": 12.0} for i in range(vehicles)],
         "targets": [{"id": 1, "x": area - 1000.0, "y": area - 3000.0, "uavs_required": 1}],
     })
+
+
+@settings(max_examples=300, deadline=None)
+@given(n=st.integers(3, 30), seed=st.integers(0, 2**32 - 1), offset_exp=st.floats(-14.0, 1.0),
+       angle=st.floats(0.0, math.pi))
+def test_the_flat_sites_test_agrees_with_the_singular_values(n, seed, offset_exp, angle) -> None:
+    """``_nearly_flat`` (closed form, SVD near the threshold) decides as the SVD rule it
+    stands for, from collinear sites to well spread ones, at every orientation."""
+    rng = np.random.default_rng(seed)
+    along = rng.uniform(-15000.0, 15000.0, n)
+    across = rng.normal(0.0, 1.0, n) * 10.0 ** offset_exp * 1000.0
+    u = np.array([math.cos(angle), math.sin(angle)])
+    sites = 10000.0 + along[:, None] * u + across[:, None] * np.array([-u[1], u[0]])
+    centred = sites - sites.mean(axis=0)
+    sv = np.linalg.svd(centred, compute_uv=False)
+    assert _nearly_flat(centred) == bool(sv[-1] <= 1e-9 * max(sv[0], 1.0))
 
 
 def routes_of(sc, k=3):
