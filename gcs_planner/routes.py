@@ -32,6 +32,7 @@ import heapq
 import math
 import weakref
 from bisect import bisect_right
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
 from itertools import chain
@@ -112,8 +113,12 @@ class RouteGraph:
         return tuple(shapely.get_parts(shapely.polygonize(lines)))
 
     @cached_property
-    def _site_tree(self) -> cKDTree | None:
-        return cKDTree(self.sites) if len(self.sites) else None
+    def _site_tree(self) -> cKDTree:
+        return cKDTree(self.sites)
+
+    def nearest_sites(self, points: np.ndarray) -> np.ndarray:
+        """Index of the site nearest each point (``(n, 2)``; the graph has sites)."""
+        return _nearest_sites(self.sites, points, lambda: self._site_tree)
 
     @cached_property
     def _csr(self) -> csr_matrix:
@@ -145,13 +150,13 @@ class RouteGraph:
 
     def cell_index(self, point: np.ndarray) -> int:
         """The clipped cell holding ``point`` (outside the inset area: the nearest cell)."""
-        if self._site_tree is None:
+        if not len(self.sites):
             return 0
         key = (float(point[0]), float(point[1]))
         if key not in self._cell_cache:
             x0, y0, x1, y1 = self.inner
-            q = np.array([min(max(key[0], x0), x1), min(max(key[1], y0), y1)])
-            self._cell_cache[key] = int(self._site_tree.query(q)[1])
+            q = np.array([[min(max(key[0], x0), x1), min(max(key[1], y0), y1)]])
+            self._cell_cache[key] = int(self.nearest_sites(q)[0])
         return self._cell_cache[key]
 
     @cached_property
@@ -164,10 +169,10 @@ class RouteGraph:
         query and one cost evaluation instead of one per start and target."""
         pts = np.asarray(points, dtype=float).reshape(-1, 2)
         keys = [(float(x), float(y)) for x, y in pts.tolist()]
-        if self._site_tree is not None:
+        if len(self.sites):
             x0, y0, x1, y1 = self.inner
             q = np.minimum(np.maximum(pts, (x0, y0)), (x1, y1))
-            for key, cell in zip(keys, self._site_tree.query(q)[1].tolist(), strict=True):
+            for key, cell in zip(keys, self.nearest_sites(q).tolist(), strict=True):
                 self._cell_cache.setdefault(key, cell)
         d = self.keepouts[None, :, :2] - pts[:, None, :]
         d = np.sqrt((d * d).sum(axis=2))  # np.linalg.norm's sums
@@ -387,8 +392,7 @@ def _clip_segments(seg: np.ndarray, box: tuple[float, float, float, float]) -> t
     # the four sides at once: p * t <= q keeps a point a + t d on the inner side of each
     p = np.concatenate([-d, d], axis=1)
     q = np.concatenate([a - (x0, y0), (x1, y1) - a], axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r = q / p
+    r = np.divide(q, p, out=np.zeros_like(q), where=p != 0)  # (where p == 0, r is not used)
     lo = np.where(p < 0, r, 0.0).max(axis=1)  # entering, leaving
     hi = np.where(p > 0, r, 1.0).min(axis=1)
     keep = ~((p == 0) & (q < 0)).any(axis=1) & (lo < hi)
@@ -441,9 +445,15 @@ def build_route_graph(
     ends = ridges.reshape(-1, 2)
     on_box = (ends[:, 0] == x0) | (ends[:, 0] == x1) | (ends[:, 1] == y0) | (ends[:, 1] == y1)
     boundary = _boundary_segments(ends[on_box], inner)
-    site_tree = cKDTree(sites) if len(sites) else None
-    if site_tree is not None:  # each boundary piece lies in the cell of the site nearest its midpoint
-        boundary_sites = site_tree.query(boundary.mean(axis=1))[1]
+    trees: list[cKDTree] = []  # the sites' k-d tree, if a query is large enough to build it
+
+    def site_tree() -> cKDTree:
+        if not trees:
+            trees.append(cKDTree(sites))
+        return trees[0]
+
+    if len(sites):  # each boundary piece lies in the cell of the site nearest its midpoint
+        boundary_sites = _nearest_sites(sites, 0.5 * (boundary[:, 0] + boundary[:, 1]), site_tree)
     else:
         boundary_sites = np.zeros(len(boundary), int)
     segments = np.concatenate([ridges, boundary])
@@ -487,8 +497,24 @@ def build_route_graph(
         cell_nodes=cell_nodes,
         all_segments=all_segments,
     )
-    graph.__dict__["_site_tree"] = site_tree  # its cached tree: the one built here
+    if trees:
+        graph.__dict__["_site_tree"] = trees[0]  # its cached tree: the one built here
     return graph
+
+
+#: Up to this many (point, site) pairs :func:`_nearest_sites` measures them all (a k-d
+#: tree's construction and query cost more than that on a small scenario's few sites).
+_DENSE_SITE_PAIRS = 1 << 12
+
+
+def _nearest_sites(sites: np.ndarray, points: np.ndarray, tree: Callable[[], cKDTree]) -> np.ndarray:
+    """Index of the site nearest each point: by every distance where the pairs are few, else
+    by the k-d tree ``tree()`` gives (the same nearest site, ties aside)."""
+    if len(points) * len(sites) > _DENSE_SITE_PAIRS:
+        return tree().query(points)[1]
+    dx = points[:, 0, None] - sites[:, 0]
+    dy = points[:, 1, None] - sites[:, 1]
+    return (dx * dx + dy * dy).argmin(axis=1)
 
 
 def _clear_of(a: np.ndarray, b: np.ndarray, discs: np.ndarray) -> np.ndarray:

@@ -12,7 +12,14 @@ from scipy.spatial.distance import cdist
 
 from gcs_planner.errors import UnreachableError
 from gcs_planner.plan import clearance_m
-from gcs_planner.routes import _nearly_flat, build_route_graph, edge_costs, exposure_cost, k_best_routes
+from gcs_planner.routes import (
+    _nearest_sites,
+    _nearly_flat,
+    build_route_graph,
+    edge_costs,
+    exposure_cost,
+    k_best_routes,
+)
 from gcs_planner.scenario import load_scenario, parse_scenario
 
 from .strategies import scenarios
@@ -43,6 +50,26 @@ def test_the_flat_sites_test_agrees_with_the_singular_values(n, seed, offset_exp
     centred = sites - sites.mean(axis=0)
     sv = np.linalg.svd(centred, compute_uv=False)
     assert _nearly_flat(centred) == bool(sv[-1] <= 1e-9 * max(sv[0], 1.0))
+
+
+def test_the_nearest_site_is_the_same_measured_by_every_pair_or_by_the_k_d_tree(monkeypatch) -> None:
+    """``_nearest_sites`` measures every (point, site) pair below ``_DENSE_SITE_PAIRS`` and asks
+    the k-d tree above it: the two give the same site for every point."""
+    from scipy.spatial import cKDTree
+
+    import gcs_planner.routes as routes_module
+
+    rng = np.random.default_rng(3)
+    for n_sites, n_points in ((1, 5), (22, 40), (300, 200)):
+        sites = rng.uniform(0.0, 30000.0, (n_sites, 2))
+        points = rng.uniform(-1000.0, 31000.0, (n_points, 2))
+        found = []
+        for pairs in (0, 1 << 30):
+            monkeypatch.setattr(routes_module, "_DENSE_SITE_PAIRS", pairs)
+            found.append(_nearest_sites(sites, points, lambda sites=sites: cKDTree(sites)))
+        assert (found[0] == found[1]).all()
+        d = cdist(points, sites)
+        assert (d[np.arange(n_points), found[0]] == d.min(axis=1)).all()
 
 
 def routes_of(sc, k=3):
