@@ -112,7 +112,7 @@ class Circle:
     label: str = ""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # it holds arrays, which have no ==: compared by identity
 class Geofence:
     """The keep-outs of a plan, in local metres, and the turn-back inset that shaped them."""
 

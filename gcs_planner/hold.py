@@ -75,7 +75,7 @@ PLANNING_AUTHORITY = 0.7
 SAMPLES_PER_RAD = 16
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # it holds arrays, which have no ==: compared by identity
 class HoldState:
     """One vehicle on its hold loiter at one position fix."""
 

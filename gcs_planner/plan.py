@@ -37,7 +37,7 @@ from .timing import speeds
 PATH_SAMPLE_M = 50.0
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # it holds arrays, which have no ==: compared by identity
 class Candidate:
     """One of the k routes of a vehicle to a target; its path is smoothed when first asked for.
 
@@ -56,7 +56,7 @@ class Candidate:
         return smooth(self.route.waypoints, self.turn_radius_m)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # it holds arrays, which have no ==: compared by identity
 class VehiclePlan:
     """What one vehicle flies. ``target_id`` is ``None`` for a spare vehicle."""
 
@@ -84,7 +84,7 @@ class CoalitionPlan:
     tot_s: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # it holds arrays, which have no ==: compared by identity
 class Plan:
     """The planner's result for a scenario."""
 

@@ -66,7 +66,7 @@ _BLOCK = 1 << 15
 _DENSE_EDGE_PAIRS = 1 << 10
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # it holds arrays, which have no ==: compared by identity
 class Route:
     """A waypoint route, start to target, with its Eq. 2 cost and its length in metres."""
 
@@ -75,7 +75,7 @@ class Route:
     length_m: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # it holds arrays, which have no ==: compared by identity
 class RouteGraph:
     """The Voronoi route graph: nodes (metres), undirected edges and their Eq. 2 costs.
 
