@@ -194,14 +194,18 @@ _DENSE_PATH_PAIRS = 256
 
 
 class Keepouts:
-    """The scenario's area and keep-out discs, with a k-d tree over the discs' centres."""
+    """The scenario's area and keep-out discs, with a k-d tree over the discs' centres (built
+    when a check is large enough to ask it)."""
 
     def __init__(self, scenario: Scenario) -> None:
         self.area = scenario.area_m
         self.discs = np.array([[t.x, t.y, t.radius_m] for t in scenario.threats
                                if t.radius_m > 0]).reshape(-1, 3)
-        self.tree = cKDTree(self.discs[:, :2]) if len(self.discs) else None
         self._lo, self._hi = np.array(self.area[:2], dtype=float), np.array(self.area[2:], dtype=float)
+
+    @cached_property
+    def tree(self) -> cKDTree:
+        return cKDTree(self.discs[:, :2])
 
     def clear(self, pts: np.ndarray) -> bool:
         """The points lie inside the area and out of every keep-out disc."""
@@ -210,7 +214,7 @@ class Keepouts:
         if not ((pts[:, 0] >= xmin - eps).all() and (pts[:, 0] <= xmax + eps).all()
                 and (pts[:, 1] >= ymin - eps).all() and (pts[:, 1] <= ymax + eps).all()):
             return False
-        if self.tree is None:
+        if not len(self.discs):
             return True
         r = self.discs[:, 2]
         lo, hi = pts.min(axis=0), pts.max(axis=0)
@@ -248,7 +252,7 @@ class Keepouts:
                 return False
             near_edge = (reach_lo < lo_area) | (reach_hi > hi_area)
             sample = ~line & (near_edge[:, 0] | near_edge[:, 1])
-        if self.tree is not None:
+        if len(self.discs):
             c, r = self.discs[:, :2], self.discs[:, 2]
             if len(half) * len(c) <= _DENSE_PATH_PAIRS:  # few pairs: every (segment, disc), broadcast
                 arc = ~line
