@@ -35,7 +35,15 @@ def check_plan(plan) -> None:
                 if t.radius_m > 0:
                     assert line.distance(Point(t.x, t.y)) >= t.radius_m * (1 - 1e-9)
             if vp.elongation_m == 0:
-                assert vp.path.length_m == pytest.approx(vp.route.length_m, rel=1e-3)
+                pair = plan.candidates[(vid, c.target.id)]
+                if all(k.length_m > k.route.length_m * (1 + 1e-3) for k in pair):
+                    # no route of the pair smooths to its length (a reversal on a leg too
+                    # short for the turn, e.g. right at the start): the best of them is
+                    # flown, longer than its route, and timed on its path's exact length
+                    # (plan._PairRoutes; the arrivals below check the timing)
+                    assert vp.path.length_m > vp.route.length_m
+                else:
+                    assert vp.path.length_m == pytest.approx(vp.route.length_m, rel=1e-3)
         assert max(arrivals) - min(arrivals) <= 1e-3  # equal within 1 ms
         # the TOT is one every member can fly: its sampled path (not the length the speed was
         # computed from) at the planned speed arrives then, inside its speed window
