@@ -50,6 +50,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from functools import cached_property
+from itertools import accumulate
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -117,17 +118,72 @@ def _upper_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.nonzero(k[:, None] < k[None, :])
 
 
+@dataclass(frozen=True, eq=False)
+class _Fleet:
+    """The trajectories' paths end to end (fleet-wide segment indices), so that locating
+    them and Eq. 6 take one numpy call for all vehicles (what ``Path.locate`` and
+    ``Path.point_at`` give, vehicle by vehicle)."""
+
+    arc_lengths: list[np.ndarray]  # per vehicle, its path's arc_lengths
+    offsets: np.ndarray  # (N,) fleet index of each path's first segment
+    starts: np.ndarray  # (Σ, 2)
+    headings: np.ndarray  # (Σ,)
+    curvatures: np.ndarray  # (Σ,)
+    lengths: np.ndarray  # (Σ,)
+    into_path: np.ndarray  # (Σ,) arc length of each segment's start along its own path
+    reach: np.ndarray  # (N,) the end of each path's arc lengths (where Path.locate clips)
+    speed: np.ndarray  # (N,)
+    length: np.ndarray  # (N,) each path's length_m
+    arrival: np.ndarray  # (N,)
+
+    @classmethod
+    def of(cls, trajectories: Sequence[Trajectory]) -> _Fleet:
+        paths = [tr.path for tr in trajectories]
+        cums = [p.arc_lengths for p in paths]
+        offsets = np.array([0, *accumulate(len(c) - 1 for c in cums[:-1])])
+        speed = np.array([tr.speed_mps for tr in trajectories], dtype=float)
+        length = np.array([p.length_m for p in paths], dtype=float)
+        return cls(cums, offsets, np.concatenate([p.starts for p in paths]),
+                   np.concatenate([p.headings for p in paths]), np.concatenate([p.curvatures for p in paths]),
+                   np.concatenate([p.lengths for p in paths]), np.concatenate([c[:-1] for c in cums]),
+                   np.array([c[-1] for c in cums]), speed, length, length / speed)
+
+    def flown(self, rows: np.ndarray, times_s: np.ndarray) -> np.ndarray:
+        """How far vehicle ``rows[r]`` has flown along its path at ``times_s[r]`` (row by row)."""
+        return np.minimum(self.speed[rows, None] * times_s, self.length[rows, None])
+
+    def locate(self, rows: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``Path.locate`` of arc lengths ``s[r]`` on the path of vehicle ``rows[r]`` (``rows``
+        sorted): the fleet index of the segment holding each, and how far into it."""
+        s = np.minimum(np.maximum(s, 0.0), self.reach[rows, None])
+        seg = np.empty(s.shape, dtype=np.intp)
+        bounds = rows.searchsorted(np.arange(len(self.arc_lengths) + 1)).tolist()
+        for cum, a, b in zip(self.arc_lengths, bounds[:-1], bounds[1:], strict=True):
+            if b > a:  # the last segment starting at or before s, as Path.locate finds it
+                seg[a:b] = cum[1:-1].searchsorted(s[a:b], side="right")
+        seg += self.offsets[rows, None]
+        return seg, np.minimum(s - self.into_path[seg], self.lengths[seg])
+
+    def points(self, seg: np.ndarray, into: np.ndarray) -> np.ndarray:
+        """Eq. 6 at ``into`` metres along fleet segments ``seg`` (``(..., 2)``)."""
+        return segment_points(self.starts[seg], self.headings[seg], self.curvatures[seg], into)
+
+    def time_step(self, chord_error_m: float) -> float:
+        """:func:`time_step` of these trajectories."""
+        k_max = np.maximum.reduceat(np.abs(self.curvatures) * (self.lengths > 0), self.offsets)
+        dt = MAX_STEP_S
+        for k, v in zip(k_max.tolist(), self.speed.tolist(), strict=True):
+            if k > 0 and v > 0:  # (a straight path sets no step)
+                dt = min(dt, math.sqrt(8.0 * (1.0 / k) * chord_error_m) / v)
+        return dt
+
+
 def time_step(trajectories: Sequence[Trajectory], chord_error_m: float = CHORD_ERROR_M) -> float:
     """The check's time step: a chord of the tightest arc flown in it strays ≤ ``chord_error_m``.
 
     An arc of radius ρ flown at v for dt has the sagitta ``(v dt)^2 / 8ρ``.
     """
-    dt = MAX_STEP_S
-    for tr in trajectories:
-        rho = tr.path.min_turn_radius_m
-        if math.isfinite(rho) and tr.speed_mps > 0:
-            dt = min(dt, math.sqrt(8.0 * rho * chord_error_m) / tr.speed_mps)
-    return dt
+    return _Fleet.of(trajectories).time_step(chord_error_m) if trajectories else MAX_STEP_S
 
 
 def positions(trajectories: Sequence[Trajectory], times_s: np.ndarray) -> np.ndarray:
@@ -135,24 +191,10 @@ def positions(trajectories: Sequence[Trajectory], times_s: np.ndarray) -> np.nda
     t = np.asarray(times_s, dtype=float)
     if not trajectories:
         return np.zeros((0, t.size, 2))
-    return _fleet_points(trajectories, [t.ravel()] * len(trajectories)).reshape(len(trajectories), *t.shape, 2)
-
-
-def _fleet_points(trajectories: Sequence[Trajectory], times_s: Sequence[np.ndarray]) -> np.ndarray:
-    """Planned positions of each vehicle k at its own ``times_s[k]`` (1-D; at the target
-    after its arrival), in order, ``(Σ, 2)``: each path located on its own, Eq. 6
-    evaluated once for all (what ``Path.point_at`` gives, vehicle by vehicle)."""
-    seg, dist, off = [], [], 0
-    for tr, t in zip(trajectories, times_s, strict=True):
-        i, d = tr.path.locate(np.minimum(tr.speed_mps * t, tr.path.length_m))
-        seg.append(i + off)
-        dist.append(d)
-        off += len(tr.path.lengths)
-    i = np.concatenate(seg)
-    return segment_points(np.concatenate([tr.path.starts for tr in trajectories])[i],
-                          np.concatenate([tr.path.headings for tr in trajectories])[i],
-                          np.concatenate([tr.path.curvatures for tr in trajectories])[i],
-                          np.concatenate(dist))
+    fleet = _Fleet.of(trajectories)
+    rows = np.arange(len(trajectories))
+    return fleet.points(*fleet.locate(rows, fleet.flown(rows, t.ravel()[None, :]))).reshape(
+        len(trajectories), *t.shape, 2)
 
 
 @dataclass(frozen=True, eq=False)
@@ -167,36 +209,31 @@ class ClosestApproaches:
     exact: np.ndarray  # (P,) bool: the exact minimum (see closest_approaches)
 
 
-def _block_ends(trajectories: Sequence[Trajectory], edges_s: np.ndarray) -> tuple[np.ndarray, ...]:
+def _block_ends(trajectories: Sequence[Trajectory], edges_s: np.ndarray,
+                fleet: _Fleet | None = None) -> tuple[np.ndarray, ...]:
     """Each vehicle at the blocks' edges ``edges_s`` (:func:`positions`, ``(N, B+1, 2)``),
     whether it moves on one straight segment at constant speed (or stays over its target)
     through the whole block between ``edges_s[b]`` and ``edges_s[b + 1]`` (``(N, B)``), and
     how much it turns in the block (rad, ``∫|κ| ds``, at least its range of headings there;
-    ``(N, B)``). Each path located once for all three."""
-    n = len(trajectories)
-    speed = np.array([tr.speed_mps for tr in trajectories])
-    length = np.array([tr.path.length_m for tr in trajectories])
-    arrival = np.array([tr.arrival_s for tr in trajectories])[:, None]
-    s = np.minimum(speed[:, None] * edges_s[None, :], length[:, None])  # (N, B+1) flown
-    seg = np.empty(s.shape, dtype=np.intp)  # the segment holding each edge (fleet-wide index)
-    into = np.empty_like(s)
-    last = np.empty((n, len(edges_s) - 1), dtype=np.intp)  # ... and holding each block's end
-    turned = np.empty_like(s)
-    off = 0
-    for k, tr in enumerate(trajectories):
-        cum = tr.path.arc_lengths
-        i, into[k] = tr.path.locate(s[k])
-        seg[k] = i + off
-        last[k] = np.minimum(np.searchsorted(cum[1:], s[k, 1:], side="left"), len(cum) - 2) + off
-        turned[k] = np.interp(s[k], cum, tr.path.turned)
-        off += len(cum) - 1
-    curvature = np.concatenate([tr.path.curvatures for tr in trajectories])
-    xy = segment_points(np.concatenate([tr.path.starts for tr in trajectories])[seg],
-                        np.concatenate([tr.path.headings for tr in trajectories])[seg], curvature[seg], into)
+    ``(N, B)``). The paths located once for all three (``fleet``: the trajectories')."""
+    f = _Fleet.of(trajectories) if fleet is None else fleet
+    rows = np.arange(len(f.arc_lengths))
+    s = f.flown(rows, edges_s[None, :])  # (N, B+1)
+    seg, into = f.locate(rows, s)  # the segment holding each edge
+    last = np.empty((len(rows), len(edges_s) - 1), dtype=np.intp)  # ... and holding each block's end
+    for k, cum in enumerate(f.arc_lengths):
+        last[k] = cum[1:].searchsorted(s[k, 1:], side="left")
+    last = np.minimum(last, [[len(c) - 2] for c in f.arc_lengths]) + f.offsets[:, None]
+    xy = f.points(seg, into)
+    # how much the fleet has turned, path after path: its differences along a row are the
+    # vehicle's
+    bend = np.abs(f.curvatures)
+    turned = np.concatenate(([0.0], (bend * f.lengths).cumsum()))[seg] + bend[seg] * into
     first = seg[:, :-1]  # the segment holding each block's start
+    arrival = f.arrival[:, None]
     over = edges_s[None, :-1] >= arrival - 1e-9  # already over the target
     inside = (edges_s[None, :-1] < arrival - 1e-9) & (edges_s[None, 1:] > arrival + 1e-9)
-    straight = over | ((first == last) & (curvature[first] == 0.0) & ~inside)
+    straight = over | ((first == last) & (f.curvatures[first] == 0.0) & ~inside)
     # it stops in the block: the bound of _stray_share does not hold
     turn = np.where(inside, math.inf, turned[:, 1:] - turned[:, :-1])
     return xy, straight, turn
@@ -222,7 +259,8 @@ def _segment_closest(r0: np.ndarray, r1: np.ndarray) -> tuple[np.ndarray, np.nda
     x0, y0 = r0[..., 0], r0[..., 1]
     dd = dx * dx + dy * dy
     rd = x0 * dx + y0 * dy
-    tau = np.clip(np.divide(-rd, dd, out=np.zeros_like(dd), where=dd > 0), 0.0, 1.0)
+    # (no motion: rd = 0, τ = 0; np.clip's bounds, without its overhead)
+    tau = np.minimum(np.maximum(-rd / np.maximum(dd, 1e-300), 0.0), 1.0)
     x, y = x0 + tau * dx, y0 + tau * dy
     return np.sqrt(x * x + y * y), tau
 
@@ -251,34 +289,38 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     """
     n = len(trajectories)
     iu, ju = _upper_pairs(n)
-    pairs = np.stack([iu, ju], axis=1)
+    pairs = np.empty((len(iu), 2), dtype=iu.dtype)
+    pairs[:, 0], pairs[:, 1] = iu, ju  # (np.stack's, without its overhead)
     if n < 2:
         return ClosestApproaches(pairs, np.zeros(0), np.zeros(0), np.zeros((0, 2)), np.zeros(0, bool))
-    dt = time_step(trajectories) if dt is None else dt
-    end = max(tr.arrival_s for tr in trajectories)
+    fleet = _Fleet.of(trajectories)
+    dt = fleet.time_step(CHORD_ERROR_M) if dt is None else dt
     m = BLOCK_STEPS
-    arrival = np.array([tr.arrival_s for tr in trajectories])
+    arrival, speed = fleet.arrival, fleet.speed
+    end = float(arrival.max())
     rho = np.array([tr.loiter_radius_m for tr in trajectories])
-    speed = np.array([tr.speed_mps for tr in trajectories])
     # the grid, with every arrival a sample of its own (the circle counts from there on),
     # and a last step that starts with everyone over the target; padded to whole blocks
-    grid = np.sort(np.concatenate([np.linspace(0.0, end, max(1, int(math.ceil(end / dt))) + 1), arrival]))
-    grid = grid[np.concatenate(([True], grid[1:] != grid[:-1]))]  # (np.unique's steps, without its overhead)
-    grid = np.append(grid, end)
-    n_blocks = int(math.ceil((grid.size - 1) / m))
-    grid = np.concatenate([grid, np.full(n_blocks * m + 1 - grid.size, end)])
-    edges = grid[np.arange(n_blocks + 1) * m]  # (B+1,)
+    steps = max(1, int(math.ceil(end / dt)))
+    ts = np.arange(steps + 1.0) * (end / steps)  # (np.linspace's values, without its overhead)
+    ts[-1] = end
+    ts = np.concatenate([ts, arrival])
+    ts.sort()
+    new = ts[1:] != ts[:-1]  # (np.unique's steps, without its overhead)
+    size = 1 + np.count_nonzero(new)
+    n_blocks = int(math.ceil(size / m))
+    grid = np.empty(n_blocks * m + 1)
+    grid[0] = ts[0]
+    grid[1:size] = ts[1:][new]
+    grid[size:] = end
+    edges = grid[::m]  # (B+1,)
+    arrived = arrival[:, None] - 1e-9  # (N, 1): over the target from then on
 
-    def slack_at(t: np.ndarray, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
-        """Loiter radius of vehicles ``rows`` at times ``t`` (broadcast: rows first)."""
-        arr, r = arrival[rows], rho[rows]
-        shape = arr.shape + (1,) * np.ndim(t)
-        return (np.asarray(t)[None] >= arr.reshape(shape) - 1e-9) * r.reshape(shape)
-
-    xy_e, straight, turn = _block_ends(trajectories, edges)  # (N, B+1, 2), (N, B), (N, B)
-    s_start = slack_at(edges[:-1])  # (N, B): loitering through the whole block
-    s_end = slack_at(edges[1:])  # (N, B): loitering by its end (the bound's side)
-    r = xy_e[iu] - xy_e[ju]  # (P, B+1, 2) at the edges
+    xy_e, straight, turn = _block_ends(trajectories, edges, fleet)  # (N, B+1, 2), (N, B), (N, B)
+    s_start = (edges[None, :-1] >= arrived) * rho[:, None]  # (N, B): loitering through the whole block
+    s_end = (edges[None, 1:] >= arrived) * rho[:, None]  # (N, B): loitering by its end (the bound's side)
+    xi, xj = xy_e[iu], xy_e[ju]
+    r = xi - xj  # (P, B+1, 2) at the edges
     r0, r1 = r[:, :-1], r[:, 1:]  # at each block's start and end
     d_lin, tau_lin = _segment_closest(r0, r1)  # (P, B)
     both = straight[iu] & straight[ju]
@@ -303,48 +345,47 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     dev = np.where(straight, 0.0, 0.5 * flown)
     fine_dev = np.where(straight, 0.0, flown * _stray_share(turn))
     lower = d_lin - dev[iu] - dev[ju] - s_end_i - s_end_j
-    curved = ~both & (lower <= upper[:, None] + 1e-9)
-    beatable = d_lin - fine_dev[iu] - fine_dev[ju] - s_end_i - s_end_j <= upper[:, None] + 1e-9
-    sel_p, sel_b = np.nonzero(curved & beatable & (lower <= exact_below_m + 1e-9))
-    exact = ~(curved & (lower > exact_below_m + 1e-9)).any(axis=1)
-    # the best value so far: exact straight blocks, else a block start sample
-    h = upper.copy()
-    bt = np.where(np.isfinite(exact_val[rows, best_b]) & (exact_val[rows, best_b] <= start_val[rows, best_b]),
-                  tau_lin[rows, best_b], 0.0)
-    when = edges[best_b] + bt * (edges[best_b + 1] - edges[best_b])
-    mid0 = 0.5 * (xy_e[iu, best_b] + xy_e[ju, best_b])
-    mid1 = 0.5 * (xy_e[iu, best_b + 1] + xy_e[ju, best_b + 1])
-    at = mid0 + bt[:, None] * (mid1 - mid0)
+    reach = upper[:, None] + 1e-9
+    curved = ~both & (lower <= reach)
+    beatable = d_lin - fine_dev[iu] - fine_dev[ju] - s_end_i - s_end_j <= reach
+    coarse = lower <= exact_below_m + 1e-9
+    sel_p, sel_b = np.nonzero(curved & beatable & coarse)
+    exact = ~np.logical_or.reduce(curved & ~coarse, axis=1)
+    # the best value so far: exact straight blocks (inf elsewhere), else a block start sample
+    h = upper
+    bt = np.where(exact_val[rows, best_b] <= start_val[rows, best_b], tau_lin[rows, best_b], 0.0)
+    e0, e1 = edges[best_b], edges[best_b + 1]
+    when = e0 + bt * (e1 - e0)
+    mid = (0.5 * (xi + xj))[rows[:, None], best_b[:, None] + np.array([0, 1])]  # (P, 2, 2): block's ends
+    at = mid[:, 0] + bt[:, None] * (mid[:, 1] - mid[:, 0])
     if len(sel_p) == 0:
         return ClosestApproaches(pairs, h, when, at, exact)
-    # the fine samples of the blocks needed, per vehicle
+    # the fine samples of the blocks needed, per vehicle (rows by vehicle, then block)
     need = np.zeros((n, n_blocks), bool)
     need[iu[sel_p], sel_b] = True
     need[ju[sel_p], sel_b] = True
-    fine = np.zeros((n, n_blocks, m + 1, 2))
+    fv, fb = need.nonzero()
     ks = np.arange(m + 1)
-    flying = [v for v in range(n) if need[v].any()]
-    blocks = [np.flatnonzero(need[v]) for v in flying]
-    pts = _fleet_points([trajectories[v] for v in flying],
-                        [grid[b[:, None] * m + ks[None, :]].ravel() for b in blocks])
-    fine[np.repeat(flying, [len(b) for b in blocks]), np.concatenate(blocks)] = pts.reshape(-1, m + 1, 2)
+    fine = fleet.points(*fleet.locate(fv, fleet.flown(fv, grid[fb[:, None] * m + ks])))  # (Q, m+1, 2)
+    slot = np.zeros((n, n_blocks), dtype=np.intp)  # the row of fine of a vehicle's block
+    slot[fv, fb] = np.arange(len(fv))
     per = max(1, _PAIR_BLOCK_ELEMENTS // m)
     for c in range(0, len(sel_p), per):
         p, bk = sel_p[c:c + per], sel_b[c:c + per]
         i, j = iu[p], ju[p]
-        fi, fj = fine[i, bk], fine[j, bk]  # (S, m+1, 2)
+        fi, fj = fine[slot[i, bk]], fine[slot[j, bk]]  # (S, m+1, 2)
         r = fi - fj
         dist, tau = _segment_closest(r[:, :-1], r[:, 1:])  # (S, m)
         t0 = grid[bk[:, None] * m + ks[None, :-1]]  # loitering from the step after the arrival
-        loiter = ((t0 >= arrival[i, None] - 1e-9) * rho[i, None]
-                  + (t0 >= arrival[j, None] - 1e-9) * rho[j, None])
+        loiter = (t0 >= arrived[i]) * rho[i, None] + (t0 >= arrived[j]) * rho[j, None]
         dist = np.maximum(dist - loiter, 0.0)
         best = dist.argmin(axis=1)
         srow = np.arange(len(p))
         val = dist[srow, best]
         # per pair, the smallest over its selected blocks
         order = np.lexsort((val, p))
-        first = order[np.concatenate(([True], p[order][1:] != p[order][:-1]))]
+        po = p[order]
+        first = order[np.concatenate(([True], po[1:] != po[:-1]))]
         f = first[val[first] < h[p[first]]]
         q, bf, tq = p[f], best[f], tau[f, best[f]]
         h[q] = val[f]
