@@ -403,10 +403,12 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
 def hold_circles(trajectories: Sequence[Trajectory], turn_radii_m: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
     """Each vehicle's hold loiter before the synchronised start, as its mission flies it
     (:func:`.hold.hold_centre`): centres ``(n, 2)`` and radii ``(n,)``."""
-    radii = np.array([hold_radius(r) for r in turn_radii_m], dtype=float)
-    centres = np.array([hold_centre(tr.path.start, float(tr.path.heading_at(0.0)), r)
-                        for tr, r in zip(trajectories, radii.tolist(), strict=True)]).reshape(-1, 2)
-    return centres, radii
+    radii = [hold_radius(r) for r in turn_radii_m]
+    # the heading at the start: of the segment Path.locate finds at s = 0 (Path.heading_at(0))
+    first = [tr.path.arc_lengths[1:-1].searchsorted(0.0, side="right") for tr in trajectories]
+    centres = [hold_centre(tr.path.starts[0], float(tr.path.headings[i]), r)
+               for tr, i, r in zip(trajectories, first, radii, strict=True)]
+    return np.array(centres, dtype=float).reshape(-1, 2), np.array(radii, dtype=float)
 
 
 def with_holds(ca: ClosestApproaches, centres: np.ndarray, radii: np.ndarray) -> ClosestApproaches:
@@ -421,7 +423,7 @@ def with_holds(ca: ClosestApproaches, centres: np.ndarray, radii: np.ndarray) ->
     ra, rb = radii[a], radii[b]
     gap = np.maximum(0.0, np.maximum(d - ra - rb, np.abs(ra - rb) - d))
     closer = gap < ca.horizontal_m
-    if not closer.any():
+    if not np.count_nonzero(closer):  # (any(), without its overhead)
         return ca
     mid = 0.5 * (centres[a] + centres[b])
     return ClosestApproaches(ca.pairs, np.where(closer, gap, ca.horizontal_m), np.where(closer, np.nan, ca.t_s),
@@ -562,8 +564,7 @@ def report(trajectories: Sequence[Trajectory], minimum: Separation,
     pairs = PairTable(id_arr[ca.pairs[order]].reshape(-1, 2), ca.horizontal_m[order], v[order],
                       ca.t_s[order], ca.at_en[order], mg[order], ca.exact[order])
     layers = len({round(a, 6) for a in z.tolist()})
-    return SeparationReport(minimum, pairs, {i: float(a) for i, a in zip(ids, z, strict=True)},
-                            layers, **kw)
+    return SeparationReport(minimum, pairs, dict(zip(ids, z.tolist(), strict=True)), layers, **kw)
 
 
 # --------------------------------------------------------------------------- altitude layers
@@ -583,7 +584,7 @@ def altitude_layers(n: int, conflicts: np.ndarray, closeness: np.ndarray, max_la
     for (a, b), h in zip(conflicts.tolist(), np.asarray(closeness).tolist(), strict=True):
         adj[a][b] = min(h, adj[a].get(b, math.inf))
         adj[b][a] = adj[a][b]
-    layer = np.full(n, -1)
+    layer = [-1] * n
     seen: list[set[int]] = [set() for _ in range(n)]  # layers taken by coloured neighbours
     todo = set(range(n))
     first: tuple[int, int] | None = None
@@ -599,12 +600,12 @@ def altitude_layers(n: int, conflicts: np.ndarray, closeness: np.ndarray, max_la
             if first is None:
                 first = (min(v, closest), max(v, closest))
             if not allow_conflicts:
-                return layer, first
+                return np.array(layer, dtype=int), first
             cost = [sum(1.0 / (1.0 + adj[v][u]) for u in adj[v] if layer[u] == c) for c in range(max_layers)]
             layer[v] = int(np.argmin(cost))
         for u in adj[v]:
-            seen[u].add(int(layer[v]))
-    return layer, first
+            seen[u].add(layer[v])
+    return np.array(layer, dtype=int), first
 
 
 # --------------------------------------------------------------------------- approach fan
@@ -619,7 +620,7 @@ def fan_radius_m(minimum: Separation, turn_radius_m: float, last_leg_m: float = 
                FAN_LEG_SHARE * last_leg_m)
 
 
-def _course(u: np.ndarray) -> float:
+def _course(u: Sequence[float]) -> float:
     """Compass course (deg) of an east/north direction."""
     return math.degrees(math.atan2(u[0], u[1])) % 360.0
 
@@ -636,11 +637,14 @@ def fan_courses(inbound_rad: np.ndarray) -> np.ndarray | None:
     ths = th.tolist()  # (a few members: the pairs' angles in scalar maths)
     if min(abs(math.remainder(a - b, 2.0 * math.pi)) for i, a in enumerate(ths) for b in ths[i + 1:]) >= step * (1 - 1e-9):
         return None
-    mean = float(np.angle(np.exp(1j * th).sum()))
-    rel = np.angle(np.exp(1j * (th - mean)))
-    rank = np.empty(m)
-    rank[np.argsort(rel, kind="stable")] = np.arange(m)
-    return mean + (rank - (m - 1) / 2.0) * step
+    z = np.exp(1j * th).sum()
+    mean = float(np.arctan2(z.imag, z.real))  # (np.angle's, as the rest, without its overhead)
+    off = [a - mean for a in ths]  # each course about the mean, in (-π, π]
+    rel = np.arctan2([math.sin(d) for d in off], [math.cos(d) for d in off]).tolist()
+    rank = [0] * m
+    for r, k in enumerate(sorted(range(m), key=rel.__getitem__)):  # (a stable sort)
+        rank[k] = r
+    return np.array([mean + (r - (m - 1) / 2.0) * step for r in rank])
 
 
 def fanned_waypoints(waypoints: np.ndarray, course_rad: float, radius_m: float) -> np.ndarray | None:
@@ -695,7 +699,7 @@ def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radiu
     if k >= 1:  # (a few points: in scalar maths, numpy's arithmetic where it makes the path)
         a, b = fanned[k - 1], fanned[k]
         leg = b - a
-        leg_m = float(np.linalg.norm(leg))
+        leg_m = math.sqrt(leg.dot(leg))  # (np.linalg.norm's, without its overhead)
         ux, uy = (leg / leg_m).tolist()
         i = _longest_piece_on(original, a.tolist(), (ux, uy), leg_m)
         if i is not None:
@@ -708,8 +712,12 @@ def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radiu
             head = math.fsum(original.lengths[:i].tolist()) + half
             head_route = float(planar_norm(fanned[1:k] - fanned[:k - 1]).sum()) + math.dist(pivot, a.tolist())
             if abs(head - head_route) <= 1e-6 * max(head_route, radius_m):
-                tail = smooth(np.array([pivot, *fanned[k:].tolist()]), radius_m)
-                expect = math.dist(b.tolist(), pivot) + float(planar_norm(fanned[k + 1:] - fanned[k:-1]).sum())
+                rest = fanned[k:].tolist()  # the head's last point, the fix, the target
+                tail = smooth(np.array([pivot, *rest]), radius_m)
+                (bx, by), (fx, fy), (gx, gy) = rest
+                legs = (math.sqrt((fx - bx) * (fx - bx) + (fy - by) * (fy - by))
+                        + math.sqrt((gx - fx) * (gx - fx) + (gy - fy) * (gy - fy)))  # (planar_norm's)
+                expect = math.dist(rest[0], pivot) + legs
                 (tx, ty), (px, py) = tail.starts[0].tolist(), pivot
                 # (np.allclose's test)
                 if (abs(tx - px) <= 1e-6 + 1e-5 * abs(px) and abs(ty - py) <= 1e-6 + 1e-5 * abs(py)
@@ -764,11 +772,11 @@ class _FanDraft:
 def _fan_draft(scenario: Scenario, members: list[VehiclePlan]) -> _FanDraft | None:
     """The coalition's fanned routes and paths, not yet checked; ``None`` if it needs no fan."""
     routes = [vp.route for vp in members]
-    inbound = np.array([math.atan2(*(r.waypoints[-1] - r.waypoints[-2])[::-1]) for r in routes])
-    courses = fan_courses(inbound)
+    legs = [r.waypoints[-1] - r.waypoints[-2] for r in routes]
+    courses = fan_courses(np.array([math.atan2(float(d[1]), float(d[0])) for d in legs]))
     if courses is None:
         return None
-    last_leg = min(float(np.linalg.norm(r.waypoints[-1] - r.waypoints[-2])) for r in routes)
+    last_leg = min(math.sqrt(d.dot(d)) for d in legs)  # (np.linalg.norm's, without its overhead)
     fanned, owns = [], []
     for vp, route, c in zip(members, routes, courses, strict=True):
         radius = vp.vehicle.turn_radius()
@@ -821,7 +829,7 @@ def _fan_coalition(
                 return None
         out.append(replace(vp, route=route, path=path, speed_mps=path.length_m / tot,
                            arrival_s=tot, elongation_m=float(e) if e > 1e-6 else 0.0))
-    fan = Fan(members[0].target_id, {vp.id: _course(np.array([math.cos(c), math.sin(c)]))
+    fan = Fan(members[0].target_id, {vp.id: _course((math.cos(c), math.sin(c)))
                                      for vp, c in zip(out, courses, strict=True)
                                      if vp.id in extra}, extra)
     return out, tot, fan
