@@ -319,8 +319,7 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     xy_e, straight, turn = _block_ends(trajectories, edges, fleet)  # (N, B+1, 2), (N, B), (N, B)
     s_start = (edges[None, :-1] >= arrived) * rho[:, None]  # (N, B): loitering through the whole block
     s_end = (edges[None, 1:] >= arrived) * rho[:, None]  # (N, B): loitering by its end (the bound's side)
-    xi, xj = xy_e[iu], xy_e[ju]
-    r = xi - xj  # (P, B+1, 2) at the edges
+    r = xy_e[iu] - xy_e[ju]  # (P, B+1, 2) at the edges
     r0, r1 = r[:, :-1], r[:, 1:]  # at each block's start and end
     d_lin, tau_lin = _segment_closest(r0, r1)  # (P, B)
     both = straight[iu] & straight[ju]
@@ -356,7 +355,8 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     bt = np.where(exact_val[rows, best_b] <= start_val[rows, best_b], tau_lin[rows, best_b], 0.0)
     e0, e1 = edges[best_b], edges[best_b + 1]
     when = e0 + bt * (e1 - e0)
-    mid = (0.5 * (xi + xj))[rows[:, None], best_b[:, None] + np.array([0, 1])]  # (P, 2, 2): block's ends
+    ends = best_b[:, None] + np.array([0, 1])  # the best block's start and end
+    mid = 0.5 * (xy_e[iu[:, None], ends] + xy_e[ju[:, None], ends])  # (P, 2, 2)
     at = mid[:, 0] + bt[:, None] * (mid[:, 1] - mid[:, 0])
     if len(sel_p) == 0:
         return ClosestApproaches(pairs, h, when, at, exact)
