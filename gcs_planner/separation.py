@@ -153,9 +153,9 @@ class _Fleet:
         return np.minimum(self.speed[rows, None] * times_s, self.length[rows, None])
 
     def locate(self, rows: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``Path.locate`` of arc lengths ``s[r]`` on the path of vehicle ``rows[r]`` (``rows``
-        sorted): the fleet index of the segment holding each, and how far into it."""
-        s = np.minimum(np.maximum(s, 0.0), self.reach[rows, None])
+        """``Path.locate`` of arc lengths ``s[r] ≥ 0`` on the path of vehicle ``rows[r]``
+        (``rows`` sorted): the fleet index of the segment holding each, and how far into it."""
+        s = np.minimum(s, self.reach[rows, None])  # (s ≥ 0: flown)
         seg = np.empty(s.shape, dtype=np.intp)
         bounds = rows.searchsorted(np.arange(len(self.arc_lengths) + 1)).tolist()
         for cum, a, b in zip(self.arc_lengths, bounds[:-1], bounds[1:], strict=True):
@@ -193,7 +193,8 @@ def positions(trajectories: Sequence[Trajectory], times_s: np.ndarray) -> np.nda
         return np.zeros((0, t.size, 2))
     fleet = _Fleet.of(trajectories)
     rows = np.arange(len(trajectories))
-    return fleet.points(*fleet.locate(rows, fleet.flown(rows, t.ravel()[None, :]))).reshape(
+    flown = fleet.flown(rows, np.maximum(t.ravel(), 0.0)[None, :])  # (before t = 0: at the start)
+    return fleet.points(*fleet.locate(rows, flown)).reshape(
         len(trajectories), *t.shape, 2)
 
 
@@ -232,7 +233,7 @@ def _block_ends(trajectories: Sequence[Trajectory], edges_s: np.ndarray,
     first = seg[:, :-1]  # the segment holding each block's start
     arrival = f.arrival[:, None]
     over = edges_s[None, :-1] >= arrival - 1e-9  # already over the target
-    inside = (edges_s[None, :-1] < arrival - 1e-9) & (edges_s[None, 1:] > arrival + 1e-9)
+    inside = ~over & (edges_s[None, 1:] > arrival + 1e-9)
     straight = over | ((first == last) & (f.curvatures[first] == 0.0) & ~inside)
     # it stops in the block: the bound of _stray_share does not hold
     turn = np.where(inside, math.inf, turned[:, 1:] - turned[:, :-1])
@@ -317,21 +318,22 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     arrived = arrival[:, None] - 1e-9  # (N, 1): over the target from then on
 
     xy_e, straight, turn = _block_ends(trajectories, edges, fleet)  # (N, B+1, 2), (N, B), (N, B)
-    s_start = (edges[None, :-1] >= arrived) * rho[:, None]  # (N, B): loitering through the whole block
-    s_end = (edges[None, 1:] >= arrived) * rho[:, None]  # (N, B): loitering by its end (the bound's side)
+    slack = (edges[None, :] >= arrived) * rho[:, None]  # (N, B+1): loitering at each edge
+    slack_i, slack_j = slack[iu], slack[ju]
+    # at each block's start: loitering through the whole block; at its end: by its end (the bound's side)
+    s_start_i, s_start_j, s_end_i, s_end_j = slack_i[:, :-1], slack_j[:, :-1], slack_i[:, 1:], slack_j[:, 1:]
     r = xy_e[iu] - xy_e[ju]  # (P, B+1, 2) at the edges
     r0, r1 = r[:, :-1], r[:, 1:]  # at each block's start and end
     d_lin, tau_lin = _segment_closest(r0, r1)  # (P, B)
     both = straight[iu] & straight[ju]
-    gap = planar_norm(r)
-    s_start_i, s_start_j, s_end_i, s_end_j = s_start[iu], s_start[ju], s_end[iu], s_end[ju]
+    at_edges = np.maximum(planar_norm(r) - slack_i - slack_j, 0.0)  # (P, B+1) true values
     # (and the end sample, where one may just have arrived: the next step's start)
-    end_val = np.maximum(gap[:, 1:] - s_end_i - s_end_j, 0.0)
+    end_val = at_edges[:, 1:]
     lin_val = np.maximum(d_lin - s_start_i - s_start_j, 0.0)
     tau_lin = np.where(end_val < lin_val, 1.0, tau_lin)
     exact_val = np.where(both, np.minimum(lin_val, end_val), np.inf)
     # true values at every block's start sample, for the pairs' upper bounds
-    start_val = np.maximum(gap[:, :-1] - s_start_i - s_start_j, 0.0)
+    start_val = at_edges[:, :-1]
     known = np.minimum(exact_val, start_val)
     best_b = known.argmin(axis=1)
     rows = np.arange(len(pairs))
