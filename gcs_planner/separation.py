@@ -194,8 +194,7 @@ def positions(trajectories: Sequence[Trajectory], times_s: np.ndarray) -> np.nda
     fleet = _Fleet.of(trajectories)
     rows = np.arange(len(trajectories))
     flown = fleet.flown(rows, np.maximum(t.ravel(), 0.0)[None, :])  # (before t = 0: at the start)
-    return fleet.points(*fleet.locate(rows, flown)).reshape(
-        len(trajectories), *t.shape, 2)
+    return fleet.points(*fleet.locate(rows, flown)).reshape(len(trajectories), *t.shape, 2)
 
 
 @dataclass(frozen=True, eq=False)
@@ -641,7 +640,8 @@ def fan_courses(inbound_rad: np.ndarray) -> np.ndarray | None:
         return None
     z = np.exp(1j * th).sum()
     mean = float(np.arctan2(z.imag, z.real))  # (np.angle's, as the rest, without its overhead)
-    off = [a - mean for a in ths]  # each course about the mean, in (-π, π]
+    off = [a - mean for a in ths]
+    # each course about the mean, in (-π, π] (math's sin and cos are np.exp(1j x)'s parts)
     rel = np.arctan2([math.sin(d) for d in off], [math.cos(d) for d in off]).tolist()
     rank = [0] * m
     for r, k in enumerate(sorted(range(m), key=rel.__getitem__)):  # (a stable sort)
