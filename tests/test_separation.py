@@ -24,6 +24,8 @@ from gcs_planner.separation import (
     closest_approaches,
     current,
     flown_minimum,
+    positions,
+    time_step,
     trajectories_of,
 )
 from gcs_planner.smoothing import smooth
@@ -122,6 +124,27 @@ def test_closest_approaches_match_brute_force(seed: int, n: int) -> None:
     capped = closest_approaches(trajs, exact_below_m=500.0)
     assert (capped.horizontal_m >= ca.horizontal_m - 1e-6).all()
     assert np.allclose(capped.horizontal_m[ca.horizontal_m < 400], ca.horizontal_m[ca.horizontal_m < 400])
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 6))
+def test_the_fleet_is_located_as_each_path_is(seed: int, n: int) -> None:
+    """The check locates all paths at once: the same points as each ``Path.point_at`` (to the
+    bit), at the start before t = 0 and at the target after the arrival; the same time step
+    as each path's tightest turn gives."""
+    rng = np.random.default_rng(seed)
+    trajs = [Trajectory(vid, smooth(rng.uniform(0, 8000, (int(rng.integers(2, 6)), 2)), float(rng.uniform(80, 300))),
+                        float(rng.uniform(20, 50)), 100.0) for vid in range(n)]
+    t = np.concatenate([[-5.0, 0.0], rng.uniform(0.0, 1.2 * max(tr.arrival_s for tr in trajs), 40),
+                        *[tr.path.arc_lengths / tr.speed_mps for tr in trajs]])  # (and on segment ends)
+    xy = positions(trajs, t)
+    for k, tr in enumerate(trajs):
+        expected = tr.path.point_at(np.minimum(tr.speed_mps * np.maximum(t, 0.0), tr.path.length_m))
+        assert np.array_equal(xy[k], expected)
+    assert np.allclose(xy[:, 0], [tr.path.start for tr in trajs])
+    dt = min([math.sqrt(8.0 * tr.path.min_turn_radius_m) / tr.speed_mps for tr in trajs
+              if math.isfinite(tr.path.min_turn_radius_m)] + [1.0])
+    assert time_step(trajs) == dt
 
 
 @settings(max_examples=30, deadline=None)
