@@ -50,6 +50,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from functools import cached_property
+from itertools import accumulate
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -117,17 +118,72 @@ def _upper_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.nonzero(k[:, None] < k[None, :])
 
 
+@dataclass(frozen=True, eq=False)
+class _Fleet:
+    """The trajectories' paths end to end (fleet-wide segment indices), so that locating
+    them and Eq. 6 take one numpy call for all vehicles (what ``Path.locate`` and
+    ``Path.point_at`` give, vehicle by vehicle)."""
+
+    arc_lengths: list[np.ndarray]  # per vehicle, its path's arc_lengths
+    offsets: np.ndarray  # (N,) fleet index of each path's first segment
+    starts: np.ndarray  # (Σ, 2)
+    headings: np.ndarray  # (Σ,)
+    curvatures: np.ndarray  # (Σ,)
+    lengths: np.ndarray  # (Σ,)
+    into_path: np.ndarray  # (Σ,) arc length of each segment's start along its own path
+    reach: np.ndarray  # (N,) the end of each path's arc lengths (where Path.locate clips)
+    speed: np.ndarray  # (N,)
+    length: np.ndarray  # (N,) each path's length_m
+    arrival: np.ndarray  # (N,)
+
+    @classmethod
+    def of(cls, trajectories: Sequence[Trajectory]) -> _Fleet:
+        paths = [tr.path for tr in trajectories]
+        cums = [p.arc_lengths for p in paths]
+        offsets = np.array([0, *accumulate(len(c) - 1 for c in cums[:-1])])
+        speed = np.array([tr.speed_mps for tr in trajectories], dtype=float)
+        length = np.array([p.length_m for p in paths], dtype=float)
+        return cls(cums, offsets, np.concatenate([p.starts for p in paths]),
+                   np.concatenate([p.headings for p in paths]), np.concatenate([p.curvatures for p in paths]),
+                   np.concatenate([p.lengths for p in paths]), np.concatenate([c[:-1] for c in cums]),
+                   np.array([c[-1] for c in cums]), speed, length, length / speed)
+
+    def flown(self, rows: np.ndarray, times_s: np.ndarray) -> np.ndarray:
+        """How far vehicle ``rows[r]`` has flown along its path at ``times_s[r]`` (row by row)."""
+        return np.minimum(self.speed[rows, None] * times_s, self.length[rows, None])
+
+    def locate(self, rows: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``Path.locate`` of arc lengths ``s[r] ≥ 0`` on the path of vehicle ``rows[r]``
+        (``rows`` sorted): the fleet index of the segment holding each, and how far into it."""
+        s = np.minimum(s, self.reach[rows, None])  # (s ≥ 0: flown)
+        seg = np.empty(s.shape, dtype=np.intp)
+        bounds = rows.searchsorted(np.arange(len(self.arc_lengths) + 1)).tolist()
+        for cum, a, b in zip(self.arc_lengths, bounds[:-1], bounds[1:], strict=True):
+            if b > a:  # the last segment starting at or before s, as Path.locate finds it
+                seg[a:b] = cum[1:-1].searchsorted(s[a:b], side="right")
+        seg += self.offsets[rows, None]
+        return seg, np.minimum(s - self.into_path[seg], self.lengths[seg])
+
+    def points(self, seg: np.ndarray, into: np.ndarray) -> np.ndarray:
+        """Eq. 6 at ``into`` metres along fleet segments ``seg`` (``(..., 2)``)."""
+        return segment_points(self.starts[seg], self.headings[seg], self.curvatures[seg], into)
+
+    def time_step(self, chord_error_m: float) -> float:
+        """:func:`time_step` of these trajectories."""
+        k_max = np.maximum.reduceat(np.abs(self.curvatures) * (self.lengths > 0), self.offsets)
+        dt = MAX_STEP_S
+        for k, v in zip(k_max.tolist(), self.speed.tolist(), strict=True):
+            if k > 0 and v > 0:  # (a straight path sets no step)
+                dt = min(dt, math.sqrt(8.0 * (1.0 / k) * chord_error_m) / v)
+        return dt
+
+
 def time_step(trajectories: Sequence[Trajectory], chord_error_m: float = CHORD_ERROR_M) -> float:
     """The check's time step: a chord of the tightest arc flown in it strays ≤ ``chord_error_m``.
 
     An arc of radius ρ flown at v for dt has the sagitta ``(v dt)^2 / 8ρ``.
     """
-    dt = MAX_STEP_S
-    for tr in trajectories:
-        rho = tr.path.min_turn_radius_m
-        if math.isfinite(rho) and tr.speed_mps > 0:
-            dt = min(dt, math.sqrt(8.0 * rho * chord_error_m) / tr.speed_mps)
-    return dt
+    return _Fleet.of(trajectories).time_step(chord_error_m) if trajectories else MAX_STEP_S
 
 
 def positions(trajectories: Sequence[Trajectory], times_s: np.ndarray) -> np.ndarray:
@@ -135,24 +191,10 @@ def positions(trajectories: Sequence[Trajectory], times_s: np.ndarray) -> np.nda
     t = np.asarray(times_s, dtype=float)
     if not trajectories:
         return np.zeros((0, t.size, 2))
-    return _fleet_points(trajectories, [t.ravel()] * len(trajectories)).reshape(len(trajectories), *t.shape, 2)
-
-
-def _fleet_points(trajectories: Sequence[Trajectory], times_s: Sequence[np.ndarray]) -> np.ndarray:
-    """Planned positions of each vehicle k at its own ``times_s[k]`` (1-D; at the target
-    after its arrival), in order, ``(Σ, 2)``: each path located on its own, Eq. 6
-    evaluated once for all (what ``Path.point_at`` gives, vehicle by vehicle)."""
-    seg, dist, off = [], [], 0
-    for tr, t in zip(trajectories, times_s, strict=True):
-        i, d = tr.path.locate(np.minimum(tr.speed_mps * t, tr.path.length_m))
-        seg.append(i + off)
-        dist.append(d)
-        off += len(tr.path.lengths)
-    i = np.concatenate(seg)
-    return segment_points(np.concatenate([tr.path.starts for tr in trajectories])[i],
-                          np.concatenate([tr.path.headings for tr in trajectories])[i],
-                          np.concatenate([tr.path.curvatures for tr in trajectories])[i],
-                          np.concatenate(dist))
+    fleet = _Fleet.of(trajectories)
+    rows = np.arange(len(trajectories))
+    flown = fleet.flown(rows, np.maximum(t.ravel(), 0.0)[None, :])  # (before t = 0: at the start)
+    return fleet.points(*fleet.locate(rows, flown)).reshape(len(trajectories), *t.shape, 2)
 
 
 @dataclass(frozen=True, eq=False)
@@ -167,36 +209,31 @@ class ClosestApproaches:
     exact: np.ndarray  # (P,) bool: the exact minimum (see closest_approaches)
 
 
-def _block_ends(trajectories: Sequence[Trajectory], edges_s: np.ndarray) -> tuple[np.ndarray, ...]:
+def _block_ends(trajectories: Sequence[Trajectory], edges_s: np.ndarray,
+                fleet: _Fleet | None = None) -> tuple[np.ndarray, ...]:
     """Each vehicle at the blocks' edges ``edges_s`` (:func:`positions`, ``(N, B+1, 2)``),
     whether it moves on one straight segment at constant speed (or stays over its target)
     through the whole block between ``edges_s[b]`` and ``edges_s[b + 1]`` (``(N, B)``), and
     how much it turns in the block (rad, ``∫|κ| ds``, at least its range of headings there;
-    ``(N, B)``). Each path located once for all three."""
-    n = len(trajectories)
-    speed = np.array([tr.speed_mps for tr in trajectories])
-    length = np.array([tr.path.length_m for tr in trajectories])
-    arrival = np.array([tr.arrival_s for tr in trajectories])[:, None]
-    s = np.minimum(speed[:, None] * edges_s[None, :], length[:, None])  # (N, B+1) flown
-    seg = np.empty(s.shape, dtype=np.intp)  # the segment holding each edge (fleet-wide index)
-    into = np.empty_like(s)
-    last = np.empty((n, len(edges_s) - 1), dtype=np.intp)  # ... and holding each block's end
-    turned = np.empty_like(s)
-    off = 0
-    for k, tr in enumerate(trajectories):
-        cum = tr.path.arc_lengths
-        i, into[k] = tr.path.locate(s[k])
-        seg[k] = i + off
-        last[k] = np.minimum(np.searchsorted(cum[1:], s[k, 1:], side="left"), len(cum) - 2) + off
-        turned[k] = np.interp(s[k], cum, tr.path.turned)
-        off += len(cum) - 1
-    curvature = np.concatenate([tr.path.curvatures for tr in trajectories])
-    xy = segment_points(np.concatenate([tr.path.starts for tr in trajectories])[seg],
-                        np.concatenate([tr.path.headings for tr in trajectories])[seg], curvature[seg], into)
+    ``(N, B)``). The paths located once for all three (``fleet``: the trajectories')."""
+    f = _Fleet.of(trajectories) if fleet is None else fleet
+    rows = np.arange(len(f.arc_lengths))
+    s = f.flown(rows, edges_s[None, :])  # (N, B+1)
+    seg, into = f.locate(rows, s)  # the segment holding each edge
+    last = np.empty((len(rows), len(edges_s) - 1), dtype=np.intp)  # ... and holding each block's end
+    for k, cum in enumerate(f.arc_lengths):
+        last[k] = cum[1:].searchsorted(s[k, 1:], side="left")
+    last = np.minimum(last, [[len(c) - 2] for c in f.arc_lengths]) + f.offsets[:, None]
+    xy = f.points(seg, into)
+    # how much the fleet has turned, path after path: its differences along a row are the
+    # vehicle's
+    bend = np.abs(f.curvatures)
+    turned = np.concatenate(([0.0], (bend * f.lengths).cumsum()))[seg] + bend[seg] * into
     first = seg[:, :-1]  # the segment holding each block's start
+    arrival = f.arrival[:, None]
     over = edges_s[None, :-1] >= arrival - 1e-9  # already over the target
-    inside = (edges_s[None, :-1] < arrival - 1e-9) & (edges_s[None, 1:] > arrival + 1e-9)
-    straight = over | ((first == last) & (curvature[first] == 0.0) & ~inside)
+    inside = ~over & (edges_s[None, 1:] > arrival + 1e-9)
+    straight = over | ((first == last) & (f.curvatures[first] == 0.0) & ~inside)
     # it stops in the block: the bound of _stray_share does not hold
     turn = np.where(inside, math.inf, turned[:, 1:] - turned[:, :-1])
     return xy, straight, turn
@@ -222,7 +259,8 @@ def _segment_closest(r0: np.ndarray, r1: np.ndarray) -> tuple[np.ndarray, np.nda
     x0, y0 = r0[..., 0], r0[..., 1]
     dd = dx * dx + dy * dy
     rd = x0 * dx + y0 * dy
-    tau = np.clip(np.divide(-rd, dd, out=np.zeros_like(dd), where=dd > 0), 0.0, 1.0)
+    # (no motion: rd = 0, τ = 0; np.clip's bounds, without its overhead)
+    tau = np.minimum(np.maximum(-rd / np.maximum(dd, 1e-300), 0.0), 1.0)
     x, y = x0 + tau * dx, y0 + tau * dy
     return np.sqrt(x * x + y * y), tau
 
@@ -251,46 +289,50 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     """
     n = len(trajectories)
     iu, ju = _upper_pairs(n)
-    pairs = np.stack([iu, ju], axis=1)
+    pairs = np.empty((len(iu), 2), dtype=iu.dtype)
+    pairs[:, 0], pairs[:, 1] = iu, ju  # (np.stack's, without its overhead)
     if n < 2:
         return ClosestApproaches(pairs, np.zeros(0), np.zeros(0), np.zeros((0, 2)), np.zeros(0, bool))
-    dt = time_step(trajectories) if dt is None else dt
-    end = max(tr.arrival_s for tr in trajectories)
+    fleet = _Fleet.of(trajectories)
+    dt = fleet.time_step(CHORD_ERROR_M) if dt is None else dt
     m = BLOCK_STEPS
-    arrival = np.array([tr.arrival_s for tr in trajectories])
+    arrival, speed = fleet.arrival, fleet.speed
+    end = float(arrival.max())
     rho = np.array([tr.loiter_radius_m for tr in trajectories])
-    speed = np.array([tr.speed_mps for tr in trajectories])
     # the grid, with every arrival a sample of its own (the circle counts from there on),
     # and a last step that starts with everyone over the target; padded to whole blocks
-    grid = np.sort(np.concatenate([np.linspace(0.0, end, max(1, int(math.ceil(end / dt))) + 1), arrival]))
-    grid = grid[np.concatenate(([True], grid[1:] != grid[:-1]))]  # (np.unique's steps, without its overhead)
-    grid = np.append(grid, end)
-    n_blocks = int(math.ceil((grid.size - 1) / m))
-    grid = np.concatenate([grid, np.full(n_blocks * m + 1 - grid.size, end)])
-    edges = grid[np.arange(n_blocks + 1) * m]  # (B+1,)
+    steps = max(1, int(math.ceil(end / dt)))
+    ts = np.arange(steps + 1.0) * (end / steps)  # (np.linspace's values, without its overhead)
+    ts[-1] = end
+    ts = np.concatenate([ts, arrival])
+    ts.sort()
+    new = ts[1:] != ts[:-1]  # (np.unique's steps, without its overhead)
+    size = 1 + np.count_nonzero(new)
+    n_blocks = int(math.ceil(size / m))
+    grid = np.empty(n_blocks * m + 1)
+    grid[0] = ts[0]
+    grid[1:size] = ts[1:][new]
+    grid[size:] = end
+    edges = grid[::m]  # (B+1,)
+    arrived = arrival[:, None] - 1e-9  # (N, 1): over the target from then on
 
-    def slack_at(t: np.ndarray, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
-        """Loiter radius of vehicles ``rows`` at times ``t`` (broadcast: rows first)."""
-        arr, r = arrival[rows], rho[rows]
-        shape = arr.shape + (1,) * np.ndim(t)
-        return (np.asarray(t)[None] >= arr.reshape(shape) - 1e-9) * r.reshape(shape)
-
-    xy_e, straight, turn = _block_ends(trajectories, edges)  # (N, B+1, 2), (N, B), (N, B)
-    s_start = slack_at(edges[:-1])  # (N, B): loitering through the whole block
-    s_end = slack_at(edges[1:])  # (N, B): loitering by its end (the bound's side)
+    xy_e, straight, turn = _block_ends(trajectories, edges, fleet)  # (N, B+1, 2), (N, B), (N, B)
+    slack = (edges[None, :] >= arrived) * rho[:, None]  # (N, B+1): loitering at each edge
+    slack_i, slack_j = slack[iu], slack[ju]
+    # at each block's start: loitering through the whole block; at its end: by its end (the bound's side)
+    s_start_i, s_start_j, s_end_i, s_end_j = slack_i[:, :-1], slack_j[:, :-1], slack_i[:, 1:], slack_j[:, 1:]
     r = xy_e[iu] - xy_e[ju]  # (P, B+1, 2) at the edges
     r0, r1 = r[:, :-1], r[:, 1:]  # at each block's start and end
     d_lin, tau_lin = _segment_closest(r0, r1)  # (P, B)
     both = straight[iu] & straight[ju]
-    gap = planar_norm(r)
-    s_start_i, s_start_j, s_end_i, s_end_j = s_start[iu], s_start[ju], s_end[iu], s_end[ju]
+    at_edges = np.maximum(planar_norm(r) - slack_i - slack_j, 0.0)  # (P, B+1) true values
     # (and the end sample, where one may just have arrived: the next step's start)
-    end_val = np.maximum(gap[:, 1:] - s_end_i - s_end_j, 0.0)
+    end_val = at_edges[:, 1:]
     lin_val = np.maximum(d_lin - s_start_i - s_start_j, 0.0)
     tau_lin = np.where(end_val < lin_val, 1.0, tau_lin)
     exact_val = np.where(both, np.minimum(lin_val, end_val), np.inf)
     # true values at every block's start sample, for the pairs' upper bounds
-    start_val = np.maximum(gap[:, :-1] - s_start_i - s_start_j, 0.0)
+    start_val = at_edges[:, :-1]
     known = np.minimum(exact_val, start_val)
     best_b = known.argmin(axis=1)
     rows = np.arange(len(pairs))
@@ -303,48 +345,48 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     dev = np.where(straight, 0.0, 0.5 * flown)
     fine_dev = np.where(straight, 0.0, flown * _stray_share(turn))
     lower = d_lin - dev[iu] - dev[ju] - s_end_i - s_end_j
-    curved = ~both & (lower <= upper[:, None] + 1e-9)
-    beatable = d_lin - fine_dev[iu] - fine_dev[ju] - s_end_i - s_end_j <= upper[:, None] + 1e-9
-    sel_p, sel_b = np.nonzero(curved & beatable & (lower <= exact_below_m + 1e-9))
-    exact = ~(curved & (lower > exact_below_m + 1e-9)).any(axis=1)
-    # the best value so far: exact straight blocks, else a block start sample
-    h = upper.copy()
-    bt = np.where(np.isfinite(exact_val[rows, best_b]) & (exact_val[rows, best_b] <= start_val[rows, best_b]),
-                  tau_lin[rows, best_b], 0.0)
-    when = edges[best_b] + bt * (edges[best_b + 1] - edges[best_b])
-    mid0 = 0.5 * (xy_e[iu, best_b] + xy_e[ju, best_b])
-    mid1 = 0.5 * (xy_e[iu, best_b + 1] + xy_e[ju, best_b + 1])
-    at = mid0 + bt[:, None] * (mid1 - mid0)
+    reach = upper[:, None] + 1e-9
+    curved = ~both & (lower <= reach)
+    beatable = d_lin - fine_dev[iu] - fine_dev[ju] - s_end_i - s_end_j <= reach
+    coarse = lower <= exact_below_m + 1e-9
+    sel_p, sel_b = np.nonzero(curved & beatable & coarse)
+    exact = ~np.logical_or.reduce(curved & ~coarse, axis=1)
+    # the best value so far: exact straight blocks (inf elsewhere), else a block start sample
+    h = upper
+    bt = np.where(exact_val[rows, best_b] <= start_val[rows, best_b], tau_lin[rows, best_b], 0.0)
+    e0, e1 = edges[best_b], edges[best_b + 1]
+    when = e0 + bt * (e1 - e0)
+    ends = best_b[:, None] + np.array([0, 1])  # the best block's start and end
+    mid = 0.5 * (xy_e[iu[:, None], ends] + xy_e[ju[:, None], ends])  # (P, 2, 2)
+    at = mid[:, 0] + bt[:, None] * (mid[:, 1] - mid[:, 0])
     if len(sel_p) == 0:
         return ClosestApproaches(pairs, h, when, at, exact)
-    # the fine samples of the blocks needed, per vehicle
+    # the fine samples of the blocks needed, per vehicle (rows by vehicle, then block)
     need = np.zeros((n, n_blocks), bool)
     need[iu[sel_p], sel_b] = True
     need[ju[sel_p], sel_b] = True
-    fine = np.zeros((n, n_blocks, m + 1, 2))
+    fv, fb = need.nonzero()
     ks = np.arange(m + 1)
-    flying = [v for v in range(n) if need[v].any()]
-    blocks = [np.flatnonzero(need[v]) for v in flying]
-    pts = _fleet_points([trajectories[v] for v in flying],
-                        [grid[b[:, None] * m + ks[None, :]].ravel() for b in blocks])
-    fine[np.repeat(flying, [len(b) for b in blocks]), np.concatenate(blocks)] = pts.reshape(-1, m + 1, 2)
+    fine = fleet.points(*fleet.locate(fv, fleet.flown(fv, grid[fb[:, None] * m + ks])))  # (Q, m+1, 2)
+    slot = np.zeros((n, n_blocks), dtype=np.intp)  # the row of fine of a vehicle's block
+    slot[fv, fb] = np.arange(len(fv))
     per = max(1, _PAIR_BLOCK_ELEMENTS // m)
     for c in range(0, len(sel_p), per):
         p, bk = sel_p[c:c + per], sel_b[c:c + per]
         i, j = iu[p], ju[p]
-        fi, fj = fine[i, bk], fine[j, bk]  # (S, m+1, 2)
+        fi, fj = fine[slot[i, bk]], fine[slot[j, bk]]  # (S, m+1, 2)
         r = fi - fj
         dist, tau = _segment_closest(r[:, :-1], r[:, 1:])  # (S, m)
         t0 = grid[bk[:, None] * m + ks[None, :-1]]  # loitering from the step after the arrival
-        loiter = ((t0 >= arrival[i, None] - 1e-9) * rho[i, None]
-                  + (t0 >= arrival[j, None] - 1e-9) * rho[j, None])
+        loiter = (t0 >= arrived[i]) * rho[i, None] + (t0 >= arrived[j]) * rho[j, None]
         dist = np.maximum(dist - loiter, 0.0)
         best = dist.argmin(axis=1)
         srow = np.arange(len(p))
         val = dist[srow, best]
         # per pair, the smallest over its selected blocks
         order = np.lexsort((val, p))
-        first = order[np.concatenate(([True], p[order][1:] != p[order][:-1]))]
+        po = p[order]
+        first = order[np.concatenate(([True], po[1:] != po[:-1]))]
         f = first[val[first] < h[p[first]]]
         q, bf, tq = p[f], best[f], tau[f, best[f]]
         h[q] = val[f]
@@ -362,10 +404,12 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
 def hold_circles(trajectories: Sequence[Trajectory], turn_radii_m: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
     """Each vehicle's hold loiter before the synchronised start, as its mission flies it
     (:func:`.hold.hold_centre`): centres ``(n, 2)`` and radii ``(n,)``."""
-    radii = np.array([hold_radius(r) for r in turn_radii_m], dtype=float)
-    centres = np.array([hold_centre(tr.path.start, float(tr.path.heading_at(0.0)), r)
-                        for tr, r in zip(trajectories, radii.tolist(), strict=True)]).reshape(-1, 2)
-    return centres, radii
+    radii = [hold_radius(r) for r in turn_radii_m]
+    # the heading at the start: of the segment Path.locate finds at s = 0 (Path.heading_at(0))
+    first = [tr.path.arc_lengths[1:-1].searchsorted(0.0, side="right") for tr in trajectories]
+    centres = [hold_centre(tr.path.starts[0], float(tr.path.headings[i]), r)
+               for tr, i, r in zip(trajectories, first, radii, strict=True)]
+    return np.array(centres, dtype=float).reshape(-1, 2), np.array(radii, dtype=float)
 
 
 def with_holds(ca: ClosestApproaches, centres: np.ndarray, radii: np.ndarray) -> ClosestApproaches:
@@ -380,7 +424,7 @@ def with_holds(ca: ClosestApproaches, centres: np.ndarray, radii: np.ndarray) ->
     ra, rb = radii[a], radii[b]
     gap = np.maximum(0.0, np.maximum(d - ra - rb, np.abs(ra - rb) - d))
     closer = gap < ca.horizontal_m
-    if not closer.any():
+    if not np.count_nonzero(closer):  # (any(), without its overhead)
         return ca
     mid = 0.5 * (centres[a] + centres[b])
     return ClosestApproaches(ca.pairs, np.where(closer, gap, ca.horizontal_m), np.where(closer, np.nan, ca.t_s),
@@ -521,8 +565,7 @@ def report(trajectories: Sequence[Trajectory], minimum: Separation,
     pairs = PairTable(id_arr[ca.pairs[order]].reshape(-1, 2), ca.horizontal_m[order], v[order],
                       ca.t_s[order], ca.at_en[order], mg[order], ca.exact[order])
     layers = len({round(a, 6) for a in z.tolist()})
-    return SeparationReport(minimum, pairs, {i: float(a) for i, a in zip(ids, z, strict=True)},
-                            layers, **kw)
+    return SeparationReport(minimum, pairs, dict(zip(ids, z.tolist(), strict=True)), layers, **kw)
 
 
 # --------------------------------------------------------------------------- altitude layers
@@ -542,7 +585,7 @@ def altitude_layers(n: int, conflicts: np.ndarray, closeness: np.ndarray, max_la
     for (a, b), h in zip(conflicts.tolist(), np.asarray(closeness).tolist(), strict=True):
         adj[a][b] = min(h, adj[a].get(b, math.inf))
         adj[b][a] = adj[a][b]
-    layer = np.full(n, -1)
+    layer = [-1] * n
     seen: list[set[int]] = [set() for _ in range(n)]  # layers taken by coloured neighbours
     todo = set(range(n))
     first: tuple[int, int] | None = None
@@ -558,12 +601,12 @@ def altitude_layers(n: int, conflicts: np.ndarray, closeness: np.ndarray, max_la
             if first is None:
                 first = (min(v, closest), max(v, closest))
             if not allow_conflicts:
-                return layer, first
+                return np.array(layer, dtype=int), first
             cost = [sum(1.0 / (1.0 + adj[v][u]) for u in adj[v] if layer[u] == c) for c in range(max_layers)]
             layer[v] = int(np.argmin(cost))
         for u in adj[v]:
-            seen[u].add(int(layer[v]))
-    return layer, first
+            seen[u].add(layer[v])
+    return np.array(layer, dtype=int), first
 
 
 # --------------------------------------------------------------------------- approach fan
@@ -578,7 +621,7 @@ def fan_radius_m(minimum: Separation, turn_radius_m: float, last_leg_m: float = 
                FAN_LEG_SHARE * last_leg_m)
 
 
-def _course(u: np.ndarray) -> float:
+def _course(u: Sequence[float]) -> float:
     """Compass course (deg) of an east/north direction."""
     return math.degrees(math.atan2(u[0], u[1])) % 360.0
 
@@ -595,11 +638,15 @@ def fan_courses(inbound_rad: np.ndarray) -> np.ndarray | None:
     ths = th.tolist()  # (a few members: the pairs' angles in scalar maths)
     if min(abs(math.remainder(a - b, 2.0 * math.pi)) for i, a in enumerate(ths) for b in ths[i + 1:]) >= step * (1 - 1e-9):
         return None
-    mean = float(np.angle(np.exp(1j * th).sum()))
-    rel = np.angle(np.exp(1j * (th - mean)))
-    rank = np.empty(m)
-    rank[np.argsort(rel, kind="stable")] = np.arange(m)
-    return mean + (rank - (m - 1) / 2.0) * step
+    z = np.exp(1j * th).sum()
+    mean = float(np.arctan2(z.imag, z.real))  # (np.angle's, as the rest, without its overhead)
+    off = [a - mean for a in ths]
+    # each course about the mean, in (-π, π] (math's sin and cos are np.exp(1j x)'s parts)
+    rel = np.arctan2([math.sin(d) for d in off], [math.cos(d) for d in off]).tolist()
+    rank = [0] * m
+    for r, k in enumerate(sorted(range(m), key=rel.__getitem__)):  # (a stable sort)
+        rank[k] = r
+    return np.array([mean + (r - (m - 1) / 2.0) * step for r in rank])
 
 
 def fanned_waypoints(waypoints: np.ndarray, course_rad: float, radius_m: float) -> np.ndarray | None:
@@ -654,7 +701,7 @@ def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radiu
     if k >= 1:  # (a few points: in scalar maths, numpy's arithmetic where it makes the path)
         a, b = fanned[k - 1], fanned[k]
         leg = b - a
-        leg_m = float(np.linalg.norm(leg))
+        leg_m = math.sqrt(leg.dot(leg))  # (np.linalg.norm's, without its overhead)
         ux, uy = (leg / leg_m).tolist()
         i = _longest_piece_on(original, a.tolist(), (ux, uy), leg_m)
         if i is not None:
@@ -667,8 +714,12 @@ def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radiu
             head = math.fsum(original.lengths[:i].tolist()) + half
             head_route = float(planar_norm(fanned[1:k] - fanned[:k - 1]).sum()) + math.dist(pivot, a.tolist())
             if abs(head - head_route) <= 1e-6 * max(head_route, radius_m):
-                tail = smooth(np.array([pivot, *fanned[k:].tolist()]), radius_m)
-                expect = math.dist(b.tolist(), pivot) + float(planar_norm(fanned[k + 1:] - fanned[k:-1]).sum())
+                rest = fanned[k:].tolist()  # the head's last point, the fix, the target
+                tail = smooth(np.array([pivot, *rest]), radius_m)
+                (bx, by), (fx, fy), (gx, gy) = rest
+                legs = (math.sqrt((fx - bx) * (fx - bx) + (fy - by) * (fy - by))
+                        + math.sqrt((gx - fx) * (gx - fx) + (gy - fy) * (gy - fy)))  # (planar_norm's)
+                expect = math.dist(rest[0], pivot) + legs
                 (tx, ty), (px, py) = tail.starts[0].tolist(), pivot
                 # (np.allclose's test)
                 if (abs(tx - px) <= 1e-6 + 1e-5 * abs(px) and abs(ty - py) <= 1e-6 + 1e-5 * abs(py)
@@ -723,11 +774,11 @@ class _FanDraft:
 def _fan_draft(scenario: Scenario, members: list[VehiclePlan]) -> _FanDraft | None:
     """The coalition's fanned routes and paths, not yet checked; ``None`` if it needs no fan."""
     routes = [vp.route for vp in members]
-    inbound = np.array([math.atan2(*(r.waypoints[-1] - r.waypoints[-2])[::-1]) for r in routes])
-    courses = fan_courses(inbound)
+    legs = [r.waypoints[-1] - r.waypoints[-2] for r in routes]
+    courses = fan_courses(np.array([math.atan2(float(d[1]), float(d[0])) for d in legs]))
     if courses is None:
         return None
-    last_leg = min(float(np.linalg.norm(r.waypoints[-1] - r.waypoints[-2])) for r in routes)
+    last_leg = min(math.sqrt(d.dot(d)) for d in legs)  # (np.linalg.norm's, without its overhead)
     fanned, owns = [], []
     for vp, route, c in zip(members, routes, courses, strict=True):
         radius = vp.vehicle.turn_radius()
@@ -780,7 +831,7 @@ def _fan_coalition(
                 return None
         out.append(replace(vp, route=route, path=path, speed_mps=path.length_m / tot,
                            arrival_s=tot, elongation_m=float(e) if e > 1e-6 else 0.0))
-    fan = Fan(members[0].target_id, {vp.id: _course(np.array([math.cos(c), math.sin(c)]))
+    fan = Fan(members[0].target_id, {vp.id: _course((math.cos(c), math.sin(c)))
                                      for vp, c in zip(out, courses, strict=True)
                                      if vp.id in extra}, extra)
     return out, tot, fan
