@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from shapely.geometry import LineString, Point, box
 
 from gcs_planner.plan import plan_mission
-from gcs_planner.scenario import load_scenario
+from gcs_planner.scenario import load_scenario, parse_scenario
 
 from .strategies import scenarios
 
@@ -68,6 +68,38 @@ def test_bundled_scenarios_plan(name: str) -> None:
 @given(scenarios())
 def test_random_scenarios_plan(sc) -> None:
     check_plan(plan_mission(sc, solver="exact"))
+
+
+def test_a_start_whose_every_route_reverses_on_a_short_leg_flies_a_longer_path_timed_on_it() -> None:
+    """Vehicle 4 starts 296 m from the cell corner every route leaves by, behind it: the
+    reversal's turn needs more room than that leg, so no route of it smooths to its length.
+    The best is flown, its path 431 m longer than its route, and the coalition is timed on
+    the path (hypothesis found this scenario; ``check_plan`` had assumed every unelongated
+    path as long as its route)."""
+    def threat(i: int, x: float, y: float, radius: float = 0.0) -> dict:
+        return {"id": f"T{i}", "x": x, "y": y, "power": 1.0, "radius_m": radius}
+
+    def vehicle(i: int, x: float, y: float, v_max: float = 26.0, rate: float = 6.0) -> dict:
+        return {"id": i, "x": x, "y": y, "v_min": 18.0, "v_max": v_max, "max_turn_rate_deg_s": rate}
+
+    sc = parse_scenario({
+        "name": "reversal", "origin": {"lat": 47.4, "lon": 8.5, "alt_m": 500.0},
+        "area_m": [0, 0, 20000, 20000], "altitude_m": 600.0,
+        "separation": {"horizontal_m": 300.0, "vertical_m": 100.0, "layer_step_m": 120.0, "max_layers": 2},
+        "threats": [threat(0, 3500.0, 10853.515625), threat(1, 3500.0, 19500.0),
+                    threat(3, 5404.296875, 10319.704798372488), threat(4, 12285.15625, 500.0, 400.0),
+                    threat(5, 12640.625, 2875.0)],
+        "vehicles": [vehicle(1, 600.0, 19400.0), vehicle(2, 600.0, 19400.0), vehicle(3, 600.0, 600.0),
+                     vehicle(4, 1650.0, 600.0, v_max=36.0, rate=13.0)],
+        "targets": [{"id": 1, "x": 19400.0, "y": 600.0, "uavs_required": 2}],
+    })
+    plan = plan_mission(sc, solver="exact")
+    check_plan(plan)
+    vp = plan.vehicle(4)
+    assert vp.target_id == 1 and vp.elongation_m == 0
+    assert all(c.length_m > c.route.length_m * 1.001 for c in plan.candidates[(4, 1)])
+    assert vp.path.length_m - vp.route.length_m > 100.0
+    assert vp.arrival_s == pytest.approx(vp.path.length_m / vp.speed_mps, rel=1e-9)
 
 
 def test_a_fanned_approach_keeps_the_route_length() -> None:
