@@ -463,7 +463,7 @@ def plan_mission(
     t3 = time.perf_counter()
     sep = separate(scenario, vehicles, coalitions, windows,
                    keepouts.clear_path,
-                   route_cost=lambda w: float(graph.cost(w[:-1], w[1:]).sum()),
+                   route_costs=graph.route_costs,
                    allow_conflicts=allow_conflicts)
     t4 = time.perf_counter()
     return Plan(

@@ -104,6 +104,15 @@ class RouteGraph:
         """Eq. 2 costs of segments ``a[i] -> b[i]`` with this graph's threats and weights."""
         return edge_costs(a, b, self.threat_xy, self.threat_power, self.weights, self.exposure)
 
+    def route_costs(self, routes: list[np.ndarray]) -> list[float]:
+        """Eq. 2 costs of waypoint routes ``(n_i, 2)``: each the sum of its legs' (all the
+        legs costed in one call)."""
+        a = np.concatenate([w[:-1] for w in routes])
+        b = np.concatenate([w[1:] for w in routes])
+        legs = self.cost(a, b)
+        ends = np.cumsum([len(w) - 1 for w in routes]).tolist()
+        return [float(legs[lo:hi].sum()) for lo, hi in zip([0, *ends[:-1]], ends, strict=True)]
+
     @cached_property
     def cells(self) -> tuple[shapely.Polygon, ...]:
         """The faces of the graph (every noded segment, usable or not): the clipped cells."""

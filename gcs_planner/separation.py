@@ -792,23 +792,25 @@ def _fan_draft(scenario: Scenario, members: list[VehiclePlan]) -> _FanDraft | No
 
 def _fan_coalition(
     scenario: Scenario, members: list[VehiclePlan], windows: Mapping[int, tuple[float, float]],
-    draft: _FanDraft, clear: Sequence[bool], route_cost: Callable[[np.ndarray], float] | None,
+    draft: _FanDraft, clear: Sequence[bool], costs: Sequence[float] | None,
 ) -> tuple[list[VehiclePlan], float, Fan] | None:
     """The coalition with its approach fanned (``draft``, whose parts to check are
     ``clear`` or not) and re-timed, or ``None`` if none fits (keep-outs, area, elongation).
-    A fanned route's Eq. 2 cost is ``route_cost(waypoints)`` (unchanged without it)."""
+    ``costs`` are the fanned routes' Eq. 2 costs, as ``clear`` one per part (without them a
+    route keeps its cost)."""
     routes = [vp.route for vp in members]
     courses, owns, fanned = draft.courses, draft.owns, draft.fanned
     base_paths, new_routes, extra = [], [], {}
-    ok = iter(clear)
+    ok, fan_cost = iter(clear), iter(costs if costs is not None else [None] * len(clear))
     for vp, route, own, f in zip(members, routes, owns, fanned, strict=True):
-        w, path = (None, None) if f is None or not next(ok) else f[:2]
-        if path is None:  # this member keeps its own last leg
+        w, path = (None, None) if f is None else f[:2]
+        cost = None if f is None else next(fan_cost)
+        if f is None or not next(ok):  # this member keeps its own last leg
             base_paths.append(own)
             new_routes.append(route)
             continue
         length = float(planar_norm(w[1:] - w[:-1]).sum())
-        cost = route.cost if route_cost is None else float(route_cost(w))
+        cost = route.cost if cost is None else cost
         new_routes.append(replace(route, waypoints=w, length_m=length, cost=cost))
         base_paths.append(path)
         extra[vp.id] = length - route.length_m
@@ -873,15 +875,15 @@ def separate(
     windows: Mapping[int, tuple[float, float]],
     clear: Callable[[Path], bool],
     *,
-    route_cost: Callable[[np.ndarray], float] | None = None,
+    route_costs: Callable[[list[np.ndarray]], Sequence[float]] | None = None,
     allow_conflicts: bool = False,
 ) -> Separated:
     """Separate a plan by design: approach fans, then altitude layers, then the 4D check.
 
     ``windows`` are the planning windows ``(lo, hi)`` per vehicle id (the re-timing of a
     fanned coalition uses them as the assignment did), ``clear`` tells whether a path stays
-    out of the keep-outs and inside the area, ``route_cost`` gives the Eq. 2 cost of a
-    fanned route's waypoints. Raises :class:`SeparationError` naming a pair that no layer
+    out of the keep-outs and inside the area, ``route_costs`` gives the Eq. 2 costs of
+    fanned routes' waypoints (all of a plan's in one call). Raises :class:`SeparationError` naming a pair that no layer
     separates, unless ``allow_conflicts``.
     """
     t0 = time.perf_counter()
@@ -897,8 +899,13 @@ def separate(
         if draft is not None:
             drafts.append((ci, c, members, draft))
     cleared = _clear_each([d[3].parts for d in drafts], clear)
-    for (ci, c, members, draft), ok in zip(drafts, cleared, strict=True):
-        fanned = _fan_coalition(scenario, members, windows, draft, ok, route_cost)
+    fanned_routes = [[f[0] for f in d[3].fanned if f is not None] for d in drafts]
+    costs: list[Sequence[float] | None] = [None] * len(drafts)
+    if route_costs is not None and any(fanned_routes):
+        flat = iter(route_costs([w for ws in fanned_routes for w in ws]))
+        costs = [[next(flat) for _ in ws] for ws in fanned_routes]
+    for (ci, c, members, draft), ok, cost in zip(drafts, cleared, costs, strict=True):
+        fanned = _fan_coalition(scenario, members, windows, draft, ok, cost)
         if fanned is None:
             continue
         new, tot, fan = fanned

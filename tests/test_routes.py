@@ -363,3 +363,13 @@ def test_clear_of_finds_the_same_with_every_pair_or_the_k_d_trees(monkeypatch) -
         found[pairs] = routes._clear_of(a, b, graph.keepouts)
     assert np.array_equal(found[0], found[1 << 30])
     assert 0 < found[0].sum() < len(a)
+
+
+def test_route_costs_are_each_routes_own_sum_of_leg_costs() -> None:
+    """``RouteGraph.route_costs`` costs many routes' legs in one call: each route's cost is
+    still the sum of its own legs' Eq. 2 costs, to the bit."""
+    sc = load_scenario("paper-4v2t")
+    g = build_route_graph(sc, clearance_m(sc))
+    routes = [r.waypoints for v in sc.vehicles for r in k_best_routes(g, v, sc.targets[0], 3)]
+    routes.append(np.array([[1000.0, 1000.0], [25000.0, 3000.0]]))  # a single leg
+    assert g.route_costs(routes) == [float(g.cost(w[:-1], w[1:]).sum()) for w in routes]
