@@ -86,6 +86,10 @@ class DPSOParams:
     lagrangian_starts: int = 16  # if it proves nothing, particles from the TOTs its prices choose
 
 
+#: the default settings (frozen: shared by every call that gives none)
+_DEFAULT_PARAMS = DPSOParams()
+
+
 @lru_cache(maxsize=64)
 def _combos(k: int, m: int) -> np.ndarray:
     """All ``k**m`` route choices of an m-member coalition, shape ``(k**m, m)``."""
@@ -107,21 +111,22 @@ class TotTable:
         self.times: list[np.ndarray] = []
         self.value: list[np.ndarray] = []
         self.route: list[np.ndarray] = []
-        for j in range(table.shape[1]):
-            length = table.length_m[:, j]  # (V, K), not finite where no route
-            fast = length / table.v_max[:, None]
-            t = np.unique(fast[np.isfinite(fast)])
-            with np.errstate(invalid="ignore"):
-                elong = np.maximum(0.0, t[:, None, None] * table.v_min[None, :, None] - length[None])
-                f = table.cost[:, j][None] + table.elongation_cost_per_m * elong  # (Q, V, K)
-            f[~(fast[None] <= t[:, None, None])] = np.inf  # no route, or it cannot arrive by then
-            best = np.argmin(f, axis=2)
+        n_v, n_t, _ = table.shape
+        fast_all = table.length_m / table.v_max[:, None, None]  # (V, T, K), inf where no route
+        finite = np.isfinite(fast_all)
+        for j in range(n_t):
+            length = table.length_m[:, j]  # (V, K)
+            fast = fast_all[:, j]
+            t = np.array(sorted(set(fast[finite[:, j]].tolist())))  # np.unique, cheaper on a few dozen
+            elong = np.maximum(0.0, t[:, None, None] * table.v_min[:, None] - length)
+            f = table.cost[:, j] + table.elongation_cost_per_m * elong  # (Q, V, K)
+            f[fast > t[:, None, None]] = np.inf  # no route, or it cannot arrive by then
             self.times.append(t)
-            self.route.append(best)
-            self.value.append(np.take_along_axis(f, best[..., None], axis=2)[..., 0])
+            self.route.append(f.argmin(axis=2))
+            self.value.append(f.min(axis=2))
         n_q = max((len(t) for t in self.times), default=0)
         #: ``value`` of every target padded to one ``(T, Q, V)`` array (``inf`` past a target's TOTs)
-        self.stacked = np.full((table.shape[1], n_q, table.shape[0]), np.inf)
+        self.stacked = np.full((n_t, n_q, n_v), np.inf)
         for j, val in enumerate(self.value):
             self.stacked[j, : len(val)] = val
 
@@ -131,7 +136,7 @@ class TotTable:
         if len(val) == 0:
             return np.full(len(members), np.inf), np.zeros(members.shape, int)
         total = val[:, members].sum(axis=2)  # (Q, N)
-        q = np.argmin(total, axis=0)
+        q = total.argmin(axis=0)
         rows = np.arange(len(members))
         return total[q, rows], self.route[j][q[:, None], members]
 
@@ -408,11 +413,16 @@ class _Swarm:
         self.tots = tots or TotTable(table)
         self.n_v, self.spare = n_v, n_t
         exists = table.route_exists
-        self.route_ok = np.concatenate([exists, np.ones((n_v, 1, n_k), bool)], axis=1)  # (V, T+1, K)
+        self.route_ok = np.ones((n_v, n_t + 1, n_k), bool)  # (V, T+1, K): the spare label has every route
+        self.route_ok[:, :n_t] = exists
         self.reach = self.route_ok.any(axis=2)  # (V, T+1), spare always reachable
-        cost = np.where(exists, table.cost, np.inf)
-        self.cheapest = np.concatenate([np.argmin(cost, axis=2), np.zeros((n_v, 1), int)], axis=1)
+        #: every vehicle reaches every target: no label ever needs repair
+        self.reach_all = np.count_nonzero(self.reach) == self.reach.size
+        self.cheapest = np.zeros((n_v, n_t + 1), int)
+        self.cheapest[:, :n_t] = np.where(exists, table.cost, np.inf).argmin(axis=2)
         self.vidx = np.arange(n_v)
+        #: ``(target, required)`` of the targets that need vehicles
+        self.coalition_sizes = [(j, m) for j, m in enumerate(np.asarray(table.required, dtype=int).tolist()) if m]
 
     def to_assignment(self, x: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         spare = x == self.spare
@@ -426,14 +436,14 @@ class _Swarm:
         """``w (x) V``: each particle swaps the labels of two random vehicles, ``rate`` times on average."""
         p, n_v = x.shape
         rows = np.arange(p)
-        rounds = int(np.floor(rate)) + 1
+        rounds = int(rate) + 1
         for i in range(rounds):
             prob = min(1.0, rate - i)
             act = self.rng.random(p) < prob
             a = self.rng.integers(n_v, size=p)
             la = x[rows, a]
             keys = np.where(x != la[:, None], self.rng.random((p, n_v)), -1.0)
-            b = np.argmax(keys, axis=1)
+            b = keys.argmax(axis=1)
             act &= keys[rows, b] >= 0
             ra, rb = r[rows, a].copy(), r[rows, b].copy()
             x[rows[act], a[act]], x[rows[act], b[act]] = x[rows[act], b[act]], la[act]
@@ -449,20 +459,20 @@ class _Swarm:
         """
         p, n_v = x.shape
         rows = np.arange(p)
-        order = np.argsort(self.rng.random((p, n_v)), axis=1)
+        order = self.rng.random((p, n_v)).argsort(axis=1)
         take = self.rng.random((p, n_v)) < rate
         for s in range(n_v):
             i = order[:, s]
             xi, ti = x[rows, i], px[rows, i]
             act = take[:, s] & (xi != ti)
-            if not act.any():
+            if not np.count_nonzero(act):  # not act.any(), cheaper
                 continue
             rs = rows[act]
             i, xi, ti = i[act], xi[act], ti[act]
             xs, ps = x[rs], px[rs]
             cand = (xs == ti[:, None]) & (xs != ps)
             score = cand * (2.0 + (ps == xi[:, None])) + 0.5 * self.rng.random(cand.shape)
-            j = np.argmax(score, axis=1)
+            j = score.argmax(axis=1)
             x[rs, i], x[rs, j] = ti, xi
             r[rs, i] = pr[rs, i]
             fixed = x[rs, j] == px[rs, j]
@@ -473,10 +483,10 @@ class _Swarm:
     def mutate_routes(self, x: np.ndarray, r: np.ndarray, rate: float) -> None:
         """Give some vehicles a random one of the routes that exist to their target."""
         hit = self.rng.random(x.shape) < rate
-        if hit.any():
+        if np.count_nonzero(hit):  # hit.any(), cheaper
             ok = self.route_ok[self.vidx, x]  # (P, V, K)
             keys = np.where(ok, self.rng.random(ok.shape), -1.0)
-            r[hit] = np.argmax(keys, axis=2)[hit]
+            r[hit] = keys.argmax(axis=2)[hit]
 
     def best_routes(self, x: np.ndarray, r: np.ndarray) -> None:
         """Give every coalition of every particle its best route choice (a vectorised local step).
@@ -484,12 +494,11 @@ class _Swarm:
         Each particle holds exactly ``required[t]`` copies of label t, so the members of
         target t form a ``(P, required[t])`` array and are valued together.
         """
-        for j, m in enumerate(np.asarray(self.table.required, dtype=int)):
-            if m == 0:
-                continue
-            members = np.argsort(x != j, axis=1, kind="stable")[:, :m]
+        rows = np.arange(len(x))[:, None]
+        for j, m in self.coalition_sizes:
+            members = (x != j).argsort(axis=1, kind="stable")[:, :m]
             _, best = self.tots.coalitions(j, members)
-            np.put_along_axis(r, members, best, axis=1)
+            r[rows, members] = best
 
     def repair(self, x: np.ndarray, r: np.ndarray) -> np.ndarray:
         """Swap labels away from vehicles with no route to their target; fix route indices.
@@ -501,7 +510,7 @@ class _Swarm:
         """
         p, n_v = x.shape
         stuck = np.zeros(p, bool)
-        for _ in range(n_v):
+        for _ in range(0 if self.reach_all else n_v):
             bad = ~self.reach[self.vidx, x]
             todo = bad.any(axis=1) & ~stuck
             if not todo.any():
@@ -522,8 +531,9 @@ class _Swarm:
             x[rs, v] = x[rs, u]
             x[rs, u] = lv
         wrong = ~self.route_ok[self.vidx, x, r]
-        r[wrong] = self.cheapest[self.vidx, x][wrong]
-        return ~self.reach[self.vidx, x].all(axis=1)
+        if np.count_nonzero(wrong):  # wrong.any(), cheaper
+            r[wrong] = self.cheapest[self.vidx, x][wrong]
+        return stuck if self.reach_all else ~self.reach[self.vidx, x].all(axis=1)
 
 
 def lower_bound(table: CandidateTable) -> float:
@@ -537,18 +547,18 @@ def lower_bound(table: CandidateTable) -> float:
     """
     n_v, n_t, _ = table.shape
     req = np.asarray(table.required, dtype=int)
-    exists = table.route_exists
-    with np.errstate(invalid="ignore"):
-        fastest = np.where(exists, table.length_m / table.v_max[:, None, None], np.inf).min(axis=2)  # (V, T)
-        t_low = np.array([np.sort(fastest[:, j])[max(req[j] - 1, 0)] if req[j] else 0.0 for j in range(n_t)])
-        t_low = np.where(np.isfinite(t_low), t_low, 0.0)
-        elong = np.maximum(0.0, t_low[None, :, None] * table.v_min[:, None, None] - table.length_m)
-        price = np.where(exists, table.cost + table.elongation_cost_per_m * elong, np.inf).min(axis=2)
-    slots = np.repeat(np.arange(n_t), req)
+    slots = np.arange(n_t).repeat(req)
     if len(slots) == 0:
         return 0.0
-    big = 1e6 * (1.0 + float(np.nanmax(np.where(np.isfinite(price), np.abs(price), 0.0))))
-    c = np.where(np.isfinite(price), price, big)[:, slots].T
+    exists = table.route_exists
+    fastest = np.where(exists, table.length_m / table.v_max[:, None, None], np.inf).min(axis=2)  # (V, T)
+    t_low = np.sort(fastest, axis=0)[np.maximum(req - 1, 0), np.arange(n_t)]  # the required[j]-th earliest
+    t_low = np.where((req > 0) & np.isfinite(t_low), t_low, 0.0)
+    elong = np.maximum(0.0, t_low[None, :, None] * table.v_min[:, None, None] - table.length_m)
+    price = np.where(exists, table.cost + table.elongation_cost_per_m * elong, np.inf).min(axis=2)
+    finite = np.isfinite(price)
+    big = 1e6 * (1.0 + float(np.abs(price[finite]).max(initial=0.0)))
+    c = np.where(finite, price, big)[:, slots].T
     rows, cols = linear_sum_assignment(c)
     value = float(c[rows, cols].sum())
     return value if value < big else -np.inf
@@ -752,7 +762,7 @@ def solve_dpso(
     (the best is the LP's integral optimum) and ``best_at`` (the iteration that found the
     returned best; 0: the initial swarm, its local searches and the LP's particles).
     """
-    params = params or DPSOParams()
+    params = params or _DEFAULT_PARAMS
     if overrides:
         params = replace(params, **overrides)  # type: ignore[arg-type]
     check_feasible(table)
@@ -763,7 +773,8 @@ def solve_dpso(
     n_p = max(2, params.n_particles)
 
     labels = np.full(n_v, n_t)
-    labels[: int(np.sum(table.required))] = np.repeat(np.arange(n_t), table.required)
+    slots = np.arange(n_t).repeat(np.asarray(table.required, dtype=int))
+    labels[: len(slots)] = slots
     greedy_t, greedy_rt = greedy_assignment(table)
     greedy_x, greedy_r = swarm.from_assignment(greedy_t, greedy_rt)
     bound = lower_bound(table)
@@ -774,11 +785,12 @@ def solve_dpso(
 
     def scatter() -> tuple[np.ndarray, np.ndarray]:
         """Random permutations of the label multiset, repaired, routes at random."""
-        x = labels[np.argsort(rng.random((n_p, n_v)), axis=1)]
+        x = labels[rng.random((n_p, n_v)).argsort(axis=1)]
         r = np.zeros((n_p, n_v), dtype=int)
         swarm.mutate_routes(x, r, 1.0)
         stuck = swarm.repair(x, r)
-        x[stuck], r[stuck] = greedy_x, greedy_r
+        if np.count_nonzero(stuck):  # stuck.any(), cheaper
+            x[stuck], r[stuck] = greedy_x, greedy_r
         if params.route_polish:
             swarm.best_routes(x, r)
         return x, r
@@ -786,7 +798,7 @@ def solve_dpso(
     x, r = scatter()
     x[0], r[0] = greedy_x, greedy_r  # one particle starts from the elongation-blind optimum
     if params.route_polish:
-        swarm.best_routes(x, r)
+        swarm.best_routes(x[:1], r[:1])  # scatter polished the others
     value = evaluate_swarm(table, *swarm.to_assignment(x, r))
     evaluations = n_p
     best_x, best_r, best_v = x.copy(), r.copy(), value.copy()
@@ -843,12 +855,12 @@ def solve_dpso(
         swarm.best_routes(jx, jr)
         jv = evaluate_swarm(table, *swarm.to_assignment(jx, jr))
         evaluations += len(jv)
-        worst = np.argsort(-best_v, kind="stable")[: len(jv)]
+        worst = (-best_v).argsort(kind="stable")[: len(jv)]
         x[worst], r[worst], best_x[worst], best_r[worst], best_v[worst] = jx, jr, jx, jr, jv
         return worst
 
     # the best start is polished first; when the LP bound proves it optimal, the others need not be
-    first = np.argsort(best_v, kind="stable")[: max(1, params.ls_per_iter)]
+    first = best_v.argsort(kind="stable")[: max(1, params.ls_per_iter)]
     if params.local_search and not proven(float(best_v.min())):
         deep = params.reassign and not params.lp_bound
         memetic(first[:1] if params.lp_bound else first)
@@ -881,7 +893,7 @@ def solve_dpso(
                 joined = join(np.where(targets < 0, n_t, targets))
                 if params.local_search:
                     memetic(joined)
-    g = int(np.argmin(best_v))
+    g = int(best_v.argmin())
     gx, gr, gv = best_x[g].copy(), best_r[g].copy(), float(best_v[g])
     stall = iterations = restarts = best_at = 0
     stop = "max_iter"
@@ -902,13 +914,13 @@ def solve_dpso(
         better = value < best_v
         best_x[better], best_r[better], best_v[better] = x[better], r[better], value[better]
         if params.local_search and not proven(gv):  # at the bound nothing can beat the best
-            improved = np.flatnonzero(better)
-            top = improved[np.argsort(best_v[improved], kind="stable")[: params.ls_per_iter]]
-            g = int(np.argmin(best_v))
+            improved = better.nonzero()[0]
+            top = improved[best_v[improved].argsort(kind="stable")[: params.ls_per_iter]]
+            g = int(best_v.argmin())
             if best_v[g] < gv and g not in top:
                 top = np.append(top, g)  # the new global best is always polished
             memetic(top)
-        g = int(np.argmin(best_v))
+        g = int(best_v.argmin())
         if best_v[g] < gv - 1e-12 * max(1.0, abs(gv)):
             gx, gr, gv = best_x[g].copy(), best_r[g].copy(), float(best_v[g])
             stall = 0
@@ -928,7 +940,7 @@ def solve_dpso(
                 evaluations += n_p
                 best_x, best_r, best_v = x.copy(), r.copy(), value.copy()
                 if params.local_search:
-                    memetic(np.argsort(best_v, kind="stable")[1 : 1 + params.ls_per_iter])
+                    memetic(best_v.argsort(kind="stable")[1 : 1 + params.ls_per_iter])
     target, route = swarm.to_assignment(gx, gr)
     result = evaluate(table, target, route, "dpso")
     stats = {

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -10,7 +11,6 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import maximum_bipartite_matching
 
 from ..errors import InfeasibleError
-from ..timing import elongated_tot
 
 
 @dataclass(frozen=True)
@@ -35,10 +35,12 @@ class CandidateTable:
     def shape(self) -> tuple[int, int, int]:
         return self.cost.shape  # type: ignore[return-value]
 
-    @property
+    @cached_property
     def route_exists(self) -> np.ndarray:
-        """``(V, T, K)`` booleans: the route exists (finite cost and length)."""
-        return np.isfinite(self.cost) & np.isfinite(self.length_m)
+        """``(V, T, K)`` booleans: the route exists (finite cost and length); read-only, computed once."""
+        exists = np.isfinite(self.cost) & np.isfinite(self.length_m)
+        exists.flags.writeable = False
+        return exists
 
     @property
     def reach(self) -> np.ndarray:
@@ -66,51 +68,56 @@ def evaluate_swarm(table: CandidateTable, target: np.ndarray, route: np.ndarray)
     Infeasible means a coalition of the wrong size or a vehicle on a route that does not
     exist. Vectorised over P so that a whole swarm is valued in one pass.
     """
-    target = np.atleast_2d(target)
-    route = np.atleast_2d(route)
+    return _objective_terms(table, target, route)[0]
+
+
+def _objective_terms(
+    table: CandidateTable, target: np.ndarray, route: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`evaluate_swarm`'s pass: the objectives ``(P,)``, TOTs ``(P, T)`` and elongations ``(P, V)``.
+
+    The TOT and the elongations are those of ``timing.elongated_tot`` (``T* = max L / v_max``
+    over the members; a target without members gets 0), element for element.
+    """
+    target = np.asarray(target)
+    route = np.asarray(route)
+    if target.ndim == 1:
+        target = target[None]
+    if route.ndim == 1:
+        route = route[None]
     n_v, n_t, _ = table.shape
     assigned = target >= 0
     t_idx = np.where(assigned, target, 0)
     r_idx = np.where(assigned, route, 0)
-    v_idx = np.broadcast_to(np.arange(n_v), target.shape)
+    v_idx = np.arange(n_v)  # broadcast against (P, V)
     cost = np.where(assigned, table.cost[v_idx, t_idx, r_idx], 0.0)
     length = np.where(assigned, table.length_m[v_idx, t_idx, r_idx], 0.0)
-    onehot = assigned[..., None] & (target[..., None] == np.arange(n_t))  # (P, V, T)
+    onehot = target[..., None] == np.arange(n_t)  # (P, V, T); a spare's -1 matches none
     sizes_ok = (onehot.sum(axis=1) == table.required).all(axis=1)
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore"):  # inf - inf: a vehicle on a route that does not exist
         arrive_fast = np.where(onehot, (length / table.v_max)[..., None], 0.0)
         tot = arrive_fast.max(axis=1)  # (P, T): T* = max over members of L / v_max
-        member_tot = np.take_along_axis(tot, t_idx, axis=1)
+        member_tot = tot[np.arange(len(tot))[:, None], t_idx]
         elongation = np.where(assigned, np.maximum(0.0, member_tot * table.v_min - length), 0.0)
         total = cost.sum(axis=1) + table.elongation_cost_per_m * elongation.sum(axis=1)
     total = np.where(sizes_ok & np.isfinite(total), total, np.inf)
-    return total
+    return total, tot, elongation
 
 
 def evaluate(table: CandidateTable, target: np.ndarray, route: np.ndarray, solver: str) -> Assignment:
-    """Build the :class:`Assignment` for one choice, with its TOTs and elongations."""
+    """Build the :class:`Assignment` for one choice, with its TOTs and elongations (``timing.elongated_tot``)."""
     target = np.asarray(target, dtype=int)
     route = np.asarray(route, dtype=int)
-    objective = float(evaluate_swarm(table, target[None], route[None])[0])
+    total, tot, elongation = _objective_terms(table, target[None], route[None])
+    objective = float(total[0])
     if not np.isfinite(objective):
         raise InfeasibleError("the chosen assignment is infeasible")
-    n_t = len(table.target_ids)
-    tot = np.zeros(n_t)
-    elongation = np.zeros(len(target))
-    for j in range(n_t):
-        members = np.flatnonzero(target == j)
-        if len(members) == 0:
-            continue  # a target that needs no vehicle has no TOT (0)
-        lengths = table.length_m[members, j, route[members]]
-        t, e = elongated_tot(lengths, table.v_min[members], table.v_max[members])
-        tot[j] = t
-        elongation[members] = e
-    return Assignment(target, route, objective, tot, elongation, solver)
+    return Assignment(target, route, objective, tot[0], elongation[0], solver)
 
 
 def _slots(table: CandidateTable) -> np.ndarray:
     """One slot per required vehicle: the target index of each of the sum(required) slots."""
-    return np.repeat(np.arange(len(table.target_ids)), np.asarray(table.required, dtype=int))
+    return np.arange(len(table.target_ids)).repeat(np.asarray(table.required, dtype=int))
 
 
 def check_feasible(table: CandidateTable) -> None:
@@ -124,7 +131,7 @@ def check_feasible(table: CandidateTable) -> None:
     n_v = len(table.vehicle_ids)
     reach = table.reach
     slots = _slots(table)
-    if len(slots) == 0 or (len(slots) <= n_v and reach.all()):
+    if len(slots) == 0 or (len(slots) <= n_v and np.count_nonzero(reach) == reach.size):  # reach.all(), cheaper
         return  # nothing required, or every vehicle reaches every target: any vehicles do
     adj = csr_matrix(reach[:, slots].T.astype(np.int8))  # (S, V)
     match = maximum_bipartite_matching(adj, perm_type="column")  # per slot: its vehicle or -1
@@ -171,12 +178,12 @@ def greedy_assignment(table: CandidateTable) -> tuple[np.ndarray, np.ndarray]:
     """
     n_v = len(table.vehicle_ids)
     slots = _slots(table)
-    exists = table.route_exists
-    cost = np.where(exists, table.cost, np.inf)
-    best_route = np.argmin(cost, axis=2)  # (V, T)
+    cost = np.where(table.route_exists, table.cost, np.inf)
+    best_route = cost.argmin(axis=2)  # (V, T)
     best_cost = cost.min(axis=2)  # (V, T), inf where unreachable
-    big = 1e6 * (1.0 + np.nanmax(np.where(np.isfinite(best_cost), np.abs(best_cost), 0.0)))
-    c = np.where(np.isfinite(best_cost), best_cost, big)[:, slots].T  # (S, V)
+    finite = np.isfinite(best_cost)
+    big = 1e6 * (1.0 + np.abs(best_cost[finite]).max(initial=0.0))
+    c = np.where(finite, best_cost, big)[:, slots].T  # (S, V)
     rows, cols = linear_sum_assignment(c)
     target = np.full(n_v, -1)
     route = np.full(n_v, -1)
