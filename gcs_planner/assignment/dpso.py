@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import itertools
 from dataclasses import dataclass, replace
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -124,11 +124,16 @@ class TotTable:
             self.times.append(t)
             self.route.append(f.argmin(axis=2))
             self.value.append(f.min(axis=2))
+        self._n_v = n_v
+
+    @cached_property
+    def stacked(self) -> np.ndarray:
+        """``value`` of every target padded to one ``(T, Q, V)`` array (``inf`` past a target's TOTs)."""
         n_q = max((len(t) for t in self.times), default=0)
-        #: ``value`` of every target padded to one ``(T, Q, V)`` array (``inf`` past a target's TOTs)
-        self.stacked = np.full((n_t, n_q, n_v), np.inf)
+        stacked = np.full((len(self.value), n_q, self._n_v), np.inf)
         for j, val in enumerate(self.value):
-            self.stacked[j, : len(val)] = val
+            stacked[j, : len(val)] = val
+        return stacked
 
     def coalitions(self, j: int, members: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Values ``(N,)`` and routes ``(N, m)`` of the coalitions ``members`` ``(N, m)`` of target j."""
@@ -421,8 +426,9 @@ class _Swarm:
         self.cheapest = np.zeros((n_v, n_t + 1), int)
         self.cheapest[:, :n_t] = np.where(exists, table.cost, np.inf).argmin(axis=2)
         self.vidx = np.arange(n_v)
-        #: ``(target, required)`` of the targets that need vehicles
-        self.coalition_sizes = [(j, m) for j, m in enumerate(np.asarray(table.required, dtype=int).tolist()) if m]
+        # the targets that need vehicles: (target, its first slot in the sorted label multiset, required)
+        required = np.asarray(table.required, dtype=int).tolist()
+        self.coalition_slots = [(j, sum(required[:j]), m) for j, m in enumerate(required) if m]
 
     def to_assignment(self, x: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         spare = x == self.spare
@@ -492,11 +498,14 @@ class _Swarm:
         """Give every coalition of every particle its best route choice (a vectorised local step).
 
         Each particle holds exactly ``required[t]`` copies of label t, so the members of
-        target t form a ``(P, required[t])`` array and are valued together.
+        target t form a ``(P, required[t])`` array and are valued together: in the label
+        order of each particle (one stable sort), they are the ``required[t]`` after those of
+        the labels before t.
         """
         rows = np.arange(len(x))[:, None]
-        for j, m in self.coalition_sizes:
-            members = (x != j).argsort(axis=1, kind="stable")[:, :m]
+        by_label = x.argsort(axis=1, kind="stable")
+        for j, start, m in self.coalition_slots:
+            members = by_label[:, start : start + m]
             _, best = self.tots.coalitions(j, members)
             r[rows, members] = best
 
@@ -783,22 +792,21 @@ def solve_dpso(
         """The value reaches the lower bound (within a relative 1e-9, the MILP's gap): nothing can beat it."""
         return v <= bound + PROOF_GAP * max(1.0, abs(bound))
 
-    def scatter() -> tuple[np.ndarray, np.ndarray]:
-        """Random permutations of the label multiset, repaired, routes at random."""
+    def scatter(first: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Random permutations of the label multiset, repaired, routes at random; particle 0 is ``first`` if given."""
         x = labels[rng.random((n_p, n_v)).argsort(axis=1)]
         r = np.zeros((n_p, n_v), dtype=int)
         swarm.mutate_routes(x, r, 1.0)
         stuck = swarm.repair(x, r)
         if np.count_nonzero(stuck):  # stuck.any(), cheaper
             x[stuck], r[stuck] = greedy_x, greedy_r
+        if first is not None:
+            x[0], r[0] = first
         if params.route_polish:
             swarm.best_routes(x, r)
         return x, r
 
-    x, r = scatter()
-    x[0], r[0] = greedy_x, greedy_r  # one particle starts from the elongation-blind optimum
-    if params.route_polish:
-        swarm.best_routes(x[:1], r[:1])  # scatter polished the others
+    x, r = scatter((greedy_x, greedy_r))  # one particle starts from the elongation-blind optimum
     value = evaluate_swarm(table, *swarm.to_assignment(x, r))
     evaluations = n_p
     best_x, best_r, best_v = x.copy(), r.copy(), value.copy()

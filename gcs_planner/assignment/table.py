@@ -87,16 +87,16 @@ def _objective_terms(
         route = route[None]
     n_v, n_t, _ = table.shape
     assigned = target >= 0
-    t_idx = np.where(assigned, target, 0)
+    t_idx = np.maximum(target, 0)  # a spare's -1 -> 0, masked below
     r_idx = np.where(assigned, route, 0)
     v_idx = np.arange(n_v)  # broadcast against (P, V)
     cost = np.where(assigned, table.cost[v_idx, t_idx, r_idx], 0.0)
     length = np.where(assigned, table.length_m[v_idx, t_idx, r_idx], 0.0)
-    onehot = target[..., None] == np.arange(n_t)  # (P, V, T); a spare's -1 matches none
-    sizes_ok = (onehot.sum(axis=1) == table.required).all(axis=1)
+    onehot = target[:, None, :] == np.arange(n_t)[:, None]  # (P, T, V); a spare's -1 matches none
+    sizes_ok = (onehot.sum(axis=2) == table.required).all(axis=1)
     with np.errstate(invalid="ignore"):  # inf - inf: a vehicle on a route that does not exist
-        arrive_fast = np.where(onehot, (length / table.v_max)[..., None], 0.0)
-        tot = arrive_fast.max(axis=1)  # (P, T): T* = max over members of L / v_max
+        arrive_fast = np.where(onehot, (length / table.v_max)[:, None, :], 0.0)
+        tot = arrive_fast.max(axis=2)  # (P, T): T* = max over members of L / v_max
         member_tot = tot[np.arange(len(tot))[:, None], t_idx]
         elongation = np.where(assigned, np.maximum(0.0, member_tot * table.v_min - length), 0.0)
         total = cost.sum(axis=1) + table.elongation_cost_per_m * elongation.sum(axis=1)
