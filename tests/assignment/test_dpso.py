@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gcs_planner.assignment import evaluate_swarm
+from gcs_planner.assignment import check_feasible, evaluate, evaluate_swarm
 from gcs_planner.assignment.dpso import (
     DPSOParams,
     _Swarm,
@@ -20,6 +20,7 @@ from gcs_planner.assignment.exact import best_coalitions
 from gcs_planner.assignment.milp import solve_milp
 from gcs_planner.assignment.synthetic import random_instance, random_table
 from gcs_planner.assignment.table import greedy_assignment
+from gcs_planner.timing import elongated_tot
 
 
 def label_counts(x: np.ndarray, n_labels: int) -> np.ndarray:
@@ -67,6 +68,49 @@ def test_repair_leaves_only_existing_routes(seed):
     target, route = swarm.to_assignment(x, r)
     value = evaluate_swarm(table, target, route)
     assert np.isfinite(value[~stuck]).all()
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000))
+def test_best_routes_gives_every_coalition_its_best_routes(seed):
+    """Every particle's coalitions get the lookup's best routes; spares keep theirs."""
+    _, swarm, x, r = random_swarm(seed)
+    before = r.copy()
+    swarm.best_routes(x, r)
+    for p in range(len(x)):
+        for j in range(3):
+            members = np.flatnonzero(x[p] == j)
+            _, best = swarm.tots.coalitions(j, members[None])
+            assert np.array_equal(r[p, members], best[0])
+        spare = x[p] == 3
+        assert np.array_equal(r[p, spare], before[p, spare])
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_evaluate_times_every_coalition_as_elongated_tot(seed):
+    """``evaluate``'s TOTs and elongations are ``elongated_tot``'s of each coalition, exactly;
+    0 for spares and for a target that needs no vehicle."""
+    rng = np.random.default_rng(seed)
+    if seed % 4 == 3:  # a target that needs nobody
+        table = random_table(rng, 6, 3, 3, required=np.array([2, 0, 3]), heterogeneous=True, partial=0.3)
+        check_feasible(table)
+    else:
+        table = random_instance(seed)
+    target, route = greedy_assignment(table)
+    for v in np.flatnonzero(target >= 0):  # any existing route, so that coalitions need elongation
+        route[v] = rng.choice(np.flatnonzero(table.route_exists[v, target[v]]))
+    result = evaluate(table, target, route, "test")
+    for j in range(len(table.target_ids)):
+        members = np.flatnonzero(target == j)
+        if len(members) == 0:
+            assert result.tot_s[j] == 0.0
+            continue
+        tot, extra = elongated_tot(table.length_m[members, j, route[members]], table.v_min[members],
+                                   table.v_max[members])
+        assert result.tot_s[j] == tot
+        assert np.array_equal(result.elongation_m[members], extra)
+    assert (result.elongation_m[target < 0] == 0.0).all()
+    assert result.objective == evaluate_swarm(table, target[None], route[None])[0]
 
 
 def test_best_routes_matches_enumeration_of_coalitions():
