@@ -111,19 +111,28 @@ class TotTable:
         self.times: list[np.ndarray] = []
         self.value: list[np.ndarray] = []
         self.route: list[np.ndarray] = []
-        n_v, n_t, _ = table.shape
-        fast_all = table.length_m / table.v_max[:, None, None]  # (V, T, K), inf where no route
-        finite = np.isfinite(fast_all)
+        n_v, n_t, n_k = table.shape
+        # per target, (K, V) arrays (route-major: numpy is slow over a short trailing axis)
+        length_all = np.ascontiguousarray(table.length_m.transpose(1, 2, 0))  # (T, K, V), inf: no route
+        cost_all = np.ascontiguousarray(table.cost.transpose(1, 2, 0))
+        fast_all = length_all / table.v_max  # each route's earliest arrival
+        # each target's distinct arrival times, sorted (np.unique for all targets at once)
+        times = np.sort(fast_all.reshape(n_t, -1), axis=1)
+        first = np.isfinite(times)
+        first[:, 1:] &= times[:, 1:] != times[:, :-1]
         for j in range(n_t):
-            length = table.length_m[:, j]  # (V, K)
-            fast = fast_all[:, j]
-            t = np.array(sorted(set(fast[finite[:, j]].tolist())))  # np.unique, cheaper on a few dozen
-            elong = np.maximum(0.0, t[:, None, None] * table.v_min[:, None] - length)
-            f = table.cost[:, j] + table.elongation_cost_per_m * elong  # (Q, V, K)
-            f[fast > t[:, None, None]] = np.inf  # no route, or it cannot arrive by then
+            t = times[j][first[j]]
+            fast = fast_all[j]  # (K, V)
+            elong = np.maximum(0.0, t[:, None] * table.v_min - length_all[j][:, None, :])  # (K, Q, V)
+            f = cost_all[j][:, None, :] + table.elongation_cost_per_m * elong
+            f = np.where(fast[:, None, :] > t[:, None], np.inf, f)  # no route, or it cannot arrive by then
+            value = f.min(axis=0)
+            best = np.full(value.shape, n_k - 1)  # the first route at the minimum (argmin, also slow here)
+            for r in range(n_k - 2, -1, -1):
+                best[f[r] == value] = r
             self.times.append(t)
-            self.route.append(f.argmin(axis=2))
-            self.value.append(f.min(axis=2))
+            self.route.append(best)
+            self.value.append(value)
         self._n_v = n_v
 
     @cached_property
