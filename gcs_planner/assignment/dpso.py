@@ -374,7 +374,7 @@ def local_search(
     def refresh(j: int) -> None:
         """Best routes of coalition j and the values of all its one-member replacements."""
         nonlocal valued
-        members = np.flatnonzero(target == j)
+        members = (target == j).nonzero()[0]
         m = len(members)
         if m == 0:
             return
@@ -390,13 +390,12 @@ def local_search(
     while moves < max_moves:
         tol = -1e-9 * max(1.0, float(value_of.sum()))
         # D[x, y]: change of x's coalition when y takes x's place (0 for a spare x)
-        with np.errstate(invalid="ignore"):
+        with np.errstate(invalid="ignore"):  # inf - inf, inf + -inf: no move (an infeasible coalition)
             d = np.where((target >= 0)[:, None], replaced - value_of[:, None], 0.0)
-        d = np.where(np.isnan(d), np.inf, d)
-        with np.errstate(invalid="ignore"):
+            d = np.where(np.isnan(d), np.inf, d)
             pair = d + d.T  # a and b trade places (b spare: spare in/out)
         pair[np.isnan(pair)] = np.inf
-        a, b = np.unravel_index(int(np.argmin(pair)), pair.shape)
+        a, b = np.unravel_index(int(pair.argmin()), pair.shape)
         if pair[a, b] < tol:
             moved = [a, b]
             target[a], target[b] = target[b], target[a]
@@ -533,12 +532,12 @@ class _Swarm:
             todo = bad.any(axis=1) & ~stuck
             if not todo.any():
                 break
-            rs = np.flatnonzero(todo)
+            rs = todo.nonzero()[0]
             xs = x[rs]
             keys = np.where(bad[rs], self.rng.random((len(rs), n_v)), -1.0)
             v = np.argmax(keys, axis=1)
             lv = xs[np.arange(len(rs)), v]
-            v_takes_u = np.take_along_axis(self.reach[v], xs, axis=1)  # v reaches u's target
+            v_takes_u = self.reach[v[:, None], xs]  # v reaches u's target
             u_takes_v = self.reach[:, lv].T  # u reaches v's target
             cand = v_takes_u & u_takes_v & (xs != lv[:, None])
             keys = np.where(cand, self.rng.random(cand.shape), -1.0)
