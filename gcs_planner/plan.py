@@ -318,13 +318,14 @@ class _PairRoutes:
             self._cands[i] = Candidate(r, self.radius, r.length_m)
         return self._cands[i]
 
-    def check(self, i: int) -> None:
-        """Smooth route ``i`` and record whether its path is clear and length-matched."""
+    def check(self, i: int, clear: bool = False) -> None:
+        """Smooth route ``i`` and record whether its path is clear (known to be, if ``clear``)
+        and length-matched."""
         if i in self.status:
             return
         c = self._candidate(i)
         path = c.path
-        if not self.keepouts.clear_path(path):
+        if not clear and not self.keepouts.clear_path(path):
             self.status[i] = "blocked"
             return
         matched = abs(path.length_m - c.route.length_m) <= LENGTH_MATCH_REL * c.route.length_m
@@ -448,7 +449,7 @@ def plan_mission(
         ta = time.perf_counter()
         result = _solve(scenario, solver, solve, seed, candidates, pairs, k, reserve, wind)
         tb = time.perf_counter()
-        changed = _check_chosen(scenario, result, pairs, candidates)
+        changed = _check_chosen(scenario, result, pairs, candidates, keepouts)
         t_solve += tb - ta
         t_check += time.perf_counter() - tb
         if not changed:
@@ -492,21 +493,27 @@ def plan_mission(
 
 
 def _check_chosen(scenario: Scenario, result: Assignment, pairs: dict[tuple[int, int], _PairRoutes],
-                  candidates: dict[tuple[int, int], tuple[Candidate, ...]]) -> bool:
+                  candidates: dict[tuple[int, int], tuple[Candidate, ...]], keepouts: Keepouts) -> bool:
     """Smooth and check every chosen candidate (:meth:`_PairRoutes.check`) and update the
     table; returns whether it changed, so that the assignment is solved again.
 
     A further check of the chosen paths belongs here as well: a pair whose chosen route
     fails it drops that route (``_PairRoutes.status``), and the loop solves again.
     """
-    changed = False
+    chosen = []
     for i, v in enumerate(scenario.vehicles):
         j = int(result.target[i])
-        if j < 0:
-            continue
-        key = (v.id, scenario.targets[j].id)
+        if j >= 0:
+            key = (v.id, scenario.targets[j].id)
+            chosen.append((key, pairs[key].indices[int(result.route[i])]))
+    # the new paths' clearance in one check of all their segments (as most often, all are
+    # clear); each path on its own only if not
+    new = [pairs[key]._candidate(r).path for key, r in chosen if r not in pairs[key].status]
+    all_clear = len(new) > 1 and keepouts.clear_path(Path.joined(new))
+    changed = False
+    for key, r in chosen:
         pr = pairs[key]
-        pr.check(pr.indices[int(result.route[i])])
+        pr.check(r, clear=all_clear)
         now = pr.candidates()
         changed |= _differs(now, candidates[key])
         candidates[key] = now

@@ -735,24 +735,17 @@ def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radiu
     return path, path
 
 
-def _segments_of(paths: Sequence[Path]) -> Path:
-    """The segments of several paths as one (not a flyable chain: for a clearance check,
-    which looks at each segment on its own)."""
-    return Path(np.concatenate([p.starts for p in paths]), np.concatenate([p.headings for p in paths]),
-                np.concatenate([p.lengths for p in paths]), np.concatenate([p.curvatures for p in paths]))
-
-
 def _clear_each(groups: Sequence[Sequence[Path]], clear: Callable[[Path], bool]) -> list[list[bool]]:
     """``clear`` of each path of each group, checking many at once: all together first (one
     check instead of many when, as most often, all are clear), then each group of a set
     that is not, then each path of a group that is not."""
     def each(parts: Sequence[Path]) -> list[bool]:
-        if len(parts) > 1 and clear(_segments_of(parts)):
+        if len(parts) > 1 and clear(Path.joined(parts)):
             return [True] * len(parts)
         return [clear(p) for p in parts]
 
     full = [g for g in groups if g]
-    if len(full) > 1 and clear(_segments_of([p for g in full for p in g])):
+    if len(full) > 1 and clear(Path.joined([p for g in full for p in g])):
         return [[True] * len(g) for g in groups]
     return [each(g) for g in groups]
 

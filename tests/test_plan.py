@@ -215,12 +215,17 @@ def test_a_chosen_route_whose_path_is_not_clear_is_replaced(monkeypatch) -> None
     sc = load_scenario()
     first = plan_mission(sc, solver="exact")
     vp = first.assigned[0]
-    chosen = first.candidates[(vp.id, vp.target_id)][vp.route_index].route  # before any approach fan
+    candidate = first.candidates[(vp.id, vp.target_id)][vp.route_index]
+    chosen = candidate.route  # before any approach fan
     bad = chosen.waypoints
+    bad_segments = {(tuple(p), h, n) for p, h, n in zip(candidate.path.starts.tolist(), candidate.path.headings.tolist(),
+                                                       candidate.path.lengths.tolist(), strict=True)}
     check = Keepouts.clear_path
 
     def refuse_that_route(self, path, spacing_m=10.0):
-        if np.allclose(path.start, bad[0]) and path.length_m == pytest.approx(chosen.length_m, rel=1e-9):
+        """Not clear: that path, and any check of several paths' segments that holds it."""
+        segments = zip(path.starts.tolist(), path.headings.tolist(), path.lengths.tolist(), strict=True)
+        if any((tuple(p), h, n) in bad_segments for p, h, n in segments):
             return False
         return check(self, path, spacing_m)
 

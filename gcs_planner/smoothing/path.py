@@ -104,6 +104,13 @@ class Path:
             curvatures=np.array([s.curvature for s in segs], dtype=float),
         )
 
+    @classmethod
+    def joined(cls, paths: Sequence[Path]) -> Path:
+        """The segments of several paths as one: not a flyable chain, but what a check that
+        looks at each segment on its own (a clearance check) can take all at once."""
+        return cls(np.concatenate([p.starts for p in paths]), np.concatenate([p.headings for p in paths]),
+                   np.concatenate([p.lengths for p in paths]), np.concatenate([p.curvatures for p in paths]))
+
     def select(self, keep: np.ndarray) -> Path:
         """The segments ``keep`` (a mask or indices) picks, in order (a chain only where they
         follow one another)."""
