@@ -169,22 +169,11 @@ class _Corners:
     @cached_property
     def root_shape(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:func:`_transition` at the roots: ``(footprint, excess, phi)``. For a few corners
-        each in scalar maths, with the arithmetic of the vectorised one (its ``4 R**2``,
-        numpy's ``arctan2``; :func:`_transition1`'s footprints may differ from it in the
-        last digits)."""
-        radius = self.radius
+        in scalar maths (:func:`_root_shape1`)."""
         if len(self.beta) > _SCALAR_CORNERS:
-            return _transition(self.beta, radius, self.d_root)
-        r4 = 4.0 * radius**2
-        foot, s, hr = [], [], []
-        for b, d in zip(self.beta.tolist(), self.d_root.tolist(), strict=True):
-            alpha = 0.5 * (math.pi - b)
-            hr.append(min(d * math.sin(alpha), radius) + radius)
-            s.append(math.sqrt(max(r4 - hr[-1] * hr[-1], 0.0)))
-            foot.append(d * math.cos(alpha) + s[-1])
-        phi = np.arctan2(np.array(s), np.array(hr))
-        foot = np.array(foot)
-        return foot, radius * (self.beta + 4.0 * phi) - 2.0 * foot, phi
+            return _transition(self.beta, self.radius, self.d_root)
+        foot, excess, phi = _root_shape1(self.beta.tolist(), self.d_root.tolist(), self.radius)
+        return np.array(foot), np.array(excess), np.array(phi)
 
     @cached_property
     def grid(self) -> tuple[np.ndarray, np.ndarray]:
@@ -263,32 +252,55 @@ def _corners(u: np.ndarray, radius: float) -> _Corners:
     the whole ``[R, d_max]`` where that bracket misses it) and found by regula falsi with
     the Illinois step (:func:`_illinois1`, one corner at a time in scalar maths).
     """
-    if len(u) - 1 > _SCALAR_CORNERS:
-        u1, u2 = u[:-1], u[1:]
-        cross = u1[:, 0] * u2[:, 1] - u1[:, 1] * u2[:, 0]
-        dot = np.minimum(np.maximum((u1 * u2).sum(axis=1), -1.0), 1.0)  # (np.clip's overhead)
-        beta = np.arctan2(np.abs(cross), dot)
-        sign = np.where(cross >= 0.0, 1.0, -1.0)
-        d_max = _d_max_of(beta, radius)
-        betas, d_maxs = beta.tolist(), d_max.tolist()
-    else:  # the same arithmetic in scalar maths (numpy's arctan2, which math's differs from)
-        ul = u.tolist()
-        pairs = list(zip(ul[:-1], ul[1:], strict=True))
-        cross = [x1 * y2 - y1 * x2 for (x1, y1), (x2, y2) in pairs]
-        dot = [min(max(x1 * x2 + y1 * y2, -1.0), 1.0) for (x1, y1), (x2, y2) in pairs]
-        beta = np.arctan2(np.abs(cross), dot)
-        sign = np.array([1.0 if c >= 0.0 else -1.0 for c in cross])
-        betas = beta.tolist()
-        d_maxs = [_d_max(b, radius) for b in betas]
-        d_max = np.array(d_maxs)
+    if len(u) - 1 <= _SCALAR_CORNERS:
+        return _Corners(*(np.array(x) for x in _corners1(u.tolist(), radius)), radius)
+    u1, u2 = u[:-1], u[1:]
+    cross = u1[:, 0] * u2[:, 1] - u1[:, 1] * u2[:, 0]
+    dot = np.minimum(np.maximum((u1 * u2).sum(axis=1), -1.0), 1.0)  # (np.clip's overhead)
+    beta = np.arctan2(np.abs(cross), dot)
+    sign = np.where(cross >= 0.0, 1.0, -1.0)
+    d_max = _d_max_of(beta, radius)
+    d_root, foot_root = _roots(beta, beta.tolist(), d_max.tolist(), radius)
+    return _Corners(beta, sign, d_max, np.array(d_root), np.array(foot_root), radius)
+
+
+def _corners1(ul: list[list[float]], radius: float) -> tuple[list[float], ...]:
+    """:func:`_corners` of a few corners in scalar maths, with the same arithmetic (numpy's
+    ``arctan2``, which math's differs from): ``(beta, sign, d_max, d_root, foot_root)`` lists."""
+    pairs = list(zip(ul[:-1], ul[1:], strict=True))
+    cross = [x1 * y2 - y1 * x2 for (x1, y1), (x2, y2) in pairs]
+    dot = [min(max(x1 * x2 + y1 * y2, -1.0), 1.0) for (x1, y1), (x2, y2) in pairs]
+    beta = np.arctan2(np.abs(cross), dot)
+    betas = beta.tolist()
+    d_maxs = [_d_max(b, radius) for b in betas]
+    signs = [1.0 if c >= 0.0 else -1.0 for c in cross]
+    return betas, signs, d_maxs, *_roots(beta, betas, d_maxs, radius)
+
+
+def _roots(beta: np.ndarray, betas: list[float], d_maxs: list[float],
+           radius: float) -> tuple[list[float], list[float]]:
+    """Each corner's length-matched ``d`` in ``[R, d_max]`` (the excess decreases in ``d``,
+    as :func:`_root_d`) and its footprint, from the table's guess (:func:`_root1`)."""
     guess = (radius * np.interp(beta, *_root_table())).tolist()
-    root, foot_root = [], []
-    # roots of the excess in [R, d_max] (decreasing in d), as _root_d
-    for b, hi, g in zip(betas, d_maxs, guess, strict=True):
-        d, foot = _root1(b, radius, hi, g)
-        root.append(d)
-        foot_root.append(foot)
-    return _Corners(beta, sign, d_max, np.array(root), np.array(foot_root), radius)
+    found = [_root1(b, radius, hi, g) for b, hi, g in zip(betas, d_maxs, guess, strict=True)]
+    return [d for d, _ in found], [foot for _, foot in found]
+
+
+def _root_shape1(betas: list[float], d_root: list[float],
+                 radius: float) -> tuple[list[float], list[float], list[float]]:
+    """:func:`_transition` of a few corners in scalar maths, with the vectorised one's
+    arithmetic (its ``4 R**2``, numpy's ``arctan2``; :func:`_transition1`'s footprints may
+    differ from it in the last digits): ``(footprint, excess, phi)`` lists."""
+    r4 = 4.0 * radius**2
+    foot, s, hr = [], [], []
+    for b, d in zip(betas, d_root, strict=True):
+        alpha = 0.5 * (math.pi - b)
+        hr.append(min(d * math.sin(alpha), radius) + radius)
+        s.append(math.sqrt(max(r4 - hr[-1] * hr[-1], 0.0)))
+        foot.append(d * math.cos(alpha) + s[-1])
+    phi = np.arctan2(s, hr).tolist()
+    excess = [radius * (b + 4.0 * p) - 2.0 * f for b, p, f in zip(betas, phi, foot, strict=True)]
+    return foot, excess, phi
 
 
 def _root1(b: float, radius: float, hi: float, g: float) -> tuple[float, float]:
@@ -490,6 +502,8 @@ def smooth(waypoints: np.ndarray, turn_radius_m: float) -> Path:
     radius = float(turn_radius_m)
     if not (math.isfinite(radius) and radius > 0):
         raise ValueError(f"turn_radius_m must be positive and finite, got {turn_radius_m}")
+    if 2 <= len(w) <= _SCALAR_CORNERS + 2 and (path := _smooth_at_roots(w.tolist(), radius)) is not None:
+        return path  # the common case (a waypoint not finite is left to the check below)
     if len(w) == 0 or not np.isfinite(w).all():
         raise ValueError("waypoints must be a non-empty (n, 2) array of finite numbers")
     legs = w[1:] - w[:-1]
@@ -515,6 +529,49 @@ def smooth(waypoints: np.ndarray, turn_radius_m: float) -> Path:
     if short > 1e-9 * route_length:
         return Path.from_segments(_make_up(path.segments(), short, radius))
     return path.without_empty()
+
+
+def _smooth_at_roots(wl: list[list[float]], radius: float) -> Path | None:
+    """:func:`smooth` of a route of a few corners (up to ``_SCALAR_CORNERS``) where every
+    leg has room to spare for the root transitions at its two ends and their excesses
+    cancel: the common case, in scalar maths with the same steps and arithmetic as
+    :func:`_plan`, :func:`_choose` and :func:`_build` (numpy's per-call overhead is most of
+    their cost on so few corners). ``None`` for any other route."""
+    legs = [(x2 - x1, y2 - y1) for (x1, y1), (x2, y2) in zip(wl[:-1], wl[1:], strict=True)]
+    lens = [math.sqrt(x * x + y * y) for x, y in legs]  # planar_norm's arithmetic
+    if not sum(lens) < math.inf:
+        return None  # a waypoint not finite
+    route_length = math.fsum(lens)
+    scale = max(radius, max(abs(c) for p in wl for c in p), route_length)
+    if min(lens) <= 1e-9 * scale:
+        return None  # a repeated waypoint (_clean)
+    ul = [(x / length, y / length) for (x, y), length in zip(legs, lens, strict=True)]
+    betas, signs, d_maxs, d_root, foot_root = _corners1(ul, radius)
+    # _plan's caps on the footprints, and _choose's test that the roots are within them
+    want = [0.0, *foot_root, 0.0]
+    spare = 1e-9 * radius
+    last = len(lens) - 1
+    cap_end = 0.0  # the room left on the leg before waypoint j
+    for j, length in enumerate(lens):
+        a, b = want[j], want[j + 1]
+        if not a + b <= length or length - a - b < spare:
+            return None  # no room to spare for both roots: a look at the smallest footprints
+        share = 0.5 if 0 < j < last else (1.0 if j == last else 0.0)
+        cap_start = a + share * (length - a - b)
+        if j and not a <= min(cap_end, cap_start):
+            return None
+        cap_end = length - cap_start
+    foot, excess, phi = _root_shape1(betas, d_root, radius)
+    if not abs(math.fsum(excess)) <= 1e-12 * radius * len(betas):
+        return None  # the corners to be moved off their roots together (_balance)
+    th = np.arctan2([y for _, y in ul], [x for x, _ in ul]).tolist()
+    segs = _build1(wl, ul, lens, th, signs, betas, foot, phi, radius)
+    if route_length - math.fsum(segs[2]) > 1e-9 * route_length:
+        return None  # length to be made up by doglegs
+    if 0.0 in segs[2]:  # Path.without_empty
+        keep = [i for i, length in enumerate(segs[2]) if length > 0.0] or [0]
+        segs = tuple([x[i] for i in keep] for x in segs)
+    return Path(*(np.array(x) for x in segs))
 
 
 def _choose(corners: _Corners, caps: list[float], radius: float) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
@@ -569,7 +626,9 @@ def _build(w: np.ndarray, corners: _Corners, d: np.ndarray, radius: float,
     th = np.arctan2(u[:, 1], u[:, 0])
     foot, _, phi = _transition(corners.beta, radius, d) if shape is None else shape
     if len(foot) <= _SCALAR_CORNERS:
-        return _build1(w, corners, radius, u, lens, th, foot, phi)
+        segs = _build1(w.tolist(), u.tolist(), lens.tolist(), th.tolist(), corners.sign.tolist(),
+                       corners.beta.tolist(), foot.tolist(), phi.tolist(), radius)
+        return Path(*(np.array(x) for x in segs))
     feet = np.concatenate([[0.0], foot, [0.0]])
     n = len(lens)
     starts = np.empty((4 * n - 3, 2))
@@ -598,14 +657,14 @@ def _build(w: np.ndarray, corners: _Corners, d: np.ndarray, radius: float,
     return Path(starts, headings, lengths, curvatures)
 
 
-def _build1(w: np.ndarray, corners: _Corners, radius: float, u: np.ndarray, lens: np.ndarray,
-            th: np.ndarray, foot: np.ndarray, phi: np.ndarray) -> Path:
+def _build1(wl: list[list[float]], ul: list[list[float]], lens: list[float], th: list[float],
+            signs: list[float], betas: list[float], foot: list[float], phi: list[float],
+            radius: float) -> tuple[list, list, list, list]:
     """:func:`_build` for a few corners, in scalar maths with the same arithmetic (numpy's
-    per-call overhead is most of the cost of so few)."""
+    per-call overhead is most of the cost of so few): the path's starts, headings, lengths
+    and curvatures, as lists."""
     sin, cos = math.sin, math.cos
-    wl, ul, lens, th = w.tolist(), u.tolist(), lens.tolist(), th.tolist()
-    feet = [0.0, *foot.tolist(), 0.0]
-    signs, betas, phis = corners.sign.tolist(), corners.beta.tolist(), phi.tolist()
+    feet = [0.0, *foot, 0.0]
     last = len(lens) - 1
     starts, headings, lengths, curvatures = [], [], [], []
     for j, ((x, y), (ux, uy), length, heading) in enumerate(zip(wl[:-1], ul, lens, th, strict=True)):
@@ -618,7 +677,7 @@ def _build1(w: np.ndarray, corners: _Corners, radius: float, u: np.ndarray, lens
             break
         # the leg's straight piece, then the corner's three arcs (out, middle, out), each
         # starting where the one before ends (segment_points' arithmetic)
-        sg, beta, p = signs[j], betas[j], phis[j]
+        sg, beta, p = signs[j], betas[j], phi[j]
         k_out, k_mid = -sg / radius, sg / radius
         h2, h3 = heading - sg * p, heading + sg * (beta + p)
         len_out, len_mid = radius * p, radius * (beta + 2.0 * p)
@@ -631,7 +690,7 @@ def _build1(w: np.ndarray, corners: _Corners, radius: float, u: np.ndarray, lens
         headings.extend((heading, heading, h2, h3))
         lengths.extend((len_out, len_mid, len_out))
         curvatures.extend((0.0, k_out, k_mid, k_out))
-    return Path(np.array(starts), np.array(headings), np.array(lengths), np.array(curvatures))
+    return starts, headings, lengths, curvatures
 
 
 def _make_up(segs: list[Segment], short: float, radius: float) -> list[Segment]:
