@@ -354,6 +354,8 @@ def _illinois1(excess: Callable[[float], float], radius: float, a: float, c: flo
         x = (a * fc - c * fa) / (fc - fa)
         x = a if a > x else x  # min(max(x, a), c), spelt out
         x = c if c < x else x
+        if abs(x - prev) <= 1e-14 * (radius if radius > x else x):
+            break  # converged: the new end points would not change x (no excess needed)
         fx = excess(x)
         if fx > 0.0:  # the root lies above x: x becomes the lower end
             if side == 1.0:
@@ -363,7 +365,7 @@ def _illinois1(excess: Callable[[float], float], radius: float, a: float, c: flo
             if side == -1.0:
                 fa *= 0.5
             c, fc, side = x, fx, -1.0
-        if c - a <= tol or abs(x - prev) <= 1e-14 * (radius if radius > x else x):
+        if c - a <= tol:
             break
     return x
 
