@@ -540,6 +540,7 @@ def test_segment_distance_is_shapely_distance_to_the_segment(xy: list[float], de
     if degenerate:
         b = a.copy()
     want = shapely.Point(c).distance(shapely.LineString([a, b]) if not degenerate else shapely.Point(a))
+    assume(math.isfinite(want))  # shapely's is inf for a segment shorter than ~1e-154 (its square underflows)
     assert segment_distance(a, b - a, c) == pytest.approx(want, rel=1e-9, abs=1e-9)
     # broadcast: every segment against every point at once
     got = segment_distance(np.array([a, b])[:, None, :], np.array([b - a, a - b])[:, None, :], np.array([c, a]))

@@ -112,10 +112,10 @@ class Path:
     def without_empty(self) -> Path:
         """The path without its zero-length segments (all but the first when every one is):
         :meth:`from_segments` of :meth:`segments`, on the arrays."""
-        if not (self.lengths == 0.0).any():
+        if not np.count_nonzero(self.lengths == 0.0):  # (cheaper than .any())
             return self
         keep = self.lengths > 0.0
-        if not keep.any():
+        if not np.count_nonzero(keep):
             keep[1:] = False
             keep[0] = True
         return self.select(keep)
@@ -149,7 +149,7 @@ class Path:
 
     @cached_property
     def _cum(self) -> np.ndarray:
-        return np.concatenate([[0.0], np.cumsum(self.lengths)])
+        return np.concatenate(([0.0], self.lengths.cumsum()))
 
     @property
     def arc_lengths(self) -> np.ndarray:
@@ -159,7 +159,7 @@ class Path:
     @cached_property
     def turned(self) -> np.ndarray:
         """How much the path has turned (rad, ``∫|κ| ds``) at each of :attr:`arc_lengths`."""
-        return np.concatenate([[0.0], np.cumsum(np.abs(self.curvatures) * self.lengths)])
+        return np.concatenate(([0.0], (np.abs(self.curvatures) * self.lengths).cumsum()))
 
     @cached_property
     def _ends(self) -> np.ndarray:
@@ -212,11 +212,11 @@ class Path:
 
     def _cut(self, n: np.ndarray) -> np.ndarray:
         """The start, then the ends of ``n[i]`` equal pieces of each segment ``i``; last = end."""
-        seg = np.repeat(np.arange(len(n)), n)
-        k = np.arange(seg.size) - np.repeat(np.cumsum(n) - n, n) + 1
+        seg = np.arange(len(n)).repeat(n)
+        k = np.arange(seg.size) - (n.cumsum() - n).repeat(n) + 1
         t = self.lengths[seg] * k / n[seg]
         pts = segment_points(self.starts[seg], self.headings[seg], self.curvatures[seg], t)
-        out = np.vstack([self.starts[:1], pts])
+        out = np.concatenate((self.starts[:1], pts))
         out[-1] = self.end
         return out
 
@@ -241,7 +241,9 @@ def segment_distance(a: np.ndarray, ab: np.ndarray, c: np.ndarray) -> np.ndarray
     """Distance from points ``c`` to the straight segments ``a -> a + ab`` (last axis east,
     north; the three broadcast against one another): to the foot of the perpendicular,
     clamped to the segment (a segment of no length: its point)."""
-    t = ((c - a) * ab).sum(axis=-1) / np.maximum((ab * ab).sum(axis=-1), 1e-300)
+    ca, ax, ay = c - a, ab[..., 0], ab[..., 1]
+    # the dot products spelt out (a sum over an axis of 2 costs more, most on big arrays)
+    t = (ca[..., 0] * ax + ca[..., 1] * ay) / np.maximum(ax * ax + ay * ay, 1e-300)
     t = np.minimum(np.maximum(t, 0.0), 1.0)  # np.clip(t, 0, 1), without its overhead
     return planar_norm(a + t[..., None] * ab - c)
 
@@ -253,13 +255,14 @@ def segment_points(p0: np.ndarray, th0: np.ndarray, k: np.ndarray, t: np.ndarray
     if not th0.shape == k.shape == t.shape:
         th0, k, t = np.broadcast_arrays(th0, k, t)
     straight = k == 0.0
+    n_straight = np.count_nonzero(straight)  # (cheaper than .all() and .any())
     s0, c0 = np.sin(th0), np.cos(th0)
     d = np.empty(th0.shape + (2,))
-    if straight.all():  # lines only (the same values, without the arcs' trigonometry)
+    if n_straight == straight.size:  # lines only (the same values, without the arcs' trigonometry)
         d[..., 0], d[..., 1] = t * c0, t * s0
         return p0 + d
     th1 = th0 + k * t
-    if not straight.any():  # arcs only
+    if not n_straight:  # arcs only
         d[..., 0], d[..., 1] = (np.sin(th1) - s0) / k, (c0 - np.cos(th1)) / k
         return p0 + d
     ks = np.where(straight, 1.0, k)
