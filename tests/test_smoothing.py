@@ -510,6 +510,28 @@ def test_few_corners_found_in_scalar_maths_as_the_vectorised_corners(case):
         assert np.array_equal(getattr(one, name), getattr(many, name)), name
 
 
+@SETTINGS
+@given(st.one_of(routes(), routes(long_legs=False, max_corners=5)))
+def test_few_corners_at_their_roots_smoothed_in_scalar_maths_as_the_general_path(case):
+    """A route of a few corners whose legs fit their root transitions is smoothed in scalar
+    maths from start to end (``_smooth_at_roots``): bit for bit the path of the general
+    one (``_plan``, ``_choose``, ``_build``); any other route is left to the general one."""
+    from gcs_planner.smoothing import corners as cm
+
+    w, radius = case
+    fast = cm._smooth_at_roots(w.tolist(), radius)
+    old, cm._smooth_at_roots = cm._smooth_at_roots, lambda wl, r: None
+    try:
+        general = smooth(w, radius)
+    finally:
+        cm._smooth_at_roots = old
+    if fast is None:
+        return
+    for a, b in ((fast.starts, general.starts), (fast.headings, general.headings),
+                 (fast.lengths, general.lengths), (fast.curvatures, general.curvatures)):
+        assert np.array_equal(a, b)
+
+
 def test_path_accessors_arc_lengths_turned_locate_and_without_empty():
     p = Path(starts=np.array([[0.0, 0.0], [0.0, 0.0], [100.0, 0.0], [100.0, 0.0]]),
              headings=np.array([0.0, 0.0, 0.0, 0.0]), lengths=np.array([0.0, 100.0, 50.0, 0.0]),
