@@ -567,13 +567,11 @@ def _smooth_at_roots(wl: list[list[float]], radius: float) -> Path | None:
     if not abs(math.fsum(excess)) <= 1e-12 * radius * len(betas):
         return None  # the corners to be moved off their roots together (_balance)
     th = np.arctan2([y for _, y in ul], [x for x, _ in ul]).tolist()
-    segs = _build1(wl, ul, lens, th, signs, betas, foot, phi, radius)
-    if route_length - math.fsum(segs[2]) > 1e-9 * route_length:
+    xy, headings, lengths, curvatures = _build1(wl, ul, lens, th, signs, betas, foot, phi, radius)
+    if route_length - math.fsum(lengths) > 1e-9 * route_length:
         return None  # length to be made up by doglegs
-    if 0.0 in segs[2]:  # Path.without_empty
-        keep = [i for i, length in enumerate(segs[2]) if length > 0.0] or [0]
-        segs = tuple([x[i] for i in keep] for x in segs)
-    return Path(*(np.array(x) for x in segs))
+    path = Path(np.array(xy).reshape(-1, 2), np.array(headings), np.array(lengths), np.array(curvatures))
+    return path.without_empty() if 0.0 in lengths else path
 
 
 def _choose(corners: _Corners, caps: list[float], radius: float) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
@@ -628,9 +626,10 @@ def _build(w: np.ndarray, corners: _Corners, d: np.ndarray, radius: float,
     th = np.arctan2(u[:, 1], u[:, 0])
     foot, _, phi = _transition(corners.beta, radius, d) if shape is None else shape
     if len(foot) <= _SCALAR_CORNERS:
-        segs = _build1(w.tolist(), u.tolist(), lens.tolist(), th.tolist(), corners.sign.tolist(),
-                       corners.beta.tolist(), foot.tolist(), phi.tolist(), radius)
-        return Path(*(np.array(x) for x in segs))
+        xy, headings, lengths, curvatures = _build1(
+            w.tolist(), u.tolist(), lens.tolist(), th.tolist(), corners.sign.tolist(), corners.beta.tolist(),
+            foot.tolist(), phi.tolist(), radius)
+        return Path(np.array(xy).reshape(-1, 2), np.array(headings), np.array(lengths), np.array(curvatures))
     feet = np.concatenate([[0.0], foot, [0.0]])
     n = len(lens)
     starts = np.empty((4 * n - 3, 2))
@@ -663,17 +662,17 @@ def _build1(wl: list[list[float]], ul: list[list[float]], lens: list[float], th:
             signs: list[float], betas: list[float], foot: list[float], phi: list[float],
             radius: float) -> tuple[list, list, list, list]:
     """:func:`_build` for a few corners, in scalar maths with the same arithmetic (numpy's
-    per-call overhead is most of the cost of so few): the path's starts, headings, lengths
-    and curvatures, as lists."""
+    per-call overhead is most of the cost of so few): the path's starts (flat: east, north,
+    east, ...), headings, lengths and curvatures, as lists."""
     sin, cos = math.sin, math.cos
     feet = [0.0, *foot, 0.0]
     last = len(lens) - 1
-    starts, headings, lengths, curvatures = [], [], [], []
+    xy, headings, lengths, curvatures = [], [], [], []
     for j, ((x, y), (ux, uy), length, heading) in enumerate(zip(wl[:-1], ul, lens, th, strict=True)):
         f, f_next = feet[j], feet[j + 1]
         lengths.append(max(0.0, length - f - f_next))
         if j == last:
-            starts.append((x + f * ux, y + f * uy))
+            xy.extend((x + f * ux, y + f * uy))
             headings.append(heading)
             curvatures.append(0.0)
             break
@@ -688,11 +687,11 @@ def _build1(wl: list[list[float]], ul: list[list[float]], lens: list[float], th:
         q2x, q2y = qx + (sin(th_end) - sin(heading)) / k_out, qy + (cos(heading) - cos(th_end)) / k_out
         th_end = h2 + k_mid * len_mid
         q3x, q3y = q2x + (sin(th_end) - sin(h2)) / k_mid, q2y + (cos(h2) - cos(th_end)) / k_mid
-        starts.extend(((x + f * ux, y + f * uy), (qx, qy), (q2x, q2y), (q3x, q3y)))
+        xy.extend((x + f * ux, y + f * uy, qx, qy, q2x, q2y, q3x, q3y))
         headings.extend((heading, heading, h2, h3))
         lengths.extend((len_out, len_mid, len_out))
         curvatures.extend((0.0, k_out, k_mid, k_out))
-    return starts, headings, lengths, curvatures
+    return xy, headings, lengths, curvatures
 
 
 def _make_up(segs: list[Segment], short: float, radius: float) -> list[Segment]:
