@@ -17,7 +17,7 @@ from gcs_planner.smoothing import (
     smooth,
     transition_footprint,
 )
-from gcs_planner.smoothing.path import segment_distance
+from gcs_planner.smoothing.path import planar_norm, segment_distance
 
 SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -515,7 +515,8 @@ def test_few_corners_found_in_scalar_maths_as_the_vectorised_corners(case):
 def test_few_corners_at_their_roots_smoothed_in_scalar_maths_as_the_general_path(case):
     """A route of a few corners whose legs fit their root transitions is smoothed in scalar
     maths from start to end (``_smooth_at_roots``): bit for bit the path of the general
-    one (``_plan``, ``_choose``, ``_build``); any other route is left to the general one."""
+    one (``_plan``, ``_choose``, ``_build``); any other route is left to the general one,
+    with its corners (bit for bit ``_corners``') where they were found."""
     from gcs_planner.smoothing import corners as cm
 
     w, radius = case
@@ -525,7 +526,12 @@ def test_few_corners_at_their_roots_smoothed_in_scalar_maths_as_the_general_path
         general = smooth(w, radius)
     finally:
         cm._smooth_at_roots = old
-    if fast is None:
+    if isinstance(fast, cm._Corners):
+        legs = w[1:] - w[:-1]
+        want = cm._corners(legs / planar_norm(legs)[:, None], radius)  # as smooth finds them
+        for name in ("beta", "sign", "d_max", "d_root", "foot_root"):
+            assert np.array_equal(getattr(fast, name), getattr(want, name)), name
+    if not isinstance(fast, Path):
         return
     for a, b in ((fast.starts, general.starts), (fast.headings, general.headings),
                  (fast.lengths, general.lengths), (fast.curvatures, general.curvatures)):

@@ -424,8 +424,8 @@ def _clean(w: np.ndarray, scale: float, lens: np.ndarray | None = None) -> np.nd
     return w[keep]
 
 
-def _plan(w: np.ndarray, radius: float,
-          legs: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[_Corners, list[float], int | None]:
+def _plan(w: np.ndarray, radius: float, legs: tuple[np.ndarray, np.ndarray] | None = None,
+          corners: _Corners | None = None) -> tuple[_Corners, list[float], int | None]:
     """Per-corner caps on the footprint from the leg lengths; or a leg too short for them.
 
     Each leg is shared by the transitions at its two ends. A leg long enough for both
@@ -433,13 +433,14 @@ def _plan(w: np.ndarray, radius: float,
     above their smallest possible footprints, in proportion to what each lacks. When
     even the smallest footprints do not fit, returns the index of that leg. (The smallest
     footprints are never above the roots', so a leg with room to spare for both roots
-    needs no look at them.) ``legs``: the legs and their lengths, when known.
+    needs no look at them.) ``legs``: the legs and their lengths, and ``corners`` the
+    route's corners, when known.
     """
     d, lens = (np.diff(w, axis=0), None) if legs is None else legs
     if lens is None:
         lens = np.linalg.norm(d, axis=1)
-    u = d / lens[:, None]
-    corners = _corners(u, radius)
+    if corners is None:
+        corners = _corners(d / lens[:, None], radius)
     want = [0.0, *corners.foot_root.tolist(), 0.0]
     spare = 1e-9 * radius  # far above the rounding of the sums below
     cap_end = [0.0] * len(w)  # room for waypoint i's transition on the leg before it
@@ -504,8 +505,12 @@ def smooth(waypoints: np.ndarray, turn_radius_m: float) -> Path:
     radius = float(turn_radius_m)
     if not (math.isfinite(radius) and radius > 0):
         raise ValueError(f"turn_radius_m must be positive and finite, got {turn_radius_m}")
-    if 2 <= len(w) <= _SCALAR_CORNERS + 2 and (path := _smooth_at_roots(w.tolist(), radius)) is not None:
-        return path  # the common case (a waypoint not finite is left to the check below)
+    corners = None  # the route's corners, where the scalar attempt found them
+    if 2 <= len(w) <= _SCALAR_CORNERS + 2:
+        found = _smooth_at_roots(w.tolist(), radius)
+        if isinstance(found, Path):
+            return found  # the common case (a waypoint not finite is left to the check below)
+        corners = found
     if len(w) == 0 or not np.isfinite(w).all():
         raise ValueError("waypoints must be a non-empty (n, 2) array of finite numbers")
     legs = w[1:] - w[:-1]
@@ -513,16 +518,19 @@ def smooth(waypoints: np.ndarray, turn_radius_m: float) -> Path:
     route_length = math.fsum(lens.tolist())
     scale = max(radius, float(np.abs(w).max()), route_length)
     cleaned = _clean(w, scale, lens)
-    known = (legs, lens) if cleaned is w else None  # the legs, unless _clean dropped some
+    if cleaned is not w:  # the legs and corners, unless _clean dropped some waypoints
+        known = corners = None
+    else:
+        known = legs, lens
     w = cleaned
     if len(w) == 1:
         return Path.from_segments([Segment(w[0], 0.0, 0.0, 0.0)])
     while True:
-        corners, caps, short_leg = _plan(w, radius, known)
+        corners, caps, short_leg = _plan(w, radius, known, corners)
         if short_leg is None:
             break
         w = _collapse(w, short_leg, scale)
-        known = None
+        known = corners = None
     if len(w) == 1:  # a route back to its start with legs shorter than any turn
         return Path.from_segments([Segment(w[0], 0.0, 0.0, 0.0)])
     d, shape = _choose(corners, caps, radius)
@@ -533,12 +541,13 @@ def smooth(waypoints: np.ndarray, turn_radius_m: float) -> Path:
     return path.without_empty()
 
 
-def _smooth_at_roots(wl: list[list[float]], radius: float) -> Path | None:
+def _smooth_at_roots(wl: list[list[float]], radius: float) -> Path | _Corners | None:
     """:func:`smooth` of a route of a few corners (up to ``_SCALAR_CORNERS``) where every
     leg has room to spare for the root transitions at its two ends and their excesses
     cancel: the common case, in scalar maths with the same steps and arithmetic as
     :func:`_plan`, :func:`_choose` and :func:`_build` (numpy's per-call overhead is most of
-    their cost on so few corners). ``None`` for any other route."""
+    their cost on so few corners). For any other route, its corners (:func:`_corners`) for
+    the general path; ``None`` for a repeated waypoint or one not finite."""
     legs = [(x2 - x1, y2 - y1) for (x1, y1), (x2, y2) in zip(wl[:-1], wl[1:], strict=True)]
     lens = [math.sqrt(x * x + y * y) for x, y in legs]  # planar_norm's arithmetic
     if not sum(lens) < math.inf:
@@ -548,7 +557,16 @@ def _smooth_at_roots(wl: list[list[float]], radius: float) -> Path | None:
     if min(lens) <= 1e-9 * scale:
         return None  # a repeated waypoint (_clean)
     ul = [(x / length, y / length) for (x, y), length in zip(legs, lens, strict=True)]
-    betas, signs, d_maxs, d_root, foot_root = _corners1(ul, radius)
+    found = _corners1(ul, radius)
+    path = _path_at_roots(wl, ul, lens, route_length, found, radius)
+    return path if path is not None else _Corners(*(np.array(x) for x in found), radius)
+
+
+def _path_at_roots(wl: list[list[float]], ul: list[tuple[float, float]], lens: list[float], route_length: float,
+                   corners: tuple[list[float], ...], radius: float) -> Path | None:
+    """:func:`_smooth_at_roots`' path from the route's legs (unit vectors ``ul`` and
+    lengths) and corners (:func:`_corners1`), or ``None`` where it is not at the roots."""
+    betas, signs, _, d_root, foot_root = corners
     # _plan's caps on the footprints, and _choose's test that the roots are within them
     want = [0.0, *foot_root, 0.0]
     spare = 1e-9 * radius
