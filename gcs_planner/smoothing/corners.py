@@ -378,13 +378,13 @@ def _fit(c: _Corners, i: int, cap: float, radius: float) -> tuple[float, float, 
     """
     d_grid, foot_grid = c.grid[0][i], c.grid[1][i]
     ok = foot_grid <= cap * (1.0 + 1e-12) + 1e-12 * radius
-    if not ok.any():  # the cap is the smallest footprint, up to rounding
+    if not np.count_nonzero(ok):  # (not .any(): cheaper) the cap is the smallest footprint, up to rounding
         ok = foot_grid <= foot_grid.min()
     if c.foot_root[i] <= cap:
         d = float(c.d_root[i])
     else:
         exc = _transition(np.float64(c.beta[i]), radius, d_grid)[1]
-        g = int(np.argmin(np.where(ok, np.abs(exc), np.inf)))
+        g = int(np.where(ok, np.abs(exc), np.inf).argmin())
         d = float(d_grid[g])
         # refine towards the root, up to where the footprint reaches the cap
         nb = g + (1 if exc[g] > 0 else -1)
@@ -398,12 +398,12 @@ def _fit(c: _Corners, i: int, cap: float, radius: float) -> tuple[float, float, 
             d = _bracketed_root(over, float(d_grid[g]), float(d_grid[nb]), 1e-12 * radius)
             if over(d) > 0:  # keep the feasible side of the bracket
                 d = float(d_grid[g])
-    g = min(max(int(np.searchsorted(d_grid, d)), 0), _GRID - 1)
+    g = min(max(int(d_grid.searchsorted(d)), 0), _GRID - 1)
     # the run of feasible grid points around g
-    below = np.flatnonzero(~ok[:g])
+    below = (~ok[:g]).nonzero()[0]
     lo_i = int(below[-1]) + 1 if len(below) else 0
     lo_i = min(lo_i, g)
-    above = np.flatnonzero(~ok[g + 1:])
+    above = (~ok[g + 1:]).nonzero()[0]
     hi_i = g + int(above[0]) if len(above) else _GRID - 1
     d_lo = min(d, float(d_grid[lo_i])) if ok[lo_i] else d
     d_hi = max(d, float(d_grid[hi_i])) if ok[hi_i] else d
