@@ -250,6 +250,37 @@ def test_reversal_swing_is_exactly_r():
     assert 0.99 * 400.0 <= dev <= 400.0 * (1 + 1e-6)
 
 
+@settings(max_examples=200, deadline=None)
+@given(st.one_of(st.floats(1e-12, math.pi / 3 - math.sin(math.pi / 3)), st.just(0.007627725588349631)))
+def test_dogleg_swing_solves_its_equation_to_rounding_in_few_steps(y):
+    """The dogleg's swing (``γ - sin γ = y``, Newton's method) to the rounding of
+    ``γ - sin γ``, in a handful of steps: where rounding makes the last steps wander
+    (y = 0.00763 did for all 100), the search ends at the first that no longer descends."""
+    from gcs_planner.smoothing import elongation as el
+
+    steps = 0
+    sin = math.sin
+
+    class CountingMath:  # math, counting the residual's evaluations
+        def __getattr__(self, name):
+            return getattr(math, name)
+
+        @staticmethod
+        def sin(x):
+            nonlocal steps
+            steps += 1
+            return sin(x)
+
+    old, el.math = el.math, CountingMath()
+    try:
+        g = el._swing(y, math.pi / 3)
+    finally:
+        el.math = old
+    assert 0.0 < g <= math.pi / 3
+    assert abs(g - math.sin(g) - y) <= 4e-16 * g
+    assert steps <= 2 * 12  # two sines a step
+
+
 def test_transition_footprint_known_values():
     # inscribed arc tangent length R tan(β/2) at κ = 1 is a lower bound for small β
     assert transition_footprint(math.radians(90), 1.0) == pytest.approx(1.6577, abs=1e-3)

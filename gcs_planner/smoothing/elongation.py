@@ -65,12 +65,13 @@ def _swing(y: float, gamma_max: float) -> float:
 
     Newton's method: ``γ - sin γ`` is increasing and convex on ``[0, π]``, so from the
     series' guess ``∛(6y)`` (never above the root) the first step lands above it and
-    the rest descend to it monotonically, to the last bits.
+    the rest descend to it monotonically, to the last bits: a step that no longer
+    descends is rounding (``γ - sin γ - y`` cancels), and ends the search.
     """
     if y <= 0.0:
         return 0.0
     g = min(math.cbrt(6.0 * y), gamma_max)
-    for _ in range(100):
+    for k in range(100):
         slope = 2.0 * math.sin(0.5 * g) ** 2  # 1 - cos γ, without its cancellation
         if slope <= 0.0:
             break
@@ -78,6 +79,8 @@ def _swing(y: float, gamma_max: float) -> float:
         g_next = min(max(g - step, 0.0), gamma_max)
         if abs(g_next - g) <= 4e-16 * g:
             return g_next
+        if k and g_next >= g:
+            return g  # (else the rounding can wander in the last bits for all 100 steps)
         g = g_next
     return g
 
