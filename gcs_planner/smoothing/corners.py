@@ -413,7 +413,7 @@ def _fit(c: _Corners, i: int, cap: float, radius: float) -> tuple[float, float, 
 def _clean(w: np.ndarray, scale: float, lens: np.ndarray | None = None) -> np.ndarray:
     """Drop repeated waypoints (legs shorter than ``1e-9 * scale``; ``lens``: the legs'
     lengths, when known)."""
-    if ((np.linalg.norm(np.diff(w, axis=0), axis=1) if lens is None else lens) > 1e-9 * scale).all():
+    if ((planar_norm(w[1:] - w[:-1]) if lens is None else lens) > 1e-9 * scale).all():
         return w  # none repeated
     keep = [0]
     for i in range(1, len(w)):
@@ -436,9 +436,9 @@ def _plan(w: np.ndarray, radius: float, legs: tuple[np.ndarray, np.ndarray] | No
     needs no look at them.) ``legs``: the legs and their lengths, and ``corners`` the
     route's corners, when known.
     """
-    d, lens = (np.diff(w, axis=0), None) if legs is None else legs
+    d, lens = (w[1:] - w[:-1], None) if legs is None else legs
     if lens is None:
-        lens = np.linalg.norm(d, axis=1)
+        lens = planar_norm(d)
     if corners is None:
         corners = _corners(d / lens[:, None], radius)
     want = [0.0, *corners.foot_root.tolist(), 0.0]
@@ -637,9 +637,9 @@ def _build(w: np.ndarray, corners: _Corners, d: np.ndarray, radius: float,
     """The path: straight leg pieces and each corner's three arcs (Fig. 4), vectorised
     over the corners (zero-length pieces kept). ``legs``: the legs and their lengths, when
     known; ``shape``: the transitions at ``d`` (:func:`_transition`), when known."""
-    diff, lens = (np.diff(w, axis=0), None) if legs is None else legs
+    diff, lens = (w[1:] - w[:-1], None) if legs is None else legs
     if lens is None:
-        lens = np.linalg.norm(diff, axis=1)
+        lens = planar_norm(diff)
     u = diff / lens[:, None]
     th = np.arctan2(u[:, 1], u[:, 0])
     foot, _, phi = _transition(corners.beta, radius, d) if shape is None else shape
