@@ -286,14 +286,15 @@ def _roots(beta: np.ndarray, betas: list[float], d_maxs: list[float],
     return [d for d, _ in found], [foot for _, foot in found]
 
 
-def _root_shape1(betas: list[float], d_root: list[float],
+def _root_shape1(betas: list[float], ds: list[float],
                  radius: float) -> tuple[list[float], list[float], list[float]]:
-    """:func:`_transition` of a few corners in scalar maths, with the vectorised one's
-    arithmetic (its ``4 R**2``, numpy's ``arctan2``; :func:`_transition1`'s footprints may
-    differ from it in the last digits): ``(footprint, excess, phi)`` lists."""
+    """:func:`_transition` of a few corners (at their roots, or any ``ds``) in scalar maths,
+    with the vectorised one's arithmetic (its ``4 R**2``, numpy's ``arctan2``;
+    :func:`_transition1`'s footprints may differ from it in the last digits):
+    ``(footprint, excess, phi)`` lists."""
     r4 = 4.0 * radius**2
     foot, s, hr = [], [], []
-    for b, d in zip(betas, d_root, strict=True):
+    for b, d in zip(betas, ds, strict=True):
         alpha = 0.5 * (math.pi - b)
         hr.append(min(d * math.sin(alpha), radius) + radius)
         s.append(math.sqrt(max(r4 - hr[-1] * hr[-1], 0.0)))
@@ -618,8 +619,14 @@ def _balance(corners: _Corners, fits: list[tuple[float, float, float]], radius: 
     def at(lam: float) -> np.ndarray:
         return d0 + lam * (lo - d0) if lam >= 0 else d0 + lam * (d0 - hi)
 
-    def total(lam: float) -> float:
-        return math.fsum(_transition(beta, radius, at(lam))[1].tolist())
+    if len(beta) <= _SCALAR_CORNERS:  # the same sums, the transitions in scalar maths
+        betas = beta.tolist()
+
+        def total(lam: float) -> float:
+            return math.fsum(_root_shape1(betas, at(lam).tolist(), radius)[1])
+    else:
+        def total(lam: float) -> float:
+            return math.fsum(_transition(beta, radius, at(lam))[1].tolist())
 
     if abs(total(0.0)) <= 1e-12 * radius * len(corners):
         return d0.tolist()
