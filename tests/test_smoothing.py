@@ -569,6 +569,26 @@ def test_few_corners_at_their_roots_smoothed_in_scalar_maths_as_the_general_path
         assert np.array_equal(a, b)
 
 
+@SETTINGS
+@given(st.one_of(routes(), routes(long_legs=False, max_corners=5)))
+def test_few_corners_smoothed_in_scalar_maths_as_all_vectorised(case):
+    """Up to ``_SCALAR_CORNERS`` corners, whatever the legs (roots, shared legs moved off
+    their roots together, collapsed legs, doglegs), the path is bit for bit the one of
+    the vectorised code throughout."""
+    from gcs_planner.smoothing import corners as cm
+
+    w, radius = case
+    one = smooth(w, radius)
+    old, cm._SCALAR_CORNERS = cm._SCALAR_CORNERS, -1
+    try:
+        many = smooth(w, radius)
+    finally:
+        cm._SCALAR_CORNERS = old
+    for a, b in ((one.starts, many.starts), (one.headings, many.headings),
+                 (one.lengths, many.lengths), (one.curvatures, many.curvatures)):
+        assert np.array_equal(a, b)
+
+
 def test_path_accessors_arc_lengths_turned_locate_and_without_empty():
     p = Path(starts=np.array([[0.0, 0.0], [0.0, 0.0], [100.0, 0.0], [100.0, 0.0]]),
              headings=np.array([0.0, 0.0, 0.0, 0.0]), lengths=np.array([0.0, 100.0, 50.0, 0.0]),
