@@ -507,10 +507,10 @@ def smooth(waypoints: np.ndarray, turn_radius_m: float) -> Path:
     if not (math.isfinite(radius) and radius > 0):
         raise ValueError(f"turn_radius_m must be positive and finite, got {turn_radius_m}")
     corners = None  # the route's corners, where the scalar attempt found them
-    if 2 <= len(w) <= _SCALAR_CORNERS + 2:
-        found = _smooth_at_roots(w.tolist(), radius)
+    if 2 <= len(w) <= _SCALAR_CORNERS + 2:  # first the common case, in scalar maths
+        found = _smooth_at_roots(w.tolist(), radius)  # (None for a waypoint not finite: see below)
         if isinstance(found, Path):
-            return found  # the common case (a waypoint not finite is left to the check below)
+            return found
         corners = found
     if len(w) == 0 or not np.isfinite(w).all():
         raise ValueError("waypoints must be a non-empty (n, 2) array of finite numbers")
