@@ -7,8 +7,9 @@ on the corner's bisector at distance ``d`` from the waypoint, ``R <= d <= R / si
 (``α`` = half the interior angle): ``d = R / sin α`` is the inscribed arc (κ = 1, shorter
 than the corner) and ``d = R`` the circle through the waypoint (κ = 0, longer). The ``d``
 that makes the transition exactly as long as the two leg pieces it replaces is found for
-all corners of a route at once (regula falsi in numpy, bracketed from a table of the
-roots at R = 1), so the smoothed path is as long as the route. Where a leg is
+each corner (regula falsi with the Illinois step, bracketed from a table of the roots at
+R = 1), so the smoothed path is as long as the route; a route of a few corners is smoothed
+in scalar maths (numpy's per-call overhead is most of the cost of such tiny arrays). Where a leg is
 short, ``0 <= d < R`` (the middle circle encloses the waypoint) is used too: a longer
 turn that reaches only ``√3 R`` along the legs.
 
@@ -488,11 +489,11 @@ def smooth(waypoints: np.ndarray, turn_radius_m: float) -> Path:
     every arc has radius exactly R; heading is continuous (G1).
 
     Each corner gets the three-arc transition whose length equals the corner's (the root
-    of the length mismatch in ``d``, by brentq). Where a leg is too short for the
+    of the length mismatch in ``d``, by regula falsi). Where a leg is too short for the
     transitions at its two ends, the leg is shared between them and each takes the
     feasible ``d`` (in ``[0, R / sin α]``) closest to its root; the length this loses or gains is made up by
     moving all corners off their roots together (longer or shorter swings, one scalar
-    found by brentq), and any shortfall that remains by gentle doglegs (outward swing
+    found by regula falsi), and any shortfall that remains by gentle doglegs (outward swing
     <= R) on straight pieces of at least R / 4. Where a leg is shorter than even the
     smallest transitions at its ends, it is collapsed (an inner leg to its midpoint, a
     first or last leg into its end point) and the route re-planned: the path is still
