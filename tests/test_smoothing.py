@@ -17,7 +17,7 @@ from gcs_planner.smoothing import (
     smooth,
     transition_footprint,
 )
-from gcs_planner.smoothing.path import segment_distance
+from gcs_planner.smoothing.path import planar_norm, segment_distance
 
 SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -248,6 +248,37 @@ def test_reversal_swing_is_exactly_r():
     path = smooth(w, 400.0)
     dev = max_deviation(path, w, spacing_m=1.0)
     assert 0.99 * 400.0 <= dev <= 400.0 * (1 + 1e-6)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.one_of(st.floats(1e-12, math.pi / 3 - math.sin(math.pi / 3)), st.just(0.007627725588349631)))
+def test_dogleg_swing_solves_its_equation_to_rounding_in_few_steps(y):
+    """The dogleg's swing (``γ - sin γ = y``, Newton's method) to the rounding of
+    ``γ - sin γ``, in a handful of steps: where rounding makes the last steps wander
+    (y = 0.00763 did for all 100), the search ends at the first that no longer descends."""
+    from gcs_planner.smoothing import elongation as el
+
+    steps = 0
+    sin = math.sin
+
+    class CountingMath:  # math, counting the residual's evaluations
+        def __getattr__(self, name):
+            return getattr(math, name)
+
+        @staticmethod
+        def sin(x):
+            nonlocal steps
+            steps += 1
+            return sin(x)
+
+    old, el.math = el.math, CountingMath()
+    try:
+        g = el._swing(y, math.pi / 3)
+    finally:
+        el.math = old
+    assert 0.0 < g <= math.pi / 3
+    assert abs(g - math.sin(g) - y) <= 4e-16 * g
+    assert steps <= 2 * 12  # two sines a step
 
 
 def test_transition_footprint_known_values():
@@ -510,6 +541,54 @@ def test_few_corners_found_in_scalar_maths_as_the_vectorised_corners(case):
         assert np.array_equal(getattr(one, name), getattr(many, name)), name
 
 
+@SETTINGS
+@given(st.one_of(routes(), routes(long_legs=False, max_corners=5)))
+def test_few_corners_at_their_roots_smoothed_in_scalar_maths_as_the_general_path(case):
+    """A route of a few corners whose legs fit their root transitions is smoothed in scalar
+    maths from start to end (``_smooth_at_roots``): bit for bit the path of the general
+    one (``_plan``, ``_choose``, ``_build``); any other route is left to the general one,
+    with its corners (bit for bit ``_corners``') where they were found."""
+    from gcs_planner.smoothing import corners as cm
+
+    w, radius = case
+    fast = cm._smooth_at_roots(w.tolist(), radius)
+    old, cm._smooth_at_roots = cm._smooth_at_roots, lambda wl, r: None
+    try:
+        general = smooth(w, radius)
+    finally:
+        cm._smooth_at_roots = old
+    if isinstance(fast, cm._Corners):
+        legs = w[1:] - w[:-1]
+        want = cm._corners(legs / planar_norm(legs)[:, None], radius)  # as smooth finds them
+        for name in ("beta", "sign", "d_max", "d_root", "foot_root"):
+            assert np.array_equal(getattr(fast, name), getattr(want, name)), name
+    if not isinstance(fast, Path):
+        return
+    for a, b in ((fast.starts, general.starts), (fast.headings, general.headings),
+                 (fast.lengths, general.lengths), (fast.curvatures, general.curvatures)):
+        assert np.array_equal(a, b)
+
+
+@SETTINGS
+@given(st.one_of(routes(), routes(long_legs=False, max_corners=5)))
+def test_few_corners_smoothed_in_scalar_maths_as_all_vectorised(case):
+    """Up to ``_SCALAR_CORNERS`` corners, whatever the legs (roots, shared legs moved off
+    their roots together, collapsed legs, doglegs), the path is bit for bit the one of
+    the vectorised code throughout."""
+    from gcs_planner.smoothing import corners as cm
+
+    w, radius = case
+    one = smooth(w, radius)
+    old, cm._SCALAR_CORNERS = cm._SCALAR_CORNERS, -1
+    try:
+        many = smooth(w, radius)
+    finally:
+        cm._SCALAR_CORNERS = old
+    for a, b in ((one.starts, many.starts), (one.headings, many.headings),
+                 (one.lengths, many.lengths), (one.curvatures, many.curvatures)):
+        assert np.array_equal(a, b)
+
+
 def test_path_accessors_arc_lengths_turned_locate_and_without_empty():
     p = Path(starts=np.array([[0.0, 0.0], [0.0, 0.0], [100.0, 0.0], [100.0, 0.0]]),
              headings=np.array([0.0, 0.0, 0.0, 0.0]), lengths=np.array([0.0, 100.0, 50.0, 0.0]),
@@ -540,6 +619,7 @@ def test_segment_distance_is_shapely_distance_to_the_segment(xy: list[float], de
     if degenerate:
         b = a.copy()
     want = shapely.Point(c).distance(shapely.LineString([a, b]) if not degenerate else shapely.Point(a))
+    assume(math.isfinite(want))  # shapely's is inf for a segment shorter than ~1e-154 (its square underflows)
     assert segment_distance(a, b - a, c) == pytest.approx(want, rel=1e-9, abs=1e-9)
     # broadcast: every segment against every point at once
     got = segment_distance(np.array([a, b])[:, None, :], np.array([b - a, a - b])[:, None, :], np.array([c, a]))

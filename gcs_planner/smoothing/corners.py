@@ -7,8 +7,9 @@ on the corner's bisector at distance ``d`` from the waypoint, ``R <= d <= R / si
 (``α`` = half the interior angle): ``d = R / sin α`` is the inscribed arc (κ = 1, shorter
 than the corner) and ``d = R`` the circle through the waypoint (κ = 0, longer). The ``d``
 that makes the transition exactly as long as the two leg pieces it replaces is found for
-all corners of a route at once (regula falsi in numpy, bracketed from a table of the
-roots at R = 1), so the smoothed path is as long as the route. Where a leg is
+each corner (regula falsi with the Illinois step, bracketed from a table of the roots at
+R = 1), so the smoothed path is as long as the route; a route of a few corners is smoothed
+in scalar maths (numpy's per-call overhead is most of the cost of such tiny arrays). Where a leg is
 short, ``0 <= d < R`` (the middle circle encloses the waypoint) is used too: a longer
 turn that reaches only ``√3 R`` along the legs.
 
@@ -169,22 +170,11 @@ class _Corners:
     @cached_property
     def root_shape(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:func:`_transition` at the roots: ``(footprint, excess, phi)``. For a few corners
-        each in scalar maths, with the arithmetic of the vectorised one (its ``4 R**2``,
-        numpy's ``arctan2``; :func:`_transition1`'s footprints may differ from it in the
-        last digits)."""
-        radius = self.radius
+        in scalar maths (:func:`_root_shape1`)."""
         if len(self.beta) > _SCALAR_CORNERS:
-            return _transition(self.beta, radius, self.d_root)
-        r4 = 4.0 * radius**2
-        foot, s, hr = [], [], []
-        for b, d in zip(self.beta.tolist(), self.d_root.tolist(), strict=True):
-            alpha = 0.5 * (math.pi - b)
-            hr.append(min(d * math.sin(alpha), radius) + radius)
-            s.append(math.sqrt(max(r4 - hr[-1] * hr[-1], 0.0)))
-            foot.append(d * math.cos(alpha) + s[-1])
-        phi = np.arctan2(np.array(s), np.array(hr))
-        foot = np.array(foot)
-        return foot, radius * (self.beta + 4.0 * phi) - 2.0 * foot, phi
+            return _transition(self.beta, self.radius, self.d_root)
+        foot, excess, phi = _root_shape1(self.beta.tolist(), self.d_root.tolist(), self.radius)
+        return np.array(foot), np.array(excess), np.array(phi)
 
     @cached_property
     def grid(self) -> tuple[np.ndarray, np.ndarray]:
@@ -263,32 +253,56 @@ def _corners(u: np.ndarray, radius: float) -> _Corners:
     the whole ``[R, d_max]`` where that bracket misses it) and found by regula falsi with
     the Illinois step (:func:`_illinois1`, one corner at a time in scalar maths).
     """
-    if len(u) - 1 > _SCALAR_CORNERS:
-        u1, u2 = u[:-1], u[1:]
-        cross = u1[:, 0] * u2[:, 1] - u1[:, 1] * u2[:, 0]
-        dot = np.minimum(np.maximum((u1 * u2).sum(axis=1), -1.0), 1.0)  # (np.clip's overhead)
-        beta = np.arctan2(np.abs(cross), dot)
-        sign = np.where(cross >= 0.0, 1.0, -1.0)
-        d_max = _d_max_of(beta, radius)
-        betas, d_maxs = beta.tolist(), d_max.tolist()
-    else:  # the same arithmetic in scalar maths (numpy's arctan2, which math's differs from)
-        ul = u.tolist()
-        pairs = list(zip(ul[:-1], ul[1:], strict=True))
-        cross = [x1 * y2 - y1 * x2 for (x1, y1), (x2, y2) in pairs]
-        dot = [min(max(x1 * x2 + y1 * y2, -1.0), 1.0) for (x1, y1), (x2, y2) in pairs]
-        beta = np.arctan2(np.abs(cross), dot)
-        sign = np.array([1.0 if c >= 0.0 else -1.0 for c in cross])
-        betas = beta.tolist()
-        d_maxs = [_d_max(b, radius) for b in betas]
-        d_max = np.array(d_maxs)
+    if len(u) - 1 <= _SCALAR_CORNERS:
+        return _Corners(*(np.array(x) for x in _corners1(u.tolist(), radius)), radius)
+    u1, u2 = u[:-1], u[1:]
+    cross = u1[:, 0] * u2[:, 1] - u1[:, 1] * u2[:, 0]
+    dot = np.minimum(np.maximum((u1 * u2).sum(axis=1), -1.0), 1.0)  # (np.clip's overhead)
+    beta = np.arctan2(np.abs(cross), dot)
+    sign = np.where(cross >= 0.0, 1.0, -1.0)
+    d_max = _d_max_of(beta, radius)
+    d_root, foot_root = _roots(beta, beta.tolist(), d_max.tolist(), radius)
+    return _Corners(beta, sign, d_max, np.array(d_root), np.array(foot_root), radius)
+
+
+def _corners1(ul: list[list[float]], radius: float) -> tuple[list[float], ...]:
+    """:func:`_corners` of a few corners in scalar maths, with the same arithmetic (numpy's
+    ``arctan2``, which math's differs from): ``(beta, sign, d_max, d_root, foot_root)`` lists."""
+    pairs = list(zip(ul[:-1], ul[1:], strict=True))
+    cross = [x1 * y2 - y1 * x2 for (x1, y1), (x2, y2) in pairs]
+    dot = [min(max(x1 * x2 + y1 * y2, -1.0), 1.0) for (x1, y1), (x2, y2) in pairs]
+    beta = np.arctan2(np.abs(cross), dot)
+    betas = beta.tolist()
+    d_maxs = [_d_max(b, radius) for b in betas]
+    signs = [1.0 if c >= 0.0 else -1.0 for c in cross]
+    return betas, signs, d_maxs, *_roots(beta, betas, d_maxs, radius)
+
+
+def _roots(beta: np.ndarray, betas: list[float], d_maxs: list[float],
+           radius: float) -> tuple[list[float], list[float]]:
+    """Each corner's length-matched ``d`` in ``[R, d_max]`` (the excess decreases in ``d``,
+    as :func:`_root_d`) and its footprint, from the table's guess (:func:`_root1`)."""
     guess = (radius * np.interp(beta, *_root_table())).tolist()
-    root, foot_root = [], []
-    # roots of the excess in [R, d_max] (decreasing in d), as _root_d
-    for b, hi, g in zip(betas, d_maxs, guess, strict=True):
-        d, foot = _root1(b, radius, hi, g)
-        root.append(d)
-        foot_root.append(foot)
-    return _Corners(beta, sign, d_max, np.array(root), np.array(foot_root), radius)
+    found = [_root1(b, radius, hi, g) for b, hi, g in zip(betas, d_maxs, guess, strict=True)]
+    return [d for d, _ in found], [foot for _, foot in found]
+
+
+def _root_shape1(betas: list[float], ds: list[float],
+                 radius: float) -> tuple[list[float], list[float], list[float]]:
+    """:func:`_transition` of a few corners (at their roots, or any ``ds``) in scalar maths,
+    with the vectorised one's arithmetic (its ``4 R**2``, numpy's ``arctan2``;
+    :func:`_transition1`'s footprints may differ from it in the last digits):
+    ``(footprint, excess, phi)`` lists."""
+    r4 = 4.0 * radius**2
+    foot, s, hr = [], [], []
+    for b, d in zip(betas, ds, strict=True):
+        alpha = 0.5 * (math.pi - b)
+        hr.append(min(d * math.sin(alpha), radius) + radius)
+        s.append(math.sqrt(max(r4 - hr[-1] * hr[-1], 0.0)))
+        foot.append(d * math.cos(alpha) + s[-1])
+    phi = np.arctan2(s, hr).tolist()
+    excess = [radius * (b + 4.0 * p) - 2.0 * f for b, p, f in zip(betas, phi, foot, strict=True)]
+    return foot, excess, phi
 
 
 def _root1(b: float, radius: float, hi: float, g: float) -> tuple[float, float]:
@@ -342,6 +356,8 @@ def _illinois1(excess: Callable[[float], float], radius: float, a: float, c: flo
         x = (a * fc - c * fa) / (fc - fa)
         x = a if a > x else x  # min(max(x, a), c), spelt out
         x = c if c < x else x
+        if abs(x - prev) <= 1e-14 * (radius if radius > x else x):
+            break  # converged: the new end points would not change x (no excess needed)
         fx = excess(x)
         if fx > 0.0:  # the root lies above x: x becomes the lower end
             if side == 1.0:
@@ -351,7 +367,7 @@ def _illinois1(excess: Callable[[float], float], radius: float, a: float, c: flo
             if side == -1.0:
                 fa *= 0.5
             c, fc, side = x, fx, -1.0
-        if c - a <= tol or abs(x - prev) <= 1e-14 * (radius if radius > x else x):
+        if c - a <= tol:
             break
     return x
 
@@ -364,13 +380,13 @@ def _fit(c: _Corners, i: int, cap: float, radius: float) -> tuple[float, float, 
     """
     d_grid, foot_grid = c.grid[0][i], c.grid[1][i]
     ok = foot_grid <= cap * (1.0 + 1e-12) + 1e-12 * radius
-    if not ok.any():  # the cap is the smallest footprint, up to rounding
+    if not np.count_nonzero(ok):  # (not .any(): cheaper) the cap is the smallest footprint, up to rounding
         ok = foot_grid <= foot_grid.min()
     if c.foot_root[i] <= cap:
         d = float(c.d_root[i])
     else:
         exc = _transition(np.float64(c.beta[i]), radius, d_grid)[1]
-        g = int(np.argmin(np.where(ok, np.abs(exc), np.inf)))
+        g = int(np.where(ok, np.abs(exc), np.inf).argmin())
         d = float(d_grid[g])
         # refine towards the root, up to where the footprint reaches the cap
         nb = g + (1 if exc[g] > 0 else -1)
@@ -384,12 +400,12 @@ def _fit(c: _Corners, i: int, cap: float, radius: float) -> tuple[float, float, 
             d = _bracketed_root(over, float(d_grid[g]), float(d_grid[nb]), 1e-12 * radius)
             if over(d) > 0:  # keep the feasible side of the bracket
                 d = float(d_grid[g])
-    g = min(max(int(np.searchsorted(d_grid, d)), 0), _GRID - 1)
+    g = min(max(int(d_grid.searchsorted(d)), 0), _GRID - 1)
     # the run of feasible grid points around g
-    below = np.flatnonzero(~ok[:g])
+    below = (~ok[:g]).nonzero()[0]
     lo_i = int(below[-1]) + 1 if len(below) else 0
     lo_i = min(lo_i, g)
-    above = np.flatnonzero(~ok[g + 1:])
+    above = (~ok[g + 1:]).nonzero()[0]
     hi_i = g + int(above[0]) if len(above) else _GRID - 1
     d_lo = min(d, float(d_grid[lo_i])) if ok[lo_i] else d
     d_hi = max(d, float(d_grid[hi_i])) if ok[hi_i] else d
@@ -399,7 +415,7 @@ def _fit(c: _Corners, i: int, cap: float, radius: float) -> tuple[float, float, 
 def _clean(w: np.ndarray, scale: float, lens: np.ndarray | None = None) -> np.ndarray:
     """Drop repeated waypoints (legs shorter than ``1e-9 * scale``; ``lens``: the legs'
     lengths, when known)."""
-    if ((np.linalg.norm(np.diff(w, axis=0), axis=1) if lens is None else lens) > 1e-9 * scale).all():
+    if ((planar_norm(w[1:] - w[:-1]) if lens is None else lens) > 1e-9 * scale).all():
         return w  # none repeated
     keep = [0]
     for i in range(1, len(w)):
@@ -410,8 +426,8 @@ def _clean(w: np.ndarray, scale: float, lens: np.ndarray | None = None) -> np.nd
     return w[keep]
 
 
-def _plan(w: np.ndarray, radius: float,
-          legs: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[_Corners, list[float], int | None]:
+def _plan(w: np.ndarray, radius: float, legs: tuple[np.ndarray, np.ndarray] | None = None,
+          corners: _Corners | None = None) -> tuple[_Corners, list[float], int | None]:
     """Per-corner caps on the footprint from the leg lengths; or a leg too short for them.
 
     Each leg is shared by the transitions at its two ends. A leg long enough for both
@@ -419,13 +435,14 @@ def _plan(w: np.ndarray, radius: float,
     above their smallest possible footprints, in proportion to what each lacks. When
     even the smallest footprints do not fit, returns the index of that leg. (The smallest
     footprints are never above the roots', so a leg with room to spare for both roots
-    needs no look at them.) ``legs``: the legs and their lengths, when known.
+    needs no look at them.) ``legs``: the legs and their lengths, and ``corners`` the
+    route's corners, when known.
     """
-    d, lens = (np.diff(w, axis=0), None) if legs is None else legs
+    d, lens = (w[1:] - w[:-1], None) if legs is None else legs
     if lens is None:
-        lens = np.linalg.norm(d, axis=1)
-    u = d / lens[:, None]
-    corners = _corners(u, radius)
+        lens = planar_norm(d)
+    if corners is None:
+        corners = _corners(d / lens[:, None], radius)
     want = [0.0, *corners.foot_root.tolist(), 0.0]
     spare = 1e-9 * radius  # far above the rounding of the sums below
     cap_end = [0.0] * len(w)  # room for waypoint i's transition on the leg before it
@@ -472,11 +489,11 @@ def smooth(waypoints: np.ndarray, turn_radius_m: float) -> Path:
     every arc has radius exactly R; heading is continuous (G1).
 
     Each corner gets the three-arc transition whose length equals the corner's (the root
-    of the length mismatch in ``d``, by brentq). Where a leg is too short for the
+    of the length mismatch in ``d``, by regula falsi). Where a leg is too short for the
     transitions at its two ends, the leg is shared between them and each takes the
     feasible ``d`` (in ``[0, R / sin α]``) closest to its root; the length this loses or gains is made up by
     moving all corners off their roots together (longer or shorter swings, one scalar
-    found by brentq), and any shortfall that remains by gentle doglegs (outward swing
+    found by regula falsi), and any shortfall that remains by gentle doglegs (outward swing
     <= R) on straight pieces of at least R / 4. Where a leg is shorter than even the
     smallest transitions at its ends, it is collapsed (an inner leg to its midpoint, a
     first or last leg into its end point) and the route re-planned: the path is still
@@ -490,6 +507,12 @@ def smooth(waypoints: np.ndarray, turn_radius_m: float) -> Path:
     radius = float(turn_radius_m)
     if not (math.isfinite(radius) and radius > 0):
         raise ValueError(f"turn_radius_m must be positive and finite, got {turn_radius_m}")
+    corners = None  # the route's corners, where the scalar attempt found them
+    if 2 <= len(w) <= _SCALAR_CORNERS + 2:  # first the common case, in scalar maths
+        found = _smooth_at_roots(w.tolist(), radius)  # (None for a waypoint not finite: see below)
+        if isinstance(found, Path):
+            return found
+        corners = found
     if len(w) == 0 or not np.isfinite(w).all():
         raise ValueError("waypoints must be a non-empty (n, 2) array of finite numbers")
     legs = w[1:] - w[:-1]
@@ -497,16 +520,19 @@ def smooth(waypoints: np.ndarray, turn_radius_m: float) -> Path:
     route_length = math.fsum(lens.tolist())
     scale = max(radius, float(np.abs(w).max()), route_length)
     cleaned = _clean(w, scale, lens)
-    known = (legs, lens) if cleaned is w else None  # the legs, unless _clean dropped some
+    if cleaned is not w:  # the legs and corners, unless _clean dropped some waypoints
+        known = corners = None
+    else:
+        known = legs, lens
     w = cleaned
     if len(w) == 1:
         return Path.from_segments([Segment(w[0], 0.0, 0.0, 0.0)])
     while True:
-        corners, caps, short_leg = _plan(w, radius, known)
+        corners, caps, short_leg = _plan(w, radius, known, corners)
         if short_leg is None:
             break
         w = _collapse(w, short_leg, scale)
-        known = None
+        known = corners = None
     if len(w) == 1:  # a route back to its start with legs shorter than any turn
         return Path.from_segments([Segment(w[0], 0.0, 0.0, 0.0)])
     d, shape = _choose(corners, caps, radius)
@@ -515,6 +541,57 @@ def smooth(waypoints: np.ndarray, turn_radius_m: float) -> Path:
     if short > 1e-9 * route_length:
         return Path.from_segments(_make_up(path.segments(), short, radius))
     return path.without_empty()
+
+
+def _smooth_at_roots(wl: list[list[float]], radius: float) -> Path | _Corners | None:
+    """:func:`smooth` of a route of a few corners (up to ``_SCALAR_CORNERS``) where every
+    leg has room to spare for the root transitions at its two ends and their excesses
+    cancel: the common case, in scalar maths with the same steps and arithmetic as
+    :func:`_plan`, :func:`_choose` and :func:`_build` (numpy's per-call overhead is most of
+    their cost on so few corners). For any other route, its corners (:func:`_corners`) for
+    the general path; ``None`` for a repeated waypoint or one not finite."""
+    legs = [(x2 - x1, y2 - y1) for (x1, y1), (x2, y2) in zip(wl[:-1], wl[1:], strict=True)]
+    lens = [math.sqrt(x * x + y * y) for x, y in legs]  # planar_norm's arithmetic
+    if not sum(lens) < math.inf:
+        return None  # a waypoint not finite
+    route_length = math.fsum(lens)
+    scale = max(radius, max(abs(c) for p in wl for c in p), route_length)
+    if min(lens) <= 1e-9 * scale:
+        return None  # a repeated waypoint (_clean)
+    ul = [(x / length, y / length) for (x, y), length in zip(legs, lens, strict=True)]
+    found = _corners1(ul, radius)
+    path = _path_at_roots(wl, ul, lens, route_length, found, radius)
+    return path if path is not None else _Corners(*(np.array(x) for x in found), radius)
+
+
+def _path_at_roots(wl: list[list[float]], ul: list[tuple[float, float]], lens: list[float], route_length: float,
+                   corners: tuple[list[float], ...], radius: float) -> Path | None:
+    """:func:`_smooth_at_roots`' path from the route's legs (unit vectors ``ul`` and
+    lengths) and corners (:func:`_corners1`), or ``None`` where it is not at the roots."""
+    betas, signs, _, d_root, foot_root = corners
+    # _plan's caps on the footprints, and _choose's test that the roots are within them
+    want = [0.0, *foot_root, 0.0]
+    spare = 1e-9 * radius
+    last = len(lens) - 1
+    cap_end = 0.0  # the room left on the leg before waypoint j
+    for j, length in enumerate(lens):
+        a, b = want[j], want[j + 1]
+        if not a + b <= length or length - a - b < spare:
+            return None  # no room to spare for both roots: a look at the smallest footprints
+        share = 0.5 if 0 < j < last else (1.0 if j == last else 0.0)
+        cap_start = a + share * (length - a - b)
+        if j and not a <= min(cap_end, cap_start):
+            return None
+        cap_end = length - cap_start
+    foot, excess, phi = _root_shape1(betas, d_root, radius)
+    if not abs(math.fsum(excess)) <= 1e-12 * radius * len(betas):
+        return None  # the corners to be moved off their roots together (_balance)
+    th = np.arctan2([y for _, y in ul], [x for x, _ in ul]).tolist()
+    xy, headings, lengths, curvatures = _build1(wl, ul, lens, th, signs, betas, foot, phi, radius)
+    if route_length - math.fsum(lengths) > 1e-9 * route_length:
+        return None  # length to be made up by doglegs
+    path = Path(np.array(xy).reshape(-1, 2), np.array(headings), np.array(lengths), np.array(curvatures))
+    return path.without_empty() if 0.0 in lengths else path
 
 
 def _choose(corners: _Corners, caps: list[float], radius: float) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
@@ -543,8 +620,14 @@ def _balance(corners: _Corners, fits: list[tuple[float, float, float]], radius: 
     def at(lam: float) -> np.ndarray:
         return d0 + lam * (lo - d0) if lam >= 0 else d0 + lam * (d0 - hi)
 
-    def total(lam: float) -> float:
-        return math.fsum(_transition(beta, radius, at(lam))[1].tolist())
+    if len(beta) <= _SCALAR_CORNERS:  # the same sums, the transitions in scalar maths
+        betas = beta.tolist()
+
+        def total(lam: float) -> float:
+            return math.fsum(_root_shape1(betas, at(lam).tolist(), radius)[1])
+    else:
+        def total(lam: float) -> float:
+            return math.fsum(_transition(beta, radius, at(lam))[1].tolist())
 
     if abs(total(0.0)) <= 1e-12 * radius * len(corners):
         return d0.tolist()
@@ -562,14 +645,17 @@ def _build(w: np.ndarray, corners: _Corners, d: np.ndarray, radius: float,
     """The path: straight leg pieces and each corner's three arcs (Fig. 4), vectorised
     over the corners (zero-length pieces kept). ``legs``: the legs and their lengths, when
     known; ``shape``: the transitions at ``d`` (:func:`_transition`), when known."""
-    diff, lens = (np.diff(w, axis=0), None) if legs is None else legs
+    diff, lens = (w[1:] - w[:-1], None) if legs is None else legs
     if lens is None:
-        lens = np.linalg.norm(diff, axis=1)
+        lens = planar_norm(diff)
     u = diff / lens[:, None]
     th = np.arctan2(u[:, 1], u[:, 0])
     foot, _, phi = _transition(corners.beta, radius, d) if shape is None else shape
     if len(foot) <= _SCALAR_CORNERS:
-        return _build1(w, corners, radius, u, lens, th, foot, phi)
+        xy, headings, lengths, curvatures = _build1(
+            w.tolist(), u.tolist(), lens.tolist(), th.tolist(), corners.sign.tolist(), corners.beta.tolist(),
+            foot.tolist(), phi.tolist(), radius)
+        return Path(np.array(xy).reshape(-1, 2), np.array(headings), np.array(lengths), np.array(curvatures))
     feet = np.concatenate([[0.0], foot, [0.0]])
     n = len(lens)
     starts = np.empty((4 * n - 3, 2))
@@ -598,27 +684,27 @@ def _build(w: np.ndarray, corners: _Corners, d: np.ndarray, radius: float,
     return Path(starts, headings, lengths, curvatures)
 
 
-def _build1(w: np.ndarray, corners: _Corners, radius: float, u: np.ndarray, lens: np.ndarray,
-            th: np.ndarray, foot: np.ndarray, phi: np.ndarray) -> Path:
+def _build1(wl: list[list[float]], ul: list[list[float]], lens: list[float], th: list[float],
+            signs: list[float], betas: list[float], foot: list[float], phi: list[float],
+            radius: float) -> tuple[list, list, list, list]:
     """:func:`_build` for a few corners, in scalar maths with the same arithmetic (numpy's
-    per-call overhead is most of the cost of so few)."""
+    per-call overhead is most of the cost of so few): the path's starts (flat: east, north,
+    east, ...), headings, lengths and curvatures, as lists."""
     sin, cos = math.sin, math.cos
-    wl, ul, lens, th = w.tolist(), u.tolist(), lens.tolist(), th.tolist()
-    feet = [0.0, *foot.tolist(), 0.0]
-    signs, betas, phis = corners.sign.tolist(), corners.beta.tolist(), phi.tolist()
+    feet = [0.0, *foot, 0.0]
     last = len(lens) - 1
-    starts, headings, lengths, curvatures = [], [], [], []
+    xy, headings, lengths, curvatures = [], [], [], []
     for j, ((x, y), (ux, uy), length, heading) in enumerate(zip(wl[:-1], ul, lens, th, strict=True)):
         f, f_next = feet[j], feet[j + 1]
         lengths.append(max(0.0, length - f - f_next))
         if j == last:
-            starts.append((x + f * ux, y + f * uy))
+            xy.extend((x + f * ux, y + f * uy))
             headings.append(heading)
             curvatures.append(0.0)
             break
         # the leg's straight piece, then the corner's three arcs (out, middle, out), each
         # starting where the one before ends (segment_points' arithmetic)
-        sg, beta, p = signs[j], betas[j], phis[j]
+        sg, beta, p = signs[j], betas[j], phi[j]
         k_out, k_mid = -sg / radius, sg / radius
         h2, h3 = heading - sg * p, heading + sg * (beta + p)
         len_out, len_mid = radius * p, radius * (beta + 2.0 * p)
@@ -627,11 +713,11 @@ def _build1(w: np.ndarray, corners: _Corners, radius: float, u: np.ndarray, lens
         q2x, q2y = qx + (sin(th_end) - sin(heading)) / k_out, qy + (cos(heading) - cos(th_end)) / k_out
         th_end = h2 + k_mid * len_mid
         q3x, q3y = q2x + (sin(th_end) - sin(h2)) / k_mid, q2y + (cos(h2) - cos(th_end)) / k_mid
-        starts.extend(((x + f * ux, y + f * uy), (qx, qy), (q2x, q2y), (q3x, q3y)))
+        xy.extend((x + f * ux, y + f * uy, qx, qy, q2x, q2y, q3x, q3y))
         headings.extend((heading, heading, h2, h3))
         lengths.extend((len_out, len_mid, len_out))
         curvatures.extend((0.0, k_out, k_mid, k_out))
-    return Path(np.array(starts), np.array(headings), np.array(lengths), np.array(curvatures))
+    return xy, headings, lengths, curvatures
 
 
 def _make_up(segs: list[Segment], short: float, radius: float) -> list[Segment]:
