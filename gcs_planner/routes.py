@@ -44,7 +44,7 @@ from scipy.sparse.csgraph import depth_first_order, dijkstra
 from scipy.spatial import QhullError, Voronoi, cKDTree
 
 from .errors import UnreachableError
-from .scenario import Scenario, Target, Threat, Vehicle
+from .scenario import Scenario, Target, Vehicle
 from .smoothing.path import planar_norm, segment_distance
 
 if TYPE_CHECKING:
@@ -294,17 +294,24 @@ def edge_costs(
 
 
 def _unique_rows(a: np.ndarray, return_inverse: bool = False):
-    """The distinct rows of an ``(n, 2)`` array, sorted (``np.unique(a, axis=0)``, which
-    sorts a structured view: many times slower on the few hundred rows of a graph)."""
-    order = np.lexsort((a[:, 1], a[:, 0]))
-    rows = a[order]
-    first = np.ones(len(a), bool)
-    first[1:] = (rows[1:] != rows[:-1]).any(axis=1)
+    """The distinct rows of an ``(n, 2)`` array of coordinates, sorted (``np.unique(a, axis=0)``,
+    which sorts a structured view: many times slower on the few hundred rows of a graph).
+
+    Each row is sorted and compared as one complex number ``x + iy``: numpy orders complex
+    numbers by real part, then imaginary part, as a lexsort on the two columns would.
+    """
+    z = np.ascontiguousarray(a, dtype=float).view(complex).ravel()
+    order = z.argsort(kind="stable")  # stable: of equal rows (0.0 and -0.0), the first is kept
+    z = z[order]
+    first = np.empty(len(z), bool)
+    first[:1] = True
+    np.not_equal(z[1:], z[:-1], out=first[1:])
+    rows = a[order[first]]
     if not return_inverse:
-        return rows[first]
+        return rows
     inverse = np.empty(len(a), dtype=np.intp)
     inverse[order] = first.cumsum() - 1
-    return rows[first], inverse
+    return rows, inverse
 
 
 def _unique_pairs(a: np.ndarray) -> np.ndarray:
@@ -315,14 +322,14 @@ def _unique_pairs(a: np.ndarray) -> np.ndarray:
     key = a[:, 0].astype(np.int64) * m + a[:, 1]
     key.sort()
     key = key[np.concatenate(([True], key[1:] != key[:-1]))]
-    return np.column_stack([key // m, key % m])
+    return np.column_stack(np.divmod(key, m))
 
 
-def _unique_sites(threats: tuple[Threat, ...]) -> np.ndarray:
-    if not threats:
+def _unique_sites(threat_xy: np.ndarray) -> np.ndarray:
+    """The distinct threat positions ``(M, 2)``, to the micrometre, sorted."""
+    if len(threat_xy) == 0:
         return np.zeros((0, 2))
-    xy = np.array([[t.x, t.y] for t in threats], dtype=float)
-    return _unique_rows(np.round(xy, 6))
+    return _unique_rows(threat_xy.round(6))
 
 
 def voronoi_segments(sites: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
@@ -405,13 +412,15 @@ def _clip_segments(seg: np.ndarray, box: tuple[float, float, float, float]) -> t
     lo = np.where(p < 0, r, 0.0).max(axis=1)  # entering, leaving
     hi = np.where(p > 0, r, 1.0).min(axis=1)
     keep = ~((p == 0) & (q < 0)).any(axis=1) & (lo < hi)
-    out = np.stack([a + lo[:, None] * d, a + hi[:, None] * d], axis=1)
-    np.minimum(np.maximum(out, (x0, y0), out=out), (x1, y1), out=out)  # np.clip's, without its overhead
-    # snap to the box what clipping put on it
+    out = np.empty_like(seg)
+    out[:, 0] = a + lo[:, None] * d
+    out[:, 1] = a + hi[:, None] * d
+    low, high = (x0, y0), (x1, y1)
+    np.minimum(np.maximum(out, low, out=out), high, out=out)  # np.clip's, without its overhead
+    # snap to the box what clipping put on it (within it now: no abs needed for the distance)
     tol = 1e-9 * max(abs(x1 - x0), abs(y1 - y0), 1.0)
-    for axis, edge in ((0, x0), (0, x1), (1, y0), (1, y1)):
-        v = out[..., axis]
-        v[np.abs(v - edge) <= tol] = edge
+    np.copyto(out, low, where=out - low <= tol)
+    np.copyto(out, high, where=high - out <= tol)
     return out[keep], keep
 
 
@@ -425,13 +434,24 @@ def _boundary_segments(points: np.ndarray, box: tuple[float, float, float, float
     """The box's boundary cut at ``points`` (on it) and at its corners, as segments ``(B, 2, 2)``."""
     x0, y0, x1, y1 = box
     w, h = x1 - x0, y1 - y0
-    corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
-    p = _unique_rows(np.vstack([corners, points]))  # snapped: exactly on the box
-    s = np.where(p[:, 1] == y0, p[:, 0] - x0,
-        np.where(p[:, 0] == x1, w + p[:, 1] - y0,
-        np.where(p[:, 1] == y1, w + h + x1 - p[:, 0], 2 * w + h + y1 - p[:, 1])))
-    p = p[s.argsort(kind="stable")]
-    return np.stack([p, np.concatenate([p[1:], p[:1]])], axis=1)
+
+    def around(p: tuple[float, float]) -> tuple[float, float, float]:
+        """How far round the boundary ``p`` lies, anticlockwise from ``(x0, y0)`` (then ``p``)."""
+        x, y = p
+        if y == y0:  # (the points are snapped: exactly on the box)
+            s = x - x0
+        elif x == x1:
+            s = w + y - y0
+        elif y == y1:
+            s = w + h + x1 - x
+        else:
+            s = 2 * w + h + y1 - y
+        return s, x, y
+
+    # the few points in plain Python: cheaper than numpy's calls on arrays this small
+    corners = [(x0, y0), (x1, y0), (x1, y1), (x0, y1)]
+    p = sorted(set(chain(corners, map(tuple, points.tolist()))), key=around)
+    return np.array(list(zip(p, p[1:] + p[:1], strict=True)), dtype=float).reshape(-1, 2, 2)
 
 
 def build_route_graph(
@@ -443,7 +463,8 @@ def build_route_graph(
     ``radius + clearance_m`` to a keep-out disc are dropped.
     """
     inner = _inset_area(scenario.area_m, clearance_m)
-    sites = _unique_sites(scenario.threats)
+    threat_xy = np.array([[t.x, t.y] for t in scenario.threats], dtype=float).reshape(-1, 2)
+    sites = _unique_sites(threat_xy)
     xmin, ymin, xmax, ymax = scenario.area_m
     reach = 4.0 * float(np.hypot(xmax - xmin, ymax - ymin)) + 1.0
     raw, ridge_sites = voronoi_segments(sites, reach)
@@ -474,8 +495,9 @@ def build_route_graph(
     ends_of = np.concatenate([seg_nodes[: len(ridges)], seg_nodes[: len(ridges)], seg_nodes[len(ridges):]])
     n_cells = max(len(sites), 1)
     pairs = _unique_pairs(np.column_stack([owner.repeat(2), ends_of.ravel()]))
-    split = pairs[:, 0].searchsorted(np.arange(n_cells + 1))
-    cell_nodes = tuple(pairs[split[i]: split[i + 1], 1] for i in range(n_cells))
+    split = pairs[:, 0].searchsorted(np.arange(n_cells + 1)).tolist()
+    corner = pairs[:, 1]
+    cell_nodes = tuple(corner[lo:hi] for lo, hi in zip(split[:-1], split[1:], strict=True))
 
     edges = seg_nodes[seg_nodes[:, 0] != seg_nodes[:, 1]]
     edges = _unique_pairs(np.sort(edges, axis=1))
@@ -486,7 +508,6 @@ def build_route_graph(
     ok = _clear_of(nodes[edges[:, 0]], nodes[edges[:, 1]], keepouts)
     edges = edges[ok]
 
-    threat_xy = np.array([[t.x, t.y] for t in scenario.threats]).reshape(-1, 2)
     threat_power = np.array([t.power for t in scenario.threats])
     weights = (scenario.weights.exposure, scenario.weights.length)
     cost = edge_costs(nodes[edges[:, 0]], nodes[edges[:, 1]], threat_xy, threat_power, weights, exposure)
