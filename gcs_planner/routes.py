@@ -314,12 +314,13 @@ def _unique_rows(a: np.ndarray, return_inverse: bool = False):
     return rows, inverse
 
 
-def _unique_pairs(a: np.ndarray) -> np.ndarray:
-    """:func:`_unique_rows` of non-negative integer pairs, sorted by one key per pair."""
-    if len(a) == 0:
-        return a.reshape(0, 2)
-    m = int(a[:, 1].max()) + 1
-    key = a[:, 0].astype(np.int64) * m + a[:, 1]
+def _unique_pairs(first: np.ndarray, second: np.ndarray) -> np.ndarray:
+    """:func:`_unique_rows` of the non-negative integer pairs ``(first[i], second[i])``, sorted
+    by one key per pair."""
+    if len(first) == 0:
+        return np.zeros((0, 2), np.int64)
+    m = int(second.max()) + 1
+    key = first.astype(np.int64) * m + second
     key.sort()
     key = key[np.concatenate(([True], key[1:] != key[:-1]))]
     return np.column_stack(np.divmod(key, m))
@@ -343,7 +344,7 @@ def voronoi_segments(sites: np.ndarray, reach: float) -> tuple[np.ndarray, np.nd
     n = len(sites)
     if n < 2:
         return np.zeros((0, 2, 2)), np.zeros((0, 2), int)
-    mean = sites.mean(axis=0)
+    mean = sites.sum(axis=0) / n  # sites.mean(axis=0), the same sum, without np.mean's overhead
     centred = sites - mean
     if n < 3 or _nearly_flat(centred):
         axis = np.linalg.svd(centred, full_matrices=False)[2][0]
@@ -356,17 +357,16 @@ def voronoi_segments(sites: np.ndarray, reach: float) -> tuple[np.ndarray, np.nd
         vor = Voronoi(sites)
     except QhullError:  # pragma: no cover - duplicates are removed and flat sets handled above
         return np.zeros((0, 2, 2)), np.zeros((0, 2), int)
-    rp = np.asarray(vor.ridge_points)
-    rv = np.asarray(vor.ridge_vertices)
-    segs = np.empty((len(rv), 2, 2))
-    finite = (rv >= 0).all(axis=1)
-    segs[finite] = vor.vertices[rv[finite]]
-    inf = ~finite
-    if inf.any():
+    rp = vor.ridge_points
+    # in the plane, a ridge has two vertices (-1: the one at infinity); a list of pairs
+    rv = np.fromiter(chain.from_iterable(vor.ridge_vertices), np.intp, 2 * len(rp)).reshape(-1, 2)
+    segs = vor.vertices[rv]  # (an unbounded ridge's -1 takes the last vertex: replaced below)
+    inf = (rv.min(axis=1) < 0).nonzero()[0]
+    if len(inf):
         p0, p1 = rp[inf, 0], rp[inf, 1]
         start = vor.vertices[rv[inf].max(axis=1)]
         tangent = sites[p1] - sites[p0]
-        normal = np.column_stack([-tangent[:, 1], tangent[:, 0]])
+        normal = tangent[:, ::-1] * (-1.0, 1.0)  # (-ty, tx)
         normal /= planar_norm(normal)[:, None]
         midpoint = (sites[p0] + sites[p1]) / 2
         side = np.sign(((midpoint - mean) * normal).sum(axis=1))
@@ -408,10 +408,14 @@ def _clip_segments(seg: np.ndarray, box: tuple[float, float, float, float]) -> t
     # the four sides at once: p * t <= q keeps a point a + t d on the inner side of each
     p = np.concatenate([-d, d], axis=1)
     q = np.concatenate([a - (x0, y0), (x1, y1) - a], axis=1)
-    r = np.divide(q, p, out=np.zeros_like(q), where=p != 0)  # (where p == 0, r is not used)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = q / p  # (where p == 0, r is not used)
     lo = np.where(p < 0, r, 0.0).max(axis=1)  # entering, leaving
     hi = np.where(p > 0, r, 1.0).min(axis=1)
-    keep = ~((p == 0) & (q < 0)).any(axis=1) & (lo < hi)
+    keep = lo < hi
+    parallel = p == 0
+    if np.count_nonzero(parallel):  # (rare: a ridge parallel to a side) outside it: dropped
+        keep &= ~(parallel & (q < 0)).any(axis=1)
     out = np.empty_like(seg)
     out[:, 0] = a + lo[:, None] * d
     out[:, 1] = a + hi[:, None] * d
@@ -463,7 +467,10 @@ def build_route_graph(
     ``radius + clearance_m`` to a keep-out disc are dropped.
     """
     inner = _inset_area(scenario.area_m, clearance_m)
-    threat_xy = np.array([[t.x, t.y] for t in scenario.threats], dtype=float).reshape(-1, 2)
+    threats = np.array(
+        [(t.x, t.y, t.power, t.radius_m) for t in scenario.threats], dtype=float
+    ).reshape(-1, 4)
+    threat_xy, threat_power = threats[:, :2], threats[:, 2]
     sites = _unique_sites(threat_xy)
     xmin, ymin, xmax, ymax = scenario.area_m
     reach = 4.0 * float(np.hypot(xmax - xmin, ymax - ymin)) + 1.0
@@ -488,29 +495,31 @@ def build_route_graph(
         boundary_sites = np.zeros(len(boundary), int)
     segments = np.concatenate([ridges, boundary])
 
-    nodes, inverse = _unique_rows(np.round(segments.reshape(-1, 2), 6), return_inverse=True)
+    nodes, inverse = _unique_rows(segments.reshape(-1, 2).round(6), return_inverse=True)
     seg_nodes = inverse.reshape(-1, 2)
-    # the corners of each site's cell: the ends of the segments on its boundary
-    owner = np.concatenate([ridge_sites[:, 0], ridge_sites[:, 1], boundary_sites])
-    ends_of = np.concatenate([seg_nodes[: len(ridges)], seg_nodes[: len(ridges)], seg_nodes[len(ridges):]])
+    # the corners of each site's cell: the ends of the segments on its boundary (a ridge
+    # bounds the cells of both its sites: its ends are listed once for each)
+    owner = np.concatenate((ridge_sites.T, boundary_sites), axis=None)  # (flattened, in order)
+    ends_of = np.concatenate([seg_nodes[: len(ridges)], seg_nodes])
     n_cells = max(len(sites), 1)
-    pairs = _unique_pairs(np.column_stack([owner.repeat(2), ends_of.ravel()]))
+    pairs = _unique_pairs(owner.repeat(2), ends_of.ravel())
     split = pairs[:, 0].searchsorted(np.arange(n_cells + 1)).tolist()
     corner = pairs[:, 1]
     cell_nodes = tuple(corner[lo:hi] for lo, hi in zip(split[:-1], split[1:], strict=True))
 
-    edges = seg_nodes[seg_nodes[:, 0] != seg_nodes[:, 1]]
-    edges = _unique_pairs(np.sort(edges, axis=1))
+    u, v = seg_nodes[seg_nodes[:, 0] != seg_nodes[:, 1]].T
+    edges = _unique_pairs(np.minimum(u, v), np.maximum(u, v))
     all_segments = edges
-    keepouts = np.array(
-        [[t.x, t.y, t.radius_m + clearance_m] for t in scenario.threats if t.radius_m > 0]
-    ).reshape(-1, 3)
-    ok = _clear_of(nodes[edges[:, 0]], nodes[edges[:, 1]], keepouts)
-    edges = edges[ok]
+    keepouts = threats[threats[:, 3] > 0][:, (0, 1, 3)]
+    keepouts[:, 2] += clearance_m
+    edge_ends = nodes[edges]
+    a, b = edge_ends[:, 0], edge_ends[:, 1]
+    ok = _clear_of(a, b, keepouts)
+    if np.count_nonzero(ok) < len(ok):
+        edges, a, b = edges[ok], a[ok], b[ok]
 
-    threat_power = np.array([t.power for t in scenario.threats])
     weights = (scenario.weights.exposure, scenario.weights.length)
-    cost = edge_costs(nodes[edges[:, 0]], nodes[edges[:, 1]], threat_xy, threat_power, weights, exposure)
+    cost = edge_costs(a, b, threat_xy, threat_power, weights, exposure)
     graph = RouteGraph(
         nodes=nodes,
         edges=edges,
