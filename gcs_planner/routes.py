@@ -362,22 +362,32 @@ def voronoi_segments(sites: np.ndarray, reach: float) -> tuple[np.ndarray, np.nd
     rv = np.fromiter(chain.from_iterable(vor.ridge_vertices), np.intp, 2 * len(rp)).reshape(-1, 2)
     segs = vor.vertices[rv]  # (an unbounded ridge's -1 takes the last vertex: replaced below)
     inf = (rv.min(axis=1) < 0).nonzero()[0]
-    if len(inf):
-        p0, p1 = rp[inf, 0], rp[inf, 1]
-        start = vor.vertices[rv[inf].max(axis=1)]
-        tangent = sites[p1] - sites[p0]
-        normal = tangent[:, ::-1] * (-1.0, 1.0)  # (-ty, tx)
-        normal /= planar_norm(normal)[:, None]
-        midpoint = (sites[p0] + sites[p1]) / 2
-        side = np.sign(((midpoint - mean) * normal).sum(axis=1))
-        side[side == 0] = 1.0
-        direction = side[:, None] * normal
-        # the ray leaves its finite vertex, which can lie far outside the area (nearly
-        # collinear sites): it reaches ``reach`` beyond the point where it passes the sites
-        ahead = np.maximum(((midpoint - start) * direction).sum(axis=1), 0.0)
-        segs[inf, 0] = start
-        segs[inf, 1] = start + direction * (ahead + reach)[:, None]
+    if len(inf):  # the few rays (one per edge of the sites' hull), in plain floats
+        segs[inf] = _rays(sites.tolist(), mean.tolist(), vor.vertices[rv[inf].max(axis=1)].tolist(),
+                          rp[inf].tolist(), reach)
     return segs, rp
+
+
+def _rays(
+    sites: list[list[float]], mean: list[float], starts: list[list[float]], pairs: list[list[int]],
+    reach: float,
+) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+    """The unbounded ridges as segments: from its finite vertex ``starts[i]``, each runs along
+    the normal of its two sites ``pairs[i]`` away from their ``mean``, to ``reach`` beyond the
+    point where it passes the sites' midpoint (its vertex can lie far outside the area:
+    nearly collinear sites)."""
+    out = []
+    for (sx, sy), (i, j) in zip(starts, pairs, strict=True):
+        (ax, ay), (bx, by) = sites[i], sites[j]
+        nx, ny = -(by - ay), bx - ax  # the normal of the tangent a -> b
+        norm = math.sqrt(nx * nx + ny * ny)
+        nx, ny = nx / norm, ny / norm
+        mx, my = (ax + bx) / 2, (ay + by) / 2
+        if (mx - mean[0]) * nx + (my - mean[1]) * ny < 0:  # outwards (either way, level with the mean)
+            nx, ny = -nx, -ny
+        length = max((mx - sx) * nx + (my - sy) * ny, 0.0) + reach
+        out.append(((sx, sy), (sx + nx * length, sy + ny * length)))
+    return out
 
 
 def _nearly_flat(centred: np.ndarray) -> bool:
