@@ -373,3 +373,50 @@ def test_route_costs_are_each_routes_own_sum_of_leg_costs() -> None:
     routes = [r.waypoints for v in sc.vehicles for r in k_best_routes(g, v, sc.targets[0], 3)]
     routes.append(np.array([[1000.0, 1000.0], [25000.0, 3000.0]]))  # a single leg
     assert g.route_costs(routes) == [float(g.cost(w[:-1], w[1:]).sum()) for w in routes]
+
+
+def test_clipping_to_the_box_is_shapelys_intersection() -> None:
+    """Liang-Barsky clipping: each segment's part inside the box, ends on the box snapped to
+    it; a segment outside (those parallel to a side included) or touching it at one point is
+    dropped."""
+    import shapely
+
+    from gcs_planner.routes import _clip_segments
+
+    box = (1000.0, 2000.0, 9000.0, 7000.0)
+    rng = np.random.default_rng(5)
+    seg = rng.uniform(-2000.0, 12000.0, (300, 2, 2))
+    seg[:20, 1, 0] = seg[:20, 0, 0]  # vertical ones
+    seg[20:40, 1, 1] = seg[20:40, 0, 1]  # horizontal ones
+    seg[40:45, :, 0] = 500.0  # vertical, left of the box
+    seg[45:50, :, 1] = 7500.0  # horizontal, above it
+    seg[50] = [[1000.0, 0.0], [1000.0, 9000.0]]  # along its left side
+    seg[51] = [[0.0, 3000.0], [2000.0, 1000.0]]  # through its corner only
+    clipped, kept = _clip_segments(seg, box)
+    area = shapely.box(*box)
+    for s, k in zip(seg, kept, strict=True):
+        part = shapely.LineString(s).intersection(area)
+        assert bool(k) == (part.length > 1e-6), s
+    assert np.count_nonzero(~kept[40:50]) == 10 and not kept[51] and kept[50]
+    assert kept[:40].any() and not kept.all()
+    for c, s in zip(clipped, seg[kept], strict=True):
+        part = shapely.LineString(s).intersection(area)
+        assert np.isclose(shapely.LineString(c).length, part.length, rtol=1e-9, atol=1e-6)
+        assert shapely.LineString(c).distance(shapely.LineString(s)) < 1e-6
+    x, y = clipped[..., 0], clipped[..., 1]
+    assert ((x >= box[0]) & (x <= box[2]) & (y >= box[1]) & (y <= box[3])).all()
+    near = np.isclose(x, box[0], rtol=0, atol=1e-5)  # an end on the box lies exactly on it
+    assert near.any() and (x[near] == box[0]).all()
+
+
+def test_the_boundary_is_cut_at_its_points_once_round() -> None:
+    from gcs_planner.routes import _boundary_segments
+
+    box = (0.0, 0.0, 4.0, 3.0)
+    points = np.array([[2.0, 0.0], [4.0, 1.0], [1.0, 3.0], [0.0, 2.0], [2.0, 0.0], [4.0, 3.0], [0.0, 0.5]])
+    seg = _boundary_segments(points, box)
+    expect = [(0, 0), (2, 0), (4, 0), (4, 1), (4, 3), (1, 3), (0, 3), (0, 2), (0, 0.5)]  # anticlockwise
+    assert seg.shape == (len(expect), 2, 2) and seg.dtype == float
+    assert np.array_equal(seg[:, 0], np.array(expect, float))
+    assert np.array_equal(seg[:, 1], np.roll(seg[:, 0], -1, axis=0))  # a closed loop
+    assert np.array_equal(_boundary_segments(np.zeros((0, 2)), box)[:, 0], [[0, 0], [4, 0], [4, 3], [0, 3]])
