@@ -244,8 +244,15 @@ def exposure_cost(
     ``integrated``: ``sum_k ∫ p_k / d_k(s)^4 ds`` over the segment, midpoint rule.
     The sum over every threat is dense (exact), in blocks that bound its memory.
     """
-    a = np.atleast_2d(a) / KM
-    b = np.atleast_2d(b) / KM
+    return _exposure(*np.atleast_2d(a, b), threat_xy, threat_power, model)
+
+
+def _exposure(
+    a: np.ndarray, b: np.ndarray, threat_xy: np.ndarray, threat_power: np.ndarray, model: ExposureModel
+) -> np.ndarray:
+    """:func:`exposure_cost` of segments given as ``(E, 2)`` arrays."""
+    a = a / KM
+    b = b / KM
     if len(threat_xy) == 0 or len(a) == 0:
         return np.zeros(len(a))
     p = np.asarray(threat_xy, dtype=float) / KM
@@ -287,7 +294,7 @@ def edge_costs(
     """Eq. 2 for segments ``a[i] -> b[i]``: ``lambda_1 * exposure + lambda_2 * length`` (km)."""
     a, b = np.atleast_2d(a, b)
     length = planar_norm(b - a) / KM
-    return weights[0] * exposure_cost(a, b, threat_xy, threat_power, model) + weights[1] * length
+    return weights[0] * _exposure(a, b, threat_xy, threat_power, model) + weights[1] * length
 
 
 # ---------------------------------------------------------------------- voronoi
@@ -486,11 +493,13 @@ def build_route_graph(
     reach = 4.0 * float(np.hypot(xmax - xmin, ymax - ymin)) + 1.0
     raw, ridge_sites = voronoi_segments(sites, reach)
     ridges, kept = _clip_segments(raw, inner)
+    ridge_sites = ridge_sites[kept]
     long_enough = planar_norm(ridges[:, 1] - ridges[:, 0]) > 0
-    ridges, ridge_sites = ridges[long_enough], ridge_sites[kept][long_enough]
+    if np.count_nonzero(long_enough) < len(long_enough):
+        ridges, ridge_sites = ridges[long_enough], ridge_sites[long_enough]
     x0, y0, x1, y1 = inner
     ends = ridges.reshape(-1, 2)
-    on_box = (ends[:, 0] == x0) | (ends[:, 0] == x1) | (ends[:, 1] == y0) | (ends[:, 1] == y1)
+    on_box = ((ends == (x0, y0)) | (ends == (x1, y1))).any(axis=1)
     boundary = _boundary_segments(ends[on_box], inner)
     trees: list[cKDTree] = []  # the sites' k-d tree, if a query is large enough to build it
 
