@@ -421,10 +421,11 @@ def voronoi_ridges(sites: np.ndarray, reach: float) -> list[shapely.LineString]:
 def _clip_segments(seg: np.ndarray, box: tuple[float, float, float, float]) -> tuple[np.ndarray, np.ndarray]:
     """Liang-Barsky clipping of segments ``(S, 2, 2)`` to a box; returns the clipped and which remain."""
     x0, y0, x1, y1 = box
+    low, high = np.array((x0, y0)), np.array((x1, y1))  # (a tuple is converted at every use)
     a, d = seg[:, 0], seg[:, 1] - seg[:, 0]
     # the four sides at once: p * t <= q keeps a point a + t d on the inner side of each
     p = np.concatenate([-d, d], axis=1)
-    q = np.concatenate([a - (x0, y0), (x1, y1) - a], axis=1)
+    q = np.concatenate([a - low, high - a], axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
         r = q / p  # (where p == 0, r is not used)
     lo = np.where(p < 0, r, 0.0).max(axis=1)  # entering, leaving
@@ -436,7 +437,6 @@ def _clip_segments(seg: np.ndarray, box: tuple[float, float, float, float]) -> t
     out = np.empty_like(seg)
     out[:, 0] = a + lo[:, None] * d
     out[:, 1] = a + hi[:, None] * d
-    low, high = (x0, y0), (x1, y1)
     np.minimum(np.maximum(out, low, out=out), high, out=out)  # np.clip's, without its overhead
     # snap to the box what clipping put on it (within it now: no abs needed for the distance)
     tol = 1e-9 * max(abs(x1 - x0), abs(y1 - y0), 1.0)
@@ -499,7 +499,7 @@ def build_route_graph(
         ridges, ridge_sites = ridges[long_enough], ridge_sites[long_enough]
     x0, y0, x1, y1 = inner
     ends = ridges.reshape(-1, 2)
-    on_box = ((ends == (x0, y0)) | (ends == (x1, y1))).any(axis=1)
+    on_box = (ends[:, 0] == x0) | (ends[:, 0] == x1) | (ends[:, 1] == y0) | (ends[:, 1] == y1)
     boundary = _boundary_segments(ends[on_box], inner)
     trees: list[cKDTree] = []  # the sites' k-d tree, if a query is large enough to build it
 
