@@ -369,7 +369,7 @@ def voronoi_segments(sites: np.ndarray, reach: float) -> tuple[np.ndarray, np.nd
     rv = np.fromiter(chain.from_iterable(vor.ridge_vertices), np.intp, 2 * len(rp)).reshape(-1, 2)
     segs = vor.vertices[rv]  # (an unbounded ridge's -1 takes the last vertex: replaced below)
     inf = (rv.min(axis=1) < 0).nonzero()[0]
-    if len(inf):  # the few rays (one per edge of the sites' hull), in plain floats
+    if len(inf):  # the rays: one per edge of the sites' convex hull
         segs[inf] = _rays(sites.tolist(), mean.tolist(), vor.vertices[rv[inf].max(axis=1)].tolist(),
                           rp[inf].tolist(), reach)
     return segs, rp
@@ -379,9 +379,10 @@ def _rays(
     sites: list[list[float]], mean: list[float], starts: list[list[float]], pairs: list[list[int]],
     reach: float,
 ) -> list[tuple[tuple[float, float], tuple[float, float]]]:
-    """The unbounded ridges as segments: from its finite vertex ``starts[i]``, each runs along
-    the normal of its two sites ``pairs[i]`` away from their ``mean``, to ``reach`` beyond the
-    point where it passes the sites' midpoint (its vertex can lie far outside the area:
+    """The unbounded ridges as segments (:func:`voronoi_segments`'s, in plain floats: a
+    diagram has a handful). Each leaves its finite vertex ``starts[i]`` along the normal of its
+    two sites ``pairs[i]``, away from the sites' ``mean``, and reaches ``reach`` beyond the
+    point where it passes the two sites' midpoint (its vertex can lie far outside the area:
     nearly collinear sites)."""
     out = []
     for (sx, sy), (i, j) in zip(starts, pairs, strict=True):
@@ -390,7 +391,7 @@ def _rays(
         norm = math.sqrt(nx * nx + ny * ny)
         nx, ny = nx / norm, ny / norm
         mx, my = (ax + bx) / 2, (ay + by) / 2
-        if (mx - mean[0]) * nx + (my - mean[1]) * ny < 0:  # outwards (either way, level with the mean)
+        if (mx - mean[0]) * nx + (my - mean[1]) * ny < 0:  # outwards (level with the mean: as is)
             nx, ny = -nx, -ny
         length = max((mx - sx) * nx + (my - sy) * ny, 0.0) + reach
         out.append(((sx, sy), (sx + nx * length, sy + ny * length)))
