@@ -330,7 +330,9 @@ def _unique_pairs(first: np.ndarray, second: np.ndarray) -> np.ndarray:
     key = first.astype(np.int64) * m + second
     key.sort()
     key = key[np.concatenate(([True], key[1:] != key[:-1]))]
-    return np.column_stack(np.divmod(key, m))
+    pairs = np.empty((len(key), 2), np.int64)
+    np.divmod(key, m, out=(pairs[:, 0], pairs[:, 1]))
+    return pairs
 
 
 def _unique_sites(threat_xy: np.ndarray) -> np.ndarray:
