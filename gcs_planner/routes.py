@@ -275,8 +275,11 @@ def _inverse_fourth_sums(q: np.ndarray, p: np.ndarray, power: np.ndarray) -> np.
     px, py = p[:, 0], p[:, 1]
     for i in range(0, len(q), step):
         qq = q[i : i + step]
-        d2 = (qq[:, 0, None] - px) ** 2
-        d2 += (qq[:, 1, None] - py) ** 2
+        d2 = qq[:, 0, None] - px
+        d2 *= d2  # (squares in place: no temporaries)
+        dy = qq[:, 1, None] - py
+        dy *= dy
+        d2 += dy
         np.maximum(d2, floor2, out=d2)
         d2 *= d2
         out[i : i + step] = (power / d2).sum(axis=1)
