@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from gcs_planner.errors import ElongationError
@@ -475,19 +475,24 @@ def test_elongate_raises_when_nothing_fits():
 
 @settings(max_examples=60, deadline=None)
 @given(st.floats(0.0, math.pi), st.floats(10.0, 2000.0))
+@example(0.0, 987.9354307710064)
 def test_a_corners_scalar_root_is_the_brentq_root(beta, radius):
     """Each corner's length-matched d, found in scalar maths from the table's narrow bracket
     (or the whole one), is brentq's root on the whole bracket (``_root_d``) to 1e-9 R, and
-    its footprint the vectorised transition's."""
+    its footprint the vectorised transition's (to rounding)."""
     from gcs_planner.smoothing.corners import _corners, _root_d, _transition, _transition1
 
     u = np.array([[1.0, 0.0], [math.cos(beta), math.sin(beta)]])
     c = _corners(u, radius)
     assert c.d_root[0] == pytest.approx(_root_d(float(c.beta[0]), radius), abs=1e-9 * radius)
     foot, excess, phi = _transition(c.beta, radius, c.d_root)
+    # near a straight corner the outer arcs' reach is the root of a difference of squares
+    # that vanishes: scalar and vectorised rounding of 4 R^2 then differ by up to sqrt(8 eps) R
+    # (hypothesis found beta = 0, R = 987.9354307710064: 6e-14 against 2.2e-5 m)
+    tol = 1e-7 * radius
     assert _transition1(float(c.beta[0]), radius, float(c.d_root[0])) == pytest.approx(
-        (foot[0], excess[0], phi[0]), abs=1e-9 * radius)
-    assert c.foot_root[0] == pytest.approx(foot[0], abs=1e-9 * radius)
+        (foot[0], excess[0], phi[0]), abs=tol)
+    assert c.foot_root[0] == pytest.approx(foot[0], abs=tol)
 
 
 @SETTINGS
