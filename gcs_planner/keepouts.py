@@ -34,7 +34,7 @@ from .fence import (
     plan_violations,
     rally_items,
 )
-from .link import Link, LinkError, ParamRead, ParamSet, Run, shared_loop
+from .link import Link, LinkError, ParamRead, ParamSet, Run, WaitFor, shared_loop
 from .mission import MISSION_TYPE_FENCE, MISSION_TYPE_RALLY, Autopilot, MissionItem
 from .plan import Plan
 from .upload import Progress, Task, UploadOptions, verified_upload_task
@@ -165,6 +165,8 @@ def upload_keepouts_task(
         if fence and enable and position_breach is not None and known:
             why = position_breach(pos[0].lat / 1e7, pos[0].lon / 1e7)
             if why:
+                why = yield from _lasting_breach(link, position_breach, why, say("fence"))
+            if why:
                 raise LinkError(vid, f"fence not uploaded: {why}")
         if fence:
             yield from verified_upload_task(link, fence, options=opts, progress=say("fence"),
@@ -190,6 +192,30 @@ def upload_keepouts_task(
         progress(vid, "failed", 0, 1)
     rep.seconds = link.loop.now() - t0
     return rep
+
+
+#: How long a breach by the reported position must last before a vehicle's fence is refused
+#: (loop seconds): a freshly booted ArduPlane SITL reported, once in CI and with a 3D fix, a
+#: position 3269 km off for a moment.
+BREACH_SETTLE_S = 3.0
+
+
+def _lasting_breach(link: Link, breach: Callable[[float, float], str | None], why: str,
+                    progress: Callable[[str, int, int], None] | None) -> Task:
+    """Wait up to :data:`BREACH_SETTLE_S` for a later position that does not breach; returns
+    ``None`` when one came, else why the last one does."""
+    if progress:
+        progress("waits for a position inside", 0, 1)
+    seen = [link.latest("GLOBAL_POSITION_INT")[1], why]  # the last position judged: when, why
+
+    def inside() -> bool:
+        pos = link.latest("GLOBAL_POSITION_INT")
+        if pos[1] > seen[0]:  # a new position: judge it
+            seen[0], seen[1] = pos[1], breach(pos[0].lat / 1e7, pos[0].lon / 1e7)
+        return seen[1] is None
+
+    came = yield WaitFor(inside, BREACH_SETTLE_S)
+    return None if came else seen[1]
 
 
 def upload_fleet_keepouts(

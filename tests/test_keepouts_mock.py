@@ -124,6 +124,37 @@ def test_a_vehicle_whose_plan_would_touch_the_fence_gets_none_and_is_named(plan,
 
 
 @pytest.mark.timeout(60)
+def test_a_position_outside_the_fence_for_a_moment_does_not_refuse_it(plan, scenario):
+    """A freshly booted autopilot may report a position far off for a moment (ArduPlane SITL
+    did, once, in CI): the fence waits for a later position inside and is uploaded. Vehicle 3
+    reports one 100 m outside until the upload says it waits; then it is back inside."""
+    fence = geofence(plan)
+    autopilot = None
+    with Fleet(scenario=scenario, base_port=free_base_port(), speedup=20) as fleet:
+        autopilot = fleet.autopilots[3]
+        east = autopilot.state.east
+        with fleet.lock:
+            autopilot.state.east = fence.inclusion[0, 0] - 100.0
+        waited = []
+
+        def back_inside(vid, phase, done, total):
+            if vid == 3 and phase == "fence waits for a position inside":
+                waited.append(phase)
+                with fleet.lock:  # (in the loop's thread: the next position the mock sends is inside)
+                    autopilot.state.east = east
+
+        links = open_links([f"udpout:127.0.0.1:{fleet.port(k)}" for k in (1, 2, 3, 4)])
+        try:
+            keep = upload_fleet_keepouts(plan, {lk.vehicle_id: lk for lk in links}, fence, progress=back_inside)
+        finally:
+            for lk in links:
+                lk.close()
+        by_id = {k.vehicle_id: k for k in keep}
+        assert waited and by_id[3].error is None and by_id[3].fence_verified and by_id[3].enabled
+        assert autopilot.params["FENCE_ENABLE"][0] == 1.0 and len(autopilot.server.fence) == len(fence_items(plan, fence))
+
+
+@pytest.mark.timeout(60)
 def test_a_vehicle_outside_its_fence_gets_none_and_is_named(plan, scenario):
     fence = geofence(plan)
     with Fleet(scenario=scenario, base_port=free_base_port(), speedup=20) as fleet:
