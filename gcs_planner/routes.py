@@ -507,15 +507,8 @@ def build_route_graph(
     ends = ridges.reshape(-1, 2)
     on_box = (ends[:, 0] == x0) | (ends[:, 0] == x1) | (ends[:, 1] == y0) | (ends[:, 1] == y1)
     boundary = _boundary_segments(ends[on_box], inner)
-    trees: list[cKDTree] = []  # the sites' k-d tree, if a query is large enough to build it
-
-    def site_tree() -> cKDTree:
-        if not trees:
-            trees.append(cKDTree(sites))
-        return trees[0]
-
     if len(sites):  # each boundary piece lies in the cell of the site nearest its midpoint
-        boundary_sites = _nearest_sites(sites, 0.5 * (boundary[:, 0] + boundary[:, 1]), site_tree)
+        boundary_sites = _nearest_sites(sites, 0.5 * (boundary[:, 0] + boundary[:, 1]), lambda: cKDTree(sites))
     else:
         boundary_sites = np.zeros(len(boundary), int)
     segments = np.concatenate([ridges, boundary])
@@ -561,8 +554,6 @@ def build_route_graph(
         cell_nodes=cell_nodes,
         all_segments=all_segments,
     )
-    if trees:
-        graph.__dict__["_site_tree"] = trees[0]  # its cached tree: the one built here
     return graph
 
 

@@ -168,22 +168,18 @@ class _Fleet:
         """Eq. 6 at ``into`` metres along fleet segments ``seg`` (``(..., 2)``)."""
         return segment_points(self.starts[seg], self.headings[seg], self.curvatures[seg], into)
 
-    def time_step(self, chord_error_m: float) -> float:
-        """:func:`time_step` of these trajectories."""
-        k_max = np.maximum.reduceat(np.abs(self.curvatures) * (self.lengths > 0), self.offsets)
-        dt = MAX_STEP_S
-        for k, v in zip(k_max.tolist(), self.speed.tolist(), strict=True):
-            if k > 0 and v > 0:  # (a straight path sets no step)
-                dt = min(dt, math.sqrt(8.0 * (1.0 / k) * chord_error_m) / v)
-        return dt
-
 
 def time_step(trajectories: Sequence[Trajectory], chord_error_m: float = CHORD_ERROR_M) -> float:
     """The check's time step: a chord of the tightest arc flown in it strays ≤ ``chord_error_m``.
 
     An arc of radius ρ flown at v for dt has the sagitta ``(v dt)^2 / 8ρ``.
     """
-    return _Fleet.of(trajectories).time_step(chord_error_m) if trajectories else MAX_STEP_S
+    dt = MAX_STEP_S
+    for tr in trajectories:
+        rho = tr.path.min_turn_radius_m
+        if math.isfinite(rho) and tr.speed_mps > 0:
+            dt = min(dt, math.sqrt(8.0 * rho * chord_error_m) / tr.speed_mps)
+    return dt
 
 
 def positions(trajectories: Sequence[Trajectory], times_s: np.ndarray) -> np.ndarray:
@@ -294,7 +290,7 @@ def closest_approaches(trajectories: Sequence[Trajectory], dt: float | None = No
     if n < 2:
         return ClosestApproaches(pairs, np.zeros(0), np.zeros(0), np.zeros((0, 2)), np.zeros(0, bool))
     fleet = _Fleet.of(trajectories)
-    dt = fleet.time_step(CHORD_ERROR_M) if dt is None else dt
+    dt = time_step(trajectories) if dt is None else dt
     m = BLOCK_STEPS
     arrival, speed = fleet.arrival, fleet.speed
     end = float(arrival.max())
@@ -405,10 +401,8 @@ def hold_circles(trajectories: Sequence[Trajectory], turn_radii_m: Sequence[floa
     """Each vehicle's hold loiter before the synchronised start, as its mission flies it
     (:func:`.hold.hold_centre`): centres ``(n, 2)`` and radii ``(n,)``."""
     radii = [hold_radius(r) for r in turn_radii_m]
-    # the heading at the start: of the segment Path.locate finds at s = 0 (Path.heading_at(0))
-    first = [tr.path.arc_lengths[1:-1].searchsorted(0.0, side="right") for tr in trajectories]
-    centres = [hold_centre(tr.path.starts[0], float(tr.path.headings[i]), r)
-               for tr, i, r in zip(trajectories, first, radii, strict=True)]
+    centres = [hold_centre(tr.path.starts[0], float(tr.path.heading_at(0.0)), r)
+               for tr, r in zip(trajectories, radii, strict=True)]
     return np.array(centres, dtype=float).reshape(-1, 2), np.array(radii, dtype=float)
 
 
@@ -716,10 +710,7 @@ def fanned_path(original: Path, waypoints: np.ndarray, fanned: np.ndarray, radiu
             if abs(head - head_route) <= 1e-6 * max(head_route, radius_m):
                 rest = fanned[k:].tolist()  # the head's last point, the fix, the target
                 tail = smooth(np.array([pivot, *rest]), radius_m)
-                (bx, by), (fx, fy), (gx, gy) = rest
-                legs = (math.sqrt((fx - bx) * (fx - bx) + (fy - by) * (fy - by))
-                        + math.sqrt((gx - fx) * (gx - fx) + (gy - fy) * (gy - fy)))  # (planar_norm's)
-                expect = math.dist(rest[0], pivot) + legs
+                expect = math.dist(rest[0], pivot) + math.dist(rest[0], rest[1]) + math.dist(rest[1], rest[2])
                 (tx, ty), (px, py) = tail.starts[0].tolist(), pivot
                 # (np.allclose's test)
                 if (abs(tx - px) <= 1e-6 + 1e-5 * abs(px) and abs(ty - py) <= 1e-6 + 1e-5 * abs(py)
@@ -794,14 +785,14 @@ def _fan_coalition(
     routes = [vp.route for vp in members]
     courses, owns, fanned = draft.courses, draft.owns, draft.fanned
     base_paths, new_routes, extra = [], [], {}
-    ok, fan_cost = iter(clear), iter(costs if costs is not None else [None] * len(clear))
+    parts = iter(zip(clear, costs if costs is not None else [None] * len(clear), strict=True))
     for vp, route, own, f in zip(members, routes, owns, fanned, strict=True):
-        w, path = (None, None) if f is None else f[:2]
-        cost = None if f is None else next(fan_cost)
-        if f is None or not next(ok):  # this member keeps its own last leg
+        ok, cost = next(parts) if f is not None else (False, None)
+        if not ok:  # this member keeps its own last leg
             base_paths.append(own)
             new_routes.append(route)
             continue
+        w, path = f[:2]
         length = float(planar_norm(w[1:] - w[:-1]).sum())
         cost = route.cost if cost is None else cost
         new_routes.append(replace(route, waypoints=w, length_m=length, cost=cost))
