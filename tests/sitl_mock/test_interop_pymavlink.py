@@ -38,23 +38,32 @@ def mission(fleet, legacy_items: bool) -> mavwp.MAVWPLoader:
 
 def upload(peer, wp: mavwp.MAVWPLoader, timeout: float = 15.0, quiet_s: float = 3.0) -> int:
     """Answer the vehicle's item requests until its final MISSION_ACK; re-send the count if it
-    goes quiet for ``quiet_s`` (its final ACK lost, say)."""
+    goes quiet for ``quiet_s`` (its final ACK lost, say), or if, the last item sent, the ACK
+    that comes is ArduPilot's MAV_MISSION_ERROR for an item that arrived after the upload
+    ended (a duplicated one: the upload's own ACK was lost, and whether it was accepted is
+    unknown)."""
     peer.conn.waypoint_count_send(wp.count())
     deadline = time.monotonic() + timeout
     last = time.monotonic()
+    sent_last = False
     while time.monotonic() < deadline:
         m = peer.expect(["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"], timeout=0.5)
         if m is None:
             if time.monotonic() - last > quiet_s:
                 peer.conn.waypoint_count_send(wp.count())
-                last = time.monotonic()
+                last, sent_last = time.monotonic(), False
             continue
         last = time.monotonic()
         if m.get_type() == "MISSION_ACK":
             if m.type == mavlink.MAV_MISSION_INVALID_SEQUENCE:
                 continue  # ArduPilot's NACK of a duplicated item: the upload goes on
+            if m.type == mavlink.MAV_MISSION_ERROR and sent_last:
+                peer.conn.waypoint_count_send(wp.count())  # start again: the outcome is unknown
+                sent_last = False
+                continue
             return m.type
         peer.mav.send(wp.wp(m.seq))
+        sent_last = m.seq == wp.count() - 1
     raise AssertionError("upload did not finish")
 
 
