@@ -42,9 +42,10 @@ STAGES = ("graph", "search", "assignment", "smoothing", "paths", "separation", "
 #: the scenario's validation pydantic's BaseModel (``import pydantic`` alone defers it), the
 #: plan JSON's geofence pymap3d (latitudes, longitudes) and the MAVLink ids of its items
 #: (pymavlink's common dialect). The smoothing needs no scipy.optimize, the JSON no rich.
-#: It exits as ``gcs-plan`` does (``gc.freeze()`` first: ``cli.run``), so that the difference
-#: is the command's own work.
-IMPORT_FLOOR = ("import click, numpy, pymap3d, scipy.optimize, scipy.spatial, scipy.sparse.csgraph; "
+#: It starts and exits as ``gcs-plan`` does (OpenBLAS on one thread, ``gc.freeze()`` last:
+#: ``cli.run``), so that the difference is the command's own work.
+IMPORT_FLOOR = ("import os; os.environ.setdefault('OPENBLAS_NUM_THREADS', '1'); "
+                "import click, numpy, pymap3d, scipy.optimize, scipy.spatial, scipy.sparse.csgraph; "
                 "from pydantic import BaseModel; from pymavlink.dialects.v20 import common; import gc; gc.freeze()")
 #: (threats, vehicles, targets, vehicles per target)
 THREAT_ROWS = [(22, 4, 2, 2), (100, 4, 2, 2), (400, 4, 2, 2), (1000, 4, 2, 2), (2000, 4, 2, 2), (4000, 4, 2, 2)]

@@ -11,6 +11,7 @@ from __future__ import annotations
 import functools
 import gc
 import json
+import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -104,7 +105,13 @@ def run() -> None:
     exit frees anyway. Everything else of a normal exit stays (atexit handlers, the streams
     flushed, objects freed by their reference counts). Only the process does this: tests call
     :func:`main` in-process.
+
+    OpenBLAS (numpy's and scipy's wheels) is held to one thread unless ``OPENBLAS_NUM_THREADS``
+    says otherwise: the planner's arrays are far too small for threaded BLAS, and the threads
+    it starts on import spin on the other cores, about 0.3 s of CPU in a 0.7 s ``plan``. It is
+    set before anything imports numpy (the commands import it lazily).
     """
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     try:
         main()
     finally:

@@ -4,6 +4,7 @@ contract, the plot and a large piped table; in-process (tests/cli_runs.py) for t
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -98,3 +99,25 @@ def test_large_plan_table_never_cuts_a_number(tmp_path: Path) -> None:
         # the table rounds the exact figure to 0.1, the JSON to 0.001: within 0.05 + 0.001
         for figure in (v["path_length_m"], v["arrival_s"]):
             assert any(abs(c - figure) <= 0.0505 for c in cells), (figure, row)
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="counts the process's threads in /proc (Linux)")
+@pytest.mark.parametrize(("given", "expected"), [(None, "1"), ("2", "2")])
+def test_the_process_holds_openblas_to_one_thread_unless_told(given: str | None, expected: str) -> None:
+    """``cli.run`` sets ``OPENBLAS_NUM_THREADS=1`` before numpy is imported (its threads only
+    spin for a planner's small arrays), and keeps a value the user gave. Unset, a ``plan`` ends
+    with its main thread alone; a plain ``import numpy`` starts one more per core (on a one-core
+    machine none, where the thread count cannot tell)."""
+    script = ("import os, sys\nfrom gcs_planner import cli\nsys.argv = ['gcs-plan', 'plan', '--json']\n"
+              "try:\n    cli.run()\nexcept SystemExit:\n    pass\n"
+              "print(os.environ['OPENBLAS_NUM_THREADS'], len(os.listdir('/proc/self/task')), file=sys.stderr)")
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if given is not None:
+        env["OPENBLAS_NUM_THREADS"] = given
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=ROOT,
+                          env=env, timeout=120)
+    value, threads = proc.stderr.split()[-2:]
+    assert value == expected, proc.stderr
+    assert json.loads(proc.stdout)["scenario"] == "paper-4v2t"
+    if given is None:
+        assert int(threads) == 1, proc.stderr
