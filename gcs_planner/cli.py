@@ -70,12 +70,26 @@ def user_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
 
 
 def check_output_file(path: Path) -> None:
-    """Refuse, before any work is done, an output file that could not be written."""
+    """Refuse, before any work is done, an output file that could not be written: its folder
+    missing or not writable, the path a folder or a file that may not be replaced, or its name
+    longer than the folder's file system allows (otherwise found only when it is opened: after
+    the upload, for a flight log). ``os.path``'s tests, not ``Path``'s: those raise on a name
+    too long to ``stat``."""
     parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
+    if not os.path.isdir(parent):
         raise click.UsageError(f"{path}: folder {parent} does not exist")
-    if path.is_dir():
+    try:
+        name_max = os.pathconf(parent, "PC_NAME_MAX")
+    except (AttributeError, OSError, ValueError):  # no pathconf (Windows), or no limit told
+        name_max = -1
+    if 0 < name_max < len(os.fsencode(path.name)):
+        raise click.UsageError(f"{path}: file name longer than the {name_max} bytes its folder allows")
+    if os.path.isdir(path):
         raise click.UsageError(f"{path}: is a directory")
+    if os.path.exists(path) and not os.access(path, os.W_OK):
+        raise click.UsageError(f"{path}: file is not writable")
+    if not os.path.exists(path) and not os.access(parent, os.W_OK | os.X_OK):
+        raise click.UsageError(f"{path}: folder {parent} is not writable")
 
 
 class _Group(click.Group):

@@ -184,7 +184,7 @@ def export_missions(plan: Plan, out_dir: str | Path, fmt: str,
     """Write one mission file per assigned vehicle into ``out_dir`` (created if missing)."""
     files = mission_files(plan, fmt, autopilot, fence)
     d = Path(out_dir)
-    if d.exists() and not d.is_dir():
+    if os.path.exists(d) and not os.path.isdir(d):  # os.path: Path.exists raises on a name too long
         raise ExportError(f"{d}: exists and is not a directory")
     try:
         d.mkdir(parents=True, exist_ok=True)

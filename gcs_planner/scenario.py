@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -344,7 +345,8 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
     ``"dense-200"`` is looked up among the bundled files in ``missions/``.
     """
     p = DEFAULT_SCENARIO if path is None else Path(path)
-    if not p.exists() and not p.suffix and (BUNDLED_DIR / f"{p.name}.json").exists():
+    # os.path.exists, not Path.exists: that raises on a name too long to stat (ENAMETOOLONG)
+    if not os.path.exists(p) and not p.suffix and os.path.exists(BUNDLED_DIR / f"{p.name}.json"):
         p = BUNDLED_DIR / f"{p.name}.json"
     source = str(p)
     try:
@@ -353,7 +355,9 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
         raise ScenarioError("", "no such scenario file", source) from None
     except IsADirectoryError:
         raise ScenarioError("", "is a directory, not a scenario file", source) from None
-    except (OSError, UnicodeDecodeError) as err:
+    except OSError as err:  # the path is the message's own prefix: strerror alone after it
+        raise ScenarioError("", f"cannot read: {err.strerror or err}", source) from None
+    except UnicodeDecodeError as err:
         raise ScenarioError("", f"cannot read: {err}", source) from None
     if p.suffix.lower() in (".yaml", ".yml"):
         import yaml

@@ -70,3 +70,20 @@ def test_a_refused_tcp_connection_is_a_link_failure_exit_1(command):
         port = s.getsockname()[1]
         out = gcs_plan(command, "--connect", f"tcp:127.0.0.1:{port}")
     one_line(out, 1, "Connection refused")
+
+
+LONG = "n" * 300  # one path component past the 255 bytes of the common file systems
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["plan", "--plot", f"{LONG}.png"], "file name longer than the"),
+    (["plan", "--plot", f"{LONG}/plan.png"], f"folder {LONG} does not exist"),
+    (["export", "--format", "plan", "--out", LONG], "cannot create the directory: File name too long"),
+    (["export", "--format", "plan", "--out", f"{LONG}/missions"], "cannot create the directory"),
+], ids=["plot-name", "plot-folder", "export-folder", "export-parent"])
+def test_a_name_too_long_for_the_file_system_is_one_line_and_exit_2(args, message, tmp_path, monkeypatch):
+    """``Path.exists`` and ``is_dir`` raise on such a name (ENAMETOOLONG) where they would
+    answer False: each output path's check must say what is wrong, not crash."""
+    monkeypatch.chdir(tmp_path)
+    one_line(gcs_plan(*args), 2, message)
+    assert list(tmp_path.iterdir()) == []  # nothing written

@@ -92,6 +92,17 @@ def test_missing_file_is_one_line(tmp_path: Path) -> None:
         load_scenario(tmp_path)
 
 
+@pytest.mark.parametrize("name", ["s" * 300, "s" * 300 + ".json"], ids=["bare", "json"])
+def test_a_name_too_long_to_open_is_one_line(tmp_path: Path, name: str) -> None:
+    """The file system refuses the name (ENAMETOOLONG) already in ``stat``, which
+    ``Path.exists`` raises rather than answers: the bundled-name lookup must not crash on it."""
+    proc = gcs_plan("plan", str(tmp_path / name))
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].endswith(": cannot read: File name too long"), proc.stderr
+    assert proc.stdout == ""
+
+
 def test_bundled_scenarios_load() -> None:
     names = {load_scenario(p).name: load_scenario(p) for p in bundled_scenarios()}
     paper = names["paper-4v2t"]

@@ -19,6 +19,7 @@ from .cli_runs import gcs_plan  # in-process; `python -m gcs_planner` is smoke-t
     (["--log", "flight.jsonl"], "--log needs --fly"),
     (["--fly", "--log", "no/such/folder/flight.jsonl"], "folder no/such/folder does not exist"),
     (["--fly", "--log", "out.png", "--plot", "./out.png"], "--log and --plot are both out.png"),
+    (["--fly", "--log", "f" * 300 + ".jsonl"], "file name longer than the"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args, message):
     out = gcs_plan("upload", "--solver", "exact", *args)
