@@ -47,6 +47,8 @@ STAGES = ("graph", "search", "assignment", "smoothing", "paths", "separation", "
 IMPORT_FLOOR = ("import os; os.environ.setdefault('OPENBLAS_NUM_THREADS', '1'); "
                 "import click, numpy, pymap3d, scipy.optimize, scipy.spatial, scipy.sparse.csgraph; "
                 "from pydantic import BaseModel; from pymavlink.dialects.v20 import common; import gc; gc.freeze()")
+#: Issue 12's bars for the paper scenario: the planner core's median and the whole CLI process's.
+PAPER_CORE_BAR_S, PAPER_CLI_BAR_S = 0.010, 0.8
 #: (threats, vehicles, targets, vehicles per target)
 THREAT_ROWS = [(22, 4, 2, 2), (100, 4, 2, 2), (400, 4, 2, 2), (1000, 4, 2, 2), (2000, 4, 2, 2), (4000, 4, 2, 2)]
 TEAM_ROWS = [(1000, 4, 2, 2), (1000, 8, 4, 2), (1000, 16, 8, 2), (1000, 32, 16, 2), (1000, 64, 16, 4)]
@@ -109,6 +111,7 @@ def bundled(args: argparse.Namespace) -> None:
           "| core CPU (ms) | CLI process (ms) | CLI CPU (ms) | CLI / bare start | CLI less the import floor (ms) "
           "| CLI CPU less the floor's (ms) |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    paper: tuple[float, float] | None = None  # (core, CLI) of the paper scenario, s
     for path in bundled_scenarios():
         sc = load_scenario(path)
         plan_mission(sc, solver=args.solver)  # warm: first-call costs are not planning
@@ -129,6 +132,13 @@ def bundled(args: argparse.Namespace) -> None:
               f"{routes:.1f} | {assign:.1f} | {core * 1e3:.1f} | {statistics.median(cpu) * 1e3:.1f} "
               f"| {cli * 1e3:.0f} | {cli_cpu * 1e3:.0f} | {cli / bare:.1f} | {(cli - floor) * 1e3:.0f} "
               f"| {(cli_cpu - floor_cpu) * 1e3:.0f} |")
+        if sc.name == "paper-4v2t":
+            paper = (core, cli)
+    if paper is not None:
+        core, cli = paper
+        verdict = "met" if core <= PAPER_CORE_BAR_S and cli <= PAPER_CLI_BAR_S else "NOT met"
+        print(f"\npaper-4v2t against issue 12's bars: core {core * 1e3:.1f} ms (bar {PAPER_CORE_BAR_S * 1e3:.0f}), "
+              f"CLI {cli * 1e3:.0f} ms (bar {PAPER_CLI_BAR_S * 1e3:.0f}): {verdict}")
 
 
 def one_row(spec: str, repeats: int, solver: str) -> None:
