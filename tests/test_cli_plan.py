@@ -106,8 +106,8 @@ def test_large_plan_table_never_cuts_a_number(tmp_path: Path) -> None:
 def test_the_process_holds_openblas_to_one_thread_unless_told(given: str | None, expected: str) -> None:
     """``cli.run`` sets ``OPENBLAS_NUM_THREADS=1`` before numpy is imported (its threads only
     spin for a planner's small arrays), and keeps a value the user gave. Unset, a ``plan`` ends
-    with its main thread alone; a plain ``import numpy`` starts one more per core (on a one-core
-    machine none, where the thread count cannot tell)."""
+    with its main thread alone; a plain ``import numpy`` starts a thread for every core beyond
+    the first (on a one-core machine none, where the thread count cannot tell)."""
     script = ("import os, sys\nfrom gcs_planner import cli\nsys.argv = ['gcs-plan', 'plan', '--json']\n"
               "try:\n    cli.run()\nexcept SystemExit:\n    pass\n"
               "print(os.environ['OPENBLAS_NUM_THREADS'], len(os.listdir('/proc/self/task')), file=sys.stderr)")
