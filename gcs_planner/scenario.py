@@ -27,6 +27,9 @@ from .errors import ScenarioError
 #: Default weights of the edge cost, Eq. 2 (lambda_1 exposure, lambda_2 length).
 DEFAULT_WEIGHTS = (1.0, 1.0)
 
+#: A scenario file is read up to this size (a 4000-threat scenario is about 0.5 MB).
+MAX_SCENARIO_BYTES = 64 << 20
+
 BUNDLED_DIR = Path(__file__).resolve().parent / "missions"
 DEFAULT_SCENARIO = BUNDLED_DIR / "paper-4v2t.json"
 
@@ -350,7 +353,11 @@ def load_scenario(path: str | Path | None = None) -> Scenario:
         p = BUNDLED_DIR / f"{p.name}.json"
     source = str(p)
     try:
-        text = p.read_text(encoding="utf-8")
+        with p.open("rb") as f:  # bounded: a device such as /dev/zero never ends
+            raw = f.read(MAX_SCENARIO_BYTES + 1)
+        if len(raw) > MAX_SCENARIO_BYTES:
+            raise ScenarioError("", f"larger than {MAX_SCENARIO_BYTES >> 20} MiB: not a scenario file", source)
+        text = raw.decode("utf-8")
     except FileNotFoundError:
         raise ScenarioError("", "no such scenario file", source) from None
     except IsADirectoryError:

@@ -103,6 +103,13 @@ def test_a_name_too_long_to_open_is_one_line(tmp_path: Path, name: str) -> None:
     assert proc.stdout == ""
 
 
+@pytest.mark.skipif(not Path("/dev/zero").exists(), reason="reads /dev/zero, a file that never ends")
+def test_a_file_that_never_ends_is_refused_at_the_size_bound() -> None:
+    """Read in full, ``/dev/zero`` would fill the memory; the bound refuses it in one line."""
+    with pytest.raises(ScenarioError, match="larger than 64 MiB: not a scenario file"):
+        load_scenario("/dev/zero")
+
+
 def test_bundled_scenarios_load() -> None:
     names = {load_scenario(p).name: load_scenario(p) for p in bundled_scenarios()}
     paper = names["paper-4v2t"]
