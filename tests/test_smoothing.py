@@ -252,10 +252,12 @@ def test_reversal_swing_is_exactly_r():
 
 @settings(max_examples=200, deadline=None)
 @given(st.one_of(st.floats(1e-12, math.pi / 3 - math.sin(math.pi / 3)), st.just(0.007627725588349631)))
+@example(y=0.0009966142505879998)  # its residual stalled while 4-ulp steps walked on (a deeper run found it)
 def test_dogleg_swing_solves_its_equation_to_rounding_in_few_steps(y):
     """The dogleg's swing (``γ - sin γ = y``, Newton's method) to the rounding of
     ``γ - sin γ``, in a handful of steps: where rounding makes the last steps wander
-    (y = 0.00763 did for all 100), the search ends at the first that no longer descends."""
+    (y = 0.00763 did for all 100), the search ends at the first that no longer descends,
+    or whose residual no longer shrinks."""
     from gcs_planner.smoothing import elongation as el
 
     steps = 0

@@ -66,16 +66,23 @@ def _swing(y: float, gamma_max: float) -> float:
     Newton's method: ``γ - sin γ`` is increasing and convex on ``[0, π]``, so from the
     series' guess ``∛(6y)`` (never above the root) the first step lands above it and
     the rest descend to it monotonically, to the last bits: a step that no longer
-    descends is rounding (``γ - sin γ - y`` cancels), and ends the search.
+    descends, or a residual that no longer shrinks, is rounding (``γ - sin γ - y``
+    cancels), and ends the search. (At y = 0.000997 the residual stalled at 1.7e-18 while
+    steps of 4 ulps walked on for a dozen more.)
     """
     if y <= 0.0:
         return 0.0
     g = min(math.cbrt(6.0 * y), gamma_max)
+    before = math.inf  # the last step's residual
     for k in range(100):
         slope = 2.0 * math.sin(0.5 * g) ** 2  # 1 - cos γ, without its cancellation
         if slope <= 0.0:
             break
-        step = (g - math.sin(g) - y) / slope
+        residual = g - math.sin(g) - y
+        if k > 1 and abs(residual) >= before:  # descending since step 1: it should shrink
+            return g
+        before = abs(residual)
+        step = residual / slope
         g_next = min(max(g - step, 0.0), gamma_max)
         if abs(g_next - g) <= 4e-16 * g:
             return g_next
