@@ -335,10 +335,20 @@ class _PairRoutes:
         self._cands[i] = checked
 
     def unreachable(self) -> UnreachableError:
+        """The pair's error, naming the clearance the routes kept (:func:`clearance_m`): a
+        large turn radius insets the area and widens the discs until no route is left."""
         if self.status and all(st == "blocked" for st in self.status.values()):
             why = "no route leaves room to smooth it clear of the keep-out discs"
         else:
             why = "every route is blocked by keep-out discs or leaves the area"
+        clear = self.search.graph.clearance_m
+        if clear > 0:
+            xmin, ymin, xmax, ymax = self.keepouts.area
+            why += (f", kept {clear:.4g} m clear of both (the fleet's largest turn radius, "
+                    "v_max / max_turn_rate_deg_s")
+            if 2.0 * clear > min(xmax - xmin, ymax - ymin):
+                why += f"; a full turn does not fit the {xmax - xmin:g} x {ymax - ymin:g} m area"
+            why += ")"
         return UnreachableError(self.vehicle.id, self.target.id, why)
 
 

@@ -27,6 +27,10 @@ from .errors import ScenarioError
 #: Default weights of the edge cost, Eq. 2 (lambda_1 exposure, lambda_2 length).
 DEFAULT_WEIGHTS = (1.0, 1.0)
 
+#: The area's longest side: local east/north metres of one origin, sampled along every path,
+#: stop meaning a flat plane long before the planner's memory runs out (a 30,000 km area
+#: plans in about 1 GB; 3e16 m asked for petabytes).
+MAX_AREA_M = 2_000_000.0
 #: A scenario file is read up to this size (a 4000-threat scenario is about 0.5 MB).
 MAX_SCENARIO_BYTES = 64 << 20
 
@@ -236,6 +240,9 @@ class _Scenario(_Strict):
         xmin, ymin, xmax, ymax = v
         if not (xmax > xmin and ymax > ymin):
             raise ValueError("must be [xmin, ymin, xmax, ymax] with xmax > xmin and ymax > ymin")
+        if max(xmax - xmin, ymax - ymin) > MAX_AREA_M:
+            raise ValueError(f"spans {max(xmax - xmin, ymax - ymin):g} m, more than the {MAX_AREA_M / 1000:g} km "
+                             "a local east/north plane of the origin is planned on")
         return v
 
 

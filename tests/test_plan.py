@@ -146,9 +146,32 @@ def _walled(second_vehicle_free: bool):
 def test_unreachable_target_names_vehicle_and_target() -> None:
     from gcs_planner.errors import UnreachableError
 
-    with pytest.raises(UnreachableError, match="vehicle 7 cannot reach target 3"):
+    with pytest.raises(UnreachableError, match="vehicle 7 cannot reach target 3: .*, kept 143.2 m clear of both"):
         plan_mission(_walled(False), solver="exact")
     check_plan(plan_mission(_walled(True), solver="exact"))  # with a gap in the wall it plans
+
+
+@pytest.mark.parametrize(("rate", "said"), [
+    (0.5, "kept 5730 m clear of both (the fleet's largest turn radius, v_max / max_turn_rate_deg_s)"),
+    (0.05, "kept 5.73e+04 m clear of both (the fleet's largest turn radius, v_max / max_turn_rate_deg_s; "
+           "a full turn does not fit the 30000 x 30000 m area)"),
+])
+def test_an_unreachable_target_names_the_clearance_its_routes_kept(rate: float, said: str) -> None:
+    """The paper's vehicles turning at 0.5 or 0.05 deg/s (R = 5.7 or 57 km at 50 m/s): routes
+    keep R clear of the discs and the area's edge, which leaves none; the error says so, not
+    only that every route failed. At 10 deg/s the paper plans (``test_bundled_scenarios_plan``)."""
+    import json
+
+    from gcs_planner.errors import UnreachableError
+    from gcs_planner.scenario import DEFAULT_SCENARIO
+
+    doc = json.loads(DEFAULT_SCENARIO.read_text())
+    for v in doc["vehicles"]:
+        v["max_turn_rate_deg_s"] = rate
+    with pytest.raises(UnreachableError) as err:
+        plan_mission(parse_scenario(doc), solver="exact")
+    assert str(err.value).startswith("vehicle 1 cannot reach target 1: ")
+    assert str(err.value).endswith(said)
 
 
 @pytest.mark.parametrize("solver", ["exact", "dpso"])

@@ -20,6 +20,7 @@ BAD = Path(__file__).parent / "bad_scenarios"
 #: each bad file and a fragment its one-line error must contain (the field, or the reason)
 BAD_CASES = {
     "area_inverted.json": "area_m",
+    "area_too_large.json": "area_m: spans 3e+06 m, more than the 2000 km",
     "bad_yaml.yaml": "not valid YAML",
     "duplicate_target_ids.json": "targets[1].id: duplicate id",
     "duplicate_threat_ids.json": "threats[1].id: duplicate id",
