@@ -31,6 +31,14 @@ DEFAULT_WEIGHTS = (1.0, 1.0)
 #: stop meaning a flat plane long before the planner's memory runs out (a 30,000 km area
 #: plans in about 1 GB; 3e16 m asked for petabytes).
 MAX_AREA_M = 2_000_000.0
+#: How near a pole the area may reach (its corners' distance from the origin, as degrees of
+#: latitude, added to the origin's): on the pole a tangent plane's north is undefined, past it
+#: its points fold back onto the other side's longitudes.
+MAX_ABS_LATITUDE_DEG = 89.0
+METRES_PER_DEGREE = 111_320.0  # of latitude, near enough for that bound
+#: The highest altitude above home a plan may give a vehicle, its top layer included: above
+#: any fixed-wing UAV of this class, and inside ArduPilot's rally points (int16 metres).
+MAX_ALTITUDE_M = 20_000.0
 #: A scenario file is read up to this size (a 4000-threat scenario is about 0.5 MB).
 MAX_SCENARIO_BYTES = 64 << 20
 
@@ -320,6 +328,16 @@ def parse_scenario(data: Any, source: str | None = None) -> Scenario:
         raise ScenarioError("separation.layer_step_m",
                             f"{step:g} m is less than the vertical minimum {sep.vertical_m:g} m: "
                             "layers that close would not separate anyone", source)
+    reach_deg = max(math.hypot(x, y) for x in (xmin, xmax) for y in (ymin, ymax)) / METRES_PER_DEGREE
+    if abs(m.origin.lat) + reach_deg > MAX_ABS_LATITUDE_DEG:
+        raise ScenarioError("area_m", f"reaches {reach_deg:.3g}° of latitude from origin.lat {m.origin.lat:g}, "
+                            f"past {MAX_ABS_LATITUDE_DEG:g}°: a local east/north plane does not hold "
+                            "near a pole", source)
+    top = m.altitude_m + (sep.max_layers - 1) * step
+    if top > MAX_ALTITUDE_M:
+        raise ScenarioError("altitude_m", f"{m.altitude_m:g} m with {sep.max_layers} layers {step:g} m apart "
+                            f"reaches {top:g} m, above the {MAX_ALTITUDE_M:g} m ceiling (lower "
+                            "separation.max_layers or layer_step_m)", source)
     need = sum(t.uavs_required for t in m.targets)
     if need > len(m.vehicles):
         raise ScenarioError(

@@ -19,7 +19,9 @@ BAD = Path(__file__).parent / "bad_scenarios"
 
 #: each bad file and a fragment its one-line error must contain (the field, or the reason)
 BAD_CASES = {
+    "altitude_above_ceiling.json": "altitude_m: 19500 m with 8 layers 120 m apart reaches 20340 m",
     "area_inverted.json": "area_m",
+    "area_reaches_the_pole.json": "area_m: reaches 0.127° of latitude from origin.lat 88.95, past 89°",
     "area_too_large.json": "area_m: spans 3e+06 m, more than the 2000 km",
     "bad_yaml.yaml": "not valid YAML",
     "duplicate_target_ids.json": "targets[1].id: duplicate id",
