@@ -8,7 +8,9 @@ click's CliRunner (tests/cli_runs.py); `python -m gcs_planner` itself is smoke-t
 
 from __future__ import annotations
 
+import os
 import socket
+from pathlib import Path
 
 import pytest
 
@@ -76,14 +78,30 @@ LONG = "n" * 300  # one path component past the 255 bytes of the common file sys
 
 
 @pytest.mark.parametrize(("args", "message"), [
-    (["plan", "--plot", f"{LONG}.png"], "file name longer than the"),
-    (["plan", "--plot", f"{LONG}/plan.png"], f"folder {LONG} does not exist"),
-    (["export", "--format", "plan", "--out", LONG], "cannot create the directory: File name too long"),
-    (["export", "--format", "plan", "--out", f"{LONG}/missions"], "cannot create the directory"),
+    (["plan", "--plot", "{tmp}/" + LONG + ".png"], "file name longer than the"),
+    (["plan", "--plot", "{tmp}/" + LONG + "/plan.png"], f"folder {{tmp}}/{LONG} does not exist"),
+    (["export", "--format", "plan", "--out", "{tmp}/" + LONG], "cannot create the directory: File name too long"),
+    (["export", "--format", "plan", "--out", "{tmp}/" + LONG + "/missions"], "cannot create the directory"),
 ], ids=["plot-name", "plot-folder", "export-folder", "export-parent"])
-def test_a_name_too_long_for_the_file_system_is_one_line_and_exit_2(args, message, tmp_path, monkeypatch):
+def test_a_name_too_long_for_the_file_system_is_one_line_and_exit_2(args, message, tmp_path):
     """``Path.exists`` and ``is_dir`` raise on such a name (ENAMETOOLONG) where they would
     answer False: each output path's check must say what is wrong, not crash."""
-    monkeypatch.chdir(tmp_path)
-    one_line(gcs_plan(*args), 2, message)
+    one_line(gcs_plan(*(a.format(tmp=tmp_path) for a in args)), 2, message.format(tmp=tmp_path))
     assert list(tmp_path.iterdir()) == []  # nothing written
+
+
+@pytest.mark.parametrize("existing", [False, True], ids=["new-file", "existing-file"])
+def test_an_output_that_may_not_be_written_is_refused_before_any_work(existing, tmp_path, monkeypatch):
+    """A read-only folder or file, as ``os.access`` tells it (faked here: CI runs as root, whom
+    the permission bits do not stop): refused with one line before the plan is made."""
+    out = tmp_path / "plan.png"
+    if existing:
+        out.write_bytes(b"an earlier figure")
+    denied = (out if existing else tmp_path).resolve()
+    real = os.access
+    monkeypatch.setattr(os, "access", lambda p, mode, *a, **kw:
+                        False if mode & os.W_OK and Path(p).resolve() == denied else real(p, mode, *a, **kw))
+    said = f"{out}: file is not writable" if existing else f"{out}: folder {tmp_path} is not writable"
+    one_line(gcs_plan("plan", "--plot", str(out)), 2, said)
+    assert list(tmp_path.iterdir()) == ([out] if existing else [])
+    assert not existing or out.read_bytes() == b"an earlier figure"
