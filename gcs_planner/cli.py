@@ -24,6 +24,8 @@ from .errors import PlanningError
 EXIT_LINK = 1
 EXIT_INPUT = 2
 
+SEED_OPTION = click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+                           help="Seed of the DPSO solver (numpy's generator: a non-negative integer).")
 RESERVE_OPTION = click.option(
     "--reserve", type=click.FloatRange(0.0, 0.5, max_open=True), default=0.1, show_default=True,
     help="Share of each speed window held back at both ends for in-flight correction (0: the paper's earliest TOT).")
@@ -140,7 +142,7 @@ def run() -> None:
 @click.option("--json", "as_json", is_flag=True, help="Print the plan JSON on stdout.")
 @click.option("--plot", type=click.Path(dir_okay=False, path_type=Path), help="Write a PNG of the plan.")
 @click.option("--solver", type=click.Choice(["dpso", "exact"]), default="dpso", show_default=True)
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the DPSO solver.")
+@SEED_OPTION
 @click.option("-k", "--routes", "k", type=click.IntRange(1, 20), default=3, show_default=True,
               help="Candidate routes per (vehicle, target).")
 @click.option("--exposure", type=click.Choice(["midpoint", "integrated"]), default="midpoint",
@@ -247,7 +249,7 @@ def _start_embedded_fleet(sc: Any, speedup: float, wind: tuple[float, float] = (
                    "loiter, without a landing), set it to 0, check it back and say so.")
 @click.option("--json", "as_json", is_flag=True, help="Print the per-vehicle report JSON on stdout.")
 @click.option("--solver", type=click.Choice(["dpso", "exact"]), default="dpso", show_default=True)
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the DPSO solver.")
+@SEED_OPTION
 @click.option("--speedup", type=click.FloatRange(min=0.01, max=1000.0), default=1.0, show_default=True,
               help="Simulated time per wall second of the embedded mock fleet.")
 @click.option("--gcs-sysid", type=click.IntRange(1, 255), default=255, show_default=True,
@@ -607,7 +609,7 @@ def _print_arrivals(plan_result: Any, report: Any, as_json: bool) -> None:
 @PX4_SITL_OPTION
 @click.option("--json", "as_json", is_flag=True, help="Print the arrival report JSON on stdout.")
 @click.option("--solver", type=click.Choice(["dpso", "exact"]), default="dpso", show_default=True)
-@click.option("--seed", type=int, default=0, show_default=True)
+@SEED_OPTION
 @click.option("--correct", is_flag=True, help="Also correct speeds (default: watch only).")
 @LOG_OPTION
 @SIGNING_KEY_OPTION
@@ -663,7 +665,7 @@ def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, px4_sitl: 
 @click.option("--autopilot", type=click.Choice(["ardupilot", "px4"]), default="ardupilot", show_default=True,
               help="Whose mission conventions the items follow.")
 @click.option("--solver", type=click.Choice(["dpso", "exact"]), default="dpso", show_default=True)
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the DPSO solver.")
+@SEED_OPTION
 @RESERVE_OPTION
 @WIND_OPTION
 @ALLOW_CONFLICTS_OPTION
