@@ -13,6 +13,7 @@ from .cli_runs import gcs_plan  # in-process; `python -m gcs_planner` is smoke-t
     (["--vehicles", "3"], "--vehicles 3 but scenario 'paper-4v2t' has 4 vehicles"),
     (["--connect", "udp:nohost"], "bad connection string 'udp:nohost'"),
     (["--connect", "udpout:127.0.0.1:99999"], "port 99999 is not in 1-65535"),
+    (["--connect", "udpout:192.168.1.300:14550"], "192.168.1.300 is not an IPv4 address"),
     (["--sitl", "--connect", "udpout:127.0.0.1:14541"], "--sitl and --connect exclude each other"),
     (["--vehicles", "4", "--connect", "udpout:127.0.0.1:14541"], "--vehicles 4 but 1 --connect URLs"),
     (["no-such-scenario.json"], "no such scenario file"),
@@ -51,7 +52,8 @@ def test_good_urls(url):
     check_url(url)
 
 
-@pytest.mark.parametrize("url", ["", "serial", "tcp::5760", "udpout:127.0.0.1", "http://x:1", "udpin:1.2.3.4:0"])
+@pytest.mark.parametrize("url", ["", "serial", "tcp::5760", "udpout:127.0.0.1", "http://x:1", "udpin:1.2.3.4:0",
+                                 "udpout:999.1.1.1:14550", "tcp:127.0.0:5760"])
 def test_bad_urls(url):
     with pytest.raises(ConnectionSpecError):
         check_url(url)

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import ipaddress
 import os
 import re
 import socket
@@ -106,6 +107,11 @@ def check_url(url: str) -> tuple[str, str, int]:
         raise ConnectionSpecError(f"bad connection string {url!r}: port {port} is not in 1-65535")
     if kind in ("udpout", "tcp") and not host:
         raise ConnectionSpecError(f"bad connection string {url!r}: no host to connect to")
+    if host and all(c.isdigit() or c == "." for c in host):  # meant as an address: a typo is no name
+        try:
+            ipaddress.IPv4Address(host)
+        except ValueError:
+            raise ConnectionSpecError(f"bad connection string {url!r}: {host} is not an IPv4 address") from None
     return kind, host or "0.0.0.0", port
 
 
