@@ -71,12 +71,15 @@ def user_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
     return wrapper
 
 
-def check_output_file(path: Path) -> None:
+def check_output_file(path: Path, replaced: bool = True) -> None:
     """Refuse, before any work is done, an output file that could not be written: its folder
     missing or not writable, the path a folder or a file that may not be replaced, or its name
     longer than the folder's file system allows (otherwise found only when it is opened: after
-    the upload, for a flight log). ``os.path``'s tests, not ``Path``'s: those raise on a name
-    too long to ``stat``."""
+    the upload, for a flight log). A file written elsewhere and renamed over the path
+    (``replaced``: the figures) must be a regular file if it exists: renamed over ``/dev/null``
+    it would put a PNG in the device's place. A log is written in place, so a device or a pipe
+    (``/dev/stdout``) does. ``os.path``'s tests, not ``Path``'s: those raise on a name too
+    long to ``stat``."""
     parent = path.parent if str(path.parent) else Path(".")
     if not os.path.isdir(parent):
         raise click.UsageError(f"{path}: folder {parent} does not exist")
@@ -88,6 +91,9 @@ def check_output_file(path: Path) -> None:
         raise click.UsageError(f"{path}: file name longer than the {name_max} bytes its folder allows")
     if os.path.isdir(path):
         raise click.UsageError(f"{path}: is a directory")
+    if replaced and os.path.exists(path) and not os.path.isfile(path):
+        raise click.UsageError(f"{path}: exists and is not a regular file (the figure is written "
+                               "beside it and renamed over it)")
     if os.path.exists(path) and not os.access(path, os.W_OK):
         raise click.UsageError(f"{path}: file is not writable")
     if not os.path.exists(path) and not os.access(parent, os.W_OK | os.X_OK):
@@ -306,9 +312,9 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
             check_url(u)
     except ConnectionSpecError as err:
         fail(str(err), EXIT_INPUT)
-    for out in (plot, log):
+    for out, replaced in ((plot, True), (log, False)):
         if out is not None:
-            check_output_file(out)
+            check_output_file(out, replaced)
     if log is not None and not fly:
         raise click.UsageError("--log needs --fly: it is the flight's log")
     if log is not None and plot is not None and log.resolve() == plot.resolve():
@@ -640,7 +646,7 @@ def monitor(scenario: Path | None, urls: tuple[str, ...], sitl: bool, px4_sitl: 
     except ConnectionSpecError as err:
         fail(str(err), EXIT_INPUT)
     if log is not None:
-        check_output_file(log)
+        check_output_file(log, replaced=False)
     key = _signing_key(signing_key)
     result = plan_mission(sc, solver=solver, seed=seed, reserve=reserve, wind_en=wind or (0.0, 0.0),
                           allow_conflicts=allow_conflicts)

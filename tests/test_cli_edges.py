@@ -108,3 +108,17 @@ def test_an_output_that_may_not_be_written_is_refused_before_any_work(existing, 
     one_line(gcs_plan("plan", "--plot", str(out)), 2, said)
     assert list(tmp_path.iterdir()) == ([out] if existing else [])
     assert not existing or out.read_bytes() == b"an earlier figure"
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="makes a named pipe")
+def test_a_figure_over_something_not_a_regular_file_is_refused(tmp_path):
+    """A figure is written beside its path and renamed over it: over ``/dev/null`` (as root)
+    that would put a PNG in the device's place. A named pipe stands in for the device here,
+    so that a regression replaces only a file of this test's."""
+    fifo = tmp_path / "plan.png"
+    os.mkfifo(fifo)
+    one_line(gcs_plan("plan", "--plot", str(fifo)), 2, f"{fifo}: exists and is not a regular file")
+    assert fifo.is_fifo() and list(tmp_path.iterdir()) == [fifo]
+    from gcs_planner.cli import check_output_file
+
+    check_output_file(fifo, replaced=False)  # a flight log is written in place: a pipe will do
