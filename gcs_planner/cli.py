@@ -100,6 +100,17 @@ def check_output_file(path: Path, replaced: bool = True) -> None:
         raise click.UsageError(f"{path}: folder {parent} is not writable")
 
 
+def check_figure_file(path: Path) -> None:
+    """:func:`check_output_file` for a figure, and its format (the suffix) one matplotlib writes."""
+    check_output_file(path)
+    from .plots import figure_format
+
+    try:
+        figure_format(path)
+    except ValueError as err:
+        raise click.UsageError(f"{path}: {err}") from None
+
+
 class _Group(click.Group):
     def main(self, *args: Any, **kwargs: Any) -> Any:  # one-line usage errors, exit 2
         try:
@@ -164,7 +175,7 @@ def plan(scenario: Path | None, as_json: bool, plot: Path | None, solver: str, s
 
     sc = load_scenario(scenario)  # validate before importing the numeric stack
     if plot is not None:
-        check_output_file(plot)
+        check_figure_file(plot)
     from .plan import plan_mission
 
     result = plan_mission(sc, solver=solver, k=k, seed=seed, exposure=exposure,  # type: ignore[arg-type]
@@ -312,9 +323,10 @@ def upload(scenario: Path | None, n_vehicles: int | None, urls: tuple[str, ...],
             check_url(u)
     except ConnectionSpecError as err:
         fail(str(err), EXIT_INPUT)
-    for out, replaced in ((plot, True), (log, False)):
-        if out is not None:
-            check_output_file(out, replaced)
+    if plot is not None:
+        check_figure_file(plot)
+    if log is not None:
+        check_output_file(log, replaced=False)
     if log is not None and not fly:
         raise click.UsageError("--log needs --fly: it is the flight's log")
     if log is not None and plot is not None and log.resolve() == plot.resolve():

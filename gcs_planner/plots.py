@@ -14,6 +14,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.backend_bases import FigureCanvasBase  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Circle, Polygon  # noqa: E402
@@ -117,8 +118,20 @@ def _mark_closest(ax, plan: Plan, km: float) -> None:
                     xytext=(-60, 10 + 11 * (n % 3)), fontsize=7, color=colour)
 
 
+def figure_format(out: str | os.PathLike) -> str:
+    """The format a figure at ``out`` is written in: its suffix, PNG without one. Raises
+    ``ValueError`` naming the formats matplotlib writes when the suffix is none of them."""
+    fmt = FilePath(out).suffix.lstrip(".").lower() or "png"
+    supported = FigureCanvasBase.get_supported_filetypes()
+    if fmt not in supported:
+        raise ValueError(f"a figure cannot be written as .{fmt}: name it .png, or one of "
+                         f"{', '.join(sorted(supported))}")
+    return fmt
+
+
 def save_figure(fig: Figure, out: str | os.PathLike) -> None:
     """Write ``fig`` to ``out`` atomically (temporary file in the same folder, then rename)."""
+    fmt = figure_format(out)
     out = FilePath(out)
     fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=out.suffix or ".png",
                                dir=out.parent if str(out.parent) else ".")
@@ -127,7 +140,7 @@ def save_figure(fig: Figure, out: str | os.PathLike) -> None:
     os.umask(umask)
     os.chmod(tmp, 0o666 & ~umask)
     try:
-        fig.savefig(tmp, format=(out.suffix.lstrip(".") or "png"))
+        fig.savefig(tmp, format=fmt)
         os.replace(tmp, out)
     except BaseException:
         os.unlink(tmp)

@@ -51,6 +51,8 @@ def one_line(out: Run, status: int, message: str) -> None:
     (["upload", "--px4-sitl", "--connect", "udpout:127.0.0.1:14541"],
      "--px4-sitl and --connect exclude each other"),
     (["monitor", "--connect", "udpin:203.0.113.7:14550"], "cannot listen on udpin:203.0.113.7:14550"),
+    (["plan", "--plot", "plan.txt"], "plan.txt: a figure cannot be written as .txt: name it .png, or one of"),
+    (["upload", "--plot", "arrivals.doc"], "arrivals.doc: a figure cannot be written as .doc"),
     (["plan", "--seed", "-1"], "Invalid value for '--seed': -1 is not in the range x>=0"),
     (["upload", "--seed", "-1"], "Invalid value for '--seed': -1 is not in the range x>=0"),
     (["monitor", "--sitl", "--seed", "-1"], "Invalid value for '--seed'"),
