@@ -26,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import tempfile
 from pathlib import Path
 
@@ -147,6 +148,14 @@ def wpl_text(plan: Plan, mission: VehicleMission) -> str:
     return "\n".join(lines) + "\n"
 
 
+def file_stem(scenario_name: str) -> str:
+    """The scenario's name as the start of a file name: letters, digits, spaces, ``.``, ``_``
+    and ``-`` kept, any other run of characters one ``_``, no leading or trailing dot or
+    space. A name such as ``../x`` would otherwise put the files outside ``--out``."""
+    stem = re.sub(r"[^\w .-]+", "_", scenario_name).strip(" .")
+    return stem or "scenario"
+
+
 def mission_files(plan: Plan, fmt: str, autopilot: Autopilot = Autopilot.ARDUPILOT,
                   fence: bool = True) -> dict[str, str]:
     """File name -> content for every assigned vehicle (nothing written); a ``.plan`` file
@@ -155,8 +164,9 @@ def mission_files(plan: Plan, fmt: str, autopilot: Autopilot = Autopilot.ARDUPIL
         raise ExportError(f"unknown format {fmt!r}; choose from {', '.join(FORMATS)}")
     keepouts = geofence(plan) if fence and fmt == "plan" else None
     out = {}
+    stem = file_stem(plan.scenario.name)
     for vid, m in plan_missions(plan, autopilot).items():
-        name = f"{plan.scenario.name}-vehicle{vid}{SUFFIX[fmt]}"
+        name = f"{stem}-vehicle{vid}{SUFFIX[fmt]}"
         if fmt == "plan":
             out[name] = json.dumps(plan_document(plan, m, keepouts), indent=2) + "\n"
         else:

@@ -170,3 +170,19 @@ def test_cli_export(tmp_path):
     assert len(files) == 4 and out.stdout.split() == [str(p) for p in files]
     bad = gcs_plan("export", "--format", "plan", "--out", str(files[0]), "--solver", "exact")  # in-process
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "not a directory" in bad.stderr
+
+
+@pytest.mark.parametrize(("name", "stem"), [("../escaped", "_escaped"), ("{tmp}/absolute", None),
+                                            ("..", "scenario"), ("My Mission", "My Mission")])
+def test_a_scenario_name_never_puts_files_outside_the_folder(plan, tmp_path, name, stem):
+    """The files are named after the scenario: a name with a path in it (from a file someone
+    else wrote) must not write beside, above or away from ``--out``. The names point into
+    ``tmp_path`` only, so that a regression writes nowhere else (an absolute name such as
+    ``/etc/cron.d/x`` did, before the names were made safe)."""
+    out = tmp_path / "out"
+    named = replace(plan, scenario=replace(plan.scenario, name=name.format(tmp=tmp_path)))
+    written = export_missions(named, out, "wpl")
+    assert all(p.parent == out for p in written) and len(written) == 4
+    assert sorted(tmp_path.rglob("*.waypoints")) == sorted(written)
+    if stem is not None:
+        assert sorted(p.name for p in written) == [f"{stem}-vehicle{v}.waypoints" for v in (1, 2, 3, 4)]
