@@ -10,7 +10,13 @@ from pathlib import Path
 import pytest
 import yaml
 
-from gcs_planner.scenario import ScenarioError, bundled_scenarios, load_scenario, parse_scenario
+from gcs_planner.scenario import (
+    MAX_SCENARIO_BYTES,
+    ScenarioError,
+    bundled_scenarios,
+    load_scenario,
+    parse_scenario,
+)
 
 from .cli_runs import gcs_plan
 
@@ -106,11 +112,15 @@ def test_a_name_too_long_to_open_is_one_line(tmp_path: Path, name: str) -> None:
     assert proc.stdout == ""
 
 
-@pytest.mark.skipif(not Path("/dev/zero").exists(), reason="reads /dev/zero, a file that never ends")
-def test_a_file_that_never_ends_is_refused_at_the_size_bound() -> None:
-    """Read in full, ``/dev/zero`` would fill the memory; the bound refuses it in one line."""
+def test_a_file_past_the_size_bound_is_refused(tmp_path: Path) -> None:
+    """Read in full, a device such as ``/dev/zero`` would fill the memory; the bound refuses
+    anything past 64 MiB in one line. A sparse file one byte past it stands in for the
+    device, so that a regression reads 64 MiB and fails, rather than filling the machine."""
+    big = tmp_path / "big.json"
+    with big.open("wb") as f:
+        f.truncate(MAX_SCENARIO_BYTES + 1)
     with pytest.raises(ScenarioError, match="larger than 64 MiB: not a scenario file"):
-        load_scenario("/dev/zero")
+        load_scenario(big)
 
 
 def test_bundled_scenarios_load() -> None:
