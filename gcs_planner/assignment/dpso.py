@@ -57,6 +57,7 @@ from .table import (
     evaluate,
     evaluate_swarm,
     greedy_assignment,
+    slot_assignment,
 )
 
 #: Relative gap within which a best that meets the lower bound counts as proven optimal
@@ -573,12 +574,8 @@ def lower_bound(table: CandidateTable) -> float:
     t_low = np.where((req > 0) & np.isfinite(t_low), t_low, 0.0)
     elong = np.maximum(0.0, t_low[None, :, None] * table.v_min[:, None, None] - table.length_m)
     price = np.where(exists, table.cost + table.elongation_cost_per_m * elong, np.inf).min(axis=2)
-    finite = np.isfinite(price)
-    big = 1e6 * (1.0 + float(np.abs(price[finite]).max(initial=0.0)))
-    c = np.where(finite, price, big)[:, slots].T
-    rows, cols = linear_sum_assignment(c)
-    value = float(c[rows, cols].sum())
-    return value if value < big else -np.inf
+    value = slot_assignment(price[:, slots].T)[2]
+    return value if np.isfinite(value) else -np.inf
 
 
 def _lagrangian(tots: TotTable, required: np.ndarray, price: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
@@ -743,14 +740,10 @@ def assign_at_tots(table: CandidateTable, tots: TotTable, q: np.ndarray) -> tupl
     n_v, n_t, _ = table.shape
     req = np.asarray(table.required, dtype=int)
     slots = np.repeat(np.arange(n_t), req)
-    c = tots.stacked[slots, np.asarray(q)[slots]]  # (S, V)
-    big = 1e6 * (1.0 + float(np.abs(c[np.isfinite(c)]).max(initial=0.0)))
-    c = np.where(np.isfinite(c), c, big)
-    rows, cols = linear_sum_assignment(c)
+    rows, cols, value = slot_assignment(tots.stacked[slots, np.asarray(q)[slots]])  # (S, V)
     target = np.full(n_v, -1)
     target[cols] = slots[rows]
-    value = float(c[rows, cols].sum())
-    return (value if value < big else np.inf), target
+    return value, target
 
 
 def _column(blocks: list[np.ndarray], k: int) -> np.ndarray:

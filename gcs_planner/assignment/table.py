@@ -169,6 +169,19 @@ def check_feasible(table: CandidateTable) -> None:
     )
 
 
+def slot_assignment(cost: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """The least-cost matching of slots (rows) to vehicles (columns) for an ``(S, V)`` cost
+    matrix in which ``inf`` forbids a pair: the Hungarian method (``linear_sum_assignment``)
+    on the matrix with each ``inf`` a big M. Returns the rows, the columns and the total,
+    ``inf`` when the matching needs a forbidden pair."""
+    finite = np.isfinite(cost)
+    big = 1e6 * (1.0 + float(np.abs(cost[finite]).max(initial=0.0)))
+    c = np.where(finite, cost, big)
+    rows, cols = linear_sum_assignment(c)
+    value = float(c[rows, cols].sum())
+    return rows, cols, (value if value < big else np.inf)
+
+
 def greedy_assignment(table: CandidateTable) -> tuple[np.ndarray, np.ndarray]:
     """A feasible assignment that ignores elongation: each slot gets a vehicle on its cheapest route.
 
@@ -181,10 +194,7 @@ def greedy_assignment(table: CandidateTable) -> tuple[np.ndarray, np.ndarray]:
     cost = np.where(table.route_exists, table.cost, np.inf)
     best_route = cost.argmin(axis=2)  # (V, T)
     best_cost = cost.min(axis=2)  # (V, T), inf where unreachable
-    finite = np.isfinite(best_cost)
-    big = 1e6 * (1.0 + np.abs(best_cost[finite]).max(initial=0.0))
-    c = np.where(finite, best_cost, big)[:, slots].T  # (S, V)
-    rows, cols = linear_sum_assignment(c)
+    rows, cols, _ = slot_assignment(best_cost[:, slots].T)  # (S, V)
     target = np.full(n_v, -1)
     route = np.full(n_v, -1)
     target[cols] = slots[rows]
