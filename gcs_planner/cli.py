@@ -89,15 +89,17 @@ def check_output_file(path: Path, replaced: bool = True) -> None:
         name_max = -1
     if 0 < name_max < len(os.fsencode(path.name)):
         raise click.UsageError(f"{path}: file name longer than the {name_max} bytes its folder allows")
+    if not os.path.exists(path):
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise click.UsageError(f"{path}: folder {parent} is not writable")
+        return
     if os.path.isdir(path):
         raise click.UsageError(f"{path}: is a directory")
-    if replaced and os.path.exists(path) and not os.path.isfile(path):
+    if replaced and not os.path.isfile(path):
         raise click.UsageError(f"{path}: exists and is not a regular file (the figure is written "
                                "beside it and renamed over it)")
-    if os.path.exists(path) and not os.access(path, os.W_OK):
+    if not os.access(path, os.W_OK):
         raise click.UsageError(f"{path}: file is not writable")
-    if not os.path.exists(path) and not os.access(parent, os.W_OK | os.X_OK):
-        raise click.UsageError(f"{path}: folder {parent} is not writable")
 
 
 def check_figure_file(path: Path) -> None:
